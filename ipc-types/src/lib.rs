@@ -1,0 +1,252 @@
+//! Every sample exchanged over iceoryx2 and every service name, nothing else.
+//!
+//! All samples are `#[repr(C)]`, fixed size, pointer-free and carry a stable type name so that
+//! other languages (iceoryx2's Python bindings) can subscribe. Sizes and alignments are pinned
+//! by the test at the bottom of this file.
+
+use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Number of legs; leg `i` is 0 LF, 1 LM, 2 LR, 3 RF, 4 RM, 5 RR.
+pub const LEGS: usize = 6;
+pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
+
+/// Common header of every sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[repr(C)]
+pub struct Header {
+    /// Control cycle the sample belongs to (the robot's state frame sequence number).
+    pub seq: u64,
+    /// Robot (plant) time of that cycle, ns.
+    pub robot_time_ns: u64,
+    /// Host CLOCK_MONOTONIC when the sample was published, ns. Not reproducible by design.
+    pub publish_time_ns: u64,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[repr(C)]
+pub struct Imu {
+    /// Roll, pitch, yaw of the torso in the world frame, rad (paper's beta, alpha, gamma).
+    pub rpy: [f64; 3],
+    /// Angular rate in the torso frame, rad/s.
+    pub gyro: [f64; 3],
+    /// Specific force in the torso frame, m/s^2.
+    pub accel: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[repr(C)]
+pub struct LegState {
+    /// Joint angles theta1 (hip), theta2 (thigh), theta3 (shin), rad.
+    pub q: [f64; 3],
+    /// Vertical foot force from the foot force sensor, N (positive pushes the robot up).
+    pub foot_force: f64,
+}
+
+/// `hexmesh/robot/state`: one robot state frame as sensor-io received it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[type_name("hexmesh.RobotState")]
+#[repr(C)]
+pub struct RobotState {
+    pub header: Header,
+    pub imu: Imu,
+    pub legs: [LegState; LEGS],
+    /// Robot status flags as sent by the control host.
+    pub robot_flags: u32,
+    /// Commands the robot reports as missed so far.
+    pub robot_missed_commands: u32,
+}
+
+/// Gait phase of one leg.
+pub mod phase {
+    /// Foot in the air, no force tracking.
+    pub const SWING: u32 = 0;
+    /// Foot down, constant expected force (six-leg co-support before a switch).
+    pub const TRANSITION: u32 = 1;
+    /// Foot down, time-varying expected force from the force distribution.
+    pub const SUPPORT: u32 = 2;
+    /// Before the planner's first setpoint: hold the measured joints.
+    pub const HOLD: u32 = 3;
+}
+
+/// `hexmesh/plan/leg/N`: the planner's setpoint for leg N, stamped with the cycle it is for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[type_name("hexmesh.LegSetpoint")]
+#[repr(C)]
+pub struct LegSetpoint {
+    pub header: Header,
+    /// Desired foot position X_r in the torso frame, m.
+    pub foot_pos: [f64; 3],
+    /// Desired foot velocity in the torso frame, m/s.
+    pub foot_vel: [f64; 3],
+    /// Desired vertical foot force F_r, N.
+    pub force_desired: f64,
+    /// One of [`phase`].
+    pub phase: u32,
+    pub leg: u32,
+}
+
+/// `hexmesh/ctrl/leg/N/command`: leg worker N's joint targets for one cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[type_name("hexmesh.LegCommand")]
+#[repr(C)]
+pub struct LegCommand {
+    /// `seq` is the state cycle this command answers.
+    pub header: Header,
+    /// Joint targets, rad.
+    pub q_target: [f64; 3],
+    /// Impedance position correction Delta X along z (positive pushes the foot down), m.
+    pub correction_z: f64,
+    pub force_desired: f64,
+    pub force_measured: f64,
+    /// Cycle of the setpoint used; lower than `header.seq - PLAN_LEAD` when it was stale.
+    pub setpoint_seq: u64,
+    pub phase: u32,
+    pub leg: u32,
+}
+
+/// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[type_name("hexmesh.TerrainEstimate")]
+#[repr(C)]
+pub struct TerrainEstimate {
+    pub header: Header,
+    /// Foot positions in frame B (torso origin, world-aligned axes), m (eq. 3).
+    pub foot_b: [[f64; 3]; LEGS],
+    /// Plane z = a0 + a1 x + a2 y in frame B (eq. 4-5).
+    pub plane: [f64; 3],
+    /// Pitch and roll of the fitted plane's normal, rad (exact, not eq. 6's single coefficient).
+    pub slope_pitch: f64,
+    pub slope_roll: f64,
+    /// RMS residual of the fit, m.
+    pub residual: f64,
+    /// Bit i set: leg i in contact.
+    pub contact_mask: u32,
+    /// 1 when the plane is valid (at least three non-collinear support feet).
+    pub plane_valid: u32,
+}
+
+/// Reasons sensor-io rejects a datagram; index into [`IoStats::rejected`].
+pub mod reject {
+    pub const SHORT: usize = 0;
+    pub const LONG: usize = 1;
+    pub const MAGIC: usize = 2;
+    pub const VERSION: usize = 3;
+    pub const KIND: usize = 4;
+    pub const LENGTH: usize = 5;
+    pub const CRC: usize = 6;
+    pub const NON_FINITE: usize = 7;
+    pub const PEER: usize = 8;
+    pub const STALE: usize = 9;
+    pub const COUNT: usize = 10;
+    pub const NAMES: [&str; COUNT] = [
+        "short", "long", "magic", "version", "kind", "length", "crc", "non_finite", "peer", "stale",
+    ];
+}
+
+/// `hexmesh/io/stats`: sensor-io's counters, published every cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[type_name("hexmesh.IoStats")]
+#[repr(C)]
+pub struct IoStats {
+    pub header: Header,
+    /// State frames accepted.
+    pub frames: u64,
+    /// Command frames sent.
+    pub commands_sent: u64,
+    /// Datagrams rejected, by reason ([`reject`]).
+    pub rejected: [u64; reject::COUNT],
+    /// Cycles in which leg i was held at its last safe command.
+    pub held: [u64; LEGS],
+    /// Leg commands that arrived after their cycle was sent.
+    pub late: [u64; LEGS],
+    /// State frames whose sequence skipped ahead (frames lost on the link).
+    pub seq_gaps: u64,
+    /// Wait from state received to command sent, this cycle, ns.
+    pub collect_ns: u64,
+}
+
+/// Service names. Each pub/sub service has a companion event service `<name>/event`.
+pub mod names {
+    pub const ROBOT_STATE: &str = "hexmesh/robot/state";
+    pub const IO_STATS: &str = "hexmesh/io/stats";
+    pub const EST_TERRAIN: &str = "hexmesh/est/terrain";
+    pub const PLAN_LEG: [&str; super::LEGS] = [
+        "hexmesh/plan/leg/0",
+        "hexmesh/plan/leg/1",
+        "hexmesh/plan/leg/2",
+        "hexmesh/plan/leg/3",
+        "hexmesh/plan/leg/4",
+        "hexmesh/plan/leg/5",
+    ];
+    pub const LEG_COMMAND: [&str; super::LEGS] = [
+        "hexmesh/ctrl/leg/0/command",
+        "hexmesh/ctrl/leg/1/command",
+        "hexmesh/ctrl/leg/2/command",
+        "hexmesh/ctrl/leg/3/command",
+        "hexmesh/ctrl/leg/4/command",
+        "hexmesh/ctrl/leg/5/command",
+    ];
+    /// Event: sensor-io published a new robot state (wakes the cycle).
+    pub const EV_STATE: &str = "hexmesh/robot/state/event";
+    /// Event: the estimator published a terrain estimate.
+    pub const EV_TERRAIN: &str = "hexmesh/est/terrain/event";
+    /// Event: the planner published setpoints for a cycle.
+    pub const EV_PLAN: &str = "hexmesh/plan/event";
+    /// Event: a leg worker published its command; the event id is the leg index.
+    pub const EV_COMMAND: &str = "hexmesh/ctrl/command/event";
+}
+
+/// Cycles between the state a planner setpoint is computed from and the cycle it is for.
+pub const PLAN_LEAD: u64 = 2;
+/// The planner at cycle n reads the terrain estimate of cycle n - TERRAIN_DELAY.
+pub const TERRAIN_DELAY: u64 = 1;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, size_of};
+    use iceoryx2::prelude::ZeroCopySend;
+
+    /// Size and alignment are part of the wire contract with other languages: pin them.
+    #[test]
+    fn sizes_and_alignments_are_pinned() {
+        assert_eq!((size_of::<Header>(), align_of::<Header>()), (24, 8));
+        assert_eq!((size_of::<RobotState>(), align_of::<RobotState>()), (296, 8));
+        assert_eq!((size_of::<LegSetpoint>(), align_of::<LegSetpoint>()), (88, 8));
+        assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
+        assert_eq!((size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()), (224, 8));
+        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (232, 8));
+    }
+
+    #[test]
+    fn type_names_are_stable() {
+        unsafe {
+            assert_eq!(RobotState::type_name(), "hexmesh.RobotState");
+            assert_eq!(LegSetpoint::type_name(), "hexmesh.LegSetpoint");
+            assert_eq!(LegCommand::type_name(), "hexmesh.LegCommand");
+            assert_eq!(TerrainEstimate::type_name(), "hexmesh.TerrainEstimate");
+            assert_eq!(IoStats::type_name(), "hexmesh.IoStats");
+        }
+    }
+
+    #[test]
+    fn service_names_are_unique() {
+        let mut all: Vec<&str> = vec![
+            names::ROBOT_STATE,
+            names::IO_STATS,
+            names::EST_TERRAIN,
+            names::EV_STATE,
+            names::EV_TERRAIN,
+            names::EV_PLAN,
+            names::EV_COMMAND,
+        ];
+        all.extend(names::PLAN_LEG);
+        all.extend(names::LEG_COMMAND);
+        let n = all.len();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), n);
+    }
+}
