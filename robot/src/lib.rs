@@ -1,1 +1,164 @@
+//! The hexapod's model, shared by the estimator, planner, leg workers and the plant: torso
+//! mass and inertia, leg mounts on an ellipse, link lengths and leg kinematics (paper eq. 1).
+//!
+//! One robot file (`robot.toml`) holds every figure, each with its source.
 
+pub mod kinematics;
+pub mod tomlfile;
+
+pub use kinematics::{IkError, Leg};
+pub use tomlfile::ConfigError;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+use std::path::Path;
+
+pub const LEGS: usize = 6;
+pub const GRAVITY: f64 = 9.81;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyFile {
+    /// Total mass, kg (paper: 3.55 t).
+    pub mass: f64,
+    /// Principal moments of inertia about the torso axes, kg m^2.
+    pub inertia: [f64; 3],
+    /// Torso box length (x), width (y), height (z), m.
+    pub size: [f64; 3],
+    /// Centre of mass in the torso frame, m.
+    pub com: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinksFile {
+    /// Hip, thigh and shin lengths l1, l2, l3 (paper Table 1), m.
+    pub l1: f64,
+    pub l2: f64,
+    pub l3: f64,
+    /// Joint limits, rad.
+    pub q_min: [f64; 3],
+    pub q_max: [f64; 3],
+    /// Largest joint speed, rad/s.
+    pub q_rate_max: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountFile {
+    pub name: String,
+    /// Mount position (l_j0, b_j0, z_j0) in the torso frame, m.
+    pub pos: [f64; 3],
+    /// Direction the leg points at theta1 = 0, degrees about z.
+    pub yaw_deg: f64,
+    /// Nominal standing foot position in the torso frame at the design height (x, y), m.
+    pub stance: [f64; 2],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotFile {
+    pub body: BodyFile,
+    pub links: LinksFile,
+    pub mount: Vec<MountFile>,
+}
+
+/// The validated robot model.
+#[derive(Debug, Clone)]
+pub struct RobotModel {
+    pub mass: f64,
+    pub inertia: Matrix3<f64>,
+    pub size: Vector3<f64>,
+    pub com: Vector3<f64>,
+    pub legs: [Leg; LEGS],
+    /// Nominal standing foot (x, y) per leg, torso frame.
+    pub stance: [[f64; 2]; LEGS],
+    pub names: [String; LEGS],
+}
+
+impl RobotModel {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let (file, text) = tomlfile::load::<RobotFile>(path)?;
+        Self::from_file(&path.display().to_string(), &text, file)
+    }
+
+    pub fn from_str(name: &str, text: &str) -> Result<Self, ConfigError> {
+        let file = tomlfile::parse::<RobotFile>(name, text)?;
+        Self::from_file(name, text, file)
+    }
+
+    fn from_file(name: &str, text: &str, f: RobotFile) -> Result<Self, ConfigError> {
+        let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
+        if !(f.body.mass > 0.0) {
+            return Err(bad("body.mass", "must be positive"));
+        }
+        if f.body.inertia.iter().any(|&i| !(i > 0.0)) {
+            return Err(bad("body.inertia", "moments must be positive"));
+        }
+        if f.body.size.iter().any(|&i| !(i > 0.0)) {
+            return Err(bad("body.size", "dimensions must be positive"));
+        }
+        let l = &f.links;
+        for (k, v) in [("links.l1", l.l1), ("links.l2", l.l2), ("links.l3", l.l3)] {
+            if !(v > 0.0) {
+                return Err(bad(k, "link length must be positive"));
+            }
+        }
+        if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
+            return Err(bad("links.q_min", "each q_min must be below q_max"));
+        }
+        if f.mount.len() != LEGS {
+            return Err(bad("mount", "exactly six [[mount]] tables are required"));
+        }
+        let legs = core::array::from_fn(|i| {
+            let m = &f.mount[i];
+            Leg {
+                mount: Vector3::from(m.pos),
+                yaw: m.yaw_deg.to_radians(),
+                l1: l.l1,
+                l2: l.l2,
+                l3: l.l3,
+                q_min: l.q_min,
+                q_max: l.q_max,
+                q_rate_max: l.q_rate_max,
+            }
+        });
+        Ok(RobotModel {
+            mass: f.body.mass,
+            inertia: Matrix3::from_diagonal(&Vector3::from(f.body.inertia)),
+            size: Vector3::from(f.body.size),
+            com: Vector3::from(f.body.com),
+            legs,
+            stance: core::array::from_fn(|i| f.mount[i].stance),
+            names: core::array::from_fn(|i| f.mount[i].name.clone()),
+        })
+    }
+
+    /// Weight m g, N.
+    pub fn weight(&self) -> f64 {
+        self.mass * GRAVITY
+    }
+}
+
+/// The repository's robot file, for tests.
+pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../robot.toml");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_robot_file_loads() {
+        let r = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        assert_eq!(r.mass, 3550.0);
+        // known answer 6: raising 3550 kg by 0.1 m takes 3.483 kJ
+        assert!((r.weight() * 0.1 - 3482.55).abs() < 0.01);
+    }
+
+    #[test]
+    fn bad_value_names_the_key() {
+        let text = DEFAULT_ROBOT_TOML.replace("mass = 3550.0", "mass = -1.0");
+        let e = RobotModel::from_str("robot.toml", &text).unwrap_err().to_string();
+        assert!(e.contains("body.mass") && e.contains("robot.toml:"), "{e}");
+    }
+}

@@ -1,0 +1,391 @@
+//! The launch file (`launch.toml`): the mesh's settings, one section per service, and the
+//! processes to start. Parsed and validated in one go so that a bad file is refused before
+//! anything starts; every service reads its own section from the same file.
+
+use hexmesh_robot::tomlfile::{self, ConfigError};
+use serde::Deserialize;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// The plant steps every 1 ms on the wall clock; a late command is a counted miss.
+    Realtime,
+    /// The plant steps once the previous frame's commands arrived (or a counted timeout).
+    Lockstep,
+}
+
+impl std::str::FromStr for ClockMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(ClockMode::Realtime),
+            "lockstep" => Ok(ClockMode::Lockstep),
+            o => Err(format!("unknown clock mode `{o}` (realtime | lockstep)")),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSection {
+    pub clock: ClockMode,
+    pub seed: u64,
+    /// Run length, s of robot time; 0 runs until stopped.
+    pub duration_s: f64,
+    /// Robot file, relative to the launch file.
+    pub robot: String,
+    /// iceoryx2 domain: "" is iceoryx2's default (seen by `iox2`), else files are `iox2_<domain>_*`.
+    #[serde(default)]
+    pub domain: String,
+    /// Recording directory (a new file per run) or `.mcap` path; "" records nothing.
+    #[serde(default)]
+    pub record: String,
+    /// Time each stop stage waits before SIGKILL, s.
+    #[serde(default = "default_stop_timeout")]
+    pub stop_timeout_s: f64,
+}
+
+fn default_stop_timeout() -> f64 {
+    1.0
+}
+
+/// Capacities every mesh service is created with (a later opener cannot raise them).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServicesSection {
+    pub max_subscribers: usize,
+    pub max_publishers: usize,
+    pub max_nodes: usize,
+    pub subscriber_max_buffer_size: usize,
+    pub max_listeners: usize,
+    pub max_notifiers: usize,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundConfig {
+    /// Normal contact stiffness per foot, N/m (asphalt, effective: 1e6-2e7).
+    pub stiffness: f64,
+    /// Normal contact damping, N s/m.
+    pub damping: f64,
+    /// Tangential stick stiffness and damping.
+    pub tangential_stiffness: f64,
+    pub tangential_damping: f64,
+    /// Coulomb friction coefficient (0.5-0.6).
+    pub friction: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    pub imu_angle: f64,
+    pub gyro: f64,
+    pub accel: f64,
+    pub joint: f64,
+    pub foot_force: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// The plant's UDP address (the robot control host's).
+    pub bind: String,
+    /// Where state frames go (sensor-io).
+    pub host: String,
+    /// Lockstep: longest wait for a command before the step goes ahead as a counted miss.
+    pub lockstep_timeout_ms: u64,
+    /// Physics sub-steps per 1 ms cycle.
+    pub substeps: u32,
+    /// First-order joint servo time constant, s (closed-loop bandwidth 3-10 Hz).
+    pub servo_tau_s: f64,
+    pub ground: GroundConfig,
+    pub noise: NoiseConfig,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorIoConfig {
+    pub bind: String,
+    /// The robot's address; datagrams from any other peer are rejected.
+    pub robot: String,
+    /// Collection window for the six leg commands after a state frame, realtime, us.
+    pub deadline_us: u64,
+    /// The same window in lockstep, ms.
+    pub lockstep_deadline_ms: u64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegCtrlConfig {
+    /// Target inertia m_d, damping b_d and stiffness k_d of eq. 24.
+    pub m_d: f64,
+    pub b_d: f64,
+    pub k_d: f64,
+    /// Largest impedance position correction, m.
+    pub max_correction: f64,
+    /// Lockstep: longest wait for the cycle's setpoint, ms.
+    pub lockstep_plan_timeout_ms: u64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Contact on above this vertical foot force, off below the lower one, N.
+    pub contact_on_n: f64,
+    pub contact_off_n: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Stand-up time from resting torso to `body_height`, s.
+    pub stand_time_s: f64,
+    /// Pause after standing before walking, s.
+    pub settle_time_s: f64,
+    /// Torso centre above the ground plane, m (paper: 0.2-0.5, 0.4 nominal).
+    pub body_height: f64,
+    /// Foot travel in the torso frame per swing, m (paper: 0.8).
+    pub step_length: f64,
+    /// Time of one step (two legs swing, then six-leg co-support), s (paper: 3).
+    pub step_time_s: f64,
+    /// Six-leg co-support at the end of each step, s.
+    pub transition_time_s: f64,
+    /// Swing lift height, m (paper: 0.3).
+    pub lift_height: f64,
+    /// Expected force of a leg in the transition phase, N (paper: 6000).
+    pub transition_force: f64,
+    /// Lockstep: longest wait for the terrain estimate, ms.
+    pub lockstep_input_timeout_ms: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    Never,
+    OnFailure,
+    Always,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    pub name: Spanned<String>,
+    /// Executable; a bare name is looked up beside the `hexmesh` binary, then on PATH.
+    pub binary: Spanned<String>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Number of instances; instance i gets `--instance i` (leg workers: `--leg i`).
+    #[serde(default = "one")]
+    pub instances: Spanned<usize>,
+    #[serde(default = "never")]
+    pub restart: RestartPolicy,
+    #[serde(default = "five")]
+    pub max_restarts: u32,
+    #[serde(default = "ready_timeout")]
+    pub ready_timeout_s: f64,
+    /// The run is complete when this process exits with status 0 (the plant's duration ran).
+    #[serde(default)]
+    pub ends_run: bool,
+    /// Flag the instance index is passed with.
+    #[serde(default = "instance_flag")]
+    pub instance_flag: String,
+    /// This process is the recorder: it gets `--output PATH`, and `--no-record` skips it.
+    #[serde(default)]
+    pub records: bool,
+}
+
+fn one() -> Spanned<usize> {
+    Spanned::new(0..0, 1)
+}
+fn never() -> RestartPolicy {
+    RestartPolicy::Never
+}
+fn five() -> u32 {
+    5
+}
+fn ready_timeout() -> f64 {
+    10.0
+}
+fn instance_flag() -> String {
+    "--instance".into()
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub mesh: MeshSection,
+    pub services: ServicesSection,
+    pub plant: Option<PlantConfig>,
+    pub sensor_io: SensorIoConfig,
+    pub leg_ctrl: LegCtrlConfig,
+    pub estimator: EstimatorConfig,
+    pub planner: PlannerConfig,
+    #[serde(default)]
+    pub process: Vec<ProcessConfig>,
+}
+
+/// A parsed and validated launch file with the paths it refers to.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    pub file: LaunchFile,
+    pub path: PathBuf,
+    pub text: String,
+    pub robot_path: PathBuf,
+}
+
+/// Largest capacities iceoryx2 is asked for; above them a file is refused as impossible.
+pub const MAX_CAPACITY: usize = 4096;
+
+impl Launch {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let (file, text) = tomlfile::load::<LaunchFile>(path)?;
+        let name = path.display().to_string();
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let launch = Launch {
+            robot_path: dir.join(&file.mesh.robot),
+            file,
+            path: path.to_path_buf(),
+            text,
+        };
+        launch.validate(&name)?;
+        Ok(launch)
+    }
+
+    fn validate(&self, name: &str) -> Result<(), ConfigError> {
+        let f = &self.file;
+        let t = &self.text;
+        let bad = |key: &str, msg: &str| Err(ConfigError::key(name, t, key, msg));
+        if !(f.mesh.duration_s >= 0.0) {
+            return bad("mesh.duration_s", "must be zero or positive");
+        }
+        if !(f.mesh.stop_timeout_s > 0.0) {
+            return bad("mesh.stop_timeout_s", "must be positive");
+        }
+        if !f.mesh.domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return bad("mesh.domain", "only letters, digits and _ are allowed");
+        }
+        let s = &f.services;
+        for (key, v, min) in [
+            ("services.max_subscribers", s.max_subscribers, 10),
+            ("services.max_publishers", s.max_publishers, 1),
+            ("services.max_nodes", s.max_nodes, 12),
+            ("services.subscriber_max_buffer_size", s.subscriber_max_buffer_size, 4),
+            ("services.max_listeners", s.max_listeners, 10),
+            ("services.max_notifiers", s.max_notifiers, 7),
+        ] {
+            if v < min || v > MAX_CAPACITY {
+                return bad(
+                    key,
+                    &format!("impossible capacity {v}: the mesh needs {min} to {MAX_CAPACITY}"),
+                );
+            }
+        }
+        if let Some(p) = &f.plant {
+            if p.substeps == 0 || p.substeps > 1000 {
+                return bad("plant.substeps", "must be 1 to 1000");
+            }
+            if !(p.servo_tau_s > 0.0) {
+                return bad("plant.servo_tau_s", "must be positive");
+            }
+            if !(p.ground.stiffness > 0.0 && p.ground.friction >= 0.0) {
+                return bad("plant.ground.stiffness", "ground stiffness must be positive");
+            }
+        }
+        for (key, addr) in [
+            ("sensor_io.bind", &f.sensor_io.bind),
+            ("sensor_io.robot", &f.sensor_io.robot),
+        ] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return bad(key, "not an address of the form ip:port");
+            }
+        }
+        let l = &f.leg_ctrl;
+        if !(l.m_d > 0.0 && l.b_d > 0.0 && l.k_d >= 0.0) {
+            return bad("leg_ctrl.m_d", "m_d and b_d must be positive, k_d not negative");
+        }
+        let e = &f.estimator;
+        if !(e.contact_off_n < e.contact_on_n) {
+            return bad("estimator.contact_off_n", "must be below contact_on_n (hysteresis)");
+        }
+        let p = &f.planner;
+        if !(p.transition_time_s >= 0.0 && p.transition_time_s < p.step_time_s) {
+            return bad("planner.transition_time_s", "must be in [0, step_time_s)");
+        }
+        if !(p.body_height > 0.0 && p.stand_time_s > 0.0) {
+            return bad("planner.body_height", "body height and stand time must be positive");
+        }
+        let mut seen = HashSet::new();
+        for proc in &f.process {
+            let at = |sp: std::ops::Range<usize>, key: &str, msg: String| {
+                Err(ConfigError::at(name, t, sp.start, key, msg))
+            };
+            if !seen.insert(proc.name.get_ref().clone()) {
+                return at(
+                    proc.name.span(),
+                    "process.name",
+                    format!("duplicate process name `{}`", proc.name.get_ref()),
+                );
+            }
+            if *proc.instances.get_ref() == 0 || *proc.instances.get_ref() > 64 {
+                return at(proc.instances.span(), "process.instances", "must be 1 to 64".into());
+            }
+            if proc.binary.get_ref().trim().is_empty() {
+                return at(proc.binary.span(), "process.binary", "empty binary name".into());
+            }
+        }
+        Ok(())
+    }
+
+    /// Line of a byte offset in the launch file.
+    pub fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hexmesh-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(format!("l{}.toml", text.len()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    const SHIPPED: &str = include_str!("../../launch.toml");
+
+    #[test]
+    fn shipped_launch_file_is_valid() {
+        let l = Launch::load(&write(SHIPPED)).unwrap();
+        assert_eq!(l.file.mesh.clock, ClockMode::Realtime);
+        assert!(l.file.process.iter().any(|p| *p.instances.get_ref() == 6));
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_key() {
+        let text = SHIPPED.replacen("seed = ", "sede = 3\nseed = ", 1);
+        let e = Launch::load(&write(&text)).unwrap_err().to_string();
+        assert!(e.contains("`sede`"), "{e}");
+        let line = text.lines().position(|l| l.starts_with("sede")).unwrap() + 1;
+        assert!(e.contains(&format!(":{line}:")), "{e}");
+    }
+
+    #[test]
+    fn duplicate_process_is_refused() {
+        let text = format!("{SHIPPED}\n[[process]]\nname = \"plant\"\nbinary = \"hexsim\"\n");
+        let e = Launch::load(&write(&text)).unwrap_err().to_string();
+        assert!(e.contains("duplicate process name `plant`"), "{e}");
+    }
+
+    #[test]
+    fn impossible_capacity_is_refused() {
+        let text = SHIPPED.replacen("max_subscribers = 16", "max_subscribers = 2", 1);
+        let e = Launch::load(&write(&text)).unwrap_err().to_string();
+        assert!(e.contains("services.max_subscribers") && e.contains("impossible"), "{e}");
+    }
+}

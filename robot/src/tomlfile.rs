@@ -1,0 +1,138 @@
+//! Loading TOML files into typed configuration with errors that name file, line and key.
+
+use serde::de::DeserializeOwned;
+use std::path::Path;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        file: String,
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}: key `{key}`: {message}")]
+    Invalid {
+        file: String,
+        line: usize,
+        key: String,
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// An error at a byte offset of a file's text.
+    pub fn at(file: &str, text: &str, offset: usize, key: &str, message: impl Into<String>) -> Self {
+        let line = text[..offset.min(text.len())].matches('\n').count() + 1;
+        ConfigError::Invalid {
+            file: file.to_string(),
+            line,
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+
+    /// An error about a key whose position is found by searching the text for `key =`.
+    pub fn key(file: &str, text: &str, key: &str, message: impl Into<String>) -> Self {
+        let leaf = key.rsplit('.').next().unwrap_or(key);
+        let offset = find_key(text, leaf).unwrap_or(0);
+        Self::at(file, text, offset, key, message)
+    }
+}
+
+fn find_key(text: &str, leaf: &str) -> Option<usize> {
+    let mut at = 0;
+    for line in text.split_inclusive('\n') {
+        let t = line.trim_start();
+        if let Some(rest) = t.strip_prefix(leaf) {
+            if rest.trim_start().starts_with('=') {
+                return Some(at + (line.len() - t.len()));
+            }
+        }
+        at += line.len();
+    }
+    None
+}
+
+/// The key written on the line that holds `offset` (text before `=`), or the table header.
+fn key_on_line(text: &str, offset: usize) -> String {
+    let start = text[..offset.min(text.len())].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next().unwrap_or("");
+    if let Some((k, _)) = line.split_once('=') {
+        k.trim().to_string()
+    } else {
+        line.trim().trim_matches(|c| c == '[' || c == ']').to_string()
+    }
+}
+
+fn unknown_field(message: &str) -> Option<String> {
+    let rest = message.split("unknown field `").nth(1)?;
+    Some(rest.split('`').next()?.to_string())
+}
+
+pub fn parse<T: DeserializeOwned>(file: &str, text: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| {
+        let message = e.message().trim().to_string();
+        let offset = e.span().map_or(0, |s| s.start);
+        let key = unknown_field(&message)
+            .or_else(|| missing_field(&message))
+            .unwrap_or_else(|| key_on_line(text, offset));
+        ConfigError::at(file, text, offset, &key, message)
+    })
+}
+
+fn missing_field(message: &str) -> Option<String> {
+    let rest = message.split("missing field `").nth(1)?;
+    Some(rest.split('`').next()?.to_string())
+}
+
+pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, String), ConfigError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    Ok((parse(&file, &text)?, text))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct T {
+        a: f64,
+        b: Inner,
+    }
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Inner {
+        c: u32,
+    }
+
+    fn err(text: &str) -> (usize, String) {
+        match parse::<T>("f.toml", text).unwrap_err() {
+            ConfigError::Invalid { line, key, .. } => (line, key),
+            e => panic!("{e}"),
+        }
+    }
+
+    #[test]
+    fn wrong_type_names_line_and_key() {
+        assert_eq!(err("a = 1.0\n[b]\nc = \"x\"\n"), (3, "c".into()));
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_key() {
+        assert_eq!(err("a = 1.0\n[b]\nc = 1\nbogus = 2\n"), (4, "bogus".into()));
+    }
+
+    #[test]
+    fn missing_key_is_named() {
+        assert_eq!(err("a = 1.0\n[b]\n").1, "c");
+    }
+}
