@@ -68,6 +68,8 @@ pub mod phase {
     pub const SUPPORT: u32 = 2;
     /// Before the planner's first setpoint: hold the measured joints.
     pub const HOLD: u32 = 3;
+    /// Foot down while the robot rests or stands up: force-tracked, not scored.
+    pub const STAND: u32 = 4;
 }
 
 /// `hexmesh/plan/leg/N`: the planner's setpoint for leg N, stamped with the cycle it is for.
@@ -161,6 +163,8 @@ pub struct IoStats {
     pub held: [u64; LEGS],
     /// Leg commands that arrived after their cycle was sent.
     pub late: [u64; LEGS],
+    /// Leg commands refused for non-finite targets.
+    pub bad_commands: [u64; LEGS],
     /// State frames whose sequence skipped ahead (frames lost on the link).
     pub seq_gaps: u64,
     /// Wait from state received to command sent, this cycle, ns.
@@ -217,7 +221,7 @@ mod tests {
         assert_eq!((size_of::<LegSetpoint>(), align_of::<LegSetpoint>()), (88, 8));
         assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
         assert_eq!((size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()), (224, 8));
-        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (232, 8));
+        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (280, 8));
     }
 
     #[test]

@@ -1,1 +1,242 @@
+//! What every hexmesh process shell shares: its command line, the iceoryx2 domain, opening the
+//! mesh's services with the capacities from the launch file, the readiness line, and the
+//! termination flag. No control logic lives here.
 
+pub mod ring;
+
+pub use ring::SeqRing;
+
+use anyhow::{Context, Result};
+use hexmesh_config::{ClockMode, Launch, ServicesSection};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::fmt::Debug;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+pub type Pub<T> = Publisher<ipc::Service, T, ()>;
+pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
+pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+pub type Event = event::PortFactory<ipc::Service>;
+pub type Listen = Listener<ipc::Service>;
+pub type Notify = Notifier<ipc::Service>;
+
+/// Arguments every mesh process takes; the launcher passes them as environment variables.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ShellArgs {
+    /// Launch file holding this service's section.
+    #[arg(long, env = "HEXMESH_LAUNCH", default_value = "launch.toml")]
+    pub launch: PathBuf,
+    /// Clock mode; defaults to the launch file's.
+    #[arg(long, env = "HEXMESH_CLOCK")]
+    pub clock: Option<ClockMode>,
+    /// Seed; defaults to the launch file's.
+    #[arg(long, env = "HEXMESH_SEED")]
+    pub seed: Option<u64>,
+    /// iceoryx2 domain; defaults to the launch file's.
+    #[arg(long, env = "HEXMESH_DOMAIN")]
+    pub domain: Option<String>,
+    /// Directory for this run's statistics files.
+    #[arg(long, env = "HEXMESH_RUN_DIR")]
+    pub run_dir: Option<PathBuf>,
+}
+
+/// A process's view of the mesh: its launch file, node and the termination flag.
+pub struct Shell {
+    pub launch: Launch,
+    pub clock: ClockMode,
+    pub seed: u64,
+    pub node: Node<ipc::Service>,
+    pub run_dir: Option<PathBuf>,
+    stop: Arc<AtomicBool>,
+}
+
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// The iceoryx2 configuration of a domain: "" is iceoryx2's default, else prefix `iox2_<d>_`.
+pub fn domain_config(domain: &str) -> Result<Config> {
+    let mut cfg = Config::default();
+    if !domain.is_empty() {
+        let prefix = format!("iox2_{domain}_");
+        cfg.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| anyhow::anyhow!("invalid domain `{domain}`: {e:?}"))?;
+    }
+    Ok(cfg)
+}
+
+impl Shell {
+    /// Loads the launch file, installs the SIGINT/SIGTERM flag and creates the node `name`.
+    pub fn open(args: &ShellArgs, name: &str) -> Result<Self> {
+        init_tracing();
+        set_log_level(LogLevel::Error);
+        let launch = Launch::load(&args.launch)?;
+        let clock = args.clock.unwrap_or(launch.file.mesh.clock);
+        let seed = args.seed.unwrap_or(launch.file.mesh.seed);
+        let domain = args.domain.clone().unwrap_or_else(|| launch.file.mesh.domain.clone());
+        let cfg = domain_config(&domain)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("creating node {name}: {e:?}"))?;
+        Ok(Shell { launch, clock, seed, node, run_dir: args.run_dir.clone(), stop })
+    }
+
+    pub fn services(&self) -> &ServicesSection {
+        &self.launch.file.services
+    }
+
+    /// True once SIGINT or SIGTERM arrived.
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    pub fn pubsub<T: Debug + ZeroCopySend + 'static>(&self, name: &str) -> Result<PubSub<T>> {
+        open_pubsub(&self.node, name, self.services())
+    }
+
+    pub fn event(&self, name: &str) -> Result<Event> {
+        open_event(&self.node, name, self.services())
+    }
+
+    pub fn publisher<T: Debug + ZeroCopySend + 'static>(&self, name: &str) -> Result<Pub<T>> {
+        self.pubsub::<T>(name)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
+    }
+
+    pub fn subscriber<T: Debug + ZeroCopySend + 'static>(&self, name: &str, buffer: usize) -> Result<Sub<T>> {
+        self.pubsub::<T>(name)?
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| anyhow::anyhow!("subscriber on {name}: {e:?}"))
+    }
+
+    pub fn listener(&self, name: &str) -> Result<Listen> {
+        self.event(name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("listener on {name}: {e:?}"))
+    }
+
+    pub fn notifier(&self, name: &str) -> Result<Notify> {
+        self.event(name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("notifier on {name}: {e:?}"))
+    }
+
+    /// Tells the launcher this process is set up.
+    pub fn ready(&self) {
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "hexmesh:ready");
+        let _ = out.flush();
+    }
+
+    /// Writes `<run_dir>/<file>.json`, if the run has a directory.
+    pub fn write_stats<S: serde::Serialize>(&self, file: &str, stats: &S) -> Result<()> {
+        if let Some(dir) = &self.run_dir {
+            write_json(dir, file, stats)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep waits this long for an input it must have; realtime never waits.
+    pub fn input_wait(&self, lockstep_ms: u64) -> Duration {
+        match self.clock {
+            ClockMode::Lockstep => Duration::from_millis(lockstep_ms),
+            ClockMode::Realtime => Duration::ZERO,
+        }
+    }
+}
+
+pub fn write_json<S: serde::Serialize>(dir: &Path, file: &str, stats: &S) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let tmp = dir.join(format!(".{file}.json.tmp"));
+    std::fs::write(&tmp, serde_json::to_vec_pretty(stats)?)?;
+    std::fs::rename(&tmp, dir.join(format!("{file}.json")))?;
+    Ok(())
+}
+
+pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    s: &ServicesSection,
+) -> Result<PubSub<T>> {
+    let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<T>()
+        .max_subscribers(s.max_subscribers)
+        .max_publishers(s.max_publishers)
+        .max_nodes(s.max_nodes)
+        .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))
+}
+
+pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) -> Result<Event> {
+    let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
+    node.service_builder(&sn)
+        .event()
+        .max_listeners(s.max_listeners)
+        .max_notifiers(s.max_notifiers)
+        .max_nodes(s.max_nodes)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("event service {name}: {e:?}"))
+}
+
+/// Host CLOCK_MONOTONIC, ns (a vDSO call, no syscall).
+pub fn now_ns() -> u64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// Publishes a copy of `value` into a loaned sample (no heap allocation).
+pub fn publish<T: Debug + ZeroCopySend + Copy>(p: &Pub<T>, value: T) -> Result<()> {
+    p.loan_uninit()
+        .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?
+        .write_payload(value)
+        .send()
+        .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+    Ok(())
+}
+
+/// Every sample a subscriber holds, oldest first, into `f` (copied out of shared memory).
+pub fn drain<T: Debug + ZeroCopySend + Copy>(s: &Sub<T>, mut f: impl FnMut(&T)) -> usize {
+    let mut n = 0;
+    while let Ok(Some(sample)) = s.receive() {
+        f(sample.payload());
+        n += 1;
+    }
+    n
+}
+
+/// Waits on a listener for at most `timeout`, consuming its notifications.
+pub fn wait(l: &Listen, timeout: Duration) {
+    let _ = l.timed_wait(|_| {}, timeout);
+}

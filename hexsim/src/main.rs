@@ -1,0 +1,190 @@
+//! `hexsim`: the plant behind the robot's UDP protocol. Realtime: one step per 1 ms of wall
+//! clock, a command that is not in by the next tick is a counted miss. Lockstep: the next step
+//! waits for the command answering the last frame, or a timeout counted as a miss.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use hexmesh_config::{ClockMode, Launch};
+use hexmesh_protocol::{decode, encode_state, Frame, MAX_FRAME_LEN, STATE_FRAME_LEN};
+use hexmesh_robot::RobotModel;
+use hexsim::{Plant, CYCLE_NS};
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(about = "HIL plant for hexmesh: a simulated hexapod behind the robot's UDP protocol")]
+struct Args {
+    #[arg(long, env = "HEXMESH_LAUNCH", default_value = "launch.toml")]
+    launch: PathBuf,
+    #[arg(long, env = "HEXMESH_CLOCK")]
+    clock: Option<ClockMode>,
+    #[arg(long, env = "HEXMESH_SEED")]
+    seed: Option<u64>,
+    #[arg(long, env = "HEXMESH_DURATION_S")]
+    duration_s: Option<f64>,
+    /// Where to write the run's statistics as JSON at exit.
+    #[arg(long, env = "HEXMESH_RUN_DIR")]
+    run_dir: Option<PathBuf>,
+}
+
+#[derive(serde::Serialize, Default)]
+struct Stats {
+    clock: String,
+    cycles: u64,
+    missed_commands: u64,
+    late_commands: u64,
+    latency_ns: Percentiles,
+    wall_s: f64,
+    robot_s: f64,
+    start: [f64; 3],
+    end: [f64; 3],
+    distance_m: f64,
+    stood_up: bool,
+    max_tilt_deg: f64,
+    min_clearance_m: f64,
+    mean_height_m: f64,
+}
+
+#[derive(serde::Serialize, Default)]
+struct Percentiles {
+    count: usize,
+    p50: u64,
+    p99: u64,
+    p999: u64,
+    max: u64,
+}
+
+fn percentiles(v: &mut [u64]) -> Percentiles {
+    v.sort_unstable();
+    let at = |q: f64| v.get(((v.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0);
+    Percentiles { count: v.len(), p50: at(0.5), p99: at(0.99), p999: at(0.999), max: v.last().copied().unwrap_or(0) }
+}
+
+fn sleep_until(t: &libc::timespec) {
+    // SAFETY: plain syscall on a valid timespec; EINTR is retried.
+    while unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, t, std::ptr::null_mut()) }
+        == libc::EINTR
+    {}
+}
+
+fn timespec_add(base: &libc::timespec, ns: u64) -> libc::timespec {
+    let total = base.tv_nsec as u64 + ns;
+    libc::timespec { tv_sec: base.tv_sec + (total / 1_000_000_000) as libc::time_t, tv_nsec: (total % 1_000_000_000) as _ }
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    let args = Args::parse();
+    let launch = Launch::load(&args.launch)?;
+    let cfg = launch.file.plant.clone().context("the launch file has no [plant] section")?;
+    let robot = RobotModel::load(&launch.robot_path)?;
+    let clock = args.clock.unwrap_or(launch.file.mesh.clock);
+    let seed = args.seed.unwrap_or(launch.file.mesh.seed);
+    let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
+    let cycles = if duration > 0.0 { (duration * 1000.0).round() as u64 } else { u64::MAX };
+
+    let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+    sock.connect(&cfg.host).with_context(|| format!("connecting to {}", cfg.host))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+    // SAFETY: prctl with an integer argument.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
+
+    let mut plant = Plant::new(cfg.clone(), robot, seed);
+    let mut latencies: Vec<u64> = Vec::with_capacity(cycles.min(10_000_000) as usize);
+    let mut stats = Stats { clock: format!("{clock:?}").to_lowercase(), min_clearance_m: f64::INFINITY, ..Default::default() };
+    let start_truth = plant.truth();
+    stats.start = start_truth.position;
+    let mut height_sum = 0.0;
+    let mut height_n = 0u64;
+    let mut out = [0u8; STATE_FRAME_LEN];
+    let mut inb = [0u8; MAX_FRAME_LEN + 1];
+    let lockstep_timeout = Duration::from_millis(cfg.lockstep_timeout_ms);
+    println!("hexmesh:ready");
+    tracing::info!(?clock, seed, cycles, "plant running");
+
+    let wall0 = Instant::now();
+    let mut t0 = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t0) };
+    let mut frame = plant.sense();
+    encode_state(&frame, &mut out);
+    let _ = sock.send(&out);
+    let mut sent_at = Instant::now();
+    let mut n: u64 = 0;
+    while n < cycles && !stop.load(Ordering::Relaxed) {
+        let tick = timespec_add(&t0, (n + 1) * CYCLE_NS);
+        let deadline = match clock {
+            ClockMode::Realtime => wall0 + Duration::from_nanos((n + 1) * CYCLE_NS),
+            ClockMode::Lockstep => sent_at + lockstep_timeout,
+        };
+        let mut answered = false;
+        loop {
+            let now = Instant::now();
+            if now + Duration::from_micros(2) >= deadline {
+                break;
+            }
+            sock.set_read_timeout(Some(deadline - now))?;
+            match sock.recv(&mut inb) {
+                Ok(len) => match decode(&inb[..len]) {
+                    Ok(Frame::Command(c)) if c.seq == frame.seq => {
+                        latencies.push(sent_at.elapsed().as_nanos() as u64);
+                        plant.apply(&c);
+                        answered = true;
+                        break;
+                    }
+                    Ok(Frame::Command(c)) if c.seq < frame.seq => stats.late_commands += 1,
+                    _ => {}
+                },
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
+                Err(e) => return Err(e.into()),
+            }
+        }
+        if !answered {
+            stats.missed_commands += 1;
+        }
+        if clock == ClockMode::Realtime {
+            sleep_until(&tick);
+        }
+        frame = plant.step();
+        frame.missed_commands = stats.missed_commands as u32;
+        encode_state(&frame, &mut out);
+        let _ = sock.send(&out);
+        sent_at = Instant::now();
+        n += 1;
+
+        let t = plant.truth();
+        if !stats.stood_up && t.torso_clearance > 0.05 && t.torso_ground_force.abs() < 1.0 {
+            stats.stood_up = true;
+        }
+        if stats.stood_up {
+            let tilt = (t.rpy[0].cos() * t.rpy[1].cos()).clamp(-1.0, 1.0).acos().to_degrees();
+            stats.max_tilt_deg = stats.max_tilt_deg.max(tilt);
+            stats.min_clearance_m = stats.min_clearance_m.min(t.torso_clearance);
+            height_sum += t.position[2];
+            height_n += 1;
+        }
+    }
+    let end = plant.truth();
+    stats.cycles = n;
+    stats.wall_s = wall0.elapsed().as_secs_f64();
+    stats.robot_s = n as f64 * 1e-3;
+    stats.end = end.position;
+    stats.distance_m = end.position[0] - stats.start[0];
+    stats.mean_height_m = if height_n > 0 { height_sum / height_n as f64 } else { 0.0 };
+    if !stats.min_clearance_m.is_finite() {
+        stats.min_clearance_m = end.torso_clearance;
+    }
+    stats.latency_ns = percentiles(&mut latencies);
+    tracing::info!(cycles = n, missed = stats.missed_commands, distance = stats.distance_m, "plant done");
+    if let Some(dir) = args.run_dir {
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(dir.join("plant.json"), serde_json::to_vec_pretty(&stats)?)?;
+    }
+    Ok(())
+}
