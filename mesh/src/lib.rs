@@ -191,10 +191,19 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
         .max_publishers(s.max_publishers)
         .max_nodes(s.max_nodes)
         .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
-        .history_size(0)
+        .history_size(history_of(name))
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))
+}
+
+/// Setpoints keep a short history so that a restarted leg worker finds the current cycle's.
+fn history_of(name: &str) -> usize {
+    if name.starts_with("hexmesh/plan/") {
+        2 * ipc_types::PLAN_LEAD as usize
+    } else {
+        0
+    }
 }
 
 pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) -> Result<Event> {

@@ -1,1 +1,141 @@
+//! The estimator's logic: foot positions from the joint angles (eq. 1), into frame B with the
+//! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis, and the support
+//! plane by least squares over the feet in contact (eq. 4-6).
 
+pub mod plane;
+
+use hexmesh_config::EstimatorConfig;
+use hexmesh_robot::RobotModel;
+use ipc_types::{Header, RobotState, TerrainEstimate, LEGS};
+use nalgebra::{Rotation3, Vector3};
+
+pub struct Estimator {
+    cfg: EstimatorConfig,
+    robot: RobotModel,
+    contact: [bool; LEGS],
+}
+
+/// eq. 2: torso to frame B, R = Rz(yaw) Ry(pitch) Rx(roll).
+pub fn body_to_b(rpy: &[f64; 3]) -> Rotation3<f64> {
+    Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
+}
+
+impl Estimator {
+    pub fn new(cfg: &EstimatorConfig, robot: &RobotModel) -> Self {
+        Estimator { cfg: cfg.clone(), robot: robot.clone(), contact: [false; LEGS] }
+    }
+
+    pub fn step(&mut self, s: &RobotState) -> TerrainEstimate {
+        let r = body_to_b(&s.imu.rpy);
+        let mut out = TerrainEstimate {
+            header: Header { seq: s.header.seq, robot_time_ns: s.header.robot_time_ns, publish_time_ns: 0 },
+            ..Default::default()
+        };
+        let mut support = [Vector3::zeros(); LEGS];
+        let mut n = 0;
+        for l in 0..LEGS {
+            let f = s.legs[l].foot_force;
+            // hysteresis: on above the upper threshold, off below the lower one
+            if f > self.cfg.contact_on_n {
+                self.contact[l] = true;
+            } else if f < self.cfg.contact_off_n {
+                self.contact[l] = false;
+            }
+            let p = r * self.robot.legs[l].fk(&s.legs[l].q); // eq. 1, 3
+            out.foot_b[l] = p.into();
+            if self.contact[l] {
+                out.contact_mask |= 1 << l;
+                support[n] = p;
+                n += 1;
+            }
+        }
+        if let Some(p) = plane::fit(&support[..n]) {
+            let (pitch, roll) = p.slope();
+            out.plane = p.a;
+            out.residual = p.residual;
+            out.slope_pitch = pitch;
+            out.slope_roll = roll;
+            out.plane_valid = 1;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexmesh_robot::DEFAULT_ROBOT_TOML;
+
+    #[global_allocator]
+    static A: alloc_count::Counting = alloc_count::Counting;
+
+    fn robot() -> RobotModel {
+        RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap()
+    }
+
+    /// Feet on a plane through the torso frame, seen with the torso rolled and pitched.
+    fn standing(robot: &RobotModel, rpy: [f64; 3], height: f64) -> RobotState {
+        let mut s = RobotState::default();
+        s.imu.rpy = rpy;
+        let r = body_to_b(&rpy);
+        for l in 0..LEGS {
+            let st = robot.stance[l];
+            // choose the foot in frame B on z = -height, then express it in the torso frame
+            let b = Vector3::new(st[0], st[1], -height);
+            let body = r.inverse() * b;
+            s.legs[l].q = robot.legs[l].ik(&body).unwrap();
+            s.legs[l].foot_force = 6000.0;
+        }
+        s
+    }
+
+    fn cfg() -> EstimatorConfig {
+        EstimatorConfig { contact_on_n: 1500.0, contact_off_n: 800.0 }
+    }
+
+    #[test]
+    fn level_ground_under_a_tilted_torso_is_level() {
+        let robot = robot();
+        // yaw must not change the slope; roll and pitch of the torso must be undone by eq. 2-3
+        for rpy in [[0.05, -0.08, 0.0], [0.05, -0.08, 1.2]] {
+            let mut e = Estimator::new(&cfg(), &robot);
+            let t = e.step(&standing(&robot, rpy, 0.4));
+            assert_eq!(t.plane_valid, 1);
+            assert!((t.plane[0] + 0.4).abs() < 1e-9, "{:?}", t.plane);
+            assert!(t.slope_pitch.abs() < 1e-9 && t.slope_roll.abs() < 1e-9);
+            assert_eq!(t.contact_mask, 0b111111);
+        }
+    }
+
+    #[test]
+    fn contact_has_hysteresis_and_two_feet_give_no_plane() {
+        let robot = robot();
+        let mut e = Estimator::new(&cfg(), &robot);
+        let mut s = standing(&robot, [0.0; 3], 0.4);
+        e.step(&s);
+        for l in 0..LEGS {
+            s.legs[l].foot_force = 1000.0; // between thresholds: stays on
+        }
+        assert_eq!(e.step(&s).contact_mask, 0b111111);
+        for l in 2..LEGS {
+            s.legs[l].foot_force = 100.0;
+        }
+        let t = e.step(&s);
+        assert_eq!(t.contact_mask, 0b11);
+        assert_eq!(t.plane_valid, 0);
+        assert!(t.plane.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_step_allocates_nothing() {
+        let robot = robot();
+        let mut e = Estimator::new(&cfg(), &robot);
+        let s = standing(&robot, [0.01, 0.02, 0.3], 0.4);
+        let (n, ()) = alloc_count::count(|| {
+            for _ in 0..10_000 {
+                std::hint::black_box(e.step(&s));
+            }
+        });
+        assert_eq!(n, 0);
+    }
+}

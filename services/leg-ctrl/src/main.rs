@@ -1,0 +1,75 @@
+//! leg-ctrl `--leg N`: waits for each robot state, takes the planner's setpoint for exactly
+//! that cycle (lockstep waits for it; realtime takes the newest and counts it stale), steps
+//! the controller and publishes the leg's command.
+
+use anyhow::{bail, Result};
+use clap::Parser;
+use hexmesh_mesh::{drain, now_ns, publish, wait, SeqRing, Shell, ShellArgs};
+use hexmesh_robot::RobotModel;
+use iceoryx2::prelude::EventId;
+use ipc_types::{names, LegCommand, LegSetpoint, RobotState, LEGS, PLAN_LEAD};
+use leg_ctrl::{LegController, LegInputs};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(about = "hexmesh leg worker: impedance force-position control of one leg")]
+struct Args {
+    /// Leg index 0..5 (LF, LM, LR, RF, RM, RR).
+    #[arg(long)]
+    leg: usize,
+    #[command(flatten)]
+    shell: ShellArgs,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    if args.leg >= LEGS {
+        bail!("--leg must be 0..5, got {}", args.leg);
+    }
+    let shell = Shell::open(&args.shell, &format!("leg-ctrl-{}", args.leg))?;
+    let robot = RobotModel::load(&shell.launch.robot_path)?;
+    let cfg = shell.launch.file.leg_ctrl.clone();
+    let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 4)?;
+    let plan_sub = shell.subscriber::<LegSetpoint>(names::PLAN_LEG[args.leg], 16)?;
+    let state_ev = shell.listener(names::EV_STATE)?;
+    let plan_ev = shell.listener(names::EV_PLAN)?;
+    let cmd_pub = shell.publisher::<LegCommand>(names::LEG_COMMAND[args.leg])?;
+    let cmd_ev = shell.notifier(names::EV_COMMAND)?;
+    let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
+    let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32);
+    let mut plans: SeqRing<LegSetpoint, 32> = SeqRing::default();
+    shell.ready();
+
+    while !shell.stopping() {
+        wait(&state_ev, Duration::from_millis(100));
+        let mut state = None;
+        drain(&state_sub, |s| state = Some(*s));
+        let Some(state) = state else { continue };
+        let n = state.header.seq;
+        drain(&plan_sub, |p| plans.insert(p.header.seq, *p));
+        let mut setpoint = plans.exact(n);
+        if setpoint.is_none() && n >= PLAN_LEAD {
+            let start = Instant::now();
+            while setpoint.is_none() && start.elapsed() < plan_wait && !shell.stopping() {
+                wait(&plan_ev, plan_wait - start.elapsed());
+                drain(&plan_sub, |p| plans.insert(p.header.seq, *p));
+                setpoint = plans.exact(n);
+            }
+        }
+        let (setpoint, stale) = match setpoint {
+            Some(s) => (Some(s), false),
+            None => match plans.newest_not_after(n) {
+                Some((_, s)) => (Some(s), n >= PLAN_LEAD),
+                None => (None, false),
+            },
+        };
+        let mut cmd = ctrl.step(&LegInputs { state: &state, setpoint: setpoint.as_ref(), stale });
+        cmd.header.publish_time_ns = now_ns();
+        publish(&cmd_pub, cmd)?;
+        cmd_ev
+            .notify_with_custom_event_id(EventId::new(args.leg))
+            .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+    }
+    shell.write_stats(&format!("leg-ctrl-{}-{}", args.leg, std::process::id()), ctrl.stats())?;
+    Ok(())
+}
