@@ -1,1 +1,43 @@
-fn main() {}
+//! `hexmesh`: launches, checks and benchmarks the mesh. With no arguments it runs
+//! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
+
+mod launch;
+mod summary;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "hexmesh",
+    version,
+    about = "Real-time control mesh for a heavy hydraulic hexapod"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Start the mesh from a launch file, watch it, stop it cleanly.
+    Launch(launch::LaunchArgs),
+}
+
+fn main() {
+    hexmesh_mesh::init_tracing();
+    let cli = Cli::parse();
+    let cmd = cli
+        .cmd
+        .unwrap_or_else(|| Cmd::Launch(launch::LaunchArgs::parse_default()));
+    let code = match cmd {
+        Cmd::Launch(a) => launch::run(a),
+    };
+    match code {
+        Ok(c) => std::process::exit(c),
+        Err(e) => {
+            eprintln!("hexmesh: error: {e:#}");
+            let bad_config = e.downcast_ref::<launch::BadConfig>().is_some();
+            std::process::exit(if bad_config { 2 } else { 1 });
+        }
+    }
+}

@@ -264,7 +264,12 @@ impl Launch {
         if !(f.mesh.stop_timeout_s > 0.0) {
             return bad("mesh.stop_timeout_s", "must be positive");
         }
-        if !f.mesh.domain.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        if !f
+            .mesh
+            .domain
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+        {
             return bad("mesh.domain", "only letters, digits and _ are allowed");
         }
         let s = &f.services;
@@ -272,7 +277,11 @@ impl Launch {
             ("services.max_subscribers", s.max_subscribers, 10),
             ("services.max_publishers", s.max_publishers, 1),
             ("services.max_nodes", s.max_nodes, 12),
-            ("services.subscriber_max_buffer_size", s.subscriber_max_buffer_size, 4),
+            (
+                "services.subscriber_max_buffer_size",
+                s.subscriber_max_buffer_size,
+                4,
+            ),
             ("services.max_listeners", s.max_listeners, 10),
             ("services.max_notifiers", s.max_notifiers, 7),
         ] {
@@ -291,7 +300,10 @@ impl Launch {
                 return bad("plant.servo_tau_s", "must be positive");
             }
             if !(p.ground.stiffness > 0.0 && p.ground.friction >= 0.0) {
-                return bad("plant.ground.stiffness", "ground stiffness must be positive");
+                return bad(
+                    "plant.ground.stiffness",
+                    "ground stiffness must be positive",
+                );
             }
         }
         for (key, addr) in [
@@ -304,18 +316,27 @@ impl Launch {
         }
         let l = &f.leg_ctrl;
         if !(l.m_d > 0.0 && l.b_d > 0.0 && l.k_d >= 0.0) {
-            return bad("leg_ctrl.m_d", "m_d and b_d must be positive, k_d not negative");
+            return bad(
+                "leg_ctrl.m_d",
+                "m_d and b_d must be positive, k_d not negative",
+            );
         }
         let e = &f.estimator;
         if !(e.contact_off_n < e.contact_on_n) {
-            return bad("estimator.contact_off_n", "must be below contact_on_n (hysteresis)");
+            return bad(
+                "estimator.contact_off_n",
+                "must be below contact_on_n (hysteresis)",
+            );
         }
         let p = &f.planner;
         if !(p.transition_time_s >= 0.0 && p.transition_time_s < p.step_time_s) {
             return bad("planner.transition_time_s", "must be in [0, step_time_s)");
         }
         if !(p.body_height > 0.0 && p.stand_time_s > 0.0) {
-            return bad("planner.body_height", "body height and stand time must be positive");
+            return bad(
+                "planner.body_height",
+                "body height and stand time must be positive",
+            );
         }
         let mut seen = HashSet::new();
         for proc in &f.process {
@@ -330,10 +351,18 @@ impl Launch {
                 );
             }
             if *proc.instances.get_ref() == 0 || *proc.instances.get_ref() > 64 {
-                return at(proc.instances.span(), "process.instances", "must be 1 to 64".into());
+                return at(
+                    proc.instances.span(),
+                    "process.instances",
+                    "must be 1 to 64".into(),
+                );
             }
             if proc.binary.get_ref().trim().is_empty() {
-                return at(proc.binary.span(), "process.binary", "empty binary name".into());
+                return at(
+                    proc.binary.span(),
+                    "process.binary",
+                    "empty binary name".into(),
+                );
             }
         }
         Ok(())
@@ -341,7 +370,10 @@ impl Launch {
 
     /// Line of a byte offset in the launch file.
     pub fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
     }
 }
 
@@ -386,6 +418,9 @@ mod tests {
     fn impossible_capacity_is_refused() {
         let text = SHIPPED.replacen("max_subscribers = 16", "max_subscribers = 2", 1);
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
-        assert!(e.contains("services.max_subscribers") && e.contains("impossible"), "{e}");
+        assert!(
+            e.contains("services.max_subscribers") && e.contains("impossible"),
+            "{e}"
+        );
     }
 }

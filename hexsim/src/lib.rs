@@ -21,7 +21,12 @@ struct Contact {
 }
 
 impl Contact {
-    fn force(&mut self, g: &hexmesh_config::GroundConfig, p: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    fn force(
+        &mut self,
+        g: &hexmesh_config::GroundConfig,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+    ) -> Vector3<f64> {
         let pen = -p.z;
         if pen <= 0.0 {
             self.anchor = None;
@@ -30,7 +35,8 @@ impl Contact {
         let fn_ = (g.stiffness * pen - g.damping * v.z).max(0.0);
         let xy = Vector2::new(p.x, p.y);
         let anchor = *self.anchor.get_or_insert(xy);
-        let mut ft = -g.tangential_stiffness * (xy - anchor) - g.tangential_damping * Vector2::new(v.x, v.y);
+        let mut ft =
+            -g.tangential_stiffness * (xy - anchor) - g.tangential_damping * Vector2::new(v.x, v.y);
         let limit = g.friction * fn_;
         let n = ft.norm();
         if n > limit {
@@ -81,7 +87,9 @@ impl Plant {
         let q = core::array::from_fn(|i| {
             let s = robot.stance[i];
             let foot = Vector3::new(s[0], s[1], -rest);
-            robot.legs[i].ik(&(foot)).expect("stance reachable at rest height")
+            robot.legs[i]
+                .ik(&(foot))
+                .expect("stance reachable at rest height")
         });
         let inertia_inv = robot.inertia.try_inverse().expect("positive inertia");
         Plant {
@@ -125,13 +133,15 @@ impl Plant {
             let leg = &self.robot.legs[l];
             let mut qd = [0.0; 3];
             for k in 0..3 {
-                let rate = ((self.q_cmd[l][k] - self.q[l][k]) / tau).clamp(-leg.q_rate_max[k], leg.q_rate_max[k]);
+                let rate = ((self.q_cmd[l][k] - self.q[l][k]) / tau)
+                    .clamp(-leg.q_rate_max[k], leg.q_rate_max[k]);
                 qd[k] = rate;
                 self.q[l][k] += rate * dt;
             }
             let arm = r * (leg.fk(&self.q[l]) - self.robot.com);
             let pf = self.p + arm;
-            let vf = self.v + w_world.cross(&arm) + r * (leg.jacobian(&self.q[l]) * Vector3::from(qd));
+            let vf =
+                self.v + w_world.cross(&arm) + r * (leg.jacobian(&self.q[l]) * Vector3::from(qd));
             let f = self.feet[l].force(&self.cfg.ground, &pf, &vf);
             self.foot_force[l] = f;
             contact_sum += f;
@@ -145,7 +155,11 @@ impl Plant {
                 if c & 4 == 0 { half.z } else { -half.z },
             );
             let arm = r * (corner - self.robot.com);
-            let f = self.corners[c].force(&self.cfg.ground, &(self.p + arm), &(self.v + w_world.cross(&arm)));
+            let f = self.corners[c].force(
+                &self.cfg.ground,
+                &(self.p + arm),
+                &(self.v + w_world.cross(&arm)),
+            );
             contact_sum += f;
             torque += arm.cross(&f);
         }
@@ -235,12 +249,14 @@ impl Plant {
             position: self.p.into(),
             rpy: [roll, pitch, yaw],
             torso_clearance: lowest,
-            torso_ground_force: self.contact_sum.z - self.foot_force.iter().map(|f| f.z).sum::<f64>(),
+            torso_ground_force: self.contact_sum.z
+                - self.foot_force.iter().map(|f| f.z).sum::<f64>(),
             ..Default::default()
         };
         for l in 0..LEGS {
             t.foot_force[l] = self.foot_force[l].into();
-            t.foot_pos[l] = (self.p + r * (self.robot.legs[l].fk(&self.q[l]) - self.robot.com)).into();
+            t.foot_pos[l] =
+                (self.p + r * (self.robot.legs[l].fk(&self.q[l]) - self.robot.com)).into();
         }
         t
     }
@@ -265,7 +281,13 @@ mod tests {
                 tangential_damping: 2e4,
                 friction: 0.6,
             },
-            noise: NoiseConfig { imu_angle: 5e-4, gyro: 2e-3, accel: 0.02, joint: 1e-4, foot_force: 20.0 },
+            noise: NoiseConfig {
+                imu_angle: 5e-4,
+                gyro: 2e-3,
+                accel: 0.02,
+                joint: 1e-4,
+                foot_force: 20.0,
+            },
         }
     }
 
@@ -277,7 +299,9 @@ mod tests {
         let mut c = CommandFrame::default();
         for l in 0..LEGS {
             let s = plant.robot.stance[l];
-            let q = plant.robot.legs[l].ik(&Vector3::new(s[0], s[1], -height)).unwrap();
+            let q = plant.robot.legs[l]
+                .ik(&Vector3::new(s[0], s[1], -height))
+                .unwrap();
             c.legs[l] = [q[0] as f32, q[1] as f32, q[2] as f32];
         }
         c

@@ -36,6 +36,8 @@ struct Stats {
     cycles: u64,
     missed_commands: u64,
     late_commands: u64,
+    /// The first cycles whose command was missed.
+    first_misses: Vec<u64>,
     latency_ns: Percentiles,
     wall_s: f64,
     robot_s: f64,
@@ -59,35 +61,66 @@ struct Percentiles {
 
 fn percentiles(v: &mut [u64]) -> Percentiles {
     v.sort_unstable();
-    let at = |q: f64| v.get(((v.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0);
-    Percentiles { count: v.len(), p50: at(0.5), p99: at(0.99), p999: at(0.999), max: v.last().copied().unwrap_or(0) }
+    let at = |q: f64| {
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    Percentiles {
+        count: v.len(),
+        p50: at(0.5),
+        p99: at(0.99),
+        p999: at(0.999),
+        max: v.last().copied().unwrap_or(0),
+    }
 }
 
 fn sleep_until(t: &libc::timespec) {
     // SAFETY: plain syscall on a valid timespec; EINTR is retried.
-    while unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, t, std::ptr::null_mut()) }
-        == libc::EINTR
+    while unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            t,
+            std::ptr::null_mut(),
+        )
+    } == libc::EINTR
     {}
 }
 
 fn timespec_add(base: &libc::timespec, ns: u64) -> libc::timespec {
     let total = base.tv_nsec as u64 + ns;
-    libc::timespec { tv_sec: base.tv_sec + (total / 1_000_000_000) as libc::time_t, tv_nsec: (total % 1_000_000_000) as _ }
+    libc::timespec {
+        tv_sec: base.tv_sec + (total / 1_000_000_000) as libc::time_t,
+        tv_nsec: (total % 1_000_000_000) as _,
+    }
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
     let args = Args::parse();
     let launch = Launch::load(&args.launch)?;
-    let cfg = launch.file.plant.clone().context("the launch file has no [plant] section")?;
+    let cfg = launch
+        .file
+        .plant
+        .clone()
+        .context("the launch file has no [plant] section")?;
     let robot = RobotModel::load(&launch.robot_path)?;
     let clock = args.clock.unwrap_or(launch.file.mesh.clock);
     let seed = args.seed.unwrap_or(launch.file.mesh.seed);
     let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
-    let cycles = if duration > 0.0 { (duration * 1000.0).round() as u64 } else { u64::MAX };
+    let cycles = if duration > 0.0 {
+        (duration * 1000.0).round() as u64
+    } else {
+        u64::MAX
+    };
 
     let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
-    sock.connect(&cfg.host).with_context(|| format!("connecting to {}", cfg.host))?;
+    sock.connect(&cfg.host)
+        .with_context(|| format!("connecting to {}", cfg.host))?;
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
@@ -96,7 +129,11 @@ fn main() -> Result<()> {
 
     let mut plant = Plant::new(cfg.clone(), robot, seed);
     let mut latencies: Vec<u64> = Vec::with_capacity(cycles.min(10_000_000) as usize);
-    let mut stats = Stats { clock: format!("{clock:?}").to_lowercase(), min_clearance_m: f64::INFINITY, ..Default::default() };
+    let mut stats = Stats {
+        clock: format!("{clock:?}").to_lowercase(),
+        min_clearance_m: f64::INFINITY,
+        ..Default::default()
+    };
     let start_truth = plant.truth();
     stats.start = start_truth.position;
     let mut height_sum = 0.0;
@@ -108,7 +145,10 @@ fn main() -> Result<()> {
     tracing::info!(?clock, seed, cycles, "plant running");
 
     let wall0 = Instant::now();
-    let mut t0 = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut t0 = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: valid out-pointer.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t0) };
     let mut frame = plant.sense();
@@ -140,13 +180,24 @@ fn main() -> Result<()> {
                     Ok(Frame::Command(c)) if c.seq < frame.seq => stats.late_commands += 1,
                     _ => {}
                 },
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    break
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
                 Err(e) => return Err(e.into()),
             }
         }
         if !answered {
             stats.missed_commands += 1;
+            if stats.first_misses.len() < 32 {
+                stats.first_misses.push(n);
+            }
         }
         if clock == ClockMode::Realtime {
             sleep_until(&tick);
@@ -163,7 +214,10 @@ fn main() -> Result<()> {
             stats.stood_up = true;
         }
         if stats.stood_up {
-            let tilt = (t.rpy[0].cos() * t.rpy[1].cos()).clamp(-1.0, 1.0).acos().to_degrees();
+            let tilt = (t.rpy[0].cos() * t.rpy[1].cos())
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
             stats.max_tilt_deg = stats.max_tilt_deg.max(tilt);
             stats.min_clearance_m = stats.min_clearance_m.min(t.torso_clearance);
             height_sum += t.position[2];
@@ -176,12 +230,21 @@ fn main() -> Result<()> {
     stats.robot_s = n as f64 * 1e-3;
     stats.end = end.position;
     stats.distance_m = end.position[0] - stats.start[0];
-    stats.mean_height_m = if height_n > 0 { height_sum / height_n as f64 } else { 0.0 };
+    stats.mean_height_m = if height_n > 0 {
+        height_sum / height_n as f64
+    } else {
+        0.0
+    };
     if !stats.min_clearance_m.is_finite() {
         stats.min_clearance_m = end.torso_clearance;
     }
     stats.latency_ns = percentiles(&mut latencies);
-    tracing::info!(cycles = n, missed = stats.missed_commands, distance = stats.distance_m, "plant done");
+    tracing::info!(
+        cycles = n,
+        missed = stats.missed_commands,
+        distance = stats.distance_m,
+        "plant done"
+    );
     if let Some(dir) = args.run_dir {
         std::fs::create_dir_all(&dir)?;
         std::fs::write(dir.join("plant.json"), serde_json::to_vec_pretty(&stats)?)?;

@@ -13,7 +13,9 @@ pub const LEGS: usize = 6;
 pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
 
 /// Common header of every sample.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 pub struct Header {
     /// Control cycle the sample belongs to (the robot's state frame sequence number).
@@ -24,7 +26,9 @@ pub struct Header {
     pub publish_time_ns: u64,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 pub struct Imu {
     /// Roll, pitch, yaw of the torso in the world frame, rad (paper's beta, alpha, gamma).
@@ -35,7 +39,9 @@ pub struct Imu {
     pub accel: [f64; 3],
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 pub struct LegState {
     /// Joint angles theta1 (hip), theta2 (thigh), theta3 (shin), rad.
@@ -45,7 +51,9 @@ pub struct LegState {
 }
 
 /// `hexmesh/robot/state`: one robot state frame as sensor-io received it.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[type_name("hexmesh.RobotState")]
 #[repr(C)]
 pub struct RobotState {
@@ -73,7 +81,9 @@ pub mod phase {
 }
 
 /// `hexmesh/plan/leg/N`: the planner's setpoint for leg N, stamped with the cycle it is for.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[type_name("hexmesh.LegSetpoint")]
 #[repr(C)]
 pub struct LegSetpoint {
@@ -90,7 +100,9 @@ pub struct LegSetpoint {
 }
 
 /// `hexmesh/ctrl/leg/N/command`: leg worker N's joint targets for one cycle.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[type_name("hexmesh.LegCommand")]
 #[repr(C)]
 pub struct LegCommand {
@@ -109,7 +121,9 @@ pub struct LegCommand {
 }
 
 /// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[type_name("hexmesh.TerrainEstimate")]
 #[repr(C)]
 pub struct TerrainEstimate {
@@ -143,12 +157,23 @@ pub mod reject {
     pub const STALE: usize = 9;
     pub const COUNT: usize = 10;
     pub const NAMES: [&str; COUNT] = [
-        "short", "long", "magic", "version", "kind", "length", "crc", "non_finite", "peer", "stale",
+        "short",
+        "long",
+        "magic",
+        "version",
+        "kind",
+        "length",
+        "crc",
+        "non_finite",
+        "peer",
+        "stale",
     ];
 }
 
 /// `hexmesh/io/stats`: sensor-io's counters, published every cycle.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[type_name("hexmesh.IoStats")]
 #[repr(C)]
 pub struct IoStats {
@@ -217,10 +242,19 @@ mod tests {
     #[test]
     fn sizes_and_alignments_are_pinned() {
         assert_eq!((size_of::<Header>(), align_of::<Header>()), (24, 8));
-        assert_eq!((size_of::<RobotState>(), align_of::<RobotState>()), (296, 8));
-        assert_eq!((size_of::<LegSetpoint>(), align_of::<LegSetpoint>()), (88, 8));
+        assert_eq!(
+            (size_of::<RobotState>(), align_of::<RobotState>()),
+            (296, 8)
+        );
+        assert_eq!(
+            (size_of::<LegSetpoint>(), align_of::<LegSetpoint>()),
+            (88, 8)
+        );
         assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
-        assert_eq!((size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()), (224, 8));
+        assert_eq!(
+            (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
+            (224, 8)
+        );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (280, 8));
     }
 

@@ -87,7 +87,10 @@ impl Shell {
         let launch = Launch::load(&args.launch)?;
         let clock = args.clock.unwrap_or(launch.file.mesh.clock);
         let seed = args.seed.unwrap_or(launch.file.mesh.seed);
-        let domain = args.domain.clone().unwrap_or_else(|| launch.file.mesh.domain.clone());
+        let domain = args
+            .domain
+            .clone()
+            .unwrap_or_else(|| launch.file.mesh.domain.clone());
         let cfg = domain_config(&domain)?;
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
@@ -98,7 +101,14 @@ impl Shell {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("creating node {name}: {e:?}"))?;
-        Ok(Shell { launch, clock, seed, node, run_dir: args.run_dir.clone(), stop })
+        Ok(Shell {
+            launch,
+            clock,
+            seed,
+            node,
+            run_dir: args.run_dir.clone(),
+            stop,
+        })
     }
 
     pub fn services(&self) -> &ServicesSection {
@@ -125,7 +135,11 @@ impl Shell {
             .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
     }
 
-    pub fn subscriber<T: Debug + ZeroCopySend + 'static>(&self, name: &str, buffer: usize) -> Result<Sub<T>> {
+    pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+        buffer: usize,
+    ) -> Result<Sub<T>> {
         self.pubsub::<T>(name)?
             .subscriber_builder()
             .buffer_size(buffer)
@@ -219,7 +233,10 @@ pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) ->
 
 /// Host CLOCK_MONOTONIC, ns (a vDSO call, no syscall).
 pub fn now_ns() -> u64 {
-    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: valid out-pointer.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
@@ -243,6 +260,19 @@ pub fn drain<T: Debug + ZeroCopySend + Copy>(s: &Sub<T>, mut f: impl FnMut(&T)) 
         n += 1;
     }
     n
+}
+
+/// Like [`drain`], for a step that can fail; stops at the first error.
+pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
+    s: &Sub<T>,
+    mut f: impl FnMut(&T) -> Result<()>,
+) -> Result<usize> {
+    let mut n = 0;
+    while let Ok(Some(sample)) = s.receive() {
+        f(sample.payload())?;
+        n += 1;
+    }
+    Ok(n)
 }
 
 /// Waits on a listener for at most `timeout`, consuming its notifications.

@@ -106,7 +106,13 @@ fn finish(w: &mut Writer) {
 
 pub fn encode_state(f: &StateFrame, buf: &mut [u8; STATE_FRAME_LEN]) {
     let mut w = Writer { buf, at: 0 };
-    write_header(&mut w, KIND_STATE, STATE_PAYLOAD_LEN, f.seq, f.robot_time_ns);
+    write_header(
+        &mut w,
+        KIND_STATE,
+        STATE_PAYLOAD_LEN,
+        f.seq,
+        f.robot_time_ns,
+    );
     w.put(&f.robot_flags.to_le_bytes());
     w.put(&f.missed_commands.to_le_bytes());
     w.f32s(&f.imu);
@@ -118,7 +124,13 @@ pub fn encode_state(f: &StateFrame, buf: &mut [u8; STATE_FRAME_LEN]) {
 
 pub fn encode_command(f: &CommandFrame, buf: &mut [u8; COMMAND_FRAME_LEN]) {
     let mut w = Writer { buf, at: 0 };
-    write_header(&mut w, KIND_COMMAND, COMMAND_PAYLOAD_LEN, f.seq, f.robot_time_ns);
+    write_header(
+        &mut w,
+        KIND_COMMAND,
+        COMMAND_PAYLOAD_LEN,
+        f.seq,
+        f.robot_time_ns,
+    );
     w.put(&f.held_mask.to_le_bytes());
     w.put(&f.target_kind.to_le_bytes());
     w.put(&0u16.to_le_bytes());
@@ -312,7 +324,11 @@ mod tests {
                 x ^= x << 17;
                 b[(x as usize) % b.len()] = (x >> 32) as u8;
             }
-            let len = if n % 3 == 0 { (x as usize) % (b.len() + 1) } else { b.len() };
+            let len = if n % 3 == 0 {
+                (x as usize) % (b.len() + 1)
+            } else {
+                b.len()
+            };
             let _ = decode(&b[..len]);
         }
     }

@@ -141,7 +141,13 @@ mod tests {
 
     #[test]
     fn out_of_reach_is_an_error() {
-        assert_eq!(leg(0.0).ik(&Vector3::new(9.0, 0.0, 0.0)), Err(IkError::OutOfReach));
-        assert_eq!(leg(0.0).ik(&Vector3::new(f64::NAN, 0.0, 0.0)), Err(IkError::NonFinite));
+        assert_eq!(
+            leg(0.0).ik(&Vector3::new(9.0, 0.0, 0.0)),
+            Err(IkError::OutOfReach)
+        );
+        assert_eq!(
+            leg(0.0).ik(&Vector3::new(f64::NAN, 0.0, 0.0)),
+            Err(IkError::NonFinite)
+        );
     }
 }

@@ -158,7 +158,9 @@ mod tests {
     #[test]
     fn bad_value_names_the_key() {
         let text = DEFAULT_ROBOT_TOML.replace("mass = 3550.0", "mass = -1.0");
-        let e = RobotModel::from_str("robot.toml", &text).unwrap_err().to_string();
+        let e = RobotModel::from_str("robot.toml", &text)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("body.mass") && e.contains("robot.toml:"), "{e}");
     }
 }

@@ -22,7 +22,13 @@ pub enum ConfigError {
 
 impl ConfigError {
     /// An error at a byte offset of a file's text.
-    pub fn at(file: &str, text: &str, offset: usize, key: &str, message: impl Into<String>) -> Self {
+    pub fn at(
+        file: &str,
+        text: &str,
+        offset: usize,
+        key: &str,
+        message: impl Into<String>,
+    ) -> Self {
         let line = text[..offset.min(text.len())].matches('\n').count() + 1;
         ConfigError::Invalid {
             file: file.to_string(),
@@ -56,12 +62,16 @@ fn find_key(text: &str, leaf: &str) -> Option<usize> {
 
 /// The key written on the line that holds `offset` (text before `=`), or the table header.
 fn key_on_line(text: &str, offset: usize) -> String {
-    let start = text[..offset.min(text.len())].rfind('\n').map_or(0, |i| i + 1);
+    let start = text[..offset.min(text.len())]
+        .rfind('\n')
+        .map_or(0, |i| i + 1);
     let line = text[start..].lines().next().unwrap_or("");
     if let Some((k, _)) = line.split_once('=') {
         k.trim().to_string()
     } else {
-        line.trim().trim_matches(|c| c == '[' || c == ']').to_string()
+        line.trim()
+            .trim_matches(|c| c == '[' || c == ']')
+            .to_string()
     }
 }
 

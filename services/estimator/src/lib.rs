@@ -22,13 +22,21 @@ pub fn body_to_b(rpy: &[f64; 3]) -> Rotation3<f64> {
 
 impl Estimator {
     pub fn new(cfg: &EstimatorConfig, robot: &RobotModel) -> Self {
-        Estimator { cfg: cfg.clone(), robot: robot.clone(), contact: [false; LEGS] }
+        Estimator {
+            cfg: cfg.clone(),
+            robot: robot.clone(),
+            contact: [false; LEGS],
+        }
     }
 
     pub fn step(&mut self, s: &RobotState) -> TerrainEstimate {
         let r = body_to_b(&s.imu.rpy);
         let mut out = TerrainEstimate {
-            header: Header { seq: s.header.seq, robot_time_ns: s.header.robot_time_ns, publish_time_ns: 0 },
+            header: Header {
+                seq: s.header.seq,
+                robot_time_ns: s.header.robot_time_ns,
+                publish_time_ns: 0,
+            },
             ..Default::default()
         };
         let mut support = [Vector3::zeros(); LEGS];
@@ -90,7 +98,10 @@ mod tests {
     }
 
     fn cfg() -> EstimatorConfig {
-        EstimatorConfig { contact_on_n: 1500.0, contact_off_n: 800.0 }
+        EstimatorConfig {
+            contact_on_n: 1500.0,
+            contact_off_n: 800.0,
+        }
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use anyhow::Result;
 use clap::Parser;
 use estimator::Estimator;
-use hexmesh_mesh::{drain, now_ns, publish, wait, Shell, ShellArgs};
+use hexmesh_mesh::{now_ns, publish, try_drain, wait, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, RobotState, TerrainEstimate};
 use std::time::Duration;
@@ -19,21 +19,25 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let shell = Shell::open(&args.shell, "estimator")?;
     let robot = RobotModel::load(&shell.launch.robot_path)?;
-    let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 4)?;
+    let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 64)?;
     let state_ev = shell.listener(names::EV_STATE)?;
     let est_pub = shell.publisher::<TerrainEstimate>(names::EST_TERRAIN)?;
     let est_ev = shell.notifier(names::EV_TERRAIN)?;
     let mut est = Estimator::new(&shell.launch.file.estimator, &robot);
     shell.ready();
+    // every state in order: contact hysteresis and the planner's lockstep input depend on it
     while !shell.stopping() {
         wait(&state_ev, Duration::from_millis(100));
-        let mut state = None;
-        drain(&state_sub, |s| state = Some(*s));
-        let Some(state) = state else { continue };
-        let mut out = est.step(&state);
-        out.header.publish_time_ns = now_ns();
-        publish(&est_pub, out)?;
-        est_ev.notify().map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        let n = try_drain(&state_sub, |state| {
+            let mut out = est.step(state);
+            out.header.publish_time_ns = now_ns();
+            publish(&est_pub, out)
+        })?;
+        if n > 0 {
+            est_ev
+                .notify()
+                .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        }
     }
     Ok(())
 }

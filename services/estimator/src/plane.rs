@@ -43,8 +43,14 @@ pub fn fit(points: &[Vector3<f64>]) -> Option<Plane> {
         atz += row * p.z;
     }
     let a = ata.lu().solve(&atz)?;
-    let rss: f64 = points.iter().map(|p| (a[0] + a[1] * p.x + a[2] * p.y - p.z).powi(2)).sum();
-    Some(Plane { a: [a[0], a[1], a[2]], residual: (rss / nf).sqrt() })
+    let rss: f64 = points
+        .iter()
+        .map(|p| (a[0] + a[1] * p.x + a[2] * p.y - p.z).powi(2))
+        .sum();
+    Some(Plane {
+        a: [a[0], a[1], a[2]],
+        residual: (rss / nf).sqrt(),
+    })
 }
 
 impl Plane {
@@ -67,17 +73,25 @@ mod tests {
     use super::*;
 
     fn pts(f: impl Fn(f64, f64) -> f64) -> Vec<Vector3<f64>> {
-        [(1.8, 1.4), (0.0, 1.8), (-1.8, 1.4), (1.8, -1.4), (-1.8, -1.4)]
-            .iter()
-            .map(|&(x, y)| Vector3::new(x, y, f(x, y)))
-            .collect()
+        [
+            (1.8, 1.4),
+            (0.0, 1.8),
+            (-1.8, 1.4),
+            (1.8, -1.4),
+            (-1.8, -1.4),
+        ]
+        .iter()
+        .map(|&(x, y)| Vector3::new(x, y, f(x, y)))
+        .collect()
     }
 
     #[test]
     fn known_plane_is_recovered_exactly() {
         // known answer 1: z = 0.1 x + 0.2 y -> a0 = 0, a1 = 0.1, a2 = 0.2
         let p = fit(&pts(|x, y| 0.1 * x + 0.2 * y)).unwrap();
-        assert!(p.a[0].abs() < 1e-12 && (p.a[1] - 0.1).abs() < 1e-12 && (p.a[2] - 0.2).abs() < 1e-12);
+        assert!(
+            p.a[0].abs() < 1e-12 && (p.a[1] - 0.1).abs() < 1e-12 && (p.a[2] - 0.2).abs() < 1e-12
+        );
         assert!(p.residual < 1e-12);
     }
 
@@ -102,7 +116,9 @@ mod tests {
     fn degenerate_sets_are_refused() {
         let two = vec![Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)];
         assert!(fit(&two).is_none());
-        let line: Vec<_> = (0..4).map(|i| Vector3::new(i as f64, 2.0 * i as f64, 0.3)).collect();
+        let line: Vec<_> = (0..4)
+            .map(|i| Vector3::new(i as f64, 2.0 * i as f64, 0.3))
+            .collect();
         assert!(fit(&line).is_none());
     }
 }

@@ -14,7 +14,14 @@ pub struct Impedance {
 
 impl Impedance {
     pub fn new(m_d: f64, b_d: f64, k_d: f64, max_correction: f64) -> Self {
-        Impedance { m_d, b_d, k_d, max_correction, c: 0.0, c_dot: 0.0 }
+        Impedance {
+            m_d,
+            b_d,
+            k_d,
+            max_correction,
+            c: 0.0,
+            c_dot: 0.0,
+        }
     }
 
     /// One step of eq. 24, semi-implicit Euler; the correction is clamped (anti-windup).

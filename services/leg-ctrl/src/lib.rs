@@ -63,7 +63,11 @@ impl LegController {
             self.stats.stale_setpoints += 1;
         }
         let mut cmd = LegCommand {
-            header: Header { seq: inp.state.header.seq, robot_time_ns: inp.state.header.robot_time_ns, publish_time_ns: 0 },
+            header: Header {
+                seq: inp.state.header.seq,
+                robot_time_ns: inp.state.header.robot_time_ns,
+                publish_time_ns: 0,
+            },
             force_measured: measured,
             leg: self.index,
             phase: phase::HOLD,
@@ -119,7 +123,13 @@ mod tests {
     static A: alloc_count::Counting = alloc_count::Counting;
 
     fn cfg() -> LegCtrlConfig {
-        LegCtrlConfig { m_d: 100.0, b_d: 3e4, k_d: 1e4, max_correction: 0.15, lockstep_plan_timeout_ms: 100 }
+        LegCtrlConfig {
+            m_d: 100.0,
+            b_d: 3e4,
+            k_d: 1e4,
+            max_correction: 0.15,
+            lockstep_plan_timeout_ms: 100,
+        }
     }
 
     fn setup() -> (LegController, RobotState, LegSetpoint) {
@@ -128,7 +138,13 @@ mod tests {
         let foot = Vector3::new(-1.8, 1.4, -0.4);
         let mut state = RobotState::default();
         state.legs[2].q = leg.ik(&foot).unwrap();
-        let sp = LegSetpoint { foot_pos: foot.into(), force_desired: 6000.0, phase: phase::SUPPORT, leg: 2, ..Default::default() };
+        let sp = LegSetpoint {
+            foot_pos: foot.into(),
+            force_desired: 6000.0,
+            phase: phase::SUPPORT,
+            leg: 2,
+            ..Default::default()
+        };
         (LegController::new(&cfg(), leg, 2), state, sp)
     }
 
@@ -139,7 +155,11 @@ mod tests {
         let mut cmd = LegCommand::default();
         for n in 0..200 {
             state.header.seq = n;
-            cmd = ctrl.step(&LegInputs { state: &state, setpoint: Some(&sp), stale: false });
+            cmd = ctrl.step(&LegInputs {
+                state: &state,
+                setpoint: Some(&sp),
+                stale: false,
+            });
         }
         assert!(cmd.correction_z > 0.0);
         let leg = ctrl.leg;
@@ -150,7 +170,11 @@ mod tests {
     #[test]
     fn no_setpoint_holds_the_measured_joints() {
         let (mut ctrl, state, _) = setup();
-        let cmd = ctrl.step(&LegInputs { state: &state, setpoint: None, stale: false });
+        let cmd = ctrl.step(&LegInputs {
+            state: &state,
+            setpoint: None,
+            stale: false,
+        });
         assert_eq!(cmd.q_target, state.legs[2].q);
         assert_eq!(cmd.phase, phase::HOLD);
     }
@@ -162,7 +186,11 @@ mod tests {
             for i in 0..10_000u64 {
                 state.header.seq = i;
                 state.legs[2].foot_force = (i % 100) as f64 * 100.0;
-                let c = ctrl.step(&LegInputs { state: &state, setpoint: Some(&sp), stale: false });
+                let c = ctrl.step(&LegInputs {
+                    state: &state,
+                    setpoint: Some(&sp),
+                    stale: false,
+                });
                 std::hint::black_box(c);
             }
         });

@@ -63,13 +63,20 @@ fn main() -> Result<()> {
                 None => (None, false),
             },
         };
-        let mut cmd = ctrl.step(&LegInputs { state: &state, setpoint: setpoint.as_ref(), stale });
+        let mut cmd = ctrl.step(&LegInputs {
+            state: &state,
+            setpoint: setpoint.as_ref(),
+            stale,
+        });
         cmd.header.publish_time_ns = now_ns();
         publish(&cmd_pub, cmd)?;
         cmd_ev
             .notify_with_custom_event_id(EventId::new(args.leg))
             .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
     }
-    shell.write_stats(&format!("leg-ctrl-{}-{}", args.leg, std::process::id()), ctrl.stats())?;
+    shell.write_stats(
+        &format!("leg-ctrl-{}-{}", args.leg, std::process::id()),
+        ctrl.stats(),
+    )?;
     Ok(())
 }

@@ -1,1 +1,360 @@
+//! The planner's logic: a pure function of the cycle and the terrain estimate.
+//!
+//! Timeline: while the torso still rests on the ground, two leg pairs step to the gait's
+//! starting offsets; then the robot stands up to `body_height`, settles, and walks the paper's
+//! four-leg-support gait: three steps a cycle, two legs swing in each, and a six-leg
+//! co-support transition at the end of every step where the legs that just landed expect a
+//! constant force. Desired forces come from the least-norm force distribution.
 
+pub mod distribution;
+pub mod trajectory;
+
+use hexmesh_config::PlannerConfig;
+use hexmesh_robot::RobotModel;
+use ipc_types::{phase, Header, LegSetpoint, TerrainEstimate, LEGS};
+use nalgebra::Vector3;
+
+/// Leg pairs that swing together, in order: (LF, RM), (LR, RF), (LM, RR).
+pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
+
+pub struct PlannerInputs<'a> {
+    /// The cycle the setpoints are for.
+    pub cycle: u64,
+    pub terrain: Option<&'a TerrainEstimate>,
+}
+
+pub struct Planner {
+    cfg: PlannerConfig,
+    stance: [[f64; 2]; LEGS],
+    rest_height: f64,
+    weight: f64,
+    com: Vector3<f64>,
+    pair_of: [usize; LEGS],
+    /// Body speed while walking, m/s.
+    pub speed: f64,
+    /// Body-frame x offset at touch-down.
+    x_hi: f64,
+    swing_time: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Gait {
+    x: f64,
+    vx: f64,
+    lift: f64,
+    vz: f64,
+    phase: u32,
+}
+
+/// One leg's plan at one instant, before forces.
+#[derive(Debug, Clone, Copy)]
+struct FootPlan {
+    pos: [f64; 3],
+    vel: [f64; 3],
+    phase: u32,
+}
+
+impl Planner {
+    pub fn new(cfg: &PlannerConfig, robot: &RobotModel) -> Self {
+        let t = cfg.step_time_s;
+        let t_sw = t - cfg.transition_time_s;
+        let speed = cfg.step_length / (3.0 * t - t_sw);
+        let mut pair_of = [0; LEGS];
+        for (p, legs) in PAIRS.iter().enumerate() {
+            for &l in legs {
+                pair_of[l] = p;
+            }
+        }
+        Planner {
+            cfg: cfg.clone(),
+            stance: robot.stance,
+            rest_height: robot.size.z / 2.0,
+            weight: robot.weight(),
+            com: robot.com,
+            pair_of,
+            speed,
+            // the three pairs' starting offsets average to zero
+            x_hi: (cfg.step_length + speed * (3.0 * t - 2.0 * t_sw)) / 3.0,
+            swing_time: t_sw,
+        }
+    }
+
+    fn reposition_end(&self) -> f64 {
+        self.swing_time
+    }
+
+    fn stand_end(&self) -> f64 {
+        self.reposition_end() + self.cfg.stand_time_s
+    }
+
+    /// Time walking starts, s.
+    pub fn walk_start(&self) -> f64 {
+        self.stand_end() + self.cfg.settle_time_s
+    }
+
+    /// Body-frame x offset, lift and phase of pair `p` at walk time `tau`.
+    fn gait(&self, p: usize, tau: f64) -> Gait {
+        let t = self.cfg.step_time_s;
+        let s = (tau - p as f64 * t).rem_euclid(3.0 * t);
+        let a = self.cfg.step_length;
+        let v = self.speed;
+        if s < self.swing_time {
+            let u = s / self.swing_time;
+            let stride = a + v * self.swing_time; // over ground
+            let (c, dc) = trajectory::cycloid(u);
+            let (l, dl) = trajectory::lift(u);
+            Gait {
+                x: self.x_hi - a + stride * c - v * s,
+                vx: stride * dc / self.swing_time - v,
+                lift: self.cfg.lift_height * l,
+                vz: self.cfg.lift_height * dl / self.swing_time,
+                phase: phase::SWING,
+            }
+        } else {
+            // the pair that just landed co-supports with a constant expected force until the step ends
+            let ph = if s < t {
+                phase::TRANSITION
+            } else {
+                phase::SUPPORT
+            };
+            Gait {
+                x: self.x_hi - v * (s - self.swing_time),
+                vx: -v,
+                lift: 0.0,
+                vz: 0.0,
+                phase: ph,
+            }
+        }
+    }
+
+    fn foot_plan(&self, leg: usize, time: f64) -> FootPlan {
+        let st = self.stance[leg];
+        let p = self.pair_of[leg];
+        let h = self.cfg.body_height;
+        let rest = self.rest_height;
+        if time < self.reposition_end() {
+            // torso on the ground: pairs 0 and 2 step to their starting offsets
+            let x0 = self.gait(p, 0.0).x;
+            if p == 1 || x0 == 0.0 {
+                return FootPlan {
+                    pos: [st[0], st[1], -rest],
+                    vel: [0.0; 3],
+                    phase: phase::STAND,
+                };
+            }
+            let u = time / self.swing_time;
+            let (c, dc) = trajectory::cycloid(u);
+            let (l, dl) = trajectory::lift(u);
+            let lift = self.cfg.lift_height / 2.0;
+            return FootPlan {
+                pos: [st[0] + x0 * c, st[1], -rest + lift * l],
+                vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
+                phase: phase::SWING,
+            };
+        }
+        let x0 = self.gait(p, 0.0).x;
+        if time < self.walk_start() {
+            let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
+            let (c, dc) = trajectory::cycloid(u);
+            let z = -rest - (h - rest) * c;
+            let vz = if time < self.stand_end() {
+                -(h - rest) * dc / self.cfg.stand_time_s
+            } else {
+                0.0
+            };
+            return FootPlan {
+                pos: [st[0] + x0, st[1], z],
+                vel: [0.0, 0.0, vz],
+                phase: phase::STAND,
+            };
+        }
+        let g = self.gait(p, time - self.walk_start());
+        FootPlan {
+            pos: [st[0] + g.x, st[1], -h + g.lift],
+            vel: [g.vx, 0.0, g.vz],
+            phase: g.phase,
+        }
+    }
+
+    /// Fraction of the weight the feet carry while standing up (the torso rests on the ground).
+    fn load_share(&self, time: f64) -> f64 {
+        if time < self.reposition_end() {
+            0.0
+        } else {
+            trajectory::cycloid((time - self.reposition_end()) / self.cfg.stand_time_s).0
+        }
+    }
+
+    /// The six setpoints for `inp.cycle`.
+    pub fn step(&self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
+        let time = inp.cycle as f64 * 1e-3;
+        let plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.foot_plan(l, time));
+        // foot positions for the distribution: measured (frame B) when known, else planned
+        let points: [[f64; 2]; LEGS] = core::array::from_fn(|l| match inp.terrain {
+            Some(t) => [t.foot_b[l][0], t.foot_b[l][1]],
+            None => [plans[l].pos[0], plans[l].pos[1]],
+        });
+        let mut force = [0.0; LEGS];
+        let mut free = [false; LEGS];
+        let mut down = 0;
+        for l in 0..LEGS {
+            match plans[l].phase {
+                phase::TRANSITION => force[l] = self.cfg.transition_force,
+                phase::SUPPORT | phase::STAND => {
+                    free[l] = true;
+                    down += 1;
+                }
+                _ => {}
+            }
+        }
+        let share = if plans.iter().any(|p| p.phase == phase::STAND) {
+            self.load_share(time)
+        } else {
+            1.0
+        };
+        if down >= 3 && share > 0.0 {
+            if !distribution::distribute(
+                &points,
+                &free,
+                &mut force,
+                [self.com.x, self.com.y],
+                self.weight,
+            ) {
+                force = [0.0; LEGS];
+            }
+            for f in force.iter_mut() {
+                *f = (*f * share).max(0.0);
+            }
+        }
+        core::array::from_fn(|l| LegSetpoint {
+            header: Header {
+                seq: inp.cycle,
+                robot_time_ns: inp.cycle * 1_000_000,
+                publish_time_ns: 0,
+            },
+            foot_pos: plans[l].pos,
+            foot_vel: plans[l].vel,
+            force_desired: force[l],
+            phase: plans[l].phase,
+            leg: l as u32,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexmesh_robot::DEFAULT_ROBOT_TOML;
+
+    #[global_allocator]
+    static A: alloc_count::Counting = alloc_count::Counting;
+
+    fn cfg() -> PlannerConfig {
+        PlannerConfig {
+            stand_time_s: 4.0,
+            settle_time_s: 1.0,
+            body_height: 0.4,
+            step_length: 0.8,
+            step_time_s: 3.0,
+            transition_time_s: 0.5,
+            lift_height: 0.3,
+            transition_force: 6000.0,
+            lockstep_input_timeout_ms: 100,
+        }
+    }
+
+    fn planner() -> Planner {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        Planner::new(&cfg(), &robot)
+    }
+
+    #[test]
+    fn walking_has_two_legs_in_swing_or_six_down() {
+        let p = planner();
+        let t0 = p.walk_start();
+        for k in 0..9000 {
+            let sp = p.step(&PlannerInputs {
+                cycle: ((t0 + k as f64 * 1e-3) * 1000.0).round() as u64,
+                terrain: None,
+            });
+            let swing = sp.iter().filter(|s| s.phase == phase::SWING).count();
+            assert!(swing == 2 || swing == 0, "{k}: {swing}");
+            let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+            assert!((total - 3550.0 * 9.81).abs() < 1e-6, "{k}: {total}");
+            assert!(sp.iter().all(|s| s.force_desired >= 0.0));
+        }
+    }
+
+    #[test]
+    fn feet_are_continuous_and_support_feet_move_back_at_body_speed() {
+        let p = planner();
+        let mut last = p.step(&PlannerInputs {
+            cycle: 0,
+            terrain: None,
+        });
+        for n in 1..30_000u64 {
+            let sp = p.step(&PlannerInputs {
+                cycle: n,
+                terrain: None,
+            });
+            for l in 0..LEGS {
+                let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
+                assert!(d.norm() < 2e-3, "leg {l} jumps {} at cycle {n}", d.norm());
+                if sp[l].phase == phase::SUPPORT && last[l].phase == phase::SUPPORT {
+                    assert!((d.x / 1e-3 + p.speed).abs() < 1e-6);
+                }
+            }
+            last = sp;
+        }
+    }
+
+    #[test]
+    fn every_foot_stays_reachable() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let p = planner();
+        for n in (0..30_000u64).step_by(7) {
+            for sp in p.step(&PlannerInputs {
+                cycle: n,
+                terrain: None,
+            }) {
+                let leg = &robot.legs[sp.leg as usize];
+                let q = leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
+                for k in 0..3 {
+                    assert!(
+                        q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k],
+                        "cycle {n} leg {} q {q:?}",
+                        sp.leg
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn transition_legs_expect_the_constant_force() {
+        let p = planner();
+        let t = p.walk_start() + 2.7; // in step 0's co-support
+        let sp = p.step(&PlannerInputs {
+            cycle: (t * 1000.0) as u64,
+            terrain: None,
+        });
+        for l in PAIRS[0] {
+            assert_eq!(sp[l].phase, phase::TRANSITION);
+            assert_eq!(sp[l].force_desired, 6000.0);
+        }
+    }
+
+    #[test]
+    fn a_step_allocates_nothing() {
+        let p = planner();
+        let (n, ()) = alloc_count::count(|| {
+            for c in 0..20_000 {
+                std::hint::black_box(p.step(&PlannerInputs {
+                    cycle: c,
+                    terrain: None,
+                }));
+            }
+        });
+        assert_eq!(n, 0);
+    }
+}

@@ -42,23 +42,37 @@ fn main() -> Result<()> {
     let mut io = SensorIo::new(robot);
     let mut buf = [0u8; MAX_FRAME_LEN + 1];
     let mut out = [0u8; COMMAND_FRAME_LEN];
+    let mut warned = 0;
     shell.ready();
     tracing::info!(bind = %cfg.bind, %robot, ?deadline, "sensor-io running");
 
     while !shell.stopping() {
         let (len, peer) = match sock.recv_from(&mut buf) {
             Ok(r) => r,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue
+            }
             Err(e) => return Err(e.into()),
         };
-        let Some(frame) = io.on_datagram(&buf[..len], peer) else { continue };
+        let Some(frame) = io.on_datagram(&buf[..len], peer) else {
+            continue;
+        };
         let start = Instant::now();
         // leftovers from earlier cycles are late
         for s in &commands {
             drain(s, |c| io.on_command(c));
         }
         publish(&state_pub, to_robot_state(&frame, now_ns()))?;
-        state_ev.notify().map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        state_ev
+            .notify()
+            .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
         loop {
             for s in &commands {
                 drain(s, |c| io.on_command(c));
@@ -70,6 +84,14 @@ fn main() -> Result<()> {
             wait(&command_ev, deadline - waited);
         }
         if let Some(c) = io.finish_cycle(start.elapsed().as_nanos() as u64) {
+            if c.held_mask != 0 && warned < 10 {
+                warned += 1;
+                tracing::warn!(
+                    seq = c.seq,
+                    held = format!("{:06b}", c.held_mask),
+                    "legs held at their last safe command"
+                );
+            }
             encode_command(&c, &mut out);
             let _ = sock.send_to(&out, robot);
         }
@@ -99,7 +121,11 @@ impl From<&IoStats> for IoStatsJson {
         IoStatsJson {
             frames: s.frames,
             commands_sent: s.commands_sent,
-            rejected: ipc_types::reject::NAMES.iter().copied().zip(s.rejected).collect(),
+            rejected: ipc_types::reject::NAMES
+                .iter()
+                .copied()
+                .zip(s.rejected)
+                .collect(),
             held: s.held,
             late: s.late,
             bad_commands: s.bad_commands,

@@ -1,0 +1,91 @@
+//! Vertical foot-force distribution: force and moment equilibrium about the centre of mass
+//! with the smallest forces (least-norm solution); legs with a fixed expected force (the
+//! transition phase) are taken out first.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Forces for the legs with `free[i]`; fixed legs keep `f[i]`. Points are (x, y) in frame B,
+/// `com` the centre of mass projection, `weight` m g. Returns false when there is no solution.
+pub fn distribute(
+    points: &[[f64; 2]],
+    free: &[bool],
+    f: &mut [f64],
+    com: [f64; 2],
+    weight: f64,
+) -> bool {
+    let mut b = Vector3::new(weight, weight * com[0], weight * com[1]);
+    let mut aat = Matrix3::zeros();
+    for i in 0..points.len() {
+        let row = Vector3::new(1.0, points[i][0], points[i][1]);
+        if free[i] {
+            aat += row * row.transpose();
+        } else {
+            b -= row * f[i];
+        }
+    }
+    let Some(lambda) = aat.lu().solve(&b) else {
+        return false;
+    };
+    for i in 0..points.len() {
+        if free[i] {
+            f[i] = lambda.dot(&Vector3::new(1.0, points[i][0], points[i][1]));
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: f64 = 34825.5;
+
+    #[test]
+    fn known_answers_four_and_six_feet() {
+        // known answer 4
+        let four = [[1.0, 0.5], [1.0, -0.5], [-1.0, 0.5], [-1.0, -0.5]];
+        let mut f = [0.0; 4];
+        assert!(distribute(&four, &[true; 4], &mut f, [0.0, 0.0], W));
+        assert!(f.iter().all(|v| (v - 8706.375).abs() < 1e-6));
+        assert!(distribute(&four, &[true; 4], &mut f, [0.2, 0.0], W));
+        assert!((f[0] - 10447.65).abs() < 1e-6 && (f[3] - 6965.10).abs() < 1e-6);
+        let six = [
+            [1.2, 0.9],
+            [0.0, 0.9],
+            [-1.2, 0.9],
+            [1.2, -0.9],
+            [0.0, -0.9],
+            [-1.2, -0.9],
+        ];
+        let mut f = [0.0; 6];
+        assert!(distribute(&six, &[true; 6], &mut f, [0.0, 0.0], W));
+        assert!(f.iter().all(|v| (v - 5804.25).abs() < 1e-6));
+    }
+
+    #[test]
+    fn fixed_legs_keep_their_force_and_equilibrium_holds() {
+        let six = [
+            [1.2, 0.9],
+            [0.0, 0.9],
+            [-1.2, 0.9],
+            [1.2, -0.9],
+            [0.0, -0.9],
+            [-1.2, -0.9],
+        ];
+        let mut f = [6000.0, 0.0, 0.0, 0.0, 6000.0, 0.0];
+        let free = [false, true, true, true, false, true];
+        assert!(distribute(&six, &free, &mut f, [0.1, 0.0], W));
+        assert_eq!((f[0], f[4]), (6000.0, 6000.0));
+        let sum: f64 = f.iter().sum();
+        let mx: f64 = f.iter().zip(&six).map(|(f, p)| f * p[0]).sum();
+        let my: f64 = f.iter().zip(&six).map(|(f, p)| f * p[1]).sum();
+        assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6 && my.abs() < 1e-6);
+    }
+
+    #[test]
+    fn collinear_support_has_no_solution() {
+        let line = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]];
+        let mut f = [0.0; 3];
+        assert!(!distribute(&line, &[true; 3], &mut f, [0.0, 0.5], W));
+    }
+}

@@ -1,0 +1,544 @@
+//! `hexmesh launch`: validate the launch file, create every service with the mesh's
+//! capacities, start the processes in file order (each waits until the previous is ready),
+//! reap and restart them by policy, and stop them in reverse order with a timeout.
+
+use crate::summary::Summary;
+use anyhow::{anyhow, bail, Context, Result};
+use hexmesh_config::{ClockMode, Launch, ProcessConfig, RestartPolicy};
+use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event, PubSub};
+use hexmesh_robot::{ConfigError, RobotModel};
+use iceoryx2::prelude::*;
+use ipc_types::{names, IoStats, LegCommand, LegSetpoint, RobotState, TerrainEstimate};
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct LaunchArgs {
+    /// Launch file.
+    #[arg(default_value = "launch.toml")]
+    pub file: PathBuf,
+    /// Validate the launch file and the binaries it names, start nothing.
+    #[arg(long)]
+    pub check: bool,
+    /// Run length in s of robot time (overrides the file; 0 runs until stopped).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    #[arg(long)]
+    pub clock: Option<ClockMode>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Record to this file (overrides the file's `mesh.record`).
+    #[arg(long, conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Start no recorder.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Write the summary as JSON here.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// iceoryx2 domain (overrides the file's `mesh.domain`).
+    #[arg(long)]
+    pub domain: Option<String>,
+}
+
+impl LaunchArgs {
+    /// `hexmesh` without arguments: the default launch file.
+    pub fn parse_default() -> Self {
+        #[derive(clap::Parser)]
+        struct Wrap {
+            #[command(flatten)]
+            a: LaunchArgs,
+        }
+        <Wrap as clap::Parser>::parse_from(["hexmesh"]).a
+    }
+}
+
+/// A configuration problem: exit code 2, nothing started.
+#[derive(Debug)]
+pub struct BadConfig(pub String);
+impl std::fmt::Display for BadConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for BadConfig {}
+
+fn bad(e: ConfigError) -> anyhow::Error {
+    BadConfig(e.to_string()).into()
+}
+
+/// One process to run (an instance of a `[[process]]`).
+struct Proc {
+    name: String,
+    cfg: ProcessConfig,
+    exe: PathBuf,
+    instance: Option<usize>,
+    child: Option<Child>,
+    ready: Arc<AtomicBool>,
+    restarts: u32,
+    last_exit: Option<ExitStatus>,
+}
+
+/// Finds a binary: a path relative to the launch file, or a bare name beside this executable,
+/// then on PATH.
+fn resolve(binary: &str, launch_dir: &Path) -> Option<PathBuf> {
+    if binary.contains('/') {
+        let p = launch_dir.join(binary);
+        return p.is_file().then_some(p);
+    }
+    let mine = std::env::current_exe().ok()?;
+    let beside = mine.parent()?.join(binary);
+    if beside.is_file() {
+        return Some(beside);
+    }
+    std::env::var_os("PATH")?
+        .to_str()?
+        .split(':')
+        .map(|d| Path::new(d).join(binary))
+        .find(|p| p.is_file())
+}
+
+/// Services the launcher creates (and so owns) before any process starts.
+struct Services {
+    _pubsub_state: PubSub<RobotState>,
+    _pubsub_stats: PubSub<IoStats>,
+    _pubsub_terrain: PubSub<TerrainEstimate>,
+    _plans: Vec<PubSub<LegSetpoint>>,
+    _commands: Vec<PubSub<LegCommand>>,
+    _events: Vec<Event>,
+}
+
+fn create_services(node: &Node<ipc::Service>, launch: &Launch) -> Result<Services> {
+    let s = &launch.file.services;
+    Ok(Services {
+        _pubsub_state: open_pubsub(node, names::ROBOT_STATE, s)?,
+        _pubsub_stats: open_pubsub(node, names::IO_STATS, s)?,
+        _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s)?,
+        _plans: names::PLAN_LEG
+            .iter()
+            .map(|n| open_pubsub(node, n, s))
+            .collect::<Result<_>>()?,
+        _commands: names::LEG_COMMAND
+            .iter()
+            .map(|n| open_pubsub(node, n, s))
+            .collect::<Result<_>>()?,
+        _events: [
+            names::EV_STATE,
+            names::EV_TERRAIN,
+            names::EV_PLAN,
+            names::EV_COMMAND,
+        ]
+        .iter()
+        .map(|n| open_event(node, n, s))
+        .collect::<Result<_>>()?,
+    })
+}
+
+/// UTC timestamp for file names, without a date crate.
+fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // civil from days (H. Hinnant)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+fn record_path(args: &LaunchArgs, launch: &Launch) -> Option<PathBuf> {
+    if args.no_record {
+        return None;
+    }
+    if let Some(p) = &args.record {
+        return Some(p.clone());
+    }
+    let r = &launch.file.mesh.record;
+    if r.is_empty() {
+        None
+    } else if r.ends_with(".mcap") {
+        Some(PathBuf::from(r))
+    } else {
+        Some(Path::new(r).join(format!(
+            "hexmesh-{}-{}.mcap",
+            utc_stamp(),
+            std::process::id()
+        )))
+    }
+}
+
+pub fn run(args: LaunchArgs) -> Result<i32> {
+    let launch = Launch::load(&args.file).map_err(bad)?;
+    RobotModel::load(&launch.robot_path).map_err(bad)?;
+    let name = args.file.display().to_string();
+    let launch_dir = args
+        .file
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let launch_dir = if launch_dir.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        launch_dir
+    };
+    let mut procs = Vec::new();
+    for p in &launch.file.process {
+        let Some(exe) = resolve(p.binary.get_ref(), &launch_dir) else {
+            let e = ConfigError::at(
+                &name,
+                &launch.text,
+                p.binary.span().start,
+                "process.binary",
+                format!(
+                    "binary `{}` not found (beside hexmesh or on PATH)",
+                    p.binary.get_ref()
+                ),
+            );
+            return Err(bad(e));
+        };
+        let n = *p.instances.get_ref();
+        for i in 0..n {
+            let pname = if n > 1 {
+                format!("{}-{i}", p.name.get_ref())
+            } else {
+                p.name.get_ref().clone()
+            };
+            procs.push(Proc {
+                name: pname,
+                cfg: p.clone(),
+                exe: exe.clone(),
+                instance: (n > 1).then_some(i),
+                child: None,
+                ready: Arc::new(AtomicBool::new(false)),
+                restarts: 0,
+                last_exit: None,
+            });
+        }
+    }
+    if args.check {
+        println!("{name}: ok ({} processes)", procs.len());
+        return Ok(0);
+    }
+    let clock = args.clock.unwrap_or(launch.file.mesh.clock);
+    let seed = args.seed.unwrap_or(launch.file.mesh.seed);
+    let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
+    let domain = args
+        .domain
+        .clone()
+        .unwrap_or_else(|| launch.file.mesh.domain.clone());
+    let record = record_path(&args, &launch);
+    if record.is_none() {
+        procs.retain(|p| !p.cfg.records);
+    }
+    let run_dir = std::env::temp_dir().join(format!(
+        "hexmesh-run-{}-{}",
+        std::process::id(),
+        utc_stamp()
+    ));
+    std::fs::create_dir_all(&run_dir)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+
+    set_log_level(LogLevel::Error);
+    let iox = domain_config(&domain)?;
+    let node = NodeBuilder::new()
+        .name(&NodeName::new("hexmesh-launcher").map_err(|e| anyhow!("{e:?}"))?)
+        .config(&iox)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("creating the launcher's iceoryx2 node: {e:?}"))?;
+    let cleaned = node.try_cleanup_dead_nodes();
+    if cleaned.cleanups > 0 {
+        tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");
+    }
+    let services = create_services(&node, &launch).context("creating the mesh's services")?;
+
+    let abs_launch = std::fs::canonicalize(&args.file)?;
+    let env: Vec<(&str, String)> = vec![
+        ("HEXMESH_LAUNCH", abs_launch.display().to_string()),
+        ("HEXMESH_CLOCK", format!("{clock:?}").to_lowercase()),
+        ("HEXMESH_SEED", seed.to_string()),
+        ("HEXMESH_DOMAIN", domain.clone()),
+        ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
+        ("HEXMESH_DURATION_S", duration.to_string()),
+    ];
+    let started = Instant::now();
+    tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
+
+    let mut outcome = Ok(());
+    for i in 0..procs.len() {
+        if let Err(e) = spawn(&mut procs[i], &env, record.as_deref()) {
+            outcome = Err(e);
+            break;
+        }
+        if let Err(e) = wait_ready(&mut procs[i], &stop) {
+            outcome = Err(e);
+            break;
+        }
+    }
+    let wall_cap = if duration > 0.0 {
+        Some(Duration::from_secs_f64(duration * 5.0 + 60.0))
+    } else {
+        None
+    };
+    let has_end = procs.iter().any(|p| p.cfg.ends_run);
+    let mut reason = "stopped";
+    if outcome.is_ok() {
+        reason = supervise(
+            &mut procs,
+            &env,
+            record.as_deref(),
+            &stop,
+            duration,
+            has_end,
+            wall_cap,
+            started,
+        );
+    }
+    stop_all(
+        &mut procs,
+        Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
+    );
+    let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
+    let cleaned = node.try_cleanup_dead_nodes();
+    drop(services);
+    drop(node);
+    let leftover = leftover_shm(&domain);
+    let wall_s = started.elapsed().as_secs_f64();
+    let summary = Summary::collect(
+        &run_dir,
+        record.as_deref(),
+        &restarts,
+        wall_s,
+        reason,
+        cleaned.cleanups,
+        leftover,
+    );
+    print!("{}", summary.human());
+    if let Some(p) = &args.summary_json {
+        std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    outcome?;
+    Ok(0)
+}
+
+fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<()> {
+    let mut cmd = Command::new(&p.exe);
+    if let Some(i) = p.instance {
+        cmd.arg(&p.cfg.instance_flag).arg(i.to_string());
+    }
+    cmd.args(&p.cfg.args);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    if p.cfg.records {
+        if let Some(r) = record {
+            cmd.env("HEXMESH_RECORD", r);
+        }
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    // own process group: a terminal's Ctrl-C reaches only the launcher, which stops in order
+    cmd.process_group(0);
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;
+    let out = child.stdout.take().expect("piped");
+    let ready = Arc::new(AtomicBool::new(false));
+    p.ready = ready.clone();
+    let name = p.name.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if line == "hexmesh:ready" {
+                ready.store(true, Ordering::Relaxed);
+            } else {
+                println!("[{name}] {line}");
+            }
+        }
+    });
+    tracing::debug!(name = %p.name, pid = child.id(), "started");
+    p.child = Some(child);
+    Ok(())
+}
+
+fn wait_ready(p: &mut Proc, stop: &AtomicBool) -> Result<()> {
+    let t0 = Instant::now();
+    let timeout = Duration::from_secs_f64(p.cfg.ready_timeout_s);
+    loop {
+        if p.ready.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        if let Some(status) = p.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
+            p.child = None;
+            bail!("{} exited during start-up ({status})", p.name);
+        }
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted while starting {}", p.name);
+        }
+        if t0.elapsed() > timeout {
+            bail!("{} not ready within {:.1} s", p.name, timeout.as_secs_f64());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn supervise(
+    procs: &mut [Proc],
+    env: &[(&str, String)],
+    record: Option<&Path>,
+    stop: &AtomicBool,
+    duration: f64,
+    has_end: bool,
+    wall_cap: Option<Duration>,
+    started: Instant,
+) -> &'static str {
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return "interrupted";
+        }
+        if !has_end && duration > 0.0 && started.elapsed().as_secs_f64() >= duration {
+            return "duration reached";
+        }
+        if wall_cap.is_some_and(|c| started.elapsed() > c) {
+            tracing::error!("run exceeded its wall-clock cap; stopping");
+            return "wall-clock cap";
+        }
+        for p in procs.iter_mut() {
+            let Some(child) = p.child.as_mut() else {
+                continue;
+            };
+            let Ok(Some(status)) = child.try_wait() else {
+                continue;
+            };
+            p.child = None;
+            p.last_exit = Some(status);
+            if p.cfg.ends_run && status.success() {
+                return "run complete";
+            }
+            let failed = !status.success();
+            let restart = match p.cfg.restart {
+                RestartPolicy::Always => true,
+                RestartPolicy::OnFailure => failed,
+                RestartPolicy::Never => false,
+            };
+            if restart && p.restarts < p.cfg.max_restarts {
+                p.restarts += 1;
+                tracing::warn!(name = %p.name, %status, restart = p.restarts, "restarting");
+                if let Err(e) = spawn(p, env, record) {
+                    tracing::error!(name = %p.name, "restart failed: {e:#}");
+                }
+            } else {
+                tracing::error!(name = %p.name, %status, "exited; not restarted");
+                if p.cfg.ends_run {
+                    return "run ended by a failed process";
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill(2) on our own child's pid, which is not reaped yet.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+/// Reverse start order, one `[[process]]` group per stage: SIGTERM, wait, SIGKILL.
+fn stop_all(procs: &mut [Proc], stage_timeout: Duration) {
+    let budget_end = Instant::now() + Duration::from_millis(2500);
+    let mut groups: Vec<String> = Vec::new();
+    for p in procs.iter() {
+        if !groups.contains(p.cfg.name.get_ref()) {
+            groups.push(p.cfg.name.get_ref().clone());
+        }
+    }
+    for g in groups.iter().rev() {
+        let members: Vec<usize> = (0..procs.len())
+            .filter(|&i| procs[i].cfg.name.get_ref() == g)
+            .collect();
+        for &i in &members {
+            if let Some(c) = &procs[i].child {
+                signal(c, libc::SIGTERM);
+            }
+        }
+        let deadline = (Instant::now() + stage_timeout).min(budget_end);
+        loop {
+            let mut alive = false;
+            for &i in &members {
+                if let Some(c) = procs[i].child.as_mut() {
+                    match c.try_wait() {
+                        Ok(Some(st)) => {
+                            procs[i].last_exit = Some(st);
+                            procs[i].child = None;
+                        }
+                        _ => alive = true,
+                    }
+                }
+            }
+            if !alive {
+                break;
+            }
+            if Instant::now() >= deadline {
+                for &i in &members {
+                    if let Some(mut c) = procs[i].child.take() {
+                        tracing::warn!(name = %procs[i].name, "did not stop in time; SIGKILL");
+                        let _ = c.kill();
+                        procs[i].last_exit = c.wait().ok();
+                    }
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    for p in procs.iter() {
+        if let Some(st) = p.last_exit {
+            if !st.success() && st.signal() != Some(libc::SIGTERM) {
+                tracing::debug!(name = %p.name, %st, "exit status");
+            }
+        }
+    }
+}
+
+/// iceoryx2 shared-memory files of this domain still in /dev/shm.
+pub fn leftover_shm(domain: &str) -> Vec<String> {
+    let prefix = if domain.is_empty() {
+        "iox2_".to_string()
+    } else {
+        format!("iox2_{domain}_")
+    };
+    let Ok(rd) = std::fs::read_dir("/dev/shm") else {
+        return vec![];
+    };
+    let mut v: Vec<String> = rd
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with(&prefix))
+        // the domain's 16-byte global management file outlives every run by design
+        .filter(|n| !n.ends_with(".global_mgmt"))
+        .collect();
+    v.sort();
+    v
+}

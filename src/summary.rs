@@ -1,0 +1,213 @@
+//! The end-of-run summary, gathered from the statistics files every process writes at exit.
+
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, Default, Serialize)]
+pub struct Summary {
+    pub reason: String,
+    pub wall_s: f64,
+    pub robot_s: f64,
+    pub clock: String,
+    pub cycles: u64,
+    /// Cycles whose command did not reach the robot in time (the plant's count).
+    pub deadline_misses: u64,
+    /// Leg-cycles sensor-io held a leg at its last safe command.
+    pub held_leg_cycles: u64,
+    pub held_per_leg: Vec<u64>,
+    pub rejected_datagrams: BTreeMap<String, u64>,
+    pub restarts: BTreeMap<String, u32>,
+    pub total_restarts: u32,
+    pub distance_m: f64,
+    pub stood_up: bool,
+    pub mean_height_m: f64,
+    pub min_clearance_m: f64,
+    pub max_tilt_deg: f64,
+    /// RMS of desired minus measured foot force over support-phase cycles, per leg, N.
+    pub force_rms_per_leg: Vec<f64>,
+    pub force_rms: f64,
+    pub latency_us: BTreeMap<String, f64>,
+    pub recording: Option<String>,
+    pub messages: BTreeMap<String, u64>,
+    pub recorder_gaps: u64,
+    pub dead_nodes_cleaned: u64,
+    pub leftover_shm: Vec<String>,
+}
+
+fn read(dir: &Path, file: &str) -> Option<Value> {
+    serde_json::from_slice(&std::fs::read(dir.join(file)).ok()?).ok()
+}
+
+fn f(v: &Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or(0.0)
+}
+
+impl Summary {
+    pub fn collect(
+        dir: &Path,
+        recording: Option<&Path>,
+        restarts: &[(String, u32)],
+        wall_s: f64,
+        reason: &str,
+        dead_nodes_cleaned: u64,
+        leftover_shm: Vec<String>,
+    ) -> Self {
+        let mut s = Summary {
+            reason: reason.into(),
+            wall_s,
+            recording: recording.map(|p| p.display().to_string()),
+            dead_nodes_cleaned,
+            leftover_shm,
+            ..Default::default()
+        };
+        for (n, r) in restarts {
+            if *r > 0 {
+                s.restarts.insert(n.clone(), *r);
+            }
+            s.total_restarts += r;
+        }
+        if let Some(p) = read(dir, "plant.json") {
+            s.clock = p["clock"].as_str().unwrap_or("").into();
+            s.cycles = p["cycles"].as_u64().unwrap_or(0);
+            s.robot_s = f(&p, "robot_s");
+            s.deadline_misses = p["missed_commands"].as_u64().unwrap_or(0);
+            s.distance_m = f(&p, "distance_m");
+            s.stood_up = p["stood_up"].as_bool().unwrap_or(false);
+            s.mean_height_m = f(&p, "mean_height_m");
+            s.min_clearance_m = f(&p, "min_clearance_m");
+            s.max_tilt_deg = f(&p, "max_tilt_deg");
+            for k in ["p50", "p99", "p999", "max"] {
+                s.latency_us
+                    .insert(k.into(), f(&p["latency_ns"], k) / 1000.0);
+            }
+        }
+        if let Some(io) = read(dir, "sensor-io.json") {
+            s.held_per_leg = io["held"]
+                .as_array()
+                .map(|a| a.iter().map(|v| v.as_u64().unwrap_or(0)).collect())
+                .unwrap_or_default();
+            s.held_leg_cycles = s.held_per_leg.iter().sum();
+            if let Some(r) = io["rejected"].as_object() {
+                for (k, v) in r {
+                    s.rejected_datagrams
+                        .insert(k.clone(), v.as_u64().unwrap_or(0));
+                }
+            }
+        }
+        // leg workers: one file per process instance (a restarted worker writes its own)
+        let mut sums = vec![(0.0f64, 0u64); 6];
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().to_string();
+                let Some(rest) = name.strip_prefix("leg-ctrl-") else {
+                    continue;
+                };
+                let Some(leg) = rest.split('-').next().and_then(|l| l.parse::<usize>().ok()) else {
+                    continue;
+                };
+                if let (Some(v), true) = (read(dir, &name), leg < 6) {
+                    sums[leg].0 += f(&v, "force_err_sq_sum");
+                    sums[leg].1 += v["support_cycles"].as_u64().unwrap_or(0);
+                }
+            }
+        }
+        s.force_rms_per_leg = sums
+            .iter()
+            .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
+            .collect();
+        let (e, n) = sums.iter().fold((0.0, 0u64), |a, b| (a.0 + b.0, a.1 + b.1));
+        s.force_rms = if n > 0 { (e / n as f64).sqrt() } else { 0.0 };
+        if let Some(r) = read(dir, "recorder.json") {
+            if let Some(t) = r["topics"].as_object() {
+                for (k, v) in t {
+                    s.messages
+                        .insert(k.clone(), v["messages"].as_u64().unwrap_or(0));
+                    s.recorder_gaps += v["gaps"].as_u64().unwrap_or(0);
+                }
+            }
+        }
+        s
+    }
+
+    pub fn human(&self) -> String {
+        let mut o = String::new();
+        let mut line = |l: String| {
+            o.push_str(&l);
+            o.push('\n');
+        };
+        line("── hexmesh run summary ──".into());
+        line(format!(
+            "ended:            {} after {:.1} s wall, {:.1} s robot time ({})",
+            self.reason, self.wall_s, self.robot_s, self.clock
+        ));
+        line(format!(
+            "cycles:           {}   deadline misses: {}   held leg-cycles: {}",
+            self.cycles, self.deadline_misses, self.held_leg_cycles
+        ));
+        let rejected: u64 = self.rejected_datagrams.values().sum();
+        let nonzero: Vec<String> = self
+            .rejected_datagrams
+            .iter()
+            .filter(|(_, v)| **v > 0)
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        line(format!(
+            "rejected frames:  {rejected} {}",
+            if nonzero.is_empty() {
+                String::new()
+            } else {
+                format!("({})", nonzero.join(", "))
+            }
+        ));
+        let r: Vec<String> = self
+            .restarts
+            .iter()
+            .map(|(k, v)| format!("{k} x{v}"))
+            .collect();
+        line(format!(
+            "restarts:         {} {}",
+            self.total_restarts,
+            r.join(", ")
+        ));
+        line(format!(
+            "robot:            stood up: {}   walked {:.2} m   mean height {:.3} m   min torso clearance {:.3} m   max tilt {:.2} deg",
+            if self.stood_up { "yes" } else { "no" },
+            self.distance_m,
+            self.mean_height_m,
+            self.min_clearance_m,
+            self.max_tilt_deg
+        ));
+        let per: Vec<String> = self
+            .force_rms_per_leg
+            .iter()
+            .map(|v| format!("{v:.0}"))
+            .collect();
+        line(format!(
+            "force tracking:   RMS error {:.0} N in support (per leg {})",
+            self.force_rms,
+            per.join(" ")
+        ));
+        let l = |k: &str| self.latency_us.get(k).copied().unwrap_or(0.0);
+        line(format!("loop latency:     p50 {:.0} us  p99 {:.0} us  p99.9 {:.0} us  max {:.0} us (state out -> command back)", l("p50"), l("p99"), l("p999"), l("max")));
+        match &self.recording {
+            Some(p) => {
+                let total: u64 = self.messages.values().sum();
+                line(format!(
+                    "recording:        {p}: {total} messages on {} topics, {} gaps",
+                    self.messages.len(),
+                    self.recorder_gaps
+                ));
+            }
+            None => line("recording:        none".into()),
+        }
+        if !self.leftover_shm.is_empty() {
+            line(format!(
+                "warning: shared memory left behind: {}",
+                self.leftover_shm.join(" ")
+            ));
+        }
+        o
+    }
+}

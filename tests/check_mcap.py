@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""Independent check of a hexmesh recording with the Python `mcap` package.
+
+  check_mcap.py FILE                 validate; print a JSON report
+  check_mcap.py --compare A B        exit 0 when the payloads match (host clock fields aside)
+
+Validation: the summary section and its indexes are present and consistent, every channel has
+a JSON Schema, every message of every channel decodes as JSON and has the schema's top-level
+keys. Exit code 1 on any failure.
+"""
+import json
+import sys
+
+from mcap.reader import make_reader
+
+HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns"}
+
+
+def strip(v):
+    if isinstance(v, dict):
+        return {k: strip(x) for k, x in v.items() if k not in HOST_CLOCK_FIELDS}
+    if isinstance(v, list):
+        return [strip(x) for x in v]
+    return v
+
+
+def check(path):
+    errors = []
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None:
+            print(json.dumps({"ok": False, "errors": ["no summary section"]}))
+            return 1
+        if summary.statistics is None:
+            errors.append("no statistics record")
+        counts = {}
+        required = {}
+        for cid, ch in summary.channels.items():
+            schema = summary.schemas.get(ch.schema_id)
+            if schema is None or schema.encoding != "jsonschema" or ch.message_encoding != "json":
+                errors.append(f"channel {ch.topic}: missing or non-JSON schema")
+                continue
+            s = json.loads(schema.data)
+            required[cid] = set(s.get("properties", {}).keys())
+            counts[ch.topic] = 0
+        chunk_count = len(summary.chunk_indexes)
+        n = 0
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            try:
+                body = json.loads(message.data)
+            except ValueError as e:
+                errors.append(f"{channel.topic} seq {message.sequence}: {e}")
+                continue
+            missing = required.get(channel.id, set()) - set(body.keys())
+            if missing:
+                errors.append(f"{channel.topic} seq {message.sequence}: missing {sorted(missing)}")
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            n += 1
+        stats_total = summary.statistics.message_count if summary.statistics else -1
+        if stats_total != n:
+            errors.append(f"statistics say {stats_total} messages, read {n}")
+        for cid, c in (summary.statistics.channel_message_counts.items() if summary.statistics else []):
+            topic = summary.channels[cid].topic
+            if counts.get(topic) != c:
+                errors.append(f"{topic}: statistics {c}, read {counts.get(topic)}")
+        metadata = {}
+        for m in reader.iter_metadata():
+            metadata[m.name] = sorted(m.metadata.keys())
+        report = {
+            "ok": not errors,
+            "messages": n,
+            "chunks": chunk_count,
+            "compression": sorted({ci.compression for ci in summary.chunk_indexes}),
+            "topics": counts,
+            "metadata": metadata,
+            "errors": errors[:20],
+        }
+        print(json.dumps(report, indent=1))
+        return 0 if not errors else 1
+
+
+def payloads(path):
+    out = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if channel.topic == "/hexmesh/recorder/stats":
+                continue
+            body = strip(json.loads(message.data))
+            out.setdefault(channel.topic, []).append(json.dumps(body, sort_keys=True))
+    return out
+
+
+def compare(a, b):
+    pa, pb = payloads(a), payloads(b)
+    if pa.keys() != pb.keys():
+        print(f"topics differ: {sorted(pa.keys() ^ pb.keys())}")
+        return 1
+    for topic in sorted(pa):
+        la, lb = pa[topic], pb[topic]
+        if la != lb:
+            first = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+            print(f"{topic}: {len(la)} vs {len(lb)} messages, first difference at message {first}")
+            return 1
+    print(json.dumps({"identical": True, "topics": {t: len(v) for t, v in pa.items()}}))
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--compare":
+        sys.exit(compare(sys.argv[2], sys.argv[3]))
+    if len(sys.argv) == 2:
+        sys.exit(check(sys.argv[1]))
+    print(__doc__)
+    sys.exit(2)
