@@ -113,19 +113,23 @@ struct Services {
     _events: Vec<Event>,
 }
 
-fn create_services(node: &Node<ipc::Service>, launch: &Launch) -> Result<Services> {
+fn create_services(
+    node: &Node<ipc::Service>,
+    launch: &Launch,
+    clock: ClockMode,
+) -> Result<Services> {
     let s = &launch.file.services;
     Ok(Services {
-        _pubsub_state: open_pubsub(node, names::ROBOT_STATE, s)?,
-        _pubsub_stats: open_pubsub(node, names::IO_STATS, s)?,
-        _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s)?,
+        _pubsub_state: open_pubsub(node, names::ROBOT_STATE, s, clock)?,
+        _pubsub_stats: open_pubsub(node, names::IO_STATS, s, clock)?,
+        _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s, clock)?,
         _plans: names::PLAN_LEG
             .iter()
-            .map(|n| open_pubsub(node, n, s))
+            .map(|n| open_pubsub(node, n, s, clock))
             .collect::<Result<_>>()?,
         _commands: names::LEG_COMMAND
             .iter()
-            .map(|n| open_pubsub(node, n, s))
+            .map(|n| open_pubsub(node, n, s, clock))
             .collect::<Result<_>>()?,
         _events: [
             names::EV_STATE,
@@ -271,7 +275,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     if cleaned.cleanups > 0 {
         tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");
     }
-    let services = create_services(&node, &launch).context("creating the mesh's services")?;
+    let services =
+        create_services(&node, &launch, clock).context("creating the mesh's services")?;
 
     let abs_launch = std::fs::canonicalize(&args.file)?;
     let env: Vec<(&str, String)> = vec![
@@ -282,6 +287,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
         ("HEXMESH_DURATION_S", duration.to_string()),
     ];
+    // children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time
+    // SAFETY: prctl with integer arguments.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
     let started = Instant::now();
     tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
 
@@ -378,7 +386,24 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
             }
         }
     });
-    tracing::debug!(name = %p.name, pid = child.id(), "started");
+    let pid = child.id() as i32;
+    // SAFETY: plain syscalls on our child's pid.
+    unsafe {
+        if p.cfg.nice != 0
+            && libc::setpriority(libc::PRIO_PROCESS, pid as libc::id_t, p.cfg.nice) != 0
+        {
+            tracing::warn!(name = %p.name, "cannot set nice {}", p.cfg.nice);
+        }
+        if p.cfg.rt_priority > 0 {
+            let param = libc::sched_param {
+                sched_priority: p.cfg.rt_priority,
+            };
+            if libc::sched_setscheduler(pid, libc::SCHED_FIFO, &param) != 0 {
+                tracing::warn!(name = %p.name, "cannot set SCHED_FIFO {} (needs root or CAP_SYS_NICE)", p.cfg.rt_priority);
+            }
+        }
+    }
+    tracing::debug!(name = %p.name, pid, "started");
     p.child = Some(child);
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
 
 mod launch;
+mod nodes;
 mod summary;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +22,12 @@ struct Cli {
 enum Cmd {
     /// Start the mesh from a launch file, watch it, stop it cleanly.
     Launch(launch::LaunchArgs),
+    /// List the iceoryx2 nodes of a domain with their pids (like `iox2 node list`).
+    Nodes {
+        /// iceoryx2 domain ("" = iceoryx2's default).
+        #[arg(long, default_value = "")]
+        domain: String,
+    },
 }
 
 fn main() {
@@ -31,6 +38,7 @@ fn main() {
         .unwrap_or_else(|| Cmd::Launch(launch::LaunchArgs::parse_default()));
     let code = match cmd {
         Cmd::Launch(a) => launch::run(a),
+        Cmd::Nodes { domain } => nodes::run(&domain),
     };
     match code {
         Ok(c) => std::process::exit(c),

@@ -192,6 +192,13 @@ pub struct ProcessConfig {
     /// Flag the instance index is passed with.
     #[serde(default = "instance_flag")]
     pub instance_flag: String,
+    /// Scheduling niceness (-20..19); the recorder runs nicer than the control path.
+    #[serde(default)]
+    pub nice: i32,
+    /// SCHED_FIFO priority (1..99) for the 1 kHz path; 0 keeps the default scheduler. Needs
+    /// root or CAP_SYS_NICE; refused with a warning otherwise.
+    #[serde(default)]
+    pub rt_priority: i32,
     /// This process is the recorder: it gets `--output PATH`, and `--no-record` skips it.
     #[serde(default)]
     pub records: bool,
@@ -357,6 +364,16 @@ impl Launch {
                     "must be 1 to 64".into(),
                 );
             }
+            if !(-20..=19).contains(&proc.nice) {
+                return at(proc.name.span(), "process.nice", "must be -20 to 19".into());
+            }
+            if !(0..=99).contains(&proc.rt_priority) {
+                return at(
+                    proc.name.span(),
+                    "process.rt_priority",
+                    "must be 0 to 99".into(),
+                );
+            }
             if proc.binary.get_ref().trim().is_empty() {
                 return at(
                     proc.binary.span(),
@@ -416,7 +433,7 @@ mod tests {
 
     #[test]
     fn impossible_capacity_is_refused() {
-        let text = SHIPPED.replacen("max_subscribers = 16", "max_subscribers = 2", 1);
+        let text = SHIPPED.replacen("max_subscribers = 12", "max_subscribers = 2", 1);
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(
             e.contains("services.max_subscribers") && e.contains("impossible"),

@@ -14,6 +14,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// The robot counts as standing once its torso bottom is this far off the ground, m.
+const STOOD_UP_CLEARANCE_M: f64 = 0.15;
+
 #[derive(Parser)]
 #[command(about = "HIL plant for hexmesh: a simulated hexapod behind the robot's UDP protocol")]
 struct Args {
@@ -210,7 +213,10 @@ fn main() -> Result<()> {
         n += 1;
 
         let t = plant.truth();
-        if !stats.stood_up && t.torso_clearance > 0.05 && t.torso_ground_force.abs() < 1.0 {
+        if !stats.stood_up
+            && t.torso_clearance > STOOD_UP_CLEARANCE_M
+            && t.torso_ground_force.abs() < 1.0
+        {
             stats.stood_up = true;
         }
         if stats.stood_up {

@@ -12,6 +12,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use std::fmt::Debug;
@@ -121,7 +122,7 @@ impl Shell {
     }
 
     pub fn pubsub<T: Debug + ZeroCopySend + 'static>(&self, name: &str) -> Result<PubSub<T>> {
-        open_pubsub(&self.node, name, self.services())
+        open_pubsub(&self.node, name, self.services(), self.clock)
     }
 
     pub fn event(&self, name: &str) -> Result<Event> {
@@ -129,8 +130,21 @@ impl Shell {
     }
 
     pub fn publisher<T: Debug + ZeroCopySend + 'static>(&self, name: &str) -> Result<Pub<T>> {
-        self.pubsub::<T>(name)?
-            .publisher_builder()
+        let factory = self.pubsub::<T>(name)?;
+        let builder = factory.publisher_builder();
+        let builder = match self.clock {
+            // lockstep: a full subscriber buffer (a recorder behind) is waited for, bounded
+            ClockMode::Lockstep => builder.set_backpressure_handler(|info: &BackpressureInfo| {
+                if info.retries < LOCKSTEP_BACKPRESSURE_RETRIES {
+                    std::thread::sleep(Duration::from_micros(100));
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardData
+                }
+            }),
+            ClockMode::Realtime => builder,
+        };
+        builder
             .create()
             .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
     }
@@ -193,10 +207,18 @@ pub fn write_json<S: serde::Serialize>(dir: &Path, file: &str, stats: &S) -> Res
     Ok(())
 }
 
+/// Retries of 100 us a lockstep publisher makes for a full subscriber before it discards (2 s).
+pub const LOCKSTEP_BACKPRESSURE_RETRIES: u64 = 20_000;
+
+/// Opens (or creates) a pub/sub service with the mesh's capacities. Realtime: a full
+/// subscriber buffer overwrites its oldest sample, so a slow subscriber (the recorder) costs the
+/// publisher nothing. Lockstep: no overflow; publishers wait for it (bounded), so a lockstep
+/// recording is complete and reproducible.
 pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
     s: &ServicesSection,
+    clock: ClockMode,
 ) -> Result<PubSub<T>> {
     let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
     node.service_builder(&sn)
@@ -206,7 +228,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
         .max_nodes(s.max_nodes)
         .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
         .history_size(history_of(name))
-        .enable_safe_overflow(true)
+        .enable_safe_overflow(clock == ClockMode::Realtime)
         .open_or_create()
         .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))
 }

@@ -70,12 +70,13 @@ impl SensorIo {
     }
 
     /// A datagram from the network: the state frame that starts a cycle, or a counted rejection.
+    /// Malformed datagrams count by what is wrong with them; a valid frame from a stranger as `peer`.
     pub fn on_datagram(&mut self, bytes: &[u8], peer: SocketAddr) -> Option<StateFrame> {
-        if peer != self.robot {
-            self.stats.rejected[reject::PEER] += 1;
-            return None;
-        }
         let f = match decode(bytes) {
+            Ok(Frame::State(_)) if peer != self.robot => {
+                self.stats.rejected[reject::PEER] += 1;
+                return None;
+            }
             Ok(Frame::State(f)) => f,
             Ok(Frame::Command(_)) => {
                 self.stats.rejected[reject::KIND] += 1;

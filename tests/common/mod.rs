@@ -1,0 +1,202 @@
+//! Harness for the end-to-end tests: each test gets its own launch file (own UDP ports, own
+//! iceoryx2 domain, own recording directory) derived from the repository's `launch.toml`, and
+//! runs the real binaries from the same target directory as `hexmesh`.
+#![allow(dead_code)]
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+pub const MESH_BINARIES: [&str; 6] = [
+    "hexsim",
+    "sensor-io",
+    "leg-ctrl",
+    "estimator",
+    "planner",
+    "recorder",
+];
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn hexmesh() -> PathBuf {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_hexmesh"));
+    let dir = exe.parent().unwrap();
+    for b in MESH_BINARIES {
+        assert!(
+            dir.join(b).is_file(),
+            "{} is missing: build the whole workspace first (cargo build --release --workspace)",
+            dir.join(b).display()
+        );
+    }
+    exe
+}
+
+pub struct TestMesh {
+    pub dir: PathBuf,
+    pub launch: PathBuf,
+    pub domain: String,
+    pub port: u16,
+}
+
+impl TestMesh {
+    /// A launch file for this test: ports `port` (plant) and `port + 1` (sensor-io).
+    pub fn new(name: &str, port: u16, edit: impl Fn(String) -> String) -> Self {
+        let dir = std::env::temp_dir().join(format!("hexmesh-e2e-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let domain = format!("e2e_{}_{}", name.replace('-', "_"), std::process::id());
+        let text = std::fs::read_to_string(repo().join("launch.toml")).unwrap();
+        let robot = repo().join("robot.toml");
+        let text = text
+            .replace("47100", &port.to_string())
+            .replace("47101", &(port + 1).to_string())
+            .replace(
+                "robot = \"robot.toml\"",
+                &format!("robot = \"{}\"", robot.display()),
+            )
+            .replace("domain = \"\"", &format!("domain = \"{domain}\""))
+            .replace(
+                "record = \"recordings/\"",
+                &format!("record = \"{}/\"", dir.join("rec").display()),
+            )
+            .lines()
+            // parallel test meshes must not run SCHED_FIFO against each other on two cores
+            .filter(|l| !l.trim_start().starts_with("rt_priority"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let text = edit(text);
+        let launch = dir.join("launch.toml");
+        std::fs::write(&launch, text).unwrap();
+        TestMesh {
+            dir,
+            launch,
+            domain,
+            port,
+        }
+    }
+
+    pub fn summary_path(&self) -> PathBuf {
+        self.dir.join("summary.json")
+    }
+
+    pub fn command(&self, extra: &[&str]) -> Command {
+        let mut c = Command::new(hexmesh());
+        c.arg("launch")
+            .arg(&self.launch)
+            .arg("--summary-json")
+            .arg(self.summary_path())
+            .args(extra);
+        c
+    }
+
+    pub fn run(&self, extra: &[&str]) -> Output {
+        let out = self
+            .command(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap();
+        eprintln!("--- stdout\n{}", String::from_utf8_lossy(&out.stdout));
+        if !out.status.success() {
+            eprintln!("--- stderr\n{}", String::from_utf8_lossy(&out.stderr));
+        }
+        out
+    }
+
+    pub fn spawn(&self, extra: &[&str]) -> Child {
+        self.command(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap()
+    }
+
+    pub fn summary(&self) -> Value {
+        serde_json::from_slice(&std::fs::read(self.summary_path()).expect("summary json")).unwrap()
+    }
+
+    /// `hexmesh nodes` of this domain: (name, pid, state).
+    pub fn nodes(&self) -> Vec<(String, i32, String)> {
+        let out = Command::new(hexmesh())
+            .args(["nodes", "--domain", &self.domain])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| {
+                let mut f = l.split('\t');
+                Some((
+                    f.next()?.to_string(),
+                    f.next()?.parse().ok()?,
+                    f.next()?.to_string(),
+                ))
+            })
+            .collect()
+    }
+
+    /// Waits until `n` alive nodes are listed.
+    pub fn wait_nodes(&self, n: usize, timeout: Duration) -> Vec<(String, i32, String)> {
+        let t0 = Instant::now();
+        loop {
+            let nodes: Vec<_> = self
+                .nodes()
+                .into_iter()
+                .filter(|x| x.2 == "alive")
+                .collect();
+            if nodes.len() >= n || t0.elapsed() > timeout {
+                return nodes;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    pub fn shm_files(&self) -> Vec<String> {
+        let prefix = format!("iox2_{}_", self.domain);
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.starts_with(&prefix) && !n.ends_with(".global_mgmt"))
+            .collect()
+    }
+}
+
+/// The independent MCAP check (`tests/check_mcap.py`, Python `mcap` package).
+pub fn check_mcap(file: &Path) -> Value {
+    let out = Command::new("python3")
+        .arg(repo().join("tests/check_mcap.py"))
+        .arg(file)
+        .output()
+        .expect("python3 with the mcap package (pip install mcap)");
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|_| {
+        panic!(
+            "check_mcap.py failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    assert!(out.status.success(), "recording invalid: {report}");
+    report
+}
+
+pub fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+pub fn wait_exit(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    None
+}
+
+/// The recording file the summary names.
+pub fn recording(summary: &Value) -> PathBuf {
+    PathBuf::from(summary["recording"].as_str().expect("a recording"))
+}

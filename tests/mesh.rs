@@ -1,0 +1,292 @@
+//! End-to-end: the whole mesh as real processes, real iceoryx2 shared memory, real UDP on
+//! loopback and a real MCAP file read back by the Python `mcap` package. Lockstep unless the
+//! test is about the wall clock.
+
+mod common;
+
+use common::*;
+use std::time::{Duration, Instant};
+
+const MESH_TOPICS: usize = 15;
+
+#[test]
+fn lockstep_walk_is_complete_and_reproducible() {
+    let runs: Vec<_> = ["a", "b"]
+        .iter()
+        .enumerate()
+        .map(|(i, tag)| {
+            let m = TestMesh::new(&format!("repro-{tag}"), 41100 + 10 * i as u16, |t| t);
+            let t0 = Instant::now();
+            let out = m.run(&["--clock", "lockstep", "--duration", "20", "--seed", "7"]);
+            let wall = t0.elapsed().as_secs_f64();
+            assert_eq!(out.status.code(), Some(0));
+            let s = m.summary();
+            eprintln!(
+                "lockstep 20 s robot time took {wall:.1} s wall ({:.1}x real time)",
+                20.0 / wall
+            );
+            assert_eq!(s["cycles"], 20000);
+            assert_eq!(s["deadline_misses"], 0, "lockstep misses no cycle");
+            assert_eq!(s["held_leg_cycles"], 0);
+            assert_eq!(s["stood_up"], true);
+            assert!(
+                s["distance_m"].as_f64().unwrap() > 1.0,
+                "the robot walks forward: {s}"
+            );
+            assert!(
+                s["min_clearance_m"].as_f64().unwrap() > 0.1,
+                "the torso stays up: {s}"
+            );
+            assert_eq!(s["recorder_gaps"], 0);
+            let rec = recording(&s);
+            let report = check_mcap(&rec);
+            let topics = report["topics"].as_object().unwrap();
+            assert!(topics.len() > MESH_TOPICS);
+            for (topic, n) in topics {
+                if topic != "/hexmesh/recorder/stats" {
+                    // the state frame of cycle 0 and one per cycle after it
+                    assert_eq!(n.as_u64(), Some(20001), "{topic}");
+                }
+            }
+            assert_eq!(report["compression"][0], "zstd");
+            assert!(report["metadata"]["hexmesh.run"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|k| k == "launch"));
+            (m, rec)
+        })
+        .collect();
+    let out = std::process::Command::new("python3")
+        .arg(repo().join("tests/check_mcap.py"))
+        .arg("--compare")
+        .arg(&runs[0].1)
+        .arg(&runs[1].1)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "same seed, different payloads: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
+fn sigint_stops_every_process_and_leaves_no_shared_memory() {
+    let m = TestMesh::new("sigint", 41200, |t| t);
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0"]);
+    let nodes = m.wait_nodes(11, Duration::from_secs(30));
+    // launcher, recorder, estimator, planner, six leg workers, sensor-io (+ the plant, no node)
+    assert!(nodes.len() >= 11, "{nodes:?}");
+    let legs: Vec<i32> = nodes
+        .iter()
+        .filter(|n| n.0.starts_with("leg-ctrl-"))
+        .map(|n| n.1)
+        .collect();
+    let mut distinct = legs.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(
+        distinct.len(),
+        6,
+        "six leg workers, six processes: {nodes:?}"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(m.shm_files().len() > 10, "the mesh lives in shared memory");
+    let t0 = Instant::now();
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let status = wait_exit(&mut child, Duration::from_secs(10)).expect("launcher exits");
+    let took = t0.elapsed();
+    assert_eq!(status.code(), Some(0));
+    assert!(took < Duration::from_secs(3), "stopped in {took:?}");
+    for (name, pid, _) in &nodes {
+        assert!(!alive(*pid), "{name} ({pid}) still running");
+    }
+    assert_eq!(m.shm_files(), Vec::<String>::new());
+    let s = m.summary();
+    assert_eq!(s["reason"], "interrupted");
+    check_mcap(&recording(&s));
+}
+
+#[test]
+fn killed_leg_worker_is_restarted_and_held_meanwhile() {
+    let m = TestMesh::new("kill-leg", 41300, |t| t);
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "12"]);
+    let before = m.wait_nodes(11, Duration::from_secs(30));
+    std::thread::sleep(Duration::from_secs(1));
+    let victim = before
+        .iter()
+        .find(|n| n.0 == "leg-ctrl-2")
+        .expect("leg-ctrl-2 runs")
+        .1;
+    // SAFETY: killing a process of our own test mesh.
+    unsafe { libc::kill(victim, libc::SIGKILL) };
+    // wait for the replacement
+    let t0 = Instant::now();
+    let replaced = loop {
+        let now = m.nodes();
+        if let Some(n) = now
+            .iter()
+            .find(|n| n.0 == "leg-ctrl-2" && n.2 == "alive" && n.1 != victim)
+        {
+            break n.1;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "leg-ctrl-2 not restarted: {now:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_ne!(replaced, victim);
+    for (name, pid, _) in before.iter().filter(|n| n.0 != "leg-ctrl-2") {
+        assert!(alive(*pid), "{name} stopped while a leg worker was killed");
+    }
+    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["restarts"]["leg-ctrl-2"], 1, "{s}");
+    assert_eq!(s["total_restarts"], 1);
+    assert!(
+        s["held_per_leg"][2].as_u64().unwrap() > 0,
+        "sensor-io held leg 2: {s}"
+    );
+    assert_eq!(s["held_per_leg"][0], 0);
+    assert_eq!(s["cycles"], 12000);
+    check_mcap(&recording(&s));
+}
+
+#[test]
+fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
+    use hexmesh_protocol::*;
+    let m = TestMesh::new("burst", 41400, |t| t);
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "10", "--no-record"]);
+    m.wait_nodes(10, Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(500));
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let target = format!("127.0.0.1:{}", m.port + 1);
+    let mut good = [0u8; STATE_FRAME_LEN];
+    encode_state(
+        &StateFrame {
+            seq: 1 << 40,
+            ..Default::default()
+        },
+        &mut good,
+    );
+    let mut nan = StateFrame {
+        seq: 1 << 41,
+        ..Default::default()
+    };
+    nan.legs[3][3] = f32::NAN;
+    let mut nan_bytes = [0u8; STATE_FRAME_LEN];
+    encode_state(&nan, &mut nan_bytes);
+    let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut rng = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let mut sent = 0u64;
+    for i in 0..700 {
+        let mut b = good.to_vec();
+        match i % 7 {
+            0 => b = (0..(rng() % 300) as usize).map(|_| rng() as u8).collect(), // random
+            1 => b.truncate((rng() % 30) as usize),                              // short
+            2 => b.extend_from_slice(&[0; 40]),                                  // long
+            3 => b[(28 + rng() % 140) as usize] ^= 0x40,                         // corrupt -> CRC
+            4 => b[4] = 9,                                                       // version
+            5 => b = nan_bytes.to_vec(),                                         // NaN, valid CRC
+            _ => {} // a stranger's valid frame
+        }
+        sock.send_to(&b, &target).unwrap();
+        sent += 1;
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    let r = &s["rejected_datagrams"];
+    let total: u64 = r
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total, sent, "every datagram counted once: {r}");
+    for reason in ["short", "long", "crc", "version", "non_finite", "peer"] {
+        assert!(r[reason].as_u64().unwrap() > 0, "{reason}: {r}");
+    }
+    assert_eq!(s["cycles"], 10000);
+    assert_eq!(s["deadline_misses"], 0, "the loop kept its cycle");
+    assert_eq!(s["held_leg_cycles"], 0);
+}
+
+#[test]
+fn broken_launch_files_are_refused_with_line_and_key() {
+    let cases: [(&str, fn(String) -> String, &str); 5] = [
+        (
+            "unknown-key",
+            |t| t.replacen("seed = 1", "seed = 1\nsede = 2", 1),
+            "sede",
+        ),
+        (
+            "wrong-type",
+            |t| t.replacen("substeps = 10", "substeps = \"ten\"", 1),
+            "substeps",
+        ),
+        (
+            "missing-binary",
+            |t| t.replacen("binary = \"planner\"", "binary = \"no-such-planner\"", 1),
+            "process.binary",
+        ),
+        (
+            "duplicate",
+            |t| t + "\n[[process]]\nname = \"planner\"\nbinary = \"planner\"\n",
+            "process.name",
+        ),
+        (
+            "capacity",
+            |t| t.replacen("max_subscribers = 12", "max_subscribers = 100000", 1),
+            "max_subscribers",
+        ),
+    ];
+    for (i, (name, edit, key)) in cases.into_iter().enumerate() {
+        let m = TestMesh::new(&format!("bad-{name}"), 41500 + 2 * i as u16, edit);
+        let text = std::fs::read_to_string(&m.launch).unwrap();
+        let out = m.run(&[]);
+        assert_eq!(out.status.code(), Some(2), "{name}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(key), "{name}: {err}");
+        // the message names the line the key is on
+        let line = err
+            .split(&format!("{}:", m.launch.display()))
+            .nth(1)
+            .and_then(|r| r.split(':').next())
+            .and_then(|l| l.parse::<usize>().ok());
+        let line = line.unwrap_or_else(|| panic!("{name}: no line in {err}"));
+        let on_line = text.lines().nth(line - 1).unwrap_or("");
+        let leaf = key.rsplit('.').next().unwrap();
+        assert!(
+            on_line.contains(leaf) || (name == "duplicate" && on_line.contains("planner")),
+            "{name}: line {line} is `{on_line}`"
+        );
+        assert!(m.nodes().is_empty(), "{name}: nothing may start");
+        assert!(!m.dir.join("rec").exists(), "{name}: no recording");
+    }
+}
+
+#[test]
+fn real_host_example_passes_check() {
+    let out = std::process::Command::new(hexmesh())
+        .args(["launch", "--check"])
+        .arg(repo().join("launch-robot.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
