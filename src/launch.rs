@@ -293,17 +293,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let started = Instant::now();
     tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
 
-    let mut outcome = Ok(());
-    for i in 0..procs.len() {
-        if let Err(e) = spawn(&mut procs[i], &env, record.as_deref()) {
-            outcome = Err(e);
-            break;
-        }
-        if let Err(e) = wait_ready(&mut procs[i], &stop) {
-            outcome = Err(e);
-            break;
-        }
-    }
+    let outcome = procs
+        .iter_mut()
+        .try_for_each(|p| spawn(p, &env, record.as_deref()).and_then(|()| wait_ready(p, &stop)));
     let wall_cap = if duration > 0.0 {
         Some(Duration::from_secs_f64(duration * 5.0 + 60.0))
     } else {

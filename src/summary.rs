@@ -97,7 +97,7 @@ impl Summary {
             }
         }
         // leg workers: one file per process instance (a restarted worker writes its own)
-        let mut sums = vec![(0.0f64, 0u64); 6];
+        let mut sums = [(0.0f64, 0u64); 6];
         if let Ok(rd) = std::fs::read_dir(dir) {
             for e in rd.flatten() {
                 let name = e.file_name().to_string_lossy().to_string();

@@ -224,7 +224,8 @@ fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
 
 #[test]
 fn broken_launch_files_are_refused_with_line_and_key() {
-    let cases: [(&str, fn(String) -> String, &str); 5] = [
+    type Edit = fn(String) -> String;
+    let cases: [(&str, Edit, &str); 5] = [
         (
             "unknown-key",
             |t| t.replacen("seed = 1", "seed = 1\nsede = 2", 1),

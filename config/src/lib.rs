@@ -1,6 +1,8 @@
 //! The launch file (`launch.toml`): the mesh's settings, one section per service, and the
 //! processes to start. Parsed and validated in one go so that a bad file is refused before
 //! anything starts; every service reads its own section from the same file.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use hexmesh_robot::tomlfile::{self, ConfigError};
 use serde::Deserialize;

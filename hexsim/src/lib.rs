@@ -131,12 +131,13 @@ impl Plant {
         let tau = self.cfg.servo_tau_s;
         for l in 0..LEGS {
             let leg = &self.robot.legs[l];
-            let mut qd = [0.0; 3];
-            for k in 0..3 {
-                let rate = ((self.q_cmd[l][k] - self.q[l][k]) / tau)
-                    .clamp(-leg.q_rate_max[k], leg.q_rate_max[k]);
-                qd[k] = rate;
-                self.q[l][k] += rate * dt;
+            // first-order joint servo with a rate limit
+            let qd: [f64; 3] = core::array::from_fn(|k| {
+                ((self.q_cmd[l][k] - self.q[l][k]) / tau)
+                    .clamp(-leg.q_rate_max[k], leg.q_rate_max[k])
+            });
+            for (q, rate) in self.q[l].iter_mut().zip(qd) {
+                *q += rate * dt;
             }
             let arm = r * (leg.fk(&self.q[l]) - self.robot.com);
             let pf = self.p + arm;
@@ -171,7 +172,7 @@ impl Plant {
         let iw = self.robot.inertia * self.w;
         self.w += self.inertia_inv * (torque_b - self.w.cross(&iw)) * dt;
         self.p += self.v * dt;
-        self.att = self.att * UnitQuaternion::from_scaled_axis(self.w * dt);
+        self.att *= UnitQuaternion::from_scaled_axis(self.w * dt);
     }
 
     /// Advances one 1 ms cycle and returns the state frame that ends it.
@@ -211,9 +212,10 @@ impl Plant {
             *d = s as f32;
         }
         for l in 0..LEGS {
+            let q = self.q[l];
             let mut leg = [0f32; 4];
-            for k in 0..3 {
-                leg[k] = (self.q[l][k] + self.gauss(nz.joint)) as f32;
+            for (d, q) in leg.iter_mut().zip(q) {
+                *d = (q + self.gauss(nz.joint)) as f32;
             }
             leg[3] = (self.foot_force[l].z + self.gauss(nz.foot_force)) as f32;
             f.legs[l] = leg;

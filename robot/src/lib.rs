@@ -2,6 +2,8 @@
 //! mass and inertia, leg mounts on an ellipse, link lengths and leg kinematics (paper eq. 1).
 //!
 //! One robot file (`robot.toml`) holds every figure, each with its source.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod kinematics;
 pub mod tomlfile;
