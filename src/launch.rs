@@ -315,25 +315,18 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             started,
         );
     }
-    stop_all(
-        &mut procs,
-        Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
-    );
+    let mut cpu = cpu_times(&procs);
+    stop_all(&mut procs, Duration::from_secs_f64(launch.file.mesh.stop_timeout_s));
+    cpu.insert("hexmesh launcher".into(), self_cpu());
     let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
     let cleaned = node.try_cleanup_dead_nodes();
     drop(services);
     drop(node);
     let leftover = leftover_shm(&domain);
     let wall_s = started.elapsed().as_secs_f64();
-    let summary = Summary::collect(
-        &run_dir,
-        record.as_deref(),
-        &restarts,
-        wall_s,
-        reason,
-        cleaned.cleanups,
-        leftover,
-    );
+    let mut summary =
+        Summary::collect(&run_dir, record.as_deref(), &restarts, wall_s, reason, cleaned.cleanups, leftover);
+    summary.add_cpu(cpu);
     print!("{}", summary.human());
     if let Some(p) = &args.summary_json {
         std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
@@ -538,6 +531,33 @@ fn stop_all(procs: &mut [Proc], stage_timeout: Duration) {
             }
         }
     }
+}
+
+/// CPU seconds (user + system) of every running child, from /proc.
+fn cpu_times(procs: &[Proc]) -> std::collections::BTreeMap<String, f64> {
+    // SAFETY: sysconf has no preconditions.
+    let tick = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    let mut out = std::collections::BTreeMap::new();
+    for p in procs {
+        let Some(c) = &p.child else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", c.id())) else { continue };
+        // fields after the parenthesised command name: state is field 3, utime 14, stime 15
+        let Some(rest) = stat.rsplit(')').next() else { continue };
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        if let (Some(u), Some(s)) = (f.get(11), f.get(12)) {
+            let t = (u.parse::<f64>().unwrap_or(0.0) + s.parse::<f64>().unwrap_or(0.0)) / tick;
+            out.insert(p.name.clone(), t);
+        }
+    }
+    out
+}
+
+fn self_cpu() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
 }
 
 /// iceoryx2 shared-memory files of this domain still in /dev/shm.

@@ -1,6 +1,7 @@
 //! `hexmesh`: launches, checks and benchmarks the mesh. With no arguments it runs
 //! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
 
+mod bench;
 mod launch;
 mod nodes;
 mod summary;
@@ -22,6 +23,11 @@ struct Cli {
 enum Cmd {
     /// Start the mesh from a launch file, watch it, stop it cleanly.
     Launch(launch::LaunchArgs),
+    /// Benchmark: ping-pong floor, realtime loop latency, lockstep rate, CPU per process.
+    Bench(bench::BenchArgs),
+    /// (internal) The echo side of the benchmark's ping-pong.
+    #[command(hide = true)]
+    BenchPeer(bench::PeerArgs),
     /// List the iceoryx2 nodes of a domain with their pids (like `iox2 node list`).
     Nodes {
         /// iceoryx2 domain ("" = iceoryx2's default).
@@ -39,6 +45,8 @@ fn main() {
     let code = match cmd {
         Cmd::Launch(a) => launch::run(a),
         Cmd::Nodes { domain } => nodes::run(&domain),
+        Cmd::Bench(a) => bench::run(a),
+        Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {
         Ok(c) => std::process::exit(c),

@@ -33,6 +33,8 @@ pub struct Summary {
     pub messages: BTreeMap<String, u64>,
     pub recorder_gaps: u64,
     pub dead_nodes_cleaned: u64,
+    /// CPU seconds per process over the run (the plant's from its own accounting).
+    pub cpu_s: BTreeMap<String, f64>,
     pub leftover_shm: Vec<String>,
 }
 
@@ -78,6 +80,7 @@ impl Summary {
             s.mean_height_m = f(&p, "mean_height_m");
             s.min_clearance_m = f(&p, "min_clearance_m");
             s.max_tilt_deg = f(&p, "max_tilt_deg");
+            s.cpu_s.insert("plant".into(), f(&p, "cpu_s"));
             for k in ["p50", "p99", "p999", "max"] {
                 s.latency_us
                     .insert(k.into(), f(&p["latency_ns"], k) / 1000.0);
@@ -129,6 +132,10 @@ impl Summary {
             }
         }
         s
+    }
+
+    pub fn add_cpu(&mut self, cpu: BTreeMap<String, f64>) {
+        self.cpu_s.extend(cpu);
     }
 
     pub fn human(&self) -> String {

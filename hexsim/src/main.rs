@@ -51,6 +51,8 @@ struct Stats {
     max_tilt_deg: f64,
     min_clearance_m: f64,
     mean_height_m: f64,
+    /// CPU seconds of this process.
+    cpu_s: f64,
 }
 
 #[derive(serde::Serialize, Default)]
@@ -245,6 +247,10 @@ fn main() -> Result<()> {
         stats.min_clearance_m = end.torso_clearance;
     }
     stats.latency_ns = percentiles(&mut latencies);
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    stats.cpu_s = u.ru_utime.tv_sec as f64 + u.ru_utime.tv_usec as f64 * 1e-6 + u.ru_stime.tv_sec as f64 + u.ru_stime.tv_usec as f64 * 1e-6;
     tracing::info!(
         cycles = n,
         missed = stats.missed_commands,

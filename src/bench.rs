@@ -1,0 +1,247 @@
+//! `hexmesh bench`: the figures the README quotes, from one run on this machine.
+//!
+//! 1. The floor: a bare two-process ping-pong, paced at 1 kHz like the mesh, over UDP loopback
+//!    and over an iceoryx2 event pair (each round trip is two cross-process wake-ups).
+//! 2. The mesh in realtime: plant-to-plant loop latency (state frame out, command frame back).
+//! 3. The mesh in lockstep: cycles per second of wall time.
+//! 4. CPU time per process per second of robot time, from both runs.
+
+use anyhow::{anyhow, bail, Context, Result};
+use hexmesh_mesh::domain_config;
+use iceoryx2::prelude::*;
+use serde_json::Value;
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Launch file to benchmark.
+    #[arg(default_value = "launch.toml")]
+    pub file: PathBuf,
+    /// Robot time of each mesh run, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Ping-pong round trips per transport.
+    #[arg(long, default_value_t = 5000)]
+    pub rounds: usize,
+    /// Write the figures as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct PeerArgs {
+    /// `udp` or `iox2`.
+    pub transport: String,
+    /// UDP: the port to echo on. iceoryx2: the domain.
+    pub target: String,
+}
+
+fn pct(v: &mut [u64]) -> Value {
+    v.sort_unstable();
+    let at = |q: f64| v[((v.len() as f64 - 1.0) * q).round() as usize] as f64 / 1000.0;
+    serde_json::json!({ "p50": at(0.5), "p99": at(0.99), "p999": at(0.999), "max": at(1.0) })
+}
+
+fn pace(start: Instant, i: usize) {
+    let next = start + Duration::from_millis(i as u64 + 1);
+    if let Some(d) = next.checked_duration_since(Instant::now()) {
+        std::thread::sleep(d);
+    }
+}
+
+/// The echo side of a ping-pong.
+pub fn peer(a: PeerArgs) -> Result<i32> {
+    match a.transport.as_str() {
+        "udp" => {
+            let s = UdpSocket::bind(format!("127.0.0.1:{}", a.target))?;
+            s.set_read_timeout(Some(Duration::from_secs(5)))?;
+            let mut buf = [0u8; 64];
+            println!("ready");
+            while let Ok((n, from)) = s.recv_from(&mut buf) {
+                if n == 1 {
+                    break;
+                }
+                s.send_to(&buf[..n], from)?;
+            }
+        }
+        "iox2" => {
+            let (node, ping, pong) = iox2_pair(&a.target, "pong")?;
+            let n = ping.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+            let l = pong.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+            println!("ready");
+            loop {
+                let mut quit = false;
+                let got = l
+                    .timed_wait(|e| quit |= e.id.as_value() == 1, Duration::from_secs(5))
+                    .map_err(|e| anyhow!("{e:?}"))?;
+                if got == 0 || quit {
+                    break;
+                }
+                n.notify().map_err(|e| anyhow!("{e:?}"))?;
+            }
+            drop(node);
+        }
+        t => bail!("unknown transport {t}"),
+    }
+    Ok(0)
+}
+
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Node plus (my outgoing, my incoming) event services; `role` "ping" or "pong".
+fn iox2_pair(domain: &str, role: &str) -> Result<(Node<ipc::Service>, EventFactory, EventFactory)> {
+    set_log_level(LogLevel::Error);
+    let cfg = domain_config(domain)?;
+    let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("{e:?}"))?;
+    let open = |n: &str| -> Result<EventFactory> {
+        node.service_builder(&ServiceName::new(n).map_err(|e| anyhow!("{e:?}"))?)
+            .event()
+            .open_or_create()
+            .map_err(|e| anyhow!("{e:?}"))
+    };
+    let (a, b) = (open("bench/a")?, open("bench/b")?);
+    Ok(if role == "ping" { (node, a, b) } else { (node, b, a) })
+}
+
+fn spawn_peer(transport: &str, target: &str) -> Result<std::process::Child> {
+    let mut c = Command::new(std::env::current_exe()?)
+        .args(["bench-peer", transport, target])
+        .stdout(Stdio::piped())
+        .spawn()?;
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(c.stdout.as_mut().unwrap()), &mut line)?;
+    if line.trim() != "ready" {
+        bail!("ping-pong peer did not start");
+    }
+    Ok(c)
+}
+
+fn udp_pingpong(rounds: usize) -> Result<Value> {
+    let port = 47190;
+    let mut peer = spawn_peer("udp", &port.to_string())?;
+    let s = UdpSocket::bind("127.0.0.1:0")?;
+    s.connect(("127.0.0.1", port))?;
+    s.set_read_timeout(Some(Duration::from_secs(1)))?;
+    let mut buf = [0u8; 64];
+    let mut rtt = Vec::with_capacity(rounds);
+    let start = Instant::now();
+    for i in 0..rounds {
+        pace(start, i);
+        let t = Instant::now();
+        s.send(&(i as u64).to_le_bytes())?;
+        s.recv(&mut buf)?;
+        rtt.push(t.elapsed().as_nanos() as u64);
+    }
+    s.send(&[0])?;
+    peer.wait()?;
+    Ok(pct(&mut rtt))
+}
+
+fn iox2_pingpong(rounds: usize) -> Result<Value> {
+    let domain = format!("bench{}", std::process::id());
+    let (_node, ping, pong) = iox2_pair(&domain, "ping")?;
+    let n = ping.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let l = pong.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let mut peer = spawn_peer("iox2", &domain)?;
+    let mut rtt = Vec::with_capacity(rounds);
+    let start = Instant::now();
+    for i in 0..rounds {
+        pace(start, i);
+        let t = Instant::now();
+        n.notify().map_err(|e| anyhow!("{e:?}"))?;
+        l.timed_wait(|_| {}, Duration::from_secs(1)).map_err(|e| anyhow!("{e:?}"))?;
+        rtt.push(t.elapsed().as_nanos() as u64);
+    }
+    n.notify_with_custom_event_id(EventId::new(1)).map_err(|e| anyhow!("{e:?}"))?;
+    peer.wait()?;
+    Ok(pct(&mut rtt))
+}
+
+fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
+    let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-{clock}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let summary = dir.join("summary.json");
+    let status = Command::new(std::env::current_exe()?)
+        .arg("launch")
+        .arg(&a.file)
+        .args(["--clock", clock, "--duration", &a.duration.to_string()])
+        .arg("--record")
+        .arg(dir.join("bench.mcap"))
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdout(Stdio::null())
+        .status()
+        .context("running the mesh")?;
+    if !status.success() {
+        bail!("{clock} run failed: {status}");
+    }
+    let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    let bytes = std::fs::metadata(dir.join("bench.mcap")).map(|m| m.len()).unwrap_or(0);
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut s = s;
+    s["recording_bytes"] = bytes.into();
+    Ok(s)
+}
+
+pub fn run(a: BenchArgs) -> Result<i32> {
+    println!("hexmesh bench on {} ({} cores)", machine(), std::thread::available_parallelism().map_or(0, |n| n.get()));
+    println!("ping-pong floor, {} round trips each at 1 kHz ...", a.rounds);
+    let udp = udp_pingpong(a.rounds)?;
+    let iox = iox2_pingpong(a.rounds)?;
+    println!("mesh in realtime for {} s ...", a.duration);
+    let rt = mesh_run(&a, "realtime")?;
+    println!("mesh in lockstep for {} s of robot time ...", a.duration);
+    let ls = mesh_run(&a, "lockstep")?;
+
+    let row = |name: &str, v: &Value| {
+        let g = |k: &str| v[k].as_f64().unwrap_or(0.0);
+        println!("  {name:<34} {:>8.0} {:>8.0} {:>8.0} {:>8.0}", g("p50"), g("p99"), g("p999"), g("max"));
+    };
+    println!("\nround trip, us                         p50      p99    p99.9      max");
+    row("UDP ping-pong, 2 processes", &udp);
+    row("iceoryx2 event ping-pong, 2 proc.", &iox);
+    row("mesh loop, realtime (plant->plant)", &rt["latency_us"]);
+    let cycles = rt["cycles"].as_u64().unwrap_or(0);
+    println!(
+        "\nrealtime: {cycles} cycles, {} deadline misses ({:.3} %), {} held leg-cycles",
+        rt["deadline_misses"],
+        100.0 * rt["deadline_misses"].as_f64().unwrap_or(0.0) / cycles.max(1) as f64,
+        rt["held_leg_cycles"]
+    );
+    let ls_rate = ls["cycles"].as_f64().unwrap_or(0.0) / ls["wall_s"].as_f64().unwrap_or(1.0);
+    println!(
+        "lockstep: {} cycles in {:.2} s wall = {:.0} cycles/s ({:.1}x real time), {} misses",
+        ls["cycles"],
+        ls["wall_s"].as_f64().unwrap_or(0.0),
+        ls_rate,
+        ls_rate / 1000.0,
+        ls["deadline_misses"]
+    );
+    println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep");
+    let names: Vec<String> = rt["cpu_s"].as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+    let per = |v: &Value, n: &str| v["cpu_s"][n].as_f64().unwrap_or(f64::NAN) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0;
+    for n in &names {
+        println!("  {n:<44} {:>8.1} {:>10.1}", per(&rt, n), per(&ls, n));
+    }
+    let total = |v: &Value| v["cpu_s"].as_object().map_or(0.0, |o| o.values().filter_map(Value::as_f64).sum::<f64>()) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0;
+    println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
+    println!(
+        "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
+        rt["recording_bytes"].as_f64().unwrap_or(0.0) / rt["robot_s"].as_f64().unwrap_or(1.0) / 1e6
+    );
+    if let Some(p) = &a.json {
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls });
+        std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
+    }
+    Ok(0)
+}
+
+fn machine() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into())
+}
