@@ -69,8 +69,14 @@ pub fn peer(a: PeerArgs) -> Result<i32> {
         }
         "iox2" => {
             let (node, ping, pong) = iox2_pair(&a.target, "pong")?;
-            let n = ping.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
-            let l = pong.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+            let n = ping
+                .notifier_builder()
+                .create()
+                .map_err(|e| anyhow!("{e:?}"))?;
+            let l = pong
+                .listener_builder()
+                .create()
+                .map_err(|e| anyhow!("{e:?}"))?;
             println!("ready");
             loop {
                 let mut quit = false;
@@ -95,7 +101,10 @@ type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Ser
 fn iox2_pair(domain: &str, role: &str) -> Result<(Node<ipc::Service>, EventFactory, EventFactory)> {
     set_log_level(LogLevel::Error);
     let cfg = domain_config(domain)?;
-    let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("{e:?}"))?;
+    let node = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("{e:?}"))?;
     let open = |n: &str| -> Result<EventFactory> {
         node.service_builder(&ServiceName::new(n).map_err(|e| anyhow!("{e:?}"))?)
             .event()
@@ -103,7 +112,11 @@ fn iox2_pair(domain: &str, role: &str) -> Result<(Node<ipc::Service>, EventFacto
             .map_err(|e| anyhow!("{e:?}"))
     };
     let (a, b) = (open("bench/a")?, open("bench/b")?);
-    Ok(if role == "ping" { (node, a, b) } else { (node, b, a) })
+    Ok(if role == "ping" {
+        (node, a, b)
+    } else {
+        (node, b, a)
+    })
 }
 
 fn spawn_peer(transport: &str, target: &str) -> Result<std::process::Child> {
@@ -112,7 +125,10 @@ fn spawn_peer(transport: &str, target: &str) -> Result<std::process::Child> {
         .stdout(Stdio::piped())
         .spawn()?;
     let mut line = String::new();
-    std::io::BufRead::read_line(&mut std::io::BufReader::new(c.stdout.as_mut().unwrap()), &mut line)?;
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(c.stdout.as_mut().unwrap()),
+        &mut line,
+    )?;
     if line.trim() != "ready" {
         bail!("ping-pong peer did not start");
     }
@@ -143,8 +159,14 @@ fn udp_pingpong(rounds: usize) -> Result<Value> {
 fn iox2_pingpong(rounds: usize) -> Result<Value> {
     let domain = format!("bench{}", std::process::id());
     let (_node, ping, pong) = iox2_pair(&domain, "ping")?;
-    let n = ping.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
-    let l = pong.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let n = ping
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let l = pong
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("{e:?}"))?;
     let mut peer = spawn_peer("iox2", &domain)?;
     let mut rtt = Vec::with_capacity(rounds);
     let start = Instant::now();
@@ -152,10 +174,12 @@ fn iox2_pingpong(rounds: usize) -> Result<Value> {
         pace(start, i);
         let t = Instant::now();
         n.notify().map_err(|e| anyhow!("{e:?}"))?;
-        l.timed_wait(|_| {}, Duration::from_secs(1)).map_err(|e| anyhow!("{e:?}"))?;
+        l.timed_wait(|_| {}, Duration::from_secs(1))
+            .map_err(|e| anyhow!("{e:?}"))?;
         rtt.push(t.elapsed().as_nanos() as u64);
     }
-    n.notify_with_custom_event_id(EventId::new(1)).map_err(|e| anyhow!("{e:?}"))?;
+    n.notify_with_custom_event_id(EventId::new(1))
+        .map_err(|e| anyhow!("{e:?}"))?;
     peer.wait()?;
     Ok(pct(&mut rtt))
 }
@@ -179,7 +203,9 @@ fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
         bail!("{clock} run failed: {status}");
     }
     let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
-    let bytes = std::fs::metadata(dir.join("bench.mcap")).map(|m| m.len()).unwrap_or(0);
+    let bytes = std::fs::metadata(dir.join("bench.mcap"))
+        .map(|m| m.len())
+        .unwrap_or(0);
     let _ = std::fs::remove_dir_all(&dir);
     let mut s = s;
     s["recording_bytes"] = bytes.into();
@@ -187,8 +213,16 @@ fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
 }
 
 pub fn run(a: BenchArgs) -> Result<i32> {
-    println!("hexmesh bench on {} ({} cores)", machine(), std::thread::available_parallelism().map_or(0, |n| n.get()));
-    println!("ping-pong floor, {} round trips each at 1 kHz ...", a.rounds);
+    println!(
+        "hexmesh bench on {} ({} cores)",
+        machine(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    let steps = crate::stepbench::run(&a.file)?;
+    println!(
+        "ping-pong floor, {} round trips each at 1 kHz ...",
+        a.rounds
+    );
     let udp = udp_pingpong(a.rounds)?;
     let iox = iox2_pingpong(a.rounds)?;
     println!("mesh in realtime for {} s ...", a.duration);
@@ -198,7 +232,13 @@ pub fn run(a: BenchArgs) -> Result<i32> {
 
     let row = |name: &str, v: &Value| {
         let g = |k: &str| v[k].as_f64().unwrap_or(0.0);
-        println!("  {name:<34} {:>8.0} {:>8.0} {:>8.0} {:>8.0}", g("p50"), g("p99"), g("p999"), g("max"));
+        println!(
+            "  {name:<34} {:>8.0} {:>8.0} {:>8.0} {:>8.0}",
+            g("p50"),
+            g("p99"),
+            g("p999"),
+            g("max")
+        );
     };
     println!("\nround trip, us                         p50      p99    p99.9      max");
     row("UDP ping-pong, 2 processes", &udp);
@@ -221,19 +261,41 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         ls["deadline_misses"]
     );
     println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep");
-    let names: Vec<String> = rt["cpu_s"].as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
-    let per = |v: &Value, n: &str| v["cpu_s"][n].as_f64().unwrap_or(f64::NAN) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0;
+    let names: Vec<String> = rt["cpu_s"]
+        .as_object()
+        .map(|o| o.keys().cloned().collect())
+        .unwrap_or_default();
+    let per = |v: &Value, n: &str| {
+        v["cpu_s"][n].as_f64().unwrap_or(f64::NAN) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0
+    };
     for n in &names {
         println!("  {n:<44} {:>8.1} {:>10.1}", per(&rt, n), per(&ls, n));
     }
-    let total = |v: &Value| v["cpu_s"].as_object().map_or(0.0, |o| o.values().filter_map(Value::as_f64).sum::<f64>()) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0;
+    let total = |v: &Value| {
+        v["cpu_s"]
+            .as_object()
+            .map_or(0.0, |o| o.values().filter_map(Value::as_f64).sum::<f64>())
+            / v["robot_s"].as_f64().unwrap_or(1.0)
+            * 1000.0
+    };
     println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
+    println!("\nstep cost, in process (median of 200 batches; worst batch)   ns/step   worst  allocs/step");
+    for c in &steps {
+        println!(
+            "  {:<58} {:>7.0} {:>7.0} {:>8}",
+            c.name, c.median_ns, c.worst_batch_ns, c.allocs_per_step
+        );
+    }
     println!(
         "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
         rt["recording_bytes"].as_f64().unwrap_or(0.0) / rt["robot_s"].as_f64().unwrap_or(1.0) / 1e6
     );
     if let Some(p) = &a.json {
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls });
+        let steps: Vec<Value> = steps
+            .iter()
+            .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
+            .collect();
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)
@@ -242,6 +304,10 @@ pub fn run(a: BenchArgs) -> Result<i32> {
 fn machine() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into())
 }

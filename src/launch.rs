@@ -316,7 +316,10 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         );
     }
     let mut cpu = cpu_times(&procs);
-    stop_all(&mut procs, Duration::from_secs_f64(launch.file.mesh.stop_timeout_s));
+    stop_all(
+        &mut procs,
+        Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
+    );
     cpu.insert("hexmesh launcher".into(), self_cpu());
     let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
     let cleaned = node.try_cleanup_dead_nodes();
@@ -324,8 +327,15 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     drop(node);
     let leftover = leftover_shm(&domain);
     let wall_s = started.elapsed().as_secs_f64();
-    let mut summary =
-        Summary::collect(&run_dir, record.as_deref(), &restarts, wall_s, reason, cleaned.cleanups, leftover);
+    let mut summary = Summary::collect(
+        &run_dir,
+        record.as_deref(),
+        &restarts,
+        wall_s,
+        reason,
+        cleaned.cleanups,
+        leftover,
+    );
     summary.add_cpu(cpu);
     print!("{}", summary.human());
     if let Some(p) = &args.summary_json {
@@ -540,9 +550,13 @@ fn cpu_times(procs: &[Proc]) -> std::collections::BTreeMap<String, f64> {
     let mut out = std::collections::BTreeMap::new();
     for p in procs {
         let Some(c) = &p.child else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", c.id())) else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", c.id())) else {
+            continue;
+        };
         // fields after the parenthesised command name: state is field 3, utime 14, stime 15
-        let Some(rest) = stat.rsplit(')').next() else { continue };
+        let Some(rest) = stat.rsplit(')').next() else {
+            continue;
+        };
         let f: Vec<&str> = rest.split_whitespace().collect();
         if let (Some(u), Some(s)) = (f.get(11), f.get(12)) {
             let t = (u.parse::<f64>().unwrap_or(0.0) + s.parse::<f64>().unwrap_or(0.0)) / tick;

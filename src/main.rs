@@ -4,9 +4,14 @@
 mod bench;
 mod launch;
 mod nodes;
+mod stepbench;
 mod summary;
 
 use clap::{Parser, Subcommand};
+
+/// Counts allocations per thread, for `hexmesh bench`'s step costs; otherwise the system allocator.
+#[global_allocator]
+static ALLOC: alloc_count::Counting = alloc_count::Counting;
 
 #[derive(Parser)]
 #[command(

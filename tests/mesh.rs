@@ -308,13 +308,21 @@ fn default_launch_walks_in_realtime() {
         .output()
         .unwrap();
     eprintln!("{}", String::from_utf8_lossy(&out.stdout));
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
     assert_eq!(s["clock"], "realtime");
     assert_eq!(s["cycles"], 30000);
     assert_eq!(s["stood_up"], true);
     assert!(s["distance_m"].as_f64().unwrap() > 2.0, "walked: {s}");
-    assert!(s["min_clearance_m"].as_f64().unwrap() > 0.1, "torso up: {s}");
+    assert!(
+        s["min_clearance_m"].as_f64().unwrap() > 0.1,
+        "torso up: {s}"
+    );
     let report = check_mcap(&rec);
     let cycles = s["cycles"].as_u64().unwrap();
     for (topic, n) in report["topics"].as_object().unwrap() {
@@ -323,7 +331,10 @@ fn default_launch_walks_in_realtime() {
             assert_eq!(n, cycles + 1, "{topic}: one per state frame");
         } else if topic != "/hexmesh/recorder/stats" {
             // a worker that wakes late skips to the newest state; each skip is a held leg-cycle
-            assert!(n <= cycles + 1 && n as f64 >= 0.95 * cycles as f64, "{topic}: {n}");
+            assert!(
+                n <= cycles + 1 && n as f64 >= 0.95 * cycles as f64,
+                "{topic}: {n}"
+            );
         }
     }
 }

@@ -250,7 +250,10 @@ fn main() -> Result<()> {
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: valid out-pointer.
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
-    stats.cpu_s = u.ru_utime.tv_sec as f64 + u.ru_utime.tv_usec as f64 * 1e-6 + u.ru_stime.tv_sec as f64 + u.ru_stime.tv_usec as f64 * 1e-6;
+    stats.cpu_s = u.ru_utime.tv_sec as f64
+        + u.ru_utime.tv_usec as f64 * 1e-6
+        + u.ru_stime.tv_sec as f64
+        + u.ru_stime.tv_usec as f64 * 1e-6;
     tracing::info!(
         cycles = n,
         missed = stats.missed_commands,

@@ -1,0 +1,152 @@
+//! Cost of one step of each 1 kHz logic, in process, with the shipped configuration: the
+//! median and worst time per step over batches, and allocations per step (the `hexmesh`
+//! binary counts allocations per thread; the tests prove zero, this shows it under load).
+
+use anyhow::Result;
+use hexmesh_config::Launch;
+use hexmesh_protocol::{encode_state, StateFrame, STATE_FRAME_LEN};
+use hexmesh_robot::RobotModel;
+use ipc_types::{Header, LegCommand, RobotState, LEGS};
+use nalgebra::Vector3;
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+pub struct StepCost {
+    pub name: &'static str,
+    pub median_ns: f64,
+    pub worst_batch_ns: f64,
+    pub allocs_per_step: f64,
+}
+
+fn measure(
+    name: &'static str,
+    batches: usize,
+    per_batch: usize,
+    mut f: impl FnMut(u64),
+) -> StepCost {
+    let mut times = Vec::with_capacity(batches);
+    let mut allocs = 0usize;
+    let mut n = 0u64;
+    for _ in 0..batches {
+        let t = Instant::now();
+        let (a, ()) = alloc_count::count(|| {
+            for _ in 0..per_batch {
+                f(n);
+                n += 1;
+            }
+        });
+        times.push(t.elapsed().as_nanos() as f64 / per_batch as f64);
+        allocs += a;
+    }
+    times.sort_by(f64::total_cmp);
+    StepCost {
+        name,
+        median_ns: times[times.len() / 2],
+        worst_batch_ns: *times.last().unwrap(),
+        allocs_per_step: allocs as f64 / (batches * per_batch) as f64,
+    }
+}
+
+pub fn run(file: &Path) -> Result<Vec<StepCost>> {
+    let launch = Launch::load(file)?;
+    let robot = RobotModel::load(&launch.robot_path)?;
+    let f = &launch.file;
+    let mut state = RobotState::default();
+    for l in 0..LEGS {
+        let s = robot.stance[l];
+        state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
+        state.legs[l].foot_force = 5800.0;
+    }
+    let planner = planner::Planner::new(&f.planner, &robot);
+    let walk = (planner.walk_start() * 1000.0) as u64;
+    let mut out = Vec::new();
+
+    // sensor-io: decode a frame, gather six commands, build the command frame
+    let peer = "127.0.0.1:47100".parse().unwrap();
+    let mut io = sensor_io::SensorIo::new(peer);
+    let mut buf = [0u8; STATE_FRAME_LEN];
+    out.push(measure(
+        "sensor-io (frame in, 6 commands, frame out)",
+        200,
+        1000,
+        |n| {
+            encode_state(
+                &StateFrame {
+                    seq: n + 1,
+                    ..Default::default()
+                },
+                &mut buf,
+            );
+            let st = io.on_datagram(&buf, peer).unwrap();
+            black_box(sensor_io::to_robot_state(&st, 0));
+            for l in 0..LEGS {
+                let c = LegCommand {
+                    header: Header {
+                        seq: n + 1,
+                        ..Default::default()
+                    },
+                    leg: l as u32,
+                    ..Default::default()
+                };
+                io.on_command(&c);
+            }
+            black_box(io.finish_cycle(0));
+        },
+    ));
+
+    let mut ctrl = leg_ctrl::LegController::new(&f.leg_ctrl, robot.legs[2], 2);
+    out.push(measure(
+        "leg-ctrl (impedance + IK, one leg)",
+        200,
+        1000,
+        |n| {
+            let sp = planner.step(&planner::PlannerInputs {
+                cycle: walk + n % 9000,
+                terrain: None,
+            })[2];
+            state.header.seq = n;
+            black_box(ctrl.step(&leg_ctrl::LegInputs {
+                state: &state,
+                setpoint: Some(&sp),
+                stale: false,
+            }));
+        },
+    ));
+
+    let mut est = estimator::Estimator::new(&f.estimator, &robot);
+    out.push(measure(
+        "estimator (FK, contact, plane fit)",
+        200,
+        1000,
+        |n| {
+            state.header.seq = n;
+            black_box(est.step(&state));
+        },
+    ));
+
+    out.push(measure(
+        "planner (gait, swing, force distribution)",
+        200,
+        1000,
+        |n| {
+            black_box(planner.step(&planner::PlannerInputs {
+                cycle: walk + n % 9000,
+                terrain: None,
+            }));
+        },
+    ));
+
+    if let Some(pc) = &f.plant {
+        let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), 1);
+        out.push(measure(
+            "plant (1 ms of physics, 10 sub-steps)",
+            100,
+            200,
+            |_| {
+                black_box(plant.step());
+            },
+        ));
+    }
+    Ok(out)
+}
