@@ -35,6 +35,8 @@ pub struct Summary {
     pub dead_nodes_cleaned: u64,
     /// CPU seconds per process over the run (the plant's from its own accounting).
     pub cpu_s: BTreeMap<String, f64>,
+    /// Per 1 kHz loop after its warm-up: (cycles, own heap allocations, iceoryx2 loan allocations).
+    pub steady_allocations: BTreeMap<String, (u64, u64, u64)>,
     pub leftover_shm: Vec<String>,
 }
 
@@ -86,6 +88,19 @@ impl Summary {
                     .insert(k.into(), f(&p["latency_ns"], k) / 1000.0);
             }
         }
+        let steady = |v: &Value| {
+            let g = |k: &str| v[k].as_u64().unwrap_or(0);
+            (
+                g("steady_cycles"),
+                g("steady_allocations"),
+                g("steady_iceoryx2_loan_allocations"),
+            )
+        };
+        for name in ["sensor-io", "estimator"] {
+            if let Some(v) = read(dir, &format!("{name}.json")) {
+                s.steady_allocations.insert(name.into(), steady(&v));
+            }
+        }
         if let Some(io) = read(dir, "sensor-io.json") {
             s.held_per_leg = io["held"]
                 .as_array()
@@ -111,6 +126,12 @@ impl Summary {
                     continue;
                 };
                 if let (Some(v), true) = (read(dir, &name), leg < 6) {
+                    let e = s
+                        .steady_allocations
+                        .entry(format!("leg-ctrl-{leg}"))
+                        .or_default();
+                    let (c, a, x) = steady(&v);
+                    *e = (e.0 + c, e.1 + a, e.2 + x);
                     sums[leg].0 += f(&v, "force_err_sq_sum");
                     sums[leg].1 += v["support_cycles"].as_u64().unwrap_or(0);
                 }
@@ -209,6 +230,13 @@ impl Summary {
             }
             None => line("recording:        none".into()),
         }
+        let allocs: u64 = self.steady_allocations.values().map(|v| v.1).sum();
+        let loans: u64 = self.steady_allocations.values().map(|v| v.2).sum();
+        let cycles: u64 = self.steady_allocations.values().map(|v| v.0).sum();
+        line(format!(
+            "1 kHz loops:      {allocs} own heap allocations in {cycles} process-cycles after warm-up \
+             (+{loans} inside iceoryx2 0.10's loan, one per published sample)"
+        ));
         if !self.leftover_shm.is_empty() {
             line(format!(
                 "warning: shared memory left behind: {}",

@@ -38,6 +38,16 @@ fn lockstep_walk_is_complete_and_reproducible() {
                 "the torso stays up: {s}"
             );
             assert_eq!(s["recorder_gaps"], 0);
+            // sensor-io, the six leg workers and the estimator allocate nothing per cycle
+            let steady = s["steady_allocations"].as_object().unwrap();
+            assert_eq!(steady.len(), 8, "{steady:?}");
+            for (name, v) in steady {
+                assert!(
+                    v[0].as_u64().unwrap() > 19_000,
+                    "{name} counted its cycles: {v}"
+                );
+                assert_eq!(v[1], 0, "{name} allocated in its loop");
+            }
             let rec = recording(&s);
             let report = check_mcap(&rec);
             let topics = report["topics"].as_object().unwrap();

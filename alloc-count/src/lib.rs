@@ -13,6 +13,7 @@ use std::cell::Cell;
 
 thread_local! {
     static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    static EXCLUDED: Cell<usize> = const { Cell::new(0) };
 }
 
 pub struct Counting;
@@ -33,6 +34,72 @@ unsafe impl GlobalAlloc for Counting {
     }
 }
 
+/// Allocations made on this thread so far.
+pub fn total() -> usize {
+    ALLOCS.with(|c| c.get())
+}
+
+/// Runs `f` and books its allocations as "in a library we do not control" (iceoryx2 0.10's
+/// `loan` allocates its sample's shared state: iceoryx2 issue #101), so that [`SteadyState`]
+/// can tell them from our own.
+pub fn excluded<R>(f: impl FnOnce() -> R) -> R {
+    let (n, r) = count(f);
+    EXCLUDED.with(|c| c.set(c.get() + n));
+    r
+}
+
+/// Allocations of a process's main loop after a warm-up, for its statistics file.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SteadyState {
+    warm_up: u64,
+    start: Option<(u64, usize, usize)>,
+    last: (u64, usize, usize),
+}
+
+/// What [`SteadyState`] measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Steady {
+    pub cycles: u64,
+    /// Our own allocations.
+    pub own: usize,
+    /// Allocations inside [`excluded`] calls.
+    pub excluded: usize,
+}
+
+impl SteadyState {
+    /// Counting starts after `warm_up` cycles (first-use set-up in libraries is not a cycle cost).
+    pub fn new(warm_up: u64) -> Self {
+        SteadyState {
+            warm_up,
+            ..Default::default()
+        }
+    }
+
+    /// Call once per cycle, at the same point of the loop.
+    pub fn cycle(&mut self, n: u64) {
+        let now = (n, total(), EXCLUDED.with(|c| c.get()));
+        if self.start.is_none() && n >= self.warm_up {
+            self.start = Some(now);
+        }
+        self.last = now;
+    }
+
+    /// Since the warm-up ended.
+    pub fn result(&self) -> Steady {
+        match self.start {
+            Some((n0, a0, e0)) => {
+                let excluded = self.last.2 - e0;
+                Steady {
+                    cycles: self.last.0 - n0,
+                    own: self.last.1 - a0 - excluded,
+                    excluded,
+                }
+            }
+            None => Steady::default(),
+        }
+    }
+}
+
 /// Allocations made on this thread while `f` ran.
 pub fn count<R>(f: impl FnOnce() -> R) -> (usize, R) {
     let before = ALLOCS.with(|c| c.get());
@@ -50,5 +117,17 @@ mod tests {
         let (n, v) = super::count(|| vec![1u8; 16]);
         assert_eq!((n, v.len()), (1, 16));
         assert_eq!(super::count(|| 1 + 1).0, 0);
+    }
+
+    #[test]
+    fn steady_state_separates_excluded_allocations() {
+        let mut s = super::SteadyState::new(1);
+        let mut keep = Vec::new();
+        for n in 0..5u64 {
+            keep.push(super::excluded(|| Box::new(n)));
+            s.cycle(n);
+        }
+        let r = s.result();
+        assert_eq!((r.cycles, r.own, r.excluded), (4, 0, 4));
     }
 }

@@ -8,6 +8,9 @@ use hexmesh_robot::RobotModel;
 use ipc_types::{names, RobotState, TerrainEstimate};
 use std::time::Duration;
 
+#[global_allocator]
+static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
 #[derive(Parser)]
 #[command(about = "hexmesh estimator: support plane and contacts from the feet")]
 struct Args {
@@ -24,11 +27,14 @@ fn main() -> Result<()> {
     let est_pub = shell.publisher::<TerrainEstimate>(names::EST_TERRAIN)?;
     let est_ev = shell.notifier(names::EV_TERRAIN)?;
     let mut est = Estimator::new(&shell.launch.file.estimator, &robot);
+    let mut steady = alloc_count::SteadyState::new(100);
+    let mut last = 0;
     shell.ready();
     // every state in order: contact hysteresis and the planner's lockstep input depend on it
     while !shell.stopping() {
         wait(&state_ev, Duration::from_millis(100));
         let n = try_drain(&state_sub, |state| {
+            last = state.header.seq;
             let mut out = est.step(state);
             out.header.publish_time_ns = now_ns();
             publish(&est_pub, out)
@@ -37,7 +43,15 @@ fn main() -> Result<()> {
             est_ev
                 .notify()
                 .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+            steady.cycle(last);
         }
     }
+    let r = steady.result();
+    let stats = serde_json::json!({
+        "steady_cycles": r.cycles,
+        "steady_allocations": r.own,
+        "steady_iceoryx2_loan_allocations": r.excluded,
+    });
+    shell.write_stats("estimator", &stats)?;
     Ok(())
 }

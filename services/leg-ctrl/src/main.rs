@@ -11,6 +11,9 @@ use ipc_types::{names, LegCommand, LegSetpoint, RobotState, LEGS, PLAN_LEAD};
 use leg_ctrl::{LegController, LegInputs};
 use std::time::{Duration, Instant};
 
+#[global_allocator]
+static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
 #[derive(Parser)]
 #[command(about = "hexmesh leg worker: impedance force-position control of one leg")]
 struct Args {
@@ -19,6 +22,16 @@ struct Args {
     leg: usize,
     #[command(flatten)]
     shell: ShellArgs,
+}
+
+#[derive(serde::Serialize)]
+struct Stats {
+    #[serde(flatten)]
+    leg: leg_ctrl::LegStats,
+    /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
+    steady_cycles: u64,
+    steady_allocations: usize,
+    steady_iceoryx2_loan_allocations: usize,
 }
 
 fn main() -> Result<()> {
@@ -38,6 +51,7 @@ fn main() -> Result<()> {
     let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
     let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32);
     let mut plans: SeqRing<LegSetpoint, 32> = SeqRing::default();
+    let mut steady = alloc_count::SteadyState::new(100);
     shell.ready();
 
     while !shell.stopping() {
@@ -73,10 +87,18 @@ fn main() -> Result<()> {
         cmd_ev
             .notify_with_custom_event_id(EventId::new(args.leg))
             .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        steady.cycle(n);
     }
+    let r = steady.result();
+    let stats = Stats {
+        leg: *ctrl.stats(),
+        steady_cycles: r.cycles,
+        steady_allocations: r.own,
+        steady_iceoryx2_loan_allocations: r.excluded,
+    };
     shell.write_stats(
         &format!("leg-ctrl-{}-{}", args.leg, std::process::id()),
-        ctrl.stats(),
+        &stats,
     )?;
     Ok(())
 }

@@ -12,6 +12,12 @@ use sensor_io::{to_robot_state, SensorIo};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+#[global_allocator]
+static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
+/// Cycles before allocations are counted (first-use set-up of sockets and shared memory).
+const WARM_UP_CYCLES: u64 = 100;
+
 #[derive(Parser)]
 #[command(about = "hexmesh sensor-io: the robot's UDP link")]
 struct Args {
@@ -42,7 +48,7 @@ fn main() -> Result<()> {
     let mut io = SensorIo::new(robot);
     let mut buf = [0u8; MAX_FRAME_LEN + 1];
     let mut out = [0u8; COMMAND_FRAME_LEN];
-    let mut warned = 0;
+    let mut steady = alloc_count::SteadyState::new(WARM_UP_CYCLES);
     shell.ready();
     tracing::info!(bind = %cfg.bind, %robot, ?deadline, "sensor-io running");
 
@@ -84,24 +90,24 @@ fn main() -> Result<()> {
             wait(&command_ev, deadline - waited);
         }
         if let Some(c) = io.finish_cycle(start.elapsed().as_nanos() as u64) {
-            if c.held_mask != 0 && warned < 10 {
-                warned += 1;
-                tracing::warn!(
-                    seq = c.seq,
-                    held = format!("{:06b}", c.held_mask),
-                    "legs held at their last safe command"
-                );
-            }
             encode_command(&c, &mut out);
             let _ = sock.send_to(&out, robot);
         }
         let mut stats = *io.stats();
         stats.header.publish_time_ns = now_ns();
         publish(&stats_pub, stats)?;
+        steady.cycle(frame.seq);
     }
     let s = io.stats();
     tracing::info!(frames = s.frames, held = ?s.held, rejected = ?s.rejected, "sensor-io stopping");
-    shell.write_stats("sensor-io", &IoStatsJson::from(s))?;
+    let mut json = IoStatsJson::from(s);
+    let r = steady.result();
+    (
+        json.steady_cycles,
+        json.steady_allocations,
+        json.steady_iceoryx2_loan_allocations,
+    ) = (r.cycles, r.own, r.excluded);
+    shell.write_stats("sensor-io", &json)?;
     Ok(())
 }
 
@@ -114,6 +120,10 @@ struct IoStatsJson {
     late: [u64; LEGS],
     bad_commands: [u64; LEGS],
     seq_gaps: u64,
+    /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
+    steady_cycles: u64,
+    steady_allocations: usize,
+    steady_iceoryx2_loan_allocations: usize,
 }
 
 impl From<&IoStats> for IoStatsJson {
@@ -130,6 +140,9 @@ impl From<&IoStats> for IoStatsJson {
             late: s.late,
             bad_commands: s.bad_commands,
             seq_gaps: s.seq_gaps,
+            steady_cycles: 0,
+            steady_allocations: 0,
+            steady_iceoryx2_loan_allocations: 0,
         }
     }
 }
