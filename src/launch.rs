@@ -322,7 +322,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     );
     cpu.insert("hexmesh launcher".into(), self_cpu());
     let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
-    let cleaned = node.try_cleanup_dead_nodes();
+    let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
     drop(services);
     drop(node);
     let leftover = leftover_shm(&domain);

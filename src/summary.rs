@@ -14,6 +14,8 @@ pub struct Summary {
     pub cycles: u64,
     /// Cycles whose command did not reach the robot in time (the plant's count).
     pub deadline_misses: u64,
+    /// Realtime cycles the plant itself started late (host load), re-anchored, not bursted.
+    pub plant_overruns: u64,
     /// Leg-cycles sensor-io held a leg at its last safe command.
     pub held_leg_cycles: u64,
     pub held_per_leg: Vec<u64>,
@@ -77,6 +79,7 @@ impl Summary {
             s.cycles = p["cycles"].as_u64().unwrap_or(0);
             s.robot_s = f(&p, "robot_s");
             s.deadline_misses = p["missed_commands"].as_u64().unwrap_or(0);
+            s.plant_overruns = p["overruns"].as_u64().unwrap_or(0);
             s.distance_m = f(&p, "distance_m");
             s.stood_up = p["stood_up"].as_bool().unwrap_or(false);
             s.mean_height_m = f(&p, "mean_height_m");
@@ -171,8 +174,8 @@ impl Summary {
             self.reason, self.wall_s, self.robot_s, self.clock
         ));
         line(format!(
-            "cycles:           {}   deadline misses: {}   held leg-cycles: {}",
-            self.cycles, self.deadline_misses, self.held_leg_cycles
+            "cycles:           {}   deadline misses: {}   held leg-cycles: {}   plant overruns: {}",
+            self.cycles, self.deadline_misses, self.held_leg_cycles, self.plant_overruns
         ));
         let rejected: u64 = self.rejected_datagrams.values().sum();
         let nonzero: Vec<String> = self

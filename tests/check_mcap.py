@@ -3,6 +3,8 @@
 
   check_mcap.py FILE                 validate; print a JSON report
   check_mcap.py --compare A B        exit 0 when the payloads match (host clock fields aside)
+  check_mcap.py --leg-gap FILE LEG   the longest run of cycles without a command from LEG, and
+                                     how much sensor-io's held counter of LEG rose over it
 
 Validation: the summary section and its indexes are present and consistent, every channel has
 a JSON Schema, every message of every channel decodes as JSON and has the schema's top-level
@@ -106,7 +108,31 @@ def compare(a, b):
     return 0
 
 
+def leg_gap(path, leg):
+    commands, held = [], {}
+    with open(path, "rb") as f:
+        topics = [f"/hexmesh/ctrl/leg/{leg}/command", "/hexmesh/io/stats"]
+        for schema, channel, message in make_reader(f).iter_messages(topics=topics, log_time_order=False):
+            body = json.loads(message.data)
+            seq = body["header"]["seq"]
+            if channel.topic == "/hexmesh/io/stats":
+                held[seq] = body["held"][leg]
+            else:
+                commands.append(seq)
+    commands.sort()
+    best = (0, 0, 0)
+    for a, b in zip(commands, commands[1:]):
+        if b - a - 1 > best[0]:
+            best = (b - a - 1, a, b)
+    missing, before, after = best
+    rise = held.get(after, 0) - held.get(before, 0) if missing else 0
+    print(json.dumps({"longest_gap": missing, "from": before, "to": after, "held_rise": rise}))
+    return 0
+
+
 if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--leg-gap":
+        sys.exit(leg_gap(sys.argv[2], int(sys.argv[3])))
     if len(sys.argv) == 4 and sys.argv[1] == "--compare":
         sys.exit(compare(sys.argv[2], sys.argv[3]))
     if len(sys.argv) == 2:

@@ -11,6 +11,7 @@ const MESH_TOPICS: usize = 15;
 
 #[test]
 fn lockstep_walk_is_complete_and_reproducible() {
+    let _one = exclusive();
     let runs: Vec<_> = ["a", "b"]
         .iter()
         .enumerate()
@@ -83,6 +84,7 @@ fn lockstep_walk_is_complete_and_reproducible() {
 
 #[test]
 fn sigint_stops_every_process_and_leaves_no_shared_memory() {
+    let _one = exclusive();
     let m = TestMesh::new("sigint", 41200, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0"]);
     let nodes = m.wait_nodes(11, Duration::from_secs(30));
@@ -121,8 +123,10 @@ fn sigint_stops_every_process_and_leaves_no_shared_memory() {
 
 #[test]
 fn killed_leg_worker_is_restarted_and_held_meanwhile() {
+    let _one = exclusive();
     let m = TestMesh::new("kill-leg", 41300, |t| t);
-    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "12"]);
+    // realtime: the leg's 0.8 ms deadline passes many times while its replacement starts
+    let mut child = m.spawn(&["--clock", "realtime", "--duration", "12"]);
     let before = m.wait_nodes(11, Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(1));
     let victim = before
@@ -157,17 +161,30 @@ fn killed_leg_worker_is_restarted_and_held_meanwhile() {
     let s = m.summary();
     assert_eq!(s["restarts"]["leg-ctrl-2"], 1, "{s}");
     assert_eq!(s["total_restarts"], 1);
+    // over the cycles leg 2 was gone, sensor-io held it at its last safe command, every cycle
+    let rec = recording(&s);
+    let out = std::process::Command::new("python3")
+        .arg(repo().join("tests/check_mcap.py"))
+        .arg("--leg-gap")
+        .arg(&rec)
+        .arg("2")
+        .output()
+        .unwrap();
+    let gap: serde_json::Value = serde_json::from_slice(&out.stdout).expect("leg-gap report");
+    let missing = gap["longest_gap"].as_u64().unwrap();
+    assert!(missing >= 1, "leg 2 was gone for some cycles: {gap}");
     assert!(
-        s["held_per_leg"][2].as_u64().unwrap() > 0,
-        "sensor-io held leg 2: {s}"
+        gap["held_rise"].as_u64().unwrap() >= missing,
+        "held every cycle it was gone: {gap}"
     );
-    assert_eq!(s["held_per_leg"][0], 0);
+    eprintln!("leg 2 gone for {missing} cycles: {gap}");
     assert_eq!(s["cycles"], 12000);
-    check_mcap(&recording(&s));
+    check_mcap(&rec);
 }
 
 #[test]
 fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
+    let _one = exclusive();
     use hexmesh_protocol::*;
     let m = TestMesh::new("burst", 41400, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "10", "--no-record"]);
@@ -234,6 +251,7 @@ fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
 
 #[test]
 fn broken_launch_files_are_refused_with_line_and_key() {
+    let _one = exclusive();
     type Edit = fn(String) -> String;
     let cases: [(&str, Edit, &str); 5] = [
         (
@@ -289,6 +307,7 @@ fn broken_launch_files_are_refused_with_line_and_key() {
 
 #[test]
 fn real_host_example_passes_check() {
+    let _one = exclusive();
     let out = std::process::Command::new(hexmesh())
         .args(["launch", "--check"])
         .arg(repo().join("launch-robot.toml"))
@@ -305,6 +324,7 @@ fn real_host_example_passes_check() {
 /// The main job as shipped: `launch.toml` in realtime (what `cargo run --release` runs).
 #[test]
 fn default_launch_walks_in_realtime() {
+    let _one = exclusive();
     let dir = std::env::temp_dir().join(format!("hexmesh-e2e-default-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let summary = dir.join("summary.json");

@@ -245,6 +245,9 @@ pub struct Launch {
     pub robot_path: PathBuf,
 }
 
+/// Longest time a lockstep publisher waits for a full subscriber before it discards, ms.
+pub const LOCKSTEP_BACKPRESSURE_MAX_MS: u64 = 2000;
+
 /// Largest capacities iceoryx2 is asked for; above them a file is refused as impossible.
 pub const MAX_CAPACITY: usize = 4096;
 
@@ -347,6 +350,42 @@ impl Launch {
                 "body height and stand time must be positive",
             );
         }
+        // lockstep waits nest: each consumer must wait longer than the producer it waits for
+        let waits = [
+            (
+                "planner.lockstep_input_timeout_ms",
+                f.planner.lockstep_input_timeout_ms,
+            ),
+            (
+                "leg_ctrl.lockstep_plan_timeout_ms",
+                f.leg_ctrl.lockstep_plan_timeout_ms,
+            ),
+            (
+                "sensor_io.lockstep_deadline_ms",
+                f.sensor_io.lockstep_deadline_ms,
+            ),
+        ];
+        for w in waits.windows(2) {
+            if w[1].1 <= w[0].1 {
+                return bad(
+                    w[1].0,
+                    &format!("must be longer than {} ({} ms)", w[0].0, w[0].1),
+                );
+            }
+        }
+        if let Some(p) = &f.plant {
+            if p.lockstep_timeout_ms
+                <= f.sensor_io.lockstep_deadline_ms + LOCKSTEP_BACKPRESSURE_MAX_MS
+            {
+                return bad(
+                    "plant.lockstep_timeout_ms",
+                    &format!(
+                        "must exceed sensor_io.lockstep_deadline_ms plus the {LOCKSTEP_BACKPRESSURE_MAX_MS} ms a \
+                         publisher may wait for a full subscriber"
+                    ),
+                );
+            }
+        }
         let mut seen = HashSet::new();
         for proc in &f.process {
             let at = |sp: std::ops::Range<usize>, key: &str, msg: String| {
@@ -431,6 +470,20 @@ mod tests {
         let text = format!("{SHIPPED}\n[[process]]\nname = \"plant\"\nbinary = \"hexsim\"\n");
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("duplicate process name `plant`"), "{e}");
+    }
+
+    #[test]
+    fn lockstep_waits_must_nest() {
+        let text = SHIPPED.replacen(
+            "lockstep_plan_timeout_ms = 1500",
+            "lockstep_plan_timeout_ms = 900",
+            1,
+        );
+        let e = Launch::load(&write(&text)).unwrap_err().to_string();
+        assert!(
+            e.contains("leg_ctrl.lockstep_plan_timeout_ms") && e.contains("longer than"),
+            "{e}"
+        );
     }
 
     #[test]

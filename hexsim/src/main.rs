@@ -39,6 +39,8 @@ struct Stats {
     cycles: u64,
     missed_commands: u64,
     late_commands: u64,
+    /// Realtime cycles the plant itself started late by more than 2 ms (host load).
+    overruns: u64,
     /// The first cycles whose command was missed.
     first_misses: Vec<u64>,
     latency_ns: Percentiles,
@@ -80,25 +82,34 @@ fn percentiles(v: &mut [u64]) -> Percentiles {
     }
 }
 
-fn sleep_until(t: &libc::timespec) {
+/// Lateness of the plant's own tick after which it re-anchors its schedule, ns.
+const OVERRUN_NS: u64 = 2 * CYCLE_NS;
+
+fn mono_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+fn sleep_until(ns: u64) {
+    let t = libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as _,
+    };
     // SAFETY: plain syscall on a valid timespec; EINTR is retried.
     while unsafe {
         libc::clock_nanosleep(
             libc::CLOCK_MONOTONIC,
             libc::TIMER_ABSTIME,
-            t,
+            &t,
             std::ptr::null_mut(),
         )
     } == libc::EINTR
     {}
-}
-
-fn timespec_add(base: &libc::timespec, ns: u64) -> libc::timespec {
-    let total = base.tv_nsec as u64 + ns;
-    libc::timespec {
-        tv_sec: base.tv_sec + (total / 1_000_000_000) as libc::time_t,
-        tv_nsec: (total % 1_000_000_000) as _,
-    }
 }
 
 fn main() -> Result<()> {
@@ -145,39 +156,39 @@ fn main() -> Result<()> {
     let mut height_n = 0u64;
     let mut out = [0u8; STATE_FRAME_LEN];
     let mut inb = [0u8; MAX_FRAME_LEN + 1];
-    let lockstep_timeout = Duration::from_millis(cfg.lockstep_timeout_ms);
+    let lockstep_timeout_ns = cfg.lockstep_timeout_ms * 1_000_000;
     println!("hexmesh:ready");
     tracing::info!(?clock, seed, cycles, "plant running");
 
     let wall0 = Instant::now();
-    let mut t0 = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t0) };
     let mut frame = plant.sense();
     encode_state(&frame, &mut out);
     let _ = sock.send(&out);
-    let mut sent_at = Instant::now();
+    let mut sent = mono_ns();
+    // realtime schedule: state frame n goes out at `tick`; its command is due by `tick + 1 ms`
+    let mut tick = sent;
     let mut n: u64 = 0;
     while n < cycles && !stop.load(Ordering::Relaxed) {
-        let tick = timespec_add(&t0, (n + 1) * CYCLE_NS);
+        let due = tick + CYCLE_NS;
         let deadline = match clock {
-            ClockMode::Realtime => wall0 + Duration::from_nanos((n + 1) * CYCLE_NS),
-            ClockMode::Lockstep => sent_at + lockstep_timeout,
+            ClockMode::Realtime => due,
+            ClockMode::Lockstep => sent + lockstep_timeout_ns,
         };
         let mut answered = false;
         loop {
-            let now = Instant::now();
-            if now + Duration::from_micros(2) >= deadline {
-                break;
+            let now = mono_ns();
+            // past the deadline, take only what is already queued (the plant itself may be late)
+            let wait = deadline.saturating_sub(now);
+            if wait < 2_000 {
+                sock.set_nonblocking(true)?;
+            } else {
+                sock.set_nonblocking(false)?;
+                sock.set_read_timeout(Some(Duration::from_nanos(wait)))?;
             }
-            sock.set_read_timeout(Some(deadline - now))?;
             match sock.recv(&mut inb) {
                 Ok(len) => match decode(&inb[..len]) {
                     Ok(Frame::Command(c)) if c.seq == frame.seq => {
-                        latencies.push(sent_at.elapsed().as_nanos() as u64);
+                        latencies.push(mono_ns() - sent);
                         plant.apply(&c);
                         answered = true;
                         break;
@@ -185,16 +196,18 @@ fn main() -> Result<()> {
                     Ok(Frame::Command(c)) if c.seq < frame.seq => stats.late_commands += 1,
                     _ => {}
                 },
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
                 Err(e)
                     if matches!(
                         e.kind(),
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) =>
                 {
-                    break
+                    if wait < 2_000 {
+                        break;
+                    }
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
                 Err(e) => return Err(e.into()),
             }
         }
@@ -205,13 +218,21 @@ fn main() -> Result<()> {
             }
         }
         if clock == ClockMode::Realtime {
-            sleep_until(&tick);
+            let now = mono_ns();
+            if now > due + OVERRUN_NS {
+                // the plant itself was descheduled: count it and re-anchor instead of bursting
+                stats.overruns += 1;
+                tick = now;
+            } else {
+                sleep_until(due);
+                tick = due;
+            }
         }
         frame = plant.step();
         frame.missed_commands = stats.missed_commands as u32;
         encode_state(&frame, &mut out);
         let _ = sock.send(&out);
-        sent_at = Instant::now();
+        sent = mono_ns();
         n += 1;
 
         let t = plant.truth();

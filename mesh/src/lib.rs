@@ -207,8 +207,8 @@ pub fn write_json<S: serde::Serialize>(dir: &Path, file: &str, stats: &S) -> Res
     Ok(())
 }
 
-/// Retries of 100 us a lockstep publisher makes for a full subscriber before it discards (2 s).
-pub const LOCKSTEP_BACKPRESSURE_RETRIES: u64 = 20_000;
+/// Retries of 100 us a lockstep publisher makes for a full subscriber before it discards.
+pub const LOCKSTEP_BACKPRESSURE_RETRIES: u64 = hexmesh_config::LOCKSTEP_BACKPRESSURE_MAX_MS * 10;
 
 /// Opens (or creates) a pub/sub service with the mesh's capacities. Realtime: a full
 /// subscriber buffer overwrites its oldest sample, so a slow subscriber (the recorder) costs the

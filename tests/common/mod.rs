@@ -34,6 +34,14 @@ pub fn hexmesh() -> PathBuf {
     exe
 }
 
+/// The end-to-end tests run one mesh at a time: eleven processes per mesh on a two-core
+/// machine are enough; several at once would test the scheduler, not the mesh.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 pub struct TestMesh {
     pub dir: PathBuf,
     pub launch: PathBuf,
