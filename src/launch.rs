@@ -3,7 +3,7 @@
 //! reap and restart them by policy, and stop them in reverse order with a timeout.
 
 use crate::summary::Summary;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use hexmesh_config::{ClockMode, Launch, ProcessConfig, RestartPolicy};
 use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event, PubSub};
 use hexmesh_robot::{ConfigError, RobotModel};
@@ -265,12 +265,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
 
     set_log_level(LogLevel::Error);
     let iox = domain_config(&domain)?;
-    let node = NodeBuilder::new()
-        .name(&NodeName::new("hexmesh-launcher").map_err(|e| anyhow!("{e:?}"))?)
-        .config(&iox)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("creating the launcher's iceoryx2 node: {e:?}"))?;
+    let node = hexmesh_mesh::create_node("hexmesh-launcher", &iox)
+        .context("creating the launcher's iceoryx2 node")?;
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 {
         tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");

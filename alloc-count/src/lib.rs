@@ -122,12 +122,13 @@ mod tests {
     #[test]
     fn steady_state_separates_excluded_allocations() {
         let mut s = super::SteadyState::new(1);
-        let mut keep = Vec::new();
+        let mut keep = Vec::with_capacity(8);
         for n in 0..5u64 {
             keep.push(super::excluded(|| Box::new(n)));
             s.cycle(n);
         }
         let r = s.result();
-        assert_eq!((r.cycles, r.own, r.excluded), (4, 0, 4));
+        // counting starts at cycle 1: cycles 2, 3 and 4 each made one excluded allocation
+        assert_eq!((r.cycles, r.own, r.excluded), (3, 0, 3));
     }
 }

@@ -80,6 +80,66 @@ pub fn domain_config(domain: &str) -> Result<Config> {
     Ok(cfg)
 }
 
+/// A node of the mesh: named, in the given domain, with iceoryx2's signal handling off (each
+/// process watches SIGINT/SIGTERM itself and stops at a point of its choosing).
+pub fn create_node(name: &str, cfg: &Config) -> Result<Node<ipc::Service>> {
+    NodeBuilder::new()
+        .name(&NodeName::new(name).map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("creating node {name}: {e:?}"))
+}
+
+/// An input stamped with the cycle it belongs to, read through a [`SeqRing`]: a consumer asks
+/// for exactly the sample of cycle `seq` and waits for it up to a limit (lockstep), or takes
+/// the newest one before it, flagged stale (realtime, or a producer that is gone).
+pub struct CycleInput<T: Debug + ZeroCopySend + Copy + 'static, const N: usize> {
+    sub: Sub<T>,
+    event: Listen,
+    ring: SeqRing<T, N>,
+    seq_of: fn(&T) -> u64,
+}
+
+/// What [`CycleInput::get`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Input<T> {
+    Exact(T),
+    Stale(T),
+    Missing,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize> CycleInput<T, N> {
+    pub fn new(sub: Sub<T>, event: Listen, seq_of: fn(&T) -> u64) -> Self {
+        CycleInput {
+            sub,
+            event,
+            ring: SeqRing::default(),
+            seq_of,
+        }
+    }
+
+    fn take(&mut self) {
+        let (ring, seq_of) = (&mut self.ring, self.seq_of);
+        drain(&self.sub, |v| ring.insert(seq_of(v), *v));
+    }
+
+    /// The sample of cycle `seq`, waiting for it at most `max_wait` while `!stopping()`.
+    pub fn get(&mut self, seq: u64, max_wait: Duration, stopping: impl Fn() -> bool) -> Input<T> {
+        self.take();
+        let start = std::time::Instant::now();
+        while self.ring.exact(seq).is_none() && start.elapsed() < max_wait && !stopping() {
+            wait(&self.event, max_wait.saturating_sub(start.elapsed()));
+            self.take();
+        }
+        match (self.ring.exact(seq), self.ring.newest_not_after(seq)) {
+            (Some(v), _) => Input::Exact(v),
+            (None, Some((_, v))) => Input::Stale(v),
+            (None, None) => Input::Missing,
+        }
+    }
+}
+
 impl Shell {
     /// Loads the launch file, installs the SIGINT/SIGTERM flag and creates the node `name`.
     pub fn open(args: &ShellArgs, name: &str) -> Result<Self> {
@@ -96,12 +156,7 @@ impl Shell {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-        let node = NodeBuilder::new()
-            .name(&NodeName::new(name).map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?)
-            .config(&cfg)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("creating node {name}: {e:?}"))?;
+        let node = create_node(name, &cfg)?;
         Ok(Shell {
             launch,
             clock,

@@ -4,12 +4,12 @@
 
 use anyhow::{bail, Result};
 use clap::Parser;
-use hexmesh_mesh::{drain, now_ns, publish, wait, SeqRing, Shell, ShellArgs};
+use hexmesh_mesh::{drain, now_ns, publish, wait, CycleInput, Input, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
 use iceoryx2::prelude::EventId;
 use ipc_types::{names, LegCommand, LegSetpoint, RobotState, LEGS, PLAN_LEAD};
 use leg_ctrl::{LegController, LegInputs};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -43,14 +43,16 @@ fn main() -> Result<()> {
     let robot = RobotModel::load(&shell.launch.robot_path)?;
     let cfg = shell.launch.file.leg_ctrl.clone();
     let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 4)?;
-    let plan_sub = shell.subscriber::<LegSetpoint>(names::PLAN_LEG[args.leg], 16)?;
+    let mut plans: CycleInput<LegSetpoint, 32> = CycleInput::new(
+        shell.subscriber(names::PLAN_LEG[args.leg], 16)?,
+        shell.listener(names::EV_PLAN)?,
+        |p| p.header.seq,
+    );
     let state_ev = shell.listener(names::EV_STATE)?;
-    let plan_ev = shell.listener(names::EV_PLAN)?;
     let cmd_pub = shell.publisher::<LegCommand>(names::LEG_COMMAND[args.leg])?;
     let cmd_ev = shell.notifier(names::EV_COMMAND)?;
     let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
     let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32);
-    let mut plans: SeqRing<LegSetpoint, 32> = SeqRing::default();
     let mut steady = alloc_count::SteadyState::new(100);
     shell.ready();
 
@@ -60,22 +62,16 @@ fn main() -> Result<()> {
         drain(&state_sub, |s| state = Some(*s));
         let Some(state) = state else { continue };
         let n = state.header.seq;
-        drain(&plan_sub, |p| plans.insert(p.header.seq, *p));
-        let mut setpoint = plans.exact(n);
-        if setpoint.is_none() && n >= PLAN_LEAD {
-            let start = Instant::now();
-            while setpoint.is_none() && start.elapsed() < plan_wait && !shell.stopping() {
-                wait(&plan_ev, plan_wait - start.elapsed());
-                drain(&plan_sub, |p| plans.insert(p.header.seq, *p));
-                setpoint = plans.exact(n);
-            }
-        }
-        let (setpoint, stale) = match setpoint {
-            Some(s) => (Some(s), false),
-            None => match plans.newest_not_after(n) {
-                Some((_, s)) => (Some(s), n >= PLAN_LEAD),
-                None => (None, false),
-            },
+        // before PLAN_LEAD no setpoint is owed yet: do not wait for one
+        let wait_for = if n >= PLAN_LEAD {
+            plan_wait
+        } else {
+            Duration::ZERO
+        };
+        let (setpoint, stale) = match plans.get(n, wait_for, || shell.stopping()) {
+            Input::Exact(s) => (Some(s), false),
+            Input::Stale(s) => (Some(s), n >= PLAN_LEAD),
+            Input::Missing => (None, false),
         };
         let mut cmd = ctrl.step(&LegInputs {
             state: &state,

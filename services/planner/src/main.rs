@@ -4,11 +4,11 @@
 
 use anyhow::Result;
 use clap::Parser;
-use hexmesh_mesh::{drain, now_ns, publish, try_drain, wait, SeqRing, Shell, ShellArgs};
+use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, LegSetpoint, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY};
 use planner::{Planner, PlannerInputs};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(about = "hexmesh planner: stand-up, gait, swing trajectories and foot forces")]
@@ -29,9 +29,12 @@ fn main() -> Result<()> {
     let robot = RobotModel::load(&shell.launch.robot_path)?;
     let cfg = shell.launch.file.planner.clone();
     let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 64)?;
-    let terrain_sub = shell.subscriber::<TerrainEstimate>(names::EST_TERRAIN, 16)?;
+    let mut terrain: CycleInput<TerrainEstimate, 32> = CycleInput::new(
+        shell.subscriber(names::EST_TERRAIN, 16)?,
+        shell.listener(names::EV_TERRAIN)?,
+        |t| t.header.seq,
+    );
     let state_ev = shell.listener(names::EV_STATE)?;
-    let terrain_ev = shell.listener(names::EV_TERRAIN)?;
     let plan_pubs = names::PLAN_LEG
         .iter()
         .map(|n| shell.publisher::<LegSetpoint>(n))
@@ -39,7 +42,6 @@ fn main() -> Result<()> {
     let plan_ev = shell.notifier(names::EV_PLAN)?;
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
     let planner = Planner::new(&cfg, &robot);
-    let mut terrain: SeqRing<TerrainEstimate, 32> = SeqRing::default();
     let mut stats = Stats::default();
     shell.ready();
 
@@ -48,21 +50,21 @@ fn main() -> Result<()> {
         wait(&state_ev, Duration::from_millis(100));
         try_drain(&state_sub, |state| {
             let n = state.header.seq;
-            drain(&terrain_sub, |t| terrain.insert(t.header.seq, *t));
-            let want = n.saturating_sub(TERRAIN_DELAY);
-            let mut t = terrain.exact(want);
-            if t.is_none() && n >= TERRAIN_DELAY {
-                let start = Instant::now();
-                while t.is_none() && start.elapsed() < input_wait && !shell.stopping() {
-                    wait(&terrain_ev, input_wait - start.elapsed());
-                    drain(&terrain_sub, |e| terrain.insert(e.header.seq, *e));
-                    t = terrain.exact(want);
-                }
-                if t.is_none() {
+            let wait_for = if n >= TERRAIN_DELAY {
+                input_wait
+            } else {
+                Duration::ZERO
+            };
+            let t = match terrain.get(n.saturating_sub(TERRAIN_DELAY), wait_for, || {
+                shell.stopping()
+            }) {
+                Input::Exact(t) => Some(t),
+                Input::Stale(t) => {
                     stats.stale_terrain += 1;
-                    t = terrain.newest_not_after(want).map(|(_, e)| e);
+                    Some(t)
                 }
-            }
+                Input::Missing => None,
+            };
             let setpoints = planner.step(&PlannerInputs {
                 cycle: n + PLAN_LEAD,
                 terrain: t.as_ref(),
