@@ -532,8 +532,9 @@ fn stop_all(procs: &mut [Proc], stage_timeout: Duration) {
     }
     for p in procs.iter() {
         if let Some(st) = p.last_exit {
+            // every service exits 0 on SIGTERM; anything else deserves a look
             if !st.success() && st.signal() != Some(libc::SIGTERM) {
-                tracing::debug!(name = %p.name, %st, "exit status");
+                tracing::warn!(name = %p.name, %st, "did not stop cleanly");
             }
         }
     }
