@@ -343,6 +343,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
 }
 
 fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<()> {
+    let realtime = env.iter().any(|(k, v)| *k == "HEXMESH_CLOCK" && v == "realtime");
     let mut cmd = Command::new(&p.exe);
     if let Some(i) = p.instance {
         cmd.arg(&p.cfg.instance_flag).arg(i.to_string());
@@ -385,7 +386,8 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
         {
             tracing::warn!(name = %p.name, "cannot set nice {}", p.cfg.nice);
         }
-        if p.cfg.rt_priority > 0 {
+        // lockstep has no deadline: real-time priorities would only starve the other stages
+        if p.cfg.rt_priority > 0 && realtime {
             let param = libc::sched_param {
                 sched_priority: p.cfg.rt_priority,
             };
