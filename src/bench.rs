@@ -246,10 +246,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     row("mesh loop, realtime (plant->plant)", &rt["latency_us"]);
     let cycles = rt["cycles"].as_u64().unwrap_or(0);
     println!(
-        "\nrealtime: {cycles} cycles, {} deadline misses ({:.3} %), {} held leg-cycles",
+        "\nrealtime: {cycles} cycles, {} deadline misses ({:.3} %), {} held leg-cycles, {} plant overruns",
         rt["deadline_misses"],
         100.0 * rt["deadline_misses"].as_f64().unwrap_or(0.0) / cycles.max(1) as f64,
-        rt["held_leg_cycles"]
+        rt["held_leg_cycles"],
+        rt["plant_overruns"]
     );
     let ls_rate = ls["cycles"].as_f64().unwrap_or(0.0) / ls["wall_s"].as_f64().unwrap_or(1.0);
     println!(
