@@ -189,6 +189,57 @@ fn record_path(args: &LaunchArgs, launch: &Launch) -> Option<PathBuf> {
     }
 }
 
+/// Under `cargo run`, only `hexmesh` itself is built: build the workspace's other binaries with
+/// the same profile before looking for them, so that `cargo run --release` is the whole job.
+fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
+    let (Some(cargo), Some(manifest)) = (
+        std::env::var_os("CARGO"),
+        std::env::var_os("CARGO_MANIFEST_DIR"),
+    ) else {
+        return Ok(());
+    };
+    if Path::new(&manifest) != Path::new(env!("CARGO_MANIFEST_DIR")) {
+        return Ok(());
+    }
+    let missing: Vec<&str> = launch
+        .file
+        .process
+        .iter()
+        .map(|p| p.binary.get_ref().as_str())
+        .filter(|b| !b.contains('/') && resolve(b, launch_dir).is_none())
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let exe = std::env::current_exe()?;
+    let profile = exe
+        .parent()
+        .and_then(|d| d.file_name())
+        .and_then(|n| n.to_str())
+        .unwrap_or("debug");
+    let profile = if profile == "debug" { "dev" } else { profile };
+    eprintln!(
+        "hexmesh: building the mesh's binaries ({}) with cargo --profile {profile}",
+        missing.join(", ")
+    );
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "--workspace",
+            "--bins",
+            "--profile",
+            profile,
+            "--manifest-path",
+        ])
+        .arg(Path::new(&manifest).join("Cargo.toml"))
+        .status()
+        .context("running cargo build")?;
+    if !status.success() {
+        bail!("cargo build of the mesh's binaries failed ({status})");
+    }
+    Ok(())
+}
+
 pub fn run(args: LaunchArgs) -> Result<i32> {
     let launch = Launch::load(&args.file).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
@@ -203,6 +254,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     } else {
         launch_dir
     };
+    build_missing_binaries(&launch, &launch_dir)?;
     let mut procs = Vec::new();
     for p in &launch.file.process {
         let Some(exe) = resolve(p.binary.get_ref(), &launch_dir) else {
@@ -343,7 +395,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
 }
 
 fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<()> {
-    let realtime = env.iter().any(|(k, v)| *k == "HEXMESH_CLOCK" && v == "realtime");
+    let realtime = env
+        .iter()
+        .any(|(k, v)| *k == "HEXMESH_CLOCK" && v == "realtime");
     let mut cmd = Command::new(&p.exe);
     if let Some(i) = p.instance {
         cmd.arg(&p.cfg.instance_flag).arg(i.to_string());
