@@ -226,7 +226,7 @@ impl Summary {
             Some(p) => {
                 let total: u64 = self.messages.values().sum();
                 line(format!(
-                    "recording:        {p}: {total} messages on {} topics, {} gaps",
+                    "recording:        {p}: {total} messages on {} topics, {} sequence gaps (cycles a source skipped or samples lost)",
                     self.messages.len(),
                     self.recorder_gaps
                 ));
