@@ -442,7 +442,10 @@ mod tests {
     fn write(text: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("hexmesh-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join(format!("l{}.toml", text.len()));
+        // one file per call: the tests run in parallel threads
+        static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let p = dir.join(format!("launch-{n}.toml"));
         std::fs::write(&p, text).unwrap();
         p
     }

@@ -141,6 +141,13 @@ pub struct TerrainEstimate {
     pub contact_mask: u32,
     /// 1 when the plane is valid (at least three non-collinear support feet).
     pub plane_valid: u32,
+    /// Normalised energy stability margin, m (eq. 12-18; negative: centre of mass outside).
+    pub nesm: f64,
+    /// Legs at the ends of the support polygon edge that sets the margin.
+    pub nesm_edge: [u32; 2],
+    /// 1 when the margin is defined (a support polygon of at least three feet).
+    pub nesm_valid: u32,
+    pub reserved: u32,
 }
 
 /// Reasons sensor-io rejects a datagram; index into [`IoStats::rejected`].

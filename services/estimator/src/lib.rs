@@ -1,7 +1,9 @@
 //! The estimator's logic: foot positions from the joint angles (eq. 1), into frame B with the
 //! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis, and the support
-//! plane by least squares over the feet in contact (eq. 4-6).
+//! plane by least squares over the feet in contact (eq. 4-6), and the stability margin NESM
+//! over their support polygon (eq. 12-18).
 
+pub mod nesm;
 pub mod plane;
 
 use hexmesh_config::EstimatorConfig;
@@ -40,6 +42,7 @@ impl Estimator {
             ..Default::default()
         };
         let mut support = [Vector3::zeros(); LEGS];
+        let mut support_leg = [0u32; LEGS];
         let mut n = 0;
         for l in 0..LEGS {
             let f = s.legs[l].foot_force;
@@ -54,6 +57,7 @@ impl Estimator {
             if self.contact[l] {
                 out.contact_mask |= 1 << l;
                 support[n] = p;
+                support_leg[n] = l as u32;
                 n += 1;
             }
         }
@@ -64,6 +68,12 @@ impl Estimator {
             out.slope_pitch = pitch;
             out.slope_roll = roll;
             out.plane_valid = 1;
+        }
+        let com = r * self.robot.com;
+        if let Some(m) = nesm::nesm(&support[..n], &com) {
+            out.nesm = m.nesm;
+            out.nesm_edge = [support_leg[m.edge.0], support_leg[m.edge.1]];
+            out.nesm_valid = 1;
         }
         out
     }
@@ -115,6 +125,15 @@ mod tests {
             assert!((t.plane[0] + 0.4).abs() < 1e-9, "{:?}", t.plane);
             assert!(t.slope_pitch.abs() < 1e-9 && t.slope_roll.abs() < 1e-9);
             assert_eq!(t.contact_mask, 0b111111);
+            // COM 0.4 m above level ground; the nearest hull edges (LF-LM and its mirror images)
+            // pass 3.24 / sqrt(3.4) m from it: h = sqrt(d^2 + 0.4^2) - 0.4
+            let d: f64 = 3.24 / 3.4f64.sqrt();
+            assert_eq!(t.nesm_valid, 1);
+            assert!(
+                (t.nesm - ((d * d + 0.16).sqrt() - 0.4)).abs() < 1e-9,
+                "{}",
+                t.nesm
+            );
         }
     }
 
