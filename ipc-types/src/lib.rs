@@ -260,7 +260,7 @@ mod tests {
         assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
-            (224, 8)
+            (248, 8)
         );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (280, 8));
     }
