@@ -148,6 +148,9 @@ pub struct TerrainEstimate {
     /// 1 when the margin is defined (a support polygon of at least three feet).
     pub nesm_valid: u32,
     pub reserved: u32,
+    /// Distance of the lowest torso bottom corner above the fitted plane, m (the safety-zone
+    /// constraint of eq. 7-10 for every corner); valid with the plane.
+    pub clearance: f64,
 }
 
 /// Reasons sensor-io rejects a datagram; index into [`IoStats::rejected`].
@@ -260,7 +263,7 @@ mod tests {
         assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
-            (248, 8)
+            (256, 8)
         );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (280, 8));
     }

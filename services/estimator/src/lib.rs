@@ -31,6 +31,18 @@ impl Estimator {
         }
     }
 
+    /// Safety zone (eq. 7-10): the lowest of the torso's four bottom corners above the plane.
+    /// Eq. 7 places the front corner D; checking every corner covers pitch and roll both ways.
+    pub fn clearance(&self, r: &Rotation3<f64>, plane: &plane::Plane) -> f64 {
+        let half = self.robot.size / 2.0;
+        let mut lowest = f64::INFINITY;
+        for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+            let corner = Vector3::new(sx * half.x, sy * half.y, -half.z);
+            lowest = lowest.min(plane.height_of(&(r * corner)));
+        }
+        lowest
+    }
+
     pub fn step(&mut self, s: &RobotState) -> TerrainEstimate {
         let r = body_to_b(&s.imu.rpy);
         let mut out = TerrainEstimate {
@@ -68,6 +80,7 @@ impl Estimator {
             out.slope_pitch = pitch;
             out.slope_roll = roll;
             out.plane_valid = 1;
+            out.clearance = self.clearance(&r, &p);
         }
         let com = r * self.robot.com;
         if let Some(m) = nesm::nesm(&support[..n], &com) {
@@ -135,6 +148,25 @@ mod tests {
                 t.nesm
             );
         }
+    }
+
+    #[test]
+    fn clearance_follows_the_lowest_corner() {
+        let robot = robot();
+        let mut e = Estimator::new(&cfg(), &robot);
+        // level torso 0.4 m above level ground, box 0.3 m high: 0.25 m
+        let t = e.step(&standing(&robot, [0.0; 3], 0.4));
+        assert!((t.clearance - 0.25).abs() < 1e-9, "{}", t.clearance);
+        // pitched 10 deg nose down (R = Ry(10 deg)): the front corner drops to
+        // -(1.2 sin 10 + 0.15 cos 10)
+        let a = 10f64.to_radians();
+        let t = e.step(&standing(&robot, [0.0, a, 0.0], 0.4));
+        let expect = 0.4 - (1.2 * a.sin() + 0.15 * a.cos());
+        assert!(
+            (t.clearance - expect).abs() < 1e-9,
+            "{} vs {expect}",
+            t.clearance
+        );
     }
 
     #[test]

@@ -59,6 +59,12 @@ impl Plane {
         Vector3::new(-self.a[1], -self.a[2], 1.0).normalize()
     }
 
+    /// Signed distance of a point above the plane, along its normal, m.
+    pub fn height_of(&self, p: &Vector3<f64>) -> f64 {
+        (p.z - self.a[0] - self.a[1] * p.x - self.a[2] * p.y)
+            / (1.0 + self.a[1].powi(2) + self.a[2].powi(2)).sqrt()
+    }
+
     /// The torso pitch and roll (eq. 2 convention, R = Ry(pitch) Rx(roll)) that make the torso
     /// parallel to the plane. Exact for any a1, a2; eq. 6's arctan of one coefficient agrees
     /// only when the other is zero.
