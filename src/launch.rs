@@ -58,6 +58,9 @@ impl LaunchArgs {
     }
 }
 
+const RUN_FAILED: &str = "run ended by a failed process";
+const WALL_CAP: &str = "wall-clock cap";
+
 /// A configuration problem: exit code 2, nothing started.
 #[derive(Debug)]
 pub struct BadConfig(pub String);
@@ -391,7 +394,12 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     }
     let _ = std::fs::remove_dir_all(&run_dir);
     outcome?;
-    Ok(0)
+    // a run cut short by a failure is not a success, even though everything stopped cleanly
+    Ok(if matches!(reason, RUN_FAILED | WALL_CAP) {
+        1
+    } else {
+        0
+    })
 }
 
 fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<()> {
@@ -496,7 +504,7 @@ fn supervise(
         }
         if wall_cap.is_some_and(|c| started.elapsed() > c) {
             tracing::error!("run exceeded its wall-clock cap; stopping");
-            return "wall-clock cap";
+            return WALL_CAP;
         }
         for p in procs.iter_mut() {
             let Some(child) = p.child.as_mut() else {
@@ -525,7 +533,7 @@ fn supervise(
             } else {
                 tracing::error!(name = %p.name, %status, "exited; not restarted");
                 if p.cfg.ends_run {
-                    return "run ended by a failed process";
+                    return RUN_FAILED;
                 }
             }
         }

@@ -368,3 +368,29 @@ fn default_launch_walks_in_realtime() {
         }
     }
 }
+
+/// The plant ends the run; if it dies instead, everything stops and the exit code says so.
+#[test]
+fn a_dead_plant_ends_the_run_as_a_failure() {
+    let _one = exclusive();
+    let m = TestMesh::new("dead-plant", 41600, |t| t);
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0", "--no-record"]);
+    let nodes = m.wait_nodes(10, Duration::from_secs(30)); // no recorder
+    let out = std::process::Command::new("pgrep")
+        .args(["-P", &child.id().to_string(), "-x", "hexsim"])
+        .output()
+        .unwrap();
+    let plant: i32 = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .parse()
+        .expect("the plant runs");
+    // SAFETY: killing a process of our own test mesh.
+    unsafe { libc::kill(plant, libc::SIGKILL) };
+    let status = wait_exit(&mut child, Duration::from_secs(10)).expect("launcher exits");
+    assert_eq!(status.code(), Some(1));
+    assert_eq!(m.summary()["reason"], "run ended by a failed process");
+    for (name, pid, _) in &nodes {
+        assert!(!alive(*pid), "{name} ({pid}) still running");
+    }
+    assert_eq!(m.shm_files(), Vec::<String>::new());
+}
