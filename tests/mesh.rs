@@ -376,14 +376,23 @@ fn a_dead_plant_ends_the_run_as_a_failure() {
     let m = TestMesh::new("dead-plant", 41600, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0", "--no-record"]);
     let nodes = m.wait_nodes(10, Duration::from_secs(30)); // no recorder
-    let out = std::process::Command::new("pgrep")
-        .args(["-P", &child.id().to_string(), "-x", "hexsim"])
-        .output()
-        .unwrap();
-    let plant: i32 = String::from_utf8_lossy(&out.stdout)
-        .trim()
-        .parse()
-        .expect("the plant runs");
+                                                           // the plant starts last, once sensor-io is ready
+    let t0 = Instant::now();
+    let plant: i32 = loop {
+        let out = std::process::Command::new("pgrep")
+            .args(["-P", &child.id().to_string(), "-x", "hexsim"])
+            .output()
+            .unwrap();
+        if let Ok(pid) = String::from_utf8_lossy(&out.stdout).trim().parse() {
+            break pid;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the plant never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(500));
     // SAFETY: killing a process of our own test mesh.
     unsafe { libc::kill(plant, libc::SIGKILL) };
     let status = wait_exit(&mut child, Duration::from_secs(10)).expect("launcher exits");
