@@ -69,14 +69,7 @@ pub fn peer(a: PeerArgs) -> Result<i32> {
         }
         "iox2" => {
             let (node, ping, pong) = iox2_pair(&a.target, "pong")?;
-            let n = ping
-                .notifier_builder()
-                .create()
-                .map_err(|e| anyhow!("{e:?}"))?;
-            let l = pong
-                .listener_builder()
-                .create()
-                .map_err(|e| anyhow!("{e:?}"))?;
+            let (n, l) = ports(&ping, &pong)?;
             println!("ready");
             loop {
                 let mut quit = false;
@@ -119,6 +112,24 @@ fn iox2_pair(domain: &str, role: &str) -> Result<(Node<ipc::Service>, EventFacto
     })
 }
 
+type Ports = (
+    iceoryx2::port::notifier::Notifier<ipc::Service>,
+    iceoryx2::port::listener::Listener<ipc::Service>,
+);
+
+/// Notifier on the outgoing service, listener on the incoming one.
+fn ports(out: &EventFactory, inc: &EventFactory) -> Result<Ports> {
+    let n = out
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let l = inc
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    Ok((n, l))
+}
+
 fn spawn_peer(transport: &str, target: &str) -> Result<std::process::Child> {
     let mut c = Command::new(std::env::current_exe()?)
         .args(["bench-peer", transport, target])
@@ -159,14 +170,7 @@ fn udp_pingpong(rounds: usize) -> Result<Value> {
 fn iox2_pingpong(rounds: usize) -> Result<Value> {
     let domain = format!("bench{}", std::process::id());
     let (_node, ping, pong) = iox2_pair(&domain, "ping")?;
-    let n = ping
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow!("{e:?}"))?;
-    let l = pong
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow!("{e:?}"))?;
+    let (n, l) = ports(&ping, &pong)?;
     let mut peer = spawn_peer("iox2", &domain)?;
     let mut rtt = Vec::with_capacity(rounds);
     let start = Instant::now();

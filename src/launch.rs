@@ -296,13 +296,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         println!("{name}: ok ({} processes)", procs.len());
         return Ok(0);
     }
-    let clock = args.clock.unwrap_or(launch.file.mesh.clock);
-    let seed = args.seed.unwrap_or(launch.file.mesh.seed);
+    let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
     let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
-    let domain = args
-        .domain
-        .clone()
-        .unwrap_or_else(|| launch.file.mesh.domain.clone());
     let record = record_path(&args, &launch);
     if record.is_none() {
         procs.retain(|p| !p.cfg.records);

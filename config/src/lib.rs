@@ -252,6 +252,21 @@ pub const LOCKSTEP_BACKPRESSURE_MAX_MS: u64 = 2000;
 pub const MAX_CAPACITY: usize = 4096;
 
 impl Launch {
+    /// Clock, seed and iceoryx2 domain: the command line's where given, else the file's.
+    pub fn resolve(
+        &self,
+        clock: Option<ClockMode>,
+        seed: Option<u64>,
+        domain: Option<&str>,
+    ) -> (ClockMode, u64, String) {
+        let m = &self.file.mesh;
+        (
+            clock.unwrap_or(m.clock),
+            seed.unwrap_or(m.seed),
+            domain.unwrap_or(&m.domain).to_string(),
+        )
+    }
+
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let (file, text) = tomlfile::load::<LaunchFile>(path)?;
         let name = path.display().to_string();
@@ -424,14 +439,6 @@ impl Launch {
             }
         }
         Ok(())
-    }
-
-    /// Line of a byte offset in the launch file.
-    pub fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())]
-            .matches('\n')
-            .count()
-            + 1
     }
 }
 

@@ -230,10 +230,6 @@ impl Plant {
         sigma * (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
     }
 
-    pub fn seq(&self) -> u64 {
-        self.seq
-    }
-
     pub fn truth(&self) -> Truth {
         let (roll, pitch, yaw) = self.att.euler_angles();
         let r: Rotation3<f64> = self.att.to_rotation_matrix();

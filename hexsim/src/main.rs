@@ -168,6 +168,7 @@ fn main() -> Result<()> {
     // realtime schedule: state frame n goes out at `tick`; its command is due by `tick + 1 ms`
     let mut tick = sent;
     let mut n: u64 = 0;
+    let mut nonblocking = false;
     while n < cycles && !stop.load(Ordering::Relaxed) {
         let due = tick + CYCLE_NS;
         let deadline = match clock {
@@ -179,10 +180,11 @@ fn main() -> Result<()> {
             let now = mono_ns();
             // past the deadline, take only what is already queued (the plant itself may be late)
             let wait = deadline.saturating_sub(now);
-            if wait < 2_000 {
-                sock.set_nonblocking(true)?;
-            } else {
-                sock.set_nonblocking(false)?;
+            if (wait < 2_000) != nonblocking {
+                nonblocking = !nonblocking;
+                sock.set_nonblocking(nonblocking)?;
+            }
+            if !nonblocking {
                 sock.set_read_timeout(Some(Duration::from_nanos(wait)))?;
             }
             match sock.recv(&mut inb) {

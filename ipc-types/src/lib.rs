@@ -10,7 +10,6 @@ use serde::{Deserialize, Serialize};
 
 /// Number of legs; leg `i` is 0 LF, 1 LM, 2 LR, 3 RF, 4 RM, 5 RR.
 pub const LEGS: usize = 6;
-pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
 
 /// Common header of every sample.
 #[derive(

@@ -146,12 +146,7 @@ impl Shell {
         init_tracing();
         set_log_level(LogLevel::Error);
         let launch = Launch::load(&args.launch)?;
-        let clock = args.clock.unwrap_or(launch.file.mesh.clock);
-        let seed = args.seed.unwrap_or(launch.file.mesh.seed);
-        let domain = args
-            .domain
-            .clone()
-            .unwrap_or_else(|| launch.file.mesh.domain.clone());
+        let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
         let cfg = domain_config(&domain)?;
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();

@@ -75,8 +75,10 @@ pub struct RobotModel {
     pub legs: [Leg; LEGS],
     /// Nominal standing foot (x, y) per leg, torso frame.
     pub stance: [[f64; 2]; LEGS],
-    pub names: [String; LEGS],
 }
+
+/// Leg order of every array in the project (and of the robot file's `[[mount]]` tables).
+pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
 
 impl RobotModel {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -112,6 +114,15 @@ impl RobotModel {
         if f.mount.len() != LEGS {
             return Err(bad("mount", "exactly six [[mount]] tables are required"));
         }
+        for (m, want) in f.mount.iter().zip(LEG_NAMES) {
+            if m.name != want {
+                let msg = format!(
+                    "mount `{}` out of order: the six mounts are {LEG_NAMES:?} in this order",
+                    m.name
+                );
+                return Err(bad("mount.name", &msg));
+            }
+        }
         let legs = core::array::from_fn(|i| {
             let m = &f.mount[i];
             Leg {
@@ -132,7 +143,6 @@ impl RobotModel {
             com: Vector3::from(f.body.com),
             legs,
             stance: core::array::from_fn(|i| f.mount[i].stance),
-            names: core::array::from_fn(|i| f.mount[i].name.clone()),
         })
     }
 
@@ -155,6 +165,15 @@ mod tests {
         assert_eq!(r.mass, 3550.0);
         // known answer 6: raising 3550 kg by 0.1 m takes 3.483 kJ
         assert!((r.weight() * 0.1 - 3482.55).abs() < 0.01);
+    }
+
+    #[test]
+    fn mounts_must_follow_the_leg_order() {
+        let text = DEFAULT_ROBOT_TOML.replacen("name = \"LM\"", "name = \"XX\"", 1);
+        let e = RobotModel::from_str("robot.toml", &text)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mount `XX` out of order"), "{e}");
     }
 
     #[test]

@@ -136,10 +136,6 @@ impl SensorIo {
         self.received.iter().all(|&r| r)
     }
 
-    pub fn in_cycle(&self) -> bool {
-        self.cycle.is_some()
-    }
-
     /// Ends the cycle: the command frame to send, with missing legs held at their safe command.
     pub fn finish_cycle(&mut self, collect_ns: u64) -> Option<CommandFrame> {
         let f = self.cycle.take()?;
