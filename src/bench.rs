@@ -188,6 +188,95 @@ fn iox2_pingpong(rounds: usize) -> Result<Value> {
     Ok(pct(&mut rtt))
 }
 
+/// The plant process alone in lockstep: this process answers every state frame at once with a
+/// command that holds the robot's joints where they are (no mesh), for `duration` s of robot
+/// time on each shipped terrain.
+fn plant_alone(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
+    use hexmesh_protocol::{decode, encode_command, CommandFrame, Frame, COMMAND_FRAME_LEN};
+    let launch = hexmesh_config::Launch::load(&a.file)?;
+    let Some(plant) = &launch.file.plant else {
+        return Ok(Vec::new());
+    };
+    let dir = launch
+        .path
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .to_path_buf();
+    let exe = std::env::current_exe()?
+        .parent()
+        .map(|d| d.join("hexsim"))
+        .filter(|p| p.is_file())
+        .context("hexsim binary not found beside hexmesh (cargo build --workspace)")?;
+    let mut terrains: Vec<PathBuf> = std::fs::read_dir(dir.join("terrain"))
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    terrains.retain(|p| p.extension().is_some_and(|e| e == "toml"));
+    terrains.sort();
+    let mut out = Vec::new();
+    for terrain in terrains {
+        let run = std::env::temp_dir().join(format!("hexmesh-bench-plant-{}", std::process::id()));
+        std::fs::create_dir_all(&run)?;
+        // the launch file with this terrain (absolute path) and the plant's ports
+        let text = launch.text.replace(
+            &format!("terrain = \"{}\"", plant.terrain),
+            &format!(
+                "terrain = \"{}\"",
+                std::fs::canonicalize(&terrain)?.display()
+            ),
+        );
+        let file = run.join("launch.toml");
+        std::fs::write(&file, text)?;
+        std::fs::copy(&launch.robot_path, run.join(&launch.file.mesh.robot))?;
+        let sock =
+            UdpSocket::bind(&plant.host).with_context(|| format!("binding {}", plant.host))?;
+        sock.set_read_timeout(Some(Duration::from_secs(5)))?;
+        let mut child = Command::new(&exe)
+            .env("HEXMESH_LAUNCH", &file)
+            .env("HEXMESH_CLOCK", "lockstep")
+            .env("HEXMESH_DURATION_S", a.duration.to_string())
+            .env(
+                "HEXMESH_DOMAIN",
+                format!("benchplant{}", std::process::id()),
+            )
+            .env("HEXMESH_RUN_DIR", &run)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .context("starting hexsim")?;
+        let mut buf = [0u8; 512];
+        let mut cmd = [0u8; COMMAND_FRAME_LEN];
+        let mut hold: Option<CommandFrame> = None;
+        while let Ok((len, from)) = sock.recv_from(&mut buf) {
+            if let Ok(Frame::State(f)) = decode(&buf[..len]) {
+                let c = hold.get_or_insert_with(|| {
+                    let mut c = CommandFrame::default();
+                    for l in 0..6 {
+                        c.legs[l] = f.legs[l].q;
+                    }
+                    c
+                });
+                c.seq = f.seq;
+                c.robot_time_ns = f.robot_time_ns;
+                encode_command(c, &mut cmd);
+                sock.send_to(&cmd, from)?;
+            }
+            if child.try_wait()?.is_some() {
+                break;
+            }
+        }
+        child.wait()?;
+        let stats: Value = serde_json::from_slice(&std::fs::read(run.join("plant.json"))?)?;
+        let _ = std::fs::remove_dir_all(&run);
+        let name = terrain
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
+        out.push((name, stats));
+    }
+    Ok(out)
+}
+
 fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
     let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-{clock}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -223,6 +312,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     let steps = crate::stepbench::run(&a.file)?;
+    println!(
+        "plant alone in lockstep, {} s of robot time per terrain ...",
+        a.duration
+    );
+    let plant = plant_alone(&a)?;
     println!(
         "ping-pong floor, {} round trips each at 1 kHz ...",
         a.rounds
@@ -292,6 +386,19 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         );
     }
     println!(
+        "\nplant alone, lockstep (hexsim process, UDP, truth published)   x real time  misses"
+    );
+    for (name, p) in &plant {
+        let robot = p["robot_s"].as_f64().unwrap_or(0.0);
+        let wall = p["wall_s"].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "  {:<58} {:>11.1} {:>7}",
+            name,
+            robot / wall,
+            p["missed_commands"]
+        );
+    }
+    println!(
         "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
         rt["recording_bytes"].as_f64().unwrap_or(0.0) / rt["robot_s"].as_f64().unwrap_or(1.0) / 1e6
     );
@@ -300,7 +407,8 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             .iter()
             .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
             .collect();
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps });
+        let plant: serde_json::Map<String, Value> = plant.into_iter().collect();
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps, "plant_alone": plant });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)

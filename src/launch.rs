@@ -8,7 +8,9 @@ use hexmesh_config::{ClockMode, Launch, ProcessConfig, RestartPolicy};
 use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event, PubSub};
 use hexmesh_robot::{ConfigError, RobotModel};
 use iceoryx2::prelude::*;
-use ipc_types::{names, IoStats, LegCommand, LegSetpoint, RobotState, TerrainEstimate};
+use ipc_types::{
+    names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
+};
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
@@ -111,6 +113,8 @@ struct Services {
     _pubsub_state: PubSub<RobotState>,
     _pubsub_stats: PubSub<IoStats>,
     _pubsub_terrain: PubSub<TerrainEstimate>,
+    _pubsub_obstacles: PubSub<Obstacles>,
+    _pubsub_truth: PubSub<GroundTruth>,
     _plans: Vec<PubSub<LegSetpoint>>,
     _commands: Vec<PubSub<LegCommand>>,
     _events: Vec<Event>,
@@ -126,6 +130,8 @@ fn create_services(
         _pubsub_state: open_pubsub(node, names::ROBOT_STATE, s, clock)?,
         _pubsub_stats: open_pubsub(node, names::IO_STATS, s, clock)?,
         _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s, clock)?,
+        _pubsub_obstacles: open_pubsub(node, names::OBSTACLES, s, clock)?,
+        _pubsub_truth: open_pubsub(node, names::TRUTH, s, clock)?,
         _plans: names::PLAN_LEG
             .iter()
             .map(|n| open_pubsub(node, n, s, clock))

@@ -137,8 +137,9 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
 
-    if let Some(pc) = &f.plant {
-        let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), 1);
+    if let (Some(pc), Some(tp)) = (&f.plant, &launch.terrain_path) {
+        let terrain = hexsim::terrain::Terrain::load(tp)?;
+        let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), terrain, 1);
         out.push(measure(
             "plant (1 ms of physics, 10 sub-steps)",
             100,

@@ -54,7 +54,9 @@ fn lockstep_walk_is_complete_and_reproducible() {
             let topics = report["topics"].as_object().unwrap();
             assert!(topics.len() > MESH_TOPICS);
             for (topic, n) in topics {
-                if topic != "/hexmesh/recorder/stats" {
+                if topic == "/hexmesh/robot/obstacles" {
+                    assert_eq!(n.as_u64(), Some(200), "the vision module's 10 Hz");
+                } else if topic != "/hexmesh/recorder/stats" {
                     // the state frame of cycle 0 and one per cycle after it
                     assert_eq!(n.as_u64(), Some(20001), "{topic}");
                 }
@@ -204,7 +206,7 @@ fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
         seq: 1 << 41,
         ..Default::default()
     };
-    nan.legs[3][3] = f32::NAN;
+    nan.legs[3].force[2] = f32::NAN;
     let mut nan_bytes = [0u8; STATE_FRAME_LEN];
     encode_state(&nan, &mut nan_bytes);
     let mut x: u64 = 0x2545_F491_4F6C_DD1D;
@@ -359,6 +361,12 @@ fn default_launch_walks_in_realtime() {
         let n = n.as_u64().unwrap();
         if topic == "/hexmesh/robot/state" || topic == "/hexmesh/io/stats" {
             assert_eq!(n, cycles + 1, "{topic}: one per state frame");
+        } else if topic == "/hexmesh/robot/obstacles" {
+            // the vision module's 10 Hz
+            assert!(
+                n + 2 >= cycles / 100 && n <= cycles / 100 + 1,
+                "{topic}: {n}"
+            );
         } else if topic != "/hexmesh/recorder/stats" {
             // a worker that wakes late skips to the newest state; each skip is a held leg-cycle
             assert!(

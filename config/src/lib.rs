@@ -68,26 +68,35 @@ pub struct ServicesSection {
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct GroundConfig {
-    /// Normal contact stiffness per foot, N/m (asphalt, effective: 1e6-2e7).
-    pub stiffness: f64,
-    /// Normal contact damping, N s/m.
-    pub damping: f64,
-    /// Tangential stick stiffness and damping.
-    pub tangential_stiffness: f64,
-    pub tangential_damping: f64,
-    /// Coulomb friction coefficient (0.5-0.6).
-    pub friction: f64,
+pub struct NoiseConfig {
+    /// IMU attitude noise and the standard deviation of its constant bias, rad.
+    pub imu_angle: f64,
+    pub imu_angle_bias: f64,
+    /// Gyro noise and bias, rad/s.
+    pub gyro: f64,
+    pub gyro_bias: f64,
+    /// Accelerometer noise, m/s^2.
+    pub accel: f64,
+    /// Cylinder displacement sensors, m.
+    pub cylinder: f64,
+    /// Foot force sensors, per axis, N.
+    pub foot_force: f64,
+    /// Supply pressure sensor, Pa.
+    pub pressure: f64,
 }
 
+/// The obstacle detector standing in for the paper's vision module.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct NoiseConfig {
-    pub imu_angle: f64,
-    pub gyro: f64,
-    pub accel: f64,
-    pub joint: f64,
-    pub foot_force: f64,
+pub struct VisionConfig {
+    /// Obstacles closer than this and inside the field of view ahead are reported, m.
+    pub range_m: f64,
+    /// Full horizontal field of view, degrees.
+    pub fov_deg: f64,
+    /// Position error, standard deviation per axis, m (paper: under 8 mm).
+    pub error_m: f64,
+    /// One obstacle frame every so many cycles.
+    pub period_cycles: u64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -101,10 +110,10 @@ pub struct PlantConfig {
     pub lockstep_timeout_ms: u64,
     /// Physics sub-steps per 1 ms cycle.
     pub substeps: u32,
-    /// First-order joint servo time constant, s (closed-loop bandwidth 3-10 Hz).
-    pub servo_tau_s: f64,
-    pub ground: GroundConfig,
+    /// Terrain file, relative to the launch file.
+    pub terrain: String,
     pub noise: NoiseConfig,
+    pub vision: VisionConfig,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -243,6 +252,8 @@ pub struct Launch {
     pub path: PathBuf,
     pub text: String,
     pub robot_path: PathBuf,
+    /// The plant's terrain file, if the launch file has a plant.
+    pub terrain_path: Option<PathBuf>,
 }
 
 /// Longest time a lockstep publisher waits for a full subscriber before it discards, ms.
@@ -273,6 +284,7 @@ impl Launch {
         let dir = path.parent().unwrap_or(Path::new("."));
         let launch = Launch {
             robot_path: dir.join(&file.mesh.robot),
+            terrain_path: file.plant.as_ref().map(|p| dir.join(&p.terrain)),
             file,
             path: path.to_path_buf(),
             text,
@@ -323,14 +335,31 @@ impl Launch {
             if p.substeps == 0 || p.substeps > 1000 {
                 return bad("plant.substeps", "must be 1 to 1000");
             }
-            if !(p.servo_tau_s > 0.0) {
-                return bad("plant.servo_tau_s", "must be positive");
+            let n = &p.noise;
+            for (key, v) in [
+                ("plant.noise.imu_angle", n.imu_angle),
+                ("plant.noise.imu_angle_bias", n.imu_angle_bias),
+                ("plant.noise.gyro", n.gyro),
+                ("plant.noise.gyro_bias", n.gyro_bias),
+                ("plant.noise.accel", n.accel),
+                ("plant.noise.cylinder", n.cylinder),
+                ("plant.noise.foot_force", n.foot_force),
+                ("plant.noise.pressure", n.pressure),
+                ("plant.vision.error_m", p.vision.error_m),
+            ] {
+                if !(v >= 0.0) {
+                    return bad(key, "a standard deviation must be zero or positive");
+                }
             }
-            if !(p.ground.stiffness > 0.0 && p.ground.friction >= 0.0) {
+            let v = &p.vision;
+            if !(v.range_m > 0.0 && v.fov_deg > 0.0 && v.fov_deg <= 360.0) {
                 return bad(
-                    "plant.ground.stiffness",
-                    "ground stiffness must be positive",
+                    "plant.vision.range_m",
+                    "range must be positive, fov in (0, 360]",
                 );
+            }
+            if v.period_cycles == 0 {
+                return bad("plant.vision.period_cycles", "must be at least 1");
             }
         }
         for (key, addr) in [

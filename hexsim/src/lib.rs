@@ -1,123 +1,243 @@
-//! The plant: a rigid torso (full inertia, semi-implicit integration with sub-steps) on six
-//! massless legs whose joints follow first-order position servos, with compliant feet on flat
-//! ground (spring-damper normal force, stick-slip Coulomb friction) and gravity. The torso box
-//! has contact points at its corners, so it can rest on the ground before it stands up.
-//! Sensors carry seeded Gaussian noise. Deterministic: same seed and commands, same frames.
+//! The plant: a rigid 3.55 t torso (full inertia, semi-implicit integration with sub-steps) on
+//! six legs whose joints are driven by valve-controlled cylinders fed by one load-sensing pump,
+//! standing on terrain of known stiffness, slope and obstacles. Sensors carry seeded noise and
+//! bias. Deterministic: same seed, terrain and commands, same frames, bit for bit.
+//!
+//! Legs: each joint has the inertia of its links and load reflected to it
+//! (J theta'' = F_cyl r(theta) + J_leg^T F_foot - c theta'); the foot force acts on the torso
+//! directly (the legs' own inertial reaction on the torso is neglected, their mass is in the
+//! torso's). The torso box has contact points at its eight corners, so it can lie on the ground.
+
+// leg and joint indices read clearer than iterator chains in the physics
+#![allow(clippy::needless_range_loop)]
+
+pub mod hydraulics;
+pub mod terrain;
 
 use hexmesh_config::PlantConfig;
-use hexmesh_protocol::{CommandFrame, StateFrame, LEGS};
+use hexmesh_protocol::{
+    CommandFrame, LegFrame, Obstacle, ObstacleFrame, StateFrame, LEGS, MAX_OBSTACLES,
+    TARGET_JOINT_ANGLES, TARGET_VALVES,
+};
 use hexmesh_robot::{RobotModel, GRAVITY};
+use hydraulics::{Cylinder, Pump};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use terrain::{Contact, Ruts, Terrain};
+
+pub use terrain::MaterialKind;
 
 pub const CYCLE_S: f64 = 0.001;
 pub const CYCLE_NS: u64 = 1_000_000;
 
-/// A compliant point contact on flat ground z = 0 with a tangential stick anchor.
-#[derive(Debug, Clone, Copy, Default)]
-struct Contact {
-    anchor: Option<Vector2<f64>>,
-}
+/// A foot touches down for the energy meter's stride count after this long in the air, cycles.
+const STRIDE_MIN_SWING_CYCLES: u64 = 200;
 
-impl Contact {
-    fn force(
-        &mut self,
-        g: &hexmesh_config::GroundConfig,
-        p: &Vector3<f64>,
-        v: &Vector3<f64>,
-    ) -> Vector3<f64> {
-        let pen = -p.z;
-        if pen <= 0.0 {
-            self.anchor = None;
-            return Vector3::zeros();
-        }
-        let fn_ = (g.stiffness * pen - g.damping * v.z).max(0.0);
-        let xy = Vector2::new(p.x, p.y);
-        let anchor = *self.anchor.get_or_insert(xy);
-        let mut ft =
-            -g.tangential_stiffness * (xy - anchor) - g.tangential_damping * Vector2::new(v.x, v.y);
-        let limit = g.friction * fn_;
-        let n = ft.norm();
-        if n > limit {
-            // slip: Coulomb limit, anchor follows the foot
-            ft *= if n > 0.0 { limit / n } else { 0.0 };
-            self.anchor = Some(xy + ft / g.tangential_stiffness);
-        }
-        Vector3::new(ft.x, ft.y, fn_)
-    }
+/// What the legs follow: joint angles (the robot's own valve loop) or the host's valve commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Target {
+    Joints([[f64; 3]; LEGS]),
+    Valves([[f64; 3]; LEGS]),
 }
 
 /// Ground truth of the plant, for scoring and summaries.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct Truth {
     pub position: [f64; 3],
+    pub velocity: [f64; 3],
     pub rpy: [f64; 3],
+    pub rate: [f64; 3],
     pub foot_force: [[f64; 3]; LEGS],
     pub foot_pos: [[f64; 3]; LEGS],
-    /// Lowest torso corner above the ground, m (negative: torso in the ground).
+    /// Depth below the undisturbed surface, m.
+    pub sinkage: [f64; LEGS],
+    pub contact: [bool; LEGS],
+    /// Plane z = a0 + a1 x + a2 y through the surface under the six feet, world.
+    pub plane: [f64; 3],
+    pub slope_pitch: f64,
+    pub slope_roll: f64,
+    /// Lowest torso bottom corner above the surface below it, m (negative: in the ground).
     pub torso_clearance: f64,
     /// Vertical force carried by the torso corners (resting on the ground), N.
     pub torso_ground_force: f64,
+    pub supply_pressure: f64,
+    pub pump_flow: f64,
+    /// Hydraulic energy since start, J, and in the last complete stride.
+    pub energy: f64,
+    pub stride_energy: f64,
+    pub strides: u32,
+    /// Cylinder forces, N, hip, thigh, knee per leg.
+    pub cylinder_force: [[f64; 3]; LEGS],
 }
 
 pub struct Plant {
     cfg: PlantConfig,
     robot: RobotModel,
+    terrain: Terrain,
     rng: ChaCha8Rng,
     inertia_inv: Matrix3<f64>,
-    // torso state: COM position and velocity (world), attitude, body angular rate
+    // torso: COM position and velocity (world), attitude, body angular rate
     p: Vector3<f64>,
     v: Vector3<f64>,
     att: UnitQuaternion<f64>,
     w: Vector3<f64>,
     q: [[f64; 3]; LEGS],
-    q_cmd: [[f64; 3]; LEGS],
+    qd: [[f64; 3]; LEGS],
+    cyl: [[Cylinder; 3]; LEGS],
+    pump: Pump,
+    target: Target,
+    spool_cmd: [[f64; 3]; LEGS],
+    /// Low-passed load pressure per cylinder (the valve loop's pressure feedback), Pa.
+    load_lp: [[f64; 3]; LEGS],
     feet: [Contact; LEGS],
     corners: [Contact; 8],
+    ruts: Ruts,
     foot_force: [Vector3<f64>; LEGS],
     contact_sum: Vector3<f64>,
+    corner_force_z: f64,
+    /// IMU biases drawn from the seed: attitude (3), gyro (3).
+    bias: [f64; 6],
     seq: u64,
+    // energy meter: strides are touch-downs of leg 0 after a swing
+    air_cycles: u64,
+    stride_start: Option<f64>,
+    stride_energy: f64,
+    strides: u32,
+}
+
+fn corner(half: &Vector3<f64>, c: usize) -> Vector3<f64> {
+    Vector3::new(
+        if c & 1 == 0 { half.x } else { -half.x },
+        if c & 2 == 0 { half.y } else { -half.y },
+        if c & 4 == 0 { half.z } else { -half.z },
+    )
 }
 
 impl Plant {
-    /// The robot resting on its torso, feet on the ground at the stance positions.
-    pub fn new(cfg: PlantConfig, robot: RobotModel, seed: u64) -> Self {
+    /// The robot lying on its torso at the origin, aligned with the ground there, feet on the
+    /// ground at the stance positions.
+    pub fn new(cfg: PlantConfig, robot: RobotModel, terrain: Terrain, seed: u64) -> Self {
         let rest = robot.size.z / 2.0;
         let q = core::array::from_fn(|i| {
             let s = robot.stance[i];
             let foot = Vector3::new(s[0], s[1], -rest);
             robot.legs[i]
-                .ik(&(foot))
+                .ik(&foot)
                 .expect("stance reachable at rest height")
         });
+        let att = UnitQuaternion::rotation_between(&Vector3::z(), &terrain.normal)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let ground = Vector3::new(0.0, 0.0, terrain.plane_height(0.0, 0.0));
+        let p = ground + terrain.normal * rest + att * robot.com;
         let inertia_inv = robot.inertia.try_inverse().expect("positive inertia");
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = &cfg.noise;
+        let sigma = [
+            n.imu_angle_bias,
+            n.imu_angle_bias,
+            n.imu_angle_bias,
+            n.gyro_bias,
+            n.gyro_bias,
+            n.gyro_bias,
+        ];
+        let bias = sigma.map(|s| gauss(&mut rng, s));
+        let h = robot.hydraulics;
+        let cyl =
+            [[Cylinder::holding(&robot.cylinders[0], 0.0, h.standby_pressure / 2.0); 3]; LEGS];
         Plant {
             cfg,
-            rng: ChaCha8Rng::seed_from_u64(seed),
+            rng,
             inertia_inv,
-            p: Vector3::new(0.0, 0.0, rest) + robot.com,
+            p,
             v: Vector3::zeros(),
-            att: UnitQuaternion::identity(),
+            att,
             w: Vector3::zeros(),
             q,
-            q_cmd: q,
+            qd: [[0.0; 3]; LEGS],
+            cyl,
+            pump: Pump::new(&h),
+            target: Target::Joints(q),
+            spool_cmd: [[0.0; 3]; LEGS],
+            load_lp: [[0.0; 3]; LEGS],
             feet: Default::default(),
             corners: Default::default(),
+            ruts: Ruts::default(),
             foot_force: [Vector3::zeros(); LEGS],
             contact_sum: Vector3::zeros(),
+            corner_force_z: 0.0,
+            bias,
             seq: 0,
+            air_cycles: 0,
+            stride_start: None,
+            stride_energy: 0.0,
+            strides: 0,
             robot,
+            terrain,
         }
     }
 
-    /// Joint targets for the next cycles; non-finite targets are ignored (held).
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// Targets for the next cycles. Joint targets are clamped to the joint range; non-finite
+    /// values and unknown target kinds leave the previous target in place.
     pub fn apply(&mut self, cmd: &CommandFrame) {
-        for (l, leg) in cmd.legs.iter().enumerate() {
-            if leg.iter().all(|v| v.is_finite()) {
-                let mut t = [leg[0] as f64, leg[1] as f64, leg[2] as f64];
-                self.robot.legs[l].clamp(&mut t);
-                self.q_cmd[l] = t;
+        match cmd.target_kind {
+            TARGET_JOINT_ANGLES => {
+                let mut t = match self.target {
+                    Target::Joints(t) => t,
+                    Target::Valves(_) => self.q,
+                };
+                for (l, leg) in cmd.legs.iter().enumerate() {
+                    if leg.iter().all(|v| v.is_finite()) {
+                        let mut q = leg.map(f64::from);
+                        self.robot.legs[l].clamp(&mut q);
+                        t[l] = q;
+                    }
+                }
+                self.target = Target::Joints(t);
+            }
+            TARGET_VALVES => {
+                let mut t = match self.target {
+                    Target::Valves(t) => t,
+                    Target::Joints(_) => [[0.0; 3]; LEGS],
+                };
+                for (l, leg) in cmd.legs.iter().enumerate() {
+                    if leg.iter().all(|v| v.is_finite()) {
+                        t[l] = leg.map(|u| (u as f64).clamp(-1.0, 1.0));
+                    }
+                }
+                self.target = Target::Valves(t);
+            }
+            _ => {}
+        }
+    }
+
+    /// The robot's valve drivers, once per cycle: spool commands from the targets.
+    fn valve_loop(&mut self) {
+        match self.target {
+            Target::Valves(u) => self.spool_cmd = u,
+            Target::Joints(t) => {
+                let h = self.robot.hydraulics;
+                let a = (CYCLE_S / h.pressure_feedback_tau).min(1.0);
+                for l in 0..LEGS {
+                    for k in 0..3 {
+                        let c = &self.robot.cylinders[k];
+                        let err = c.length(t[l][k]).0 - c.length(self.q[l][k]).0;
+                        // load pressure, high-passed: no static stiffness is lost
+                        let p_load = self.cyl[l][k].force(c) / c.area_a;
+                        self.load_lp[l][k] += (p_load - self.load_lp[l][k]) * a;
+                        let p_hp = p_load - self.load_lp[l][k];
+                        let u = h.servo_gain * err - h.pressure_feedback * p_hp;
+                        self.spool_cmd[l][k] = u.clamp(-1.0, 1.0);
+                    }
+                }
             }
         }
     }
@@ -125,47 +245,67 @@ impl Plant {
     fn substep(&mut self, dt: f64) {
         let r = self.att.to_rotation_matrix();
         let w_world = r * self.w;
+        let h = self.robot.hydraulics;
         let mut force = Vector3::new(0.0, 0.0, -self.robot.mass * GRAVITY);
         let mut torque = Vector3::zeros();
         let mut contact_sum = Vector3::zeros();
-        let tau = self.cfg.servo_tau_s;
+        let mut max_load = 0.0f64;
+        let mut flow = 0.0;
+        let p_s = self.pump.pressure;
         for l in 0..LEGS {
-            let leg = &self.robot.legs[l];
-            // first-order joint servo with a rate limit
-            let qd: [f64; 3] = core::array::from_fn(|k| {
-                ((self.q_cmd[l][k] - self.q[l][k]) / tau)
-                    .clamp(-leg.q_rate_max[k], leg.q_rate_max[k])
-            });
-            for (q, rate) in self.q[l].iter_mut().zip(qd) {
-                *q += rate * dt;
-            }
-            let arm = r * (leg.fk(&self.q[l]) - self.robot.com);
+            let leg = self.robot.legs[l];
+            let q = self.q[l];
+            let qd = Vector3::from(self.qd[l]);
+            let jac = leg.jacobian(&q);
+            let arm = r * (leg.fk(&q) - self.robot.com);
             let pf = self.p + arm;
-            let vf =
-                self.v + w_world.cross(&arm) + r * (leg.jacobian(&self.q[l]) * Vector3::from(qd));
-            let f = self.feet[l].force(&self.cfg.ground, &pf, &vf);
+            let vf = self.v + w_world.cross(&arm) + r * (jac * qd);
+            let f = self.feet[l].force(&self.terrain, &mut self.ruts, &pf, &vf);
             self.foot_force[l] = f;
             contact_sum += f;
             torque += arm.cross(&f);
+            // joints: cylinder torque and the foot force reflected through the leg
+            let tau_ext = jac.transpose() * (r.transpose() * f);
+            for k in 0..3 {
+                let c = &self.robot.cylinders[k];
+                let (len, lever) = c.length(q[k]);
+                let x = len - c.length_min;
+                let xd = lever * qd[k];
+                let cyl = &mut self.cyl[l][k];
+                cyl.advance(c, &h, self.spool_cmd[l][k], p_s, (x, xd), dt);
+                max_load = max_load.max(cyl.load_pressure());
+                flow += cyl.supply_flow;
+                let f_cyl = cyl.force(c) - h.piston_friction * xd;
+                let qdd = (f_cyl * lever + tau_ext[k] - c.joint_damping * qd[k]) / c.joint_inertia;
+                let mut v = qd[k] + qdd * dt;
+                let mut a = q[k] + v * dt;
+                // end of stroke: the stop takes the load
+                if a < leg.q_min[k] || a > leg.q_max[k] {
+                    a = a.clamp(leg.q_min[k], leg.q_max[k]);
+                    v = 0.0;
+                }
+                self.q[l][k] = a;
+                self.qd[l][k] = v;
+            }
         }
+        self.pump.advance(&h, max_load, flow, dt);
         let half = self.robot.size / 2.0;
+        let mut corner_z = 0.0;
         for c in 0..8 {
-            let corner = Vector3::new(
-                if c & 1 == 0 { half.x } else { -half.x },
-                if c & 2 == 0 { half.y } else { -half.y },
-                if c & 4 == 0 { half.z } else { -half.z },
-            );
-            let arm = r * (corner - self.robot.com);
+            let arm = r * (corner(&half, c) - self.robot.com);
             let f = self.corners[c].force(
-                &self.cfg.ground,
+                &self.terrain,
+                &mut self.ruts,
                 &(self.p + arm),
                 &(self.v + w_world.cross(&arm)),
             );
+            corner_z += f.z;
             contact_sum += f;
             torque += arm.cross(&f);
         }
         force += contact_sum;
         self.contact_sum = contact_sum;
+        self.corner_force_z = corner_z;
         // semi-implicit Euler: velocities first, then positions with the new velocities
         self.v += force / self.robot.mass * dt;
         let torque_b = r.transpose() * torque;
@@ -177,13 +317,35 @@ impl Plant {
 
     /// Advances one 1 ms cycle and returns the state frame that ends it.
     pub fn step(&mut self) -> StateFrame {
+        self.valve_loop();
         let n = self.cfg.substeps.max(1);
         let dt = CYCLE_S / n as f64;
         for _ in 0..n {
             self.substep(dt);
         }
         self.seq += 1;
+        self.meter();
         self.sense()
+    }
+
+    fn meter(&mut self) {
+        if self.foot_force[0].norm() > 0.0 {
+            if self.air_cycles >= STRIDE_MIN_SWING_CYCLES {
+                if let Some(start) = self.stride_start {
+                    self.stride_energy = self.pump.energy - start;
+                    self.strides += 1;
+                }
+                self.stride_start = Some(self.pump.energy);
+            }
+            self.air_cycles = 0;
+        } else {
+            self.air_cycles += 1;
+        }
+    }
+
+    /// Cycle number of the last state frame.
+    pub fn seq(&self) -> u64 {
+        self.seq
     }
 
     /// The state frame of the current instant (sequence `seq`).
@@ -197,13 +359,14 @@ impl Plant {
             robot_time_ns: self.seq * CYCLE_NS,
             ..Default::default()
         };
+        let b = self.bias;
         let imu = [
-            roll + self.gauss(nz.imu_angle),
-            pitch + self.gauss(nz.imu_angle),
-            yaw + self.gauss(nz.imu_angle),
-            self.w.x + self.gauss(nz.gyro),
-            self.w.y + self.gauss(nz.gyro),
-            self.w.z + self.gauss(nz.gyro),
+            roll + b[0] + self.gauss(nz.imu_angle),
+            pitch + b[1] + self.gauss(nz.imu_angle),
+            yaw + b[2] + self.gauss(nz.imu_angle),
+            self.w.x + b[3] + self.gauss(nz.gyro),
+            self.w.y + b[4] + self.gauss(nz.gyro),
+            self.w.z + b[5] + self.gauss(nz.gyro),
             accel.x + self.gauss(nz.accel),
             accel.y + self.gauss(nz.accel),
             accel.z + self.gauss(nz.accel),
@@ -211,23 +374,86 @@ impl Plant {
         for (d, s) in f.imu.iter_mut().zip(imu) {
             *d = s as f32;
         }
+        f.supply_pressure = (self.pump.pressure + self.gauss(nz.pressure)) as f32;
+        f.pump_flow = self.pump.flow as f32;
         for l in 0..LEGS {
-            let q = self.q[l];
-            let mut leg = [0f32; 4];
-            for (d, q) in leg.iter_mut().zip(q) {
-                *d = (q + self.gauss(nz.joint)) as f32;
+            let mut leg = LegFrame::default();
+            for k in 0..3 {
+                // joint angles as the robot computes them from the displacement sensors
+                let c = self.robot.cylinders[k];
+                let x = c.position(self.q[l][k]) + self.gauss(nz.cylinder);
+                leg.cylinder[k] = x as f32;
+                leg.q[k] = c.angle(x + c.length_min) as f32;
             }
-            leg[3] = (self.foot_force[l].z + self.gauss(nz.foot_force)) as f32;
+            let fb = r.transpose() * self.foot_force[l];
+            for k in 0..3 {
+                leg.force[k] = (fb[k] + self.gauss(nz.foot_force)) as f32;
+            }
             f.legs[l] = leg;
         }
         f
     }
 
     fn gauss(&mut self, sigma: f64) -> f64 {
-        // Box-Muller; consumes two uniforms per sample so the stream is fixed per frame
-        let u1: f64 = self.rng.random::<f64>().max(1e-300);
-        let u2: f64 = self.rng.random::<f64>();
-        sigma * (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+        gauss(&mut self.rng, sigma)
+    }
+
+    /// The vision module: obstacles ahead within range and field of view, nearest first, in
+    /// the torso frame with seeded position error.
+    pub fn detect(&mut self) -> ObstacleFrame {
+        let v = self.cfg.vision.clone();
+        let r = self.att.to_rotation_matrix();
+        let mut found: [(f64, usize); MAX_OBSTACLES] = [(f64::INFINITY, 0); MAX_OBSTACLES];
+        let mut count = 0;
+        for (i, b) in self.terrain.blocks.iter().enumerate() {
+            let c = b.center();
+            let ground = self.terrain.plane_height(c.x, c.y);
+            let rel = r.transpose() * (Vector3::new(c.x, c.y, ground) - self.p);
+            let dist = rel.xy().norm();
+            let bearing = rel.y.atan2(rel.x).abs().to_degrees();
+            if dist > v.range_m || bearing > v.fov_deg / 2.0 {
+                continue;
+            }
+            // insertion into the nearest MAX_OBSTACLES, no allocation
+            let mut j = count.min(MAX_OBSTACLES - 1);
+            if count == MAX_OBSTACLES && dist >= found[j].0 {
+                continue;
+            }
+            while j > 0 && found[j - 1].0 > dist {
+                found[j] = found[j - 1];
+                j -= 1;
+            }
+            found[j] = (dist, i);
+            count = (count + 1).min(MAX_OBSTACLES);
+        }
+        let mut f = ObstacleFrame {
+            seq: self.seq,
+            robot_time_ns: self.seq * CYCLE_NS,
+            count: count as u32,
+            ..Default::default()
+        };
+        for (slot, &(_, i)) in f.obstacles.iter_mut().zip(&found[..count]) {
+            let b = self.terrain.blocks[i];
+            let c = b.center();
+            let ground = self.terrain.plane_height(c.x, c.y);
+            let rel = r.transpose() * (Vector3::new(c.x, c.y, ground) - self.p);
+            let e = [
+                self.gauss(v.error_m),
+                self.gauss(v.error_m),
+                self.gauss(v.error_m),
+            ];
+            let size = b.max - b.min;
+            *slot = Obstacle {
+                class: b.class.code(),
+                position: [
+                    (rel.x + e[0]) as f32,
+                    (rel.y + e[1]) as f32,
+                    (rel.z + e[2]) as f32,
+                ],
+                size: [size.x as f32, size.y as f32, (b.top - ground) as f32],
+            };
+        }
+        f
     }
 
     pub fn truth(&self) -> Truth {
@@ -235,112 +461,73 @@ impl Plant {
         let r: Rotation3<f64> = self.att.to_rotation_matrix();
         let half = self.robot.size / 2.0;
         let mut lowest = f64::INFINITY;
-        for c in 0..8 {
-            let corner = Vector3::new(
-                if c & 1 == 0 { half.x } else { -half.x },
-                if c & 2 == 0 { half.y } else { -half.y },
-                -half.z,
-            );
-            lowest = lowest.min((self.p + r * (corner - self.robot.com)).z);
+        for c in 0..4 {
+            let p = self.p + r * (corner(&half, c | 4) - self.robot.com);
+            let below = self.terrain.height(p.x, p.y);
+            lowest = lowest.min((p.z - below) * self.terrain.normal.z);
         }
         let mut t = Truth {
             position: self.p.into(),
+            velocity: self.v.into(),
             rpy: [roll, pitch, yaw],
+            rate: self.w.into(),
             torso_clearance: lowest,
-            torso_ground_force: self.contact_sum.z
-                - self.foot_force.iter().map(|f| f.z).sum::<f64>(),
+            torso_ground_force: self.corner_force_z,
+            supply_pressure: self.pump.pressure,
+            pump_flow: self.pump.flow,
+            energy: self.pump.energy,
+            stride_energy: self.stride_energy,
+            strides: self.strides,
             ..Default::default()
         };
+        let mut surface = [Vector3::zeros(); LEGS];
         for l in 0..LEGS {
+            let pf = self.p + r * (self.robot.legs[l].fk(&self.q[l]) - self.robot.com);
             t.foot_force[l] = self.foot_force[l].into();
-            t.foot_pos[l] =
-                (self.p + r * (self.robot.legs[l].fk(&self.q[l]) - self.robot.com)).into();
+            t.foot_pos[l] = pf.into();
+            t.contact[l] = self.foot_force[l].norm() > 0.0;
+            t.sinkage[l] = if t.contact[l] {
+                self.feet[l].depth
+            } else {
+                0.0
+            };
+            surface[l] = Vector3::new(pf.x, pf.y, self.terrain.height(pf.x, pf.y));
+            for k in 0..3 {
+                t.cylinder_force[l][k] = self.cyl[l][k].force(&self.robot.cylinders[k]);
+            }
         }
+        t.plane = fit_plane(&surface);
+        // a torso lying on z = a0 + a1 x + a2 y: normal (-a1, -a2, 1)
+        let n = Vector3::new(-t.plane[1], -t.plane[2], 1.0).normalize();
+        t.slope_pitch = n.x.atan2(n.z);
+        t.slope_roll = -n.y.asin();
         t
     }
+
+    /// Mean sinkage-free check used by tests: the undisturbed surface height under a point.
+    pub fn surface_height(&self, xy: Vector2<f64>) -> f64 {
+        self.terrain.height(xy.x, xy.y)
+    }
+}
+
+/// Least-squares plane z = a0 + a1 x + a2 y through points (eq. 4-5 applied to the truth).
+fn fit_plane(p: &[Vector3<f64>; LEGS]) -> [f64; 3] {
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for v in p {
+        let row = Vector3::new(1.0, v.x, v.y);
+        a += row * row.transpose();
+        b += row * v.z;
+    }
+    a.lu().solve(&b).map_or([0.0; 3], |s| s.into())
+}
+
+fn gauss(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+    // Box-Muller; consumes two uniforms per sample so the stream is fixed per frame
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random::<f64>();
+    sigma * (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use hexmesh_config::{GroundConfig, NoiseConfig};
-
-    pub fn config() -> PlantConfig {
-        PlantConfig {
-            bind: "127.0.0.1:0".into(),
-            host: "127.0.0.1:0".into(),
-            lockstep_timeout_ms: 100,
-            substeps: 10,
-            servo_tau_s: 0.02,
-            ground: GroundConfig {
-                stiffness: 2e6,
-                damping: 3e4,
-                tangential_stiffness: 1e6,
-                tangential_damping: 2e4,
-                friction: 0.6,
-            },
-            noise: NoiseConfig {
-                imu_angle: 5e-4,
-                gyro: 2e-3,
-                accel: 0.02,
-                joint: 1e-4,
-                foot_force: 20.0,
-            },
-        }
-    }
-
-    fn robot() -> RobotModel {
-        RobotModel::from_str("robot.toml", hexmesh_robot::DEFAULT_ROBOT_TOML).unwrap()
-    }
-
-    fn stand_command(plant: &Plant, height: f64) -> CommandFrame {
-        let mut c = CommandFrame::default();
-        for l in 0..LEGS {
-            let s = plant.robot.stance[l];
-            let q = plant.robot.legs[l]
-                .ik(&Vector3::new(s[0], s[1], -height))
-                .unwrap();
-            c.legs[l] = [q[0] as f32, q[1] as f32, q[2] as f32];
-        }
-        c
-    }
-
-    #[test]
-    fn resting_torso_carries_the_weight() {
-        let mut p = Plant::new(config(), robot(), 1);
-        for _ in 0..2000 {
-            p.step();
-        }
-        let t = p.truth();
-        let total: f64 = t.torso_ground_force + t.foot_force.iter().map(|f| f[2]).sum::<f64>();
-        assert!((total / p.robot.weight() - 1.0).abs() < 0.005, "{total}");
-    }
-
-    #[test]
-    fn standing_up_lifts_the_torso_onto_the_feet() {
-        let mut p = Plant::new(config(), robot(), 1);
-        let cmd = stand_command(&p, 0.4);
-        p.apply(&cmd);
-        for _ in 0..4000 {
-            p.step();
-        }
-        let t = p.truth();
-        assert!((t.position[2] - 0.4).abs() < 0.02, "{:?}", t.position);
-        assert!(t.torso_ground_force.abs() < 1.0);
-        let feet: f64 = t.foot_force.iter().map(|f| f[2]).sum();
-        assert!((feet / p.robot.weight() - 1.0).abs() < 0.005, "{feet}");
-        assert!(t.rpy[0].abs() < 0.01 && t.rpy[1].abs() < 0.01);
-    }
-
-    #[test]
-    fn same_seed_same_frames() {
-        let run = |seed| {
-            let mut p = Plant::new(config(), robot(), seed);
-            let cmd = stand_command(&p, 0.3);
-            p.apply(&cmd);
-            (0..300).map(|_| p.step()).collect::<Vec<_>>()
-        };
-        assert_eq!(run(7), run(7));
-        assert_ne!(run(7), run(8));
-    }
-}
+mod tests;

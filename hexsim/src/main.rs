@@ -1,17 +1,21 @@
 //! `hexsim`: the plant behind the robot's UDP protocol. Realtime: one step per 1 ms of wall
 //! clock, a command that is not in by the next tick is a counted miss. Lockstep: the next step
-//! waits for the command answering the last frame, or a timeout counted as a miss.
+//! waits for the command answering the last frame, or a timeout counted as a miss. Obstacle
+//! frames go out at the vision rate; the ground truth is published on iceoryx2 every cycle.
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hexmesh_config::{ClockMode, Launch};
-use hexmesh_protocol::{decode, encode_state, Frame, MAX_FRAME_LEN, STATE_FRAME_LEN};
+use hexmesh_config::ClockMode;
+use hexmesh_mesh::{now_ns, publish, Shell, ShellArgs};
+use hexmesh_protocol::{
+    decode, encode_obstacles, encode_state, Frame, MAX_FRAME_LEN, OBSTACLES_FRAME_LEN,
+    STATE_FRAME_LEN,
+};
 use hexmesh_robot::RobotModel;
-use hexsim::{Plant, CYCLE_NS};
+use hexsim::terrain::Terrain;
+use hexsim::{Plant, Truth, CYCLE_NS};
+use ipc_types::{names, GroundTruth, Header, LEGS};
 use std::net::UdpSocket;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// The robot counts as standing once its torso bottom is this far off the ground, m.
@@ -20,17 +24,10 @@ const STOOD_UP_CLEARANCE_M: f64 = 0.15;
 #[derive(Parser)]
 #[command(about = "HIL plant for hexmesh: a simulated hexapod behind the robot's UDP protocol")]
 struct Args {
-    #[arg(long, env = "HEXMESH_LAUNCH", default_value = "launch.toml")]
-    launch: PathBuf,
-    #[arg(long, env = "HEXMESH_CLOCK")]
-    clock: Option<ClockMode>,
-    #[arg(long, env = "HEXMESH_SEED")]
-    seed: Option<u64>,
+    #[command(flatten)]
+    shell: ShellArgs,
     #[arg(long, env = "HEXMESH_DURATION_S")]
     duration_s: Option<f64>,
-    /// Where to write the run's statistics as JSON at exit.
-    #[arg(long, env = "HEXMESH_RUN_DIR")]
-    run_dir: Option<PathBuf>,
 }
 
 #[derive(serde::Serialize, Default)]
@@ -50,9 +47,16 @@ struct Stats {
     end: [f64; 3],
     distance_m: f64,
     stood_up: bool,
+    terrain: String,
     max_tilt_deg: f64,
     min_clearance_m: f64,
     mean_height_m: f64,
+    /// Hydraulic energy delivered by the pump, J, and in the last complete stride.
+    energy_j: f64,
+    stride_energy_j: f64,
+    strides: u32,
+    peak_supply_pressure_mpa: f64,
+    obstacle_frames: u64,
     /// CPU seconds of this process.
     cpu_s: f64,
 }
@@ -112,21 +116,52 @@ fn sleep_until(ns: u64) {
     {}
 }
 
+fn ground_truth(t: &Truth, seq: u64) -> GroundTruth {
+    let mut g = GroundTruth {
+        header: Header {
+            seq,
+            robot_time_ns: seq * CYCLE_NS,
+            publish_time_ns: now_ns(),
+        },
+        position: t.position,
+        velocity: t.velocity,
+        rpy: t.rpy,
+        rate: t.rate,
+        foot_pos: t.foot_pos,
+        foot_force: t.foot_force,
+        sinkage: t.sinkage,
+        torso_contact: (t.torso_ground_force > 0.0) as u32,
+        plane: t.plane,
+        slope_pitch: t.slope_pitch,
+        slope_roll: t.slope_roll,
+        torso_clearance: t.torso_clearance,
+        torso_ground_force: t.torso_ground_force,
+        supply_pressure: t.supply_pressure,
+        pump_flow: t.pump_flow,
+        energy: t.energy,
+        stride_energy: t.stride_energy,
+        strides: t.strides,
+        ..Default::default()
+    };
+    for l in 0..LEGS {
+        g.contact_mask |= (t.contact[l] as u32) << l;
+    }
+    g
+}
+
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
     let args = Args::parse();
-    let launch = Launch::load(&args.launch)?;
+    let shell = Shell::open(&args.shell, "hexsim")?;
+    let launch = &shell.launch;
     let cfg = launch
         .file
         .plant
         .clone()
         .context("the launch file has no [plant] section")?;
     let robot = RobotModel::load(&launch.robot_path)?;
-    let clock = args.clock.unwrap_or(launch.file.mesh.clock);
-    let seed = args.seed.unwrap_or(launch.file.mesh.seed);
+    let terrain_path = launch.terrain_path.clone().context("no terrain file")?;
+    let terrain = Terrain::load(&terrain_path)?;
+    let (clock, seed) = (shell.clock, shell.seed);
     let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
     let cycles = if duration > 0.0 {
         (duration * 1000.0).round() as u64
@@ -137,17 +172,17 @@ fn main() -> Result<()> {
     let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
     sock.connect(&cfg.host)
         .with_context(|| format!("connecting to {}", cfg.host))?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+    let truth_pub = shell.publisher::<GroundTruth>(names::TRUTH)?;
     // SAFETY: prctl with an integer argument.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
 
-    let mut plant = Plant::new(cfg.clone(), robot, seed);
+    let terrain_name = terrain.name.clone();
+    let mut plant = Plant::new(cfg.clone(), robot, terrain, seed);
     let mut latencies: Vec<u64> = Vec::with_capacity(cycles.min(10_000_000) as usize);
     let mut stats = Stats {
         clock: format!("{clock:?}").to_lowercase(),
         min_clearance_m: f64::INFINITY,
+        terrain: terrain_name,
         ..Default::default()
     };
     let start_truth = plant.truth();
@@ -156,9 +191,10 @@ fn main() -> Result<()> {
     let mut height_n = 0u64;
     let mut out = [0u8; STATE_FRAME_LEN];
     let mut inb = [0u8; MAX_FRAME_LEN + 1];
+    let mut obstacles_out = [0u8; OBSTACLES_FRAME_LEN];
     let lockstep_timeout_ns = cfg.lockstep_timeout_ms * 1_000_000;
-    println!("hexmesh:ready");
-    tracing::info!(?clock, seed, cycles, "plant running");
+    shell.ready();
+    tracing::info!(?clock, seed, cycles, terrain = %terrain_path.display(), "plant running");
 
     let wall0 = Instant::now();
     let mut frame = plant.sense();
@@ -169,7 +205,7 @@ fn main() -> Result<()> {
     let mut tick = sent;
     let mut n: u64 = 0;
     let mut nonblocking = false;
-    while n < cycles && !stop.load(Ordering::Relaxed) {
+    while n < cycles && !shell.stopping() {
         let due = tick + CYCLE_NS;
         let deadline = match clock {
             ClockMode::Realtime => due,
@@ -230,14 +266,26 @@ fn main() -> Result<()> {
                 tick = due;
             }
         }
+        if n == 0 {
+            // the truth of cycle 0, once the mesh has answered its first frame
+            publish(&truth_pub, ground_truth(&plant.truth(), frame.seq))?;
+        }
         frame = plant.step();
         frame.missed_commands = stats.missed_commands as u32;
+        if frame.seq % cfg.vision.period_cycles == 0 {
+            encode_obstacles(&plant.detect(), &mut obstacles_out);
+            let _ = sock.send(&obstacles_out);
+            stats.obstacle_frames += 1;
+        }
         encode_state(&frame, &mut out);
         let _ = sock.send(&out);
         sent = mono_ns();
         n += 1;
 
         let t = plant.truth();
+        publish(&truth_pub, ground_truth(&t, frame.seq))?;
+        stats.peak_supply_pressure_mpa =
+            stats.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
         if !stats.stood_up
             && t.torso_clearance > STOOD_UP_CLEARANCE_M
             && t.torso_ground_force.abs() < 1.0
@@ -270,6 +318,8 @@ fn main() -> Result<()> {
         stats.min_clearance_m = end.torso_clearance;
     }
     stats.latency_ns = percentiles(&mut latencies);
+    (stats.energy_j, stats.stride_energy_j, stats.strides) =
+        (end.energy, end.stride_energy, end.strides);
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: valid out-pointer.
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
@@ -283,9 +333,6 @@ fn main() -> Result<()> {
         distance = stats.distance_m,
         "plant done"
     );
-    if let Some(dir) = args.run_dir {
-        std::fs::create_dir_all(&dir)?;
-        std::fs::write(dir.join("plant.json"), serde_json::to_vec_pretty(&stats)?)?;
-    }
+    shell.write_stats("plant", &stats)?;
     Ok(())
 }

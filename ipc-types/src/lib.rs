@@ -45,8 +45,13 @@ pub struct Imu {
 pub struct LegState {
     /// Joint angles theta1 (hip), theta2 (thigh), theta3 (shin), rad.
     pub q: [f64; 3],
-    /// Vertical foot force from the foot force sensor, N (positive pushes the robot up).
+    /// Foot force along the torso z axis from the foot force sensor, N (positive carries the
+    /// robot); the same as `foot_force_xyz[2]`.
     pub foot_force: f64,
+    /// Foot force sensor, torso frame, N.
+    pub foot_force_xyz: [f64; 3],
+    /// Cylinder piston positions (hip, thigh, knee) from the displacement sensors, m.
+    pub cylinder: [f64; 3],
 }
 
 /// `hexmesh/robot/state`: one robot state frame as sensor-io received it.
@@ -63,6 +68,84 @@ pub struct RobotState {
     pub robot_flags: u32,
     /// Commands the robot reports as missed so far.
     pub robot_missed_commands: u32,
+    /// Pump supply pressure, Pa, and supply flow, m^3/s.
+    pub supply_pressure: f64,
+    pub pump_flow: f64,
+}
+
+/// Most obstacles in one [`Obstacles`] sample.
+pub const MAX_OBSTACLES: usize = 8;
+
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[repr(C)]
+pub struct ObstacleReport {
+    /// 1 boulder, 2 trunk, 3 person, 4 car, 5 box, 6 step.
+    pub class: u32,
+    pub reserved: u32,
+    /// Centre of its footprint on the ground, torso frame, m.
+    pub position: [f64; 3],
+    /// Length, width, height, m.
+    pub size: [f64; 3],
+}
+
+/// `hexmesh/robot/obstacles`: the vision module's latest detections (sensor-io forwards them).
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("hexmesh.Obstacles")]
+#[repr(C)]
+pub struct Obstacles {
+    /// `seq` of the state frame the detections were taken with.
+    pub header: Header,
+    pub count: u32,
+    pub reserved: u32,
+    pub obstacles: [ObstacleReport; MAX_OBSTACLES],
+}
+
+/// `hexmesh/plant/truth`: the plant's ground truth of one cycle, for scoring and review. A real
+/// robot has no such topic.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("hexmesh.GroundTruth")]
+#[repr(C)]
+pub struct GroundTruth {
+    pub header: Header,
+    /// Centre of mass position and velocity, world, m and m/s.
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    /// Torso roll, pitch, yaw (R = Rz Ry Rx), rad; angular rate in the torso frame, rad/s.
+    pub rpy: [f64; 3],
+    pub rate: [f64; 3],
+    /// Foot positions and the ground's force on each foot, world, m and N.
+    pub foot_pos: [[f64; 3]; LEGS],
+    pub foot_force: [[f64; 3]; LEGS],
+    /// Depth of each foot below the undisturbed surface, m (soil and foam sink).
+    pub sinkage: [f64; LEGS],
+    /// Bit i set: foot i touches the ground.
+    pub contact_mask: u32,
+    /// 1 when a torso corner touches the ground.
+    pub torso_contact: u32,
+    /// Plane z = a0 + a1 x + a2 y (world) through the undisturbed surface under the six feet.
+    pub plane: [f64; 3],
+    /// Pitch and roll a torso lying on that plane would have, rad.
+    pub slope_pitch: f64,
+    pub slope_roll: f64,
+    /// Lowest torso bottom corner above the surface below it, m.
+    pub torso_clearance: f64,
+    /// Vertical force carried by the torso corners, N.
+    pub torso_ground_force: f64,
+    /// Pump pressure, Pa, and flow, m^3/s.
+    pub supply_pressure: f64,
+    pub pump_flow: f64,
+    /// Hydraulic energy delivered since start and in the last complete stride, J.
+    pub energy: f64,
+    pub stride_energy: f64,
+    /// Strides completed (touch-downs of leg LF after a swing).
+    pub strides: u32,
+    pub reserved: u32,
 }
 
 /// Gait phase of one leg.
@@ -203,6 +286,8 @@ pub struct IoStats {
     pub seq_gaps: u64,
     /// Wait from state received to command sent, this cycle, ns.
     pub collect_ns: u64,
+    /// Obstacle frames accepted.
+    pub obstacle_frames: u64,
 }
 
 /// Service names. Each pub/sub service has a companion event service `<name>/event`.
@@ -210,6 +295,8 @@ pub mod names {
     pub const ROBOT_STATE: &str = "hexmesh/robot/state";
     pub const IO_STATS: &str = "hexmesh/io/stats";
     pub const EST_TERRAIN: &str = "hexmesh/est/terrain";
+    pub const OBSTACLES: &str = "hexmesh/robot/obstacles";
+    pub const TRUTH: &str = "hexmesh/plant/truth";
     pub const PLAN_LEG: [&str; super::LEGS] = [
         "hexmesh/plan/leg/0",
         "hexmesh/plan/leg/1",
@@ -253,7 +340,7 @@ mod tests {
         assert_eq!((size_of::<Header>(), align_of::<Header>()), (24, 8));
         assert_eq!(
             (size_of::<RobotState>(), align_of::<RobotState>()),
-            (296, 8)
+            (600, 8)
         );
         assert_eq!(
             (size_of::<LegSetpoint>(), align_of::<LegSetpoint>()),
@@ -264,7 +351,12 @@ mod tests {
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
             (256, 8)
         );
-        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (280, 8));
+        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (288, 8));
+        assert_eq!((size_of::<Obstacles>(), align_of::<Obstacles>()), (480, 8));
+        assert_eq!(
+            (size_of::<GroundTruth>(), align_of::<GroundTruth>()),
+            (560, 8)
+        );
     }
 
     #[test]
@@ -275,6 +367,8 @@ mod tests {
             assert_eq!(LegCommand::type_name(), "hexmesh.LegCommand");
             assert_eq!(TerrainEstimate::type_name(), "hexmesh.TerrainEstimate");
             assert_eq!(IoStats::type_name(), "hexmesh.IoStats");
+            assert_eq!(Obstacles::type_name(), "hexmesh.Obstacles");
+            assert_eq!(GroundTruth::type_name(), "hexmesh.GroundTruth");
         }
     }
 
@@ -284,6 +378,8 @@ mod tests {
             names::ROBOT_STATE,
             names::IO_STATS,
             names::EST_TERRAIN,
+            names::OBSTACLES,
+            names::TRUTH,
             names::EV_STATE,
             names::EV_TERRAIN,
             names::EV_PLAN,

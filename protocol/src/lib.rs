@@ -7,20 +7,32 @@
 use thiserror::Error;
 
 pub const MAGIC: [u8; 4] = *b"HXMS";
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 pub const KIND_STATE: u16 = 1;
 pub const KIND_COMMAND: u16 = 2;
+pub const KIND_OBSTACLES: u16 = 3;
 pub const HEADER_LEN: usize = 28;
 pub const CRC_LEN: usize = 4;
 pub const LEGS: usize = 6;
-pub const STATE_PAYLOAD_LEN: usize = 8 + 9 * 4 + LEGS * 4 * 4;
+/// Floats per leg in a state frame: theta1..3, cylinder positions x1..3, foot force fx, fy, fz.
+pub const LEG_FLOATS: usize = 9;
+pub const STATE_PAYLOAD_LEN: usize = 8 + 9 * 4 + 2 * 4 + LEGS * LEG_FLOATS * 4;
+/// Obstacles per obstacle frame.
+pub const MAX_OBSTACLES: usize = 8;
+pub const OBSTACLE_LEN: usize = 28;
+pub const OBSTACLES_PAYLOAD_LEN: usize = 8 + MAX_OBSTACLES * OBSTACLE_LEN;
+pub const OBSTACLES_FRAME_LEN: usize = HEADER_LEN + OBSTACLES_PAYLOAD_LEN + CRC_LEN;
 pub const COMMAND_PAYLOAD_LEN: usize = 8 + LEGS * 3 * 4;
 pub const STATE_FRAME_LEN: usize = HEADER_LEN + STATE_PAYLOAD_LEN + CRC_LEN;
 pub const COMMAND_FRAME_LEN: usize = HEADER_LEN + COMMAND_PAYLOAD_LEN + CRC_LEN;
 /// Largest valid datagram; a receive buffer must be larger to detect `Long`.
 pub const MAX_FRAME_LEN: usize = STATE_FRAME_LEN;
-/// Command `target_kind`: joint angles theta1..3 in rad.
+const _: () =
+    assert!(STATE_FRAME_LEN >= OBSTACLES_FRAME_LEN && STATE_FRAME_LEN >= COMMAND_FRAME_LEN);
+/// Command `target_kind`: joint angles theta1..3 in rad (the robot's own valve loop follows).
 pub const TARGET_JOINT_ANGLES: u16 = 0;
+/// Command `target_kind`: valve spool commands of the hip, thigh and knee cylinders, -1..1.
+pub const TARGET_VALVES: u16 = 1;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum WireError {
@@ -40,6 +52,19 @@ pub enum WireError {
     Crc,
     #[error("non-finite number in payload")]
     NonFinite,
+    #[error("obstacle count {0} above the frame's capacity")]
+    Count(u32),
+}
+
+/// One leg's sensors in a state frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LegFrame {
+    /// Joint angles theta1, theta2, theta3, rad (from the cylinder displacement sensors).
+    pub q: [f32; 3],
+    /// Cylinder piston positions from the retracted end, hip, thigh, knee, m.
+    pub cylinder: [f32; 3],
+    /// Foot force sensor, torso frame, N (the ground pushing the foot; z > 0 carries the robot).
+    pub force: [f32; 3],
 }
 
 /// One state frame: robot to host, once per control cycle.
@@ -51,8 +76,31 @@ pub struct StateFrame {
     pub missed_commands: u32,
     /// Roll, pitch, yaw (rad); gyro x, y, z (rad/s); accel x, y, z (m/s^2), torso frame.
     pub imu: [f32; 9],
-    /// Per leg: theta1, theta2, theta3 (rad), vertical foot force (N).
-    pub legs: [[f32; 4]; LEGS],
+    /// Pump supply pressure, Pa, and supply flow, m^3/s.
+    pub supply_pressure: f32,
+    pub pump_flow: f32,
+    pub legs: [LegFrame; LEGS],
+}
+
+/// One obstacle as the vision module reports it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Obstacle {
+    /// 1 boulder, 2 trunk, 3 person, 4 car, 5 box, 6 step.
+    pub class: u8,
+    /// Centre of its footprint on the ground, torso frame, m.
+    pub position: [f32; 3],
+    /// Length, width, height, m.
+    pub size: [f32; 3],
+}
+
+/// Obstacle frame: robot (vision module) to host, at the vision rate; `seq` is the state
+/// frame it was taken with.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ObstacleFrame {
+    pub seq: u64,
+    pub robot_time_ns: u64,
+    pub count: u32,
+    pub obstacles: [Obstacle; MAX_OBSTACLES],
 }
 
 /// One command frame: host to robot, answering the state frame with the same `seq`.
@@ -71,6 +119,7 @@ pub struct CommandFrame {
 pub enum Frame {
     State(StateFrame),
     Command(CommandFrame),
+    Obstacles(ObstacleFrame),
 }
 
 struct Writer<'a> {
@@ -116,8 +165,30 @@ pub fn encode_state(f: &StateFrame, buf: &mut [u8; STATE_FRAME_LEN]) {
     w.put(&f.robot_flags.to_le_bytes());
     w.put(&f.missed_commands.to_le_bytes());
     w.f32s(&f.imu);
+    w.f32s(&[f.supply_pressure, f.pump_flow]);
     for leg in &f.legs {
-        w.f32s(leg);
+        w.f32s(&leg.q);
+        w.f32s(&leg.cylinder);
+        w.f32s(&leg.force);
+    }
+    finish(&mut w);
+}
+
+pub fn encode_obstacles(f: &ObstacleFrame, buf: &mut [u8; OBSTACLES_FRAME_LEN]) {
+    let mut w = Writer { buf, at: 0 };
+    write_header(
+        &mut w,
+        KIND_OBSTACLES,
+        OBSTACLES_PAYLOAD_LEN,
+        f.seq,
+        f.robot_time_ns,
+    );
+    w.put(&f.count.to_le_bytes());
+    w.put(&0u32.to_le_bytes());
+    for o in &f.obstacles {
+        w.put(&[o.class, 0, 0, 0]);
+        w.f32s(&o.position);
+        w.f32s(&o.size);
     }
     finish(&mut w);
 }
@@ -177,6 +248,7 @@ pub fn decode(b: &[u8]) -> Result<Frame, WireError> {
     let expected = match kind {
         KIND_STATE => STATE_PAYLOAD_LEN,
         KIND_COMMAND => COMMAND_PAYLOAD_LEN,
+        KIND_OBSTACLES => OBSTACLES_PAYLOAD_LEN,
         k => return Err(WireError::Kind(k)),
     };
     let payload_len = u32_at(b, 8) as usize;
@@ -201,12 +273,37 @@ pub fn decode(b: &[u8]) -> Result<Frame, WireError> {
         for (i, v) in f.imu.iter_mut().enumerate() {
             *v = f32_at(b, p + 8 + 4 * i)?;
         }
+        f.supply_pressure = f32_at(b, p + 44)?;
+        f.pump_flow = f32_at(b, p + 48)?;
         for (l, leg) in f.legs.iter_mut().enumerate() {
-            for (i, v) in leg.iter_mut().enumerate() {
-                *v = f32_at(b, p + 44 + 16 * l + 4 * i)?;
+            let at = p + 52 + LEG_FLOATS * 4 * l;
+            for i in 0..3 {
+                leg.q[i] = f32_at(b, at + 4 * i)?;
+                leg.cylinder[i] = f32_at(b, at + 12 + 4 * i)?;
+                leg.force[i] = f32_at(b, at + 24 + 4 * i)?;
             }
         }
         Ok(Frame::State(f))
+    } else if kind == KIND_OBSTACLES {
+        let count = u32_at(b, p);
+        if count as usize > MAX_OBSTACLES {
+            return Err(WireError::Count(count));
+        }
+        let mut f = ObstacleFrame {
+            seq,
+            robot_time_ns,
+            count,
+            ..Default::default()
+        };
+        for (i, o) in f.obstacles.iter_mut().enumerate() {
+            let at = p + 8 + OBSTACLE_LEN * i;
+            o.class = b[at];
+            for k in 0..3 {
+                o.position[k] = f32_at(b, at + 4 + 4 * k)?;
+                o.size[k] = f32_at(b, at + 16 + 4 * k)?;
+            }
+        }
+        Ok(Frame::Obstacles(f))
     } else {
         let mut f = CommandFrame {
             seq,
@@ -239,16 +336,23 @@ mod tests {
         for (i, v) in f.imu.iter_mut().enumerate() {
             *v = i as f32 * 0.5 - 1.0;
         }
+        f.supply_pressure = 12.5e6;
+        f.pump_flow = 1.5e-3;
         for (l, leg) in f.legs.iter_mut().enumerate() {
-            *leg = [l as f32, -0.5, 1.25, 5000.0 + l as f32];
+            *leg = LegFrame {
+                q: [l as f32, -0.5, 1.25],
+                cylinder: [0.1, 0.2, 0.3 + l as f32 * 0.01],
+                force: [-10.0, 20.0, 5000.0 + l as f32],
+            };
         }
         f
     }
 
     #[test]
     fn lengths_match_the_document() {
-        assert_eq!(STATE_FRAME_LEN, 172);
+        assert_eq!(STATE_FRAME_LEN, 300);
         assert_eq!(COMMAND_FRAME_LEN, 112);
+        assert_eq!(OBSTACLES_FRAME_LEN, 264);
     }
 
     #[test]
@@ -256,11 +360,13 @@ mod tests {
         let mut buf = [0u8; STATE_FRAME_LEN];
         encode_state(&state(), &mut buf);
         assert_eq!(&buf[0..4], b"HXMS");
-        assert_eq!(&buf[4..8], &[1, 0, 1, 0]);
-        assert_eq!(&buf[8..12], &[140, 0, 0, 0]);
+        assert_eq!(&buf[4..8], &[2, 0, 1, 0]);
+        assert_eq!(&buf[8..12], &[12, 1, 0, 0]); // 268
         assert_eq!(&buf[12..20], &42u64.to_le_bytes());
-        // first leg's theta2 = -0.5 at payload offset 44 + 4
-        assert_eq!(&buf[28 + 48..28 + 52], &(-0.5f32).to_le_bytes());
+        assert_eq!(&buf[28 + 44..28 + 48], &12.5e6f32.to_le_bytes());
+        // first leg's theta2 = -0.5 at payload offset 52 + 4; its fz at 52 + 32
+        assert_eq!(&buf[28 + 56..28 + 60], &(-0.5f32).to_le_bytes());
+        assert_eq!(&buf[28 + 84..28 + 88], &5000f32.to_le_bytes());
         assert_eq!(decode(&buf), Ok(Frame::State(state())));
     }
 
@@ -276,6 +382,28 @@ mod tests {
         let mut buf = [0u8; COMMAND_FRAME_LEN];
         encode_command(&c, &mut buf);
         assert_eq!(decode(&buf), Ok(Frame::Command(c)));
+    }
+
+    #[test]
+    fn obstacles_round_trip_and_count_is_checked() {
+        let mut f = ObstacleFrame {
+            seq: 9,
+            robot_time_ns: 9_000_000,
+            count: 2,
+            ..Default::default()
+        };
+        f.obstacles[1] = Obstacle {
+            class: 1,
+            position: [4.0, -0.5, -0.4],
+            size: [0.8, 0.8, 0.5],
+        };
+        let mut buf = [0u8; OBSTACLES_FRAME_LEN];
+        encode_obstacles(&f, &mut buf);
+        assert_eq!(buf[28 + 8 + 28], 1);
+        assert_eq!(decode(&buf), Ok(Frame::Obstacles(f)));
+        f.count = 9;
+        encode_obstacles(&f, &mut buf);
+        assert_eq!(decode(&buf), Err(WireError::Count(9)));
     }
 
     #[test]
@@ -306,7 +434,7 @@ mod tests {
         assert_eq!(decode(&b), Err(WireError::Crc));
         // a NaN with a valid CRC is still refused
         let mut f = state();
-        f.legs[2][3] = f32::NAN;
+        f.legs[2].force[2] = f32::NAN;
         encode_state(&f, &mut b);
         assert_eq!(decode(&b), Err(WireError::NonFinite));
     }

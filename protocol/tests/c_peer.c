@@ -14,13 +14,14 @@ typedef struct {
     uint64_t robot_time_ns;
 } hx_header_t;
 
-typedef struct { float theta[3]; float foot_force; } hx_leg_state_t;
+typedef struct { float theta[3]; float cylinder[3]; float foot_force[3]; } hx_leg_state_t;
 
 typedef struct {
     hx_header_t    h;
     uint32_t       robot_flags;
     uint32_t       missed_commands;
     float          imu_rpy[3], imu_gyro[3], imu_accel[3];
+    float          supply_pressure, pump_flow;
     hx_leg_state_t legs[6];
     uint32_t       crc;
 } hx_state_frame_t;
@@ -35,7 +36,7 @@ typedef struct {
 } hx_command_frame_t;
 #pragma pack(pop)
 
-_Static_assert(sizeof(hx_state_frame_t) == 172, "state frame");
+_Static_assert(sizeof(hx_state_frame_t) == 300, "state frame");
 _Static_assert(sizeof(hx_command_frame_t) == 112, "command frame");
 
 /* CRC-32/ISO-HDLC, bitwise */
@@ -52,9 +53,9 @@ int main(void) {
     hx_state_frame_t s;
     memset(&s, 0, sizeof s);
     memcpy(s.h.magic, "HXMS", 4);
-    s.h.version = 1;
+    s.h.version = 2;
     s.h.kind = 1;
-    s.h.payload_len = 140;
+    s.h.payload_len = 268;
     s.h.seq = 123456789012ull;
     s.h.robot_time_ns = 987654321ull;
     s.robot_flags = 5;
@@ -66,15 +67,18 @@ int main(void) {
     }
     for (int l = 0; l < 6; l++) {
         for (int j = 0; j < 3; j++) s.legs[l].theta[j] = 0.5f * l - 0.25f * j;
-        s.legs[l].foot_force = 1000.0f * l;
+        for (int j = 0; j < 3; j++) s.legs[l].cylinder[j] = 0.125f * j;
+        s.legs[l].foot_force[2] = 1000.0f * l;
     }
+    s.supply_pressure = 12.5e6f;
+    s.pump_flow = 0.0015f;
     s.crc = crc32((const uint8_t *)&s, sizeof s - 4);
     fwrite(&s, sizeof s, 1, stdout);
     fflush(stdout);
 
     hx_command_frame_t c;
     if (fread(&c, sizeof c, 1, stdin) != 1) return 3;
-    if (memcmp(c.h.magic, "HXMS", 4) || c.h.version != 1 || c.h.kind != 2 || c.h.payload_len != 80) return 4;
+    if (memcmp(c.h.magic, "HXMS", 4) || c.h.version != 2 || c.h.kind != 2 || c.h.payload_len != 80) return 4;
     if (crc32((const uint8_t *)&c, sizeof c - 4) != c.crc) return 5;
     fprintf(stderr, "seq %llu held %u kind %u", (unsigned long long)c.h.seq, c.held_mask, c.target_kind);
     for (int l = 0; l < 6; l++) fprintf(stderr, " %.3f %.3f %.3f", c.targets[l][0], c.targets[l][1], c.targets[l][2]);

@@ -37,7 +37,10 @@ fn a_c_peer_written_from_the_document_interoperates() {
     );
     assert_eq!(s.imu[0..3], [0.01, 0.02, 0.03]);
     assert_eq!(s.imu[8], 9.81);
-    assert_eq!(s.legs[5], [2.5, 2.25, 2.0, 5000.0]);
+    assert_eq!(s.legs[5].q, [2.5, 2.25, 2.0]);
+    assert_eq!(s.legs[5].cylinder, [0.0, 0.125, 0.25]);
+    assert_eq!(s.legs[5].force, [0.0, 0.0, 5000.0]);
+    assert_eq!((s.supply_pressure, s.pump_flow), (12.5e6, 0.0015));
 
     let mut c = CommandFrame {
         seq: s.seq,

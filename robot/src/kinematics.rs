@@ -22,7 +22,6 @@ pub struct Leg {
     pub l3: f64,
     pub q_min: [f64; 3],
     pub q_max: [f64; 3],
-    pub q_rate_max: [f64; 3],
 }
 
 impl Leg {
@@ -103,7 +102,6 @@ mod tests {
             l3: 1.3,
             q_min: [-1.0; 3],
             q_max: [3.0; 3],
-            q_rate_max: [1.0; 3],
         }
     }
 

@@ -5,9 +5,11 @@
 // `!(x > 0.0)` on purpose: a NaN must fail every range check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod hydraulics;
 pub mod kinematics;
 pub mod tomlfile;
 
+pub use hydraulics::{CylinderModel, HydraulicsModel};
 pub use kinematics::{IkError, Leg};
 pub use tomlfile::ConfigError;
 
@@ -41,8 +43,6 @@ pub struct LinksFile {
     /// Joint limits, rad.
     pub q_min: [f64; 3],
     pub q_max: [f64; 3],
-    /// Largest joint speed, rad/s.
-    pub q_rate_max: [f64; 3],
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -63,6 +63,9 @@ pub struct RobotFile {
     pub body: BodyFile,
     pub links: LinksFile,
     pub mount: Vec<MountFile>,
+    pub hydraulics: HydraulicsModel,
+    /// The three joints' cylinders, hip, thigh, knee (the same on every leg).
+    pub(crate) cylinder: Vec<hydraulics::CylinderFile>,
 }
 
 /// The validated robot model.
@@ -75,7 +78,13 @@ pub struct RobotModel {
     pub legs: [Leg; LEGS],
     /// Nominal standing foot (x, y) per leg, torso frame.
     pub stance: [[f64; 2]; LEGS],
+    pub hydraulics: HydraulicsModel,
+    /// Cylinder of joint k (hip, thigh, knee), the same on every leg.
+    pub cylinders: [CylinderModel; 3],
 }
+
+/// Joint names of the robot file's `[[cylinder]]` tables, in order.
+pub const JOINT_NAMES: [&str; 3] = ["hip", "thigh", "knee"];
 
 /// Leg order of every array in the project (and of the robot file's `[[mount]]` tables).
 pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
@@ -123,6 +132,56 @@ impl RobotModel {
                 return Err(bad("mount.name", &msg));
             }
         }
+        if f.cylinder.len() != 3 {
+            return Err(bad(
+                "cylinder",
+                "exactly three [[cylinder]] tables (hip, thigh, knee)",
+            ));
+        }
+        let mut cylinders = [CylinderModel::new(1.0, 1.0, 1.0, [1.0; 2]); 3];
+        for (k, c) in f.cylinder.iter().enumerate() {
+            if c.name != JOINT_NAMES[k] {
+                let msg = format!("cylinder `{}` out of order: {JOINT_NAMES:?}", c.name);
+                return Err(bad("cylinder.name", &msg));
+            }
+            cylinders[k] = hydraulics::cylinder(c, l.q_min[k], l.q_max[k]).map_err(|m| {
+                let (key, msg) = m.split_once(": ").unwrap_or(("cylinder", &m));
+                ConfigError::key(name, text, &format!("cylinder.{key}"), msg)
+            })?;
+        }
+        let h = &f.hydraulics;
+        let positive = [
+            ("hydraulics.bulk_modulus", h.bulk_modulus),
+            ("hydraulics.supply_max", h.supply_max),
+            ("hydraulics.pump_time_constant", h.pump_time_constant),
+            ("hydraulics.valve_rated_flow", h.valve_rated_flow),
+            ("hydraulics.valve_rated_drop", h.valve_rated_drop),
+            ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz),
+            ("hydraulics.servo_gain", h.servo_gain),
+            ("hydraulics.pressure_feedback_tau", h.pressure_feedback_tau),
+        ];
+        for (k, v) in positive {
+            if !(v > 0.0) {
+                return Err(bad(k, "must be positive"));
+            }
+        }
+        for (k, v) in [
+            ("hydraulics.leakage", h.leakage),
+            ("hydraulics.piston_friction", h.piston_friction),
+            ("hydraulics.tank_pressure", h.tank_pressure),
+            ("hydraulics.load_sensing_margin", h.load_sensing_margin),
+            ("hydraulics.pressure_feedback", h.pressure_feedback),
+        ] {
+            if !(v >= 0.0) {
+                return Err(bad(k, "must be zero or positive"));
+            }
+        }
+        if !(h.standby_pressure > h.tank_pressure && h.standby_pressure <= h.supply_max) {
+            return Err(bad(
+                "hydraulics.standby_pressure",
+                "must lie between tank pressure and supply_max",
+            ));
+        }
         let legs = core::array::from_fn(|i| {
             let m = &f.mount[i];
             Leg {
@@ -133,7 +192,6 @@ impl RobotModel {
                 l3: l.l3,
                 q_min: l.q_min,
                 q_max: l.q_max,
-                q_rate_max: l.q_rate_max,
             }
         });
         Ok(RobotModel {
@@ -143,6 +201,8 @@ impl RobotModel {
             com: Vector3::from(f.body.com),
             legs,
             stance: core::array::from_fn(|i| f.mount[i].stance),
+            hydraulics: f.hydraulics,
+            cylinders,
         })
     }
 

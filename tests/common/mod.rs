@@ -65,6 +65,10 @@ impl TestMesh {
                 "robot = \"robot.toml\"",
                 &format!("robot = \"{}\"", robot.display()),
             )
+            .replace(
+                "terrain = \"terrain/",
+                &format!("terrain = \"{}/", repo().join("terrain").display()),
+            )
             .replace("domain = \"\"", &format!("domain = \"{domain}\""))
             .replace(
                 "record = \"recordings/\"",

@@ -6,7 +6,10 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use hexmesh_mesh::{Shell, ShellArgs, Sub};
 use iceoryx2::prelude::ZeroCopySend;
-use ipc_types::{names, Header, IoStats, LegCommand, LegSetpoint, RobotState, TerrainEstimate};
+use ipc_types::{
+    names, GroundTruth, Header, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState,
+    TerrainEstimate,
+};
 use mcap::records::MessageHeader;
 use recorder::{mcap_writer, run_metadata, schema_of, GapCounter};
 use std::collections::BTreeMap;
@@ -39,7 +42,9 @@ sampled!(
     IoStats,
     TerrainEstimate,
     LegSetpoint,
-    LegCommand
+    LegCommand,
+    GroundTruth,
+    Obstacles
 );
 
 trait Tap {
@@ -52,6 +57,8 @@ struct TopicTap<T: Debug + ZeroCopySend + 'static> {
     sub: Sub<T>,
     channel: u16,
     gaps: GapCounter,
+    /// Per-cycle topics count sequence gaps; event topics (obstacles) only messages.
+    per_cycle: bool,
     buf: Vec<u8>,
 }
 
@@ -88,7 +95,11 @@ where
         {
             let v: T = *s.payload();
             drop(s);
-            self.gaps.observe(v.header().seq);
+            if self.per_cycle {
+                self.gaps.observe(v.header().seq);
+            } else {
+                self.gaps.messages += 1;
+            }
             self.buf.clear();
             serde_json::to_writer(&mut self.buf, &v)?;
             let h = MessageHeader {
@@ -111,6 +122,19 @@ fn tap<T>(shell: &Shell, w: &mut Writer, service: &str, type_name: &str) -> Resu
 where
     T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
 {
+    tap_with::<T>(shell, w, service, type_name, true)
+}
+
+fn tap_with<T>(
+    shell: &Shell,
+    w: &mut Writer,
+    service: &str,
+    type_name: &str,
+    per_cycle: bool,
+) -> Result<Box<dyn Tap>>
+where
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
+{
     let buffer = shell.services().subscriber_max_buffer_size;
     let sub = shell.subscriber::<T>(service, buffer)?;
     let schema = w.add_schema(type_name, "jsonschema", &schema_of::<T>())?;
@@ -121,6 +145,7 @@ where
         sub,
         channel,
         gaps: GapCounter::default(),
+        per_cycle,
         buf: Vec::with_capacity(4096),
     }))
 }
@@ -182,6 +207,8 @@ fn main() -> Result<()> {
             names::EST_TERRAIN,
             "hexmesh.TerrainEstimate",
         )?,
+        tap::<GroundTruth>(&shell, &mut w, names::TRUTH, "hexmesh.GroundTruth")?,
+        tap_with::<Obstacles>(&shell, &mut w, names::OBSTACLES, "hexmesh.Obstacles", false)?,
     ];
     for n in names::PLAN_LEG {
         taps.push(tap::<LegSetpoint>(

@@ -2,8 +2,12 @@
 //! a cycle, and hold a leg at its last safe command when its worker is late, missing or sends
 //! non-finite targets. Every rejection is counted by reason; nothing here panics or allocates.
 
-use hexmesh_protocol::{decode, CommandFrame, Frame, StateFrame, WireError, TARGET_JOINT_ANGLES};
-use ipc_types::{reject, Header, Imu, IoStats, LegCommand, LegState, RobotState, LEGS};
+use hexmesh_protocol::{
+    decode, CommandFrame, Frame, ObstacleFrame, StateFrame, WireError, TARGET_JOINT_ANGLES,
+};
+use ipc_types::{
+    reject, Header, Imu, IoStats, LegCommand, LegState, ObstacleReport, Obstacles, RobotState, LEGS,
+};
 use std::net::SocketAddr;
 
 pub struct SensorIo {
@@ -15,6 +19,7 @@ pub struct SensorIo {
     targets: [[f32; 3]; LEGS],
     safe: [[f32; 3]; LEGS],
     have_safe: bool,
+    obstacles: Option<ObstacleFrame>,
 }
 
 fn reason(e: WireError) -> usize {
@@ -27,6 +32,7 @@ fn reason(e: WireError) -> usize {
         WireError::Length => reject::LENGTH,
         WireError::Crc => reject::CRC,
         WireError::NonFinite => reject::NON_FINITE,
+        WireError::Count(_) => reject::LENGTH,
     }
 }
 
@@ -44,14 +50,36 @@ pub fn to_robot_state(f: &StateFrame, publish_time_ns: u64) -> RobotState {
             accel: [i(6), i(7), i(8)],
         },
         legs: core::array::from_fn(|l| {
-            let g = f.legs[l];
+            let g = &f.legs[l];
             LegState {
-                q: [g[0] as f64, g[1] as f64, g[2] as f64],
-                foot_force: g[3] as f64,
+                q: g.q.map(f64::from),
+                foot_force: g.force[2] as f64,
+                foot_force_xyz: g.force.map(f64::from),
+                cylinder: g.cylinder.map(f64::from),
             }
         }),
         robot_flags: f.robot_flags,
         robot_missed_commands: f.missed_commands,
+        supply_pressure: f.supply_pressure as f64,
+        pump_flow: f.pump_flow as f64,
+    }
+}
+
+pub fn to_obstacles(f: &ObstacleFrame, publish_time_ns: u64) -> Obstacles {
+    Obstacles {
+        header: Header {
+            seq: f.seq,
+            robot_time_ns: f.robot_time_ns,
+            publish_time_ns,
+        },
+        count: f.count,
+        reserved: 0,
+        obstacles: f.obstacles.map(|o| ObstacleReport {
+            class: o.class as u32,
+            reserved: 0,
+            position: o.position.map(f64::from),
+            size: o.size.map(f64::from),
+        }),
     }
 }
 
@@ -66,6 +94,7 @@ impl SensorIo {
             targets: [[0.0; 3]; LEGS],
             safe: [[0.0; 3]; LEGS],
             have_safe: false,
+            obstacles: None,
         }
     }
 
@@ -78,6 +107,15 @@ impl SensorIo {
                 return None;
             }
             Ok(Frame::State(f)) => f,
+            Ok(Frame::Obstacles(_)) if peer != self.robot => {
+                self.stats.rejected[reject::PEER] += 1;
+                return None;
+            }
+            Ok(Frame::Obstacles(o)) => {
+                self.stats.obstacle_frames += 1;
+                self.obstacles = Some(o);
+                return None;
+            }
             Ok(Frame::Command(_)) => {
                 self.stats.rejected[reject::KIND] += 1;
                 return None;
@@ -99,7 +137,7 @@ impl SensorIo {
         if !self.have_safe {
             // until a worker commands a leg, hold it where it stands
             for l in 0..LEGS {
-                self.safe[l] = [f.legs[l][0], f.legs[l][1], f.legs[l][2]];
+                self.safe[l] = f.legs[l].q;
             }
             self.have_safe = true;
         }
@@ -130,6 +168,11 @@ impl SensorIo {
             Some(f) if c.header.seq == f.seq => {}
             _ => self.stats.late[leg] += 1,
         }
+    }
+
+    /// The obstacle frame received since the last call, if any.
+    pub fn take_obstacles(&mut self) -> Option<ObstacleFrame> {
+        self.obstacles.take()
     }
 
     pub fn complete(&self) -> bool {
@@ -187,7 +230,8 @@ mod tests {
             ..Default::default()
         };
         for l in 0..LEGS {
-            f.legs[l] = [0.1 * l as f32, -0.9, 2.3, 5000.0];
+            f.legs[l].q = [0.1 * l as f32, -0.9, 2.3];
+            f.legs[l].force[2] = 5000.0;
         }
         let mut b = [0u8; STATE_FRAME_LEN];
         encode_state(&f, &mut b);

@@ -7,8 +7,8 @@ use clap::Parser;
 use hexmesh_config::ClockMode;
 use hexmesh_mesh::{drain, now_ns, publish, wait, Shell, ShellArgs};
 use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
-use ipc_types::{names, IoStats, LegCommand, RobotState, LEGS};
-use sensor_io::{to_robot_state, SensorIo};
+use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState, LEGS};
+use sensor_io::{to_obstacles, to_robot_state, SensorIo};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -35,6 +35,7 @@ fn main() -> Result<()> {
 
     let state_pub = shell.publisher::<RobotState>(names::ROBOT_STATE)?;
     let stats_pub = shell.publisher::<IoStats>(names::IO_STATS)?;
+    let obstacles_pub = shell.publisher::<Obstacles>(names::OBSTACLES)?;
     let state_ev = shell.notifier(names::EV_STATE)?;
     let command_ev = shell.listener(names::EV_COMMAND)?;
     let commands = names::LEG_COMMAND
@@ -67,7 +68,11 @@ fn main() -> Result<()> {
             }
             Err(e) => return Err(e.into()),
         };
-        let Some(frame) = io.on_datagram(&buf[..len], peer) else {
+        let frame = io.on_datagram(&buf[..len], peer);
+        if let Some(o) = io.take_obstacles() {
+            publish(&obstacles_pub, to_obstacles(&o, now_ns()))?;
+        }
+        let Some(frame) = frame else {
             continue;
         };
         let start = Instant::now();
@@ -120,6 +125,7 @@ struct IoStatsJson {
     late: [u64; LEGS],
     bad_commands: [u64; LEGS],
     seq_gaps: u64,
+    obstacle_frames: u64,
     /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
     steady_cycles: u64,
     steady_allocations: usize,
@@ -140,6 +146,7 @@ impl From<&IoStats> for IoStatsJson {
             late: s.late,
             bad_commands: s.bad_commands,
             seq_gaps: s.seq_gaps,
+            obstacle_frames: s.obstacle_frames,
             steady_cycles: 0,
             steady_allocations: 0,
             steady_iceoryx2_loan_allocations: 0,

@@ -1,0 +1,861 @@
+//! Terrain: a sloped base plane of one material, rectangular patches of other materials, and
+//! box obstacles and steps standing on the plane, all read from a terrain file (`terrain/*.toml`,
+//! format in `docs/terrain.md`).
+//!
+//! Materials (per contact point, normal along the surface normal):
+//! - `hard`: linear spring-damper, the effective stiffness of foot pad, structure and ground;
+//! - `foam`: elastic, then a plateau, then densification; unloads along the same curve;
+//! - `soil`: Bekker loading p = (k_c/b + k_phi) z^n, unloading and reloading along Wong's
+//!   steeper line p = p_max - k_u (z_max - z), k_u = k_0 + A_u z_max, from the deepest sinkage;
+//!   the rut stays where the foot was and is found again by a foot that steps into it.
+//!
+//! Friction on every material: Coulomb regularised by a tangential stick spring-damper (an
+//! elastic bristle), capped at mu F_n; the anchor slides with the foot when the cap is reached.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use hexmesh_robot::tomlfile::{self, ConfigError};
+use nalgebra::{Vector2, Vector3};
+use serde::Deserialize;
+use std::f64::consts::PI;
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaterialKind {
+    Hard,
+    Foam,
+    Soil,
+}
+
+/// Friction shared by all materials.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Coulomb coefficient foot-ground (literature 0.5-0.6).
+    pub mu: f64,
+    /// Stick spring and damper that regularise the Coulomb law, N/m and N s/m.
+    pub stiffness: f64,
+    pub damping: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Hard {
+    /// Effective normal stiffness, N/m (asphalt: 1e6-2e7, capped by foot pad and structure).
+    pub stiffness: f64,
+    pub damping: f64,
+    pub friction: f64,
+}
+
+impl Default for Hard {
+    fn default() -> Self {
+        Hard {
+            stiffness: 1.0e7,
+            damping: 4.0e4,
+            friction: 0.6,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Foam {
+    /// Elastic stiffness up to the plateau, N/m (literature 1e4-1e5).
+    pub stiffness: f64,
+    /// Force at which the cells start to buckle, N.
+    pub plateau_force: f64,
+    /// Stiffness on the plateau, N/m.
+    pub plateau_stiffness: f64,
+    /// Mat thickness, m, and the compression (fraction of it) where it densifies.
+    pub thickness: f64,
+    pub densification: f64,
+    /// Stiffness once densified (the ground below), N/m.
+    pub dense_stiffness: f64,
+    pub damping: f64,
+    pub friction: f64,
+}
+
+impl Default for Foam {
+    fn default() -> Self {
+        Foam {
+            stiffness: 1.0e5,
+            plateau_force: 4000.0,
+            plateau_stiffness: 2.0e4,
+            thickness: 0.4,
+            densification: 0.6,
+            dense_stiffness: 5.0e6,
+            damping: 2.0e3,
+            friction: 0.6,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Soil {
+    /// Bekker exponent n.
+    pub n: f64,
+    /// Cohesive modulus k_c, kN/m^(n+1).
+    pub k_c: f64,
+    /// Frictional modulus k_phi, kN/m^(n+2).
+    pub k_phi: f64,
+    /// Foot plate radius, m: Bekker's b (smaller plate dimension) and the plate area pi r^2.
+    pub foot_radius: f64,
+    /// Wong's unloading modulus k_u = k_0 + A_u z_max: k_0 in kN/m^3, A_u in kN/m^4.
+    pub k_0: f64,
+    pub a_u: f64,
+    /// Viscous damping while the plate is pressed, N s/m (numerical, not in Bekker's law).
+    pub damping: f64,
+    pub friction: f64,
+}
+
+impl Default for Soil {
+    /// Wong's clayey soil (38 % moisture): n 0.5, k_c 13.19, k_phi 692.15; unloading modulus
+    /// chosen by the project (about ten times the loading secant at 10 kN).
+    fn default() -> Self {
+        Soil {
+            n: 0.5,
+            k_c: 13.19,
+            k_phi: 692.15,
+            foot_radius: 0.15,
+            k_0: 1.0e4,
+            a_u: 1.0e6,
+            damping: 1.5e4,
+            friction: 0.5,
+        }
+    }
+}
+
+impl Soil {
+    pub fn area(&self) -> f64 {
+        PI * self.foot_radius * self.foot_radius
+    }
+
+    /// Bekker's sinkage modulus (k_c/b + k_phi), Pa/m^n.
+    fn modulus(&self) -> f64 {
+        (self.k_c / self.foot_radius + self.k_phi) * 1e3
+    }
+
+    /// Plate force on first loading at sinkage z (Bekker), N.
+    pub fn loading_force(&self, z: f64) -> f64 {
+        self.modulus() * z.max(0.0).powf(self.n) * self.area()
+    }
+
+    /// Sinkage of a plate under force f on first loading (Bekker, inverted), m.
+    pub fn bekker_sinkage(&self, f: f64) -> f64 {
+        (f.max(0.0) / (self.modulus() * self.area())).powf(1.0 / self.n)
+    }
+
+    /// Unloading/reloading modulus at the deepest sinkage z_max (Wong), Pa/m.
+    pub fn unloading_modulus(&self, z_max: f64) -> f64 {
+        (self.k_0 + self.a_u * z_max) * 1e3
+    }
+
+    /// Static plate force at sinkage z after the deepest sinkage z_max, N.
+    pub fn force(&self, z: f64, z_max: f64) -> f64 {
+        if z >= z_max {
+            return self.loading_force(z);
+        }
+        let p_max = self.modulus() * z_max.powf(self.n);
+        (p_max - self.unloading_modulus(z_max) * (z_max - z)).max(0.0) * self.area()
+    }
+}
+
+impl Foam {
+    /// Static force at compression z, N.
+    pub fn force(&self, z: f64) -> f64 {
+        let z = z.max(0.0);
+        let z_p = self.plateau_force / self.stiffness;
+        let z_d = self.densification * self.thickness;
+        if z <= z_p {
+            self.stiffness * z
+        } else if z <= z_d {
+            self.plateau_force + self.plateau_stiffness * (z - z_p)
+        } else {
+            self.plateau_force
+                + self.plateau_stiffness * (z_d - z_p).max(0.0)
+                + self.dense_stiffness * (z - z_d)
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Materials {
+    pub hard: Hard,
+    pub foam: Foam,
+    pub soil: Soil,
+    /// Tangential stick spring-damper shared by all materials.
+    pub stick: Stick,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stick {
+    pub stiffness: f64,
+    pub damping: f64,
+}
+
+impl Default for Stick {
+    fn default() -> Self {
+        Stick {
+            stiffness: 1.0e6,
+            damping: 2.0e4,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GroundFile {
+    material: MaterialKind,
+    /// Height of the plane at the world origin, m.
+    #[serde(default)]
+    height: f64,
+    /// Steepest slope of the plane, degrees, and the heading it rises towards (0 = +x).
+    #[serde(default)]
+    slope_deg: f64,
+    #[serde(default)]
+    uphill_deg: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatchFile {
+    material: MaterialKind,
+    /// World x and y ranges [min, max], m.
+    x: [f64; 2],
+    y: [f64; 2],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObstacleFile {
+    /// What the vision module would call it: boulder, trunk, person, car, box.
+    class: ObstacleClass,
+    /// Footprint centre (x, y) on the plane, m.
+    center: [f64; 2],
+    /// Length (x), width (y), height above the plane at the centre, m.
+    size: [f64; 3],
+    #[serde(default = "hard")]
+    material: MaterialKind,
+}
+
+fn hard() -> MaterialKind {
+    MaterialKind::Hard
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StepFile {
+    /// The step's edge, world x, m; the raised part runs from here for `length`.
+    x: f64,
+    /// Rise above the plane, m (negative: a trench is not modelled; refused).
+    height: f64,
+    #[serde(default = "long")]
+    length: f64,
+    /// World y range [min, max], m (default: the whole width).
+    #[serde(default = "wide")]
+    y: [f64; 2],
+    #[serde(default = "hard")]
+    material: MaterialKind,
+}
+
+fn long() -> f64 {
+    100.0
+}
+fn wide() -> [f64; 2] {
+    [-50.0, 50.0]
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObstacleClass {
+    Boulder,
+    Trunk,
+    Person,
+    Car,
+    Box,
+    Step,
+}
+
+impl ObstacleClass {
+    pub fn code(self) -> u8 {
+        self as u8 + 1
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TerrainFile {
+    name: String,
+    ground: GroundFile,
+    #[serde(default)]
+    materials: Materials,
+    #[serde(default)]
+    patch: Vec<PatchFile>,
+    #[serde(default)]
+    obstacle: Vec<ObstacleFile>,
+    #[serde(default)]
+    step: Vec<StepFile>,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Patch {
+    pub material: MaterialKind,
+    pub x: [f64; 2],
+    pub y: [f64; 2],
+}
+
+/// An axis-aligned box standing on the plane (obstacles and steps).
+#[derive(Debug, Clone, Copy)]
+pub struct Block {
+    pub class: ObstacleClass,
+    pub min: Vector2<f64>,
+    pub max: Vector2<f64>,
+    /// World height of the top face, m.
+    pub top: f64,
+    pub material: MaterialKind,
+}
+
+impl Block {
+    pub fn center(&self) -> Vector2<f64> {
+        (self.min + self.max) / 2.0
+    }
+}
+
+/// Where a point is inside the terrain: depth along the outward normal, and the material.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Probe {
+    pub depth: f64,
+    pub normal: Vector3<f64>,
+    pub material: MaterialKind,
+}
+
+#[derive(Debug, Clone)]
+pub struct Terrain {
+    pub name: String,
+    pub materials: Materials,
+    pub base: MaterialKind,
+    height: f64,
+    /// Unit normal of the base plane, pointing up.
+    pub normal: Vector3<f64>,
+    /// dz/dx and dz/dy of the base plane.
+    grad: Vector2<f64>,
+    pub patches: Vec<Patch>,
+    pub blocks: Vec<Block>,
+}
+
+/// A flat hard floor with the default materials.
+impl Default for Terrain {
+    fn default() -> Self {
+        Terrain::from_str(
+            "flat",
+            "name = \"flat hard\"\n[ground]\nmaterial = \"hard\"\n",
+        )
+        .expect("built-in terrain")
+    }
+}
+
+impl Terrain {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let (file, text) = tomlfile::load::<TerrainFile>(path)?;
+        Self::from_file(&path.display().to_string(), &text, file)
+    }
+
+    pub fn from_str(name: &str, text: &str) -> Result<Self, ConfigError> {
+        let file = tomlfile::parse::<TerrainFile>(name, text)?;
+        Self::from_file(name, text, file)
+    }
+
+    fn from_file(name: &str, text: &str, f: TerrainFile) -> Result<Self, ConfigError> {
+        let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
+        let g = &f.ground;
+        if !(g.slope_deg >= 0.0 && g.slope_deg < 45.0) {
+            return Err(bad("ground.slope_deg", "must be in [0, 45) degrees"));
+        }
+        if !g.height.is_finite() || !g.uphill_deg.is_finite() {
+            return Err(bad("ground.height", "must be finite"));
+        }
+        check_materials(&f.materials, &bad)?;
+        let (s, h) = (g.slope_deg.to_radians(), g.uphill_deg.to_radians());
+        let grad = Vector2::new(h.cos(), h.sin()) * s.tan();
+        let normal = Vector3::new(-grad.x, -grad.y, 1.0).normalize();
+        let mut t = Terrain {
+            name: f.name.clone(),
+            materials: f.materials,
+            base: g.material,
+            height: g.height,
+            normal,
+            grad,
+            patches: Vec::new(),
+            blocks: Vec::new(),
+        };
+        for p in &f.patch {
+            if !(p.x[0] < p.x[1]) || !(p.y[0] < p.y[1]) {
+                return Err(bad("patch.x", "ranges must be [min, max] with min < max"));
+            }
+            t.patches.push(Patch {
+                material: p.material,
+                x: p.x,
+                y: p.y,
+            });
+        }
+        for o in &f.obstacle {
+            if o.size.iter().any(|&v| !(v > 0.0)) || o.center.iter().any(|v| !v.is_finite()) {
+                return Err(bad(
+                    "obstacle.size",
+                    "sizes must be positive, centre finite",
+                ));
+            }
+            let c = Vector2::from(o.center);
+            let half = Vector2::new(o.size[0], o.size[1]) / 2.0;
+            t.blocks.push(Block {
+                class: o.class,
+                min: c - half,
+                max: c + half,
+                top: t.plane_height(c.x, c.y) + o.size[2],
+                material: o.material,
+            });
+        }
+        for s in &f.step {
+            if !(s.height > 0.0) || !(s.length > 0.0) || !(s.y[0] < s.y[1]) || !s.x.is_finite() {
+                return Err(bad(
+                    "step.height",
+                    "height and length must be positive, y = [min, max]",
+                ));
+            }
+            let min = Vector2::new(s.x, s.y[0]);
+            let max = Vector2::new(s.x + s.length, s.y[1]);
+            let c = (min + max) / 2.0;
+            t.blocks.push(Block {
+                class: ObstacleClass::Step,
+                min,
+                max,
+                top: t.plane_height(s.x, c.y) + s.height,
+                material: s.material,
+            });
+        }
+        Ok(t)
+    }
+
+    /// Height of the base plane at (x, y), m.
+    pub fn plane_height(&self, x: f64, y: f64) -> f64 {
+        self.height + self.grad.x * x + self.grad.y * y
+    }
+
+    /// Height of the terrain surface (plane or block top) at (x, y), m.
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let mut h = self.plane_height(x, y);
+        for b in &self.blocks {
+            if x >= b.min.x && x <= b.max.x && y >= b.min.y && y <= b.max.y {
+                h = h.max(b.top);
+            }
+        }
+        h
+    }
+
+    /// Material of the plane's surface at (x, y).
+    pub fn material_at(&self, x: f64, y: f64) -> MaterialKind {
+        self.patches
+            .iter()
+            .rev()
+            .find(|p| x >= p.x[0] && x <= p.x[1] && y >= p.y[0] && y <= p.y[1])
+            .map_or(self.base, |p| p.material)
+    }
+
+    /// Steepest slope of the base plane, rad.
+    pub fn slope(&self) -> f64 {
+        self.normal.z.acos()
+    }
+
+    /// How deep `p` is inside the terrain, `None` when it is above it.
+    pub fn probe(&self, p: &Vector3<f64>) -> Option<Probe> {
+        let ground = self.plane_height(p.x, p.y);
+        for b in &self.blocks {
+            if p.x > b.min.x && p.x < b.max.x && p.y > b.min.y && p.y < b.max.y {
+                if p.z >= b.top || p.z < ground {
+                    continue;
+                }
+                // nearest face of the top and the four sides
+                let faces = [
+                    (b.top - p.z, Vector3::z()),
+                    (p.x - b.min.x, -Vector3::x()),
+                    (b.max.x - p.x, Vector3::x()),
+                    (p.y - b.min.y, -Vector3::y()),
+                    (b.max.y - p.y, Vector3::y()),
+                ];
+                let (depth, normal) = faces
+                    .into_iter()
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .expect("five faces");
+                return Some(Probe {
+                    depth,
+                    normal,
+                    material: b.material,
+                });
+            }
+        }
+        let depth = (ground - p.z) * self.normal.z;
+        (depth > 0.0).then(|| Probe {
+            depth,
+            normal: self.normal,
+            material: self.material_at(p.x, p.y),
+        })
+    }
+
+    pub fn friction(&self, m: MaterialKind) -> f64 {
+        match m {
+            MaterialKind::Hard => self.materials.hard.friction,
+            MaterialKind::Foam => self.materials.foam.friction,
+            MaterialKind::Soil => self.materials.soil.friction,
+        }
+    }
+}
+
+fn check_materials(
+    m: &Materials,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let positive = [
+        ("materials.hard.stiffness", m.hard.stiffness),
+        ("materials.foam.stiffness", m.foam.stiffness),
+        ("materials.foam.plateau_force", m.foam.plateau_force),
+        ("materials.foam.thickness", m.foam.thickness),
+        ("materials.foam.dense_stiffness", m.foam.dense_stiffness),
+        ("materials.soil.n", m.soil.n),
+        ("materials.soil.foot_radius", m.soil.foot_radius),
+        ("materials.stick.stiffness", m.stick.stiffness),
+    ];
+    for (k, v) in positive {
+        if !(v > 0.0) {
+            return Err(bad(k, "must be positive"));
+        }
+    }
+    let non_negative = [
+        ("materials.hard.damping", m.hard.damping),
+        ("materials.hard.friction", m.hard.friction),
+        ("materials.foam.plateau_stiffness", m.foam.plateau_stiffness),
+        ("materials.foam.damping", m.foam.damping),
+        ("materials.foam.friction", m.foam.friction),
+        ("materials.soil.k_c", m.soil.k_c),
+        ("materials.soil.k_phi", m.soil.k_phi),
+        ("materials.soil.k_0", m.soil.k_0),
+        ("materials.soil.a_u", m.soil.a_u),
+        ("materials.soil.damping", m.soil.damping),
+        ("materials.soil.friction", m.soil.friction),
+        ("materials.stick.damping", m.stick.damping),
+    ];
+    for (k, v) in non_negative {
+        if !(v >= 0.0) {
+            return Err(bad(k, "must be zero or positive"));
+        }
+    }
+    if !(m.foam.densification > 0.0 && m.foam.densification <= 1.0) {
+        return Err(bad("materials.foam.densification", "must be in (0, 1]"));
+    }
+    if !(m.soil.k_c / m.soil.foot_radius + m.soil.k_phi > 0.0) {
+        return Err(bad(
+            "materials.soil.k_phi",
+            "k_c / b + k_phi must be positive",
+        ));
+    }
+    if !(m.soil.k_0 + m.soil.a_u > 0.0) {
+        return Err(bad("materials.soil.a_u", "k_0 + A_u must be positive"));
+    }
+    Ok(())
+}
+
+/// Ruts left in soil: where a foot pressed and how deep, so a foot that steps into the same
+/// place reloads along the steeper line. Fixed capacity, oldest overwritten; never allocates.
+#[derive(Debug, Clone)]
+pub struct Ruts {
+    items: [(Vector2<f64>, f64); RUTS],
+    len: usize,
+    next: usize,
+}
+
+const RUTS: usize = 128;
+
+impl Default for Ruts {
+    fn default() -> Self {
+        Ruts {
+            items: [(Vector2::zeros(), 0.0); RUTS],
+            len: 0,
+            next: 0,
+        }
+    }
+}
+
+impl Ruts {
+    pub fn push(&mut self, at: Vector2<f64>, z_max: f64) {
+        self.items[self.next] = (at, z_max);
+        self.next = (self.next + 1) % RUTS;
+        self.len = (self.len + 1).min(RUTS);
+    }
+
+    /// Deepest rut whose centre lies within `radius` of `at`, and forgets it (the foot in it
+    /// now carries it).
+    pub fn take(&mut self, at: Vector2<f64>, radius: f64) -> f64 {
+        let mut best: Option<usize> = None;
+        for i in 0..self.len {
+            let (c, z) = self.items[i];
+            if (c - at).norm() <= radius && best.is_none_or(|b| z > self.items[b].1) {
+                best = Some(i);
+            }
+        }
+        match best {
+            Some(i) => {
+                let z = self.items[i].1;
+                self.items[i].1 = 0.0;
+                z
+            }
+            None => 0.0,
+        }
+    }
+}
+
+/// One compliant contact point (a foot or a torso corner) and its memory.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Contact {
+    anchor: Option<Vector3<f64>>,
+    /// Deepest sinkage of this soil contact, m.
+    z_max: f64,
+    soil: bool,
+    /// Sinkage (depth below the undisturbed surface) of the last evaluation, m.
+    pub depth: f64,
+    pub material: Option<MaterialKind>,
+}
+
+impl Contact {
+    /// Contact force on the point at `p` moving with `v` (world frame), N.
+    pub fn force(
+        &mut self,
+        t: &Terrain,
+        ruts: &mut Ruts,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let Some(probe) = t.probe(p) else {
+            self.leave(ruts);
+            return Vector3::zeros();
+        };
+        let n = probe.normal;
+        let z = probe.depth;
+        let rate = -v.dot(&n); // penetration rate
+        let m = &t.materials;
+        let fn_ = match probe.material {
+            MaterialKind::Hard => m.hard.stiffness * z + m.hard.damping * rate,
+            MaterialKind::Foam => m.foam.force(z) + m.foam.damping * rate,
+            MaterialKind::Soil => {
+                if !self.soil {
+                    self.soil = true;
+                    self.z_max = ruts.take(p.xy(), m.soil.foot_radius);
+                }
+                let f = m.soil.force(z, self.z_max);
+                self.z_max = self.z_max.max(z);
+                if f > 0.0 {
+                    f + m.soil.damping * rate
+                } else {
+                    0.0
+                }
+            }
+        }
+        .max(0.0);
+        if probe.material != MaterialKind::Soil && self.soil {
+            self.leave(ruts);
+        }
+        self.depth = z;
+        self.material = Some(probe.material);
+        let anchor = *self.anchor.get_or_insert(*p);
+        let d = p - anchor;
+        let d_t = d - n * n.dot(&d);
+        let v_t = v - n * n.dot(v);
+        let mut ft = -m.stick.stiffness * d_t - m.stick.damping * v_t;
+        let limit = t.friction(probe.material) * fn_;
+        let norm = ft.norm();
+        if norm > limit {
+            // slip: Coulomb limit, the anchor follows the point
+            ft *= if norm > 0.0 { limit / norm } else { 0.0 };
+            self.anchor = Some(p + ft / m.stick.stiffness);
+        }
+        n * fn_ + ft
+    }
+
+    fn leave(&mut self, ruts: &mut Ruts) {
+        if self.soil {
+            if let Some(a) = self.anchor {
+                ruts.push(a.xy(), self.z_max);
+            }
+        }
+        *self = Contact::default();
+    }
+
+    /// Deepest sinkage of the current soil contact, m.
+    pub fn z_max(&self) -> f64 {
+        self.z_max
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64, tol: f64) {
+        assert!((a - b).abs() <= tol, "{a} vs {b}");
+    }
+
+    #[test]
+    fn bekker_by_hand() {
+        let s = Soil::default();
+        // (13.19 / 0.15 + 692.15) kN/m^2.5 = 780.083 kPa/m^0.5; A = pi 0.15^2 = 0.0706858 m^2
+        // 10 kN -> p = 141.471 kPa -> z = (141.471 / 780.083)^2 = 0.0328891 m
+        close(s.bekker_sinkage(10_000.0), 0.032_889, 1e-6);
+        close(s.loading_force(0.032_889_1), 10_000.0, 0.1);
+        // unloading from there: k_u = (1e4 + 1e6 * 0.0328891) kPa/m = 42889.1 kPa/m
+        close(s.unloading_modulus(0.032_889_1), 4.288_91e7, 10.0);
+        // back by 1 mm: p = 141471 - 42889 = 98582 Pa -> 6968.4 N
+        close(s.force(0.031_889_1, 0.032_889_1), 6968.4, 1.0);
+        // rebound: the rut stays 32.889 - 141471 / 4.28891e7 = 29.59 mm deep
+        assert_eq!(s.force(0.0295, 0.032_889_1), 0.0);
+    }
+
+    #[test]
+    fn foam_is_elastic_then_a_plateau() {
+        let f = Foam::default();
+        close(f.force(0.02), 2000.0, 1e-9); // 1e5 N/m x 20 mm
+        close(f.force(0.04), 4000.0, 1e-9); // plateau starts at 4 kN / 1e5 = 40 mm
+        close(f.force(0.14), 6000.0, 1e-9); // 4 kN + 2e4 x 0.1
+        close(f.force(0.25), 8000.0 + 5e6 * 0.01, 1e-6); // densified after 0.24 m
+    }
+
+    #[test]
+    fn slope_and_normal() {
+        let t = Terrain::from_str(
+            "t.toml",
+            "name = \"h\"\n[ground]\nmaterial = \"soil\"\nslope_deg = 10.0\nuphill_deg = 90.0\n",
+        )
+        .unwrap();
+        close(t.plane_height(0.0, 1.0), 10f64.to_radians().tan(), 1e-12);
+        close(t.plane_height(5.0, 0.0), 0.0, 1e-12);
+        close(t.slope().to_degrees(), 10.0, 1e-9);
+        let p = t.probe(&Vector3::new(0.0, 1.0, 0.0)).unwrap();
+        // 0.17633 m below the plane vertically, 0.17633 cos 10 = 0.17365 along the normal
+        close(p.depth, 10f64.to_radians().sin(), 1e-12);
+        assert_eq!(p.material, MaterialKind::Soil);
+    }
+
+    #[test]
+    fn blocks_and_patches() {
+        let t = Terrain::from_str(
+            "t.toml",
+            "name = \"c\"\n[ground]\nmaterial = \"hard\"\n\
+             [[patch]]\nmaterial = \"foam\"\nx = [1.0, 2.0]\ny = [-1.0, 1.0]\n\
+             [[obstacle]]\nclass = \"boulder\"\ncenter = [5.0, 0.0]\nsize = [1.0, 1.0, 0.5]\n\
+             [[step]]\nx = 10.0\nheight = 0.2\n",
+        )
+        .unwrap();
+        assert_eq!(t.material_at(1.5, 0.0), MaterialKind::Foam);
+        assert_eq!(t.material_at(0.5, 0.0), MaterialKind::Hard);
+        assert_eq!(t.height(5.0, 0.0), 0.5);
+        assert_eq!(t.height(12.0, 3.0), 0.2);
+        assert_eq!(t.height(8.0, 0.0), 0.0);
+        // near the boulder's -x face, low: pushed out along -x
+        let p = t.probe(&Vector3::new(4.52, 0.0, 0.1)).unwrap();
+        close(p.depth, 0.02, 1e-12);
+        assert_eq!(p.normal, -Vector3::x());
+        // on top of it
+        let p = t.probe(&Vector3::new(5.0, 0.1, 0.49)).unwrap();
+        close(p.depth, 0.01, 1e-12);
+        assert_eq!(p.normal, Vector3::z());
+        assert!(t.probe(&Vector3::new(5.0, 0.0, 0.51)).is_none());
+    }
+
+    /// Plate-load test: a 50 kg plate on one soil contact, pressed by a load that ramps up
+    /// over 2 s and then holds (quasi-static, as Bekker's plate tests).
+    fn settle(c: &mut Contact, t: &Terrain, ruts: &mut Ruts, load: f64) -> (f64, f64) {
+        let (mass, dt) = (50.0, 1e-4);
+        let (mut z, mut v) = (0.0005, 0.0);
+        let mut touch = None;
+        for i in 0..40_000 {
+            let p = Vector3::new(2.0, 1.0, z);
+            let f = c.force(t, ruts, &p, &Vector3::new(0.0, 0.0, v));
+            if f.z > 0.0 && touch.is_none() {
+                touch = Some(-z);
+            }
+            let push = load * (i as f64 / 20_000.0).min(1.0);
+            v += ((f.z - push) / mass - 9.81) * dt;
+            z += v * dt;
+        }
+        (-z, touch.unwrap_or(0.0))
+    }
+
+    #[test]
+    fn plate_sinks_as_bekker_says_and_less_on_reloading() {
+        // the shipped hillside's soil parameters, on level ground
+        let mut t = Terrain::from_str(
+            "hillside-soil-10.toml",
+            include_str!("../../terrain/hillside-soil-10.toml"),
+        )
+        .unwrap();
+        (t.normal, t.grad) = (Vector3::z(), Vector2::zeros());
+        let soil = t.materials.soil;
+        let mut ruts = Ruts::default();
+        let mut c = Contact::default();
+        let load = 10_000.0;
+        let (z1, _) = settle(&mut c, &t, &mut ruts, load);
+        let bekker = soil.bekker_sinkage(load + 50.0 * 9.81);
+        assert!((z1 / bekker - 1.0).abs() < 0.02, "{z1} vs Bekker {bekker}");
+        // lift the plate out: the rut stays
+        let above = Vector3::new(2.0, 1.0, 1.0);
+        assert_eq!(
+            c.force(&t, &mut ruts, &above, &Vector3::zeros()),
+            Vector3::zeros()
+        );
+        // the same load again at the same place: it meets the rut bottom and sinks less
+        let mut c = Contact::default();
+        let (z2, touch) = settle(&mut c, &t, &mut ruts, load);
+        let second = z2 - touch;
+        assert!(touch > 0.8 * z1, "the rut is {touch} m deep after {z1} m");
+        assert!(
+            second < 0.3 * z1,
+            "second loading sank {second} m, first {z1} m"
+        );
+        assert!((z2 / z1 - 1.0).abs() < 0.02);
+    }
+
+    #[test]
+    fn ruts_stay_and_are_found_again() {
+        let mut r = Ruts::default();
+        r.push(Vector2::new(1.0, 1.0), 0.03);
+        assert_eq!(r.take(Vector2::new(3.0, 1.0), 0.15), 0.0);
+        assert_eq!(r.take(Vector2::new(1.1, 1.0), 0.15), 0.03);
+        assert_eq!(r.take(Vector2::new(1.1, 1.0), 0.15), 0.0);
+    }
+
+    #[test]
+    fn bad_terrain_names_file_line_and_key() {
+        let e = Terrain::from_str(
+            "hill.toml",
+            "name = \"h\"\n[ground]\nmaterial = \"soil\"\nslope_deg = 60.0\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("hill.toml:4") && e.contains("slope_deg"), "{e}");
+        let e = Terrain::from_str("t.toml", "name = \"h\"\n[ground]\nmaterial = \"mud\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.toml:3") && e.contains("material"), "{e}");
+        let e = Terrain::from_str(
+            "t.toml",
+            "name = \"h\"\n[ground]\nmaterial = \"soil\"\n[materials.soil]\nn = -1.0\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("t.toml:5") && e.contains("materials.soil.n"),
+            "{e}"
+        );
+    }
+}

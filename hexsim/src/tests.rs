@@ -1,0 +1,292 @@
+use super::*;
+use hexmesh_config::{NoiseConfig, VisionConfig};
+
+pub fn config() -> PlantConfig {
+    PlantConfig {
+        bind: "127.0.0.1:0".into(),
+        host: "127.0.0.1:0".into(),
+        lockstep_timeout_ms: 100,
+        substeps: 10,
+        terrain: String::new(),
+        noise: NoiseConfig {
+            imu_angle: 5e-4,
+            imu_angle_bias: 1e-3,
+            gyro: 2e-3,
+            gyro_bias: 1e-3,
+            accel: 0.02,
+            cylinder: 2e-5,
+            foot_force: 20.0,
+            pressure: 2e4,
+        },
+        vision: VisionConfig {
+            range_m: 10.0,
+            fov_deg: 120.0,
+            error_m: 0.003,
+            period_cycles: 100,
+        },
+    }
+}
+
+fn robot() -> RobotModel {
+    RobotModel::from_str("robot.toml", hexmesh_robot::DEFAULT_ROBOT_TOML).unwrap()
+}
+
+fn terrain(text: &str) -> Terrain {
+    Terrain::from_str("test.toml", text).unwrap()
+}
+
+fn flat(material: &str) -> Terrain {
+    terrain(&format!(
+        "name = \"t\"\n[ground]\nmaterial = \"{material}\"\n"
+    ))
+}
+
+fn stand_command(plant: &Plant, height: f64) -> CommandFrame {
+    let mut c = CommandFrame::default();
+    for l in 0..LEGS {
+        let s = plant.robot.stance[l];
+        let q = plant.robot.legs[l]
+            .ik(&Vector3::new(s[0], s[1], -height))
+            .unwrap();
+        c.legs[l] = [q[0] as f32, q[1] as f32, q[2] as f32];
+    }
+    c
+}
+
+fn run(p: &mut Plant, cycles: usize) {
+    for _ in 0..cycles {
+        p.step();
+    }
+}
+
+fn vertical_sum(t: &Truth) -> f64 {
+    t.foot_force.iter().map(|f| f[2]).sum::<f64>()
+}
+
+#[test]
+fn resting_torso_carries_the_weight() {
+    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    run(&mut p, 2000);
+    let t = p.truth();
+    let total = t.torso_ground_force + vertical_sum(&t);
+    assert!((total / p.robot.weight() - 1.0).abs() < 0.005, "{total}");
+}
+
+#[test]
+fn standing_on_hard_ground_carries_m_g_and_settles() {
+    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let cmd = stand_command(&p, 0.4);
+    p.apply(&cmd);
+    run(&mut p, 6000);
+    let t = p.truth();
+    assert!((t.position[2] - 0.4).abs() < 0.02, "{:?}", t.position);
+    assert_eq!(t.torso_ground_force, 0.0);
+    let feet = vertical_sum(&t);
+    assert!((feet / p.robot.weight() - 1.0).abs() < 0.005, "{feet}");
+    // settled: no motion left
+    let speed = Vector3::from(t.velocity).norm();
+    assert!(speed < 1e-3, "{speed}");
+    assert!(Vector3::from(t.rate).norm() < 1e-3);
+    assert!(t.rpy[0].abs() < 0.01 && t.rpy[1].abs() < 0.01);
+}
+
+#[test]
+fn standing_on_soil_sinks_as_bekker_says() {
+    let mut p = Plant::new(config(), robot(), flat("soil"), 1);
+    // stand up slowly, as the planner does, so every foot is loaded monotonically
+    let rest = p.robot.size.z / 2.0;
+    let normal = p.terrain.normal;
+    let mut peak = [0.0f64; LEGS];
+    for i in 0..15000 {
+        let h = rest + (0.4 - rest) * (i.min(12000)) as f64 / 12000.0;
+        let cmd = stand_command(&p, h);
+        p.apply(&cmd);
+        p.step();
+        let t = p.truth();
+        for l in 0..LEGS {
+            peak[l] = peak[l].max(Vector3::from(t.foot_force[l]).dot(&normal));
+        }
+    }
+    let t = p.truth();
+    let soil = p.terrain.materials.soil;
+    for l in 0..LEGS {
+        // a foot of a six-legged stance is not loaded monotonically (the load shifts between
+        // legs as they sink): its sinkage is Bekker's for the largest load it carried, and the
+        // load it settles to sits on the steeper unloading line above Bekker's curve
+        let f = Vector3::from(t.foot_force[l]).dot(&normal);
+        // (the plate-load test in terrain.rs checks Bekker's law itself within 2 %)
+        let deepest = p.feet[l].z_max();
+        assert!(
+            deepest <= soil.bekker_sinkage(peak[l]) * 1.001,
+            "leg {l}: peak {:.0} N sank {deepest:.5} m",
+            peak[l]
+        );
+        let now = t.sinkage[l];
+        assert!(
+            now >= soil.bekker_sinkage(f) && now <= deepest && now > 0.005,
+            "leg {l}: {f:.0} N, {now} m"
+        );
+        // at rest the foot force is the soil's static force at its sinkage
+        let stat = soil.force(now, deepest);
+        assert!(
+            (f / stat - 1.0).abs() < 0.01,
+            "leg {l}: {f:.0} N vs {stat:.0} N"
+        );
+        assert!((now / soil.bekker_sinkage(f) - 1.0).abs() < 0.05, "leg {l}");
+    }
+}
+
+#[test]
+fn standing_on_a_14_degree_asphalt_slope_does_not_slide() {
+    let t = terrain(
+        "name = \"r\"\n[ground]\nmaterial = \"hard\"\nslope_deg = 14.0\nuphill_deg = 90.0\n",
+    );
+    let mut p = Plant::new(config(), robot(), t, 3);
+    let cmd = stand_command(&p, 0.4);
+    p.apply(&cmd);
+    run(&mut p, 5000);
+    let a = p.truth();
+    run(&mut p, 2000);
+    let b = p.truth();
+    for l in 0..LEGS {
+        let slide = (Vector3::from(a.foot_pos[l]) - Vector3::from(b.foot_pos[l])).norm();
+        assert!(slide < 1e-3, "leg {l} slid {slide} m");
+    }
+    // parallel to the slope: a plane rising towards +y has normal (0, -sin, cos) = Rx(+14) z
+    assert!((b.rpy[0].to_degrees() - 14.0).abs() < 0.3, "{:?}", b.rpy);
+    assert!(
+        (b.slope_roll.to_degrees() - 14.0).abs() < 1e-6,
+        "{}",
+        b.slope_roll
+    );
+    assert!(b.slope_pitch.abs() < 1e-9);
+    let feet = vertical_sum(&b);
+    assert!((feet / p.robot.weight() - 1.0).abs() < 0.005, "{feet}");
+}
+
+#[test]
+fn raising_the_torso_costs_at_least_its_potential_energy() {
+    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let low = stand_command(&p, 0.3);
+    p.apply(&low);
+    let mut last = 0.0;
+    for _ in 0..6000 {
+        p.step();
+        let e = p.truth().energy;
+        assert!(e >= last, "energy meter went down: {last} -> {e}");
+        last = e;
+    }
+    let a = p.truth();
+    let high = stand_command(&p, 0.4);
+    p.apply(&high);
+    for _ in 0..4000 {
+        p.step();
+        let e = p.truth().energy;
+        assert!(e >= last);
+        last = e;
+    }
+    let b = p.truth();
+    let lift = b.position[2] - a.position[2];
+    assert!((lift - 0.1).abs() < 0.01, "{lift}");
+    let work = p.robot.weight() * lift;
+    let spent = b.energy - a.energy;
+    assert!(spent >= work, "spent {spent:.0} J for {work:.0} J of lift");
+}
+
+#[test]
+fn same_seed_same_frames() {
+    let run = |seed| {
+        let t = terrain(
+            "name = \"c\"\n[ground]\nmaterial = \"soil\"\n\
+             [[obstacle]]\nclass = \"boulder\"\ncenter = [4.0, 0.0]\nsize = [0.8, 0.8, 0.5]\n",
+        );
+        let mut p = Plant::new(config(), robot(), t, seed);
+        let cmd = stand_command(&p, 0.3);
+        p.apply(&cmd);
+        (0..300).map(|_| (p.step(), p.detect())).collect::<Vec<_>>()
+    };
+    assert_eq!(run(7), run(7));
+    assert_ne!(run(7), run(8));
+}
+
+#[test]
+fn the_detector_reports_obstacles_ahead_within_millimetres() {
+    let t = terrain(
+        "name = \"c\"\n[ground]\nmaterial = \"hard\"\n\
+         [[obstacle]]\nclass = \"boulder\"\ncenter = [5.0, 1.0]\nsize = [0.8, 0.8, 0.5]\n\
+         [[obstacle]]\nclass = \"trunk\"\ncenter = [3.0, 0.0]\nsize = [0.5, 0.5, 2.0]\n\
+         [[obstacle]]\nclass = \"car\"\ncenter = [-5.0, 0.0]\nsize = [4.0, 2.0, 1.5]\n",
+    );
+    let mut p = Plant::new(config(), robot(), t, 1);
+    let f = p.detect();
+    assert_eq!(f.count, 2, "the car behind is not seen");
+    let o = f.obstacles;
+    assert_eq!(o[0].class, terrain::ObstacleClass::Trunk.code());
+    let z = -p.truth().position[2];
+    for (got, want) in o[0].position.iter().zip([3.0, 0.0, z]) {
+        assert!((*got as f64 - want).abs() < 0.015, "{:?}", o[0].position);
+    }
+    assert_eq!(o[1].size, [0.8, 0.8, 0.5]);
+}
+
+#[test]
+fn valve_commands_drive_the_cylinders() {
+    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut c = CommandFrame {
+        target_kind: TARGET_VALVES,
+        ..Default::default()
+    };
+    c.legs[1] = [0.5, 0.0, 0.0]; // LM hip extends: theta1 grows
+    p.apply(&c);
+    let q0 = p.q[1][0];
+    run(&mut p, 200);
+    assert!(p.q[1][0] > q0 + 0.01, "{} -> {}", q0, p.q[1][0]);
+    assert!(p.truth().energy > 0.0);
+}
+
+#[test]
+#[ignore]
+fn scratch_trace() {
+    let m = std::env::var("MAT").unwrap_or("hard".into());
+    let mut p = Plant::new(config(), robot(), flat(&m), 1);
+    let cmd = stand_command(&p, 0.4);
+    p.apply(&cmd);
+    for i in 0..8000 {
+        p.step();
+        if i % 250 == 0 {
+            let t = p.truth();
+            println!(
+                "{i:5} z {:.3} rp {:+.3} {:+.3} feet {:7.0} torso {:7.0} ps {:5.1} q1 {:+.3} {:+.3} {:+.3} tgt {:+.3} {:+.3} {:+.3} sink {:.4} pa {:.1} pb {:.1} u {:+.2}",
+                t.position[2], t.rpy[0], t.rpy[1], vertical_sum(&t), t.torso_ground_force,
+                t.supply_pressure / 1e6, p.q[1][0], p.q[1][1], p.q[1][2],
+                cmd.legs[1][0], cmd.legs[1][1], cmd.legs[1][2], t.sinkage[1],
+                p.cyl[1][1].p_a / 1e6, p.cyl[1][1].p_b / 1e6, p.cyl[1][1].spool
+            );
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn scratch_soil() {
+    let mut p = Plant::new(config(), robot(), flat("soil"), 1);
+    let rest = p.robot.size.z / 2.0;
+    let soil = p.terrain.materials.soil;
+    for i in 0..=7000 {
+        let h = rest + (0.4 - rest) * (i.min(4000)) as f64 / 4000.0;
+        let cmd = stand_command(&p, h);
+        p.apply(&cmd);
+        p.step();
+        if i % 200 == 0 {
+            let t = p.truth();
+            let f = t.foot_force[1][2];
+            println!(
+                "{i} f {f:.0} depth {:.5} zmax {:.5} bekker {:.5} torso {:.0}",
+                t.sinkage[1],
+                p.feet[1].z_max(),
+                soil.bekker_sinkage(f),
+                t.torso_ground_force
+            );
+        }
+    }
+}
