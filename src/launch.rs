@@ -46,6 +46,9 @@ pub struct LaunchArgs {
     /// iceoryx2 domain (overrides the file's `mesh.domain`).
     #[arg(long)]
     pub domain: Option<String>,
+    /// The plant's terrain file (overrides the file's `plant.terrain`).
+    #[arg(long)]
+    pub terrain: Option<PathBuf>,
 }
 
 impl LaunchArgs {
@@ -252,6 +255,17 @@ fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
 pub fn run(args: LaunchArgs) -> Result<i32> {
     let launch = Launch::load(&args.file).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
+    let terrain = args.terrain.clone().or(launch.terrain_path.clone());
+    if let Some(t) = &terrain {
+        if launch.file.plant.is_none() {
+            return Err(BadConfig(format!(
+                "--terrain {}: the launch file has no [plant]",
+                t.display()
+            ))
+            .into());
+        }
+        hexsim::terrain::Terrain::load(t).map_err(bad)?;
+    }
     let name = args.file.display().to_string();
     let launch_dir = args
         .file
@@ -339,6 +353,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
         ("HEXMESH_DURATION_S", duration.to_string()),
     ];
+    let mut env = env;
+    if let Some(t) = &terrain {
+        env.push((
+            "HEXMESH_TERRAIN",
+            std::fs::canonicalize(t)?.display().to_string(),
+        ));
+    }
     // children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time
     // SAFETY: prctl with integer arguments.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };

@@ -40,6 +40,8 @@ pub struct Summary {
     /// Per 1 kHz loop after its warm-up: (cycles, own heap allocations, iceoryx2 loan allocations).
     pub steady_allocations: BTreeMap<String, (u64, u64, u64)>,
     pub leftover_shm: Vec<String>,
+    /// The plant's own statistics as it wrote them (terrain, energy, final ground truth).
+    pub plant: Option<Value>,
 }
 
 fn read(dir: &Path, file: &str) -> Option<Value> {
@@ -90,6 +92,7 @@ impl Summary {
                 s.latency_us
                     .insert(k.into(), f(&p["latency_ns"], k) / 1000.0);
             }
+            s.plant = Some(p);
         }
         let steady = |v: &Value| {
             let g = |k: &str| v[k].as_u64().unwrap_or(0);
@@ -210,6 +213,16 @@ impl Summary {
             self.min_clearance_m,
             self.max_tilt_deg
         ));
+        if let Some(p) = &self.plant {
+            line(format!(
+                "plant:            terrain {}   hydraulic energy {:.1} kJ ({} strides, last {:.1} kJ)   peak pump pressure {:.1} MPa",
+                p["terrain"].as_str().unwrap_or("?"),
+                f(p, "energy_j") / 1e3,
+                p["strides"].as_u64().unwrap_or(0),
+                f(p, "stride_energy_j") / 1e3,
+                f(p, "peak_supply_pressure_mpa"),
+            ));
+        }
         let per: Vec<String> = self
             .force_rms_per_leg
             .iter()

@@ -170,6 +170,24 @@ pub struct PlannerConfig {
     pub transition_force: f64,
     /// Lockstep: longest wait for the terrain estimate, ms.
     pub lockstep_input_timeout_ms: u64,
+    /// `four-leg`: the paper's walking gait; `single-leg`: the force-tracking rig, five legs
+    /// stand and `rig_leg` steps in place once per `step_time_s`.
+    #[serde(default)]
+    pub gait: GaitKind,
+    #[serde(default = "default_rig_leg")]
+    pub rig_leg: String,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GaitKind {
+    #[default]
+    FourLeg,
+    SingleLeg,
+}
+
+fn default_rig_leg() -> String {
+    "LM".into()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -385,6 +403,12 @@ impl Launch {
             );
         }
         let p = &f.planner;
+        if !hexmesh_robot::LEG_NAMES.contains(&p.rig_leg.as_str()) {
+            return bad(
+                "planner.rig_leg",
+                &format!("not a leg: one of {:?}", hexmesh_robot::LEG_NAMES),
+            );
+        }
         if !(p.transition_time_s >= 0.0 && p.transition_time_s < p.step_time_s) {
             return bad("planner.transition_time_s", "must be in [0, step_time_s)");
         }

@@ -28,6 +28,9 @@ struct Args {
     shell: ShellArgs,
     #[arg(long, env = "HEXMESH_DURATION_S")]
     duration_s: Option<f64>,
+    /// Terrain file (overrides the launch file's `plant.terrain`).
+    #[arg(long, env = "HEXMESH_TERRAIN")]
+    terrain: Option<std::path::PathBuf>,
 }
 
 #[derive(serde::Serialize, Default)]
@@ -57,8 +60,24 @@ struct Stats {
     strides: u32,
     peak_supply_pressure_mpa: f64,
     obstacle_frames: u64,
+    /// Ground truth at the end of the run.
+    end_truth: EndTruth,
     /// CPU seconds of this process.
     cpu_s: f64,
+}
+
+#[derive(serde::Serialize, Default)]
+struct EndTruth {
+    /// Sum of the feet's vertical forces over m g.
+    foot_load_ratio: f64,
+    torso_ground_force_n: f64,
+    torso_clearance_m: f64,
+    rpy_deg: [f64; 3],
+    /// Roll and pitch of a torso lying on the true plane under the feet, degrees.
+    ground_roll_deg: f64,
+    ground_pitch_deg: f64,
+    sinkage_m: [f64; 6],
+    speed_m_s: f64,
 }
 
 #[derive(serde::Serialize, Default)]
@@ -159,7 +178,11 @@ fn main() -> Result<()> {
         .clone()
         .context("the launch file has no [plant] section")?;
     let robot = RobotModel::load(&launch.robot_path)?;
-    let terrain_path = launch.terrain_path.clone().context("no terrain file")?;
+    let terrain_path = args
+        .terrain
+        .clone()
+        .or(launch.terrain_path.clone())
+        .context("no terrain file")?;
     let terrain = Terrain::load(&terrain_path)?;
     let (clock, seed) = (shell.clock, shell.seed);
     let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
@@ -304,6 +327,16 @@ fn main() -> Result<()> {
         }
     }
     let end = plant.truth();
+    stats.end_truth = EndTruth {
+        foot_load_ratio: end.foot_force.iter().map(|f| f[2]).sum::<f64>() / plant.robot().weight(),
+        torso_ground_force_n: end.torso_ground_force,
+        torso_clearance_m: end.torso_clearance,
+        rpy_deg: end.rpy.map(f64::to_degrees),
+        ground_roll_deg: end.slope_roll.to_degrees(),
+        ground_pitch_deg: end.slope_pitch.to_degrees(),
+        sinkage_m: end.sinkage,
+        speed_m_s: end.velocity.iter().map(|v| v * v).sum::<f64>().sqrt(),
+    };
     stats.cycles = n;
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.robot_s = n as f64 * 1e-3;

@@ -52,11 +52,16 @@ pub struct TestMesh {
 impl TestMesh {
     /// A launch file for this test: ports `port` (plant) and `port + 1` (sensor-io).
     pub fn new(name: &str, port: u16, edit: impl Fn(String) -> String) -> Self {
+        Self::from_file(name, "launch.toml", port, edit)
+    }
+
+    /// As [`TestMesh::new`], from another launch file of the repository.
+    pub fn from_file(name: &str, file: &str, port: u16, edit: impl Fn(String) -> String) -> Self {
         let dir = std::env::temp_dir().join(format!("hexmesh-e2e-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let domain = format!("e2e_{}_{}", name.replace('-', "_"), std::process::id());
-        let text = std::fs::read_to_string(repo().join("launch.toml")).unwrap();
+        let text = std::fs::read_to_string(repo().join(file)).unwrap();
         let robot = repo().join("robot.toml");
         let text = text
             .replace("47100", &port.to_string())

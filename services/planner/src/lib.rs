@@ -5,11 +5,15 @@
 //! four-leg-support gait: three steps a cycle, two legs swing in each, and a six-leg
 //! co-support transition at the end of every step where the legs that just landed expect a
 //! constant force. Desired forces come from the least-norm force distribution.
+//!
+//! The single-leg rig (paper Fig. 10) instead keeps five legs standing and steps `rig_leg` in
+//! place once per `step_time_s`: swing, six-leg transition with the constant expected force,
+//! then support with the distributed force.
 
 pub mod distribution;
 pub mod trajectory;
 
-use hexmesh_config::PlannerConfig;
+use hexmesh_config::{GaitKind, PlannerConfig};
 use hexmesh_robot::RobotModel;
 use ipc_types::{phase, Header, LegSetpoint, TerrainEstimate, LEGS};
 use nalgebra::Vector3;
@@ -35,6 +39,8 @@ pub struct Planner {
     /// Body-frame x offset at touch-down.
     x_hi: f64,
     swing_time: f64,
+    /// The rig's stepping leg, in `single-leg` mode.
+    rig: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -76,6 +82,48 @@ impl Planner {
             // the three pairs' starting offsets average to zero
             x_hi: (cfg.step_length + speed * (3.0 * t - 2.0 * t_sw)) / 3.0,
             swing_time: t_sw,
+            rig: (cfg.gait == GaitKind::SingleLeg).then(|| {
+                hexmesh_robot::LEG_NAMES
+                    .iter()
+                    .position(|n| *n == cfg.rig_leg)
+                    .unwrap_or(1)
+            }),
+        }
+    }
+
+    /// The rig leg in `single-leg` mode at rig time `tau`: swing in place for the first half of
+    /// the step without the transition, then transition, then support.
+    fn rig_step(&self, st: [f64; 2], tau: f64) -> FootPlan {
+        let t = self.cfg.step_time_s;
+        let t_sw = (t - self.cfg.transition_time_s) / 2.0;
+        let s = tau.rem_euclid(t);
+        let h = self.cfg.body_height;
+        if s < t_sw {
+            let (l, dl) = trajectory::lift(s / t_sw);
+            FootPlan {
+                pos: [st[0], st[1], -h + self.cfg.lift_height * l],
+                vel: [0.0, 0.0, self.cfg.lift_height * dl / t_sw],
+                phase: phase::SWING,
+            }
+        } else {
+            FootPlan {
+                pos: [st[0], st[1], -h],
+                vel: [0.0; 3],
+                phase: if s < t_sw + self.cfg.transition_time_s {
+                    phase::TRANSITION
+                } else {
+                    phase::SUPPORT
+                },
+            }
+        }
+    }
+
+    /// Starting x offset of a leg's pair (zero on the rig: nothing walks).
+    fn start_offset(&self, p: usize) -> f64 {
+        if self.rig.is_some() {
+            0.0
+        } else {
+            self.gait(p, 0.0).x
         }
     }
 
@@ -134,7 +182,7 @@ impl Planner {
         let rest = self.rest_height;
         if time < self.reposition_end() {
             // torso on the ground: pairs 0 and 2 step to their starting offsets
-            let x0 = self.gait(p, 0.0).x;
+            let x0 = self.start_offset(p);
             if p == 1 || x0 == 0.0 {
                 return FootPlan {
                     pos: [st[0], st[1], -rest],
@@ -152,7 +200,7 @@ impl Planner {
                 phase: phase::SWING,
             };
         }
-        let x0 = self.gait(p, 0.0).x;
+        let x0 = self.start_offset(p);
         if time < self.walk_start() {
             let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
             let (c, dc) = trajectory::cycloid(u);
@@ -166,6 +214,16 @@ impl Planner {
                 pos: [st[0] + x0, st[1], z],
                 vel: [0.0, 0.0, vz],
                 phase: phase::STAND,
+            };
+        }
+        if let Some(rig) = self.rig {
+            if leg == rig {
+                return self.rig_step(st, time - self.walk_start());
+            }
+            return FootPlan {
+                pos: [st[0], st[1], -h],
+                vel: [0.0; 3],
+                phase: phase::SUPPORT,
             };
         }
         let g = self.gait(p, time - self.walk_start());
@@ -260,6 +318,8 @@ mod tests {
             lift_height: 0.3,
             transition_force: 6000.0,
             lockstep_input_timeout_ms: 100,
+            gait: GaitKind::FourLeg,
+            rig_leg: "LM".into(),
         }
     }
 
@@ -342,6 +402,36 @@ mod tests {
             assert_eq!(sp[l].phase, phase::TRANSITION);
             assert_eq!(sp[l].force_desired, 6000.0);
         }
+    }
+
+    #[test]
+    fn the_rig_steps_one_leg_and_keeps_five_standing() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut c = cfg();
+        (c.gait, c.rig_leg, c.step_time_s) = (GaitKind::SingleLeg, "RM".into(), 2.0);
+        let p = Planner::new(&c, &robot);
+        let t0 = p.walk_start();
+        let mut phases = std::collections::BTreeSet::new();
+        for k in 0..4000u64 {
+            let sp = p.step(&PlannerInputs {
+                cycle: (t0 * 1000.0) as u64 + k,
+                terrain: None,
+            });
+            for l in 0..LEGS {
+                if l == 4 {
+                    phases.insert(sp[l].phase);
+                } else {
+                    assert_eq!(sp[l].phase, phase::SUPPORT);
+                    assert_eq!(sp[l].foot_pos[0], robot.stance[l][0]);
+                }
+            }
+            let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+            assert!((total - robot.weight()).abs() < 1e-6, "{k}: {total}");
+            if sp[4].phase == phase::TRANSITION {
+                assert_eq!(sp[4].force_desired, 6000.0);
+            }
+        }
+        assert_eq!(phases.len(), 3, "{phases:?}");
     }
 
     #[test]

@@ -190,10 +190,22 @@ fn main() -> Result<()> {
         .with_context(|| format!("creating {}", args.output.display()))?;
     let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
     let robot_text = std::fs::read_to_string(&shell.launch.robot_path).unwrap_or_default();
+    let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
+        .map(std::path::PathBuf::from)
+        .or(shell.launch.terrain_path.clone());
+    let terrain_text = terrain_path
+        .as_ref()
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .unwrap_or_default();
     w.write_metadata(&run_metadata(&[
         ("launch_file", shell.launch.path.display().to_string()),
         ("launch", shell.launch.text.clone()),
         ("robot", robot_text),
+        (
+            "terrain_file",
+            terrain_path.map_or(String::new(), |p| p.display().to_string()),
+        ),
+        ("terrain", terrain_text),
         ("seed", shell.seed.to_string()),
         ("clock", format!("{:?}", shell.clock).to_lowercase()),
         ("version", env!("CARGO_PKG_VERSION").to_string()),

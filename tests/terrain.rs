@@ -1,0 +1,153 @@
+//! The whole mesh on every shipped terrain, and the single-leg rig, in lockstep on the plant.
+
+mod common;
+
+use common::*;
+use hexsim::terrain::Terrain;
+
+/// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground, the
+/// feet carrying the weight, the torso parallel to the true ground.
+fn stands_on(terrain: &str, port: u16) {
+    let _one = exclusive();
+    let name = terrain.trim_end_matches(".toml");
+    let file = repo().join("terrain").join(terrain);
+    let t = Terrain::load(&file).unwrap();
+    let m = TestMesh::new(&format!("terrain-{name}"), port, |t| t);
+    let out = m.run(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        "12",
+        "--no-record",
+        "--terrain",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{terrain}");
+    let s = m.summary();
+    assert_eq!(s["cycles"], 12000);
+    assert_eq!(
+        s["deadline_misses"], 0,
+        "{terrain}: lockstep misses no cycle"
+    );
+    assert_eq!(s["held_leg_cycles"], 0);
+    assert_eq!(s["stood_up"], true, "{terrain}: {s}");
+    let p = &s["plant"];
+    assert_eq!(p["terrain"], t.name.as_str());
+    let end = &p["end_truth"];
+    let g = |k: &str| end[k].as_f64().unwrap();
+    assert_eq!(
+        g("torso_ground_force_n"),
+        0.0,
+        "{terrain}: torso on the ground"
+    );
+    assert!(g("torso_clearance_m") > 0.1, "{terrain}: {end}");
+    // walking slowly: the feet carry the weight within 2 %
+    assert!(
+        (g("foot_load_ratio") - 1.0).abs() < 0.02,
+        "{terrain}: {end}"
+    );
+    // the true ground under the feet is the file's plane, and the torso lies parallel to it
+    let slope = t.slope().to_degrees();
+    let tilt = g("ground_roll_deg").hypot(g("ground_pitch_deg"));
+    assert!((tilt - slope).abs() < 1e-6, "{terrain}: {end}");
+    let rpy = end["rpy_deg"].as_array().unwrap();
+    let (roll, pitch) = (rpy[0].as_f64().unwrap(), rpy[1].as_f64().unwrap());
+    assert!(
+        (roll - g("ground_roll_deg")).abs() < 3.0 && (pitch - g("ground_pitch_deg")).abs() < 3.0,
+        "{terrain}: torso {roll:.2}/{pitch:.2} deg, {end}"
+    );
+    assert!(p["energy_j"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn stands_on_flat_hard() {
+    stands_on("flat-hard.toml", 42100);
+}
+
+#[test]
+fn stands_on_the_soil_hillside() {
+    stands_on("hillside-soil-10.toml", 42110);
+}
+
+#[test]
+fn stands_on_the_asphalt_slope() {
+    stands_on("asphalt-14.toml", 42120);
+}
+
+#[test]
+fn stands_on_the_foam_patch() {
+    stands_on("foam-patch.toml", 42130);
+}
+
+#[test]
+fn stands_on_the_obstacle_course() {
+    stands_on("obstacle-course.toml", 42140);
+}
+
+#[test]
+fn every_shipped_terrain_is_covered() {
+    let mut files: Vec<String> = std::fs::read_dir(repo().join("terrain"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "asphalt-14.toml",
+            "flat-hard.toml",
+            "foam-patch.toml",
+            "hillside-soil-10.toml",
+            "obstacle-course.toml"
+        ]
+    );
+}
+
+/// The rig launch file: five legs stand, LM steps onto the foam mat every 2 s; the recording's
+/// ground truth shows it in the air, then pressing into the foam.
+#[test]
+fn single_leg_rig_steps_onto_the_foam() {
+    let _one = exclusive();
+    let m = TestMesh::from_file("rig", "launch-single-leg.toml", 42150, |t| t);
+    let out = m.run(&["--duration", "14"]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["clock"], "lockstep");
+    assert_eq!(s["deadline_misses"], 0);
+    assert!(
+        s["distance_m"].as_f64().unwrap().abs() < 0.05,
+        "the rig does not walk"
+    );
+    let rec = std::path::PathBuf::from(s["recording"].as_str().unwrap());
+    check_mcap(&rec);
+    let out = std::process::Command::new("python3")
+        .arg("-c")
+        .arg(
+            "import json, sys\n\
+             from mcap.reader import make_reader\n\
+             air = down = 0; sink = 0.0\n\
+             with open(sys.argv[1], 'rb') as f:\n\
+             \x20   for _, c, m in make_reader(f).iter_messages(topics=['/hexmesh/plant/truth']):\n\
+             \x20       d = json.loads(m.data)\n\
+             \x20       if d['header']['seq'] < 9000: continue\n\
+             \x20       lm = (d['contact_mask'] >> 1) & 1\n\
+             \x20       others = all((d['contact_mask'] >> l) & 1 for l in (0, 2, 3, 4, 5))\n\
+             \x20       assert others, d['header']['seq']\n\
+             \x20       air += 1 - lm; down += lm; sink = max(sink, d['sinkage'][1])\n\
+             print(json.dumps({'air': air, 'down': down, 'sink': sink}))\n",
+        )
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // 5 s at a 2 s period with 0.75 s swings: about 1.9 s in the air
+    assert!(v["air"].as_u64().unwrap() > 1000, "{v}");
+    assert!(v["down"].as_u64().unwrap() > 2000, "{v}");
+    // the foam gives way: tens of mm under a few kN
+    assert!(v["sink"].as_f64().unwrap() > 0.03, "{v}");
+}
