@@ -417,12 +417,12 @@ mod tests {
                 cycle: (t0 * 1000.0) as u64 + k,
                 terrain: None,
             });
-            for l in 0..LEGS {
+            for (l, s) in sp.iter().enumerate() {
                 if l == 4 {
-                    phases.insert(sp[l].phase);
+                    phases.insert(s.phase);
                 } else {
-                    assert_eq!(sp[l].phase, phase::SUPPORT);
-                    assert_eq!(sp[l].foot_pos[0], robot.stance[l][0]);
+                    assert_eq!(s.phase, phase::SUPPORT);
+                    assert_eq!(s.foot_pos[0], robot.stance[l][0]);
                 }
             }
             let total: f64 = sp.iter().map(|s| s.force_desired).sum();
