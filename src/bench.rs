@@ -29,6 +29,9 @@ pub struct BenchArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Only the plant alone (physics step cost and the plant process in lockstep).
+    #[arg(long)]
+    pub plant_only: bool,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -191,7 +194,37 @@ fn iox2_pingpong(rounds: usize) -> Result<Value> {
 /// The plant process alone in lockstep: this process answers every state frame at once with a
 /// command that holds the robot's joints where they are (no mesh), for `duration` s of robot
 /// time on each shipped terrain.
-fn plant_alone(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
+fn plant_alone(a: &BenchArgs, one_core: bool) -> Result<Vec<(String, Value)>> {
+    // pinned: this process and the plant share CPU 0 (the plant inherits the mask), so each
+    // cycle's two wake-ups are local switches, not this VM's 30-80 us cross-core wake-ups
+    let all = affinity();
+    if one_core {
+        set_affinity(&[0]);
+    }
+    let r = plant_alone_runs(a);
+    set_affinity(&all);
+    r
+}
+
+fn affinity() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is valid; the call only writes it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    (0..libc::CPU_SETSIZE as usize)
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
+}
+
+fn set_affinity(cpus: &[usize]) {
+    // SAFETY: as above; an invalid mask only makes the call fail.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+}
+
+fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
     use hexmesh_protocol::{decode, encode_command, CommandFrame, Frame, COMMAND_FRAME_LEN};
     let launch = hexmesh_config::Launch::load(&a.file)?;
     let Some(plant) = &launch.file.plant else {
@@ -316,7 +349,12 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         "plant alone in lockstep, {} s of robot time per terrain ...",
         a.duration
     );
-    let plant = plant_alone(&a)?;
+    let plant = plant_alone(&a, false)?;
+    let pinned = plant_alone(&a, true)?;
+    if a.plant_only {
+        print_plant(&steps, &plant, &pinned);
+        return Ok(0);
+    }
     println!(
         "ping-pong floor, {} round trips each at 1 kHz ...",
         a.rounds
@@ -385,19 +423,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             c.name, c.median_ns, c.worst_batch_ns, c.allocs_per_step
         );
     }
-    println!(
-        "\nplant alone, lockstep (hexsim process, UDP, truth published)   x real time  misses"
-    );
-    for (name, p) in &plant {
-        let robot = p["robot_s"].as_f64().unwrap_or(0.0);
-        let wall = p["wall_s"].as_f64().unwrap_or(f64::NAN);
-        println!(
-            "  {:<58} {:>11.1} {:>7}",
-            name,
-            robot / wall,
-            p["missed_commands"]
-        );
-    }
+    print_plant(&steps, &plant, &pinned);
     println!(
         "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
         rt["recording_bytes"].as_f64().unwrap_or(0.0) / rt["robot_s"].as_f64().unwrap_or(1.0) / 1e6
@@ -408,10 +434,37 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
             .collect();
         let plant: serde_json::Map<String, Value> = plant.into_iter().collect();
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps, "plant_alone": plant });
+        let pinned: serde_json::Map<String, Value> = pinned.into_iter().collect();
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)
+}
+
+fn print_plant(
+    steps: &[crate::stepbench::StepCost],
+    plant: &[(String, Value)],
+    pinned: &[(String, Value)],
+) {
+    if let Some(c) = steps.iter().find(|c| c.name.starts_with("plant")) {
+        println!(
+            "\nplant physics alone, in process: {:.1} us per 1 ms cycle = {:.0}x real time",
+            c.median_ns / 1e3,
+            1e6 / c.median_ns
+        );
+    }
+    println!("plant process alone, lockstep, x real time        two cores   one core   misses");
+    let rate =
+        |p: &Value| p["robot_s"].as_f64().unwrap_or(0.0) / p["wall_s"].as_f64().unwrap_or(f64::NAN);
+    for ((name, p), (_, q)) in plant.iter().zip(pinned) {
+        println!(
+            "  {:<46} {:>10.1} {:>10.1} {:>8}",
+            name,
+            rate(p),
+            rate(q),
+            p["missed_commands"].as_u64().unwrap_or(0) + q["missed_commands"].as_u64().unwrap_or(0)
+        );
+    }
 }
 
 fn machine() -> String {

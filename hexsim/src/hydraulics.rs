@@ -186,10 +186,21 @@ mod tests {
     #[test]
     fn step_response_rings_at_the_natural_frequency() {
         let (c, x0) = example();
+        ring(&c, x0, 1200.0);
+    }
+
+    /// The same for the robot's thigh cylinder at mid-stroke with a 3 t load.
+    #[test]
+    fn the_robots_thigh_cylinder_rings_at_its_natural_frequency() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = robot.cylinders[1];
+        ring(&c, c.stroke / 2.0, 3000.0);
+    }
+
+    fn ring(c: &CylinderModel, x0: f64, mass: f64) {
+        let c = *c;
         let mut h = hydraulics();
-        h.bulk_modulus = 1.0e9;
         h.leakage = 0.0;
-        let mass = 1200.0;
         let load = 20_000.0; // N against the extension
         let p_s = 20.0e6;
         let mut cyl = Cylinder::holding(&c, load, 8.0e6);
@@ -219,7 +230,7 @@ mod tests {
         let periods: Vec<f64> = crossings.windows(2).map(|p| p[1] - p[0]).collect();
         let period = periods[..3].iter().sum::<f64>() / 3.0;
         let measured = std::f64::consts::TAU / period;
-        let predicted = c.natural_frequency(1.0e9, x0, mass);
+        let predicted = c.natural_frequency(h.bulk_modulus, x0, mass);
         assert!(
             (measured / predicted - 1.0).abs() < 0.05,
             "measured {measured:.1} rad/s, predicted {predicted:.1} rad/s"

@@ -256,8 +256,8 @@ impl Plant {
             let leg = self.robot.legs[l];
             let q = self.q[l];
             let qd = Vector3::from(self.qd[l]);
-            let jac = leg.jacobian(&q);
-            let arm = r * (leg.fk(&q) - self.robot.com);
+            let (foot, jac) = leg.fk_jacobian(&q);
+            let arm = r * (foot - self.robot.com);
             let pf = self.p + arm;
             let vf = self.v + w_world.cross(&arm) + r * (jac * qd);
             let f = self.feet[l].force(&self.terrain, &mut self.ruts, &pf, &vf);

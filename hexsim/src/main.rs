@@ -228,6 +228,7 @@ fn main() -> Result<()> {
     let mut tick = sent;
     let mut n: u64 = 0;
     let mut nonblocking = false;
+    let mut set_timeout: Option<Duration> = None;
     while n < cycles && !shell.stopping() {
         let due = tick + CYCLE_NS;
         let deadline = match clock {
@@ -243,8 +244,14 @@ fn main() -> Result<()> {
                 nonblocking = !nonblocking;
                 sock.set_nonblocking(nonblocking)?;
             }
-            if !nonblocking {
-                sock.set_read_timeout(Some(Duration::from_nanos(wait)))?;
+            // lockstep's timeout only guards against a dead mesh: set it once, not per datagram
+            let timeout = match clock {
+                ClockMode::Realtime => Duration::from_nanos(wait),
+                ClockMode::Lockstep => Duration::from_nanos(lockstep_timeout_ns),
+            };
+            if !nonblocking && set_timeout != Some(timeout) {
+                sock.set_read_timeout(Some(timeout))?;
+                set_timeout = (clock == ClockMode::Lockstep).then_some(timeout);
             }
             match sock.recv(&mut inb) {
                 Ok(len) => match decode(&inb[..len]) {

@@ -57,6 +57,33 @@ impl Leg {
         )
     }
 
+    /// [`Self::fk`] and [`Self::jacobian`] together, sharing their trigonometry.
+    pub fn fk_jacobian(&self, q: &[f64; 3]) -> (Vector3<f64>, Matrix3<f64>) {
+        let (s1, c1) = (self.yaw + q[0]).sin_cos();
+        let (s2, c2) = q[1].sin_cos();
+        let (s23, c23) = (q[1] + q[2]).sin_cos();
+        let reach = self.l1 + self.l2 * c2 + self.l3 * c23;
+        let dreach2 = -self.l2 * s2 - self.l3 * s23;
+        let dreach3 = -self.l3 * s23;
+        let p = Vector3::new(
+            self.mount.x + c1 * reach,
+            self.mount.y + s1 * reach,
+            self.mount.z - self.l2 * s2 - self.l3 * s23,
+        );
+        let j = Matrix3::new(
+            -s1 * reach,
+            c1 * dreach2,
+            c1 * dreach3,
+            c1 * reach,
+            s1 * dreach2,
+            s1 * dreach3,
+            0.0,
+            -self.l2 * c2 - self.l3 * c23,
+            -self.l3 * c23,
+        );
+        (p, j)
+    }
+
     /// Joint angles for a foot position in the torso frame, knee-up solution.
     pub fn ik(&self, p: &Vector3<f64>) -> Result<[f64; 3], IkError> {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
@@ -92,6 +119,15 @@ fn wrap(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fk_jacobian_matches_fk_and_jacobian() {
+        let l = leg(45.0);
+        let q = [0.3, -0.8, 2.1];
+        let (p, j) = l.fk_jacobian(&q);
+        assert_eq!(p, l.fk(&q));
+        assert_eq!(j, l.jacobian(&q));
+    }
 
     fn leg(yaw_deg: f64) -> Leg {
         Leg {

@@ -146,7 +146,7 @@ impl RobotModel {
             }
             cylinders[k] = hydraulics::cylinder(c, l.q_min[k], l.q_max[k]).map_err(|m| {
                 let (key, msg) = m.split_once(": ").unwrap_or(("cylinder", &m));
-                ConfigError::key(name, text, &format!("cylinder.{key}"), msg)
+                ConfigError::key_in(name, text, "cylinder", k, &format!("cylinder.{key}"), msg)
             })?;
         }
         let h = &f.hydraulics;
@@ -234,6 +234,23 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("mount `XX` out of order"), "{e}");
+    }
+
+    #[test]
+    fn cylinder_geometry_outside_the_joint_range_is_refused_at_its_line() {
+        let text = DEFAULT_ROBOT_TOML.replace("phi0_deg = -24.6", "phi0_deg = 80.0");
+        let e = RobotModel::from_str("robot.toml", &text)
+            .unwrap_err()
+            .to_string();
+        let line = DEFAULT_ROBOT_TOML
+            .lines()
+            .position(|l| l.starts_with("phi0_deg = -24.6"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.contains(&format!("robot.toml:{line}:")) && e.contains("cylinder.phi0_deg"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -44,6 +44,22 @@ impl ConfigError {
         let offset = find_key(text, leaf).unwrap_or(0);
         Self::at(file, text, offset, key, message)
     }
+
+    /// An error about `key` inside the `index`-th `[[array]]` table of a file.
+    pub fn key_in(
+        file: &str,
+        text: &str,
+        array: &str,
+        index: usize,
+        key: &str,
+        message: impl Into<String>,
+    ) -> Self {
+        let header = format!("[[{array}]]");
+        let start = text.match_indices(&header).nth(index).map_or(0, |(i, _)| i);
+        let leaf = key.rsplit('.').next().unwrap_or(key);
+        let offset = find_key(&text[start..], leaf).map_or(start, |o| start + o);
+        Self::at(file, text, offset, key, message)
+    }
 }
 
 fn find_key(text: &str, leaf: &str) -> Option<usize> {
