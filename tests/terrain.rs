@@ -151,3 +151,41 @@ fn single_leg_rig_steps_onto_the_foam() {
     // the foam gives way: tens of mm under a few kN
     assert!(v["sink"].as_f64().unwrap() > 0.03, "{v}");
 }
+
+#[test]
+fn a_broken_terrain_file_is_refused_with_file_line_and_key() {
+    let dir = std::env::temp_dir().join(format!("hexmesh-bad-terrain-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        (
+            "name = \"x\"\n[ground]\nmaterial = \"hard\"\nslope_deg = 50.0\n",
+            ":4: key `ground.slope_deg`",
+        ),
+        (
+            "name = \"x\"\n[ground]\nmaterial = \"gravel\"\n",
+            ":3: key `material`",
+        ),
+        (
+            "name = \"x\"\n[ground]\nmaterial = \"hard\"\n[[obstacle]]\nclass = \"boulder\"\ncenter = [1.0, 0.0]\nsize = [1.0, -1.0, 0.5]\n",
+            ":7: key `obstacle.size`",
+        ),
+    ];
+    for (i, (text, want)) in cases.iter().enumerate() {
+        let file = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = std::process::Command::new(hexmesh())
+            .arg("launch")
+            .arg(repo().join("launch.toml"))
+            .arg("--check")
+            .arg("--terrain")
+            .arg(&file)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(&format!("bad{i}.toml{want}")),
+            "case {i}: {err}"
+        );
+    }
+}
