@@ -21,7 +21,7 @@ use hexmesh_protocol::{
 };
 use hexmesh_robot::{RobotModel, GRAVITY};
 use hydraulics::{Cylinder, Pump};
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use terrain::{Contact, Ruts, Terrain};
@@ -502,11 +502,6 @@ impl Plant {
         t.slope_pitch = n.x.atan2(n.z);
         t.slope_roll = -n.y.asin();
         t
-    }
-
-    /// Mean sinkage-free check used by tests: the undisturbed surface height under a point.
-    pub fn surface_height(&self, xy: Vector2<f64>) -> f64 {
-        self.terrain.height(xy.x, xy.y)
     }
 }
 
