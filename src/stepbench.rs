@@ -95,9 +95,13 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
 
-    let mut ctrl = leg_ctrl::LegController::new(&f.leg_ctrl, robot.legs[2], 2);
+    // the costliest outer loop: adaptive fuzzy impedance, with the learning inner loop
+    let mut af = f.leg_ctrl.clone();
+    af.method = hexmesh_config::ForceMethod::Af;
+    af.inner.enabled = true;
+    let mut ctrl = leg_ctrl::LegController::new(&af, robot.legs[2], 2, 1);
     out.push(measure(
-        "leg-ctrl (impedance + IK, one leg)",
+        "leg-ctrl (AF impedance + IK + FEL inner loop, one leg)",
         200,
         1000,
         |n| {

@@ -200,6 +200,17 @@ pub struct LegCommand {
     pub setpoint_seq: u64,
     pub phase: u32,
     pub leg: u32,
+    /// Force error e_f = F_r - F, N.
+    pub force_error: f64,
+    /// Target damping used this cycle (varies under `af`), N s/m; adaptive term Gamma, N.
+    pub damping: f64,
+    pub gamma: f64,
+    /// Inner loop per joint: PD output u_f and network output u_n, rad (eq. 19).
+    pub u_pd: [f64; 3],
+    pub u_nn: [f64; 3],
+    /// Outer loop: 0 position, 1 ic, 2 ad, 3 af.
+    pub method: u32,
+    pub reserved: u32,
 }
 
 /// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
@@ -346,7 +357,10 @@ mod tests {
             (size_of::<LegSetpoint>(), align_of::<LegSetpoint>()),
             (88, 8)
         );
-        assert_eq!((size_of::<LegCommand>(), align_of::<LegCommand>()), (88, 8));
+        assert_eq!(
+            (size_of::<LegCommand>(), align_of::<LegCommand>()),
+            (168, 8)
+        );
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
             (256, 8)

@@ -1,14 +1,20 @@
-//! One leg worker's logic. The planner's foot setpoint X_r is corrected along z by the
-//! impedance outer loop (eq. 24) from the force error, then turned into joint targets by the
-//! leg's inverse kinematics; the plant's joint servos are the inner position loop.
-//! Phase-aware: swing relaxes the correction, support and transition track the force.
+//! One leg worker's logic. The planner's foot setpoint X_r is corrected along z by the force
+//! outer loop (`position`, `ic` eq. 24, `ad` eq. 32-33, `af` eq. 38-39) from the force error,
+//! turned into joint targets by the leg's inverse kinematics, and refined per joint by the
+//! inner loop (PD plus a feedback-error-learning network, eq. 19-23) before they go to the
+//! robot's valve loop.
+//! Phase-aware: swing relaxes the correction and freezes the adaptation, touch-down resets it,
+//! transition and support track the force.
 
+pub mod fel;
+pub mod fuzzy;
 pub mod impedance;
 
+pub use fel::{Fel, FelConfig};
 pub use impedance::Impedance;
 
-use hexmesh_config::LegCtrlConfig;
-use hexmesh_robot::Leg;
+use hexmesh_config::{ForceMethod, LegCtrlConfig};
+use hexmesh_robot::{Leg, LEG_NAMES};
 use ipc_types::{phase, Header, LegCommand, LegSetpoint, RobotState};
 use nalgebra::Vector3;
 
@@ -16,7 +22,12 @@ pub const DT: f64 = 0.001;
 /// Time constant of the correction's return to zero in swing, s.
 pub const SWING_RELAX_S: f64 = 0.1;
 
-/// Running tracking statistics of one leg, scored in the support phase only.
+/// Cycles per bin of the inner loop's history.
+pub const BIN_CYCLES: u64 = 5000;
+/// Bins kept (5 s each: 160 s).
+pub const BINS: usize = 32;
+
+/// Running tracking statistics of one leg, force scored in the support phase only.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct LegStats {
     pub cycles: u64,
@@ -26,15 +37,40 @@ pub struct LegStats {
     pub stale_setpoints: u64,
     pub missing_setpoints: u64,
     pub ik_failures: u64,
+    /// Per 5 s bin of the run, over its swing cycles: mean |u_f| (PD), mean |u_n| (network)
+    /// and RMS joint error, rad, summed over the three joints.
+    #[serde(with = "bins")]
+    pub pd_mean: [f64; BINS],
+    #[serde(with = "bins")]
+    pub nn_mean: [f64; BINS],
+    #[serde(with = "bins")]
+    pub joint_err_rms: [f64; BINS],
+}
+
+mod bins {
+    use super::BINS;
+    pub fn serialize<S: serde::Serializer>(v: &[f64; BINS], s: S) -> Result<S::Ok, S::Error> {
+        // only the bins the run reached
+        let n = v.iter().rposition(|x| *x != 0.0).map_or(0, |i| i + 1);
+        serde::Serialize::serialize(&v[..n], s)
+    }
 }
 
 pub struct LegController {
     leg: Leg,
     index: u32,
     imp: Impedance,
+    inner: Option<[Fel; 3]>,
     last_q: Option<[f64; 3]>,
+    last_phase: u32,
     stats: LegStats,
+    /// Sums of the current bin: |u_f|, |u_n|, joint error^2, swing cycles.
+    bin: [f64; 4],
+    inner_gain: f64,
 }
+
+/// Fade time of the inner loop's correction at touch-down and lift-off, s.
+pub const INNER_FADE_S: f64 = 0.05;
 
 /// What one step consumes: this cycle's state and the setpoint meant for it (if any).
 pub struct LegInputs<'a> {
@@ -45,14 +81,45 @@ pub struct LegInputs<'a> {
 }
 
 impl LegController {
-    pub fn new(cfg: &LegCtrlConfig, leg: Leg, index: u32) -> Self {
+    /// The controller of leg `index`; `seed` seeds the inner loop's networks.
+    pub fn new(cfg: &LegCtrlConfig, leg: Leg, index: u32, seed: u64) -> Self {
+        let method = cfg.method_of(LEG_NAMES[index as usize]);
+        let i = &cfg.inner;
+        let fel = FelConfig {
+            hidden: i.hidden,
+            weight_range: i.weight_range,
+            learning_rate: i.learning_rate,
+            u_max: i.u_max,
+            kp: i.kp,
+            kd: i.kd,
+            pause_threshold: i.pause_threshold,
+        };
+        let base = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (index as u64) << 8;
         LegController {
             leg,
             index,
-            imp: Impedance::new(cfg.m_d, cfg.b_d, cfg.k_d, cfg.max_correction),
+            imp: Impedance::new(
+                method,
+                cfg.m_d,
+                cfg.b_d,
+                cfg.k_d,
+                cfg.zeta,
+                cfg.max_correction,
+                cfg.fuzzy.clone(),
+            ),
+            inner: i
+                .enabled
+                .then(|| core::array::from_fn(|k| Fel::new(&fel, base + k as u64))),
             last_q: None,
+            last_phase: phase::HOLD,
             stats: LegStats::default(),
+            bin: [0.0; 4],
+            inner_gain: 0.0,
         }
+    }
+
+    pub fn method(&self) -> ForceMethod {
+        self.imp.method
     }
 
     pub fn step(&mut self, inp: &LegInputs) -> LegCommand {
@@ -79,9 +146,15 @@ impl LegController {
             cmd.q_target = q;
             return cmd;
         };
+        let down = matches!(sp.phase, phase::TRANSITION | phase::SUPPORT);
+        if down && self.last_phase == phase::SWING {
+            self.imp.touch_down();
+        }
+        self.last_phase = sp.phase;
+        let e_f = sp.force_desired - measured;
         let c = match sp.phase {
             phase::SWING => self.imp.relax(SWING_RELAX_S, DT),
-            _ => self.imp.step(sp.force_desired - measured, DT),
+            _ => self.imp.step(e_f, DT),
         };
         if sp.phase == phase::SUPPORT {
             let e = sp.force_desired - measured;
@@ -100,9 +173,52 @@ impl LegController {
                 self.last_q.unwrap_or(me.q)
             }
         };
+        let mut target = q;
+        if let Some(inner) = &mut self.inner {
+            // the inner loop acts in free motion; in contact the joint error is the ground's,
+            // which the force loop answers (learning there would wind up against it), so its
+            // correction fades out after touch-down and back in after lift-off
+            let free = sp.phase == phase::SWING;
+            let goal = if free { 1.0 } else { 0.0 };
+            self.inner_gain += (goal - self.inner_gain) * (DT / INNER_FADE_S);
+            let learn = free && self.inner_gain > 0.9;
+            let mut err_sq = 0.0;
+            for k in 0..3 {
+                // eq. 19 per joint on the measured angles
+                let u = inner[k].step(q[k], me.q[k], DT, learn);
+                target[k] = q[k] + self.inner_gain * u;
+                cmd.u_pd[k] = self.inner_gain * inner[k].u_f;
+                cmd.u_nn[k] = self.inner_gain * inner[k].u_n;
+                if free {
+                    self.bin[0] += inner[k].u_f.abs();
+                    self.bin[1] += inner[k].u_n.abs();
+                    err_sq += (q[k] - me.q[k]).powi(2);
+                }
+            }
+            if free {
+                self.bin[2] += err_sq;
+                self.bin[3] += 1.0;
+            }
+            self.leg.clamp(&mut target);
+        }
+        let n = self.stats.cycles;
+        if n.is_multiple_of(BIN_CYCLES) {
+            let b = (n / BIN_CYCLES) as usize;
+            if (1..=BINS).contains(&b) && self.bin[3] > 0.0 {
+                let m = self.bin[3];
+                self.stats.pd_mean[b - 1] = self.bin[0] / m;
+                self.stats.nn_mean[b - 1] = self.bin[1] / m;
+                self.stats.joint_err_rms[b - 1] = (self.bin[2] / m).sqrt();
+            }
+            self.bin = [0.0; 4];
+        }
         self.last_q = Some(q);
-        cmd.q_target = q;
+        cmd.q_target = target;
         cmd.correction_z = c;
+        cmd.force_error = e_f;
+        cmd.damping = self.imp.damping();
+        cmd.gamma = self.imp.gamma();
+        cmd.method = self.imp.method as u32;
         cmd.force_desired = sp.force_desired;
         cmd.setpoint_seq = sp.header.seq;
         cmd.phase = sp.phase;
@@ -129,6 +245,11 @@ mod tests {
             k_d: 1e4,
             max_correction: 0.15,
             lockstep_plan_timeout_ms: 100,
+            method: ForceMethod::Af,
+            methods: Default::default(),
+            zeta: 0.01,
+            fuzzy: Default::default(),
+            inner: Default::default(),
         }
     }
 
@@ -145,7 +266,7 @@ mod tests {
             leg: 2,
             ..Default::default()
         };
-        (LegController::new(&cfg(), leg, 2), state, sp)
+        (LegController::new(&cfg(), leg, 2, 1), state, sp)
     }
 
     #[test]
@@ -177,6 +298,24 @@ mod tests {
         });
         assert_eq!(cmd.q_target, state.legs[2].q);
         assert_eq!(cmd.phase, phase::HOLD);
+    }
+
+    #[test]
+    fn diagnostics_are_filled() {
+        let (mut ctrl, mut state, sp) = setup();
+        state.legs[2].foot_force = 3000.0;
+        let cmd = ctrl.step(&LegInputs {
+            state: &state,
+            setpoint: Some(&sp),
+            stale: false,
+        });
+        assert_eq!(cmd.force_error, 3000.0);
+        assert_eq!(cmd.method, ForceMethod::Af as u32);
+        assert!(
+            cmd.damping > 0.0 && cmd.damping < 3e4,
+            "a large deficit lowers the damping"
+        );
+        assert!(cmd.gamma > 0.0);
     }
 
     #[test]

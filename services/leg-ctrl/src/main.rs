@@ -52,7 +52,8 @@ fn main() -> Result<()> {
     let cmd_pub = shell.publisher::<LegCommand>(names::LEG_COMMAND[args.leg])?;
     let cmd_ev = shell.notifier(names::EV_COMMAND)?;
     let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
-    let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32);
+    let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32, shell.seed);
+    tracing::info!(leg = args.leg, method = ?ctrl.method(), inner = cfg.inner.enabled, "leg worker running");
     let mut steady = alloc_count::SteadyState::new(100);
     shell.ready();
 
