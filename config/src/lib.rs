@@ -696,27 +696,21 @@ mod tests {
 
     #[test]
     fn zeta_outside_eq_37_is_refused() {
+        let with = |method: &str, zeta: &str| {
+            SHIPPED
+                .replace("method = \"ic\"", method)
+                .replacen("zeta = 0.01 ", &format!("zeta = {zeta} "), 1)
+        };
         // af with b_d 3e4 and Delta b down to -5000: bound 0.001 x 25000 / (100 + 25) = 0.2
-        let ok = SHIPPED.replace(
-            "max_correction = 0.15",
-            "max_correction = 0.15\nmethod = \"af\"\nzeta = 0.19",
-        );
-        Launch::load(&write(&ok)).unwrap();
-        let text = SHIPPED.replace(
-            "max_correction = 0.15",
-            "max_correction = 0.15\nmethods = { RR = \"ad\" }\nzeta = 0.3",
-        );
+        Launch::load(&write(&with("method = \"af\"", "0.19"))).unwrap();
+        let text = with("methods = { RR = \"ad\" }", "0.3");
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("leg_ctrl.zeta") && e.contains("eq. 37") && e.contains("RR"), "{e}");
         let line = text.lines().position(|l| l.starts_with("zeta")).unwrap() + 1;
         assert!(e.contains(&format!(":{line}:")), "{e}");
         // without an adapting leg any zeta is accepted
-        let text = SHIPPED.replace("max_correction = 0.15", "max_correction = 0.15\nzeta = 0.3");
-        Launch::load(&write(&text)).unwrap();
-        let text = SHIPPED.replace(
-            "max_correction = 0.15",
-            "max_correction = 0.15\nmethods = { XX = \"af\" }",
-        );
+        Launch::load(&write(&with("method = \"ic\"", "0.3"))).unwrap();
+        let text = with("methods = { XX = \"af\" }", "0.01");
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("`XX` is not a leg"), "{e}");
     }
