@@ -352,6 +352,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     let plant = plant_alone(&a, false)?;
     let pinned = plant_alone(&a, true)?;
     if a.plant_only {
+        print_steps(&steps);
         print_plant(&steps, &plant, &pinned);
         return Ok(0);
     }
@@ -416,13 +417,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             * 1000.0
     };
     println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
-    println!("\nstep cost, in process (median of 200 batches; worst batch)   ns/step   worst  allocs/step");
-    for c in &steps {
-        println!(
-            "  {:<58} {:>7.0} {:>7.0} {:>8}",
-            c.name, c.median_ns, c.worst_batch_ns, c.allocs_per_step
-        );
-    }
+    print_steps(&steps);
     print_plant(&steps, &plant, &pinned);
     println!(
         "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
@@ -439,6 +434,16 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)
+}
+
+fn print_steps(steps: &[crate::stepbench::StepCost]) {
+    println!("\nstep cost, in process (median of 200 batches; worst batch)   ns/step   worst  allocs/step");
+    for c in steps {
+        println!(
+            "  {:<58} {:>7.0} {:>7.0} {:>8}",
+            c.name, c.median_ns, c.worst_batch_ns, c.allocs_per_step
+        );
+    }
 }
 
 fn print_plant(

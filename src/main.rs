@@ -2,6 +2,7 @@
 //! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
 
 mod bench;
+mod experiment;
 mod launch;
 mod nodes;
 mod stepbench;
@@ -30,6 +31,8 @@ enum Cmd {
     Launch(launch::LaunchArgs),
     /// Benchmark: ping-pong floor, realtime loop latency, lockstep rate, CPU per process.
     Bench(bench::BenchArgs),
+    /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
+    Experiment(experiment::ExperimentArgs),
     /// (internal) The echo side of the benchmark's ping-pong.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -51,6 +54,7 @@ fn main() {
         Cmd::Launch(a) => launch::run(a),
         Cmd::Nodes { domain } => nodes::run(&domain),
         Cmd::Bench(a) => bench::run(a),
+        Cmd::Experiment(a) => experiment::run(a),
         Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {

@@ -80,6 +80,11 @@ fn stands_on_the_foam_patch() {
 }
 
 #[test]
+fn stands_on_the_soil_patch() {
+    stands_on("soil-patch.toml", 42160);
+}
+
+#[test]
 fn stands_on_the_obstacle_course() {
     stands_on("obstacle-course.toml", 42140);
 }
@@ -98,7 +103,8 @@ fn every_shipped_terrain_is_covered() {
             "flat-hard.toml",
             "foam-patch.toml",
             "hillside-soil-10.toml",
-            "obstacle-course.toml"
+            "obstacle-course.toml",
+            "soil-patch.toml"
         ]
     );
 }

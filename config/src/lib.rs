@@ -290,6 +290,32 @@ pub struct PlannerConfig {
     pub gait: GaitKind,
     #[serde(default = "default_rig_leg")]
     pub rig_leg: String,
+    /// The rig leg's desired force in support: `distribution` (from the force distribution),
+    /// `ramp` (transition_force + rig_ramp t) or `accelerating` (transition_force + rig_accel t^2),
+    /// t from the start of support (paper Fig. 10).
+    #[serde(default)]
+    pub rig_profile: RigProfile,
+    #[serde(default = "default_rig_ramp")]
+    pub rig_ramp: f64,
+    #[serde(default = "default_rig_accel")]
+    pub rig_accel: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RigProfile {
+    #[default]
+    Distribution,
+    Ramp,
+    Accelerating,
+}
+
+fn default_rig_ramp() -> f64 {
+    4000.0
+}
+
+fn default_rig_accel() -> f64 {
+    8000.0
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -697,15 +723,20 @@ mod tests {
     #[test]
     fn zeta_outside_eq_37_is_refused() {
         let with = |method: &str, zeta: &str| {
-            SHIPPED
-                .replace("method = \"ic\"", method)
-                .replacen("zeta = 0.01 ", &format!("zeta = {zeta} "), 1)
+            SHIPPED.replace("method = \"ic\"", method).replacen(
+                "zeta = 0.01 ",
+                &format!("zeta = {zeta} "),
+                1,
+            )
         };
         // af with b_d 3e4 and Delta b down to -5000: bound 0.001 x 25000 / (100 + 25) = 0.2
         Launch::load(&write(&with("method = \"af\"", "0.19"))).unwrap();
         let text = with("methods = { RR = \"ad\" }", "0.3");
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
-        assert!(e.contains("leg_ctrl.zeta") && e.contains("eq. 37") && e.contains("RR"), "{e}");
+        assert!(
+            e.contains("leg_ctrl.zeta") && e.contains("eq. 37") && e.contains("RR"),
+            "{e}"
+        );
         let line = text.lines().position(|l| l.starts_with("zeta")).unwrap() + 1;
         assert!(e.contains(&format!(":{line}:")), "{e}");
         // without an adapting leg any zeta is accepted

@@ -13,7 +13,7 @@
 pub mod distribution;
 pub mod trajectory;
 
-use hexmesh_config::{GaitKind, PlannerConfig};
+use hexmesh_config::{GaitKind, PlannerConfig, RigProfile};
 use hexmesh_robot::RobotModel;
 use ipc_types::{phase, Header, LegSetpoint, TerrainEstimate, LEGS};
 use nalgebra::Vector3;
@@ -58,6 +58,8 @@ struct FootPlan {
     pos: [f64; 3],
     vel: [f64; 3],
     phase: u32,
+    /// A desired force set by the plan (the rig's profiles), not by the distribution.
+    fixed: Option<f64>,
 }
 
 impl Planner {
@@ -104,15 +106,24 @@ impl Planner {
                 pos: [st[0], st[1], -h + self.cfg.lift_height * l],
                 vel: [0.0, 0.0, self.cfg.lift_height * dl / t_sw],
                 phase: phase::SWING,
+                fixed: None,
             }
         } else {
+            let support = s - t_sw - self.cfg.transition_time_s;
+            let f0 = self.cfg.transition_force;
             FootPlan {
                 pos: [st[0], st[1], -h],
                 vel: [0.0; 3],
-                phase: if s < t_sw + self.cfg.transition_time_s {
+                phase: if support < 0.0 {
                     phase::TRANSITION
                 } else {
                     phase::SUPPORT
+                },
+                fixed: match self.cfg.rig_profile {
+                    _ if support < 0.0 => None,
+                    RigProfile::Distribution => None,
+                    RigProfile::Ramp => Some(f0 + self.cfg.rig_ramp * support),
+                    RigProfile::Accelerating => Some(f0 + self.cfg.rig_accel * support * support),
                 },
             }
         }
@@ -188,6 +199,7 @@ impl Planner {
                     pos: [st[0], st[1], -rest],
                     vel: [0.0; 3],
                     phase: phase::STAND,
+                    fixed: None,
                 };
             }
             let u = time / self.swing_time;
@@ -198,6 +210,7 @@ impl Planner {
                 pos: [st[0] + x0 * c, st[1], -rest + lift * l],
                 vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
                 phase: phase::SWING,
+                fixed: None,
             };
         }
         let x0 = self.start_offset(p);
@@ -214,6 +227,7 @@ impl Planner {
                 pos: [st[0] + x0, st[1], z],
                 vel: [0.0, 0.0, vz],
                 phase: phase::STAND,
+                fixed: None,
             };
         }
         if let Some(rig) = self.rig {
@@ -224,6 +238,7 @@ impl Planner {
                 pos: [st[0], st[1], -h],
                 vel: [0.0; 3],
                 phase: phase::SUPPORT,
+                fixed: None,
             };
         }
         let g = self.gait(p, time - self.walk_start());
@@ -231,6 +246,7 @@ impl Planner {
             pos: [st[0] + g.x, st[1], -h + g.lift],
             vel: [g.vx, 0.0, g.vz],
             phase: g.phase,
+            fixed: None,
         }
     }
 
@@ -258,6 +274,7 @@ impl Planner {
         for l in 0..LEGS {
             match plans[l].phase {
                 phase::TRANSITION => force[l] = self.cfg.transition_force,
+                _ if plans[l].fixed.is_some() => force[l] = plans[l].fixed.unwrap_or(0.0),
                 phase::SUPPORT | phase::STAND => {
                     free[l] = true;
                     down += 1;
@@ -320,6 +337,9 @@ mod tests {
             lockstep_input_timeout_ms: 100,
             gait: GaitKind::FourLeg,
             rig_leg: "LM".into(),
+            rig_profile: RigProfile::Distribution,
+            rig_ramp: 4000.0,
+            rig_accel: 8000.0,
         }
     }
 
@@ -432,6 +452,28 @@ mod tests {
             }
         }
         assert_eq!(phases.len(), 3, "{phases:?}");
+    }
+
+    #[test]
+    fn the_rig_ramp_profile_sets_the_support_force() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut c = cfg();
+        (c.gait, c.step_time_s, c.rig_profile) = (GaitKind::SingleLeg, 2.0, RigProfile::Ramp);
+        let p = Planner::new(&c, &robot);
+        // support starts 0.75 + 0.5 s into the period; 0.5 s later: 6000 + 4000 x 0.5
+        let t = p.walk_start() + 1.75;
+        let sp = p.step(&PlannerInputs {
+            cycle: (t * 1000.0).round() as u64,
+            terrain: None,
+        });
+        assert_eq!(sp[1].phase, phase::SUPPORT);
+        assert!(
+            (sp[1].force_desired - 8000.0).abs() < 1e-6,
+            "{}",
+            sp[1].force_desired
+        );
+        let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+        assert!((total - robot.weight()).abs() < 1e-6);
     }
 
     #[test]

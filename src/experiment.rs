@@ -1,0 +1,323 @@
+//! `hexmesh experiment rig|robot`: the paper's force-tracking comparisons, run as lockstep
+//! meshes on the plant, scored from their recordings (the leg's command sample and the plant's
+//! ground truth), printed as a table and written as CSV and JSON.
+//!
+//! - `rig` (Fig. 10): `launch-single-leg.toml`, leg LM stepping every 2 s onto hard ground,
+//!   foam or soil, with a ramp and an accelerating desired force in support, per method of LM
+//!   (the five standing legs keep IC).
+//! - `robot` (Fig. 16, Table 4): the four-leg walk of `launch.toml` on hard ground and on the
+//!   soft soil hillside, leg RR through swing, the 6000 N transition and support, per method,
+//!   once with every leg under the method and once with RR alone under it.
+//!
+//! Scores per touch-down of the studied leg, then the median over touch-downs:
+//! - settle time: from the start of the transition until the force stays within 10 % of the
+//!   desired (at least 300 N) for 100 ms, s;
+//! - steady-state error: RMS of F_r - F over the last 0.5 s of support, N;
+//! - torso tilt error: the largest change of the torso's pitch and roll (truth) from its value
+//!   at touch-down, within 1 s after it, degrees.
+
+use anyhow::{bail, Context, Result};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExperimentArgs {
+    /// `rig` (single leg, Fig. 10) or `robot` (whole robot, Fig. 16 / Table 4).
+    pub which: String,
+    /// Methods to compare.
+    #[arg(long, value_delimiter = ',', default_value = "ic,ad,af")]
+    pub methods: Vec<String>,
+    /// Where the recordings, CSV and JSON go.
+    #[arg(long, default_value = "experiments")]
+    pub out: PathBuf,
+    /// Seed of every run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// One configuration to run: a launch file, a terrain and edits to the launch text.
+struct Case {
+    name: String,
+    launch: &'static str,
+    terrain: &'static str,
+    leg: usize,
+    /// Only this leg runs the compared method.
+    only: Option<&'static str>,
+    duration: f64,
+    edits: Vec<(String, String)>,
+}
+
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct Score {
+    pub case: String,
+    pub method: String,
+    pub touchdowns: usize,
+    pub settle_s: f64,
+    pub steady_rms_n: f64,
+    pub tilt_deg: f64,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Reads the studied leg's commands and the truth's attitude by cycle.
+fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, BTreeMap<u64, [f64; 2]>)> {
+    let data = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let topic = format!("/hexmesh/ctrl/leg/{leg}/command");
+    let mut cmds = Vec::new();
+    let mut att = BTreeMap::new();
+    for m in mcap::MessageStream::new(&data)? {
+        let m = m?;
+        if m.channel.topic == topic {
+            cmds.push(serde_json::from_slice::<Value>(&m.data)?);
+        } else if m.channel.topic == "/hexmesh/plant/truth" {
+            let v: Value = serde_json::from_slice(&m.data)?;
+            let seq = v["header"]["seq"].as_u64().unwrap_or(0);
+            let rpy = &v["rpy"];
+            att.insert(
+                seq,
+                [
+                    rpy[0].as_f64().unwrap_or(0.0),
+                    rpy[1].as_f64().unwrap_or(0.0),
+                ],
+            );
+        }
+    }
+    cmds.sort_by_key(|c| c["header"]["seq"].as_u64().unwrap_or(0));
+    Ok((cmds, att))
+}
+
+/// Scores one recording.
+pub fn score(cmds: &[Value], att: &BTreeMap<u64, [f64; 2]>) -> (usize, f64, f64, f64) {
+    let f = |c: &Value, k: &str| c[k].as_f64().unwrap_or(0.0);
+    let ph = |c: &Value| c["phase"].as_u64().unwrap_or(99);
+    let seq = |c: &Value| c["header"]["seq"].as_u64().unwrap_or(0);
+    let (mut settle, mut rms, mut tilt) = (Vec::new(), Vec::new(), Vec::new());
+    let mut i = 1;
+    while i < cmds.len() {
+        // a touch-down: swing (0) followed by transition (1)
+        if !(ph(&cmds[i - 1]) == 0 && ph(&cmds[i]) == 1) {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        let mut end = start;
+        while end < cmds.len() && matches!(ph(&cmds[end]), 1 | 2) {
+            end += 1;
+        }
+        let window = &cmds[start..end];
+        // settle: first cycle from which the force stays in the band for 100 cycles
+        let inside = |c: &Value| {
+            let fr = f(c, "force_desired");
+            (fr - f(c, "force_measured")).abs() <= (0.1 * fr).max(300.0)
+        };
+        let mut run = 0;
+        let mut settled = None;
+        for (k, c) in window.iter().enumerate() {
+            if inside(c) {
+                run += 1;
+                if run >= 100 {
+                    settled = Some((k + 1 - run) as f64 * 1e-3);
+                    break;
+                }
+            } else {
+                run = 0;
+            }
+        }
+        if let Some(s) = settled {
+            settle.push(s);
+        } else {
+            settle.push(window.len() as f64 * 1e-3);
+        }
+        let support: Vec<&Value> = window.iter().filter(|c| ph(c) == 2).collect();
+        let tail = &support[support.len().saturating_sub(500)..];
+        if !tail.is_empty() {
+            let sq: f64 = tail
+                .iter()
+                .map(|c| (f(c, "force_desired") - f(c, "force_measured")).powi(2))
+                .sum();
+            rms.push((sq / tail.len() as f64).sqrt());
+        }
+        let t0 = seq(&cmds[start]);
+        if let Some(a0) = att.get(&t0) {
+            let worst = att
+                .range(t0..t0 + 1000)
+                .map(|(_, a)| (a[0] - a0[0]).abs().max((a[1] - a0[1]).abs()))
+                .fold(0.0f64, f64::max);
+            tilt.push(worst.to_degrees());
+        }
+        i = end.max(i + 1);
+    }
+    let n = settle.len();
+    (n, median(&mut settle), median(&mut rms), median(&mut tilt))
+}
+
+fn cases(which: &str) -> Result<Vec<Case>> {
+    let mut out = Vec::new();
+    match which {
+        "rig" => {
+            for (tname, terrain) in [
+                ("hard", "terrain/flat-hard.toml"),
+                ("foam", "terrain/foam-patch.toml"),
+                ("soil", "terrain/soil-patch.toml"),
+            ] {
+                for profile in ["ramp", "accelerating"] {
+                    out.push(Case {
+                        name: format!("rig {tname} {profile}"),
+                        launch: "launch-single-leg.toml",
+                        terrain,
+                        leg: 1,
+                        only: Some("LM"),
+                        duration: 16.0,
+                        edits: vec![(
+                            "rig_leg = \"LM\"".into(),
+                            format!("rig_leg = \"LM\"\nrig_profile = \"{profile}\""),
+                        )],
+                    });
+                }
+            }
+        }
+        "robot" => {
+            for (tname, terrain) in [
+                ("hard", "terrain/flat-hard.toml"),
+                ("soft", "terrain/hillside-soil-10.toml"),
+            ] {
+                // every leg with the method, and RR alone with it (the others under IC)
+                for (suffix, only) in [("all legs", None), ("RR only", Some("RR"))] {
+                    out.push(Case {
+                        name: format!("robot {tname} {suffix}"),
+                        launch: "launch.toml",
+                        terrain,
+                        leg: 5,
+                        only,
+                        duration: 34.0,
+                        edits: Vec::new(),
+                    });
+                }
+            }
+        }
+        w => bail!("unknown experiment `{w}`: rig or robot"),
+    }
+    Ok(out)
+}
+
+pub fn run(a: ExperimentArgs) -> Result<i32> {
+    let repo = std::env::current_dir()?;
+    let exe = std::env::current_exe()?;
+    std::fs::create_dir_all(&a.out)?;
+    let mut scores = Vec::new();
+    for case in cases(&a.which)? {
+        for method in &a.methods {
+            let text = std::fs::read_to_string(repo.join(case.launch))
+                .with_context(|| format!("reading {}", case.launch))?;
+            // the rig compares the stepping leg's method, the other five stand under IC; the
+            // robot runs every leg with the method
+            let method_line = match case.only {
+                Some(name) => format!("method = \"ic\"\nmethods = {{ {name} = \"{method}\" }}"),
+                None => format!("method = \"{method}\""),
+            };
+            let mut text = text
+                .replace("method = \"ic\"", &method_line)
+                .replace(
+                    "robot = \"robot.toml\"",
+                    &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+                )
+                .replace(
+                    "terrain = \"terrain/",
+                    &format!("terrain = \"{}/", repo.join("terrain").display()),
+                );
+            for (from, to) in &case.edits {
+                text = text.replace(from, to);
+            }
+            let slug = format!("{}-{method}", case.name.replace(' ', "-"));
+            let launch = a.out.join(format!("{slug}.toml"));
+            std::fs::write(&launch, text)?;
+            let rec = a.out.join(format!("{slug}.mcap"));
+            eprintln!("experiment: {} with {method} ...", case.name);
+            let status = Command::new(&exe)
+                .arg("launch")
+                .arg(&launch)
+                .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
+                .args(["--duration", &case.duration.to_string()])
+                .arg("--terrain")
+                .arg(repo.join(case.terrain))
+                .arg("--record")
+                .arg(&rec)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status()?;
+            if !status.success() {
+                bail!("{} with {method} failed: {status}", case.name);
+            }
+            let (cmds, att) = read(&rec, case.leg)?;
+            let (n, settle, rms, tilt) = score(&cmds, &att);
+            scores.push(Score {
+                case: case.name.clone(),
+                method: method.clone(),
+                touchdowns: n,
+                settle_s: settle,
+                steady_rms_n: rms,
+                tilt_deg: tilt,
+            });
+        }
+    }
+    println!(
+        "\n{:<26} {:<7} {:>6} {:>10} {:>12} {:>10}",
+        "case", "method", "steps", "settle s", "steady N", "tilt deg"
+    );
+    let mut csv = String::from("case,method,touchdowns,settle_s,steady_rms_n,tilt_deg\n");
+    for s in &scores {
+        println!(
+            "{:<26} {:<7} {:>6} {:>10.3} {:>12.0} {:>10.3}",
+            s.case, s.method, s.touchdowns, s.settle_s, s.steady_rms_n, s.tilt_deg
+        );
+        csv.push_str(&format!(
+            "{},{},{},{:.4},{:.1},{:.4}\n",
+            s.case, s.method, s.touchdowns, s.settle_s, s.steady_rms_n, s.tilt_deg
+        ));
+    }
+    std::fs::write(a.out.join(format!("{}.csv", a.which)), csv)?;
+    std::fs::write(
+        a.out.join(format!("{}.json", a.which)),
+        serde_json::to_vec_pretty(&scores)?,
+    )?;
+    println!("\nrecordings, CSV and JSON in {}", a.out.display());
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(seq: u64, phase: u64, fr: f64, f: f64) -> Value {
+        serde_json::json!({"header": {"seq": seq}, "phase": phase, "force_desired": fr, "force_measured": f})
+    }
+
+    #[test]
+    fn settle_time_and_steady_error_by_hand() {
+        // swing, then 2000 cycles down: the force ramps to the desired 6000 N over 300 ms and
+        // holds it with a 100 N error
+        let mut cmds = vec![cmd(0, 0, 0.0, 0.0)];
+        for k in 0..2000u64 {
+            let f = if k < 300 { 20.0 * k as f64 } else { 5900.0 };
+            cmds.push(cmd(k + 1, if k < 500 { 1 } else { 2 }, 6000.0, f));
+        }
+        let mut att = BTreeMap::new();
+        for k in 0..2001u64 {
+            att.insert(k, [0.0, if k == 400 { 0.01 } else { 0.0 }]);
+        }
+        let (n, settle, rms, tilt) = score(&cmds, &att);
+        assert_eq!(n, 1);
+        // inside 10 % (600 N) from 5400 N on: k = 270
+        assert!((settle - 0.270).abs() < 1e-9, "{settle}");
+        assert!((rms - 100.0).abs() < 1e-9);
+        assert!((tilt - 0.01f64.to_degrees()).abs() < 1e-9);
+    }
+}
