@@ -67,8 +67,11 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// Torso roll and pitch from the ground truth, by cycle.
+type Attitude = BTreeMap<u64, [f64; 2]>;
+
 /// Reads the studied leg's commands and the truth's attitude by cycle.
-fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, BTreeMap<u64, [f64; 2]>)> {
+fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude)> {
     let data = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     let topic = format!("/hexmesh/ctrl/leg/{leg}/command");
     let mut cmds = Vec::new();
@@ -95,7 +98,7 @@ fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, BTreeMap<u64, [f64; 2]>)
 }
 
 /// Scores one recording.
-pub fn score(cmds: &[Value], att: &BTreeMap<u64, [f64; 2]>) -> (usize, f64, f64, f64) {
+pub fn score(cmds: &[Value], att: &Attitude) -> (usize, f64, f64, f64) {
     let f = |c: &Value, k: &str| c[k].as_f64().unwrap_or(0.0);
     let ph = |c: &Value| c["phase"].as_u64().unwrap_or(99);
     let seq = |c: &Value| c["header"]["seq"].as_u64().unwrap_or(0);
