@@ -1,6 +1,6 @@
 //! `hexmesh experiment rig|robot`: the paper's force-tracking comparisons, run as lockstep
 //! meshes on the plant, scored from their recordings (the leg's command sample and the plant's
-//! ground truth), printed as a table and written as CSV and JSON.
+//! ground truth), printed as a table and written as CSV and JSON, with one PNG per case.
 //!
 //! - `rig` (Fig. 10): `launch-single-leg.toml`, leg LM stepping every 2 s onto hard ground,
 //!   foam or soil, with a ramp and an accelerating desired force in support, per method of LM
@@ -211,12 +211,100 @@ fn cases(which: &str) -> Result<Vec<Case>> {
     Ok(out)
 }
 
+/// The studied leg's force and the torso's roll and pitch around its second touch-down, every
+/// method on one figure (the paper's Fig. 10 and 16).
+fn plot_case(path: &Path, case: &Case, runs: &[(String, Vec<Value>, Attitude)]) -> Result<()> {
+    use crate::plot::{figure, Panel, Series};
+    let Some((_, first, _)) = runs.first() else {
+        return Ok(());
+    };
+    let ph = |c: &Value| c["phase"].as_u64().unwrap_or(99);
+    let seq = |c: &Value| c["header"]["seq"].as_u64().unwrap_or(0);
+    let downs: Vec<usize> = (1..first.len())
+        .filter(|&i| ph(&first[i - 1]) == 0 && ph(&first[i]) == 1)
+        .collect();
+    let Some(&td) = downs.get(1).or(downs.first()) else {
+        return Ok(());
+    };
+    let t0 = seq(&first[td]);
+    let mut end = td;
+    while end < first.len() && matches!(ph(&first[end]), 1 | 2) {
+        end += 1;
+    }
+    let (from, to) = (
+        t0.saturating_sub(300),
+        seq(&first[end.min(first.len() - 1)]) + 300,
+    );
+    let t = |s: u64| (s as f64 - t0 as f64) * 1e-3;
+    let f = |c: &Value, k: &str| c[k].as_f64().unwrap_or(0.0);
+    let window = |cmds: &[Value]| -> Vec<Value> {
+        cmds.iter()
+            .filter(|c| (from..=to).contains(&seq(c)))
+            .cloned()
+            .collect()
+    };
+    let mut force = vec![Series {
+        name: "desired".into(),
+        colour: 0,
+        points: window(first)
+            .iter()
+            .map(|c| (t(seq(c)), f(c, "force_desired")))
+            .collect(),
+    }];
+    let (mut roll, mut pitch) = (Vec::new(), Vec::new());
+    for (i, (method, cmds, att)) in runs.iter().enumerate() {
+        force.push(Series {
+            name: method.to_uppercase(),
+            colour: i + 1,
+            points: window(cmds)
+                .iter()
+                .map(|c| (t(seq(c)), f(c, "force_measured")))
+                .collect(),
+        });
+        let a0 = att.get(&t0).copied().unwrap_or_default();
+        for (k, out) in [(0, &mut roll), (1, &mut pitch)] {
+            out.push(Series {
+                name: method.to_uppercase(),
+                colour: i + 1,
+                points: att
+                    .range(from..=to)
+                    .map(|(s, a)| (t(*s), (a[k] - a0[k]).to_degrees()))
+                    .collect(),
+            });
+        }
+    }
+    figure(
+        path,
+        &format!(
+            "{}: leg {} force and torso attitude around a touch-down",
+            case.name,
+            hexmesh_robot::LEG_NAMES[case.leg]
+        ),
+        "time from touch-down, s",
+        &[
+            Panel {
+                y_label: "foot force, N".into(),
+                series: force,
+            },
+            Panel {
+                y_label: "roll change, deg".into(),
+                series: roll,
+            },
+            Panel {
+                y_label: "pitch change, deg".into(),
+                series: pitch,
+            },
+        ],
+    )
+}
+
 pub fn run(a: ExperimentArgs) -> Result<i32> {
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
     let mut scores = Vec::new();
     for case in cases(&a.which)? {
+        let mut runs: Vec<(String, Vec<Value>, Attitude)> = Vec::new();
         for method in &a.methods {
             let text = std::fs::read_to_string(repo.join(case.launch))
                 .with_context(|| format!("reading {}", case.launch))?;
@@ -269,7 +357,10 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 steady_rms_n: rms,
                 tilt_deg: tilt,
             });
+            runs.push((method.clone(), cmds, att));
         }
+        let png = a.out.join(format!("{}.png", case.name.replace(' ', "-")));
+        plot_case(&png, &case, &runs)?;
     }
     println!(
         "\n{:<26} {:<7} {:>6} {:>10} {:>12} {:>10}",
@@ -291,7 +382,10 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
         a.out.join(format!("{}.json", a.which)),
         serde_json::to_vec_pretty(&scores)?,
     )?;
-    println!("\nrecordings, CSV and JSON in {}", a.out.display());
+    println!(
+        "\nrecordings, CSV, JSON and PNG plots in {}",
+        a.out.display()
+    );
     Ok(0)
 }
 

@@ -5,6 +5,7 @@ mod bench;
 mod experiment;
 mod launch;
 mod nodes;
+mod plot;
 mod stepbench;
 mod summary;
 
