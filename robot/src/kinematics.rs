@@ -38,23 +38,7 @@ impl Leg {
 
     /// d(foot)/dq in the torso frame.
     pub fn jacobian(&self, q: &[f64; 3]) -> Matrix3<f64> {
-        let (s1, c1) = (self.yaw + q[0]).sin_cos();
-        let (s2, c2) = q[1].sin_cos();
-        let (s23, c23) = (q[1] + q[2]).sin_cos();
-        let reach = self.l1 + self.l2 * c2 + self.l3 * c23;
-        let dreach2 = -self.l2 * s2 - self.l3 * s23;
-        let dreach3 = -self.l3 * s23;
-        Matrix3::new(
-            -s1 * reach,
-            c1 * dreach2,
-            c1 * dreach3,
-            c1 * reach,
-            s1 * dreach2,
-            s1 * dreach3,
-            0.0,
-            -self.l2 * c2 - self.l3 * c23,
-            -self.l3 * c23,
-        )
+        self.fk_jacobian(q).1
     }
 
     /// [`Self::fk`] and [`Self::jacobian`] together, sharing their trigonometry.
