@@ -21,6 +21,7 @@ use hexmesh_protocol::{
 };
 use hexmesh_robot::{RobotModel, GRAVITY};
 use hydraulics::{Cylinder, Pump};
+use ipc_types::{GroundTruth, Header};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -39,36 +40,6 @@ const STRIDE_MIN_SWING_CYCLES: u64 = 200;
 enum Target {
     Joints([[f64; 3]; LEGS]),
     Valves([[f64; 3]; LEGS]),
-}
-
-/// Ground truth of the plant, for scoring and summaries.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct Truth {
-    pub position: [f64; 3],
-    pub velocity: [f64; 3],
-    pub rpy: [f64; 3],
-    pub rate: [f64; 3],
-    pub foot_force: [[f64; 3]; LEGS],
-    pub foot_pos: [[f64; 3]; LEGS],
-    /// Depth below the undisturbed surface, m.
-    pub sinkage: [f64; LEGS],
-    pub contact: [bool; LEGS],
-    /// Plane z = a0 + a1 x + a2 y through the surface under the six feet, world.
-    pub plane: [f64; 3],
-    pub slope_pitch: f64,
-    pub slope_roll: f64,
-    /// Lowest torso bottom corner above the surface below it, m (negative: in the ground).
-    pub torso_clearance: f64,
-    /// Vertical force carried by the torso corners (resting on the ground), N.
-    pub torso_ground_force: f64,
-    pub supply_pressure: f64,
-    pub pump_flow: f64,
-    /// Hydraulic energy since start, J, and in the last complete stride.
-    pub energy: f64,
-    pub stride_energy: f64,
-    pub strides: u32,
-    /// Cylinder forces, N, hip, thigh, knee per leg.
-    pub cylinder_force: [[f64; 3]; LEGS],
 }
 
 pub struct Plant {
@@ -179,10 +150,6 @@ impl Plant {
 
     pub fn robot(&self) -> &RobotModel {
         &self.robot
-    }
-
-    pub fn terrain(&self) -> &Terrain {
-        &self.terrain
     }
 
     /// Targets for the next cycles. Joint targets are clamped to the joint range; non-finite
@@ -343,11 +310,6 @@ impl Plant {
         }
     }
 
-    /// Cycle number of the last state frame.
-    pub fn seq(&self) -> u64 {
-        self.seq
-    }
-
     /// The state frame of the current instant (sequence `seq`).
     pub fn sense(&mut self) -> StateFrame {
         let nz = self.cfg.noise.clone();
@@ -456,7 +418,9 @@ impl Plant {
         f
     }
 
-    pub fn truth(&self) -> Truth {
+    /// The ground truth of the current instant, as published on `hexmesh/plant/truth`
+    /// (`publish_time_ns` is the publisher's to set).
+    pub fn truth(&self) -> GroundTruth {
         let (roll, pitch, yaw) = self.att.euler_angles();
         let r: Rotation3<f64> = self.att.to_rotation_matrix();
         let half = self.robot.size / 2.0;
@@ -466,13 +430,19 @@ impl Plant {
             let below = self.terrain.height(p.x, p.y);
             lowest = lowest.min((p.z - below) * self.terrain.normal.z);
         }
-        let mut t = Truth {
+        let mut t = GroundTruth {
+            header: Header {
+                seq: self.seq,
+                robot_time_ns: self.seq * CYCLE_NS,
+                publish_time_ns: 0,
+            },
             position: self.p.into(),
             velocity: self.v.into(),
             rpy: [roll, pitch, yaw],
             rate: self.w.into(),
             torso_clearance: lowest,
             torso_ground_force: self.corner_force_z,
+            torso_contact: (self.corner_force_z > 0.0) as u32,
             supply_pressure: self.pump.pressure,
             pump_flow: self.pump.flow,
             energy: self.pump.energy,
@@ -485,16 +455,10 @@ impl Plant {
             let pf = self.p + r * (self.robot.legs[l].fk(&self.q[l]) - self.robot.com);
             t.foot_force[l] = self.foot_force[l].into();
             t.foot_pos[l] = pf.into();
-            t.contact[l] = self.foot_force[l].norm() > 0.0;
-            t.sinkage[l] = if t.contact[l] {
-                self.feet[l].depth
-            } else {
-                0.0
-            };
+            let contact = self.foot_force[l].norm() > 0.0;
+            t.contact_mask |= (contact as u32) << l;
+            t.sinkage[l] = if contact { self.feet[l].depth } else { 0.0 };
             surface[l] = Vector3::new(pf.x, pf.y, self.terrain.height(pf.x, pf.y));
-            for k in 0..3 {
-                t.cylinder_force[l][k] = self.cyl[l][k].force(&self.robot.cylinders[k]);
-            }
         }
         t.plane = fit_plane(&surface);
         // a torso lying on z = a0 + a1 x + a2 y: normal (-a1, -a2, 1)

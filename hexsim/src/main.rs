@@ -13,8 +13,8 @@ use hexmesh_protocol::{
 };
 use hexmesh_robot::RobotModel;
 use hexsim::terrain::Terrain;
-use hexsim::{Plant, Truth, CYCLE_NS};
-use ipc_types::{names, GroundTruth, Header, LEGS};
+use hexsim::{Plant, CYCLE_NS};
+use ipc_types::{names, GroundTruth};
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
@@ -135,37 +135,10 @@ fn sleep_until(ns: u64) {
     {}
 }
 
-fn ground_truth(t: &Truth, seq: u64) -> GroundTruth {
-    let mut g = GroundTruth {
-        header: Header {
-            seq,
-            robot_time_ns: seq * CYCLE_NS,
-            publish_time_ns: now_ns(),
-        },
-        position: t.position,
-        velocity: t.velocity,
-        rpy: t.rpy,
-        rate: t.rate,
-        foot_pos: t.foot_pos,
-        foot_force: t.foot_force,
-        sinkage: t.sinkage,
-        torso_contact: (t.torso_ground_force > 0.0) as u32,
-        plane: t.plane,
-        slope_pitch: t.slope_pitch,
-        slope_roll: t.slope_roll,
-        torso_clearance: t.torso_clearance,
-        torso_ground_force: t.torso_ground_force,
-        supply_pressure: t.supply_pressure,
-        pump_flow: t.pump_flow,
-        energy: t.energy,
-        stride_energy: t.stride_energy,
-        strides: t.strides,
-        ..Default::default()
-    };
-    for l in 0..LEGS {
-        g.contact_mask |= (t.contact[l] as u32) << l;
-    }
-    g
+/// The truth sample stamped with the host clock.
+fn stamped(mut t: GroundTruth) -> GroundTruth {
+    t.header.publish_time_ns = now_ns();
+    t
 }
 
 fn main() -> Result<()> {
@@ -298,7 +271,7 @@ fn main() -> Result<()> {
         }
         if n == 0 {
             // the truth of cycle 0, once the mesh has answered its first frame
-            publish(&truth_pub, ground_truth(&plant.truth(), frame.seq))?;
+            publish(&truth_pub, stamped(plant.truth()))?;
         }
         frame = plant.step();
         frame.missed_commands = stats.missed_commands as u32;
@@ -313,7 +286,7 @@ fn main() -> Result<()> {
         n += 1;
 
         let t = plant.truth();
-        publish(&truth_pub, ground_truth(&t, frame.seq))?;
+        publish(&truth_pub, stamped(t))?;
         stats.peak_supply_pressure_mpa =
             stats.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
         if !stats.stood_up

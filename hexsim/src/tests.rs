@@ -1,5 +1,6 @@
 use super::*;
 use hexmesh_config::{NoiseConfig, VisionConfig};
+use ipc_types::GroundTruth;
 
 pub fn config() -> PlantConfig {
     PlantConfig {
@@ -59,7 +60,7 @@ fn run(p: &mut Plant, cycles: usize) {
     }
 }
 
-fn vertical_sum(t: &Truth) -> f64 {
+fn vertical_sum(t: &GroundTruth) -> f64 {
     t.foot_force.iter().map(|f| f[2]).sum::<f64>()
 }
 
