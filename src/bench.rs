@@ -249,22 +249,12 @@ fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
     for terrain in terrains {
         let run = std::env::temp_dir().join(format!("hexmesh-bench-plant-{}", std::process::id()));
         std::fs::create_dir_all(&run)?;
-        // the launch file with this terrain (absolute path) and the plant's ports
-        let text = launch.text.replace(
-            &format!("terrain = \"{}\"", plant.terrain),
-            &format!(
-                "terrain = \"{}\"",
-                std::fs::canonicalize(&terrain)?.display()
-            ),
-        );
-        let file = run.join("launch.toml");
-        std::fs::write(&file, text)?;
-        std::fs::copy(&launch.robot_path, run.join(&launch.file.mesh.robot))?;
         let sock =
             UdpSocket::bind(&plant.host).with_context(|| format!("binding {}", plant.host))?;
         sock.set_read_timeout(Some(Duration::from_secs(5)))?;
         let mut child = Command::new(&exe)
-            .env("HEXMESH_LAUNCH", &file)
+            .env("HEXMESH_LAUNCH", &launch.path)
+            .env("HEXMESH_TERRAIN", &terrain)
             .env("HEXMESH_CLOCK", "lockstep")
             .env("HEXMESH_DURATION_S", a.duration.to_string())
             .env(

@@ -314,16 +314,10 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 Some(name) => format!("method = \"ic\"\nmethods = {{ {name} = \"{method}\" }}"),
                 None => format!("method = \"{method}\""),
             };
-            let mut text = text
-                .replace("method = \"ic\"", &method_line)
-                .replace(
-                    "robot = \"robot.toml\"",
-                    &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-                )
-                .replace(
-                    "terrain = \"terrain/",
-                    &format!("terrain = \"{}/", repo.join("terrain").display()),
-                );
+            let mut text = text.replace("method = \"ic\"", &method_line).replace(
+                "robot = \"robot.toml\"",
+                &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+            );
             for (from, to) in &case.edits {
                 text = text.replace(from, to);
             }

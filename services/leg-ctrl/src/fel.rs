@@ -13,6 +13,7 @@
 // weight-matrix indices read clearer than iterator chains
 #![allow(clippy::needless_range_loop)]
 
+use hexmesh_config::InnerLoopConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -50,21 +51,9 @@ pub struct Fel {
     pub u_n: f64,
 }
 
-/// Inner-loop figures of one joint.
-#[derive(Debug, Clone, Copy)]
-pub struct FelConfig {
-    pub hidden: usize,
-    pub weight_range: f64,
-    pub learning_rate: f64,
-    pub u_max: f64,
-    pub kp: f64,
-    pub kd: f64,
-    pub pause_threshold: f64,
-}
-
 impl Fel {
     /// Weights uniform in [-w, w] from `seed`.
-    pub fn new(c: &FelConfig, seed: u64) -> Self {
+    pub fn new(c: &InnerLoopConfig, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let w = c.weight_range;
         let mut u = || {
@@ -156,15 +145,11 @@ impl Fel {
 mod tests {
     use super::*;
 
-    fn cfg() -> FelConfig {
-        FelConfig {
-            hidden: 8,
-            weight_range: 0.1,
-            learning_rate: 0.07,
-            u_max: 0.05,
+    fn cfg() -> InnerLoopConfig {
+        InnerLoopConfig {
+            enabled: true,
             kp: 0.5,
-            kd: 0.0,
-            pause_threshold: 1e-5,
+            ..Default::default()
         }
     }
 

@@ -10,7 +10,7 @@ pub mod fel;
 pub mod fuzzy;
 pub mod impedance;
 
-pub use fel::{Fel, FelConfig};
+pub use fel::Fel;
 pub use impedance::Impedance;
 
 use hexmesh_config::{ForceMethod, LegCtrlConfig};
@@ -85,15 +85,6 @@ impl LegController {
     pub fn new(cfg: &LegCtrlConfig, leg: Leg, index: u32, seed: u64) -> Self {
         let method = cfg.method_of(LEG_NAMES[index as usize]);
         let i = &cfg.inner;
-        let fel = FelConfig {
-            hidden: i.hidden,
-            weight_range: i.weight_range,
-            learning_rate: i.learning_rate,
-            u_max: i.u_max,
-            kp: i.kp,
-            kd: i.kd,
-            pause_threshold: i.pause_threshold,
-        };
         let base = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (index as u64) << 8;
         LegController {
             leg,
@@ -109,7 +100,7 @@ impl LegController {
             ),
             inner: i
                 .enabled
-                .then(|| core::array::from_fn(|k| Fel::new(&fel, base + k as u64))),
+                .then(|| core::array::from_fn(|k| Fel::new(i, base + k as u64))),
             last_q: None,
             last_phase: phase::HOLD,
             stats: LegStats::default(),

@@ -272,10 +272,10 @@ impl Planner {
         let mut free = [false; LEGS];
         let mut down = 0;
         for l in 0..LEGS {
-            match plans[l].phase {
-                phase::TRANSITION => force[l] = self.cfg.transition_force,
-                _ if plans[l].fixed.is_some() => force[l] = plans[l].fixed.unwrap_or(0.0),
-                phase::SUPPORT | phase::STAND => {
+            match (plans[l].fixed, plans[l].phase) {
+                (Some(f), _) => force[l] = f,
+                (None, phase::TRANSITION) => force[l] = self.cfg.transition_force,
+                (None, phase::SUPPORT | phase::STAND) => {
                     free[l] = true;
                     down += 1;
                 }
