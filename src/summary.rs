@@ -42,6 +42,39 @@ pub struct Summary {
     pub leftover_shm: Vec<String>,
     /// The plant's own statistics as it wrote them (terrain, energy, final ground truth).
     pub plant: Option<Value>,
+    /// The learning inner loop's history, when it ran.
+    pub inner_loop: Option<InnerLoop>,
+}
+
+/// Mean over the six legs, per 5 s bin of swing cycles (see `leg_ctrl::LegStats`).
+#[derive(Debug, Default, Serialize)]
+pub struct InnerLoop {
+    pub bin_s: f64,
+    /// Mean |PD output| and |network output|, rad, summed over the three joints.
+    pub pd_mean: Vec<f64>,
+    pub nn_mean: Vec<f64>,
+    /// RMS joint tracking error in swing, rad.
+    pub joint_err_rms: Vec<f64>,
+}
+
+impl InnerLoop {
+    /// (first, last) bin that holds swing cycles.
+    fn span(&self) -> Option<(usize, usize)> {
+        let first = self.pd_mean.iter().position(|v| *v > 0.0)?;
+        let last = self.pd_mean.iter().rposition(|v| *v > 0.0)?;
+        Some((first, last))
+    }
+
+    /// |u_f| / (|u_f| + |u_n|) in bin `k`.
+    pub fn pd_share(&self, k: usize) -> f64 {
+        let pd = self.pd_mean.get(k).copied().unwrap_or(0.0);
+        let nn = self.nn_mean.get(k).copied().unwrap_or(0.0);
+        if pd + nn > 0.0 {
+            pd / (pd + nn)
+        } else {
+            0.0
+        }
+    }
 }
 
 fn read(dir: &Path, file: &str) -> Option<Value> {
@@ -122,6 +155,18 @@ impl Summary {
         }
         // leg workers: one file per process instance (a restarted worker writes its own)
         let mut sums = [(0.0f64, 0u64); 6];
+        let mut inner = InnerLoop {
+            bin_s: 5.0,
+            ..Default::default()
+        };
+        let add = |to: &mut Vec<f64>, v: &Value| {
+            for (i, x) in v.as_array().into_iter().flatten().enumerate() {
+                if to.len() <= i {
+                    to.resize(i + 1, 0.0);
+                }
+                to[i] += x.as_f64().unwrap_or(0.0) / 6.0;
+            }
+        };
         if let Ok(rd) = std::fs::read_dir(dir) {
             for e in rd.flatten() {
                 let name = e.file_name().to_string_lossy().to_string();
@@ -140,6 +185,9 @@ impl Summary {
                     *e = (e.0 + c, e.1 + a, e.2 + x);
                     sums[leg].0 += f(&v, "force_err_sq_sum");
                     sums[leg].1 += v["support_cycles"].as_u64().unwrap_or(0);
+                    add(&mut inner.pd_mean, &v["pd_mean"]);
+                    add(&mut inner.nn_mean, &v["nn_mean"]);
+                    add(&mut inner.joint_err_rms, &v["joint_err_rms"]);
                 }
             }
         }
@@ -149,6 +197,9 @@ impl Summary {
             .collect();
         let (e, n) = sums.iter().fold((0.0, 0u64), |a, b| (a.0 + b.0, a.1 + b.1));
         s.force_rms = if n > 0 { (e / n as f64).sqrt() } else { 0.0 };
+        if inner.span().is_some() {
+            s.inner_loop = Some(inner);
+        }
         if let Some(r) = read(dir, "recorder.json") {
             if let Some(t) = r["topics"].as_object() {
                 for (k, v) in t {
@@ -233,6 +284,30 @@ impl Summary {
             self.force_rms,
             per.join(" ")
         ));
+        if let Some((i, (a, b))) = self.inner_loop.as_ref().and_then(|i| Some((i, i.span()?))) {
+            let bin = |k: usize| {
+                format!(
+                    "{:.0}-{:.0} s",
+                    k as f64 * i.bin_s,
+                    (k + 1) as f64 * i.bin_s
+                )
+            };
+            let at = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(0.0) * 1e3;
+            let (pd, nn, err) = (&i.pd_mean, &i.nn_mean, &i.joint_err_rms);
+            line(format!(
+                "inner loop:       PD |u_f| {:.2} -> {:.2} mrad, network |u_n| {:.2} -> {:.2} mrad, PD share {:.0} % -> {:.0} %, swing joint error {:.2} -> {:.2} mrad ({} vs {})",
+                at(pd, a),
+                at(pd, b),
+                at(nn, a),
+                at(nn, b),
+                100.0 * i.pd_share(a),
+                100.0 * i.pd_share(b),
+                at(err, a),
+                at(err, b),
+                bin(a),
+                bin(b)
+            ));
+        }
         let l = |k: &str| self.latency_us.get(k).copied().unwrap_or(0.0);
         line(format!("loop latency:     p50 {:.0} us  p99 {:.0} us  p99.9 {:.0} us  max {:.0} us (state out -> command back)", l("p50"), l("p99"), l("p999"), l("max")));
         match &self.recording {

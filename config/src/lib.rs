@@ -216,6 +216,8 @@ pub struct InnerLoopConfig {
     pub u_max: f64,
     /// Learning pauses while |PD output| stays below this, rad.
     pub pause_threshold: f64,
+    /// Joint error that maps to a network input of 1, rad.
+    pub error_scale: f64,
 }
 
 impl Default for InnerLoopConfig {
@@ -229,6 +231,7 @@ impl Default for InnerLoopConfig {
             learning_rate: 0.07,
             u_max: 0.05,
             pause_threshold: 1e-5,
+            error_scale: 0.01,
         }
     }
 }
@@ -565,6 +568,9 @@ impl Launch {
         let inner = &l.inner;
         if inner.hidden == 0 || inner.hidden > 64 {
             return bad("leg_ctrl.inner.hidden", "1 to 64 hidden units");
+        }
+        if !(inner.error_scale > 0.0) {
+            return bad("leg_ctrl.inner.error_scale", "must be positive (rad)");
         }
         if !(inner.kp >= 0.0
             && inner.kd >= 0.0

@@ -76,7 +76,7 @@ impl Fel {
             kd: c.kd,
             pause: c.pause_threshold,
             r_scale: 3.0,
-            e_scale: 0.01,
+            e_scale: c.error_scale,
             e_prev: 0.0,
             last_dir: 0.0,
             u_f: 0.0,
