@@ -255,6 +255,9 @@ fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
 pub fn run(args: LaunchArgs) -> Result<i32> {
     let launch = Launch::load(&args.file).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
+    if let Some(d) = &launch.dbc_path {
+        hexmesh_can::robot::RobotCan::load(d).map_err(|e| BadConfig(e.to_string()))?;
+    }
     let terrain = args.terrain.clone().or(launch.terrain_path.clone());
     if let Some(t) = &terrain {
         if launch.file.plant.is_none() {
@@ -428,6 +431,9 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
     let realtime = env
         .iter()
         .any(|(k, v)| *k == "HEXMESH_CLOCK" && v == "realtime");
+    for r in &p.cfg.ready_paths {
+        let _ = std::fs::remove_file(r);
+    }
     let mut cmd = Command::new(&p.exe);
     if let Some(i) = p.instance {
         cmd.arg(&p.cfg.instance_flag).arg(i.to_string());
@@ -488,8 +494,11 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
 fn wait_ready(p: &mut Proc, stop: &AtomicBool) -> Result<()> {
     let t0 = Instant::now();
     let timeout = Duration::from_secs_f64(p.cfg.ready_timeout_s);
+    let paths = &p.cfg.ready_paths;
     loop {
-        if p.ready.load(Ordering::Relaxed) {
+        if p.ready.load(Ordering::Relaxed)
+            || !paths.is_empty() && paths.iter().all(|r| Path::new(r).exists())
+        {
             return Ok(());
         }
         if let Some(status) = p.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {

@@ -42,6 +42,9 @@ pub struct Summary {
     pub leftover_shm: Vec<String>,
     /// The plant's own statistics as it wrote them (terrain, energy, final ground truth).
     pub plant: Option<Value>,
+    /// sensor-io's CAN counters, when legs are on CAN: frames taken, problems by reason.
+    pub can_frames: u64,
+    pub can_rejected: BTreeMap<String, u64>,
     /// The learning inner loop's history, when it ran.
     pub inner_loop: Option<InnerLoop>,
 }
@@ -146,6 +149,12 @@ impl Summary {
                 .map(|a| a.iter().map(|v| v.as_u64().unwrap_or(0)).collect())
                 .unwrap_or_default();
             s.held_leg_cycles = s.held_per_leg.iter().sum();
+            s.can_frames = io["can_frames"].as_u64().unwrap_or(0);
+            if let Some(r) = io["can_rejected"].as_object() {
+                for (k, v) in r {
+                    s.can_rejected.insert(k.clone(), v.as_u64().unwrap_or(0));
+                }
+            }
             if let Some(r) = io["rejected"].as_object() {
                 for (k, v) in r {
                     s.rejected_datagrams
@@ -246,6 +255,23 @@ impl Summary {
                 format!("({})", nonzero.join(", "))
             }
         ));
+        if self.can_frames > 0 || self.can_rejected.values().any(|v| *v > 0) {
+            let nonzero: Vec<String> = self
+                .can_rejected
+                .iter()
+                .filter(|(_, v)| **v > 0)
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            let plant = self.plant.as_ref().map(|p| &p["can"]);
+            let g = |k: &str| plant.and_then(|c| c[k].as_u64()).unwrap_or(0);
+            line(format!(
+                "CAN:              {} sensor frames taken, problems: {}   plant: {} valve commands taken, {} missed",
+                self.can_frames,
+                if nonzero.is_empty() { "none".into() } else { nonzero.join(", ") },
+                g("commands_taken"),
+                g("missed_commands"),
+            ));
+        }
         let r: Vec<String> = self
             .restarts
             .iter()

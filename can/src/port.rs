@@ -15,6 +15,8 @@ pub enum RxEvent {
     Reject(usize),
     /// SLCAN status flags ([`slcan::status`]).
     Status(u8),
+    /// The host asked for the status flags (seen by the device side).
+    StatusRequest,
 }
 
 /// Which side of an SLCAN link this end is: the host opens the adapter (`C`, `S8`, `O`); the
@@ -243,6 +245,7 @@ impl SlcanPort {
                 Line::Garbage => out(RxEvent::Reject(reject::GARBAGE)),
                 Line::Error => out(RxEvent::Reject(reject::BUS_ERROR)),
                 Line::Status(s) => out(RxEvent::Status(s)),
+                Line::StatusRequest => out(RxEvent::StatusRequest),
                 Line::Ok | Line::Command => {}
             });
         }

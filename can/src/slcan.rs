@@ -36,6 +36,8 @@ pub enum Line {
     Command,
     /// Status flags reply.
     Status(u8),
+    /// `F` alone: the host asks for the status flags.
+    StatusRequest,
     /// Anything else, or a line too long for any frame.
     Garbage,
 }
@@ -66,6 +68,7 @@ pub fn parse_line(l: &[u8]) -> Line {
         b'd' | b'b' => (3, true, false),
         b'D' | b'B' => (8, true, false),
         b'z' | b'Z' if l.len() == 1 => return Line::Ok,
+        b'F' if l.len() == 1 => return Line::StatusRequest,
         b'F' if l.len() == 3 => {
             return hex_n(&l[1..]).map_or(Line::Garbage, |f| Line::Status(f as u8))
         }

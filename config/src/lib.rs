@@ -374,6 +374,11 @@ pub struct ProcessConfig {
     /// This process is the recorder: it gets `--output PATH`, and `--no-record` skips it.
     #[serde(default)]
     pub records: bool,
+    /// For a third-party tool that does not print `hexmesh:ready` (socat making a CAN pty
+    /// link): ready once these absolute paths exist. They are removed before it starts, so a
+    /// stale link of an earlier run is never taken for a new one.
+    #[serde(default)]
+    pub ready_paths: Vec<String>,
 }
 
 fn one() -> Spanned<usize> {
@@ -404,6 +409,72 @@ pub struct LaunchFile {
     pub planner: PlannerConfig,
     #[serde(default)]
     pub process: Vec<ProcessConfig>,
+    /// The robot's CAN buses, if some of its devices are on CAN.
+    pub can: Option<CanConfig>,
+}
+
+/// `[can]`: the DBC file and the buses; each bus names the legs whose cylinder sensors, foot
+/// force amplifier and valve drivers are on it (the IMU, pump and vision stay on UDP).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanConfig {
+    /// The DBC file, relative to the launch file: the one source of the frame layout.
+    pub dbc: String,
+    /// Realtime: how long sensor-io waits after the state frame for the cycle's CAN frames, us.
+    #[serde(default = "gather_us")]
+    pub gather_us: u64,
+    /// Lockstep: the same wait, ms (only a dead link runs into it).
+    #[serde(default = "lockstep_gather_ms")]
+    pub lockstep_gather_ms: u64,
+    /// A node that misses this many cycles in a row is silent: held, and not waited for until
+    /// it sends again.
+    #[serde(default = "silent_after_cycles")]
+    pub silent_after_cycles: u32,
+    /// Polls the SLCAN adapters' status flags every this many cycles (0: never).
+    #[serde(default = "status_poll_cycles")]
+    pub status_poll_cycles: u32,
+    #[serde(default)]
+    pub bus: Vec<CanBusConfig>,
+}
+
+fn gather_us() -> u64 {
+    300
+}
+fn lockstep_gather_ms() -> u64 {
+    200
+}
+fn silent_after_cycles() -> u32 {
+    10
+}
+fn status_poll_cycles() -> u32 {
+    100
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanBusConfig {
+    pub name: String,
+    /// sensor-io's end: `slcan:/dev/ttyACM0` (a USB-CAN adapter) or `socketcan:can0`.
+    pub host: String,
+    /// The plant's end of the link (an SLCAN pty), when a plant stands in for the robot.
+    pub robot: Option<String>,
+    /// Leg names (LF, LM, LR, RF, RM, RR) whose devices are on this bus.
+    pub legs: Vec<String>,
+}
+
+impl CanConfig {
+    /// Bus index of each leg, if it is on CAN.
+    pub fn leg_buses(&self) -> [Option<usize>; 6] {
+        let mut v = [None; 6];
+        for (b, bus) in self.bus.iter().enumerate() {
+            for l in &bus.legs {
+                if let Some(i) = hexmesh_robot::LEG_NAMES.iter().position(|n| n == l) {
+                    v[i] = Some(b);
+                }
+            }
+        }
+        v
+    }
 }
 
 /// A parsed and validated launch file with the paths it refers to.
@@ -415,6 +486,8 @@ pub struct Launch {
     pub robot_path: PathBuf,
     /// The plant's terrain file, if the launch file has a plant.
     pub terrain_path: Option<PathBuf>,
+    /// The CAN DBC file, if the launch file has a `[can]` section.
+    pub dbc_path: Option<PathBuf>,
 }
 
 /// Longest time a lockstep publisher waits for a full subscriber before it discards, ms.
@@ -446,6 +519,7 @@ impl Launch {
         let launch = Launch {
             robot_path: dir.join(&file.mesh.robot),
             terrain_path: file.plant.as_ref().map(|p| dir.join(&p.terrain)),
+            dbc_path: file.can.as_ref().map(|c| dir.join(&c.dbc)),
             file,
             path: path.to_path_buf(),
             text,
@@ -458,6 +532,67 @@ impl Launch {
         let f = &self.file;
         let t = &self.text;
         let bad = |key: &str, msg: &str| Err(ConfigError::key(name, t, key, msg));
+        for (i, p) in f.process.iter().enumerate() {
+            if p.ready_paths.iter().any(|r| !r.starts_with('/')) {
+                return Err(ConfigError::key_in(
+                    name,
+                    t,
+                    "process",
+                    i,
+                    "process.ready_paths",
+                    "absolute paths only",
+                ));
+            }
+        }
+        if let Some(c) = &f.can {
+            if c.bus.len() > 8 {
+                return bad("can.bus", "at most 8 buses");
+            }
+            if c.silent_after_cycles == 0 {
+                return bad("can.silent_after_cycles", "must be at least 1");
+            }
+            let mut seen = [false; 6];
+            for (b, bus) in c.bus.iter().enumerate() {
+                let badb = |key: &str, msg: &str| {
+                    Err(ConfigError::key_in(
+                        name,
+                        t,
+                        "can.bus",
+                        b,
+                        &format!("can.bus.{key}"),
+                        msg,
+                    ))
+                };
+                let spec = |s: &str| {
+                    s.starts_with("slcan:/") || s.starts_with("socketcan:") && s.len() > 10
+                };
+                if !spec(&bus.host) {
+                    return badb("host", "expected slcan:/dev/tty... or socketcan:IFACE");
+                }
+                if bus
+                    .robot
+                    .as_deref()
+                    .is_some_and(|r| !r.starts_with("slcan:/"))
+                {
+                    return badb("robot", "the plant's end is an SLCAN pty: slcan:/path");
+                }
+                if bus.legs.is_empty() {
+                    return badb("legs", "name at least one leg");
+                }
+                for l in &bus.legs {
+                    let Some(i) = hexmesh_robot::LEG_NAMES.iter().position(|n| n == l) else {
+                        return badb(
+                            "legs",
+                            &format!("unknown leg {l:?} (LF, LM, LR, RF, RM, RR)"),
+                        );
+                    };
+                    if seen[i] {
+                        return badb("legs", &format!("leg {l} is on two buses"));
+                    }
+                    seen[i] = true;
+                }
+            }
+        }
         if !(f.mesh.duration_s >= 0.0) {
             return bad("mesh.duration_s", "must be zero or positive");
         }

@@ -11,6 +11,7 @@
 // leg and joint indices read clearer than iterator chains in the physics
 #![allow(clippy::needless_range_loop)]
 
+pub mod can;
 pub mod hydraulics;
 pub mod terrain;
 

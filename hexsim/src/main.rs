@@ -5,6 +5,8 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use hexmesh_can::port::{poll_readable, CanPort, Role};
+use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
 use hexmesh_mesh::{now_ns, publish, Shell, ShellArgs};
 use hexmesh_protocol::{
@@ -12,6 +14,7 @@ use hexmesh_protocol::{
     STATE_FRAME_LEN,
 };
 use hexmesh_robot::RobotModel;
+use hexsim::can::{CanStats, PlantCan};
 use hexsim::terrain::Terrain;
 use hexsim::{Plant, CYCLE_NS};
 use ipc_types::{names, GroundTruth};
@@ -60,6 +63,8 @@ struct Stats {
     strides: u32,
     peak_supply_pressure_mpa: f64,
     obstacle_frames: u64,
+    /// The CAN side, if some legs are on CAN.
+    can: Option<CanStats>,
     /// Ground truth at the end of the run.
     end_truth: EndTruth,
     /// CPU seconds of this process.
@@ -169,6 +174,22 @@ fn main() -> Result<()> {
     sock.connect(&cfg.host)
         .with_context(|| format!("connecting to {}", cfg.host))?;
     let truth_pub = shell.publisher::<GroundTruth>(names::TRUTH)?;
+    let mut can = match &launch.file.can {
+        Some(c) => {
+            let dbc = launch.dbc_path.clone().context("[can] without a dbc")?;
+            let map = RobotCan::load(&dbc)?;
+            let mut ports = Vec::new();
+            for b in &c.bus {
+                let spec = b.robot.as_deref().with_context(|| {
+                    format!("[[can.bus]] {}: no `robot` end for the plant", b.name)
+                })?;
+                ports.push(CanPort::open(spec, Role::Device, Duration::from_secs(5))?);
+            }
+            Some(PlantCan::new(map, ports, c.leg_buses()))
+        }
+        None => None,
+    };
+    let can_fds = can.as_ref().map(|c| c.fds()).unwrap_or_default();
     // SAFETY: prctl with an integer argument.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
 
@@ -194,7 +215,11 @@ fn main() -> Result<()> {
 
     let wall0 = Instant::now();
     let mut frame = plant.sense();
-    encode_state(&frame, &mut out);
+    let mut udp_frame = frame;
+    if let Some(c) = &mut can {
+        c.send_sensors(&mut udp_frame);
+    }
+    encode_state(&udp_frame, &mut out);
     let _ = sock.send(&out);
     let mut sent = mono_ns();
     // realtime schedule: state frame n goes out at `tick`; its command is due by `tick + 1 ms`
@@ -228,7 +253,19 @@ fn main() -> Result<()> {
             }
             match sock.recv(&mut inb) {
                 Ok(len) => match decode(&inb[..len]) {
-                    Ok(Frame::Command(c)) if c.seq == frame.seq => {
+                    Ok(Frame::Command(mut c)) if c.seq == frame.seq => {
+                        if let Some(pc) = &mut can {
+                            // the CAN legs' valve commands were sent before the UDP frame
+                            loop {
+                                pc.read();
+                                let now = mono_ns();
+                                if !pc.waiting(c.seq) || now >= deadline {
+                                    break;
+                                }
+                                poll_readable(&can_fds, Duration::from_nanos(deadline - now))?;
+                            }
+                            pc.apply(&mut c);
+                        }
                         latencies.push(mono_ns() - sent);
                         plant.apply(&c);
                         answered = true;
@@ -280,7 +317,12 @@ fn main() -> Result<()> {
             let _ = sock.send(&obstacles_out);
             stats.obstacle_frames += 1;
         }
-        encode_state(&frame, &mut out);
+        let mut udp_frame = frame;
+        if let Some(c) = &mut can {
+            c.read();
+            c.send_sensors(&mut udp_frame);
+        }
+        encode_state(&udp_frame, &mut out);
         let _ = sock.send(&out);
         sent = mono_ns();
         n += 1;
@@ -317,6 +359,7 @@ fn main() -> Result<()> {
         sinkage_m: end.sinkage,
         speed_m_s: end.velocity.iter().map(|v| v * v).sum::<f64>().sqrt(),
     };
+    stats.can = can.map(|c| c.stats);
     stats.cycles = n;
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.robot_s = n as f64 * 1e-3;

@@ -68,6 +68,11 @@ pub struct RobotState {
     pub robot_flags: u32,
     /// Commands the robot reports as missed so far.
     pub robot_missed_commands: u32,
+    /// Bit l: leg l's CAN sensor frames of this cycle are missing or faulty; its values are
+    /// the last good ones and sensor-io holds the leg.
+    pub can_faults: u32,
+    /// CAN problems counted so far (all reasons of `IoStats::can_rejected`).
+    pub can_errors: u32,
     /// Pump supply pressure, Pa, and supply flow, m^3/s.
     pub supply_pressure: f64,
     pub pump_flow: f64,
@@ -299,6 +304,11 @@ pub struct IoStats {
     pub collect_ns: u64,
     /// Obstacle frames accepted.
     pub obstacle_frames: u64,
+    /// CAN frames taken into a cycle.
+    pub can_frames: u64,
+    /// CAN problems by reason (`hexmesh_can::reject`: garbage, unknown id, wrong DLC, out of
+    /// range, late, missed, silent node, node fault, bus error, bus-off).
+    pub can_rejected: [u64; 10],
 }
 
 /// Service names. Each pub/sub service has a companion event service `<name>/event`.
@@ -351,7 +361,7 @@ mod tests {
         assert_eq!((size_of::<Header>(), align_of::<Header>()), (24, 8));
         assert_eq!(
             (size_of::<RobotState>(), align_of::<RobotState>()),
-            (600, 8)
+            (608, 8)
         );
         assert_eq!(
             (size_of::<LegSetpoint>(), align_of::<LegSetpoint>()),
@@ -365,7 +375,7 @@ mod tests {
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
             (256, 8)
         );
-        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (288, 8));
+        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (376, 8));
         assert_eq!((size_of::<Obstacles>(), align_of::<Obstacles>()), (480, 8));
         assert_eq!(
             (size_of::<GroundTruth>(), align_of::<GroundTruth>()),

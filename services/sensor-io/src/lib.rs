@@ -1,6 +1,10 @@
 //! sensor-io's logic: validate robot datagrams into `RobotState`, gather the six leg commands of
 //! a cycle, and hold a leg at its last safe command when its worker is late, missing or sends
 //! non-finite targets. Every rejection is counted by reason; nothing here panics or allocates.
+//! Legs on CAN ([`can`]) get their sensors from their own frames and are held as well while
+//! those are missing or faulty.
+
+pub mod can;
 
 use hexmesh_protocol::{
     decode, CommandFrame, Frame, ObstacleFrame, StateFrame, WireError, TARGET_JOINT_ANGLES,
@@ -18,7 +22,11 @@ pub struct SensorIo {
     received: [bool; LEGS],
     targets: [[f32; 3]; LEGS],
     safe: [[f32; 3]; LEGS],
-    have_safe: bool,
+    /// Legs whose safe command is known (their sensors were seen once).
+    known: u32,
+    /// Legs whose sensors come over CAN, and those without good values this cycle.
+    can_legs: u32,
+    faults: u32,
     obstacles: Option<ObstacleFrame>,
 }
 
@@ -60,6 +68,8 @@ pub fn to_robot_state(f: &StateFrame, publish_time_ns: u64) -> RobotState {
         }),
         robot_flags: f.robot_flags,
         robot_missed_commands: f.missed_commands,
+        can_faults: 0,
+        can_errors: 0,
         supply_pressure: f.supply_pressure as f64,
         pump_flow: f.pump_flow as f64,
     }
@@ -93,7 +103,9 @@ impl SensorIo {
             received: [false; LEGS],
             targets: [[0.0; 3]; LEGS],
             safe: [[0.0; 3]; LEGS],
-            have_safe: false,
+            known: 0,
+            can_legs: 0,
+            faults: 0,
             obstacles: None,
         }
     }
@@ -134,16 +146,41 @@ impl SensorIo {
         }
         self.last_seq = Some(f.seq);
         self.stats.frames += 1;
-        if !self.have_safe {
-            // until a worker commands a leg, hold it where it stands
-            for l in 0..LEGS {
-                self.safe[l] = f.legs[l].q;
-            }
-            self.have_safe = true;
-        }
         self.cycle = Some(f);
         self.received = [false; LEGS];
+        self.faults = 0;
+        self.learn_safe(&f, self.can_legs);
         Some(f)
+    }
+
+    /// The legs whose sensors come over CAN (bit l: leg l).
+    pub fn set_can_legs(&mut self, mask: u32) {
+        self.can_legs = mask;
+    }
+
+    /// The cycle's state with the CAN legs' values filled in, and the legs without good values.
+    pub fn set_can_sensors(&mut self, f: &StateFrame, faults: u32) {
+        if let Some(c) = &mut self.cycle {
+            c.legs = f.legs;
+        }
+        self.faults = faults;
+        self.learn_safe(f, self.can_legs & !faults);
+    }
+
+    /// Until a worker commands a leg, it holds where it stands: its first good joint angles.
+    fn learn_safe(&mut self, f: &StateFrame, legs: u32) {
+        for l in 0..LEGS {
+            let bit = 1 << l;
+            if self.known & bit == 0 && (self.can_legs & bit == 0 || legs & bit != 0) {
+                self.safe[l] = f.legs[l].q;
+                self.known |= bit;
+            }
+        }
+    }
+
+    /// Legs whose safe command is known.
+    pub fn known(&self) -> u32 {
+        self.known
     }
 
     /// A leg worker's command; only the current cycle's counts, others are late.
@@ -189,7 +226,7 @@ impl SensorIo {
             ..Default::default()
         };
         for l in 0..LEGS {
-            if self.received[l] {
+            if self.received[l] && self.faults & (1 << l) == 0 {
                 self.safe[l] = self.targets[l];
             } else {
                 self.stats.held[l] += 1;

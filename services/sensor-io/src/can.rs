@@ -1,0 +1,271 @@
+//! The legs on CAN: each cycle's cylinder and foot-force frames are gathered into that
+//! cycle's state by their cycle counter (seq mod 256); a frame of another cycle is counted
+//! late, never merged. A leg whose frames are missing or faulty, whose node is silent or in
+//! fault, or whose bus reports errors, is flagged in the state and held like a missing worker.
+//! Nothing here allocates after `new`.
+
+use hexmesh_can::port::RxEvent;
+use hexmesh_can::robot::{node_state, Decoded, RobotCan, LEGS};
+use hexmesh_can::slcan::status;
+use hexmesh_can::{reject, CanFrame};
+use hexmesh_protocol::{CommandFrame, StateFrame};
+use hexmesh_robot::hydraulics::CylinderModel;
+
+/// Most buses.
+pub const MAX_BUSES: usize = 8;
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    counter: u8,
+    v: [f64; 3],
+    fault: u8,
+    full: bool,
+}
+
+pub struct CanLegs {
+    map: RobotCan,
+    cylinders: [CylinderModel; 3],
+    /// Bus of each leg on CAN.
+    bus_of: [Option<usize>; LEGS],
+    cyl: [Slot; LEGS],
+    force: [Slot; LEGS],
+    /// Last good values: piston positions, joint angles, foot force.
+    last: [([f32; 3], [f32; 3], [f32; 3]); LEGS],
+    missed_run: [u32; LEGS],
+    silent: [bool; LEGS],
+    node_fault: [bool; LEGS],
+    node_warn: [bool; LEGS],
+    /// SLCAN status flags or SocketCAN error state per bus: legs on it are held meanwhile.
+    bus_trouble: [bool; MAX_BUSES],
+    silent_after: u32,
+    rejected: [u64; reject::COUNT],
+    frames: u64,
+}
+
+impl CanLegs {
+    pub fn new(
+        map: RobotCan,
+        cylinders: [CylinderModel; 3],
+        bus_of: [Option<usize>; LEGS],
+        silent_after: u32,
+    ) -> Self {
+        CanLegs {
+            map,
+            cylinders,
+            bus_of,
+            cyl: [Slot::default(); LEGS],
+            force: [Slot::default(); LEGS],
+            last: [([0.0; 3], [0.0; 3], [0.0; 3]); LEGS],
+            missed_run: [0; LEGS],
+            silent: [false; LEGS],
+            node_fault: [false; LEGS],
+            node_warn: [false; LEGS],
+            bus_trouble: [false; MAX_BUSES],
+            silent_after,
+            rejected: [0; reject::COUNT],
+            frames: 0,
+        }
+    }
+
+    pub fn on_can(&self, leg: usize) -> bool {
+        self.bus_of[leg].is_some()
+    }
+
+    /// An event read from bus `bus`.
+    pub fn on_event(&mut self, bus: usize, e: RxEvent) {
+        match e {
+            RxEvent::Reject(r) => {
+                self.rejected[r] += 1;
+                if r == reject::BUS_OFF {
+                    self.bus_trouble[bus] = true;
+                }
+            }
+            RxEvent::Status(flags) => {
+                let bad = flags & (status::BUS_ERROR | status::ERROR_PASSIVE) != 0;
+                if bad && !self.bus_trouble[bus] {
+                    self.rejected[reject::BUS_ERROR] += 1;
+                }
+                self.bus_trouble[bus] = bad;
+            }
+            RxEvent::Frame(f) => self.on_frame(bus, &f),
+            RxEvent::StatusRequest => {}
+        }
+    }
+
+    fn on_frame(&mut self, bus: usize, f: &CanFrame) {
+        let d = match self.map.decode(f) {
+            Ok(d) => d,
+            Err(r) => {
+                self.rejected[r] += 1;
+                return;
+            }
+        };
+        let leg = match d {
+            Decoded::Cylinders { leg, .. }
+            | Decoded::Force { leg, .. }
+            | Decoded::Command { leg, .. }
+            | Decoded::Status { leg, .. } => leg,
+        };
+        // a frame of a leg that is not on this bus, or a command (ours, echoed): not for us
+        if self.bus_of[leg] != Some(bus) || matches!(d, Decoded::Command { .. }) {
+            self.rejected[reject::UNKNOWN_ID] += 1;
+            return;
+        }
+        if self.silent[leg] && matches!(d, Decoded::Cylinders { .. } | Decoded::Force { .. }) {
+            // it sends again: wait for it from the next cycle on
+            self.silent[leg] = false;
+            self.missed_run[leg] = 0;
+        }
+        match d {
+            Decoded::Cylinders {
+                counter, x, fault, ..
+            } => {
+                self.late_if_unused(leg, true);
+                self.cyl[leg] = Slot {
+                    counter,
+                    v: x,
+                    fault,
+                    full: true,
+                };
+            }
+            Decoded::Force {
+                counter, f, fault, ..
+            } => {
+                self.late_if_unused(leg, false);
+                self.force[leg] = Slot {
+                    counter,
+                    v: f,
+                    fault,
+                    full: true,
+                };
+            }
+            Decoded::Status { state, .. } => {
+                let fault = state == node_state::FAULT;
+                if fault && !self.node_fault[leg] {
+                    self.rejected[reject::NODE_FAULT] += 1;
+                }
+                let warn = state == node_state::ERROR_WARNING || state == node_state::ERROR_PASSIVE;
+                if warn && !self.node_warn[leg] {
+                    self.rejected[reject::BUS_ERROR] += 1;
+                }
+                (self.node_fault[leg], self.node_warn[leg]) = (fault, warn);
+            }
+            Decoded::Command { .. } => {}
+        }
+        // a valid frame on the bus: it is up again
+        self.bus_trouble[bus] = false;
+    }
+
+    /// A frame replacing one that no cycle took: the old one came too late for its cycle.
+    fn late_if_unused(&mut self, leg: usize, cyl: bool) {
+        let s = if cyl {
+            &self.cyl[leg]
+        } else {
+            &self.force[leg]
+        };
+        if s.full {
+            self.rejected[reject::LATE] += 1;
+        }
+    }
+
+    /// True while a leg on CAN that is not silent still lacks a frame of cycle `seq`.
+    pub fn waiting(&self, seq: u64) -> bool {
+        let c = seq as u8;
+        (0..LEGS).any(|l| {
+            self.on_can(l)
+                && !self.silent[l]
+                && !(self.cyl[l].full
+                    && self.cyl[l].counter == c
+                    && self.force[l].full
+                    && self.force[l].counter == c)
+        })
+    }
+
+    /// Takes cycle `f.seq`'s frames into `f`; returns the mask of legs on CAN without good
+    /// values this cycle (their last good values are kept, and they must be held).
+    pub fn fill(&mut self, f: &mut StateFrame) -> u32 {
+        let c = f.seq as u8;
+        let mut faults = 0;
+        for l in 0..LEGS {
+            let Some(bus) = self.bus_of[l] else { continue };
+            let mut ok = true;
+            for s in [&mut self.cyl[l], &mut self.force[l]] {
+                if !s.full {
+                    self.rejected[reject::MISSED] += 1;
+                    ok = false;
+                } else if s.counter != c {
+                    // a frame of an earlier cycle that arrived after its cycle closed
+                    self.rejected[reject::LATE] += 1;
+                    s.full = false;
+                    self.rejected[reject::MISSED] += 1;
+                    ok = false;
+                } else if s.fault != 0 {
+                    self.rejected[reject::NODE_FAULT] += 1;
+                    ok = false;
+                }
+            }
+            ok &= !self.node_fault[l] && !self.bus_trouble[bus];
+            if ok {
+                let (cyl, force) = (self.cyl[l].v, self.force[l].v);
+                let last = &mut self.last[l];
+                for k in 0..3 {
+                    let cm = &self.cylinders[k];
+                    last.0[k] = cyl[k] as f32;
+                    last.1[k] = cm.angle(cyl[k] + cm.length_min) as f32;
+                    last.2[k] = force[k] as f32;
+                }
+                self.frames += 2;
+                self.missed_run[l] = 0;
+                self.silent[l] = false;
+            } else {
+                faults |= 1 << l;
+                let any = self.cyl[l].full || self.force[l].full;
+                if !any {
+                    self.missed_run[l] += 1;
+                    if self.missed_run[l] == self.silent_after {
+                        self.silent[l] = true;
+                        self.rejected[reject::SILENT_NODE] += 1;
+                    }
+                }
+            }
+            self.cyl[l].full = false;
+            self.force[l].full = false;
+            let g = &mut f.legs[l];
+            (g.cylinder, g.q, g.force) = self.last[l];
+        }
+        faults
+    }
+
+    /// The valve command frames of `cmd` for the legs on CAN, with their bus. A held leg, or one
+    /// whose safe command is not known yet (bit clear in `known`), gets held = 1: its valve
+    /// driver keeps its last setpoint.
+    pub fn commands(&self, cmd: &CommandFrame, known: u32, mut send: impl FnMut(usize, &CanFrame)) {
+        for l in 0..LEGS {
+            let Some(bus) = self.bus_of[l] else { continue };
+            let (f, _) = self.map.encode(&Decoded::Command {
+                leg: l,
+                counter: cmd.seq as u8,
+                q: cmd.legs[l].map(f64::from),
+                held: cmd.held_mask & (1 << l) != 0 || known & (1 << l) == 0,
+            });
+            send(bus, &f);
+        }
+    }
+
+    /// Counts a problem the caller found (a frame it could not send).
+    pub fn count(&mut self, reason: usize) {
+        self.rejected[reason] += 1;
+    }
+
+    pub fn rejected(&self) -> &[u64; reject::COUNT] {
+        &self.rejected
+    }
+
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    pub fn errors(&self) -> u64 {
+        self.rejected.iter().sum()
+    }
+}
