@@ -269,3 +269,178 @@ impl CanLegs {
         self.rejected.iter().sum()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hexmesh_robot::RobotModel;
+    use std::path::Path;
+
+    fn legs() -> CanLegs {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = RobotCan::load(&root.join("robot.dbc")).unwrap();
+        let robot = RobotModel::load(&root.join("robot.toml")).unwrap();
+        // LF and RF on bus 0
+        let mut bus = [None; LEGS];
+        bus[0] = Some(0);
+        bus[3] = Some(0);
+        CanLegs::new(map, robot.cylinders, bus, 3)
+    }
+
+    fn sensors(c: &CanLegs, leg: usize, seq: u64, fz: f64) -> [CanFrame; 2] {
+        let counter = seq as u8;
+        [
+            c.map
+                .encode(&Decoded::Cylinders {
+                    leg,
+                    counter,
+                    x: [0.1, 0.2, 0.3],
+                    fault: 0,
+                })
+                .0,
+            c.map
+                .encode(&Decoded::Force {
+                    leg,
+                    counter,
+                    f: [0.0, 0.0, fz],
+                    fault: 0,
+                })
+                .0,
+        ]
+    }
+
+    fn feed(c: &mut CanLegs, frames: &[CanFrame]) {
+        for f in frames {
+            c.on_event(0, RxEvent::Frame(*f));
+        }
+    }
+
+    fn state(seq: u64) -> StateFrame {
+        StateFrame {
+            seq,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_cycle_takes_its_own_frames_and_converts_them() {
+        let mut c = legs();
+        for l in [0, 3] {
+            let f = sensors(&c, l, 7, 5000.0);
+            feed(&mut c, &f);
+        }
+        assert!(!c.waiting(7));
+        let mut s = state(7);
+        assert_eq!(c.fill(&mut s), 0);
+        assert_eq!(s.legs[3].force[2], 5000.0);
+        assert!((s.legs[0].cylinder[1] - 0.2).abs() < 1e-5);
+        // joint angles from the piston positions, as the robot computes them
+        let robot =
+            RobotModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robot.toml"))
+                .unwrap();
+        let k = &robot.cylinders[2];
+        assert!((s.legs[0].q[2] as f64 - k.angle(0.3 + k.length_min)).abs() < 1e-5);
+        assert_eq!(c.errors(), 0);
+    }
+
+    #[test]
+    fn a_frame_of_another_cycle_is_counted_late_never_merged() {
+        let mut c = legs();
+        let f0 = sensors(&c, 0, 7, 1000.0);
+        let f3 = sensors(&c, 3, 7, 1000.0);
+        feed(&mut c, &f3);
+        feed(&mut c, &f0[..1]);
+        // LF's force frame of cycle 6 arrives after its cycle closed
+        let old = sensors(&c, 0, 6, 9999.0);
+        feed(&mut c, &old[1..]);
+        assert!(c.waiting(7));
+        let mut s = state(7);
+        s.legs[0].force[2] = -1.0;
+        let faults = c.fill(&mut s);
+        assert_eq!(faults, 0b1);
+        assert_ne!(s.legs[0].force[2], 9999.0, "not merged");
+        assert_eq!(c.rejected()[reject::LATE], 1);
+        assert_eq!(c.rejected()[reject::MISSED], 1);
+    }
+
+    #[test]
+    fn a_silent_node_is_held_not_waited_for_and_recovers() {
+        let mut c = legs();
+        for seq in 1..=5u64 {
+            let f = sensors(&c, 3, seq, 1000.0);
+            feed(&mut c, &f);
+            if seq <= 3 {
+                assert!(c.waiting(seq), "LF owes its frames");
+            }
+            let faults = c.fill(&mut state(seq));
+            assert_eq!(faults, 0b1);
+        }
+        assert!(c.silent[0]);
+        assert_eq!(c.rejected()[reject::SILENT_NODE], 1);
+        assert_eq!(c.rejected()[reject::MISSED], 10);
+        // it sends again
+        for l in [0, 3] {
+            let f = sensors(&c, l, 6, 1000.0);
+            feed(&mut c, &f);
+        }
+        assert_eq!(c.fill(&mut state(6)), 0);
+    }
+
+    #[test]
+    fn gathering_allocates_nothing() {
+        let mut c = legs();
+        let frames: Vec<_> = (0..1000u64)
+            .map(|seq| [sensors(&c, 0, seq, 1.0), sensors(&c, 3, seq, 2.0)])
+            .collect();
+        let mut faults = 0;
+        let (allocs, ()) = alloc_count::count(|| {
+            for (seq, f) in frames.iter().enumerate() {
+                for leg in f {
+                    feed(&mut c, leg);
+                }
+                faults |= c.fill(&mut state(seq as u64));
+            }
+        });
+        assert_eq!((allocs, faults), (0, 0));
+    }
+
+    #[test]
+    fn garbage_foreign_legs_faults_and_bus_errors_count_by_reason() {
+        let mut c = legs();
+        c.on_event(0, RxEvent::Reject(reject::GARBAGE));
+        // LM is not on CAN: its frame is unknown here
+        let lm = sensors(&c, 1, 1, 1000.0);
+        feed(&mut c, &lm);
+        let st = c
+            .map
+            .encode(&Decoded::Status {
+                leg: 3,
+                heartbeat: 1,
+                state: node_state::FAULT,
+                tx_errors: 0,
+                rx_errors: 0,
+            })
+            .0;
+        feed(&mut c, &[st]);
+        for l in [0, 3] {
+            let f = sensors(&c, l, 1, 1000.0);
+            feed(&mut c, &f);
+        }
+        c.on_event(0, RxEvent::Status(status::BUS_ERROR));
+        assert_eq!(
+            c.fill(&mut state(1)),
+            0b1001,
+            "RF in fault, the bus in trouble"
+        );
+        let r = c.rejected();
+        assert_eq!(
+            (
+                r[reject::GARBAGE],
+                r[reject::UNKNOWN_ID],
+                r[reject::NODE_FAULT],
+                r[reject::BUS_ERROR]
+            ),
+            (1, 2, 1, 1)
+        );
+    }
+}
