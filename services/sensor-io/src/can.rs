@@ -13,6 +13,9 @@ use hexmesh_robot::hydraulics::CylinderModel;
 
 /// Most buses.
 pub const MAX_BUSES: usize = 8;
+/// Cycles of frames kept per leg: frames of the next cycles may come before the current one
+/// is gathered (a host running behind), and must not push it out.
+const RING: usize = 4;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Slot {
@@ -27,8 +30,9 @@ pub struct CanLegs {
     cylinders: [CylinderModel; 3],
     /// Bus of each leg on CAN.
     bus_of: [Option<usize>; LEGS],
-    cyl: [Slot; LEGS],
-    force: [Slot; LEGS],
+    /// [leg][counter % RING]
+    cyl: [[Slot; RING]; LEGS],
+    force: [[Slot; RING]; LEGS],
     /// Last good values: piston positions, joint angles, foot force.
     last: [([f32; 3], [f32; 3], [f32; 3]); LEGS],
     missed_run: [u32; LEGS],
@@ -53,8 +57,8 @@ impl CanLegs {
             map,
             cylinders,
             bus_of,
-            cyl: [Slot::default(); LEGS],
-            force: [Slot::default(); LEGS],
+            cyl: [[Slot::default(); RING]; LEGS],
+            force: [[Slot::default(); RING]; LEGS],
             last: [([0.0; 3], [0.0; 3], [0.0; 3]); LEGS],
             missed_run: [0; LEGS],
             silent: [false; LEGS],
@@ -120,8 +124,9 @@ impl CanLegs {
             Decoded::Cylinders {
                 counter, x, fault, ..
             } => {
-                self.late_if_unused(leg, true);
-                self.cyl[leg] = Slot {
+                let s = &mut self.cyl[leg][counter as usize % RING];
+                self.rejected[reject::LATE] += (s.full && s.counter != counter) as u64;
+                *s = Slot {
                     counter,
                     v: x,
                     fault,
@@ -131,8 +136,9 @@ impl CanLegs {
             Decoded::Force {
                 counter, f, fault, ..
             } => {
-                self.late_if_unused(leg, false);
-                self.force[leg] = Slot {
+                let s = &mut self.force[leg][counter as usize % RING];
+                self.rejected[reject::LATE] += (s.full && s.counter != counter) as u64;
+                *s = Slot {
                     counter,
                     v: f,
                     fault,
@@ -156,28 +162,13 @@ impl CanLegs {
         self.bus_trouble[bus] = false;
     }
 
-    /// A frame replacing one that no cycle took: the old one came too late for its cycle.
-    fn late_if_unused(&mut self, leg: usize, cyl: bool) {
-        let s = if cyl {
-            &self.cyl[leg]
-        } else {
-            &self.force[leg]
-        };
-        if s.full {
-            self.rejected[reject::LATE] += 1;
-        }
-    }
-
     /// True while a leg on CAN that is not silent still lacks a frame of cycle `seq`.
     pub fn waiting(&self, seq: u64) -> bool {
         let c = seq as u8;
+        let has = |s: &Slot| s.full && s.counter == c;
+        let i = c as usize % RING;
         (0..LEGS).any(|l| {
-            self.on_can(l)
-                && !self.silent[l]
-                && !(self.cyl[l].full
-                    && self.cyl[l].counter == c
-                    && self.force[l].full
-                    && self.force[l].counter == c)
+            self.on_can(l) && !self.silent[l] && !(has(&self.cyl[l][i]) && has(&self.force[l][i]))
         })
     }
 
@@ -188,25 +179,33 @@ impl CanLegs {
         let mut faults = 0;
         for l in 0..LEGS {
             let Some(bus) = self.bus_of[l] else { continue };
+            let i = c as usize % RING;
             let mut ok = true;
-            for s in [&mut self.cyl[l], &mut self.force[l]] {
-                if !s.full {
+            let mut any = false;
+            for ring in [&mut self.cyl[l], &mut self.force[l]] {
+                let s = ring[i];
+                if s.full && s.counter == c {
+                    any = true;
+                    if s.fault != 0 {
+                        self.rejected[reject::NODE_FAULT] += 1;
+                        ok = false;
+                    }
+                } else {
                     self.rejected[reject::MISSED] += 1;
                     ok = false;
-                } else if s.counter != c {
-                    // a frame of an earlier cycle that arrived after its cycle closed
-                    self.rejected[reject::LATE] += 1;
-                    s.full = false;
-                    self.rejected[reject::MISSED] += 1;
-                    ok = false;
-                } else if s.fault != 0 {
-                    self.rejected[reject::NODE_FAULT] += 1;
-                    ok = false;
+                }
+                // frames of earlier cycles that came after their cycle closed
+                for s in ring.iter_mut() {
+                    let age = c.wrapping_sub(s.counter);
+                    if s.full && (1..128).contains(&age) {
+                        self.rejected[reject::LATE] += 1;
+                        s.full = false;
+                    }
                 }
             }
             ok &= !self.node_fault[l] && !self.bus_trouble[bus];
             if ok {
-                let (cyl, force) = (self.cyl[l].v, self.force[l].v);
+                let (cyl, force) = (self.cyl[l][i].v, self.force[l][i].v);
                 let last = &mut self.last[l];
                 for k in 0..3 {
                     let cm = &self.cylinders[k];
@@ -219,7 +218,6 @@ impl CanLegs {
                 self.silent[l] = false;
             } else {
                 faults |= 1 << l;
-                let any = self.cyl[l].full || self.force[l].full;
                 if !any {
                     self.missed_run[l] += 1;
                     if self.missed_run[l] == self.silent_after {
@@ -228,8 +226,8 @@ impl CanLegs {
                     }
                 }
             }
-            self.cyl[l].full = false;
-            self.force[l].full = false;
+            self.cyl[l][i].full = false;
+            self.force[l][i].full = false;
             let g = &mut f.legs[l];
             (g.cylinder, g.q, g.force) = self.last[l];
         }
