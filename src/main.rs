@@ -6,6 +6,7 @@ mod experiment;
 mod launch;
 mod nodes;
 mod plot;
+mod review;
 mod stepbench;
 mod summary;
 
@@ -34,6 +35,8 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
     Experiment(experiment::ExperimentArgs),
+    /// Review a recording: summary, `--plot DIR` PNGs, `--recover` a truncated file.
+    Review(review::ReviewArgs),
     /// (internal) The echo side of the benchmark's ping-pong.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -56,13 +59,15 @@ fn main() {
         Cmd::Nodes { domain } => nodes::run(&domain),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Experiment(a) => experiment::run(a),
+        Cmd::Review(a) => review::run(a),
         Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {
         Ok(c) => std::process::exit(c),
         Err(e) => {
             eprintln!("hexmesh: error: {e:#}");
-            let bad_config = e.downcast_ref::<launch::BadConfig>().is_some();
+            let bad_config = e.downcast_ref::<launch::BadConfig>().is_some()
+                || e.downcast_ref::<review::BadFile>().is_some();
             std::process::exit(if bad_config { 2 } else { 1 });
         }
     }

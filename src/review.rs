@@ -1,0 +1,555 @@
+//! `hexmesh review FILE.mcap`: a quick verdict on a recording, PNG plots a person would rather
+//! look at than read, and the recovery of a recording whose writer was killed.
+//!
+//! A file without a summary section (the recorder was killed) is read as far as its last
+//! complete chunk; `--recover` writes those messages, their schemas, channels and metadata to
+//! a valid file. A file that is no MCAP at all is refused with exit code 2.
+
+use crate::plot::{figure, Panel, Series};
+use anyhow::{Context, Result};
+use ipc_types::{phase, GroundTruth, IoStats, LegCommand, RobotState, TerrainEstimate, LEGS};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct ReviewArgs {
+    /// The recording.
+    pub file: PathBuf,
+    /// Write PNG plots (force tracking per leg, torso attitude, NESM, energy) here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Rewrite a truncated recording into a valid one (`--output`, default FILE-recovered.mcap).
+    #[arg(long)]
+    pub recover: bool,
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// Write the summary as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// A file that cannot be reviewed: exit code 2.
+#[derive(Debug)]
+pub struct BadFile(pub String);
+
+impl std::fmt::Display for BadFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for BadFile {}
+
+#[derive(Debug, Default, Serialize)]
+pub struct TopicSummary {
+    pub messages: u64,
+    /// Per second of robot time (of recorded time when there is no robot state).
+    pub rate_hz: f64,
+    /// Sequence jumps (header.seq) and the samples they skip.
+    pub gaps: u64,
+    pub missing: u64,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct Review {
+    pub file: String,
+    /// False when the file had no summary section (its writer did not finish).
+    pub complete: bool,
+    /// Why reading stopped early, if it did.
+    pub truncated_at: Option<String>,
+    pub messages: u64,
+    pub duration_s: f64,
+    pub robot_s: f64,
+    pub topics: BTreeMap<String, TopicSummary>,
+    pub metadata: BTreeMap<String, String>,
+    pub cycles: u64,
+    /// Commands the robot reported missed (its own deadline count) at the end.
+    pub deadline_misses: u64,
+    pub held_leg_cycles: u64,
+    pub rejected_datagrams: u64,
+    pub can_errors: u64,
+    /// sensor-io's state-to-command collection time, us.
+    pub collect_us_p50: f64,
+    pub collect_us_p99: f64,
+    pub collect_us_max: f64,
+    /// Runs of 50 or more cycles without a leg's command (a worker restarted or stalled).
+    pub leg_outages: Vec<u64>,
+    pub distance_m: Option<f64>,
+    pub energy_j: Option<f64>,
+    pub strides: Option<u32>,
+    pub energy_per_stride_j: Option<f64>,
+    /// The plant's meter over the last complete stride (LF touch-down to touch-down), J.
+    pub last_stride_energy_j: Option<f64>,
+    /// RMS of desired minus measured foot force over support-phase commands, per leg, N.
+    pub force_rms_per_leg: Vec<f64>,
+    /// Largest torso tilt after the robot stood up (ground truth), deg.
+    pub max_tilt_deg: Option<f64>,
+    /// Smallest valid NESM once the robot stood on six feet, m.
+    pub min_nesm_m: Option<f64>,
+}
+
+/// Plot data, every 10th cycle.
+#[derive(Default)]
+pub struct Traces {
+    force: [(Vec<(f64, f64)>, Vec<(f64, f64)>); LEGS],
+    rpy: [Vec<(f64, f64)>; 2],
+    slope: [Vec<(f64, f64)>; 2],
+    nesm: Vec<(f64, f64)>,
+    clearance: Vec<(f64, f64)>,
+    energy: Vec<(f64, f64)>,
+    pressure: Vec<(f64, f64)>,
+}
+
+const PLOT_EVERY: u64 = 10;
+const OUTAGE_CYCLES: u64 = 50;
+
+fn bad(file: &Path, why: impl std::fmt::Display) -> anyhow::Error {
+    BadFile(format!("{}: {why}", file.display())).into()
+}
+
+fn read_file(file: &Path) -> Result<Vec<u8>> {
+    let data = std::fs::read(file).map_err(|e| bad(file, e))?;
+    if data.len() < 8 || &data[..8] != mcap::MAGIC {
+        return Err(bad(file, "not an MCAP file (no MCAP magic)"));
+    }
+    Ok(data)
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Reads every message it can; stops at the first damaged or missing part.
+pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
+    let data = read_file(file)?;
+    let complete = matches!(mcap::Summary::read(&data), Ok(Some(_)));
+    let mut r = Review {
+        file: file.display().to_string(),
+        complete,
+        ..Default::default()
+    };
+    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    for rec in mcap::read::LinearReader::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
+        match rec {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "hexmesh.run" => {
+                for (k, v) in m.metadata {
+                    if matches!(
+                        k.as_str(),
+                        "seed" | "clock" | "version" | "launch_file" | "terrain_file"
+                    ) {
+                        r.metadata.insert(k, v);
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    let mut first_log = u64::MAX;
+    let mut last_log = 0;
+    let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
+    let mut robot_t = (u64::MAX, 0u64);
+    let mut collect = Vec::new();
+    let mut force = [(0.0f64, 0u64); LEGS];
+    let mut last_cmd = [None::<u64>; LEGS];
+    let mut start_x = None;
+    let mut stood = false;
+    let mut est_stood = false;
+    let mut max_tilt: Option<f64> = None;
+    let stream = mcap::MessageStream::new_with_options(&data, opts).map_err(|e| bad(file, e))?;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                r.truncated_at = Some(e.to_string());
+                break;
+            }
+        };
+        r.messages += 1;
+        first_log = first_log.min(m.log_time);
+        last_log = last_log.max(m.log_time);
+        let topic = m.channel.topic.clone();
+        let t = r.topics.entry(topic.clone()).or_default();
+        t.messages += 1;
+        let seq = serde_json::from_slice::<SeqOnly>(&m.data)
+            .ok()
+            .map(|s| s.header.seq);
+        // event topics (obstacles, recorder stats) count messages only
+        let per_cycle = !topic.ends_with("/obstacles") && !topic.starts_with("/hexmesh/recorder");
+        if let (Some(seq), true) = (seq, per_cycle) {
+            if let Some(last) = last_seq.insert(topic.clone(), seq) {
+                if seq > last + 1 {
+                    t.gaps += 1;
+                    t.missing += seq - last - 1;
+                }
+            }
+        }
+        let json = |e: serde_json::Error| bad(file, format!("{topic}: {e}"));
+        match topic.as_str() {
+            "/hexmesh/robot/state" => {
+                let s: RobotState = serde_json::from_slice(&m.data).map_err(json)?;
+                r.cycles += 1;
+                r.deadline_misses = s.robot_missed_commands as u64;
+                robot_t = (
+                    robot_t.0.min(s.header.robot_time_ns),
+                    robot_t.1.max(s.header.robot_time_ns),
+                );
+            }
+            "/hexmesh/io/stats" => {
+                let s: IoStats = serde_json::from_slice(&m.data).map_err(json)?;
+                r.held_leg_cycles = s.held.iter().sum();
+                r.rejected_datagrams = s.rejected.iter().sum();
+                r.can_errors = s.can_rejected.iter().sum();
+                collect.push(s.collect_ns as f64 / 1e3);
+            }
+            "/hexmesh/est/terrain" => {
+                let s: TerrainEstimate = serde_json::from_slice(&m.data).map_err(json)?;
+                // standing: all six feet down and the torso clear of the ground (eq. 7-10)
+                if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
+                    est_stood = true;
+                }
+                if s.nesm_valid == 1 && est_stood {
+                    r.min_nesm_m = Some(r.min_nesm_m.map_or(s.nesm, |v| v.min(s.nesm)));
+                }
+                if let Some(tr) = traces.as_deref_mut() {
+                    if s.header.seq % PLOT_EVERY == 0 {
+                        let x = s.header.robot_time_ns as f64 * 1e-9;
+                        if s.nesm_valid == 1 {
+                            tr.nesm.push((x, s.nesm));
+                        }
+                        if s.plane_valid == 1 {
+                            tr.clearance.push((x, s.clearance));
+                        }
+                    }
+                }
+            }
+            "/hexmesh/plant/truth" => {
+                let s: GroundTruth = serde_json::from_slice(&m.data).map_err(json)?;
+                let x0 = *start_x.get_or_insert(s.position[0]);
+                r.distance_m = Some(s.position[0] - x0);
+                r.energy_j = Some(s.energy);
+                r.last_stride_energy_j = Some(s.stride_energy);
+                r.strides = Some(s.strides);
+                if !stood && s.torso_clearance > 0.15 && s.torso_ground_force.abs() < 1.0 {
+                    stood = true;
+                }
+                if stood {
+                    let tilt = (s.rpy[0].cos() * s.rpy[1].cos())
+                        .clamp(-1.0, 1.0)
+                        .acos()
+                        .to_degrees();
+                    max_tilt = Some(max_tilt.map_or(tilt, |m| m.max(tilt)));
+                }
+                if let Some(tr) = traces.as_deref_mut() {
+                    if s.header.seq % PLOT_EVERY == 0 {
+                        let x = s.header.robot_time_ns as f64 * 1e-9;
+                        for k in 0..2 {
+                            tr.rpy[k].push((x, s.rpy[k].to_degrees()));
+                        }
+                        tr.slope[0].push((x, s.slope_roll.to_degrees()));
+                        tr.slope[1].push((x, s.slope_pitch.to_degrees()));
+                        tr.energy.push((x, s.energy / 1e3));
+                        tr.pressure.push((x, s.supply_pressure / 1e6));
+                    }
+                }
+            }
+            t if t.starts_with("/hexmesh/ctrl/leg/") => {
+                let c: LegCommand = serde_json::from_slice(&m.data).map_err(json)?;
+                let l = c.leg as usize;
+                if l < LEGS {
+                    if let Some(prev) = last_cmd[l] {
+                        if c.header.seq >= prev + OUTAGE_CYCLES {
+                            r.leg_outages.push(l as u64);
+                        }
+                    }
+                    last_cmd[l] = Some(c.header.seq);
+                    if c.phase == phase::SUPPORT {
+                        let e = c.force_desired - c.force_measured;
+                        force[l].0 += e * e;
+                        force[l].1 += 1;
+                    }
+                    if let Some(tr) = traces.as_deref_mut() {
+                        if c.header.seq % PLOT_EVERY == 0 {
+                            let x = c.header.seq as f64 * 1e-3;
+                            tr.force[l].0.push((x, c.force_desired / 1e3));
+                            tr.force[l].1.push((x, c.force_measured / 1e3));
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    if r.messages > 0 {
+        r.duration_s = (last_log - first_log) as f64 * 1e-9;
+    }
+    if robot_t.1 >= robot_t.0 && r.cycles > 0 {
+        r.robot_s = (robot_t.1 - robot_t.0) as f64 * 1e-9;
+    }
+    // rates per second of robot time (lockstep runs faster or slower than the wall clock)
+    let per = if r.robot_s > 0.0 {
+        r.robot_s
+    } else {
+        r.duration_s
+    };
+    for t in r.topics.values_mut() {
+        if per > 0.0 {
+            t.rate_hz = t.messages as f64 / per;
+        }
+    }
+    r.collect_us_p50 = percentile(&mut collect, 0.5);
+    r.collect_us_p99 = percentile(&mut collect, 0.99);
+    r.collect_us_max = collect.last().copied().unwrap_or(0.0);
+    r.force_rms_per_leg = force
+        .iter()
+        .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
+        .collect();
+    if let (Some(e), Some(n)) = (r.energy_j, r.strides) {
+        if n > 0 {
+            r.energy_per_stride_j = Some(e / n as f64);
+        }
+    }
+    r.max_tilt_deg = max_tilt;
+    Ok(r)
+}
+
+#[derive(serde::Deserialize)]
+struct SeqOnly {
+    header: SeqHeader,
+}
+#[derive(serde::Deserialize)]
+struct SeqHeader {
+    seq: u64,
+}
+
+impl Review {
+    pub fn human(&self) -> String {
+        let mut o = String::new();
+        let mut line = |l: String| {
+            o.push_str(&l);
+            o.push('\n');
+        };
+        line(format!("── hexmesh review: {} ──", self.file));
+        if !self.complete {
+            line(format!(
+                "warning:   no summary section (the recorder did not finish); read up to {}{}",
+                self.truncated_at
+                    .as_deref()
+                    .unwrap_or("the last complete chunk"),
+                "; `hexmesh review --recover` writes a valid copy"
+            ));
+        }
+        let meta: Vec<String> = self
+            .metadata
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        line(format!("run:       {}", meta.join(", ")));
+        line(format!(
+            "duration:  {:.2} s recorded, {:.3} s robot time, {} messages, {} cycles",
+            self.duration_s, self.robot_s, self.messages, self.cycles
+        ));
+        line("topics:    (rates per second of robot time)".into());
+        for (k, t) in &self.topics {
+            line(format!(
+                "  {k:<34} {:>8} msgs {:>9.1} Hz  {} gaps ({} missing)",
+                t.messages, t.rate_hz, t.gaps, t.missing
+            ));
+        }
+        line(format!(
+            "cycles:    deadline misses {}   held leg-cycles {}   rejected datagrams {}   CAN problems {}   leg outages {:?}",
+            self.deadline_misses, self.held_leg_cycles, self.rejected_datagrams, self.can_errors, self.leg_outages
+        ));
+        line(format!(
+            "collect:   state in -> command out p50 {:.0} us  p99 {:.0} us  max {:.0} us",
+            self.collect_us_p50, self.collect_us_p99, self.collect_us_max
+        ));
+        let opt = |v: Option<f64>, unit: &str, scale: f64, prec: usize| {
+            v.map_or("n/a".to_string(), |v| {
+                format!("{:.prec$} {unit}", v * scale)
+            })
+        };
+        line(format!(
+            "robot:     walked {}   max tilt {}   min NESM {}",
+            opt(self.distance_m, "m", 1.0, 2),
+            opt(self.max_tilt_deg, "deg", 1.0, 2),
+            opt(self.min_nesm_m, "m", 1.0, 3)
+        ));
+        line(format!(
+            "energy:    {} in {} strides (stand-up included), last stride {}",
+            opt(self.energy_j, "kJ", 1e-3, 1),
+            self.strides.map_or("n/a".into(), |s| s.to_string()),
+            opt(self.last_stride_energy_j, "kJ", 1e-3, 1)
+        ));
+        let per: Vec<String> = self
+            .force_rms_per_leg
+            .iter()
+            .zip(hexmesh_robot::LEG_NAMES)
+            .map(|(v, n)| format!("{n} {v:.0}"))
+            .collect();
+        line(format!(
+            "force:     RMS error in support, N: {}",
+            per.join("  ")
+        ));
+        o
+    }
+}
+
+fn plots(dir: &Path, tr: &Traces) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let s = |name: &str, colour: usize, points: &[(f64, f64)]| Series {
+        name: name.into(),
+        colour,
+        points: points.to_vec(),
+    };
+    let mut out = Vec::new();
+    let p = dir.join("force-tracking.png");
+    let panels: Vec<Panel> = (0..LEGS)
+        .map(|l| Panel {
+            y_label: format!("{} foot force, kN", hexmesh_robot::LEG_NAMES[l]),
+            series: vec![
+                s("desired", 0, &tr.force[l].0),
+                s("measured", 1, &tr.force[l].1),
+            ],
+        })
+        .collect();
+    figure(&p, "Force tracking per leg (Fig. 16)", "t, s", &panels)?;
+    out.push(p);
+    let p = dir.join("attitude.png");
+    figure(
+        &p,
+        "Torso attitude (ground truth)",
+        "t, s",
+        &[
+            Panel {
+                y_label: "roll, deg".into(),
+                series: vec![s("torso", 2, &tr.rpy[0]), s("ground", 0, &tr.slope[0])],
+            },
+            Panel {
+                y_label: "pitch, deg".into(),
+                series: vec![s("torso", 2, &tr.rpy[1]), s("ground", 0, &tr.slope[1])],
+            },
+        ],
+    )?;
+    out.push(p);
+    let p = dir.join("stability.png");
+    figure(
+        &p,
+        "Stability margin and torso clearance (estimator)",
+        "t, s",
+        &[
+            Panel {
+                y_label: "NESM, m".into(),
+                series: vec![s("NESM", 3, &tr.nesm)],
+            },
+            Panel {
+                y_label: "clearance, m".into(),
+                series: vec![s("torso above the fitted plane", 4, &tr.clearance)],
+            },
+        ],
+    )?;
+    out.push(p);
+    let p = dir.join("energy.png");
+    figure(
+        &p,
+        "Hydraulic energy (pump)",
+        "t, s",
+        &[
+            Panel {
+                y_label: "energy, kJ".into(),
+                series: vec![s("delivered", 5, &tr.energy)],
+            },
+            Panel {
+                y_label: "supply pressure, MPa".into(),
+                series: vec![s("pump", 1, &tr.pressure)],
+            },
+        ],
+    )?;
+    out.push(p);
+    Ok(out)
+}
+
+/// Writes the readable part of `file` (schemas, channels, messages, metadata) as a complete
+/// MCAP; returns the number of messages.
+pub fn recover(file: &Path, out: &Path) -> Result<u64> {
+    let data = read_file(file)?;
+    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    let f = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .library(concat!(
+            "hexmesh-review --recover ",
+            env!("CARGO_PKG_VERSION")
+        ))
+        .create(std::io::BufWriter::new(f))?;
+    for rec in mcap::read::LinearReader::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
+        match rec {
+            Ok(mcap::records::Record::Metadata(m)) => w.write_metadata(&m)?,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut n = 0;
+    for m in mcap::MessageStream::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
+        let Ok(m) = m else { break };
+        let id = match channels.get(&m.channel.id) {
+            Some(id) => *id,
+            None => {
+                let schema = match &m.channel.schema {
+                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data)?,
+                    None => 0,
+                };
+                let id = w.add_channel(
+                    schema,
+                    &m.channel.topic,
+                    &m.channel.message_encoding,
+                    &m.channel.metadata,
+                )?;
+                channels.insert(m.channel.id, id);
+                id
+            }
+        };
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            },
+            &m.data,
+        )?;
+        n += 1;
+    }
+    w.finish()?;
+    Ok(n)
+}
+
+pub fn run(a: ReviewArgs) -> Result<i32> {
+    if a.recover {
+        let out = a.output.clone().unwrap_or_else(|| {
+            let stem = a.file.file_stem().unwrap_or_default().to_string_lossy();
+            a.file.with_file_name(format!("{stem}-recovered.mcap"))
+        });
+        let n = recover(&a.file, &out)?;
+        println!("recovered {n} messages into {}", out.display());
+        return Ok(0);
+    }
+    let mut traces = Traces::default();
+    let r = review(&a.file, a.plot.as_ref().map(|_| &mut traces))?;
+    print!("{}", r.human());
+    if let Some(dir) = &a.plot {
+        for p in plots(dir, &traces)? {
+            println!("plot:      {}", p.display());
+        }
+    }
+    if let Some(j) = &a.json {
+        std::fs::write(j, serde_json::to_vec_pretty(&r)?)?;
+    }
+    Ok(0)
+}
