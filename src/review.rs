@@ -88,10 +88,12 @@ pub struct Review {
     pub min_nesm_m: Option<f64>,
 }
 
+type Trace = Vec<(f64, f64)>;
+
 /// Plot data, every 10th cycle.
 #[derive(Default)]
 pub struct Traces {
-    force: [(Vec<(f64, f64)>, Vec<(f64, f64)>); LEGS],
+    force: [(Trace, Trace); LEGS],
     rpy: [Vec<(f64, f64)>; 2],
     slope: [Vec<(f64, f64)>; 2],
     nesm: Vec<(f64, f64)>,
@@ -216,7 +218,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                     r.min_nesm_m = Some(r.min_nesm_m.map_or(s.nesm, |v| v.min(s.nesm)));
                 }
                 if let Some(tr) = traces.as_deref_mut() {
-                    if s.header.seq % PLOT_EVERY == 0 {
+                    if s.header.seq.is_multiple_of(PLOT_EVERY) {
                         let x = s.header.robot_time_ns as f64 * 1e-9;
                         if s.nesm_valid == 1 {
                             tr.nesm.push((x, s.nesm));
@@ -245,7 +247,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                     max_tilt = Some(max_tilt.map_or(tilt, |m| m.max(tilt)));
                 }
                 if let Some(tr) = traces.as_deref_mut() {
-                    if s.header.seq % PLOT_EVERY == 0 {
+                    if s.header.seq.is_multiple_of(PLOT_EVERY) {
                         let x = s.header.robot_time_ns as f64 * 1e-9;
                         for k in 0..2 {
                             tr.rpy[k].push((x, s.rpy[k].to_degrees()));
@@ -273,7 +275,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                         force[l].1 += 1;
                     }
                     if let Some(tr) = traces.as_deref_mut() {
-                        if c.header.seq % PLOT_EVERY == 0 {
+                        if c.header.seq.is_multiple_of(PLOT_EVERY) {
                             let x = c.header.seq as f64 * 1e-3;
                             tr.force[l].0.push((x, c.force_desired / 1e3));
                             tr.force[l].1.push((x, c.force_measured / 1e3));
