@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use ipc_types::{
     names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
 };
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -94,7 +94,7 @@ struct Proc {
 
 /// Finds a binary: a path relative to the launch file, or a bare name beside this executable,
 /// then on PATH.
-fn resolve(binary: &str, launch_dir: &Path) -> Option<PathBuf> {
+pub fn resolve(binary: &str, launch_dir: &Path) -> Option<PathBuf> {
     if binary.contains('/') {
         let p = launch_dir.join(binary);
         return p.is_file().then_some(p);
@@ -156,7 +156,7 @@ fn create_services(
 }
 
 /// UTC timestamp for file names, without a date crate.
-fn utc_stamp() -> String {
+pub fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
@@ -464,7 +464,8 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
             if line == "hexmesh:ready" {
                 ready.store(true, Ordering::Relaxed);
             } else {
-                println!("[{name}] {line}");
+                // a closed stdout (`hexmesh launch | head`) must not kill the forwarder
+                let _ = writeln!(std::io::stdout(), "[{name}] {line}");
             }
         }
     });

@@ -6,6 +6,7 @@ mod experiment;
 mod launch;
 mod nodes;
 mod plot;
+mod record;
 mod review;
 mod stepbench;
 mod summary;
@@ -35,6 +36,8 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
     Experiment(experiment::ExperimentArgs),
+    /// Attach a recorder to a running mesh (discovers its services), until Ctrl-C or --duration.
+    Record(record::RecordArgs),
     /// Review a recording: summary, `--plot DIR` PNGs, `--recover` a truncated file.
     Review(review::ReviewArgs),
     /// (internal) The echo side of the benchmark's ping-pong.
@@ -60,6 +63,11 @@ fn main() {
         Cmd::Bench(a) => bench::run(a),
         Cmd::Experiment(a) => experiment::run(a),
         Cmd::Review(a) => review::run(a),
+        Cmd::Record(a) => {
+            // Ctrl-C is the recorder's to handle: it finalises its file, then we return
+            let _ = ctrlc::set_handler(|| {});
+            record::run(a)
+        }
         Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {

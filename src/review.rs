@@ -45,9 +45,13 @@ pub struct TopicSummary {
     pub messages: u64,
     /// Per second of robot time (of recorded time when there is no robot state).
     pub rate_hz: f64,
-    /// Sequence jumps (header.seq) and the samples they skip.
+    /// Samples lost between publisher and file: jumps in the MCAP sequence (the publisher's
+    /// sample count), and the samples they skip; a count starting again is a restart.
     pub gaps: u64,
     pub missing: u64,
+    pub restarts: u64,
+    /// Cycles the source did not publish: jumps in `header.seq`.
+    pub skipped: u64,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -58,6 +62,9 @@ pub struct Review {
     /// Why reading stopped early, if it did.
     pub truncated_at: Option<String>,
     pub messages: u64,
+    /// Log time of the first and last message read, ns since the epoch.
+    pub first_log_ns: u64,
+    pub last_log_ns: u64,
     pub duration_s: f64,
     pub robot_s: f64,
     pub topics: BTreeMap<String, TopicSummary>,
@@ -154,6 +161,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     let mut first_log = u64::MAX;
     let mut last_log = 0;
     let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
+    let mut last_count: BTreeMap<String, u32> = BTreeMap::new();
     let mut robot_t = (u64::MAX, 0u64);
     let mut collect = Vec::new();
     let mut force = [(0.0f64, 0u64); LEGS];
@@ -177,6 +185,14 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         let topic = m.channel.topic.clone();
         let t = r.topics.entry(topic.clone()).or_default();
         t.messages += 1;
+        match last_count.insert(topic.clone(), m.sequence) {
+            Some(last) if m.sequence <= last => t.restarts += 1,
+            Some(last) if m.sequence > last + 1 => {
+                t.gaps += 1;
+                t.missing += (m.sequence - last - 1) as u64;
+            }
+            _ => {}
+        }
         let seq = serde_json::from_slice::<SeqOnly>(&m.data)
             .ok()
             .map(|s| s.header.seq);
@@ -185,8 +201,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         if let (Some(seq), true) = (seq, per_cycle) {
             if let Some(last) = last_seq.insert(topic.clone(), seq) {
                 if seq > last + 1 {
-                    t.gaps += 1;
-                    t.missing += seq - last - 1;
+                    t.skipped += seq - last - 1;
                 }
             }
         }
@@ -288,6 +303,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     }
     if r.messages > 0 {
         r.duration_s = (last_log - first_log) as f64 * 1e-9;
+        (r.first_log_ns, r.last_log_ns) = (first_log, last_log);
     }
     if robot_t.1 >= robot_t.0 && r.cycles > 0 {
         r.robot_s = (robot_t.1 - robot_t.0) as f64 * 1e-9;
@@ -358,8 +374,13 @@ impl Review {
         line("topics:    (rates per second of robot time)".into());
         for (k, t) in &self.topics {
             line(format!(
-                "  {k:<34} {:>8} msgs {:>9.1} Hz  {} gaps ({} missing)",
-                t.messages, t.rate_hz, t.gaps, t.missing
+                "  {k:<34} {:>8} msgs {:>9.1} Hz  lost {} in {} gaps, {} cycles skipped by the source{}",
+                t.messages,
+                t.rate_hz,
+                t.missing,
+                t.gaps,
+                t.skipped,
+                if t.restarts > 0 { format!(", {} publisher restarts", t.restarts) } else { String::new() }
             ));
         }
         line(format!(

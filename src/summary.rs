@@ -214,7 +214,7 @@ impl Summary {
                 for (k, v) in t {
                     s.messages
                         .insert(k.clone(), v["messages"].as_u64().unwrap_or(0));
-                    s.recorder_gaps += v["gaps"].as_u64().unwrap_or(0);
+                    s.recorder_gaps += v["missing"].as_u64().unwrap_or(0);
                 }
             }
         }
@@ -340,7 +340,7 @@ impl Summary {
             Some(p) => {
                 let total: u64 = self.messages.values().sum();
                 line(format!(
-                    "recording:        {p}: {total} messages on {} topics, {} sequence gaps (cycles a source skipped or samples lost)",
+                    "recording:        {p}: {total} messages on {} topics, {} samples lost on the way (gaps in the publishers' counts)",
                     self.messages.len(),
                     self.recorder_gaps
                 ));

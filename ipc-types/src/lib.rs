@@ -11,6 +11,16 @@ use serde::{Deserialize, Serialize};
 /// Number of legs; leg `i` is 0 LF, 1 LM, 2 LR, 3 RF, 4 RM, 5 RR.
 pub const LEGS: usize = 6;
 
+/// iceoryx2 user header of every sample: its publisher's running count (1, 2, ...), so that a
+/// subscriber tells samples lost on the way (a jump in `count`) from cycles a source skipped
+/// (a jump in [`Header::seq`]). A restarted publisher counts from 1 again.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("hexmesh.SampleCount")]
+#[repr(C)]
+pub struct SampleCount {
+    pub count: u64,
+}
+
 /// Common header of every sample.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,

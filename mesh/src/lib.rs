@@ -15,6 +15,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ipc_types::SampleCount;
 use std::fmt::Debug;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -22,9 +23,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-pub type Pub<T> = Publisher<ipc::Service, T, ()>;
-pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
-pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+/// A publisher and its running sample count (the samples' user header).
+pub struct Pub<T: Debug + ZeroCopySend + 'static> {
+    port: Publisher<ipc::Service, T, SampleCount>,
+    count: std::cell::Cell<u64>,
+}
+pub type Sub<T> = Subscriber<ipc::Service, T, SampleCount>;
+pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, SampleCount>;
 pub type Event = event::PortFactory<ipc::Service>;
 pub type Listen = Listener<ipc::Service>;
 pub type Notify = Notifier<ipc::Service>;
@@ -194,9 +199,13 @@ impl Shell {
             }),
             ClockMode::Realtime => builder,
         };
-        builder
+        let port = builder
             .create()
-            .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
+            .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))?;
+        Ok(Pub {
+            port,
+            count: std::cell::Cell::new(0),
+        })
     }
 
     pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
@@ -273,6 +282,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
     let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
     node.service_builder(&sn)
         .publish_subscribe::<T>()
+        .user_header::<SampleCount>()
         .max_subscribers(s.max_subscribers)
         .max_publishers(s.max_publishers)
         .max_nodes(s.max_nodes)
@@ -318,8 +328,11 @@ pub fn now_ns() -> u64 {
 /// per loan (the sample's shared state, iceoryx2 issue #101); it is booked apart so that the
 /// processes' statistics show their own allocations, which are none.
 pub fn publish<T: Debug + ZeroCopySend + Copy>(p: &Pub<T>, value: T) -> Result<()> {
-    let sample =
-        alloc_count::excluded(|| p.loan_uninit()).map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+    let mut sample = alloc_count::excluded(|| p.port.loan_uninit())
+        .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+    let n = p.count.get() + 1;
+    p.count.set(n);
+    sample.user_header_mut().count = n;
     sample
         .write_payload(value)
         .send()

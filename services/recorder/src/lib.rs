@@ -4,28 +4,87 @@
 use schemars::{generate::SchemaSettings, JsonSchema};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
+use std::path::{Path, PathBuf};
 
-/// Counts samples and sequence gaps of one topic.
+/// Counts the samples of one topic: losses on the way (jumps in the publisher's sample count,
+/// the iceoryx2 user header) apart from cycles the source skipped (jumps in `header.seq`).
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct GapCounter {
     pub messages: u64,
+    /// Samples lost between publisher and recorder: jumps, and the samples they skip.
     pub gaps: u64,
     pub missing: u64,
+    /// Cycles the source did not publish (a late leg worker takes the newest state).
+    pub skipped: u64,
+    /// A publisher counting from 1 again (it restarted).
+    pub restarts: u64,
     #[serde(skip)]
-    last: Option<u64>,
+    last_count: Option<u64>,
+    #[serde(skip)]
+    last_seq: Option<u64>,
 }
 
 impl GapCounter {
-    pub fn observe(&mut self, seq: u64) {
+    /// A sample with its publisher's `count` and, for per-cycle topics, its cycle `seq`.
+    pub fn observe(&mut self, count: u64, seq: Option<u64>) {
         self.messages += 1;
-        if let Some(last) = self.last {
-            if seq > last + 1 {
+        match self.last_count {
+            Some(last) if count <= last => self.restarts += 1,
+            Some(last) if count > last + 1 => {
                 self.gaps += 1;
-                self.missing += seq - last - 1;
+                self.missing += count - last - 1;
             }
+            _ => {}
         }
-        self.last = Some(seq);
+        self.last_count = Some(count);
+        if let Some(seq) = seq {
+            if let Some(last) = self.last_seq {
+                if seq > last + 1 {
+                    self.skipped += seq - last - 1;
+                }
+            }
+            self.last_seq = Some(seq);
+        }
     }
+}
+
+/// `*` matches any run of characters, everything else itself.
+pub fn glob_match(glob: &str, s: &str) -> bool {
+    match glob.split_once('*') {
+        None => glob == s,
+        Some((head, rest)) => {
+            let Some(tail) = s.strip_prefix(head) else {
+                return false;
+            };
+            (0..=tail.len())
+                .filter(|i| tail.is_char_boundary(*i))
+                .any(|i| glob_match(rest, &tail[i..]))
+        }
+    }
+}
+
+/// `path` if it does not exist, else `stem-1.ext`, `stem-2.ext`, ...: a recording is never
+/// overwritten (a restarted recorder, or the next file of a rotation, gets a new name).
+pub fn next_free_path(path: &Path) -> PathBuf {
+    if !path.exists() {
+        return path.to_path_buf();
+    }
+    let stem = path
+        .file_stem()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .to_string();
+    let ext = path.extension().map(|e| e.to_string_lossy().to_string());
+    (1..)
+        .map(|i| {
+            let name = match &ext {
+                Some(e) => format!("{stem}-{i}.{e}"),
+                None => format!("{stem}-{i}"),
+            };
+            path.with_file_name(name)
+        })
+        .find(|p| !p.exists())
+        .expect("some index is free")
 }
 
 /// A self-contained (inlined) JSON Schema for a sample type.
@@ -61,12 +120,42 @@ mod tests {
     use super::*;
 
     #[test]
+    fn globs_and_free_paths() {
+        assert!(glob_match(
+            "hexmesh/ctrl/leg/*/command",
+            "hexmesh/ctrl/leg/3/command"
+        ));
+        assert!(glob_match("*", "x"));
+        assert!(glob_match("hexmesh/*", "hexmesh/robot/state"));
+        assert!(!glob_match("hexmesh/plan/*", "hexmesh/robot/state"));
+        assert!(!glob_match("hexmesh/robot/state", "hexmesh/robot/state2"));
+        let d = std::env::temp_dir().join(format!("hexmesh-free-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("run.mcap");
+        assert_eq!(next_free_path(&p), p);
+        std::fs::write(&p, b"x").unwrap();
+        std::fs::write(d.join("run-1.mcap"), b"x").unwrap();
+        assert_eq!(next_free_path(&p), d.join("run-2.mcap"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
     fn gaps_are_counted() {
         let mut g = GapCounter::default();
-        for s in [1, 2, 3, 7, 8, 10] {
-            g.observe(s);
+        // counts 1 2 3 7 8 | restart 1 2; cycles skip 10 -> 12 once
+        for (c, s) in [
+            (1, 10),
+            (2, 12),
+            (3, 13),
+            (7, 17),
+            (8, 18),
+            (1, 19),
+            (2, 20),
+        ] {
+            g.observe(c, Some(s));
         }
-        assert_eq!((g.messages, g.gaps, g.missing), (6, 2, 4));
+        assert_eq!((g.messages, g.gaps, g.missing, g.restarts), (7, 1, 3, 1));
+        assert_eq!(g.skipped, 1 + 3);
     }
 
     #[test]

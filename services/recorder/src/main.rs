@@ -1,32 +1,54 @@
-//! recorder: subscribes to every mesh service and writes MCAP. Polls its subscribers every
-//! few milliseconds (never on the critical path: a slow recorder only overflows its own
-//! buffers, which the gap counters show), closes a chunk every second, finalises on SIGTERM.
+//! recorder: subscribes to the mesh's services and writes MCAP. Started by the launcher, or
+//! attached to a running mesh (`--attach`, what `hexmesh record` runs): then it discovers the
+//! domain's services itself. Polls its subscribers every few milliseconds (never on the
+//! critical path: a slow recorder only overflows its own buffers, which the gap counters
+//! show), closes a chunk every second, rotates by size or duration, finalises on SIGTERM.
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hexmesh_mesh::{Shell, ShellArgs, Sub};
-use iceoryx2::prelude::ZeroCopySend;
+use hexmesh_mesh::{create_node, domain_config, Shell, ShellArgs, Sub};
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::PortFactory;
 use ipc_types::{
     names, GroundTruth, Header, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState,
     TerrainEstimate,
 };
 use mcap::records::MessageHeader;
-use recorder::{mcap_writer, run_metadata, schema_of, GapCounter};
+use recorder::{glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter};
 use std::collections::BTreeMap;
 use std::fmt::Debug;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 type Writer = mcap::Writer<BufWriter<File>>;
 
 #[derive(Parser)]
-#[command(about = "hexmesh recorder: every mesh sample to MCAP")]
+#[command(about = "hexmesh recorder: the mesh's samples to MCAP")]
 struct Args {
-    /// Output file.
+    /// Output file; an existing file is never overwritten (`-1`, `-2`, ... are appended).
     #[arg(long, env = "HEXMESH_RECORD")]
     output: PathBuf,
+    /// Attach to a running mesh: discover the services of `--domain` instead of reading a
+    /// launch file.
+    #[arg(long)]
+    attach: bool,
+    /// Only services matching one of these globs (`*` any run of characters), e.g.
+    /// `hexmesh/ctrl/leg/*`; all by default.
+    #[arg(long, num_args = 1..)]
+    topics: Vec<String>,
+    /// Attached: stop after this many seconds (default: until Ctrl-C or SIGTERM).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Start a new file after this many seconds (0: never).
+    #[arg(long, env = "HEXMESH_ROTATE_S", default_value_t = 0.0)]
+    rotate_s: f64,
+    /// Start a new file after this many MB (0: never).
+    #[arg(long, env = "HEXMESH_ROTATE_MB", default_value_t = 0.0)]
+    rotate_mb: f64,
     #[command(flatten)]
     shell: ShellArgs,
 }
@@ -48,16 +70,19 @@ sampled!(
 );
 
 trait Tap {
+    /// Adds the tap's schema and channel to a (new) file.
+    fn register(&mut self, w: &mut Writer) -> Result<()>;
     fn poll(&mut self, w: &mut Writer, clock: &Clock) -> Result<usize>;
     fn counter(&self) -> (&str, GapCounter);
 }
 
 struct TopicTap<T: Debug + ZeroCopySend + 'static> {
     topic: String,
+    type_name: &'static str,
     sub: Sub<T>,
     channel: u16,
     gaps: GapCounter,
-    /// Per-cycle topics count sequence gaps; event topics (obstacles) only messages.
+    /// Per-cycle topics also count skipped cycles; event topics (obstacles) do not.
     per_cycle: bool,
     buf: Vec<u8>,
 }
@@ -84,8 +109,14 @@ impl Clock {
 
 impl<T> Tap for TopicTap<T>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + Sampled + 'static,
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
 {
+    fn register(&mut self, w: &mut Writer) -> Result<()> {
+        let schema = w.add_schema(self.type_name, "jsonschema", &schema_of::<T>())?;
+        self.channel = w.add_channel(schema, &self.topic, "json", &BTreeMap::new())?;
+        Ok(())
+    }
+
     fn poll(&mut self, w: &mut Writer, clock: &Clock) -> Result<usize> {
         let mut n = 0;
         while let Some(s) = self
@@ -94,17 +125,16 @@ where
             .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
         {
             let v: T = *s.payload();
+            let count = s.user_header().count;
             drop(s);
-            if self.per_cycle {
-                self.gaps.observe(v.header().seq);
-            } else {
-                self.gaps.messages += 1;
-            }
+            self.gaps
+                .observe(count, self.per_cycle.then_some(v.header().seq));
             self.buf.clear();
             serde_json::to_writer(&mut self.buf, &v)?;
             let h = MessageHeader {
                 channel_id: self.channel,
-                sequence: self.gaps.messages as u32,
+                // the publisher's count: a reader sees losses as sequence jumps
+                sequence: count as u32,
                 log_time: clock.wall(hexmesh_mesh::now_ns()),
                 publish_time: clock.wall(v.header().publish_time_ns),
             };
@@ -118,50 +148,111 @@ where
     }
 }
 
-fn tap<T>(shell: &Shell, w: &mut Writer, service: &str, type_name: &str) -> Result<Box<dyn Tap>>
-where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
-{
-    tap_with::<T>(shell, w, service, type_name, true)
-}
-
-fn tap_with<T>(
-    shell: &Shell,
-    w: &mut Writer,
+/// Subscribes to an existing service (the launcher, or whoever started the mesh, created
+/// it); the buffer is the service's largest.
+fn open_tap<T>(
+    node: &Node<ipc::Service>,
     service: &str,
-    type_name: &str,
+    type_name: &'static str,
     per_cycle: bool,
 ) -> Result<Box<dyn Tap>>
 where
     T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
 {
-    let buffer = shell.services().subscriber_max_buffer_size;
-    let sub = shell.subscriber::<T>(service, buffer)?;
-    let schema = w.add_schema(type_name, "jsonschema", &schema_of::<T>())?;
-    let topic = format!("/{service}");
-    let channel = w.add_channel(schema, &topic, "json", &BTreeMap::new())?;
+    let sn = ServiceName::new(service).map_err(|e| anyhow::anyhow!("{service}: {e:?}"))?;
+    let factory = node
+        .service_builder(&sn)
+        .publish_subscribe::<T>()
+        .user_header::<ipc_types::SampleCount>()
+        .open()
+        .map_err(|e| anyhow::anyhow!("opening service {service}: {e:?}"))?;
+    let buffer = factory.static_config().subscriber_max_buffer_size();
+    let sub = factory
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))?;
     Ok(Box::new(TopicTap {
-        topic,
+        topic: format!("/{service}"),
+        type_name,
         sub,
-        channel,
+        channel: 0,
         gaps: GapCounter::default(),
         per_cycle,
         buf: Vec::with_capacity(4096),
     }))
 }
 
+/// The tap for one of the mesh's services, by name.
+fn tap_for(node: &Node<ipc::Service>, service: &str) -> Option<Result<Box<dyn Tap>>> {
+    let s = service;
+    Some(match s {
+        _ if s == names::ROBOT_STATE => open_tap::<RobotState>(node, s, "hexmesh.RobotState", true),
+        _ if s == names::IO_STATS => open_tap::<IoStats>(node, s, "hexmesh.IoStats", true),
+        _ if s == names::EST_TERRAIN => {
+            open_tap::<TerrainEstimate>(node, s, "hexmesh.TerrainEstimate", true)
+        }
+        _ if s == names::TRUTH => open_tap::<GroundTruth>(node, s, "hexmesh.GroundTruth", true),
+        _ if s == names::OBSTACLES => open_tap::<Obstacles>(node, s, "hexmesh.Obstacles", false),
+        _ if names::PLAN_LEG.contains(&s) => {
+            open_tap::<LegSetpoint>(node, s, "hexmesh.LegSetpoint", true)
+        }
+        _ if names::LEG_COMMAND.contains(&s) => {
+            open_tap::<LegCommand>(node, s, "hexmesh.LegCommand", true)
+        }
+        _ => return None,
+    })
+}
+
+/// Every known sample service: the ones in the domain when attached, all of them otherwise.
+fn services(attach_domain: Option<&str>) -> Result<Vec<String>> {
+    let mut known: Vec<String> = [
+        names::ROBOT_STATE,
+        names::IO_STATS,
+        names::EST_TERRAIN,
+        names::TRUTH,
+        names::OBSTACLES,
+    ]
+    .iter()
+    .chain(names::PLAN_LEG.iter())
+    .chain(names::LEG_COMMAND.iter())
+    .map(|s| s.to_string())
+    .collect();
+    if let Some(domain) = attach_domain {
+        let cfg = domain_config(domain)?;
+        let mut present = Vec::new();
+        ipc::Service::list(&cfg, |d| {
+            if matches!(
+                d.static_details.messaging_pattern(),
+                iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_)
+            ) {
+                present.push(d.static_details.name().as_str().to_string());
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| anyhow::anyhow!("listing the services of domain `{domain}`: {e:?}"))?;
+        known.retain(|k| present.contains(k));
+    }
+    Ok(known)
+}
+
 #[derive(serde::Serialize, schemars::JsonSchema)]
 struct RecorderStats {
     topics: BTreeMap<String, TopicStats>,
+    files: Vec<String>,
 }
 #[derive(serde::Serialize, schemars::JsonSchema)]
 struct TopicStats {
     messages: u64,
+    /// Samples lost on the way to the recorder.
     gaps: u64,
     missing: u64,
+    /// Cycles the source skipped, and publisher restarts.
+    skipped: u64,
+    restarts: u64,
 }
 
-fn stats_of(taps: &[Box<dyn Tap>]) -> RecorderStats {
+fn stats_of(taps: &[Box<dyn Tap>], files: &[PathBuf]) -> RecorderStats {
     RecorderStats {
         topics: taps
             .iter()
@@ -173,114 +264,203 @@ fn stats_of(taps: &[Box<dyn Tap>]) -> RecorderStats {
                         messages: g.messages,
                         gaps: g.gaps,
                         missing: g.missing,
+                        skipped: g.skipped,
+                        restarts: g.restarts,
                     },
                 )
             })
             .collect(),
+        files: files.iter().map(|p| p.display().to_string()).collect(),
+    }
+}
+
+/// One output file: its writer, the recorder-stats channel, and where it started.
+struct Out {
+    w: Writer,
+    stats_channel: u16,
+    stats_seq: u32,
+    path: PathBuf,
+    opened: Instant,
+}
+
+fn open_out(path: &Path, meta: &[(&str, String)], taps: &mut [Box<dyn Tap>]) -> Result<Out> {
+    let path = next_free_path(path);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
+    w.write_metadata(&run_metadata(meta))?;
+    for t in taps.iter_mut() {
+        t.register(&mut w)?;
+    }
+    let schema = w.add_schema(
+        "hexmesh.RecorderStats",
+        "jsonschema",
+        &schema_of::<RecorderStats>(),
+    )?;
+    let stats_channel =
+        w.add_channel(schema, "/hexmesh/recorder/stats", "json", &BTreeMap::new())?;
+    tracing::info!(output = %path.display(), "recording");
+    Ok(Out {
+        w,
+        stats_channel,
+        stats_seq: 0,
+        path,
+        opened: Instant::now(),
+    })
+}
+
+impl Out {
+    fn write_stats(&mut self, clock: &Clock, stats: &RecorderStats) -> Result<()> {
+        self.stats_seq += 1;
+        let now = clock.wall(hexmesh_mesh::now_ns());
+        let h = MessageHeader {
+            channel_id: self.stats_channel,
+            sequence: self.stats_seq,
+            log_time: now,
+            publish_time: now,
+        };
+        self.w
+            .write_to_known_channel(&h, &serde_json::to_vec(stats)?)?;
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<PathBuf> {
+        self.w.finish()?;
+        let out = self.w.into_inner();
+        out.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        tracing::info!(output = %self.path.display(), "recording finalised");
+        Ok(self.path)
     }
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    let shell = Shell::open(&args.shell, "recorder")?;
-    if let Some(dir) = args.output.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let file = File::create(&args.output)
-        .with_context(|| format!("creating {}", args.output.display()))?;
-    let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
-    let robot_text = std::fs::read_to_string(&shell.launch.robot_path).unwrap_or_default();
-    let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
-        .map(std::path::PathBuf::from)
-        .or(shell.launch.terrain_path.clone());
-    let terrain_text = terrain_path
-        .as_ref()
-        .and_then(|p| std::fs::read_to_string(p).ok())
-        .unwrap_or_default();
-    w.write_metadata(&run_metadata(&[
-        ("launch_file", shell.launch.path.display().to_string()),
-        ("launch", shell.launch.text.clone()),
-        ("robot", robot_text),
-        (
-            "terrain_file",
-            terrain_path.map_or(String::new(), |p| p.display().to_string()),
-        ),
-        ("terrain", terrain_text),
-        ("seed", shell.seed.to_string()),
-        ("clock", format!("{:?}", shell.clock).to_lowercase()),
-        ("version", env!("CARGO_PKG_VERSION").to_string()),
-    ]))?;
-    let mut taps: Vec<Box<dyn Tap>> = vec![
-        tap::<RobotState>(&shell, &mut w, names::ROBOT_STATE, "hexmesh.RobotState")?,
-        tap::<IoStats>(&shell, &mut w, names::IO_STATS, "hexmesh.IoStats")?,
-        tap::<TerrainEstimate>(
-            &shell,
-            &mut w,
-            names::EST_TERRAIN,
-            "hexmesh.TerrainEstimate",
-        )?,
-        tap::<GroundTruth>(&shell, &mut w, names::TRUTH, "hexmesh.GroundTruth")?,
-        tap_with::<Obstacles>(&shell, &mut w, names::OBSTACLES, "hexmesh.Obstacles", false)?,
-    ];
-    for n in names::PLAN_LEG {
-        taps.push(tap::<LegSetpoint>(
-            &shell,
-            &mut w,
-            n,
-            "hexmesh.LegSetpoint",
-        )?);
-    }
-    for n in names::LEG_COMMAND {
-        taps.push(tap::<LegCommand>(&shell, &mut w, n, "hexmesh.LegCommand")?);
-    }
-    let stats_schema = w.add_schema(
-        "hexmesh.RecorderStats",
-        "jsonschema",
-        &schema_of::<RecorderStats>(),
-    )?;
-    let stats_channel = w.add_channel(
-        stats_schema,
-        "/hexmesh/recorder/stats",
-        "json",
-        &BTreeMap::new(),
-    )?;
-    let clock = Clock::new();
-    let mut stats_seq = 0u32;
-    let mut write_stats = |w: &mut Writer, taps: &[Box<dyn Tap>]| -> Result<()> {
-        stats_seq += 1;
-        let now = clock.wall(hexmesh_mesh::now_ns());
-        let h = MessageHeader {
-            channel_id: stats_channel,
-            sequence: stats_seq,
-            log_time: now,
-            publish_time: now,
-        };
-        w.write_to_known_channel(&h, &serde_json::to_vec(&stats_of(taps))?)?;
-        Ok(())
+    // launched: the launch file names the run; attached: only the domain is known
+    let (node, shell, stop, meta, domain) = if args.attach {
+        hexmesh_mesh::init_tracing();
+        set_log_level(LogLevel::Error);
+        let domain = args.shell.domain.clone().unwrap_or_default();
+        let cfg = domain_config(&domain)?;
+        let node = create_node(&format!("recorder-tap-{}", std::process::id()), &cfg)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
+        let meta = vec![
+            ("attached", "true".to_string()),
+            ("domain", domain.clone()),
+            ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ];
+        (Some(node), None, Some(stop), meta, Some(domain))
+    } else {
+        let shell = Shell::open(&args.shell, "recorder")?;
+        let l = &shell.launch;
+        let robot_text = std::fs::read_to_string(&l.robot_path).unwrap_or_default();
+        let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
+            .map(PathBuf::from)
+            .or(l.terrain_path.clone());
+        let terrain_text = terrain_path
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .unwrap_or_default();
+        let meta = vec![
+            ("launch_file", l.path.display().to_string()),
+            ("launch", l.text.clone()),
+            ("robot", robot_text),
+            (
+                "terrain_file",
+                terrain_path.map_or(String::new(), |p| p.display().to_string()),
+            ),
+            ("terrain", terrain_text),
+            ("seed", shell.seed.to_string()),
+            ("clock", format!("{:?}", shell.clock).to_lowercase()),
+            ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ];
+        (None, Some(shell), None, meta, None)
     };
-    shell.ready();
-    tracing::info!(output = %args.output.display(), "recording");
+    let node = node
+        .as_ref()
+        .or(shell.as_ref().map(|s| &s.node))
+        .expect("one of them");
+    let stopping = || {
+        stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
+            || shell.as_ref().is_some_and(|s| s.stopping())
+    };
+    let mut taps: Vec<Box<dyn Tap>> = Vec::new();
+    for s in services(domain.as_deref())? {
+        if !args.topics.is_empty()
+            && !args
+                .topics
+                .iter()
+                .any(|g| glob_match(g.trim_start_matches('/'), &s))
+        {
+            continue;
+        }
+        if let Some(t) = tap_for(node, &s) {
+            taps.push(t?);
+        }
+    }
+    if taps.is_empty() {
+        anyhow::bail!(
+            "no mesh service to record{} (is the mesh running in this domain?)",
+            if args.topics.is_empty() {
+                ""
+            } else {
+                " matches --topics"
+            }
+        );
+    }
+    let clock = Clock::new();
+    let mut files = Vec::new();
+    let mut out = open_out(&args.output, &meta, &mut taps)?;
+    if let Some(s) = &shell {
+        s.ready();
+    }
+    tracing::info!(
+        topics = taps.len(),
+        attach = args.attach,
+        "recorder running"
+    );
+    let t0 = Instant::now();
     let mut last_flush = Instant::now();
-    while !shell.stopping() {
+    let rotate_bytes = (args.rotate_mb * 1e6) as u64;
+    while !stopping()
+        && args
+            .duration_s
+            .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
+    {
         std::thread::sleep(Duration::from_millis(2));
         for t in taps.iter_mut() {
-            t.poll(&mut w, &clock)?;
+            t.poll(&mut out.w, &clock)?;
         }
         if last_flush.elapsed() >= Duration::from_secs(1) {
-            write_stats(&mut w, &taps)?;
-            w.flush()?; // closes the chunk: a killed recorder loses at most this second
+            let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
+            out.write_stats(&clock, &stats_of(&taps, &all))?;
+            out.w.flush()?; // closes the chunk: a killed recorder loses at most this second
             last_flush = Instant::now();
+            let size = std::fs::metadata(&out.path).map_or(0, |m| m.len());
+            let by_time =
+                args.rotate_s > 0.0 && out.opened.elapsed().as_secs_f64() >= args.rotate_s;
+            let by_size = rotate_bytes > 0 && size >= rotate_bytes;
+            if by_time || by_size {
+                let done = std::mem::replace(&mut out, open_out(&args.output, &meta, &mut taps)?);
+                files.push(done.finish()?);
+            }
         }
     }
     for t in taps.iter_mut() {
-        t.poll(&mut w, &clock)?;
+        t.poll(&mut out.w, &clock)?;
     }
-    write_stats(&mut w, &taps)?;
-    w.finish()?;
-    let out = w.into_inner();
-    out.into_inner().map_err(|e| e.into_error())?.sync_all()?;
-    let stats = stats_of(&taps);
-    shell.write_stats("recorder", &stats)?;
-    tracing::info!(output = %args.output.display(), "recording finalised");
+    let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
+    let stats = stats_of(&taps, &all);
+    out.write_stats(&clock, &stats)?;
+    files.push(out.finish()?);
+    if let Some(s) = &shell {
+        s.write_stats("recorder", &stats)?;
+    } else {
+        // attached: the counters on stdout, for whoever attached it
+        println!("{}", serde_json::to_string(&stats)?);
+    }
     Ok(())
 }

@@ -1,0 +1,54 @@
+//! `hexmesh record`: attach a recorder to a mesh someone else started. It runs the recorder
+//! binary in attach mode (it discovers the domain's services) and returns its exit code.
+
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[derive(clap::Args)]
+pub struct RecordArgs {
+    /// Output file (default recordings/tap-<UTC time>.mcap); never overwritten.
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// Only services matching these globs, e.g. `hexmesh/ctrl/leg/*` (all by default).
+    #[arg(long, num_args = 1..)]
+    pub topics: Vec<String>,
+    /// iceoryx2 domain of the mesh ("" = iceoryx2's default).
+    #[arg(long, default_value = "")]
+    pub domain: String,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Start a new file every this many seconds / MB (0: never).
+    #[arg(long, default_value_t = 0.0)]
+    pub rotate_s: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub rotate_mb: f64,
+}
+
+pub fn run(a: RecordArgs) -> Result<i32> {
+    let exe = crate::launch::resolve("recorder", Path::new("."))
+        .context("the recorder binary is not beside hexmesh (cargo build --release --workspace)")?;
+    let output = a.output.unwrap_or_else(|| {
+        PathBuf::from("recordings").join(format!("tap-{}.mcap", crate::launch::utc_stamp()))
+    });
+    let mut c = Command::new(exe);
+    c.arg("--attach")
+        .arg("--output")
+        .arg(&output)
+        .arg("--domain")
+        .arg(&a.domain)
+        .arg("--rotate-s")
+        .arg(a.rotate_s.to_string())
+        .arg("--rotate-mb")
+        .arg(a.rotate_mb.to_string());
+    if let Some(d) = a.duration {
+        c.arg("--duration-s").arg(d.to_string());
+    }
+    if !a.topics.is_empty() {
+        c.arg("--topics").args(&a.topics);
+    }
+    // the terminal's Ctrl-C reaches the recorder too (same process group): it finalises
+    let status = c.status().context("running the recorder")?;
+    Ok(status.code().unwrap_or(1))
+}

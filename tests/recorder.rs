@@ -1,0 +1,237 @@
+//! The recorder as a live tap, its crash safety, and `hexmesh review`.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+fn review_json(file: &Path, extra: &[&str]) -> (std::process::Output, Option<Value>) {
+    let json = file.with_extension("review.json");
+    let _ = std::fs::remove_file(&json);
+    let out = Command::new(hexmesh())
+        .arg("review")
+        .arg(file)
+        .arg("--json")
+        .arg(&json)
+        .args(extra)
+        .output()
+        .unwrap();
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let v = std::fs::read(&json)
+        .ok()
+        .map(|b| serde_json::from_slice(&b).unwrap());
+    (out, v)
+}
+
+fn topic_gaps(r: &Value) -> u64 {
+    r["topics"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|t| t["gaps"].as_u64().unwrap())
+        .sum()
+}
+
+/// `hexmesh record` attached to a realtime mesh for 3 s (rotating every second) records every
+/// sample of that time: no sequence gap in any file, none across them, and the mesh runs on.
+#[test]
+fn an_attached_recorder_records_every_sample_until_it_detaches() {
+    let _one = exclusive();
+    let m = TestMesh::new("tap", 42100, |t| t);
+    let mut mesh = m.spawn(&["--duration", "10", "--no-record"]);
+    let up = m.wait_nodes(11, Duration::from_secs(20));
+    assert!(up.len() >= 11, "mesh up: {up:?}");
+    std::thread::sleep(Duration::from_millis(1500));
+    let out_path = m.dir.join("tap.mcap");
+    let out = Command::new(hexmesh())
+        .args([
+            "record",
+            "--domain",
+            &m.domain,
+            "--duration",
+            "3",
+            "--rotate-s",
+            "1",
+        ])
+        .arg("--output")
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stats: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let files: Vec<PathBuf> = stats["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| PathBuf::from(f.as_str().unwrap()))
+        .collect();
+    assert!(files.len() >= 3, "rotated every second: {files:?}");
+    let mut states = 0;
+    for f in &files {
+        check_mcap(f);
+        let (o, r) = review_json(f, &[]);
+        assert!(o.status.success());
+        let r = r.unwrap();
+        assert_eq!(topic_gaps(&r), 0, "{f:?}: {r}");
+        states += r["topics"]["/hexmesh/robot/state"]["messages"]
+            .as_u64()
+            .unwrap();
+    }
+    let counted = &stats["topics"]["/hexmesh/robot/state"];
+    assert_eq!(
+        counted["messages"].as_u64().unwrap(),
+        states,
+        "every file's samples"
+    );
+    assert!((2800..=3200).contains(&states), "3 s of 1 kHz: {states}");
+    // no gap across the files either (the counters span the whole attachment)
+    for (t, c) in stats["topics"].as_object().unwrap() {
+        assert_eq!(c["gaps"], 0, "{t}: {c}");
+    }
+    let status = wait_exit(&mut mesh, Duration::from_secs(30)).expect("the mesh ends");
+    assert!(status.success());
+    let s = m.summary();
+    assert_eq!(s["cycles"], 10000, "the mesh ran on: {s}");
+}
+
+/// SIGKILL of the recorder mid-run: the mesh keeps running, the launcher restarts the
+/// recorder into a new file, and the killed file, recovered, holds every message older than
+/// one second before the kill.
+#[test]
+fn a_killed_recording_loses_at_most_its_last_second_and_is_recovered() {
+    let _one = exclusive();
+    let m = TestMesh::new("kill-rec", 42110, |t| t);
+    let mut mesh = m.spawn(&["--duration", "8"]);
+    let up = m.wait_nodes(12, Duration::from_secs(20));
+    let rec = up
+        .iter()
+        .find(|n| n.0 == "recorder")
+        .unwrap_or_else(|| panic!("recorder node: {up:?}"))
+        .1;
+    std::thread::sleep(Duration::from_millis(3300));
+    // SAFETY: kill on a child's pid.
+    assert_eq!(unsafe { libc::kill(rec, libc::SIGKILL) }, 0);
+    let t_kill = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    let status = wait_exit(&mut mesh, Duration::from_secs(30)).expect("the mesh ends");
+    assert!(status.success());
+    let s = m.summary();
+    assert_eq!(s["cycles"], 8000, "{s}");
+    assert_eq!(s["restarts"]["recorder"], 1, "{s}");
+    let killed = recording(&s);
+    // the restarted recorder wrote beside it, never over it
+    let next = killed.with_file_name(format!(
+        "{}-1.mcap",
+        killed.file_stem().unwrap().to_string_lossy()
+    ));
+    check_mcap(&next);
+    // the killed file reviews with a warning, and recovers
+    let (o, r) = review_json(&killed, &[]);
+    assert!(o.status.success());
+    assert_eq!(r.unwrap()["complete"], false);
+    let fixed = m.dir.join("recovered.mcap");
+    let o = Command::new(hexmesh())
+        .args(["review", "--recover"])
+        .arg(&killed)
+        .arg("--output")
+        .arg(&fixed)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    check_mcap(&fixed);
+    let (_, r) = review_json(&fixed, &[]);
+    let r = r.unwrap();
+    assert_eq!(r["complete"], true);
+    assert_eq!(topic_gaps(&r), 0, "{r}");
+    let last = r["last_log_ns"].as_u64().unwrap();
+    let lost_ms = (t_kill as f64 - last as f64) / 1e6;
+    eprintln!("recovered up to {lost_ms:.0} ms before the kill");
+    assert!(lost_ms <= 1050.0, "lost {lost_ms:.0} ms");
+    let states = r["topics"]["/hexmesh/robot/state"]["messages"]
+        .as_u64()
+        .unwrap();
+    assert!(states > 1000, "{states}");
+}
+
+/// A lockstep run's review agrees with the launcher's own summary, writes its plots; broken
+/// files are refused with exit code 2, a truncated one is read as far as it goes.
+#[test]
+fn review_agrees_with_the_run_and_refuses_broken_files() {
+    let _one = exclusive();
+    let m = TestMesh::new("review", 42120, |t| t);
+    let out = m.run(&["--clock", "lockstep", "--duration", "12"]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    let rec = recording(&s);
+    let plots = m.dir.join("plots");
+    let t0 = Instant::now();
+    let (o, r) = review_json(&rec, &["--plot", plots.to_str().unwrap()]);
+    eprintln!("review took {:.2} s", t0.elapsed().as_secs_f64());
+    assert!(o.status.success());
+    let r = r.unwrap();
+    assert_eq!(r["complete"], true);
+    assert_eq!(r["cycles"], 12001);
+    assert_eq!(topic_gaps(&r), 0);
+    let ours: Vec<f64> = r["force_rms_per_leg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let theirs: Vec<f64> = s["force_rms_per_leg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (a, b) in ours.iter().zip(&theirs) {
+        assert!(
+            (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+            "{ours:?} vs {theirs:?}"
+        );
+    }
+    let tilt = |v: &Value| v.as_f64().unwrap();
+    assert!((tilt(&r["max_tilt_deg"]) - tilt(&s["max_tilt_deg"])).abs() < 1e-9);
+    assert!((tilt(&r["distance_m"]) - tilt(&s["distance_m"])).abs() < 1e-9);
+    assert!(r["min_nesm_m"].as_f64().unwrap() > 0.0);
+    for p in ["force-tracking", "attitude", "stability", "energy"] {
+        let f = plots.join(format!("{p}.png"));
+        let n = std::fs::metadata(&f).map(|m| m.len()).unwrap_or(0);
+        assert!(n > 10_000, "{f:?}: {n} bytes");
+    }
+    // broken inputs: exit 2 and a clear message, no panic
+    let junk = m.dir.join("junk.mcap");
+    std::fs::write(&junk, b"this is not an MCAP file at all").unwrap();
+    let empty = m.dir.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    for (f, why) in [
+        (&junk, "not an MCAP file"),
+        (&empty, "not an MCAP file"),
+        (&m.dir.join("missing.mcap"), "No such file"),
+    ] {
+        let (o, _) = review_json(f, &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{f:?}: {err}");
+        assert!(err.contains(why) && !err.contains("panicked"), "{err}");
+    }
+    // a cut file: what is complete is read, and the rest is named
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = m.dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let (o, r) = review_json(&cut, &[]);
+    assert!(o.status.success());
+    let r = r.unwrap();
+    assert_eq!(r["complete"], false);
+    assert!(r["cycles"].as_u64().unwrap() > 1000, "{r}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("--recover"));
+}
