@@ -32,6 +32,9 @@ pub struct BenchArgs {
     /// Only the plant alone (physics step cost and the plant process in lockstep).
     #[arg(long)]
     pub plant_only: bool,
+    /// Only the recorder's throughput at these multiples of the mesh's message rate.
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    pub recorder: Vec<u32>,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -334,6 +337,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         machine(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
+    if !a.recorder.is_empty() {
+        let rows = crate::recbench::run(&a.file, 5.0, &a.recorder)?;
+        crate::recbench::print(&rows);
+        return Ok(0);
+    }
     let steps = crate::stepbench::run(&a.file)?;
     println!(
         "plant alone in lockstep, {} s of robot time per terrain ...",

@@ -112,18 +112,19 @@ pub fn resolve(binary: &str, launch_dir: &Path) -> Option<PathBuf> {
 }
 
 /// Services the launcher creates (and so owns) before any process starts.
-struct Services {
+pub struct Services {
     _pubsub_state: PubSub<RobotState>,
     _pubsub_stats: PubSub<IoStats>,
     _pubsub_terrain: PubSub<TerrainEstimate>,
     _pubsub_obstacles: PubSub<Obstacles>,
     _pubsub_truth: PubSub<GroundTruth>,
+    _pubsub_log: PubSub<ipc_types::LogLine>,
     _plans: Vec<PubSub<LegSetpoint>>,
     _commands: Vec<PubSub<LegCommand>>,
     _events: Vec<Event>,
 }
 
-fn create_services(
+pub fn create_services(
     node: &Node<ipc::Service>,
     launch: &Launch,
     clock: ClockMode,
@@ -135,6 +136,7 @@ fn create_services(
         _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s, clock)?,
         _pubsub_obstacles: open_pubsub(node, names::OBSTACLES, s, clock)?,
         _pubsub_truth: open_pubsub(node, names::TRUTH, s, clock)?,
+        _pubsub_log: open_pubsub(node, names::LOG, s, clock)?,
         _plans: names::PLAN_LEG
             .iter()
             .map(|n| open_pubsub(node, n, s, clock))
@@ -347,6 +349,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let services =
         create_services(&node, &launch, clock).context("creating the mesh's services")?;
 
+    let log_forwarder = LogForwarder::start(&domain, &launch.file.services, clock)?;
     let abs_launch = std::fs::canonicalize(&args.file)?;
     let env: Vec<(&str, String)> = vec![
         ("HEXMESH_LAUNCH", abs_launch.display().to_string()),
@@ -398,6 +401,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     );
     cpu.insert("hexmesh launcher".into(), self_cpu());
     let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
+    log_forwarder.stop();
     let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
     drop(services);
     drop(node);
@@ -449,13 +453,23 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
+        .stderr(Stdio::piped());
     // own process group: a terminal's Ctrl-C reaches only the launcher, which stops in order
     cmd.process_group(0);
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;
     let out = child.stdout.take().expect("piped");
+    let err = child.stderr.take().expect("piped");
+    let name = p.name.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = writeln!(std::io::stderr(), "{line}");
+            if let Some(tx) = LOG_TX.get() {
+                let _ = tx.lock().map(|tx| tx.send(Some((name.clone(), line))));
+            }
+        }
+    });
     let ready = Arc::new(AtomicBool::new(false));
     p.ready = ready.clone();
     let name = p.name.clone();
@@ -685,4 +699,142 @@ pub fn leftover_shm(domain: &str) -> Vec<String> {
         .collect();
     v.sort();
     v
+}
+
+/// Where the child processes' stderr lines go to be published on `hexmesh/log`.
+/// A process's name and one of its lines; `None` stops the forwarder.
+type LogMsg = Option<(String, String)>;
+static LOG_TX: std::sync::OnceLock<std::sync::Mutex<std::sync::mpsc::Sender<LogMsg>>> =
+    std::sync::OnceLock::new();
+
+/// Publishes every line the mesh's processes write to stderr on `hexmesh/log` (the recorder
+/// writes them as Foxglove log messages), from its own thread and iceoryx2 node.
+struct LogForwarder {
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Foxglove's level of a `tracing` line (the level follows the timestamp); a line without
+/// one (a panic, a backtrace) is an error if it says "panicked", otherwise info.
+pub fn log_level(line: &str) -> u32 {
+    for (word, level) in [
+        ("TRACE", 1),
+        ("DEBUG", 1),
+        ("INFO", 2),
+        ("WARN", 3),
+        ("ERROR", 4),
+    ] {
+        if line.split_whitespace().take(3).any(|w| w == word) {
+            return level;
+        }
+    }
+    if line.contains("panicked") {
+        4
+    } else {
+        2
+    }
+}
+
+/// The line without terminal colour codes (ESC [ ... letter).
+pub fn strip_ansi(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut it = line.chars().peekable();
+    while let Some(c) = it.next() {
+        if c == '\u{1b}' && it.peek() == Some(&'[') {
+            for d in it.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+impl LogForwarder {
+    fn start(
+        domain: &str,
+        services: &hexmesh_config::ServicesSection,
+        clock: ClockMode,
+    ) -> Result<Self> {
+        let (tx, rx) = std::sync::mpsc::channel::<LogMsg>();
+        let _ = LOG_TX.set(std::sync::Mutex::new(tx.clone()));
+        if let Some(old) = LOG_TX.get() {
+            // a second run in this process (tests): the new channel
+            *old.lock().unwrap_or_else(|e| e.into_inner()) = tx;
+        }
+        let cfg = domain_config(domain)?;
+        let services = services.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let made = hexmesh_mesh::create_node("hexmesh-launcher-log", &cfg).and_then(|node| {
+                let p = hexmesh_mesh::publisher::<ipc_types::LogLine>(
+                    &node,
+                    names::LOG,
+                    &services,
+                    clock,
+                )?;
+                Ok((node, p))
+            });
+            let (node, publisher) = match made {
+                Ok(v) => {
+                    let _ = ready_tx.send(Ok(()));
+                    v
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            let mut seq = 0;
+            while let Ok(Some((name, line))) = rx.recv() {
+                seq += 1;
+                let line = strip_ansi(&line);
+                let l = ipc_types::LogLine::new(
+                    seq,
+                    hexmesh_mesh::now_ns(),
+                    log_level(&line),
+                    &name,
+                    &line,
+                );
+                let _ = hexmesh_mesh::publish(&publisher, l);
+            }
+            drop(publisher);
+            drop(node);
+        });
+        ready_rx
+            .recv()
+            .map_err(|_| anyhow::anyhow!("log forwarder died"))?
+            .context("starting the log forwarder")?;
+        Ok(LogForwarder {
+            thread: Some(thread),
+        })
+    }
+
+    fn stop(mut self) {
+        if let Some(tx) = LOG_TX.get() {
+            let _ = tx.lock().map(|tx| tx.send(None));
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod log_tests {
+    use super::*;
+
+    #[test]
+    fn log_lines_keep_their_level_and_lose_their_colours() {
+        let l =
+            "\u{1b}[2m2026-12-13T15:07:01.454059Z\u{1b}[0m \u{1b}[33m WARN\u{1b}[0m did not stop";
+        let s = strip_ansi(l);
+        assert_eq!(s, "2026-12-13T15:07:01.454059Z  WARN did not stop");
+        assert_eq!(log_level(&s), 3);
+        assert_eq!(log_level("2026-12-13T15:07:01Z ERROR boom"), 4);
+        assert_eq!(log_level("thread 'main' panicked at src/x.rs:1:1:"), 4);
+        assert_eq!(log_level("   0: backtrace frame"), 2);
+    }
 }

@@ -6,6 +6,7 @@ mod experiment;
 mod launch;
 mod nodes;
 mod plot;
+mod recbench;
 mod record;
 mod review;
 mod stepbench;

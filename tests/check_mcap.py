@@ -2,7 +2,8 @@
 """Independent check of a hexmesh recording with the Python `mcap` package.
 
   check_mcap.py FILE                 validate; print a JSON report
-  check_mcap.py --compare A B        exit 0 when the payloads match (host clock fields aside)
+  check_mcap.py --compare A B        exit 0 when the payloads match (host clock fields, the
+                                     recorder's counters and the log lines aside)
   check_mcap.py --leg-gap FILE LEG   the longest run of cycles without a command from LEG, and
                                      how much sensor-io's held counter of LEG rose over it
 
@@ -86,7 +87,8 @@ def payloads(path):
     out = {}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            if channel.topic == "/hexmesh/recorder/stats":
+            # the recorder's own counters and the processes' log lines are host-side text
+            if channel.topic in ("/hexmesh/recorder/stats", "/log"):
                 continue
             body = strip(json.loads(message.data))
             out.setdefault(channel.topic, []).append(json.dumps(body, sort_keys=True))

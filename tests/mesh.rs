@@ -56,6 +56,10 @@ fn lockstep_walk_is_complete_and_reproducible() {
             for (topic, n) in topics {
                 if topic == "/hexmesh/robot/obstacles" {
                     assert_eq!(n.as_u64(), Some(200), "the vision module's 10 Hz");
+                } else if topic == "/tf" || topic == "/scene" {
+                    assert_eq!(n.as_u64(), Some(1001), "the 3D view's 50 Hz: {topic}");
+                } else if topic == "/log" {
+                    assert!(n.as_u64().unwrap() >= 10, "every process says it runs");
                 } else if topic != "/hexmesh/recorder/stats" {
                     // the state frame of cycle 0 and one per cycle after it
                     assert_eq!(n.as_u64(), Some(20001), "{topic}");
@@ -367,7 +371,13 @@ fn default_launch_walks_in_realtime() {
                 n + 2 >= cycles / 100 && n <= cycles / 100 + 1,
                 "{topic}: {n}"
             );
-        } else if topic != "/hexmesh/recorder/stats" {
+        } else if topic == "/tf" || topic == "/scene" {
+            // the 3D view's 50 Hz of robot time
+            assert!(
+                n <= cycles / 20 + 1 && n + 20 >= cycles / 20,
+                "{topic}: {n}"
+            );
+        } else if topic != "/hexmesh/recorder/stats" && topic != "/log" {
             // a worker that wakes late skips to the newest state; each skip is a held leg-cycle
             assert!(
                 n <= cycles + 1 && n as f64 >= 0.95 * cycles as f64,

@@ -209,6 +209,22 @@ fn review_agrees_with_the_run_and_refuses_broken_files() {
         let n = std::fs::metadata(&f).map(|m| m.len()).unwrap_or(0);
         assert!(n > 10_000, "{f:?}: {n} bytes");
     }
+    // the 3D view's channels, the service logs, and every topic the Foxglove layout plots
+    let report = check_mcap(&rec);
+    let topics = report["topics"].as_object().unwrap();
+    assert_eq!(topics["/tf"], 601);
+    assert_eq!(topics["/scene"], 601);
+    assert!(topics["/log"].as_u64().unwrap() >= 10);
+    let layout: Value =
+        serde_json::from_slice(&std::fs::read(repo().join("docs/foxglove-layout.json")).unwrap())
+            .unwrap();
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let path = p["value"].as_str().unwrap();
+            let topic = path.split('.').next().unwrap();
+            assert!(topics.contains_key(topic), "{id} plots {path}: no {topic}");
+        }
+    }
     // broken inputs: exit 2 and a clear message, no panic
     let junk = m.dir.join("junk.mcap");
     std::fs::write(&junk, b"this is not an MCAP file at all").unwrap();

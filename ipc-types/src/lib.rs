@@ -321,6 +321,66 @@ pub struct IoStats {
     pub can_rejected: [u64; 10],
 }
 
+/// Longest process name and message of a [`LogLine`], bytes (longer ones are cut).
+pub const LOG_NAME_LEN: usize = 32;
+pub const LOG_MESSAGE_LEN: usize = 472;
+
+/// `hexmesh/log`: one line a mesh process wrote to its stderr, forwarded by the launcher (the
+/// recorder writes them as Foxglove log messages). Rare: nothing logs per cycle.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("hexmesh.LogLine")]
+#[repr(C)]
+pub struct LogLine {
+    /// `seq` counts the launcher's lines; `publish_time_ns` is when it read the line.
+    pub header: Header,
+    /// 1 debug, 2 info, 3 warning, 4 error, 5 fatal (Foxglove's levels).
+    pub level: u32,
+    pub name_len: u32,
+    pub message_len: u32,
+    pub reserved: u32,
+    pub name: [u8; LOG_NAME_LEN],
+    pub message: [u8; LOG_MESSAGE_LEN],
+}
+
+impl LogLine {
+    pub fn new(seq: u64, time_ns: u64, level: u32, name: &str, message: &str) -> Self {
+        let mut l = LogLine {
+            header: Header {
+                seq,
+                robot_time_ns: 0,
+                publish_time_ns: time_ns,
+            },
+            level,
+            name_len: 0,
+            message_len: 0,
+            reserved: 0,
+            name: [0; LOG_NAME_LEN],
+            message: [0; LOG_MESSAGE_LEN],
+        };
+        let cut = |s: &str, n: usize| {
+            let mut k = s.len().min(n);
+            while !s.is_char_boundary(k) {
+                k -= 1;
+            }
+            k
+        };
+        let (n, m) = (cut(name, LOG_NAME_LEN), cut(message, LOG_MESSAGE_LEN));
+        l.name[..n].copy_from_slice(&name.as_bytes()[..n]);
+        l.message[..m].copy_from_slice(&message.as_bytes()[..m]);
+        (l.name_len, l.message_len) = (n as u32, m as u32);
+        l
+    }
+
+    pub fn name(&self) -> &str {
+        std::str::from_utf8(&self.name[..(self.name_len as usize).min(LOG_NAME_LEN)]).unwrap_or("?")
+    }
+
+    pub fn message(&self) -> &str {
+        std::str::from_utf8(&self.message[..(self.message_len as usize).min(LOG_MESSAGE_LEN)])
+            .unwrap_or("?")
+    }
+}
+
 /// Service names. Each pub/sub service has a companion event service `<name>/event`.
 pub mod names {
     pub const ROBOT_STATE: &str = "hexmesh/robot/state";
@@ -328,6 +388,7 @@ pub mod names {
     pub const EST_TERRAIN: &str = "hexmesh/est/terrain";
     pub const OBSTACLES: &str = "hexmesh/robot/obstacles";
     pub const TRUTH: &str = "hexmesh/plant/truth";
+    pub const LOG: &str = "hexmesh/log";
     pub const PLAN_LEG: [&str; super::LEGS] = [
         "hexmesh/plan/leg/0",
         "hexmesh/plan/leg/1",

@@ -185,27 +185,7 @@ impl Shell {
     }
 
     pub fn publisher<T: Debug + ZeroCopySend + 'static>(&self, name: &str) -> Result<Pub<T>> {
-        let factory = self.pubsub::<T>(name)?;
-        let builder = factory.publisher_builder();
-        let builder = match self.clock {
-            // lockstep: a full subscriber buffer (a recorder behind) is waited for, bounded
-            ClockMode::Lockstep => builder.set_backpressure_handler(|info: &BackpressureInfo| {
-                if info.retries < LOCKSTEP_BACKPRESSURE_RETRIES {
-                    std::thread::sleep(Duration::from_micros(100));
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardData
-                }
-            }),
-            ClockMode::Realtime => builder,
-        };
-        let port = builder
-            .create()
-            .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))?;
-        Ok(Pub {
-            port,
-            count: std::cell::Cell::new(0),
-        })
+        publisher(&self.node, name, self.services(), self.clock)
     }
 
     pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
@@ -291,6 +271,36 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
         .enable_safe_overflow(clock == ClockMode::Realtime)
         .open_or_create()
         .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))
+}
+
+/// A publisher on `name`; in lockstep a full subscriber buffer (a recorder behind) is waited
+/// for, bounded.
+pub fn publisher<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    s: &ServicesSection,
+    clock: ClockMode,
+) -> Result<Pub<T>> {
+    let factory = open_pubsub::<T>(node, name, s, clock)?;
+    let builder = factory.publisher_builder();
+    let builder = match clock {
+        ClockMode::Lockstep => builder.set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.retries < LOCKSTEP_BACKPRESSURE_RETRIES {
+                std::thread::sleep(Duration::from_micros(100));
+                BackpressureAction::Retry
+            } else {
+                BackpressureAction::DiscardData
+            }
+        }),
+        ClockMode::Realtime => builder,
+    };
+    let port = builder
+        .create()
+        .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))?;
+    Ok(Pub {
+        port,
+        count: std::cell::Cell::new(0),
+    })
 }
 
 /// Setpoints keep a short history so that a restarted leg worker finds the current cycle's.

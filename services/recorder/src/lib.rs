@@ -1,6 +1,8 @@
 //! The recorder's logic: per-topic sequence-gap counting, JSON Schemas for every sample type
 //! (Foxglove decodes `json` messages with a `jsonschema` schema), and the MCAP writer set-up.
 
+pub mod foxglove;
+
 use schemars::{generate::SchemaSettings, JsonSchema};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};

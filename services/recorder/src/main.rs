@@ -7,6 +7,7 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use hexmesh_mesh::{create_node, domain_config, Shell, ShellArgs, Sub};
+use hexmesh_robot::RobotModel;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::PortFactory;
 use ipc_types::{
@@ -14,6 +15,7 @@ use ipc_types::{
     TerrainEstimate,
 };
 use mcap::records::MessageHeader;
+use recorder::foxglove;
 use recorder::{glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter};
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -25,6 +27,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 type Writer = mcap::Writer<BufWriter<File>>;
+
+/// Cycles between two frames of the 3D view (50 Hz).
+const DERIVED_EVERY: u64 = 20;
+/// Cycles of states and truths kept to match the estimates they are drawn with: topics drain
+/// a whole subscriber buffer (1024) per poll, so they can be apart by two buffers.
+const RING: usize = 4096;
 
 #[derive(Parser)]
 #[command(about = "hexmesh recorder: the mesh's samples to MCAP")]
@@ -46,6 +54,9 @@ struct Args {
     /// Start a new file after this many seconds (0: never).
     #[arg(long, env = "HEXMESH_ROTATE_S", default_value_t = 0.0)]
     rotate_s: f64,
+    /// Attached: the robot file, for the 3D view's frames (launched: the launch file's).
+    #[arg(long, default_value = "robot.toml")]
+    robot: PathBuf,
     /// Start a new file after this many MB (0: never).
     #[arg(long, env = "HEXMESH_ROTATE_MB", default_value_t = 0.0)]
     rotate_mb: f64,
@@ -69,10 +80,94 @@ sampled!(
     Obstacles
 );
 
+/// The samples the derived channels are drawn from: the 3D view of cycle n (every
+/// [`DERIVED_EVERY`]th) is drawn from that cycle's state, estimate and truth and the newest
+/// obstacle report taken up to it, once all of them are in, so that it is the same in every
+/// run with the same seed.
+struct Latest {
+    states: Box<[Option<RobotState>]>,
+    truths: Box<[Option<GroundTruth>]>,
+    /// Whether the domain has a truth topic (the plant): then the view waits for it.
+    has_truth: bool,
+    newest_state: u64,
+    obstacles: std::collections::VecDeque<Obstacles>,
+    /// Estimates of the cycles to draw, waiting for the rest.
+    want: Vec<TerrainEstimate>,
+}
+
+/// What one frame of the 3D view is drawn from.
+struct Snapshot {
+    state: RobotState,
+    estimate: TerrainEstimate,
+    truth: Option<GroundTruth>,
+    obstacles: Option<Obstacles>,
+}
+
+impl Latest {
+    fn new(has_truth: bool) -> Self {
+        Latest {
+            states: vec![None; RING].into_boxed_slice(),
+            truths: vec![None; RING].into_boxed_slice(),
+            has_truth,
+            newest_state: 0,
+            obstacles: Default::default(),
+            want: Vec::new(),
+        }
+    }
+
+    /// The snapshots now complete; the others wait. `last`: the mesh has stopped, nothing
+    /// more is coming.
+    fn ready(&mut self, last: bool) -> Vec<Snapshot> {
+        let mut out = Vec::new();
+        let (states, truths, obstacles) = (&self.states, &self.truths, &self.obstacles);
+        let (has_truth, newest) = (self.has_truth, self.newest_state);
+        self.want.retain(|t| {
+            let n = t.header.seq;
+            let slot = (n % RING as u64) as usize;
+            let state = states[slot].filter(|s| s.header.seq == n);
+            let truth = truths[slot].filter(|s| s.header.seq == n);
+            if newest >= n + RING as u64 {
+                return false; // gone by
+            }
+            // a later state: every obstacle report up to n was published before it
+            let complete =
+                state.is_some() && (truth.is_some() || !has_truth) && (newest > n || last);
+            if complete {
+                out.push(Snapshot {
+                    state: state.expect("checked"),
+                    estimate: *t,
+                    truth,
+                    obstacles: obstacles.iter().rev().find(|o| o.header.seq <= n).copied(),
+                });
+            }
+            !complete
+        });
+        out
+    }
+
+    fn note(&mut self, v: &dyn std::any::Any) {
+        if let Some(s) = v.downcast_ref::<RobotState>() {
+            self.states[(s.header.seq % RING as u64) as usize] = Some(*s);
+            self.newest_state = self.newest_state.max(s.header.seq);
+        } else if let Some(t) = v.downcast_ref::<TerrainEstimate>() {
+            if t.header.seq.is_multiple_of(DERIVED_EVERY) {
+                self.want.push(*t);
+            }
+        } else if let Some(t) = v.downcast_ref::<GroundTruth>() {
+            self.truths[(t.header.seq % RING as u64) as usize] = Some(*t);
+        } else if let Some(o) = v.downcast_ref::<Obstacles>() {
+            if self.obstacles.len() == 16 {
+                self.obstacles.pop_front();
+            }
+            self.obstacles.push_back(*o);
+        }
+    }
+}
+
 trait Tap {
     /// Adds the tap's schema and channel to a (new) file.
     fn register(&mut self, w: &mut Writer) -> Result<()>;
-    fn poll(&mut self, w: &mut Writer, clock: &Clock) -> Result<usize>;
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, latest: &mut Latest) -> Result<usize>;
     fn counter(&self) -> (&str, GapCounter);
 }
 
@@ -117,7 +212,7 @@ where
         Ok(())
     }
 
-    fn poll(&mut self, w: &mut Writer, clock: &Clock) -> Result<usize> {
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, latest: &mut Latest) -> Result<usize> {
         let mut n = 0;
         while let Some(s) = self
             .sub
@@ -127,6 +222,7 @@ where
             let v: T = *s.payload();
             let count = s.user_header().count;
             drop(s);
+            latest.note(&v);
             self.gaps
                 .observe(count, self.per_cycle.then_some(v.header().seq));
             self.buf.clear();
@@ -183,6 +279,60 @@ where
     }))
 }
 
+/// `hexmesh/log` to `foxglove.Log` on `/log`.
+struct LogTap {
+    sub: Sub<ipc_types::LogLine>,
+    channel: u16,
+    gaps: GapCounter,
+    buf: Vec<u8>,
+}
+
+impl Tap for LogTap {
+    fn register(&mut self, w: &mut Writer) -> Result<()> {
+        let schema = w.add_schema("foxglove.Log", "jsonschema", &schema_of::<foxglove::Log>())?;
+        self.channel = w.add_channel(schema, "/log", "json", &BTreeMap::new())?;
+        Ok(())
+    }
+
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, _: &mut Latest) -> Result<usize> {
+        let mut n = 0;
+        while let Some(s) = self
+            .sub
+            .receive()
+            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
+        {
+            let count = s.user_header().count;
+            let l = *s.payload();
+            drop(s);
+            self.gaps.observe(count, None);
+            let t = clock.wall(l.header.publish_time_ns);
+            let log = foxglove::Log {
+                timestamp: foxglove::Time::from_ns(t),
+                level: l.level.clamp(1, 5) as u8,
+                message: l.message().to_string(),
+                name: l.name().to_string(),
+                file: String::new(),
+                line: 0,
+            };
+            self.buf.clear();
+            serde_json::to_writer(&mut self.buf, &log)?;
+            let h = MessageHeader {
+                channel_id: self.channel,
+                sequence: count as u32,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&h, &self.buf)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn counter(&self) -> (&str, GapCounter) {
+        ("/log", self.gaps)
+    }
+}
+
 /// The tap for one of the mesh's services, by name.
 fn tap_for(node: &Node<ipc::Service>, service: &str) -> Option<Result<Box<dyn Tap>>> {
     let s = service;
@@ -200,8 +350,31 @@ fn tap_for(node: &Node<ipc::Service>, service: &str) -> Option<Result<Box<dyn Ta
         _ if names::LEG_COMMAND.contains(&s) => {
             open_tap::<LegCommand>(node, s, "hexmesh.LegCommand", true)
         }
+        _ if s == names::LOG => open_log(node),
         _ => return None,
     })
+}
+
+fn open_log(node: &Node<ipc::Service>) -> Result<Box<dyn Tap>> {
+    let sn = ServiceName::new(names::LOG).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let factory = node
+        .service_builder(&sn)
+        .publish_subscribe::<ipc_types::LogLine>()
+        .user_header::<ipc_types::SampleCount>()
+        .open()
+        .map_err(|e| anyhow::anyhow!("opening service {}: {e:?}", names::LOG))?;
+    let buffer = factory.static_config().subscriber_max_buffer_size();
+    let sub = factory
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber on {}: {e:?}", names::LOG))?;
+    Ok(Box::new(LogTap {
+        sub,
+        channel: 0,
+        gaps: GapCounter::default(),
+        buf: Vec::new(),
+    }))
 }
 
 /// Every known sample service: the ones in the domain when attached, all of them otherwise.
@@ -212,6 +385,7 @@ fn services(attach_domain: Option<&str>) -> Result<Vec<String>> {
         names::EST_TERRAIN,
         names::TRUTH,
         names::OBSTACLES,
+        names::LOG,
     ]
     .iter()
     .chain(names::PLAN_LEG.iter())
@@ -278,6 +452,8 @@ fn stats_of(taps: &[Box<dyn Tap>], files: &[PathBuf]) -> RecorderStats {
 struct Out {
     w: Writer,
     stats_channel: u16,
+    tf_channel: u16,
+    scene_channel: u16,
     stats_seq: u32,
     path: PathBuf,
     opened: Instant,
@@ -301,10 +477,24 @@ fn open_out(path: &Path, meta: &[(&str, String)], taps: &mut [Box<dyn Tap>]) -> 
     )?;
     let stats_channel =
         w.add_channel(schema, "/hexmesh/recorder/stats", "json", &BTreeMap::new())?;
+    let schema = w.add_schema(
+        "foxglove.FrameTransforms",
+        "jsonschema",
+        &schema_of::<foxglove::FrameTransforms>(),
+    )?;
+    let tf_channel = w.add_channel(schema, "/tf", "json", &BTreeMap::new())?;
+    let schema = w.add_schema(
+        "foxglove.SceneUpdate",
+        "jsonschema",
+        &schema_of::<foxglove::SceneUpdate>(),
+    )?;
+    let scene_channel = w.add_channel(schema, "/scene", "json", &BTreeMap::new())?;
     tracing::info!(output = %path.display(), "recording");
     Ok(Out {
         w,
         stats_channel,
+        tf_channel,
+        scene_channel,
         stats_seq: 0,
         path,
         opened: Instant::now(),
@@ -323,6 +513,34 @@ impl Out {
         };
         self.w
             .write_to_known_channel(&h, &serde_json::to_vec(stats)?)?;
+        Ok(())
+    }
+
+    /// The 3D view's frames and scene of the newest state.
+    fn write_derived(
+        &mut self,
+        clock: &Clock,
+        robot: &RobotModel,
+        v: &Snapshot,
+        seq: u32,
+    ) -> Result<()> {
+        let now = clock.wall(hexmesh_mesh::now_ns());
+        let s = &v.state;
+        let t = clock.wall(s.header.publish_time_ns);
+        let tfs = foxglove::transforms(robot, s, v.truth.as_ref());
+        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref());
+        for (channel, body) in [
+            (self.tf_channel, serde_json::to_vec(&tfs)?),
+            (self.scene_channel, serde_json::to_vec(&scene)?),
+        ] {
+            let h = MessageHeader {
+                channel_id: channel,
+                sequence: seq,
+                log_time: now,
+                publish_time: t,
+            };
+            self.w.write_to_known_channel(&h, &body)?;
+        }
         Ok(())
     }
 
@@ -411,6 +629,21 @@ fn main() -> Result<()> {
             }
         );
     }
+    let robot_path = shell
+        .as_ref()
+        .map_or(args.robot.clone(), |s| s.launch.robot_path.clone());
+    let robot = match RobotModel::load(&robot_path) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::warn!("no 3D frames and scene: {e}");
+            None
+        }
+    };
+    let mut latest = Latest::new(
+        taps.iter()
+            .any(|t| t.counter().0 == format!("/{}", names::TRUTH)),
+    );
+    let mut derived_seq = 0u32;
     let clock = Clock::new();
     let mut files = Vec::new();
     let mut out = open_out(&args.output, &meta, &mut taps)?;
@@ -432,7 +665,15 @@ fn main() -> Result<()> {
     {
         std::thread::sleep(Duration::from_millis(2));
         for t in taps.iter_mut() {
-            t.poll(&mut out.w, &clock)?;
+            t.poll(&mut out.w, &clock, &mut latest)?;
+        }
+        // the 3D view at 50 Hz of robot time
+        let pending = latest.ready(false);
+        if let Some(r) = &robot {
+            for p in &pending {
+                derived_seq += 1;
+                out.write_derived(&clock, r, p, derived_seq)?;
+            }
         }
         if last_flush.elapsed() >= Duration::from_secs(1) {
             let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
@@ -450,7 +691,13 @@ fn main() -> Result<()> {
         }
     }
     for t in taps.iter_mut() {
-        t.poll(&mut out.w, &clock)?;
+        t.poll(&mut out.w, &clock, &mut latest)?;
+    }
+    if let Some(r) = &robot {
+        for p in &latest.ready(true) {
+            derived_seq += 1;
+            out.write_derived(&clock, r, p, derived_seq)?;
+        }
     }
     let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
     let stats = stats_of(&taps, &all);
