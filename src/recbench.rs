@@ -28,6 +28,8 @@ pub struct RecRow {
     pub bytes_per_s: f64,
 }
 
+const VARIANTS: u64 = 4096;
+
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
@@ -41,7 +43,8 @@ impl Lcg {
 
 fn randomise(v: &mut Value, r: &mut Lcg) {
     match v {
-        Value::Number(n) if n.is_f64() => *v = Value::from((r.next() * 1e4).round() / 1e4),
+        // full precision, as measured values are (they cost the most to print and compress)
+        Value::Number(n) if n.is_f64() => *v = Value::from(r.next()),
         Value::Array(a) => a.iter_mut().for_each(|x| randomise(x, r)),
         Value::Object(o) => o
             .iter_mut()
@@ -51,10 +54,11 @@ fn randomise(v: &mut Value, r: &mut Lcg) {
     }
 }
 
-/// 32 payload variants of `T` with random floats.
+/// Payload variants of `T` with random floats: more than zstd's window holds, so that no
+/// repeat compresses away.
 fn variants<T: Default + Serialize + DeserializeOwned>(seed: u64) -> Result<Vec<T>> {
     let mut r = Lcg(seed);
-    (0..32)
+    (0..VARIANTS)
         .map(|_| {
             let mut v = serde_json::to_value(T::default())?;
             randomise(&mut v, &mut r);
@@ -75,7 +79,7 @@ struct Source<T: Debug + ZeroCopySend + Copy + 'static> {
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Topic for Source<T> {
     fn send(&mut self, seq: u64) -> Result<()> {
-        let mut v = self.samples[(seq % 32) as usize];
+        let mut v = self.samples[(seq % VARIANTS) as usize];
         (self.set_seq)(&mut v, seq);
         publish(&self.publisher, v)
     }

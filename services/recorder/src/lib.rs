@@ -96,10 +96,16 @@ pub fn schema_of<T: JsonSchema>() -> Vec<u8> {
     serde_json::to_vec(&schema).expect("schema serialises")
 }
 
+/// zstd level of the chunks: 1 (the fast strategy) writes 3 % more bytes than the default 3
+/// for far less CPU; with it one recorder keeps up with ten times the mesh's message rate
+/// (`hexmesh bench --recorder`, README).
+pub const ZSTD_LEVEL: u32 = 1;
+
 /// An MCAP writer with zstd chunks.
 pub fn mcap_writer<W: Write + Seek>(w: W) -> mcap::McapResult<mcap::Writer<W>> {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
+        .compression_level(ZSTD_LEVEL)
         .chunk_size(Some(4 << 20))
         .profile("")
         .library(concat!("hexmesh-recorder ", env!("CARGO_PKG_VERSION")))
