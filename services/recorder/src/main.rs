@@ -562,6 +562,9 @@ fn main() -> Result<()> {
         let domain = args.shell.domain.clone().unwrap_or_default();
         let cfg = domain_config(&domain)?;
         let node = create_node(&format!("recorder-tap-{}", std::process::id()), &cfg)?;
+        // like the launcher's own recorder: never compete with the control path
+        // SAFETY: setpriority on this process.
+        unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
