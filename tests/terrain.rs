@@ -195,3 +195,35 @@ fn a_broken_terrain_file_is_refused_with_file_line_and_key() {
         );
     }
 }
+
+/// The tripod gait on flat ground: three legs swing at a time, the torso stays up and stable
+/// (the estimator's NESM positive once standing), and the robot walks nearly twice as fast as
+/// with the four-leg gait.
+#[test]
+fn the_tripod_gait_walks() {
+    let _one = exclusive();
+    let m = TestMesh::new("tripod", 42160, |t| {
+        t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+    });
+    let out = m.run(&["--clock", "lockstep", "--duration", "20"]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["deadline_misses"], 0);
+    assert_eq!(s["stood_up"], true);
+    assert!(s["min_clearance_m"].as_f64().unwrap() > 0.1, "{s}");
+    assert_eq!(s["plant"]["end_truth"]["torso_ground_force_n"], 0.0);
+    let d = s["distance_m"].as_f64().unwrap();
+    assert!(d > 1.5, "walked {d} m");
+    let rec = std::path::PathBuf::from(s["recording"].as_str().unwrap());
+    let json = m.dir.join("review.json");
+    let o = std::process::Command::new(hexmesh())
+        .arg("review")
+        .arg(&rec)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert!(r["min_nesm_m"].as_f64().unwrap() > 0.0, "{r}");
+}

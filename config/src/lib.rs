@@ -287,7 +287,9 @@ pub struct PlannerConfig {
     pub transition_force: f64,
     /// Lockstep: longest wait for the terrain estimate, ms.
     pub lockstep_input_timeout_ms: u64,
-    /// `four-leg`: the paper's walking gait; `single-leg`: the force-tracking rig, five legs
+    /// `four-leg`: the paper's walking gait; `tripod`: three legs swing at a time, twice as fast
+    /// for the same step; both with a six-leg co-support transition at the end of every step;
+    /// `single-leg`: the force-tracking rig, five legs
     /// stand and `rig_leg` steps in place once per `step_time_s`.
     #[serde(default)]
     pub gait: GaitKind,
@@ -324,8 +326,11 @@ fn default_rig_accel() -> f64 {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GaitKind {
+    /// The paper's: three steps a cycle, two legs (LF+RM, LR+RF, LM+RR) swing in each.
     #[default]
     FourLeg,
+    /// Two steps a cycle, three legs (LF+LR+RM, LM+RF+RR) swing in each.
+    Tripod,
     SingleLeg,
 }
 

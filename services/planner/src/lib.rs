@@ -1,10 +1,11 @@
 //! The planner's logic: a pure function of the cycle and the terrain estimate.
 //!
-//! Timeline: while the torso still rests on the ground, two leg pairs step to the gait's
-//! starting offsets; then the robot stands up to `body_height`, settles, and walks the paper's
-//! four-leg-support gait: three steps a cycle, two legs swing in each, and a six-leg
-//! co-support transition at the end of every step where the legs that just landed expect a
-//! constant force. Desired forces come from the least-norm force distribution.
+//! Timeline: while the torso still rests on the ground, the leg groups step to the gait's
+//! starting offsets; then the robot stands up to `body_height`, settles, and walks: the
+//! paper's four-leg-support gait (three steps a cycle, a pair of legs swings in each) or the
+//! tripod gait (two steps a cycle, three legs swing in each), with a six-leg co-support
+//! transition at the end of every step where the legs that just landed expect a constant
+//! force. Desired forces come from the least-norm force distribution.
 //!
 //! The single-leg rig (paper Fig. 10) instead keeps five legs standing and steps `rig_leg` in
 //! place once per `step_time_s`: swing, six-leg transition with the constant expected force,
@@ -18,8 +19,10 @@ use hexmesh_robot::RobotModel;
 use ipc_types::{phase, Header, LegSetpoint, TerrainEstimate, LEGS};
 use nalgebra::Vector3;
 
-/// Leg pairs that swing together, in order: (LF, RM), (LR, RF), (LM, RR).
+/// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
 pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
+/// The tripod gait's two groups: (LF, LR, RM), (LM, RF, RR).
+pub const TRIPODS: [[usize; 3]; 2] = [[0, 2, 4], [1, 3, 5]];
 
 pub struct PlannerInputs<'a> {
     /// The cycle the setpoints are for.
@@ -33,7 +36,9 @@ pub struct Planner {
     rest_height: f64,
     weight: f64,
     com: Vector3<f64>,
+    /// Swing group of each leg, and the number of groups (steps per gait cycle).
     pair_of: [usize; LEGS],
+    groups: usize,
     /// Body speed while walking, m/s.
     pub speed: f64,
     /// Body-frame x offset at touch-down.
@@ -66,13 +71,21 @@ impl Planner {
     pub fn new(cfg: &PlannerConfig, robot: &RobotModel) -> Self {
         let t = cfg.step_time_s;
         let t_sw = t - cfg.transition_time_s;
-        let speed = cfg.step_length / (3.0 * t - t_sw);
         let mut pair_of = [0; LEGS];
-        for (p, legs) in PAIRS.iter().enumerate() {
-            for &l in legs {
-                pair_of[l] = p;
+        let groups = if cfg.gait == GaitKind::Tripod {
+            for (p, legs) in TRIPODS.iter().enumerate() {
+                legs.iter().for_each(|&l| pair_of[l] = p);
             }
-        }
+            TRIPODS.len()
+        } else {
+            for (p, legs) in PAIRS.iter().enumerate() {
+                legs.iter().for_each(|&l| pair_of[l] = p);
+            }
+            PAIRS.len()
+        };
+        let n = groups as f64;
+        // a foot moves back by the step length over its support time n t - t_sw
+        let speed = cfg.step_length / (n * t - t_sw);
         Planner {
             cfg: cfg.clone(),
             stance: robot.stance,
@@ -80,9 +93,10 @@ impl Planner {
             weight: robot.weight(),
             com: robot.com,
             pair_of,
+            groups,
             speed,
-            // the three pairs' starting offsets average to zero
-            x_hi: (cfg.step_length + speed * (3.0 * t - 2.0 * t_sw)) / 3.0,
+            // the groups' starting offsets average to zero
+            x_hi: (cfg.step_length + speed * (n - 1.0) * (n * t / 2.0 - t_sw)) / n,
             swing_time: t_sw,
             rig: (cfg.gait == GaitKind::SingleLeg).then(|| {
                 hexmesh_robot::LEG_NAMES
@@ -151,10 +165,10 @@ impl Planner {
         self.stand_end() + self.cfg.settle_time_s
     }
 
-    /// Body-frame x offset, lift and phase of pair `p` at walk time `tau`.
+    /// Body-frame x offset, lift and phase of group `p` at walk time `tau`.
     fn gait(&self, p: usize, tau: f64) -> Gait {
         let t = self.cfg.step_time_s;
-        let s = (tau - p as f64 * t).rem_euclid(3.0 * t);
+        let s = (tau - p as f64 * t).rem_euclid(self.groups as f64 * t);
         let a = self.cfg.step_length;
         let v = self.speed;
         if s < self.swing_time {
@@ -192,9 +206,9 @@ impl Planner {
         let h = self.cfg.body_height;
         let rest = self.rest_height;
         if time < self.reposition_end() {
-            // torso on the ground: pairs 0 and 2 step to their starting offsets
+            // torso on the ground: the groups step to their starting offsets
             let x0 = self.start_offset(p);
-            if p == 1 || x0 == 0.0 {
+            if x0.abs() < 1e-9 {
                 return FootPlan {
                     pos: [st[0], st[1], -rest],
                     vel: [0.0; 3],
@@ -346,6 +360,71 @@ mod tests {
     fn planner() -> Planner {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         Planner::new(&cfg(), &robot)
+    }
+
+    fn tripod() -> Planner {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        Planner::new(
+            &PlannerConfig {
+                gait: GaitKind::Tripod,
+                ..cfg()
+            },
+            &robot,
+        )
+    }
+
+    /// The tripod: three legs of one group swing, or all six are down; the swing groups
+    /// alternate; the weight is carried throughout; feet continuous and reachable.
+    #[test]
+    fn the_tripod_swings_three_legs_at_a_time() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let p = tripod();
+        let t0 = p.walk_start();
+        let start = (t0 * 1000.0).round() as u64;
+        let mut last = p.step(&PlannerInputs {
+            cycle: start,
+            terrain: None,
+        });
+        let mut groups_seen = [false; 2];
+        for n in start + 1..start + 12_000 {
+            let sp = p.step(&PlannerInputs {
+                cycle: n,
+                terrain: None,
+            });
+            let swinging: Vec<usize> = (0..LEGS).filter(|&l| sp[l].phase == phase::SWING).collect();
+            match swinging.as_slice() {
+                [] => {}
+                [a, b, c] => {
+                    let g = TRIPODS
+                        .iter()
+                        .position(|t| t == &[*a, *b, *c])
+                        .expect("a tripod");
+                    groups_seen[g] = true;
+                }
+                other => panic!("cycle {n}: {other:?} swing"),
+            }
+            let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+            assert!((total - 3550.0 * 9.81).abs() < 1e-6, "{n}: {total}");
+            for l in 0..LEGS {
+                let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
+                assert!(d.norm() < 2e-3, "leg {l} jumps at {n}");
+                let leg = &robot.legs[l];
+                let q = leg.ik(&Vector3::from(sp[l].foot_pos)).unwrap();
+                assert!(
+                    (0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]),
+                    "{n} {l}"
+                );
+            }
+            last = sp;
+        }
+        assert_eq!(groups_seen, [true, true]);
+        // twice the speed of the four-leg gait's, nearly: fewer legs wait in support
+        assert!(
+            p.speed > 1.8 * planner().speed,
+            "{} vs {}",
+            p.speed,
+            planner().speed
+        );
     }
 
     #[test]
