@@ -24,7 +24,8 @@ use std::process::{Command, Stdio};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExperimentArgs {
-    /// `rig` (single leg, Fig. 10) or `robot` (whole robot, Fig. 16 / Table 4).
+    /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4) or `posture`
+    /// (energy per stride for torso heights and pitches on slopes, Table 3).
     pub which: String,
     /// Methods to compare.
     #[arg(long, value_delimiter = ',', default_value = "ic,ad,af")]
@@ -298,7 +299,101 @@ fn plot_case(path: &Path, case: &Case, runs: &[(String, Vec<Value>, Attitude)]) 
     )
 }
 
+/// `posture` (Table 3): energy of a stride walking up the 10 and 14 deg soil hillsides for
+/// torso heights and pitches, from the plant's energy meter (the last complete stride, LF
+/// touch-down to touch-down, of a 30 s walk). A run whose torso touched the ground, or came
+/// within 2 cm of it, is marked instead.
+fn posture(a: &ExperimentArgs) -> Result<i32> {
+    let repo = std::env::current_dir()?;
+    let exe = std::env::current_exe()?;
+    std::fs::create_dir_all(&a.out)?;
+    let heights = [0.3, 0.4, 0.5];
+    let pitches = [0.0, 5.0, 10.0, 14.0];
+    let mut rows = Vec::new();
+    for (slope, terrain) in [
+        (10, "terrain/hillside-soil-10.toml"),
+        (14, "terrain/hillside-soil-14.toml"),
+    ] {
+        for h in heights {
+            for p in pitches {
+                let text = std::fs::read_to_string(repo.join("launch.toml"))?
+                    .replace(
+                        "robot = \"robot.toml\"",
+                        &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+                    )
+                    .replace("body_height = 0.4", &format!("body_height = {h}"))
+                    .replace(
+                        "[planner]\n",
+                        &format!("[planner]\ntorso_pitch_deg = {p:.1}\n"),
+                    );
+                let slug = format!("posture-{slope}-{h}-{p}");
+                let launch = a.out.join(format!("{slug}.toml"));
+                std::fs::write(&launch, text)?;
+                let summary = a.out.join(format!("{slug}.json"));
+                eprintln!("experiment: {slope} deg, height {h} m, pitch {p} deg ...");
+                let status = Command::new(&exe)
+                    .arg("launch")
+                    .arg(&launch)
+                    .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
+                    .args(["--duration", "30", "--no-record", "--terrain"])
+                    .arg(repo.join(terrain))
+                    .arg("--summary-json")
+                    .arg(&summary)
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .status()?;
+                let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+                let pl = &s["plant"];
+                let end = &pl["end_truth"];
+                let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
+                let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
+                let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
+                let ok = status.success() && !touched && clear > 0.02 && energy > 0.0;
+                rows.push(serde_json::json!({
+                    "slope_deg": slope, "height_m": h, "pitch_deg": p,
+                    "stride_energy_kj": energy / 1e3, "end_clearance_m": clear,
+                    "end_pitch_deg": end["rpy_deg"][1], "valid": ok,
+                }));
+            }
+        }
+    }
+    println!(
+        "\nenergy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)"
+    );
+    for slope in [10, 14] {
+        println!(
+            "\n{slope} deg uphill    {}",
+            pitches.map(|p| format!("pitch {p:>4.1}")).join("  ")
+        );
+        for h in heights {
+            let cells: Vec<String> = pitches
+                .iter()
+                .map(|p| {
+                    let r = rows.iter().find(|r| {
+                        r["slope_deg"] == slope && r["height_m"] == h && r["pitch_deg"] == *p
+                    });
+                    match r {
+                        Some(r) if r["valid"] == true => {
+                            format!("{:>10.1}", r["stride_energy_kj"].as_f64().unwrap())
+                        }
+                        _ => format!("{:>10}", "-"),
+                    }
+                })
+                .collect();
+            println!("height {h:.1} m   {}", cells.join(" "));
+        }
+    }
+    std::fs::write(
+        a.out.join("posture.json"),
+        serde_json::to_vec_pretty(&rows)?,
+    )?;
+    Ok(0)
+}
+
 pub fn run(a: ExperimentArgs) -> Result<i32> {
+    if a.which == "posture" {
+        return posture(&a);
+    }
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;

@@ -70,6 +70,11 @@ fn stands_on_the_soil_hillside() {
 }
 
 #[test]
+fn stands_on_the_steep_soil_hillside() {
+    stands_on("hillside-soil-14.toml", 42170);
+}
+
+#[test]
 fn stands_on_the_asphalt_slope() {
     stands_on("asphalt-14.toml", 42120);
 }
@@ -103,6 +108,7 @@ fn every_shipped_terrain_is_covered() {
             "flat-hard.toml",
             "foam-patch.toml",
             "hillside-soil-10.toml",
+            "hillside-soil-14.toml",
             "obstacle-course.toml",
             "soil-patch.toml"
         ]

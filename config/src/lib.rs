@@ -304,6 +304,11 @@ pub struct PlannerConfig {
     pub rig_ramp: f64,
     #[serde(default = "default_rig_accel")]
     pub rig_accel: f64,
+    /// Torso pitch relative to the horizontal, nose up positive, deg, taken on during the settle
+    /// phase against the estimated slope (paper Table 3: 0 = level, the slope = parallel to the
+    /// ground). Unset: the torso stays parallel to the ground.
+    #[serde(default)]
+    pub torso_pitch_deg: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -706,6 +711,12 @@ impl Launch {
             );
         }
         let inner = &l.inner;
+        if f.planner
+            .torso_pitch_deg
+            .is_some_and(|p| !(p.abs() <= 30.0))
+        {
+            return bad("planner.torso_pitch_deg", "within +-30 deg");
+        }
         if inner.hidden == 0 || inner.hidden > 64 {
             return bad("leg_ctrl.inner.hidden", "1 to 64 hidden units");
         }

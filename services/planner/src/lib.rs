@@ -46,7 +46,12 @@ pub struct Planner {
     swing_time: f64,
     /// The rig's stepping leg, in `single-leg` mode.
     rig: Option<usize>,
+    /// Low-passed estimated slope pitch, rad (for the torso pitch), once there is one.
+    slope_pitch: std::cell::Cell<Option<f64>>,
 }
+
+/// Time constant of the slope the torso pitch is set against, s.
+const SLOPE_FILTER_S: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy)]
 struct Gait {
@@ -104,7 +109,35 @@ impl Planner {
                     .position(|n| *n == cfg.rig_leg)
                     .unwrap_or(1)
             }),
+            slope_pitch: std::cell::Cell::new(None),
         }
+    }
+
+    /// Pitch of the torso relative to the ground frame the feet are planned in, rad (about +y,
+    /// positive nose down): the target pitch against the filtered slope estimate, taken on over
+    /// the settle phase.
+    fn relative_pitch(&self, time: f64, terrain: Option<&TerrainEstimate>) -> f64 {
+        let Some(target) = self.cfg.torso_pitch_deg else {
+            return 0.0;
+        };
+        if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
+            let k = 1e-3 / SLOPE_FILTER_S;
+            let f = match self.slope_pitch.get() {
+                Some(f) => f + k * (t.slope_pitch - f),
+                None => t.slope_pitch,
+            };
+            self.slope_pitch.set(Some(f));
+        }
+        let Some(slope) = self.slope_pitch.get() else {
+            return 0.0;
+        };
+        let w = if time <= self.stand_end() {
+            0.0
+        } else {
+            trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0
+        };
+        // rpy pitch is positive nose down: the target nose up, against the ground's
+        w * (-target.to_radians() - slope)
     }
 
     /// The rig leg in `single-leg` mode at rig time `tau`: swing in place for the first half of
@@ -276,7 +309,16 @@ impl Planner {
     /// The six setpoints for `inp.cycle`.
     pub fn step(&self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
         let time = inp.cycle as f64 * 1e-3;
-        let plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.foot_plan(l, time));
+        let mut plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.foot_plan(l, time));
+        // the torso pitched by `rel` against the ground: feet in the torso frame, R_y(rel)^T p
+        let rel = self.relative_pitch(time, inp.terrain);
+        if rel != 0.0 {
+            let (s, c) = rel.sin_cos();
+            let turn = |v: [f64; 3]| [c * v[0] - s * v[2], v[1], s * v[0] + c * v[2]];
+            for p in plans.iter_mut() {
+                (p.pos, p.vel) = (turn(p.pos), turn(p.vel));
+            }
+        }
         // foot positions for the distribution: measured (frame B) when known, else planned
         let points: [[f64; 2]; LEGS] = core::array::from_fn(|l| match inp.terrain {
             Some(t) => [t.foot_b[l][0], t.foot_b[l][1]],
@@ -354,6 +396,45 @@ mod tests {
             rig_profile: RigProfile::Distribution,
             rig_ramp: 4000.0,
             rig_accel: 8000.0,
+            torso_pitch_deg: None,
+        }
+    }
+
+    /// A level torso (pitch 0) on a 10 deg uphill slope: the feet planned in the torso frame
+    /// rise towards the front with the slope; parallel (pitch 10) they lie level.
+    #[test]
+    fn the_torso_pitch_is_set_against_the_estimated_slope() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let slope = 10f64.to_radians();
+        let est = TerrainEstimate {
+            plane_valid: 1,
+            slope_pitch: -slope,
+            ..Default::default()
+        };
+        for (pitch, rise) in [(0.0, slope.tan()), (10.0, 0.0), (5.0, (slope / 2.0).tan())] {
+            let p = Planner::new(
+                &PlannerConfig {
+                    torso_pitch_deg: Some(pitch),
+                    ..cfg()
+                },
+                &robot,
+            );
+            let n = (p.walk_start() * 1000.0) as u64;
+            let mut sp = None;
+            for k in 0..=n {
+                sp = Some(p.step(&PlannerInputs {
+                    cycle: k,
+                    terrain: Some(&est),
+                }));
+            }
+            let sp = sp.unwrap();
+            // LF (front) and LR (rear), both down at the start of walking
+            let (f, r) = (sp[0].foot_pos, sp[2].foot_pos);
+            let measured = (f[2] - r[2]) / (f[0] - r[0]);
+            assert!(
+                (measured - rise).abs() < 1e-3,
+                "pitch {pitch}: {measured} vs {rise}"
+            );
         }
     }
 
