@@ -244,8 +244,27 @@ where
     }
 }
 
-/// Subscribes to an existing service (the launcher, or whoever started the mesh, created
-/// it); the buffer is the service's largest.
+/// A subscriber on an existing service (the launcher, or whoever started the mesh, created
+/// it), with the service's largest buffer.
+fn open_sub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &str,
+) -> Result<Sub<T>> {
+    let sn = ServiceName::new(service).map_err(|e| anyhow::anyhow!("{service}: {e:?}"))?;
+    let factory = node
+        .service_builder(&sn)
+        .publish_subscribe::<T>()
+        .user_header::<ipc_types::SampleCount>()
+        .open()
+        .map_err(|e| anyhow::anyhow!("opening service {service}: {e:?}"))?;
+    let buffer = factory.static_config().subscriber_max_buffer_size();
+    factory
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))
+}
+
 fn open_tap<T>(
     node: &Node<ipc::Service>,
     service: &str,
@@ -255,19 +274,7 @@ fn open_tap<T>(
 where
     T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
 {
-    let sn = ServiceName::new(service).map_err(|e| anyhow::anyhow!("{service}: {e:?}"))?;
-    let factory = node
-        .service_builder(&sn)
-        .publish_subscribe::<T>()
-        .user_header::<ipc_types::SampleCount>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("opening service {service}: {e:?}"))?;
-    let buffer = factory.static_config().subscriber_max_buffer_size();
-    let sub = factory
-        .subscriber_builder()
-        .buffer_size(buffer)
-        .create()
-        .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))?;
+    let sub = open_sub::<T>(node, service)?;
     Ok(Box::new(TopicTap {
         topic: format!("/{service}"),
         type_name,
@@ -356,19 +363,7 @@ fn tap_for(node: &Node<ipc::Service>, service: &str) -> Option<Result<Box<dyn Ta
 }
 
 fn open_log(node: &Node<ipc::Service>) -> Result<Box<dyn Tap>> {
-    let sn = ServiceName::new(names::LOG).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let factory = node
-        .service_builder(&sn)
-        .publish_subscribe::<ipc_types::LogLine>()
-        .user_header::<ipc_types::SampleCount>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("opening service {}: {e:?}", names::LOG))?;
-    let buffer = factory.static_config().subscriber_max_buffer_size();
-    let sub = factory
-        .subscriber_builder()
-        .buffer_size(buffer)
-        .create()
-        .map_err(|e| anyhow::anyhow!("subscriber on {}: {e:?}", names::LOG))?;
+    let sub = open_sub::<ipc_types::LogLine>(node, names::LOG)?;
     Ok(Box::new(LogTap {
         sub,
         channel: 0,
