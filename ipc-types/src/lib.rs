@@ -447,6 +447,11 @@ mod tests {
             (256, 8)
         );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (376, 8));
+        assert_eq!((size_of::<LogLine>(), align_of::<LogLine>()), (544, 8));
+        assert_eq!(
+            (size_of::<SampleCount>(), align_of::<SampleCount>()),
+            (8, 8)
+        );
         assert_eq!((size_of::<Obstacles>(), align_of::<Obstacles>()), (480, 8));
         assert_eq!(
             (size_of::<GroundTruth>(), align_of::<GroundTruth>()),
