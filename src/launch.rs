@@ -651,26 +651,23 @@ fn stop_all(procs: &mut [Proc], stage_timeout: Duration) {
 }
 
 /// CPU seconds (user + system) of every running child, from /proc.
-fn cpu_times(procs: &[Proc]) -> std::collections::BTreeMap<String, f64> {
+/// CPU seconds (user + system) a live process has used so far, from `/proc/PID/stat`.
+pub fn cpu_seconds(pid: u32) -> Option<f64> {
     // SAFETY: sysconf has no preconditions.
     let tick = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
-    let mut out = std::collections::BTreeMap::new();
-    for p in procs {
-        let Some(c) = &p.child else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", c.id())) else {
-            continue;
-        };
-        // fields after the parenthesised command name: state is field 3, utime 14, stime 15
-        let Some(rest) = stat.rsplit(')').next() else {
-            continue;
-        };
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        if let (Some(u), Some(s)) = (f.get(11), f.get(12)) {
-            let t = (u.parse::<f64>().unwrap_or(0.0) + s.parse::<f64>().unwrap_or(0.0)) / tick;
-            out.insert(p.name.clone(), t);
-        }
-    }
-    out
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // fields after the parenthesised command name: state is field 3, utime 14, stime 15
+    let rest = stat.rsplit(')').next()?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let (u, s) = (f.get(11)?, f.get(12)?);
+    Some((u.parse::<f64>().unwrap_or(0.0) + s.parse::<f64>().unwrap_or(0.0)) / tick)
+}
+
+fn cpu_times(procs: &[Proc]) -> std::collections::BTreeMap<String, f64> {
+    procs
+        .iter()
+        .filter_map(|p| Some((p.name.clone(), cpu_seconds(p.child.as_ref()?.id())?)))
+        .collect()
 }
 
 fn self_cpu() -> f64 {
@@ -759,11 +756,9 @@ impl LogForwarder {
         clock: ClockMode,
     ) -> Result<Self> {
         let (tx, rx) = std::sync::mpsc::channel::<LogMsg>();
-        let _ = LOG_TX.set(std::sync::Mutex::new(tx.clone()));
-        if let Some(old) = LOG_TX.get() {
-            // a second run in this process (tests): the new channel
-            *old.lock().unwrap_or_else(|e| e.into_inner()) = tx;
-        }
+        // one launch per process, but a second would get the new channel
+        let slot = LOG_TX.get_or_init(|| std::sync::Mutex::new(tx.clone()));
+        *slot.lock().unwrap_or_else(|e| e.into_inner()) = tx;
         let cfg = domain_config(domain)?;
         let services = services.clone();
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();

@@ -99,16 +99,6 @@ macro_rules! source {
     };
 }
 
-fn cpu_ticks(pid: u32) -> f64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let f: Vec<&str> = stat
-        .rsplit_once(')')
-        .map_or(vec![], |(_, r)| r.split_whitespace().collect());
-    let g = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-    // utime and stime, fields 14 and 15 (1-based), in clock ticks
-    (g(11) + g(12)) / 100.0
-}
-
 pub fn run(launch_file: &Path, seconds: f64, multipliers: &[u32]) -> Result<Vec<RecRow>> {
     let launch = Launch::load(launch_file)?;
     let recorder = crate::launch::resolve("recorder", Path::new("."))
@@ -146,7 +136,7 @@ pub fn run(launch_file: &Path, seconds: f64, multipliers: &[u32]) -> Result<Vec<
         // until its subscribers are in: the first sample of each topic would be lost otherwise
         std::thread::sleep(Duration::from_millis(800));
         let pid = child.id();
-        let cpu0 = cpu_ticks(pid);
+        let cpu0 = crate::launch::cpu_seconds(pid).unwrap_or(0.0);
         let t0 = Instant::now();
         let ticks = (seconds * 1000.0) as u64;
         let mut seq = 0;
@@ -165,7 +155,7 @@ pub fn run(launch_file: &Path, seconds: f64, multipliers: &[u32]) -> Result<Vec<
         let wall = t0.elapsed().as_secs_f64();
         // let it drain, then stop it: it finalises and prints its counters
         std::thread::sleep(Duration::from_millis(300));
-        let cpu = cpu_ticks(pid) - cpu0;
+        let cpu = crate::launch::cpu_seconds(pid).unwrap_or(0.0) - cpu0;
         // SAFETY: kill on our child's pid.
         unsafe { libc::kill(pid as i32, libc::SIGINT) };
         let o = child.wait_with_output()?;

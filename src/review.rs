@@ -84,7 +84,6 @@ pub struct Review {
     pub distance_m: Option<f64>,
     pub energy_j: Option<f64>,
     pub strides: Option<u32>,
-    pub energy_per_stride_j: Option<f64>,
     /// The plant's meter over the last complete stride (LF touch-down to touch-down), J.
     pub last_stride_energy_j: Option<f64>,
     /// RMS of desired minus measured foot force over support-phase commands, per leg, N.
@@ -251,14 +250,9 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 r.energy_j = Some(s.energy);
                 r.last_stride_energy_j = Some(s.stride_energy);
                 r.strides = Some(s.strides);
-                if !stood && s.torso_clearance > 0.15 && s.torso_ground_force.abs() < 1.0 {
-                    stood = true;
-                }
+                stood |= s.standing();
                 if stood {
-                    let tilt = (s.rpy[0].cos() * s.rpy[1].cos())
-                        .clamp(-1.0, 1.0)
-                        .acos()
-                        .to_degrees();
+                    let tilt = s.tilt_deg();
                     max_tilt = Some(max_tilt.map_or(tilt, |m| m.max(tilt)));
                 }
                 if let Some(tr) = traces.as_deref_mut() {
@@ -326,11 +320,6 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         .iter()
         .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
         .collect();
-    if let (Some(e), Some(n)) = (r.energy_j, r.strides) {
-        if n > 0 {
-            r.energy_per_stride_j = Some(e / n as f64);
-        }
-    }
     r.max_tilt_deg = max_tilt;
     Ok(r)
 }

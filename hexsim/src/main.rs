@@ -21,9 +21,6 @@ use ipc_types::{names, GroundTruth};
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-/// The robot counts as standing once its torso bottom is this far off the ground, m.
-const STOOD_UP_CLEARANCE_M: f64 = 0.15;
-
 #[derive(Parser)]
 #[command(about = "HIL plant for hexmesh: a simulated hexapod behind the robot's UDP protocol")]
 struct Args {
@@ -331,18 +328,9 @@ fn main() -> Result<()> {
         publish(&truth_pub, stamped(t))?;
         stats.peak_supply_pressure_mpa =
             stats.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
-        if !stats.stood_up
-            && t.torso_clearance > STOOD_UP_CLEARANCE_M
-            && t.torso_ground_force.abs() < 1.0
-        {
-            stats.stood_up = true;
-        }
+        stats.stood_up |= t.standing();
         if stats.stood_up {
-            let tilt = (t.rpy[0].cos() * t.rpy[1].cos())
-                .clamp(-1.0, 1.0)
-                .acos()
-                .to_degrees();
-            stats.max_tilt_deg = stats.max_tilt_deg.max(tilt);
+            stats.max_tilt_deg = stats.max_tilt_deg.max(t.tilt_deg());
             stats.min_clearance_m = stats.min_clearance_m.min(t.torso_clearance);
             height_sum += t.position[2];
             height_n += 1;

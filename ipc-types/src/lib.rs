@@ -163,6 +163,24 @@ pub struct GroundTruth {
     pub reserved: u32,
 }
 
+/// The robot counts as standing once its torso bottom is this far off the ground, m.
+pub const STOOD_UP_CLEARANCE_M: f64 = 0.15;
+
+impl GroundTruth {
+    /// The torso off the ground by [`STOOD_UP_CLEARANCE_M`] and not touching it.
+    pub fn standing(&self) -> bool {
+        self.torso_clearance > STOOD_UP_CLEARANCE_M && self.torso_ground_force.abs() < 1.0
+    }
+
+    /// Angle between the torso's z axis and the vertical, deg.
+    pub fn tilt_deg(&self) -> f64 {
+        (self.rpy[0].cos() * self.rpy[1].cos())
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees()
+    }
+}
+
 /// Gait phase of one leg.
 pub mod phase {
     /// Foot in the air, no force tracking.

@@ -1,4 +1,5 @@
-//! The planner's logic: a pure function of the cycle and the terrain estimate.
+//! The planner's logic: a function of the cycle and the terrain estimate (the torso pitch
+//! keeps one low-passed slope).
 //!
 //! Timeline: while the torso still rests on the ground, the leg groups step to the gait's
 //! starting offsets; then the robot stands up to `body_height`, settles, and walks: the

@@ -25,6 +25,20 @@ struct Slot {
     full: bool,
 }
 
+/// Puts a frame's values in its cycle's slot; 1 when that slot still held a frame of another
+/// cycle that no cycle took (it came too late), else 0.
+fn store(ring: &mut [Slot; RING], counter: u8, v: [f64; 3], fault: u8) -> u64 {
+    let s = &mut ring[counter as usize % RING];
+    let late = (s.full && s.counter != counter) as u64;
+    *s = Slot {
+        counter,
+        v,
+        fault,
+        full: true,
+    };
+    late
+}
+
 pub struct CanLegs {
     map: RobotCan,
     cylinders: [CylinderModel; 3],
@@ -123,28 +137,10 @@ impl CanLegs {
         match d {
             Decoded::Cylinders {
                 counter, x, fault, ..
-            } => {
-                let s = &mut self.cyl[leg][counter as usize % RING];
-                self.rejected[reject::LATE] += (s.full && s.counter != counter) as u64;
-                *s = Slot {
-                    counter,
-                    v: x,
-                    fault,
-                    full: true,
-                };
-            }
+            } => self.rejected[reject::LATE] += store(&mut self.cyl[leg], counter, x, fault),
             Decoded::Force {
                 counter, f, fault, ..
-            } => {
-                let s = &mut self.force[leg][counter as usize % RING];
-                self.rejected[reject::LATE] += (s.full && s.counter != counter) as u64;
-                *s = Slot {
-                    counter,
-                    v: f,
-                    fault,
-                    full: true,
-                };
-            }
+            } => self.rejected[reject::LATE] += store(&mut self.force[leg], counter, f, fault),
             Decoded::Status { state, .. } => {
                 let fault = state == node_state::FAULT;
                 if fault && !self.node_fault[leg] {

@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""How far the estimator's slope is from the truth, in a recording with ground truth.
+
+  slope_error.py FILE.mcap [--from-cycle N]
+
+Over the cycles (every 10th) with a valid plane and at least four feet down: the estimated
+pitch against the terrain's (GroundTruth.slope_pitch) and against a least-squares plane through
+the true positions of the same support feet (GroundTruth.foot_pos), median and p99, deg.
+"""
+import json
+import math
+import sys
+
+from mcap.reader import make_reader
+
+
+def plane_pitch(pts):
+    # least squares z = a0 + a1 x + a2 y, then the pitch of its normal
+    s = [[0.0] * 3 for _ in range(3)]
+    b = [0.0] * 3
+    for x, y, z in pts:
+        v = (1.0, x, y)
+        for i in range(3):
+            b[i] += v[i] * z
+            for j in range(3):
+                s[i][j] += v[i] * v[j]
+    m = [row[:] + [b[i]] for i, row in enumerate(s)]
+    for i in range(3):
+        p = max(range(i, 3), key=lambda r: abs(m[r][i]))
+        m[i], m[p] = m[p], m[i]
+        for r in range(3):
+            if r != i:
+                f = m[r][i] / m[i][i]
+                for c in range(4):
+                    m[r][c] -= f * m[i][c]
+    a = [m[i][3] / m[i][i] for i in range(3)]
+    n = (-a[1], -a[2], 1.0)
+    k = math.sqrt(sum(c * c for c in n))
+    return math.degrees(math.atan2(-n[0] / k, n[2] / k))
+
+
+def main():
+    path = sys.argv[1]
+    start = int(sys.argv[sys.argv.index("--from-cycle") + 1]) if "--from-cycle" in sys.argv else 8000
+    est, tru = {}, {}
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(topics=["/hexmesh/est/terrain", "/hexmesh/plant/truth"]):
+            d = json.loads(m.data)
+            n = d["header"]["seq"]
+            if n % 10 == 0 and n >= start:
+                (est if ch.topic.endswith("terrain") else tru)[n] = d
+    vs_terrain, vs_feet = [], []
+    for n, e in est.items():
+        t = tru.get(n)
+        mask = e["contact_mask"]
+        if t is None or e["plane_valid"] != 1 or bin(mask).count("1") < 4:
+            continue
+        ep = math.degrees(e["slope_pitch"])
+        vs_terrain.append(abs(ep - math.degrees(t["slope_pitch"])))
+        feet = [t["foot_pos"][l] for l in range(6) if mask >> l & 1]
+        fp = plane_pitch(feet)
+        vs_feet.append(min(abs(ep - fp), abs(ep + fp)))
+    q = lambda v, p: sorted(v)[int((len(v) - 1) * p)] if v else float("nan")
+    print(json.dumps({
+        "cycles": len(vs_terrain),
+        "vs_terrain_deg": {"median": q(vs_terrain, 0.5), "p99": q(vs_terrain, 0.99)},
+        "vs_true_feet_plane_deg": {"median": q(vs_feet, 0.5), "p99": q(vs_feet, 0.99)},
+    }))
+
+
+if __name__ == "__main__":
+    main()
