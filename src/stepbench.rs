@@ -58,7 +58,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
         state.legs[l].foot_force = 5800.0;
     }
-    let planner = planner::Planner::new(&f.planner, &robot);
+    let mut planner = planner::Planner::new(&f.planner, &robot);
     let walk = (planner.walk_start() * 1000.0) as u64;
     let mut out = Vec::new();
 
@@ -108,6 +108,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             let sp = planner.step(&planner::PlannerInputs {
                 cycle: walk + n % 9000,
                 terrain: None,
+                ..Default::default()
             })[2];
             state.header.seq = n;
             black_box(ctrl.step(&leg_ctrl::LegInputs {
@@ -137,6 +138,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             black_box(planner.step(&planner::PlannerInputs {
                 cycle: walk + n % 9000,
                 terrain: None,
+                ..Default::default()
             }));
         },
     ));

@@ -42,6 +42,8 @@ pub struct Summary {
     pub leftover_shm: Vec<String>,
     /// The plant's own statistics as it wrote them (terrain, energy, final ground truth).
     pub plant: Option<Value>,
+    /// The planner's statistics (obstacle reports, obstacles mapped, steps stopped).
+    pub planner: Option<Value>,
     /// sensor-io's CAN counters, when legs are on CAN: frames taken, problems by reason.
     pub can_frames: u64,
     pub can_rejected: BTreeMap<String, u64>,
@@ -143,6 +145,7 @@ impl Summary {
                 s.steady_allocations.insert(name.into(), steady(&v));
             }
         }
+        s.planner = read(dir, "planner.json");
         if let Some(io) = read(dir, "sensor-io.json") {
             s.held_per_leg = io["held"]
                 .as_array()
@@ -305,6 +308,17 @@ impl Summary {
             .iter()
             .map(|v| format!("{v:.0}"))
             .collect();
+        if let Some(p) = &self.planner {
+            let g = |k: &str| p[k].as_u64().unwrap_or(0);
+            if g("obstacle_reports") > 0 {
+                line(format!(
+                    "planner:          {} obstacle reports, {} obstacles mapped, {} steps stopped for want of a safe heading",
+                    g("obstacle_reports"),
+                    g("mapped_obstacles"),
+                    g("stopped_steps")
+                ));
+            }
+        }
         line(format!(
             "force tracking:   RMS error {:.0} N in support (per leg {})",
             self.force_rms,

@@ -110,7 +110,9 @@ fn every_shipped_terrain_is_covered() {
             "hillside-soil-10.toml",
             "hillside-soil-14.toml",
             "obstacle-course.toml",
-            "soil-patch.toml"
+            "soil-patch.toml",
+            "tree-trunk.toml",
+            "wall.toml"
         ]
     );
 }
@@ -232,4 +234,87 @@ fn the_tripod_gait_walks() {
     assert!(o.status.success());
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert!(r["min_nesm_m"].as_f64().unwrap() > 0.0, "{r}");
+}
+
+/// Runs the tripod gait on `terrain` in lockstep and reads the obstacle check of its recording
+/// (tests/obstacle_check.py: closest approach of feet and torso to each obstacle, end pose).
+fn walk_among_obstacles(
+    name: &str,
+    terrain: &str,
+    port: u16,
+    secs: u32,
+) -> (serde_json::Value, serde_json::Value) {
+    let m = TestMesh::new(name, port, |t| {
+        t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+    });
+    let file = repo().join("terrain").join(terrain);
+    let out = m.run(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        &secs.to_string(),
+        "--terrain",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["deadline_misses"], 0, "{s}");
+    let rec = recording(&s);
+    let o = std::process::Command::new("python3")
+        .arg(repo().join("tests/obstacle_check.py"))
+        .arg(&rec)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let check: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    println!("{name}: {check}\nplanner: {}", s["planner"]);
+    (s, check)
+}
+
+/// A tree trunk 9 m ahead and 0.4 m right of the line: the robot yaws left (eq. 11), keeps its
+/// feet and torso off the trunk, and ends up past it, stable, torso never on the ground.
+#[test]
+fn the_robot_yaws_around_a_tree_trunk() {
+    let _one = exclusive();
+    let (s, c) = walk_among_obstacles("tree", "tree-trunk.toml", 42180, 70);
+    assert!(
+        s["planner"]["mapped_obstacles"].as_u64().unwrap() >= 1,
+        "{s}"
+    );
+    assert_eq!(s["planner"]["stopped_steps"], 0);
+    let yaw = c["max_abs_yaw_deg"].as_f64().unwrap();
+    assert!(yaw > 5.0, "it turned {yaw} deg");
+    let closest = c["closest_m"]["trunk@9.0,-0.4"].as_f64().unwrap();
+    assert!(
+        closest > 0.2,
+        "a foot or corner came {closest} m from the trunk"
+    );
+    let end = c["end"].as_array().unwrap();
+    // the trunk's far side is at 9.25 m, the robot's rear feet 2.2 m behind its centre
+    assert!(end[0].as_f64().unwrap() > 11.5, "ended at {end:?}");
+    assert_eq!(c["torso_contact"], false);
+    assert!(c["min_nesm_m"].as_f64().unwrap() > 0.0, "{c}");
+}
+
+/// A wall across the way, out of sight at the start: the robot walks, sees it, finds no safe
+/// heading and stops well short of it with all six feet down, stable.
+#[test]
+fn a_wall_across_the_way_stops_the_robot() {
+    let _one = exclusive();
+    let (s, c) = walk_among_obstacles("wall", "wall.toml", 42190, 45);
+    assert!(s["planner"]["stopped_steps"].as_u64().unwrap() > 0, "{s}");
+    assert!(
+        s["distance_m"].as_f64().unwrap() > 2.0,
+        "it walked before seeing the wall"
+    );
+    let closest = c["closest_m"]["box@14.0,0.0"].as_f64().unwrap();
+    assert!(closest > 3.0, "came {closest} m from the wall");
+    assert!(
+        c["last_10s_m"].as_f64().unwrap() < 0.01,
+        "still moving: {c}"
+    );
+    assert_eq!(c["end_contact_mask"], 63, "all six feet down at the end");
+    assert_eq!(c["torso_contact"], false);
+    assert!(c["min_nesm_m"].as_f64().unwrap() > 0.0, "{c}");
 }

@@ -309,6 +309,32 @@ pub struct PlannerConfig {
     /// ground). Unset: the torso stays parallel to the ground.
     #[serde(default)]
     pub torso_pitch_deg: Option<f64>,
+    /// Obstacle avoidance and heading hold (paper section 2.2.1); absent: walk straight ahead.
+    #[serde(default)]
+    pub avoid: Option<AvoidConfig>,
+}
+
+/// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
+/// when no safe heading is left.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AvoidConfig {
+    /// Goal heading, world yaw, deg.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// R: obstacles nearer than this along a heading make it unsafe, m.
+    pub safe_distance_m: f64,
+    /// w_2: width of the robot's safe zone (feet included), m.
+    pub zone_width_m: f64,
+    /// Extra clearance the eq. 11 deflection aims for beyond w_2 / 2, m.
+    pub margin_m: f64,
+    /// Largest torso yaw rate, deg/s (turning also slows the walk so that no foot travels
+    /// more than the step length).
+    pub max_yaw_rate_deg_s: f64,
+    /// Largest deflection from the goal heading, deg.
+    pub max_deflection_deg: f64,
+    /// Obstacles up to this high are stepped onto, not avoided, m.
+    pub step_height_m: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -716,6 +742,29 @@ impl Launch {
             .is_some_and(|p| !(p.abs() <= 30.0))
         {
             return bad("planner.torso_pitch_deg", "within +-30 deg");
+        }
+        if let Some(a) = &f.planner.avoid {
+            if !(a.heading_deg.abs() <= 360.0) {
+                return bad("planner.avoid.heading_deg", "within +-360 deg");
+            }
+            for (key, v) in [
+                ("planner.avoid.safe_distance_m", a.safe_distance_m),
+                ("planner.avoid.zone_width_m", a.zone_width_m),
+                ("planner.avoid.max_yaw_rate_deg_s", a.max_yaw_rate_deg_s),
+            ] {
+                if !(v > 0.0 && v < 1e3) {
+                    return bad(key, "must be positive");
+                }
+            }
+            if !(a.margin_m >= 0.0 && a.step_height_m >= 0.0) {
+                return bad(
+                    "planner.avoid.margin_m",
+                    "margin and step height not negative",
+                );
+            }
+            if !(a.max_deflection_deg > 0.0 && a.max_deflection_deg <= 90.0) {
+                return bad("planner.avoid.max_deflection_deg", "within (0, 90] deg");
+            }
         }
         if inner.hidden == 0 || inner.hidden > 64 {
             return bad("leg_ctrl.inner.hidden", "1 to 64 hidden units");

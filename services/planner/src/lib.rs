@@ -1,5 +1,6 @@
-//! The planner's logic: a function of the cycle and the terrain estimate (the torso pitch
-//! keeps one low-passed slope).
+//! The planner's logic: a function of the cycle, the terrain estimate, the torso yaw and the
+//! obstacle reports. It keeps a low-passed slope (torso pitch), the obstacle map and the walk
+//! of the current step.
 //!
 //! Timeline: while the torso still rests on the ground, the leg groups step to the gait's
 //! starting offsets; then the robot stands up to `body_height`, settles, and walks: the
@@ -8,16 +9,25 @@
 //! transition at the end of every step where the legs that just landed expect a constant
 //! force. Desired forces come from the least-norm force distribution.
 //!
+//! Walking is planned step by step with the body twist (forward speed, yaw rate) chosen at the
+//! step's start: support feet are ground points carried along by the twist, a swing foot moves
+//! from its lift-off point to a touch-down point chosen so that, at the same twist, it passes
+//! its stance point half-way through its support. With `[planner.avoid]` the yaw rate holds the
+//! heading that obstacle avoidance picks (eq. 11), and a step with no safe heading keeps all six
+//! feet down.
+//!
 //! The single-leg rig (paper Fig. 10) instead keeps five legs standing and steps `rig_leg` in
 //! place once per `step_time_s`: swing, six-leg transition with the constant expected force,
 //! then support with the distributed force.
 
+pub mod avoid;
 pub mod distribution;
 pub mod trajectory;
 
+use avoid::{Avoidance, Decision};
 use hexmesh_config::{GaitKind, PlannerConfig, RigProfile};
 use hexmesh_robot::RobotModel;
-use ipc_types::{phase, Header, LegSetpoint, TerrainEstimate, LEGS};
+use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
 use nalgebra::Vector3;
 
 /// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
@@ -25,10 +35,77 @@ pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
 /// The tripod gait's two groups: (LF, LR, RM), (LM, RF, RR).
 pub const TRIPODS: [[usize; 3]; 2] = [[0, 2, 4], [1, 3, 5]];
 
+#[derive(Default)]
 pub struct PlannerInputs<'a> {
     /// The cycle the setpoints are for.
     pub cycle: u64,
     pub terrain: Option<&'a TerrainEstimate>,
+    /// Measured torso yaw (IMU), rad; without it the planner dead-reckons its own.
+    pub yaw: Option<f64>,
+    /// The newest obstacle report.
+    pub obstacles: Option<&'a Obstacles>,
+}
+
+/// Body twist over one step: forward speed (torso x) and yaw rate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Twist {
+    pub v: f64,
+    pub w: f64,
+}
+
+impl Twist {
+    /// A ground point at body xy `p` at the step start, `s` later: its body xy and velocity.
+    pub fn flow(&self, p: [f64; 2], s: f64) -> ([f64; 2], [f64; 2]) {
+        if self.w.abs() < 1e-12 {
+            return ([p[0] - self.v * s, p[1]], [-self.v, 0.0]);
+        }
+        // ground points turn about the instantaneous centre of rotation (0, v / w)
+        let c = self.v / self.w;
+        let (sn, cs) = (-self.w * s).sin_cos();
+        let q = [p[0], p[1] - c];
+        let r = [cs * q[0] - sn * q[1], sn * q[0] + cs * q[1]];
+        ([r[0], r[1] + c], [self.w * r[1], -self.w * r[0]])
+    }
+
+    /// Body displacement over `s`, in the body frame at its start.
+    pub fn displacement(&self, s: f64) -> [f64; 2] {
+        if self.w.abs() < 1e-12 {
+            return [self.v * s, 0.0];
+        }
+        let a = self.w * s;
+        [self.v / self.w * a.sin(), self.v / self.w * (1.0 - a.cos())]
+    }
+
+    /// A body-frame vector `s` into the step, seen in the frame at its start turned back.
+    fn turn(&self, d: [f64; 2], s: f64) -> [f64; 2] {
+        let (sn, cs) = (-self.w * s).sin_cos();
+        [cs * d[0] - sn * d[1], sn * d[0] + cs * d[1]]
+    }
+}
+
+/// Where the planner stands in its walk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WalkStatus {
+    /// Not walking yet (repositioning, standing up, settling) or the rig.
+    Preparing,
+    Walking,
+    /// No safe heading: all feet down until one opens.
+    Stopped,
+}
+
+/// The walk of the current step.
+#[derive(Debug, Clone, Copy)]
+struct Walk {
+    k: u64,
+    twist: Twist,
+    /// Every foot at the step start (body xy, a ground point when down).
+    anchor: [[f64; 2]; LEGS],
+    /// The swinging group's touch-down ground points, in the same frame.
+    target: [[f64; 2]; LEGS],
+    swing: Option<usize>,
+    next: usize,
+    /// Odometry at the step start: x, y, yaw (world axes).
+    pose: [f64; 3],
 }
 
 pub struct Planner {
@@ -49,19 +126,16 @@ pub struct Planner {
     rig: Option<usize>,
     /// Low-passed estimated slope pitch, rad (for the torso pitch), once there is one.
     slope_pitch: std::cell::Cell<Option<f64>>,
+    avoid: Option<Avoidance>,
+    walk: Option<Walk>,
+    /// Steps begun without a safe heading.
+    pub stopped_steps: u64,
+    /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
+    pub pose: [f64; 3],
 }
 
 /// Time constant of the slope the torso pitch is set against, s.
 const SLOPE_FILTER_S: f64 = 0.5;
-
-#[derive(Debug, Clone, Copy)]
-struct Gait {
-    x: f64,
-    vx: f64,
-    lift: f64,
-    vz: f64,
-    phase: u32,
-}
 
 /// One leg's plan at one instant, before forces.
 #[derive(Debug, Clone, Copy)]
@@ -111,6 +185,185 @@ impl Planner {
                     .unwrap_or(1)
             }),
             slope_pitch: std::cell::Cell::new(None),
+            avoid: cfg.avoid.as_ref().map(Avoidance::new),
+            walk: None,
+            stopped_steps: 0,
+            pose: [0.0; 3],
+        }
+    }
+
+    /// Walking, stopped for want of a safe heading, or not walking yet.
+    pub fn status(&self) -> WalkStatus {
+        match self.walk {
+            Some(w) if w.swing.is_none() => WalkStatus::Stopped,
+            Some(_) => WalkStatus::Walking,
+            None => WalkStatus::Preparing,
+        }
+    }
+
+    /// The obstacle map (empty without `[planner.avoid]`).
+    pub fn avoidance(&self) -> Option<&Avoidance> {
+        self.avoid.as_ref()
+    }
+
+    fn cycles(t: f64) -> u64 {
+        (t * 1000.0).round() as u64
+    }
+
+    /// Support time of each foot per gait cycle, s.
+    fn support_time(&self) -> f64 {
+        self.groups as f64 * self.cfg.step_time_s - self.swing_time
+    }
+
+    /// The twist and swing group of step `next`, from pose (x, y, yaw): the goal or the avoiding
+    /// heading within the yaw-rate limit, scaled down so that no foot travels more than the step
+    /// length over its support; `None` to stop.
+    fn choose(&mut self, pose: [f64; 3]) -> Option<Twist> {
+        let v = self.speed;
+        let Some(a) = &mut self.avoid else {
+            return Some(Twist { v, w: 0.0 });
+        };
+        let heading = match a.decide(pose) {
+            Decision::Heading(h) => h,
+            Decision::Stop => return None,
+        };
+        let max = a.max_yaw_rate();
+        let w = (avoid::wrap(heading - pose[2]) / self.cfg.step_time_s).clamp(-max, max);
+        // below 1e-5 rad/s (0.03 deg a step) go straight: a centre of rotation kilometres away
+        // would cost the flow its precision
+        let w = if w.abs() < 1e-5 { 0.0 } else { w };
+        // a ground point at p moves at |(v - w y, w x)| relative to the body
+        let mid = self.x_hi - self.cfg.step_length / 2.0;
+        let fastest = self
+            .stance
+            .iter()
+            .map(|st| (v - w * st[1]).hypot(w * (st[0] + mid)))
+            .fold(0.0, f64::max);
+        let k = if fastest > v { v / fastest } else { 1.0 };
+        Some(Twist { v: k * v, w: k * w })
+    }
+
+    /// Touch-down points of group `g` under `twist`: passing the stance point half-way through
+    /// support.
+    fn targets(&self, g: usize, twist: &Twist, target: &mut [[f64; 2]; LEGS]) {
+        let mid = self.x_hi - self.cfg.step_length / 2.0;
+        let back = -(self.swing_time + self.support_time() / 2.0);
+        for l in (0..LEGS).filter(|&l| self.pair_of[l] == g) {
+            let st = self.stance[l];
+            target[l] = twist.flow([st[0] + mid, st[1]], back).0;
+        }
+    }
+
+    /// Starts step `k` of a walk from `anchor` at `pose`.
+    fn begin(&mut self, k: u64, anchor: [[f64; 2]; LEGS], next: usize, pose: [f64; 3]) -> Walk {
+        let twist = self.choose(pose);
+        let mut w = Walk {
+            k,
+            twist: twist.unwrap_or_default(),
+            anchor,
+            target: anchor,
+            swing: twist.map(|_| next),
+            next,
+            pose,
+        };
+        match w.swing {
+            Some(g) => {
+                self.targets(g, &w.twist, &mut w.target);
+                w.next = (g + 1) % self.groups;
+            }
+            None => self.stopped_steps += 1,
+        }
+        w
+    }
+
+    /// The walk at step `k`, advanced from the current one (or begun at the walk's start).
+    fn walk_at(&mut self, k: u64, yaw: Option<f64>) -> Walk {
+        let current = self.walk.filter(|w| w.k <= k);
+        let mut w = match current {
+            Some(w) => w,
+            None => {
+                let anchor = core::array::from_fn(|l| {
+                    let st = self.stance[l];
+                    [st[0] + self.start_offset(self.pair_of[l]), st[1]]
+                });
+                let w = self.begin(0, anchor, 0, [0.0, 0.0, yaw.unwrap_or(0.0)]);
+                self.walk = Some(w);
+                w
+            }
+        };
+        let t = self.cfg.step_time_s;
+        while w.k < k {
+            let anchor = core::array::from_fn(|l| {
+                let from = if w.swing == Some(self.pair_of[l]) {
+                    w.target[l]
+                } else {
+                    w.anchor[l]
+                };
+                w.twist.flow(from, t).0
+            });
+            let d = w.twist.displacement(t);
+            let (sn, cs) = w.pose[2].sin_cos();
+            let pose = [
+                w.pose[0] + cs * d[0] - sn * d[1],
+                w.pose[1] + sn * d[0] + cs * d[1],
+                yaw.unwrap_or(w.pose[2] + w.twist.w * t),
+            ];
+            w = self.begin(w.k + 1, anchor, w.next, pose);
+            self.walk = Some(w);
+        }
+        w
+    }
+
+    /// Odometry pose `s` into the walk's step.
+    fn pose_at(w: &Walk, s: f64, yaw: Option<f64>) -> [f64; 3] {
+        let d = w.twist.displacement(s);
+        let (sn, cs) = w.pose[2].sin_cos();
+        [
+            w.pose[0] + cs * d[0] - sn * d[1],
+            w.pose[1] + sn * d[0] + cs * d[1],
+            yaw.unwrap_or(w.pose[2] + w.twist.w * s),
+        ]
+    }
+
+    /// One foot `s` into the walk's step.
+    fn walk_plan(&self, w: &Walk, leg: usize, s: f64) -> FootPlan {
+        let st_z = -self.cfg.body_height;
+        let tw = &w.twist;
+        if w.swing == Some(self.pair_of[leg]) {
+            if s < self.swing_time {
+                let u = s / self.swing_time;
+                let (q0, q1) = (w.anchor[leg], w.target[leg]);
+                let d = [q1[0] - q0[0], q1[1] - q0[1]];
+                let (c, dc) = trajectory::cycloid(u);
+                let (l, dl) = trajectory::lift(u);
+                let (p, gv) = tw.flow([q0[0] + d[0] * c, q0[1] + d[1] * c], s);
+                let rel = tw.turn(d, s);
+                let k = dc / self.swing_time;
+                return FootPlan {
+                    pos: [p[0], p[1], st_z + self.cfg.lift_height * l],
+                    vel: [
+                        gv[0] + rel[0] * k,
+                        gv[1] + rel[1] * k,
+                        self.cfg.lift_height * dl / self.swing_time,
+                    ],
+                    phase: phase::SWING,
+                    fixed: None,
+                };
+            }
+            let (p, v) = tw.flow(w.target[leg], s);
+            return FootPlan {
+                pos: [p[0], p[1], st_z],
+                vel: [v[0], v[1], 0.0],
+                phase: phase::TRANSITION,
+                fixed: None,
+            };
+        }
+        let (p, v) = tw.flow(w.anchor[leg], s);
+        FootPlan {
+            pos: [p[0], p[1], st_z],
+            vel: [v[0], v[1], 0.0],
+            phase: phase::SUPPORT,
+            fixed: None,
         }
     }
 
@@ -177,12 +430,16 @@ impl Planner {
         }
     }
 
-    /// Starting x offset of a leg's pair (zero on the rig: nothing walks).
+    /// Starting x offset of group `p` (zero on the rig: nothing walks): group 0 lifts off at
+    /// x_hi - a, group p has been down for (n - p) t - t_sw, moving back at the body speed.
     fn start_offset(&self, p: usize) -> f64 {
         if self.rig.is_some() {
             0.0
+        } else if p == 0 {
+            self.x_hi - self.cfg.step_length
         } else {
-            self.gait(p, 0.0).x
+            let down = (self.groups - p) as f64 * self.cfg.step_time_s - self.swing_time;
+            self.x_hi - self.speed * down
         }
     }
 
@@ -197,41 +454,6 @@ impl Planner {
     /// Time walking starts, s.
     pub fn walk_start(&self) -> f64 {
         self.stand_end() + self.cfg.settle_time_s
-    }
-
-    /// Body-frame x offset, lift and phase of group `p` at walk time `tau`.
-    fn gait(&self, p: usize, tau: f64) -> Gait {
-        let t = self.cfg.step_time_s;
-        let s = (tau - p as f64 * t).rem_euclid(self.groups as f64 * t);
-        let a = self.cfg.step_length;
-        let v = self.speed;
-        if s < self.swing_time {
-            let u = s / self.swing_time;
-            let stride = a + v * self.swing_time; // over ground
-            let (c, dc) = trajectory::cycloid(u);
-            let (l, dl) = trajectory::lift(u);
-            Gait {
-                x: self.x_hi - a + stride * c - v * s,
-                vx: stride * dc / self.swing_time - v,
-                lift: self.cfg.lift_height * l,
-                vz: self.cfg.lift_height * dl / self.swing_time,
-                phase: phase::SWING,
-            }
-        } else {
-            // the pair that just landed co-supports with a constant expected force until the step ends
-            let ph = if s < t {
-                phase::TRANSITION
-            } else {
-                phase::SUPPORT
-            };
-            Gait {
-                x: self.x_hi - v * (s - self.swing_time),
-                vx: -v,
-                lift: 0.0,
-                vz: 0.0,
-                phase: ph,
-            }
-        }
     }
 
     fn foot_plan(&self, leg: usize, time: f64) -> FootPlan {
@@ -262,7 +484,8 @@ impl Planner {
             };
         }
         let x0 = self.start_offset(p);
-        if time < self.walk_start() {
+        // past the settle phase only the rig comes here (walking feet come from walk_plan)
+        if time < self.walk_start() || self.rig.is_none() {
             let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
             let (c, dc) = trajectory::cycloid(u);
             let z = -rest - (h - rest) * c;
@@ -278,22 +501,13 @@ impl Planner {
                 fixed: None,
             };
         }
-        if let Some(rig) = self.rig {
-            if leg == rig {
-                return self.rig_step(st, time - self.walk_start());
-            }
-            return FootPlan {
-                pos: [st[0], st[1], -h],
-                vel: [0.0; 3],
-                phase: phase::SUPPORT,
-                fixed: None,
-            };
+        if self.rig == Some(leg) {
+            return self.rig_step(st, time - self.walk_start());
         }
-        let g = self.gait(p, time - self.walk_start());
         FootPlan {
-            pos: [st[0] + g.x, st[1], -h + g.lift],
-            vel: [g.vx, 0.0, g.vz],
-            phase: g.phase,
+            pos: [st[0], st[1], -h],
+            vel: [0.0; 3],
+            phase: phase::SUPPORT,
             fixed: None,
         }
     }
@@ -307,10 +521,29 @@ impl Planner {
         }
     }
 
-    /// The six setpoints for `inp.cycle`.
-    pub fn step(&self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
+    /// The six setpoints for `inp.cycle` (cycles come in order; a cycle before the current
+    /// step restarts the walk).
+    pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
         let time = inp.cycle as f64 * 1e-3;
-        let mut plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.foot_plan(l, time));
+        let start = Self::cycles(self.walk_start());
+        let mut plans: [FootPlan; LEGS] = if self.rig.is_some() || inp.cycle < start {
+            // the torso stands where the walk will start: obstacles seen meanwhile count
+            self.pose = [0.0, 0.0, inp.yaw.unwrap_or(0.0)];
+            if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
+                a.observe(o, self.pose);
+            }
+            core::array::from_fn(|l| self.foot_plan(l, time))
+        } else {
+            let step = Self::cycles(self.cfg.step_time_s).max(1);
+            let tau = inp.cycle - start;
+            let w = self.walk_at(tau / step, inp.yaw);
+            let s = (tau % step) as f64 * 1e-3;
+            self.pose = Self::pose_at(&w, s, inp.yaw);
+            if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
+                a.observe(o, self.pose);
+            }
+            core::array::from_fn(|l| self.walk_plan(&w, l, s))
+        };
         // the torso pitched by `rel` against the ground: feet in the torso frame, R_y(rel)^T p
         let rel = self.relative_pitch(time, inp.terrain);
         if rel != 0.0 {
@@ -398,6 +631,7 @@ mod tests {
             rig_ramp: 4000.0,
             rig_accel: 8000.0,
             torso_pitch_deg: None,
+            avoid: None,
         }
     }
 
@@ -413,7 +647,7 @@ mod tests {
             ..Default::default()
         };
         for (pitch, rise) in [(0.0, slope.tan()), (10.0, 0.0), (5.0, (slope / 2.0).tan())] {
-            let p = Planner::new(
+            let mut p = Planner::new(
                 &PlannerConfig {
                     torso_pitch_deg: Some(pitch),
                     ..cfg()
@@ -426,6 +660,7 @@ mod tests {
                 sp = Some(p.step(&PlannerInputs {
                     cycle: k,
                     terrain: Some(&est),
+                    ..Default::default()
                 }));
             }
             let sp = sp.unwrap();
@@ -437,6 +672,127 @@ mod tests {
                 "pitch {pitch}: {measured} vs {rise}"
             );
         }
+    }
+
+    fn avoiding(heading_deg: f64, gait: GaitKind) -> Planner {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        Planner::new(
+            &PlannerConfig {
+                gait,
+                avoid: Some(hexmesh_config::AvoidConfig {
+                    heading_deg,
+                    safe_distance_m: 8.0,
+                    zone_width_m: 4.2,
+                    margin_m: 0.3,
+                    max_yaw_rate_deg_s: 2.0,
+                    max_deflection_deg: 60.0,
+                    step_height_m: 0.2,
+                }),
+                ..cfg()
+            },
+            &robot,
+        )
+    }
+
+    /// Turning to a goal heading 30 deg left at the yaw-rate limit: every support foot stays
+    /// put on the ground (its world position from the odometry is constant), feet are
+    /// continuous and reachable, the weight is carried, and the heading is reached.
+    #[test]
+    fn turning_keeps_support_feet_on_their_ground_points() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        for gait in [GaitKind::FourLeg, GaitKind::Tripod] {
+            let mut p = avoiding(30.0, gait);
+            let start = (p.walk_start() * 1000.0).round() as u64;
+            let world = |pose: [f64; 3], f: [f64; 3]| {
+                let (s, c) = pose[2].sin_cos();
+                [pose[0] + c * f[0] - s * f[1], pose[1] + s * f[0] + c * f[1]]
+            };
+            let mut last = p.step(&PlannerInputs {
+                cycle: start,
+                ..Default::default()
+            });
+            let mut last_pose = p.pose;
+            let mut max_rate: f64 = 0.0;
+            for n in start + 1..start + 40_000 {
+                let sp = p.step(&PlannerInputs {
+                    cycle: n,
+                    ..Default::default()
+                });
+                max_rate = max_rate.max((p.pose[2] - last_pose[2]).abs() / 1e-3);
+                for l in 0..LEGS {
+                    let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
+                    assert!(d.norm() < 2e-3, "{gait:?} leg {l} jumps at {n}");
+                    let leg = &robot.legs[l];
+                    let q = leg.ik(&Vector3::from(sp[l].foot_pos)).unwrap();
+                    assert!(
+                        (0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]),
+                        "{gait:?} cycle {n} leg {l} unreachable: {q:?}"
+                    );
+                    if sp[l].phase != phase::SWING && last[l].phase != phase::SWING {
+                        let (a, b) = (
+                            world(last_pose, last[l].foot_pos),
+                            world(p.pose, sp[l].foot_pos),
+                        );
+                        assert!(
+                            (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9,
+                            "{gait:?} support foot {l} slides at {n}"
+                        );
+                    }
+                }
+                let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+                assert!((total - robot.weight()).abs() < 1e-6);
+                (last, last_pose) = (sp, p.pose);
+            }
+            assert!(max_rate <= 2f64.to_radians() + 1e-9, "{max_rate}");
+            assert!(
+                (p.pose[2].to_degrees() - 30.0).abs() < 0.5,
+                "{gait:?} heading {}",
+                p.pose[2].to_degrees()
+            );
+            assert_eq!(p.status(), WalkStatus::Walking);
+        }
+    }
+
+    /// A wall across the way: the step under way ends, then all six feet stay down and still.
+    #[test]
+    fn a_wall_ahead_stops_the_walk_with_all_feet_down() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut p = avoiding(0.0, GaitKind::FourLeg);
+        let start = (p.walk_start() * 1000.0).round() as u64;
+        let mut wall = Obstacles {
+            count: 1,
+            ..Default::default()
+        };
+        wall.obstacles[0] = ipc_types::ObstacleReport {
+            class: 5,
+            reserved: 0,
+            position: [7.0, 0.0, 0.0],
+            size: [0.4, 16.0, 2.0],
+        };
+        for n in start..start + 4000 {
+            wall.header.seq = n;
+            p.step(&PlannerInputs {
+                cycle: n,
+                obstacles: Some(&wall),
+                ..Default::default()
+            });
+        }
+        assert_eq!(p.status(), WalkStatus::Stopped);
+        let first = p.step(&PlannerInputs {
+            cycle: start + 4000,
+            ..Default::default()
+        });
+        for n in start + 4001..start + 12_000 {
+            let sp = p.step(&PlannerInputs {
+                cycle: n,
+                ..Default::default()
+            });
+            assert!(sp.iter().all(|s| s.phase == phase::SUPPORT));
+            assert!(sp.iter().zip(&first).all(|(a, b)| a.foot_pos == b.foot_pos));
+            let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+            assert!((total - robot.weight()).abs() < 1e-6);
+        }
+        assert!(p.stopped_steps >= 3);
     }
 
     fn planner() -> Planner {
@@ -460,18 +816,20 @@ mod tests {
     #[test]
     fn the_tripod_swings_three_legs_at_a_time() {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        let p = tripod();
+        let mut p = tripod();
         let t0 = p.walk_start();
         let start = (t0 * 1000.0).round() as u64;
         let mut last = p.step(&PlannerInputs {
             cycle: start,
             terrain: None,
+            ..Default::default()
         });
         let mut groups_seen = [false; 2];
         for n in start + 1..start + 12_000 {
             let sp = p.step(&PlannerInputs {
                 cycle: n,
                 terrain: None,
+                ..Default::default()
             });
             let swinging: Vec<usize> = (0..LEGS).filter(|&l| sp[l].phase == phase::SWING).collect();
             match swinging.as_slice() {
@@ -511,12 +869,13 @@ mod tests {
 
     #[test]
     fn walking_has_two_legs_in_swing_or_six_down() {
-        let p = planner();
+        let mut p = planner();
         let t0 = p.walk_start();
         for k in 0..9000 {
             let sp = p.step(&PlannerInputs {
                 cycle: ((t0 + k as f64 * 1e-3) * 1000.0).round() as u64,
                 terrain: None,
+                ..Default::default()
             });
             let swing = sp.iter().filter(|s| s.phase == phase::SWING).count();
             assert!(swing == 2 || swing == 0, "{k}: {swing}");
@@ -528,15 +887,17 @@ mod tests {
 
     #[test]
     fn feet_are_continuous_and_support_feet_move_back_at_body_speed() {
-        let p = planner();
+        let mut p = planner();
         let mut last = p.step(&PlannerInputs {
             cycle: 0,
             terrain: None,
+            ..Default::default()
         });
         for n in 1..30_000u64 {
             let sp = p.step(&PlannerInputs {
                 cycle: n,
                 terrain: None,
+                ..Default::default()
             });
             for l in 0..LEGS {
                 let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
@@ -552,11 +913,12 @@ mod tests {
     #[test]
     fn every_foot_stays_reachable() {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        let p = planner();
+        let mut p = planner();
         for n in (0..30_000u64).step_by(7) {
             for sp in p.step(&PlannerInputs {
                 cycle: n,
                 terrain: None,
+                ..Default::default()
             }) {
                 let leg = &robot.legs[sp.leg as usize];
                 let q = leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
@@ -573,11 +935,12 @@ mod tests {
 
     #[test]
     fn transition_legs_expect_the_constant_force() {
-        let p = planner();
+        let mut p = planner();
         let t = p.walk_start() + 2.7; // in step 0's co-support
         let sp = p.step(&PlannerInputs {
             cycle: (t * 1000.0) as u64,
             terrain: None,
+            ..Default::default()
         });
         for l in PAIRS[0] {
             assert_eq!(sp[l].phase, phase::TRANSITION);
@@ -590,13 +953,14 @@ mod tests {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let mut c = cfg();
         (c.gait, c.rig_leg, c.step_time_s) = (GaitKind::SingleLeg, "RM".into(), 2.0);
-        let p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, &robot);
         let t0 = p.walk_start();
         let mut phases = std::collections::BTreeSet::new();
         for k in 0..4000u64 {
             let sp = p.step(&PlannerInputs {
                 cycle: (t0 * 1000.0) as u64 + k,
                 terrain: None,
+                ..Default::default()
             });
             for (l, s) in sp.iter().enumerate() {
                 if l == 4 {
@@ -620,12 +984,13 @@ mod tests {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let mut c = cfg();
         (c.gait, c.step_time_s, c.rig_profile) = (GaitKind::SingleLeg, 2.0, RigProfile::Ramp);
-        let p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, &robot);
         // support starts 0.75 + 0.5 s into the period; 0.5 s later: 6000 + 4000 x 0.5
         let t = p.walk_start() + 1.75;
         let sp = p.step(&PlannerInputs {
             cycle: (t * 1000.0).round() as u64,
             terrain: None,
+            ..Default::default()
         });
         assert_eq!(sp[1].phase, phase::SUPPORT);
         assert!(
@@ -639,12 +1004,13 @@ mod tests {
 
     #[test]
     fn a_step_allocates_nothing() {
-        let p = planner();
+        let mut p = planner();
         let (n, ()) = alloc_count::count(|| {
             for c in 0..20_000 {
                 std::hint::black_box(p.step(&PlannerInputs {
                     cycle: c,
                     terrain: None,
+                    ..Default::default()
                 }));
             }
         });

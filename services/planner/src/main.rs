@@ -4,10 +4,12 @@
 
 use anyhow::Result;
 use clap::Parser;
-use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs};
+use hexmesh_mesh::{drain, now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
-use ipc_types::{names, LegSetpoint, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY};
-use planner::{Planner, PlannerInputs};
+use ipc_types::{
+    names, LegSetpoint, Obstacles, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY,
+};
+use planner::{Planner, PlannerInputs, WalkStatus};
 use std::time::Duration;
 
 #[derive(Parser)]
@@ -21,6 +23,10 @@ struct Args {
 struct Stats {
     cycles: u64,
     stale_terrain: u64,
+    obstacle_reports: u64,
+    /// Steps begun with no safe heading (all feet kept down).
+    stopped_steps: u64,
+    mapped_obstacles: usize,
 }
 
 fn main() -> Result<()> {
@@ -40,8 +46,12 @@ fn main() -> Result<()> {
         .map(|n| shell.publisher::<LegSetpoint>(n))
         .collect::<Result<Vec<_>>>()?;
     let plan_ev = shell.notifier(names::EV_PLAN)?;
+    let obstacle_sub = shell.subscriber::<Obstacles>(names::OBSTACLES, 8)?;
+    // reports arrive before the state of their cycle: keep the last few, use the newest <= n
+    let mut reports: [Option<Obstacles>; 4] = [None; 4];
+    let mut status = WalkStatus::Preparing;
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
-    let planner = Planner::new(&cfg, &robot);
+    let mut planner = Planner::new(&cfg, &robot);
     let mut stats = Stats::default();
     shell.ready();
 
@@ -65,10 +75,25 @@ fn main() -> Result<()> {
                 }
                 Input::Missing => None,
             };
+            stats.obstacle_reports += drain(&obstacle_sub, |o| {
+                reports.rotate_right(1);
+                reports[0] = Some(*o);
+            }) as u64;
+            let obstacles = reports.iter().flatten().find(|o| o.header.seq <= n);
             let setpoints = planner.step(&PlannerInputs {
                 cycle: n + PLAN_LEAD,
                 terrain: t.as_ref(),
+                yaw: Some(state.imu.rpy[2]),
+                obstacles,
             });
+            if planner.status() != status {
+                status = planner.status();
+                if status == WalkStatus::Stopped {
+                    tracing::warn!(cycle = n, "no safe heading: stopped with all feet down");
+                } else {
+                    tracing::info!(cycle = n, "{status:?}");
+                }
+            }
             let now = now_ns();
             for (p, mut sp) in plan_pubs.iter().zip(setpoints) {
                 sp.header.publish_time_ns = now;
@@ -81,6 +106,8 @@ fn main() -> Result<()> {
             Ok(())
         })?;
     }
+    stats.stopped_steps = planner.stopped_steps;
+    stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
     shell.write_stats("planner", &stats)?;
     Ok(())
 }
