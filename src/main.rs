@@ -6,6 +6,7 @@ mod experiment;
 mod launch;
 mod nodes;
 mod plot;
+mod posture_train;
 mod recbench;
 mod record;
 mod review;
@@ -37,6 +38,8 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
     Experiment(experiment::ExperimentArgs),
+    /// Optimise the torso posture over a grid of slopes and train the planner's posture network.
+    PostureTrain(posture_train::TrainArgs),
     /// Attach a recorder to a running mesh (discovers its services), until Ctrl-C or --duration.
     Record(record::RecordArgs),
     /// Review a recording: summary, `--plot DIR` PNGs, `--recover` a truncated file.
@@ -64,6 +67,7 @@ fn main() {
         Cmd::Bench(a) => bench::run(a),
         Cmd::Experiment(a) => experiment::run(a),
         Cmd::Review(a) => review::run(a),
+        Cmd::PostureTrain(a) => posture_train::run(a),
         Cmd::Record(a) => {
             // Ctrl-C is the recorder's to handle: it finalises its file, then we return
             let _ = ctrlc::set_handler(|| {});

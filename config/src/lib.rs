@@ -312,6 +312,32 @@ pub struct PlannerConfig {
     /// Obstacle avoidance and heading hold (paper section 2.2.1); absent: walk straight ahead.
     #[serde(default)]
     pub avoid: Option<AvoidConfig>,
+    /// Energy-optimal posture (section 2.2.3): height and attitude chosen on the estimated
+    /// slope, replacing `body_height` and `torso_pitch_deg` once standing.
+    #[serde(default)]
+    pub posture: Option<PostureConfig>,
+}
+
+/// `[planner.posture]`: limits of the posture search and the network that replaces it online.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PostureConfig {
+    /// Weights file of the posture network (`hexmesh posture-train` writes it), relative to the
+    /// launch file; absent: the direct optimisation only.
+    #[serde(default)]
+    pub net: Option<String>,
+    /// Torso heights searched, m (paper: 0.2-0.5).
+    pub min_height_m: f64,
+    pub max_height_m: f64,
+    /// Torso attitude searched relative to the slope, +- deg.
+    pub max_tilt_deg: f64,
+    /// Safety zone: lowest torso corner above the support plane, m (eq. 7-10).
+    pub min_clearance_m: f64,
+    /// Lowest stability margin over the stride, m (eq. 12-18).
+    pub min_nesm_m: f64,
+    /// How fast the torso moves to a new posture: m/s and deg/s.
+    pub height_rate_m_s: f64,
+    pub tilt_rate_deg_s: f64,
 }
 
 /// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
@@ -524,6 +550,8 @@ pub struct Launch {
     pub terrain_path: Option<PathBuf>,
     /// The CAN DBC file, if the launch file has a `[can]` section.
     pub dbc_path: Option<PathBuf>,
+    /// The posture network's weights file, if `[planner.posture]` names one.
+    pub posture_net_path: Option<PathBuf>,
 }
 
 /// Longest time a lockstep publisher waits for a full subscriber before it discards, ms.
@@ -556,6 +584,12 @@ impl Launch {
             robot_path: dir.join(&file.mesh.robot),
             terrain_path: file.plant.as_ref().map(|p| dir.join(&p.terrain)),
             dbc_path: file.can.as_ref().map(|c| dir.join(&c.dbc)),
+            posture_net_path: file
+                .planner
+                .posture
+                .as_ref()
+                .and_then(|p| p.net.as_ref())
+                .map(|n| dir.join(n)),
             file,
             path: path.to_path_buf(),
             text,
@@ -742,6 +776,29 @@ impl Launch {
             .is_some_and(|p| !(p.abs() <= 30.0))
         {
             return bad("planner.torso_pitch_deg", "within +-30 deg");
+        }
+        if let Some(p) = &f.planner.posture {
+            if !(p.min_height_m > 0.0 && p.min_height_m < p.max_height_m && p.max_height_m < 2.0) {
+                return bad(
+                    "planner.posture.min_height_m",
+                    "heights: 0 < min_height_m < max_height_m < 2 m",
+                );
+            }
+            if !(p.max_tilt_deg > 0.0 && p.max_tilt_deg <= 30.0) {
+                return bad("planner.posture.max_tilt_deg", "within (0, 30] deg");
+            }
+            if !(p.min_clearance_m >= 0.0 && p.min_nesm_m >= 0.0) {
+                return bad(
+                    "planner.posture.min_clearance_m",
+                    "clearance and NESM limits must not be negative",
+                );
+            }
+            if !(p.height_rate_m_s > 0.0 && p.tilt_rate_deg_s > 0.0) {
+                return bad("planner.posture.height_rate_m_s", "rates must be positive");
+            }
+            if p.net.as_deref() == Some("") {
+                return bad("planner.posture.net", "an empty path");
+            }
         }
         if let Some(a) = &f.planner.avoid {
             if !(a.heading_deg.abs() <= 360.0) {

@@ -76,6 +76,19 @@ pub struct Plant {
     stride_start: Option<f64>,
     stride_energy: f64,
     strides: u32,
+    /// Where the pump pressure comes from, summed over sub-steps.
+    pub pressure: PressureStats,
+}
+
+/// Sums over sub-steps: which joint's cylinder set the pump's load pressure, and the chamber
+/// pressures by joint (mean over legs), Pa.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct PressureStats {
+    pub sub_steps: u64,
+    pub max_load_by_joint: [u64; 3],
+    pub max_load: f64,
+    pub p_a: [f64; 3],
+    pub p_b: [f64; 3],
 }
 
 fn corner(half: &Vector3<f64>, c: usize) -> Vector3<f64> {
@@ -143,6 +156,7 @@ impl Plant {
             air_cycles: 0,
             stride_start: None,
             stride_energy: 0.0,
+            pressure: PressureStats::default(),
             strides: 0,
             robot,
             terrain,
@@ -218,6 +232,7 @@ impl Plant {
         let mut torque = Vector3::zeros();
         let mut contact_sum = Vector3::zeros();
         let mut max_load = 0.0f64;
+        let mut max_joint = 0;
         let mut flow = 0.0;
         let p_s = self.pump.pressure;
         for l in 0..LEGS {
@@ -241,7 +256,12 @@ impl Plant {
                 let xd = lever * qd[k];
                 let cyl = &mut self.cyl[l][k];
                 cyl.advance(c, &h, self.spool_cmd[l][k], p_s, (x, xd), dt);
-                max_load = max_load.max(cyl.load_pressure());
+                if cyl.load_pressure() > max_load {
+                    max_load = cyl.load_pressure();
+                    max_joint = k;
+                }
+                self.pressure.p_a[k] += cyl.p_a / LEGS as f64;
+                self.pressure.p_b[k] += cyl.p_b / LEGS as f64;
                 flow += cyl.supply_flow;
                 let f_cyl = cyl.force(c) - h.piston_friction * xd;
                 let qdd = (f_cyl * lever + tau_ext[k] - c.joint_damping * qd[k]) / c.joint_inertia;
@@ -257,6 +277,9 @@ impl Plant {
             }
         }
         self.pump.advance(&h, max_load, flow, dt);
+        self.pressure.sub_steps += 1;
+        self.pressure.max_load += max_load;
+        self.pressure.max_load_by_joint[max_joint] += 1;
         let half = self.robot.size / 2.0;
         let mut corner_z = 0.0;
         for c in 0..8 {

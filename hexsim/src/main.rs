@@ -59,6 +59,9 @@ struct Stats {
     stride_energy_j: f64,
     strides: u32,
     peak_supply_pressure_mpa: f64,
+    /// Over the whole run: mean load pressure the pump followed, the share of time a hip,
+    /// thigh or knee cylinder set it, and mean chamber pressures by joint, MPa.
+    pressure: serde_json::Value,
     obstacle_frames: u64,
     /// The CAN side, if some legs are on CAN.
     can: Option<CanStats>,
@@ -364,6 +367,15 @@ fn main() -> Result<()> {
     stats.latency_ns = percentiles(&mut latencies);
     (stats.energy_j, stats.stride_energy_j, stats.strides) =
         (end.energy, end.stride_energy, end.strides);
+    let ps = plant.pressure;
+    let n = ps.sub_steps.max(1) as f64;
+    let mpa = |v: f64| (v / n / 1e4).round() / 1e2;
+    stats.pressure = serde_json::json!({
+        "mean_max_load_mpa": mpa(ps.max_load),
+        "max_load_share": ps.max_load_by_joint.map(|c| (c as f64 / n * 1e3).round() / 1e3),
+        "mean_p_a_mpa": ps.p_a.map(mpa),
+        "mean_p_b_mpa": ps.p_b.map(mpa),
+    });
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: valid out-pointer.
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };

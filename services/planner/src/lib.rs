@@ -22,6 +22,7 @@
 
 pub mod avoid;
 pub mod distribution;
+pub mod posture;
 pub mod trajectory;
 
 use avoid::{Avoidance, Decision};
@@ -632,6 +633,7 @@ mod tests {
             rig_accel: 8000.0,
             torso_pitch_deg: None,
             avoid: None,
+            posture: None,
         }
     }
 
