@@ -307,48 +307,57 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
-    let heights = [0.3, 0.4, 0.5];
-    let pitches = [0.0, 5.0, 10.0, 14.0];
+    let heights = [0.3, 0.35, 0.4, 0.45, 0.5];
+    let pitches: [f64; 7] = [0.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0];
     let mut rows = Vec::new();
+    let base = std::fs::read_to_string(repo.join("launch.toml"))?
+        .replace(
+            "robot = \"robot.toml\"",
+            &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+        )
+        .replace(
+            "net = \"posture-net.toml\"",
+            &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
+        );
+    let run = |slug: &str, text: &str, terrain: &str| -> Result<(bool, Value)> {
+        let launch = a.out.join(format!("{slug}.toml"));
+        std::fs::write(&launch, text)?;
+        let summary = a.out.join(format!("{slug}.json"));
+        let status = Command::new(&exe)
+            .arg("launch")
+            .arg(&launch)
+            .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
+            .args(["--duration", "30", "--no-record", "--terrain"])
+            .arg(repo.join(terrain))
+            .arg("--summary-json")
+            .arg(&summary)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()?;
+        let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+        Ok((status.success(), s))
+    };
     for (slope, terrain) in [
         (10, "terrain/hillside-soil-10.toml"),
         (14, "terrain/hillside-soil-14.toml"),
     ] {
         for h in heights {
             for p in pitches {
-                let text = std::fs::read_to_string(repo.join("launch.toml"))?
-                    .replace(
-                        "robot = \"robot.toml\"",
-                        &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-                    )
+                let text = without_posture(&base)
                     .replace("body_height = 0.4", &format!("body_height = {h}"))
                     .replace(
                         "[planner]\n",
                         &format!("[planner]\ntorso_pitch_deg = {p:.1}\n"),
                     );
                 let slug = format!("posture-{slope}-{h}-{p}");
-                let launch = a.out.join(format!("{slug}.toml"));
-                std::fs::write(&launch, text)?;
-                let summary = a.out.join(format!("{slug}.json"));
                 eprintln!("experiment: {slope} deg, height {h} m, pitch {p} deg ...");
-                let status = Command::new(&exe)
-                    .arg("launch")
-                    .arg(&launch)
-                    .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
-                    .args(["--duration", "30", "--no-record", "--terrain"])
-                    .arg(repo.join(terrain))
-                    .arg("--summary-json")
-                    .arg(&summary)
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .status()?;
-                let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+                let (ok, s) = run(&slug, &text, terrain)?;
                 let pl = &s["plant"];
                 let end = &pl["end_truth"];
                 let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
                 let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
                 let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
-                let ok = status.success() && !touched && clear > 0.02 && energy > 0.0;
+                let ok = ok && !touched && clear > 0.02 && energy > 0.0;
                 rows.push(serde_json::json!({
                     "slope_deg": slope, "height_m": h, "pitch_deg": p,
                     "stride_energy_kj": energy / 1e3, "end_clearance_m": clear,
@@ -383,11 +392,116 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             println!("height {h:.1} m   {}", cells.join(" "));
         }
     }
+    // the model's view of the same grid, and the planner's own choice on each slope
+    let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
+    let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
+    let pc = launch
+        .file
+        .planner
+        .posture
+        .clone()
+        .context("launch.toml has no [planner.posture]")?;
+    let model = planner::posture::EnergyModel::new(&launch.file.planner, &pc, &robot, 0.05);
+    println!(
+        "\nthe planner's energy model on the same grid, kJ (a dash: infeasible for the planner)"
+    );
+    let mut choices = Vec::new();
+    for slope in [10, 14] {
+        let sl = planner::posture::Slope {
+            pitch: -(slope as f64).to_radians(),
+            roll: 0.0,
+        };
+        println!(
+            "\n{slope} deg uphill    {}",
+            pitches.map(|p| format!("pitch {p:>4.1}")).join("  ")
+        );
+        for h in heights {
+            let cells: Vec<String> = pitches
+                .iter()
+                .map(|p| {
+                    let pose = planner::posture::Posture {
+                        height: h,
+                        pitch: -(*p).to_radians(),
+                        roll: 0.0,
+                    };
+                    let c = model.cost(&pose, &sl);
+                    if c.is_finite() {
+                        format!("{:>10.1}", model.evaluate(&pose, &sl).energy / 1e3)
+                    } else {
+                        format!("{:>10}", "-")
+                    }
+                })
+                .collect();
+            println!("height {h:.2} m  {}", cells.join(" "));
+        }
+        let terrain = format!("terrain/hillside-soil-{slope}.toml");
+        eprintln!("experiment: {slope} deg, the planner's own posture ...");
+        let (ok, s) = run(&format!("posture-{slope}-planner"), &base, &terrain)?;
+        let cur = &s["planner"]["posture"]["current"];
+        let (h, p) = (
+            cur["height_m"].as_f64().unwrap_or(f64::NAN),
+            cur["pitch_up_deg"].as_f64().unwrap_or(f64::NAN),
+        );
+        let energy = s["plant"]["stride_energy_j"].as_f64().unwrap_or(0.0) / 1e3;
+        let best = rows
+            .iter()
+            .filter(|r| r["slope_deg"] == slope && r["valid"] == true)
+            .min_by(|x, y| {
+                let e = |r: &Value| r["stride_energy_kj"].as_f64().unwrap_or(f64::INFINITY);
+                e(x).total_cmp(&e(y))
+            })
+            .cloned()
+            .unwrap_or(Value::Null);
+        let (bh, bp) = (
+            best["height_m"].as_f64().unwrap_or(f64::NAN),
+            best["pitch_deg"].as_f64().unwrap_or(f64::NAN),
+        );
+        choices.push(serde_json::json!({
+            "slope_deg": slope, "ran": ok, "height_m": h, "pitch_deg": p,
+            "stride_energy_kj": energy, "roll_deg": cur["roll_deg"],
+            "measured_optimum": best,
+            "height_off_mm": (h - bh) * 1e3, "pitch_off_deg": p - bp,
+        }));
+    }
+    println!();
+    for c in &choices {
+        let f = |k: &str| c[k].as_f64().unwrap_or(f64::NAN);
+        let m = &c["measured_optimum"];
+        println!(
+            "{} deg: the planner chose height {:.3} m, pitch {:.1} deg ({:.1} kJ a stride); the \
+             measured optimum is {:.2} m, {:.0} deg ({:.1} kJ): {:+.0} mm, {:+.1} deg",
+            c["slope_deg"],
+            f("height_m"),
+            f("pitch_deg"),
+            f("stride_energy_kj"),
+            m["height_m"].as_f64().unwrap_or(f64::NAN),
+            m["pitch_deg"].as_f64().unwrap_or(f64::NAN),
+            m["stride_energy_kj"].as_f64().unwrap_or(f64::NAN),
+            f("height_off_mm"),
+            f("pitch_off_deg"),
+        );
+    }
     std::fs::write(
         a.out.join("posture.json"),
-        serde_json::to_vec_pretty(&rows)?,
+        serde_json::to_vec_pretty(&serde_json::json!({ "grid": rows, "planner": choices }))?,
     )?;
     Ok(0)
+}
+
+/// The launch text without its `[planner.posture]` section (the grid sets height and pitch).
+fn without_posture(text: &str) -> String {
+    let mut out = String::new();
+    let mut skip = false;
+    for line in text.lines() {
+        if line.starts_with('[') {
+            skip = line.starts_with("[planner.posture]");
+        }
+        if !skip {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out
 }
 
 pub fn run(a: ExperimentArgs) -> Result<i32> {

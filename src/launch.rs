@@ -260,6 +260,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     if let Some(d) = &launch.dbc_path {
         hexmesh_can::robot::RobotCan::load(d).map_err(|e| BadConfig(e.to_string()))?;
     }
+    if let Some(n) = &launch.posture_net_path {
+        planner::posture::Net::load(n).map_err(|e| BadConfig(e.to_string()))?;
+    }
     let terrain = args.terrain.clone().or(launch.terrain_path.clone());
     if let Some(t) = &terrain {
         if launch.file.plant.is_none() {

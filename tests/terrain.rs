@@ -6,7 +6,8 @@ use common::*;
 use hexsim::terrain::Terrain;
 
 /// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground, the
-/// feet carrying the weight, the torso parallel to the true ground.
+/// feet carrying the weight, the torso at the attitude the planner chose (the energy-optimal
+/// posture of launch.toml; parallel to the true ground before it has one).
 fn stands_on(terrain: &str, port: u16) {
     let _one = exclusive();
     let name = terrain.trim_end_matches(".toml");
@@ -52,9 +53,15 @@ fn stands_on(terrain: &str, port: u16) {
     assert!((tilt - slope).abs() < 1e-6, "{terrain}: {end}");
     let rpy = end["rpy_deg"].as_array().unwrap();
     let (roll, pitch) = (rpy[0].as_f64().unwrap(), rpy[1].as_f64().unwrap());
+    let chosen = &s["planner"]["posture"]["current"];
+    let (want_roll, want_pitch) = match chosen["roll_deg"].as_f64() {
+        // rpy pitch is nose down
+        Some(r) => (r, -chosen["pitch_up_deg"].as_f64().unwrap()),
+        None => (g("ground_roll_deg"), g("ground_pitch_deg")),
+    };
     assert!(
-        (roll - g("ground_roll_deg")).abs() < 3.0 && (pitch - g("ground_pitch_deg")).abs() < 3.0,
-        "{terrain}: torso {roll:.2}/{pitch:.2} deg, {end}"
+        (roll - want_roll).abs() < 3.0 && (pitch - want_pitch).abs() < 3.0,
+        "{terrain}: torso {roll:.2}/{pitch:.2} deg, wanted {want_roll:.2}/{want_pitch:.2}, {end}"
     );
     assert!(p["energy_j"].as_f64().unwrap() > 0.0);
 }

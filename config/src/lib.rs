@@ -778,6 +778,12 @@ impl Launch {
             return bad("planner.torso_pitch_deg", "within +-30 deg");
         }
         if let Some(p) = &f.planner.posture {
+            if f.planner.torso_pitch_deg.is_some() {
+                return bad(
+                    "planner.torso_pitch_deg",
+                    "[planner.posture] chooses the pitch: set one or the other",
+                );
+            }
             if !(p.min_height_m > 0.0 && p.min_height_m < p.max_height_m && p.max_height_m < 2.0) {
                 return bad(
                     "planner.posture.min_height_m",

@@ -71,6 +71,10 @@ impl TestMesh {
                 &format!("robot = \"{}\"", robot.display()),
             )
             .replace(
+                "net = \"posture-net.toml\"",
+                &format!("net = \"{}\"", repo().join("posture-net.toml").display()),
+            )
+            .replace(
                 "terrain = \"terrain/",
                 &format!("terrain = \"{}/", repo().join("terrain").display()),
             )

@@ -29,7 +29,7 @@ use avoid::{Avoidance, Decision};
 use hexmesh_config::{GaitKind, PlannerConfig, RigProfile};
 use hexmesh_robot::RobotModel;
 use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
-use nalgebra::Vector3;
+use nalgebra::{Rotation3, Vector3};
 
 /// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
 pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
@@ -125,8 +125,9 @@ pub struct Planner {
     swing_time: f64,
     /// The rig's stepping leg, in `single-leg` mode.
     rig: Option<usize>,
-    /// Low-passed estimated slope pitch, rad (for the torso pitch), once there is one.
-    slope_pitch: std::cell::Cell<Option<f64>>,
+    /// Low-passed estimated slope (pitch, roll), rad, once there is one.
+    slope: Option<[f64; 2]>,
+    posture: Option<PostureState>,
     avoid: Option<Avoidance>,
     walk: Option<Walk>,
     /// Steps begun without a safe heading.
@@ -135,8 +136,41 @@ pub struct Planner {
     pub pose: [f64; 3],
 }
 
-/// Time constant of the slope the torso pitch is set against, s.
+/// Time constant of the slope the torso posture is set against, s.
 const SLOPE_FILTER_S: f64 = 0.5;
+
+/// Stride sampling of the planner's own posture search (the fallback), s.
+const POSTURE_SEARCH_DT: f64 = 0.25;
+
+/// A new search starts when the slope has moved this far from the last one's, rad.
+const RESEARCH_SLOPE: f64 = 0.5 * core::f64::consts::PI / 180.0;
+
+/// The energy-optimal posture online: the network inside its trained slopes, else the direct
+/// search, one evaluation per cycle; the torso moves to the target at limited rates.
+#[derive(Debug, Clone)]
+struct PostureState {
+    model: posture::EnergyModel,
+    net: Option<posture::Net>,
+    search: Option<posture::Search>,
+    target: Option<posture::Posture>,
+    current: Option<posture::Posture>,
+    /// Largest change per cycle: m, rad.
+    rate: [f64; 2],
+    net_cycles: u64,
+    searches: u64,
+    /// The last search found no feasible posture (the target is kept).
+    infeasible: bool,
+}
+
+/// What the posture chooser did, for the planner's statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PostureReport {
+    pub current: Option<posture::Posture>,
+    pub target: Option<posture::Posture>,
+    pub net_cycles: u64,
+    pub searches: u64,
+    pub infeasible: bool,
+}
 
 /// One leg's plan at one instant, before forces.
 #[derive(Debug, Clone, Copy)]
@@ -146,6 +180,38 @@ struct FootPlan {
     phase: u32,
     /// A desired force set by the plan (the rig's profiles), not by the distribution.
     fixed: Option<f64>,
+}
+
+impl PostureState {
+    /// Updates the target for `slope`: the network when it covers the slope, else one step of
+    /// the direct search (restarted when the slope has moved on).
+    fn choose(&mut self, slope: &posture::Slope) {
+        if let Some(net) = self.net.filter(|n| n.in_range(slope)) {
+            self.target = Some(net.eval(slope));
+            self.net_cycles += 1;
+            self.search = None;
+            return;
+        }
+        let moved = |s: &posture::Search| {
+            let o = s.slope();
+            (o.pitch - slope.pitch)
+                .abs()
+                .max((o.roll - slope.roll).abs())
+                > RESEARCH_SLOPE
+        };
+        if self.search.as_ref().is_none_or(moved) {
+            self.search = Some(posture::Search::new(*slope));
+            self.searches += 1;
+        }
+        if let Some(s) = &mut self.search {
+            if let Some(done) = s.advance(&self.model, 1) {
+                match done {
+                    Some(p) => (self.target, self.infeasible) = (Some(p), false),
+                    None => self.infeasible = true,
+                }
+            }
+        }
+    }
 }
 
 impl Planner {
@@ -185,7 +251,21 @@ impl Planner {
                     .position(|n| *n == cfg.rig_leg)
                     .unwrap_or(1)
             }),
-            slope_pitch: std::cell::Cell::new(None),
+            slope: None,
+            posture: cfg.posture.as_ref().map(|pc| PostureState {
+                model: posture::EnergyModel::new(cfg, pc, robot, POSTURE_SEARCH_DT),
+                net: None,
+                search: None,
+                target: None,
+                current: None,
+                rate: [
+                    pc.height_rate_m_s * 1e-3,
+                    pc.tilt_rate_deg_s.to_radians() * 1e-3,
+                ],
+                net_cycles: 0,
+                searches: 0,
+                infeasible: false,
+            }),
             avoid: cfg.avoid.as_ref().map(Avoidance::new),
             walk: None,
             stopped_steps: 0,
@@ -368,31 +448,79 @@ impl Planner {
         }
     }
 
-    /// Pitch of the torso relative to the ground frame the feet are planned in, rad (about +y,
-    /// positive nose down): the target pitch against the filtered slope estimate, taken on over
-    /// the settle phase.
-    fn relative_pitch(&self, time: f64, terrain: Option<&TerrainEstimate>) -> f64 {
-        let Some(target) = self.cfg.torso_pitch_deg else {
-            return 0.0;
-        };
+    /// Takes the cycle's terrain estimate into the low-passed slope.
+    fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
         if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
             let k = 1e-3 / SLOPE_FILTER_S;
-            let f = match self.slope_pitch.get() {
-                Some(f) => f + k * (t.slope_pitch - f),
-                None => t.slope_pitch,
-            };
-            self.slope_pitch.set(Some(f));
+            let now = [t.slope_pitch, t.slope_roll];
+            self.slope = Some(match self.slope {
+                Some(f) => [f[0] + k * (now[0] - f[0]), f[1] + k * (now[1] - f[1])],
+                None => now,
+            });
         }
-        let Some(slope) = self.slope_pitch.get() else {
-            return 0.0;
+    }
+
+    /// The torso's attitude against the ground frame the feet are planned in (rel = R_g^T R_t)
+    /// and its height, once standing: the energy-optimal posture, or `torso_pitch_deg` taken
+    /// on over the settle phase, or parallel at `body_height`.
+    fn torso_pose(&mut self, time: f64) -> (Rotation3<f64>, f64) {
+        let level = (Rotation3::identity(), self.cfg.body_height);
+        let Some(slope) = self.slope else {
+            return level;
         };
-        let w = if time <= self.stand_end() {
-            0.0
-        } else {
-            trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0
+        if time <= self.stand_end() {
+            return level;
+        }
+        if let Some(ps) = &mut self.posture {
+            let s = posture::Slope {
+                pitch: slope[0],
+                roll: slope[1],
+            };
+            ps.choose(&s);
+            let parallel = posture::Posture {
+                height: self.cfg.body_height,
+                pitch: s.pitch,
+                roll: s.roll,
+            };
+            let target = ps.target.unwrap_or(parallel);
+            let cur = ps.current.get_or_insert(parallel);
+            let step = |v: &mut f64, to: f64, max: f64| *v += (to - *v).clamp(-max, max);
+            step(&mut cur.height, target.height, ps.rate[0]);
+            step(&mut cur.pitch, target.pitch, ps.rate[1]);
+            step(&mut cur.roll, target.roll, ps.rate[1]);
+            let rel = posture::attitude(s.roll, s.pitch).inverse()
+                * posture::attitude(cur.roll, cur.pitch);
+            return (rel, cur.height);
+        }
+        let Some(target) = self.cfg.torso_pitch_deg else {
+            return level;
         };
+        let w =
+            trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0;
         // rpy pitch is positive nose down: the target nose up, against the ground's
-        w * (-target.to_radians() - slope)
+        let rel = w * (-target.to_radians() - slope[0]);
+        (
+            Rotation3::from_euler_angles(0.0, rel, 0.0),
+            self.cfg.body_height,
+        )
+    }
+
+    /// The posture chooser's state.
+    pub fn posture_report(&self) -> Option<PostureReport> {
+        self.posture.as_ref().map(|p| PostureReport {
+            current: p.current,
+            target: p.target,
+            net_cycles: p.net_cycles,
+            searches: p.searches,
+            infeasible: p.infeasible,
+        })
+    }
+
+    /// The network that replaces the posture search inside its trained slopes.
+    pub fn set_posture_net(&mut self, net: posture::Net) {
+        if let Some(p) = &mut self.posture {
+            p.net = Some(net);
+        }
     }
 
     /// The rig leg in `single-leg` mode at rig time `tau`: swing in place for the first half of
@@ -546,12 +674,19 @@ impl Planner {
             core::array::from_fn(|l| self.walk_plan(&w, l, s))
         };
         // the torso pitched by `rel` against the ground: feet in the torso frame, R_y(rel)^T p
-        let rel = self.relative_pitch(time, inp.terrain);
-        if rel != 0.0 {
-            let (s, c) = rel.sin_cos();
-            let turn = |v: [f64; 3]| [c * v[0] - s * v[2], v[1], s * v[0] + c * v[2]];
+        self.filter_slope(inp.terrain);
+        let (rel, height) = self.torso_pose(time);
+        let lower = self.cfg.body_height - height;
+        if rel != Rotation3::identity() || lower != 0.0 {
+            // feet planned at body_height in the ground frame, in the torso frame: rel^T p
+            let to_torso = rel.inverse();
             for p in plans.iter_mut() {
-                (p.pos, p.vel) = (turn(p.pos), turn(p.vel));
+                p.pos[2] += lower;
+                let (pos, vel) = (
+                    to_torso * Vector3::from(p.pos),
+                    to_torso * Vector3::from(p.vel),
+                );
+                (p.pos, p.vel) = (pos.into(), vel.into());
             }
         }
         // foot positions for the distribution: measured (frame B) when known, else planned
@@ -795,6 +930,92 @@ mod tests {
             assert!((total - robot.weight()).abs() < 1e-6);
         }
         assert!(p.stopped_steps >= 3);
+    }
+
+    fn posture_cfg() -> hexmesh_config::PostureConfig {
+        hexmesh_config::PostureConfig {
+            net: None,
+            min_height_m: 0.25,
+            max_height_m: 0.5,
+            max_tilt_deg: 16.0,
+            min_clearance_m: 0.08,
+            min_nesm_m: 0.2,
+            height_rate_m_s: 0.02,
+            tilt_rate_deg_s: 1.0,
+        }
+    }
+
+    /// The energy-optimal posture on a 10 deg slope: without a network the direct search runs
+    /// over the cycles and lands on the same posture as the whole optimisation; with the shipped
+    /// network the target is its answer. The torso moves there at the set rates, the feet stay
+    /// continuous and reachable, and no step allocates.
+    #[test]
+    fn the_posture_moves_to_the_energy_optimum() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = PlannerConfig {
+            posture: Some(posture_cfg()),
+            ..cfg()
+        };
+        let slope = -10f64.to_radians();
+        let est = TerrainEstimate {
+            plane_valid: 1,
+            slope_pitch: slope,
+            ..Default::default()
+        };
+        let net_path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../posture-net.toml");
+        let net = posture::Net::load(std::path::Path::new(net_path)).unwrap();
+        for with_net in [false, true] {
+            let mut p = Planner::new(&c, &robot);
+            if with_net {
+                p.set_posture_net(net);
+            }
+            let mut last = p.step(&PlannerInputs {
+                cycle: 0,
+                terrain: Some(&est),
+                ..Default::default()
+            });
+            let end = (p.walk_start() * 1000.0) as u64 + 15_000;
+            let (n, ()) = alloc_count::count(|| {
+                for k in 1..end {
+                    let sp = p.step(&PlannerInputs {
+                        cycle: k,
+                        terrain: Some(&est),
+                        ..Default::default()
+                    });
+                    for l in 0..LEGS {
+                        let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
+                        assert!(d.norm() < 2e-3, "leg {l} jumps at {k}");
+                    }
+                    last = sp;
+                }
+            });
+            assert_eq!(n, 0, "allocations");
+            let r = p.posture_report().unwrap();
+            let want = if with_net {
+                net.eval(&posture::Slope {
+                    pitch: slope,
+                    roll: 0.0,
+                })
+            } else {
+                let m = posture::EnergyModel::new(&c, &posture_cfg(), &robot, POSTURE_SEARCH_DT);
+                posture::optimise(
+                    &m,
+                    posture::Slope {
+                        pitch: slope,
+                        roll: 0.0,
+                    },
+                )
+                .unwrap()
+            };
+            assert_eq!(r.target, Some(want), "with_net {with_net}");
+            assert_eq!(r.current, Some(want), "reached within 15 s");
+            assert_eq!((r.searches > 0, r.net_cycles > 0), (!with_net, with_net));
+            for sp in last {
+                let leg = &robot.legs[sp.leg as usize];
+                let q = leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
+                assert!((0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]));
+            }
+        }
     }
 
     fn planner() -> Planner {

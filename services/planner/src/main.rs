@@ -27,6 +27,9 @@ struct Stats {
     /// Steps begun with no safe heading (all feet kept down).
     stopped_steps: u64,
     mapped_obstacles: usize,
+    /// The energy-optimal posture at the end (height m, pitch and roll deg, pitch nose up),
+    /// its target, and how it was chosen.
+    posture: Option<serde_json::Value>,
 }
 
 fn main() -> Result<()> {
@@ -52,6 +55,9 @@ fn main() -> Result<()> {
     let mut status = WalkStatus::Preparing;
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
     let mut planner = Planner::new(&cfg, &robot);
+    if let Some(path) = &shell.launch.posture_net_path {
+        planner.set_posture_net(planner::posture::Net::load(path)?);
+    }
     let mut stats = Stats::default();
     shell.ready();
 
@@ -108,6 +114,24 @@ fn main() -> Result<()> {
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
+    stats.posture = planner.posture_report().map(|r| {
+        let show = |p: Option<planner::posture::Posture>| {
+            p.map(|p| {
+                serde_json::json!({
+                    "height_m": p.height,
+                    "pitch_up_deg": -p.pitch.to_degrees(),
+                    "roll_deg": p.roll.to_degrees(),
+                })
+            })
+        };
+        serde_json::json!({
+            "current": show(r.current),
+            "target": show(r.target),
+            "net_cycles": r.net_cycles,
+            "searches": r.searches,
+            "infeasible": r.infeasible,
+        })
+    });
     shell.write_stats("planner", &stats)?;
     Ok(())
 }

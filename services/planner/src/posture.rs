@@ -134,7 +134,7 @@ pub struct EnergyModel {
 }
 
 /// The attitude of a torso at `roll`, `pitch` (eq. 2 without yaw).
-fn attitude(roll: f64, pitch: f64) -> Rotation3<f64> {
+pub fn attitude(roll: f64, pitch: f64) -> Rotation3<f64> {
     Rotation3::from_euler_angles(roll, pitch, 0.0)
 }
 
