@@ -143,6 +143,63 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
 
+    // the launch file's planner on a 10 deg slope estimate with a trunk reported ahead: the
+    // posture network, heading hold and the obstacle map every cycle
+    let slope = ipc_types::TerrainEstimate {
+        plane_valid: 1,
+        slope_pitch: -10f64.to_radians(),
+        ..Default::default()
+    };
+    let mut trunk = ipc_types::Obstacles {
+        count: 1,
+        ..Default::default()
+    };
+    trunk.obstacles[0] = ipc_types::ObstacleReport {
+        class: 2,
+        reserved: 0,
+        position: [7.0, -0.4, 0.0],
+        size: [0.5, 0.5, 3.0],
+    };
+    let mut full = planner::Planner::new(&f.planner, &robot);
+    if let Some(n) = &launch.posture_net_path {
+        full.set_posture_net(planner::posture::Net::load(n)?);
+    }
+    out.push(measure(
+        "planner (+ posture network, heading, obstacle map)",
+        200,
+        1000,
+        |n| {
+            trunk.header.seq = n;
+            black_box(full.step(&planner::PlannerInputs {
+                cycle: walk + n,
+                terrain: Some(&slope),
+                yaw: Some(0.01),
+                obstacles: Some(&trunk),
+            }));
+        },
+    ));
+    if let Some(pc) = &f.planner.posture {
+        let model =
+            planner::posture::EnergyModel::new(&f.planner, pc, &robot, planner::POSTURE_SEARCH_DT);
+        let sl = planner::posture::Slope {
+            pitch: -25f64.to_radians(),
+            roll: 0.0,
+        };
+        out.push(measure(
+            "planner posture search, one stride evaluation (fallback)",
+            50,
+            100,
+            |n| {
+                let p = planner::posture::Posture {
+                    height: 0.4,
+                    pitch: sl.pitch + (n % 7) as f64 * 0.01,
+                    roll: 0.0,
+                };
+                black_box(model.evaluate(&p, &sl));
+            },
+        ));
+    }
+
     if let (Some(pc), Some(tp)) = (&f.plant, &launch.terrain_path) {
         let terrain = hexsim::terrain::Terrain::load(tp)?;
         let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), terrain, 1);

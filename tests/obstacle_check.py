@@ -1,10 +1,13 @@
 #!/usr/bin/env python3
-"""How the robot went past the obstacles of its terrain, from a recording's ground truth.
+"""How the robot went past the obstacles of its terrain (and how far it climbed), from a
+recording's ground truth.
 
-  obstacle_check.py FILE.mcap TERRAIN.toml
+  obstacle_check.py FILE.mcap TERRAIN.toml [--from-cycle N]
 
 Prints JSON: the closest approach of any foot or torso corner to each obstacle (box footprint,
-m), the start and end torso position, the largest |yaw| (deg), the distance walked in the last
+m), the start and end torso position, the height gained and the ground covered since cycle N
+(default 7500, when launch.toml's walk starts), the largest |yaw| (deg), the
+distance walked in the last
 10 s, the end contact mask, the minimum NESM and whether the torso ever touched the ground.
 """
 import json
@@ -23,6 +26,8 @@ def box_distance(p, c, half):
 
 def main():
     path, terrain = sys.argv[1], sys.argv[2]
+    since = int(sys.argv[sys.argv.index("--from-cycle") + 1]) if "--from-cycle" in sys.argv else 7500
+    ref = None
     with open(terrain, "rb") as f:
         t = tomllib.load(f)
     boxes = [(o["class"], o["center"], [o["size"][0] / 2, o["size"][1] / 2]) for o in t.get("obstacle", [])]
@@ -43,6 +48,8 @@ def main():
                 continue
             p, yaw = d["position"], d["rpy"][2]
             first = first or d
+            if d["header"]["seq"] == since:
+                ref = d
             last = d
             max_yaw = max(max_yaw, abs(math.degrees(yaw)))
             # the torso rests on the ground until it has stood up
@@ -60,6 +67,8 @@ def main():
         "closest_m": {f"{k}@{c[0]},{c[1]}": round(v, 3) for (k, c, _), v in zip(boxes, closest)},
         "start": first["position"][:2],
         "end": last["position"][:2],
+        "climb_m": last["position"][2] - (ref or first)["position"][2],
+        "advance_m": math.dist(last["position"][:2], (ref or first)["position"][:2]),
         "max_abs_yaw_deg": max_yaw,
         "last_10s_m": math.hypot(recent[-1][0] - recent[0][0], recent[-1][1] - recent[0][1]),
         "end_contact_mask": last["contact_mask"],

@@ -36,7 +36,8 @@ def plane_pitch(pts):
     a = [m[i][3] / m[i][i] for i in range(3)]
     n = (-a[1], -a[2], 1.0)
     k = math.sqrt(sum(c * c for c in n))
-    return math.degrees(math.atan2(-n[0] / k, n[2] / k))
+    # the estimator's convention: the pitch of a torso lying on the plane (negative uphill)
+    return math.degrees(math.atan2(n[0] / k, n[2] / k))
 
 
 def main():
@@ -59,7 +60,7 @@ def main():
         vs_terrain.append(abs(ep - math.degrees(t["slope_pitch"])))
         feet = [t["foot_pos"][l] for l in range(6) if mask >> l & 1]
         fp = plane_pitch(feet)
-        vs_feet.append(min(abs(ep - fp), abs(ep + fp)))
+        vs_feet.append(abs(ep - fp))
     q = lambda v, p: sorted(v)[int((len(v) - 1) * p)] if v else float("nan")
     print(json.dumps({
         "cycles": len(vs_terrain),

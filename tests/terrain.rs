@@ -250,9 +250,14 @@ fn walk_among_obstacles(
     terrain: &str,
     port: u16,
     secs: u32,
+    tripod: bool,
 ) -> (serde_json::Value, serde_json::Value) {
     let m = TestMesh::new(name, port, |t| {
-        t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+        if tripod {
+            t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+        } else {
+            t
+        }
     });
     let file = repo().join("terrain").join(terrain);
     let out = m.run(&[
@@ -284,7 +289,7 @@ fn walk_among_obstacles(
 #[test]
 fn the_robot_yaws_around_a_tree_trunk() {
     let _one = exclusive();
-    let (s, c) = walk_among_obstacles("tree", "tree-trunk.toml", 42180, 70);
+    let (s, c) = walk_among_obstacles("tree", "tree-trunk.toml", 42180, 70, true);
     assert!(
         s["planner"]["mapped_obstacles"].as_u64().unwrap() >= 1,
         "{s}"
@@ -309,7 +314,7 @@ fn the_robot_yaws_around_a_tree_trunk() {
 #[test]
 fn a_wall_across_the_way_stops_the_robot() {
     let _one = exclusive();
-    let (s, c) = walk_among_obstacles("wall", "wall.toml", 42190, 45);
+    let (s, c) = walk_among_obstacles("wall", "wall.toml", 42190, 45, true);
     assert!(s["planner"]["stopped_steps"].as_u64().unwrap() > 0, "{s}");
     assert!(
         s["distance_m"].as_f64().unwrap() > 2.0,
@@ -324,4 +329,42 @@ fn a_wall_across_the_way_stops_the_robot() {
     assert_eq!(c["end_contact_mask"], 63, "all six feet down at the end");
     assert_eq!(c["torso_contact"], false);
     assert!(c["min_nesm_m"].as_f64().unwrap() > 0.0, "{c}");
+}
+
+/// Walking 40 s up the 10 deg soil hillside with the energy-optimal posture: the estimated slope
+/// follows the support feet, the stability margin stays above the posture's threshold, the torso
+/// never touches the ground, and the robot climbs. The estimate is also printed against the
+/// terrain file's slope (the feet sink unevenly in soil, see the README).
+#[test]
+fn the_robot_climbs_the_soil_hillside() {
+    let _one = exclusive();
+    let (s, c) = walk_among_obstacles("hillside", "hillside-soil-10.toml", 42200, 40, false);
+    let rec = recording(&s);
+    let o = std::process::Command::new("python3")
+        .arg(repo().join("tests/slope_error.py"))
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    println!("slope estimate: {e}");
+    assert!(e["cycles"].as_u64().unwrap() > 1000, "{e}");
+    let feet = e["vs_true_feet_plane_deg"]["p99"].as_f64().unwrap();
+    assert!(
+        feet < 0.5,
+        "estimated slope {feet} deg off the support feet's plane (p99)"
+    );
+    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
+    let threshold = launch.file.planner.posture.unwrap().min_nesm_m;
+    assert!(c["min_nesm_m"].as_f64().unwrap() >= threshold, "{c}");
+    assert_eq!(c["torso_contact"], false);
+    // 10 deg: the height gained since the walk began is tan(10 deg) of the ground covered, less
+    // what the soil and the posture's height change give or take
+    let d = c["advance_m"].as_f64().unwrap();
+    let climb = c["climb_m"].as_f64().unwrap();
+    assert!(d > 3.0, "covered {d} m");
+    assert!(
+        (climb - d * 10f64.to_radians().tan()).abs() < 0.15,
+        "{d} m, climbed {climb} m"
+    );
 }

@@ -140,7 +140,7 @@ pub struct Planner {
 const SLOPE_FILTER_S: f64 = 0.5;
 
 /// Stride sampling of the planner's own posture search (the fallback), s.
-const POSTURE_SEARCH_DT: f64 = 0.25;
+pub const POSTURE_SEARCH_DT: f64 = 0.25;
 
 /// A new search starts when the slope has moved this far from the last one's, rad.
 const RESEARCH_SLOPE: f64 = 0.5 * core::f64::consts::PI / 180.0;
