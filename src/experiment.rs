@@ -389,7 +389,7 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
                     }
                 })
                 .collect();
-            println!("height {h:.1} m   {}", cells.join(" "));
+            println!("height {h:.2} m  {}", cells.join(" "));
         }
     }
     // the model's view of the same grid, and the planner's own choice on each slope
@@ -443,9 +443,11 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             cur["pitch_up_deg"].as_f64().unwrap_or(f64::NAN),
         );
         let energy = s["plant"]["stride_energy_j"].as_f64().unwrap_or(0.0) / 1e3;
+        // the optimum among the runs that kept the planner's safety zone (eq. 7-10)
         let best = rows
             .iter()
             .filter(|r| r["slope_deg"] == slope && r["valid"] == true)
+            .filter(|r| r["end_clearance_m"].as_f64().unwrap_or(0.0) >= pc.min_clearance_m)
             .min_by(|x, y| {
                 let e = |r: &Value| r["stride_energy_kj"].as_f64().unwrap_or(f64::INFINITY);
                 e(x).total_cmp(&e(y))
@@ -469,7 +471,8 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         let m = &c["measured_optimum"];
         println!(
             "{} deg: the planner chose height {:.3} m, pitch {:.1} deg ({:.1} kJ a stride); the \
-             measured optimum is {:.2} m, {:.0} deg ({:.1} kJ): {:+.0} mm, {:+.1} deg",
+             measured optimum with the safety zone kept is {:.2} m, {:.0} deg ({:.1} kJ): \
+             {:+.0} mm, {:+.1} deg",
             c["slope_deg"],
             f("height_m"),
             f("pitch_deg"),
