@@ -285,6 +285,9 @@ pub struct PlannerConfig {
     pub lift_height: f64,
     /// Expected force of a leg in the transition phase, N (paper: 6000).
     pub transition_force: f64,
+    /// Least force the distribution gives a support leg, N (it keeps every foot pressing).
+    #[serde(default = "default_force_floor")]
+    pub force_floor_n: f64,
     /// Lockstep: longest wait for the terrain estimate, ms.
     pub lockstep_input_timeout_ms: u64,
     /// `four-leg`: the paper's walking gait; `tripod`: three legs swing at a time, twice as fast
@@ -370,6 +373,10 @@ pub enum RigProfile {
     Distribution,
     Ramp,
     Accelerating,
+}
+
+fn default_force_floor() -> f64 {
+    500.0
 }
 
 fn default_rig_ramp() -> f64 {
@@ -776,6 +783,9 @@ impl Launch {
             .is_some_and(|p| !(p.abs() <= 30.0))
         {
             return bad("planner.torso_pitch_deg", "within +-30 deg");
+        }
+        if !(f.planner.force_floor_n >= 0.0 && f.planner.force_floor_n < 1e5) {
+            return bad("planner.force_floor_n", "within 0 to 100000 N");
         }
         if let Some(p) = &f.planner.posture {
             if f.planner.torso_pitch_deg.is_some() {

@@ -34,6 +34,49 @@ pub fn distribute(
     true
 }
 
+/// Most legs [`distribute_with_floor`] handles.
+pub const MAX_LEGS: usize = 8;
+
+/// As [`distribute`], with every free leg's force at least `floor`: legs the least-norm
+/// solution puts below it are fixed at the floor and the rest solved again (an active set;
+/// at most one pass per leg). Returns false, leaving the plain least-norm forces, when the
+/// floor cannot be kept with equilibrium (fewer than three legs left free, or one of them
+/// still below).
+pub fn distribute_with_floor(
+    points: &[[f64; 2]],
+    free: &[bool],
+    f: &mut [f64],
+    com: [f64; 2],
+    weight: f64,
+    floor: f64,
+) -> bool {
+    let n = points.len().min(MAX_LEGS);
+    let mut active = [false; MAX_LEGS];
+    active[..n].copy_from_slice(&free[..n]);
+    let mut fixed = [0.0; MAX_LEGS];
+    fixed[..n].copy_from_slice(&f[..n]);
+    for _ in 0..=n {
+        if !distribute(&points[..n], &active[..n], &mut f[..n], com, weight) {
+            break;
+        }
+        let mut low = false;
+        for i in 0..n {
+            if active[i] && f[i] < floor {
+                (active[i], f[i], low) = (false, floor, true);
+            }
+        }
+        if !low {
+            return true;
+        }
+        if active[..n].iter().filter(|a| **a).count() < 3 {
+            break;
+        }
+    }
+    f[..n].copy_from_slice(&fixed[..n]);
+    distribute(&points[..n], &free[..n], &mut f[..n], com, weight);
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,6 +123,34 @@ mod tests {
         let mx: f64 = f.iter().zip(&six).map(|(f, p)| f * p[0]).sum();
         let my: f64 = f.iter().zip(&six).map(|(f, p)| f * p[1]).sum();
         assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6 && my.abs() < 1e-6);
+    }
+
+    /// The centre of mass near the front edge of a four-foot support: least-norm asks a pull
+    /// of a rear leg; with the floor every leg pushes at least the floor and equilibrium holds.
+    #[test]
+    fn the_floor_keeps_every_support_leg_pushing() {
+        let four = [[1.0, 0.8], [1.2, -0.8], [-1.0, 0.5], [-1.2, -0.6]];
+        let com = [0.9, 0.1];
+        let mut f = [0.0; 4];
+        assert!(distribute(&four, &[true; 4], &mut f, com, W));
+        assert!(f.iter().any(|v| *v < 500.0), "{f:?}");
+        assert!(distribute_with_floor(
+            &four, &[true; 4], &mut f, com, W, 500.0
+        ));
+        assert!(f.iter().all(|v| *v >= 500.0 - 1e-9), "{f:?}");
+        let sum: f64 = f.iter().sum();
+        let mx: f64 = f.iter().zip(&four).map(|(f, p)| f * p[0]).sum();
+        let my: f64 = f.iter().zip(&four).map(|(f, p)| f * p[1]).sum();
+        assert!((sum - W).abs() < 1e-6 && (mx - com[0] * W).abs() < 1e-6);
+        assert!((my - com[1] * W).abs() < 1e-6);
+        // outside the support: no floor can hold it, and the plain solution is left
+        let out = [3.0, 0.0];
+        assert!(!distribute_with_floor(
+            &four, &[true; 4], &mut f, out, W, 500.0
+        ));
+        let mut plain = [0.0; 4];
+        distribute(&four, &[true; 4], &mut plain, out, W);
+        assert_eq!(f, plain);
     }
 
     #[test]

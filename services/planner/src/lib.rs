@@ -714,13 +714,18 @@ impl Planner {
             1.0
         };
         if down >= 3 && share > 0.0 {
-            if !distribution::distribute(
+            let com = [self.com.x, self.com.y];
+            let floored = distribution::distribute_with_floor(
                 &points,
                 &free,
                 &mut force,
-                [self.com.x, self.com.y],
+                com,
                 self.weight,
-            ) {
+                self.cfg.force_floor_n,
+            );
+            // the floor cannot be kept (centre of mass at the support's edge): least-norm,
+            // clamped below at zero; no solution at all (collinear feet): nothing asked
+            if !floored && !distribution::distribute(&points, &free, &mut force, com, self.weight) {
                 force = [0.0; LEGS];
             }
             for f in force.iter_mut() {
@@ -769,6 +774,7 @@ mod tests {
             torso_pitch_deg: None,
             avoid: None,
             posture: None,
+            force_floor_n: 500.0,
         }
     }
 
