@@ -35,6 +35,9 @@ pub struct TrainArgs {
 pub fn run(a: TrainArgs) -> Result<i32> {
     let launch = Launch::load(&a.launch)?;
     let robot = RobotModel::load(&launch.robot_path)?;
+    if launch.file.planner.gait == hexmesh_config::GaitKind::SingleLeg {
+        bail!("{}: the single-leg rig does not walk", a.launch.display());
+    }
     let Some(pc) = launch.file.planner.posture.clone() else {
         bail!("{}: no [planner.posture] section", a.launch.display());
     };
@@ -93,6 +96,7 @@ pub fn run(a: TrainArgs) -> Result<i32> {
             epochs: a.epochs,
             seed: a.seed,
         },
+        launch.file.planner.gait,
     );
     let train_s = t1.elapsed().as_secs_f64();
     let (mut eh, mut et, mut worst_h, mut worst_t) = (0.0, 0.0, 0.0f64, 0.0f64);

@@ -162,7 +162,8 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
     };
     let mut full = planner::Planner::new(&f.planner, &robot);
     if let Some(n) = &launch.posture_net_path {
-        full.set_posture_net(planner::posture::Net::load(n)?);
+        full.set_posture_net(planner::posture::Net::load(n)?)
+            .map_err(anyhow::Error::msg)?;
     }
     out.push(measure(
         "planner (+ posture network, heading, obstacle map)",

@@ -243,6 +243,12 @@ fn the_tripod_gait_walks() {
     assert!(r["min_nesm_m"].as_f64().unwrap() > 0.0, "{r}");
 }
 
+/// The posture's stability threshold in launch.toml, m.
+fn nesm_threshold() -> f64 {
+    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
+    launch.file.planner.posture.unwrap().min_nesm_m
+}
+
 /// Runs the tripod gait on `terrain` in lockstep and reads the obstacle check of its recording
 /// (tests/obstacle_check.py: closest approach of feet and torso to each obstacle, end pose).
 fn walk_among_obstacles(
@@ -306,7 +312,7 @@ fn the_robot_yaws_around_a_tree_trunk() {
     // the trunk's far side is at 9.25 m, the robot's rear feet 2.2 m behind its centre
     assert!(end[0].as_f64().unwrap() > 11.5, "ended at {end:?}");
     assert_eq!(c["torso_contact"], false);
-    assert!(c["min_nesm_m"].as_f64().unwrap() > 0.0, "{c}");
+    assert!(c["min_nesm_m"].as_f64().unwrap() >= nesm_threshold(), "{c}");
 }
 
 /// A wall across the way, out of sight at the start: the robot walks, sees it, finds no safe
@@ -328,7 +334,7 @@ fn a_wall_across_the_way_stops_the_robot() {
     );
     assert_eq!(c["end_contact_mask"], 63, "all six feet down at the end");
     assert_eq!(c["torso_contact"], false);
-    assert!(c["min_nesm_m"].as_f64().unwrap() > 0.0, "{c}");
+    assert!(c["min_nesm_m"].as_f64().unwrap() >= nesm_threshold(), "{c}");
 }
 
 /// Walking 40 s up the 10 deg soil hillside with the energy-optimal posture: the estimated slope
@@ -354,9 +360,7 @@ fn the_robot_climbs_the_soil_hillside() {
         feet < 0.5,
         "estimated slope {feet} deg off the support feet's plane (p99)"
     );
-    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
-    let threshold = launch.file.planner.posture.unwrap().min_nesm_m;
-    assert!(c["min_nesm_m"].as_f64().unwrap() >= threshold, "{c}");
+    assert!(c["min_nesm_m"].as_f64().unwrap() >= nesm_threshold(), "{c}");
     assert_eq!(c["torso_contact"], false);
     // 10 deg: the height gained since the walk began is tan(10 deg) of the ground covered, less
     // what the soil and the posture's height change give or take

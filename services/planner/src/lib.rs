@@ -187,7 +187,7 @@ impl PostureState {
     /// the direct search (restarted when the slope has moved on).
     fn choose(&mut self, slope: &posture::Slope) {
         if let Some(net) = self.net.filter(|n| n.in_range(slope)) {
-            self.target = Some(net.eval(slope));
+            self.target = Some(self.model.limit(&net.eval(slope), slope));
             self.net_cycles += 1;
             self.search = None;
             return;
@@ -516,11 +516,20 @@ impl Planner {
         })
     }
 
-    /// The network that replaces the posture search inside its trained slopes.
-    pub fn set_posture_net(&mut self, net: posture::Net) {
+    /// The network that replaces the posture search inside its trained slopes; refused when
+    /// it was trained for another gait (the search is used instead).
+    pub fn set_posture_net(&mut self, net: posture::Net) -> Result<(), String> {
+        if net.gait != self.cfg.gait {
+            return Err(format!(
+                "the posture network was trained for the {:?} gait, this walk is {:?}: \
+                 using the direct search (retrain with hexmesh posture-train)",
+                net.gait, self.cfg.gait
+            ));
+        }
         if let Some(p) = &mut self.posture {
             p.net = Some(net);
         }
+        Ok(())
     }
 
     /// The rig leg in `single-leg` mode at rig time `tau`: swing in place for the first half of
@@ -973,7 +982,7 @@ mod tests {
         for with_net in [false, true] {
             let mut p = Planner::new(&c, &robot);
             if with_net {
-                p.set_posture_net(net);
+                p.set_posture_net(net).unwrap();
             }
             let mut last = p.step(&PlannerInputs {
                 cycle: 0,

@@ -56,7 +56,9 @@ fn main() -> Result<()> {
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
     let mut planner = Planner::new(&cfg, &robot);
     if let Some(path) = &shell.launch.posture_net_path {
-        planner.set_posture_net(planner::posture::Net::load(path)?);
+        if let Err(e) = planner.set_posture_net(planner::posture::Net::load(path)?) {
+            tracing::warn!("{}: {e}", path.display());
+        }
     }
     let mut stats = Stats::default();
     shell.ready();

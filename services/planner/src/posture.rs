@@ -17,7 +17,7 @@
 
 use crate::Planner;
 use estimator::nesm;
-use hexmesh_config::{PlannerConfig, PostureConfig};
+use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
 use hexmesh_robot::{CylinderModel, RobotModel};
 use ipc_types::{phase, LEGS};
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -299,6 +299,11 @@ impl EnergyModel {
         }
     }
 
+    /// `p` within the searched limits on `slope`.
+    pub fn limit(&self, p: &Posture, slope: &Slope) -> Posture {
+        Search::clamp(self, slope, *p)
+    }
+
     /// Posture limits searched: height, and attitude relative to the slope, rad.
     fn bounds(&self) -> ([f64; 2], f64) {
         (
@@ -439,8 +444,10 @@ pub const MAX_HIDDEN: usize = 32;
 /// likewise. The weights file is TOML, written by `hexmesh posture-train`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NetFile {
-    /// What the network was trained on (for the reader; checked: the ranges).
+    /// What the network was trained on (for the reader; checked: the ranges and the gait).
     pub trained: String,
+    /// The gait whose strides it was trained on: `four-leg` or `tripod`.
+    pub gait: String,
     /// Trained slope range: pitch and roll, deg (symmetric).
     pub pitch_range_deg: f64,
     pub roll_range_deg: f64,
@@ -462,6 +469,7 @@ pub struct NetFile {
 /// The network ready to evaluate, without allocation.
 #[derive(Debug, Clone, Copy)]
 pub struct Net {
+    pub gait: GaitKind,
     pub pitch_range: f64,
     pub roll_range: f64,
     height_mid: f64,
@@ -515,7 +523,13 @@ impl Net {
         if pos.iter().any(|v| !(*v > 0.0 && v.is_finite())) || !f.height_mid.is_finite() {
             return Err(bad("ranges and scales must be positive".into()));
         }
+        let gait = match f.gait.as_str() {
+            "four-leg" => GaitKind::FourLeg,
+            "tripod" => GaitKind::Tripod,
+            g => return Err(bad(format!("gait = {g:?}: four-leg or tripod"))),
+        };
         let mut n = Net {
+            gait,
             pitch_range: f.pitch_range_deg.to_radians(),
             roll_range: f.roll_range_deg.to_radians(),
             height_mid: f.height_mid,
@@ -573,9 +587,10 @@ impl Net {
         y
     }
 
-    /// The posture for `slope` (inside the trained range).
+    /// The posture for `slope` (inside the trained range), within the trained limits.
     pub fn eval(&self, s: &Slope) -> Posture {
         let y = self.forward(self.inputs(s), &mut [0.0; MAX_HIDDEN]);
+        let y = y.map(|v| v.clamp(-1.0, 1.0));
         Posture {
             height: self.height_mid + self.height_half * y[0],
             pitch: s.pitch + self.tilt_half * y[1],
@@ -599,7 +614,7 @@ pub struct TrainSpec {
     pub seed: u64,
 }
 
-pub fn train(data: &[(Slope, Posture)], spec: &TrainSpec) -> Net {
+pub fn train(data: &[(Slope, Posture)], spec: &TrainSpec, gait: GaitKind) -> Net {
     let TrainSpec {
         pitch_range,
         roll_range,
@@ -619,6 +634,7 @@ pub fn train(data: &[(Slope, Posture)], spec: &TrainSpec) -> Net {
         (rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
     };
     let mut net = Net {
+        gait,
         pitch_range,
         roll_range,
         height_mid: (height[0] + height[1]) / 2.0,
@@ -701,6 +717,11 @@ impl Net {
         let h = self.hidden;
         NetFile {
             trained,
+            gait: match self.gait {
+                GaitKind::Tripod => "tripod",
+                _ => "four-leg",
+            }
+            .into(),
             pitch_range_deg: self.pitch_range.to_degrees(),
             roll_range_deg: self.roll_range.to_degrees(),
             height_mid: self.height_mid,
