@@ -370,27 +370,12 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         "\nenergy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)"
     );
     for slope in [10, 14] {
-        println!(
-            "\n{slope} deg uphill    {}",
-            pitches.map(|p| format!("pitch {p:>4.1}")).join("  ")
-        );
-        for h in heights {
-            let cells: Vec<String> = pitches
+        print_table(slope, &heights, &pitches, |h, p| {
+            let r = rows
                 .iter()
-                .map(|p| {
-                    let r = rows.iter().find(|r| {
-                        r["slope_deg"] == slope && r["height_m"] == h && r["pitch_deg"] == *p
-                    });
-                    match r {
-                        Some(r) if r["valid"] == true => {
-                            format!("{:>10.1}", r["stride_energy_kj"].as_f64().unwrap())
-                        }
-                        _ => format!("{:>10}", "-"),
-                    }
-                })
-                .collect();
-            println!("height {h:.2} m  {}", cells.join(" "));
-        }
+                .find(|r| r["slope_deg"] == slope && r["height_m"] == h && r["pitch_deg"] == p)?;
+            (r["valid"] == true).then(|| r["stride_energy_kj"].as_f64().unwrap_or(f64::NAN))
+        });
     }
     // the model's view of the same grid, and the planner's own choice on each slope
     let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
@@ -411,29 +396,17 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             pitch: -(slope as f64).to_radians(),
             roll: 0.0,
         };
-        println!(
-            "\n{slope} deg uphill    {}",
-            pitches.map(|p| format!("pitch {p:>4.1}")).join("  ")
-        );
-        for h in heights {
-            let cells: Vec<String> = pitches
-                .iter()
-                .map(|p| {
-                    let pose = planner::posture::Posture {
-                        height: h,
-                        pitch: -(*p).to_radians(),
-                        roll: 0.0,
-                    };
-                    let c = model.cost(&pose, &sl);
-                    if c.is_finite() {
-                        format!("{:>10.1}", model.evaluate(&pose, &sl).energy / 1e3)
-                    } else {
-                        format!("{:>10}", "-")
-                    }
-                })
-                .collect();
-            println!("height {h:.2} m  {}", cells.join(" "));
-        }
+        print_table(slope, &heights, &pitches, |h, p| {
+            let pose = planner::posture::Posture {
+                height: h,
+                pitch: -p.to_radians(),
+                roll: 0.0,
+            };
+            model
+                .cost(&pose, &sl)
+                .is_finite()
+                .then(|| model.evaluate(&pose, &sl).energy / 1e3)
+        });
         let terrain = format!("terrain/hillside-soil-{slope}.toml");
         eprintln!("experiment: {slope} deg, the planner's own posture ...");
         let (ok, s) = run(&format!("posture-{slope}-planner"), &base, &terrain)?;
@@ -489,6 +462,27 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         serde_json::to_vec_pretty(&serde_json::json!({ "grid": rows, "planner": choices }))?,
     )?;
     Ok(0)
+}
+
+/// One slope's table: a row per height, a column per pitch, kJ or a dash.
+fn print_table(
+    slope: i32,
+    heights: &[f64],
+    pitches: &[f64],
+    cell: impl Fn(f64, f64) -> Option<f64>,
+) {
+    let head: Vec<String> = pitches.iter().map(|p| format!("pitch {p:>4.1}")).collect();
+    println!("\n{slope} deg uphill    {}", head.join("  "));
+    for &h in heights {
+        let cells: Vec<String> = pitches
+            .iter()
+            .map(|&p| match cell(h, p) {
+                Some(v) => format!("{v:>10.1}"),
+                None => format!("{:>10}", "-"),
+            })
+            .collect();
+        println!("height {h:.2} m  {}", cells.join(" "));
+    }
 }
 
 /// The launch text without its `[planner.posture]` section (the grid sets height and pitch).

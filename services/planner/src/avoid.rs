@@ -263,11 +263,11 @@ impl Avoidance {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use ipc_types::{ObstacleReport, MAX_OBSTACLES};
 
-    fn cfg() -> AvoidConfig {
+    pub(crate) fn cfg() -> AvoidConfig {
         AvoidConfig {
             heading_deg: 0.0,
             safe_distance_m: 8.0,

@@ -382,13 +382,7 @@ impl Planner {
                 };
                 w.twist.flow(from, t).0
             });
-            let d = w.twist.displacement(t);
-            let (sn, cs) = w.pose[2].sin_cos();
-            let pose = [
-                w.pose[0] + cs * d[0] - sn * d[1],
-                w.pose[1] + sn * d[0] + cs * d[1],
-                yaw.unwrap_or(w.pose[2] + w.twist.w * t),
-            ];
+            let pose = Self::pose_at(&w, t, yaw);
             w = self.begin(w.k + 1, anchor, w.next, pose);
             self.walk = Some(w);
         }
@@ -833,12 +827,7 @@ mod tests {
                 gait,
                 avoid: Some(hexmesh_config::AvoidConfig {
                     heading_deg,
-                    safe_distance_m: 8.0,
-                    zone_width_m: 4.2,
-                    margin_m: 0.3,
-                    max_yaw_rate_deg_s: 2.0,
-                    max_deflection_deg: 60.0,
-                    step_height_m: 0.2,
+                    ..avoid::tests::cfg()
                 }),
                 ..cfg()
             },
@@ -949,14 +938,8 @@ mod tests {
 
     fn posture_cfg() -> hexmesh_config::PostureConfig {
         hexmesh_config::PostureConfig {
-            net: None,
-            min_height_m: 0.25,
-            max_height_m: 0.5,
-            max_tilt_deg: 16.0,
-            min_clearance_m: 0.08,
-            min_nesm_m: 0.2,
-            height_rate_m_s: 0.02,
             tilt_rate_deg_s: 1.0,
+            ..posture::tests::cfg()
         }
     }
 

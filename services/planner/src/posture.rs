@@ -739,7 +739,7 @@ impl Net {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use hexmesh_robot::DEFAULT_ROBOT_TOML;
 
