@@ -139,6 +139,26 @@ pub fn run(a: TrainArgs) -> Result<i32> {
         worst_t,
         out.display()
     );
+    // the model at one measured point of the plant (README: 0.3 m, 10 deg on the 10 deg slope)
+    let (s10, p10) = (
+        Slope {
+            pitch: -10f64.to_radians(),
+            roll: 0.0,
+        },
+        Posture {
+            height: 0.3,
+            pitch: -10f64.to_radians(),
+            roll: 0.0,
+        },
+    );
+    let e = model.evaluate(&p10, &s10);
+    println!(
+        "model at 0.3 m, 10 deg nose up on 10 deg: {:.1} kJ a stride, mean pump pressure {:.2} \
+         MPa, mean flow {:.3} L/s",
+        e.energy / 1e3,
+        e.mean_pressure / 1e6,
+        e.mean_flow * 1e3
+    );
     for s in [10.0f64, 14.0] {
         let slope = Slope {
             pitch: -s.to_radians(),

@@ -88,6 +88,11 @@ impl Leg {
         Ok([q1, q2, q3])
     }
 
+    /// Every joint within its range.
+    pub fn in_range(&self, q: &[f64; 3]) -> bool {
+        (0..3).all(|k| q[k] >= self.q_min[k] && q[k] <= self.q_max[k])
+    }
+
     pub fn clamp(&self, q: &mut [f64; 3]) {
         for (i, v) in q.iter_mut().enumerate() {
             *v = v.clamp(self.q_min[i], self.q_max[i]);

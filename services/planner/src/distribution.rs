@@ -37,11 +37,21 @@ pub fn distribute(
 /// Most legs [`distribute_with_floor`] handles.
 pub const MAX_LEGS: usize = 8;
 
+/// What [`distribute_with_floor`] could do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Floor {
+    /// Equilibrium with every free leg at or above the floor.
+    Kept,
+    /// The floor cannot be kept with equilibrium: the plain least-norm forces.
+    Plain,
+    /// No equilibrium at all (collinear feet); `f` is left as given.
+    NoSolution,
+}
+
 /// As [`distribute`], with every free leg's force at least `floor`: legs the least-norm
 /// solution puts below it are fixed at the floor and the rest solved again (an active set;
-/// at most one pass per leg). Returns false, leaving the plain least-norm forces, when the
-/// floor cannot be kept with equilibrium (fewer than three legs left free, or one of them
-/// still below).
+/// at most one pass per leg). Falls back to the plain least-norm forces when the floor cannot
+/// be kept (fewer than three legs left free, or one of them still below).
 pub fn distribute_with_floor(
     points: &[[f64; 2]],
     free: &[bool],
@@ -49,7 +59,7 @@ pub fn distribute_with_floor(
     com: [f64; 2],
     weight: f64,
     floor: f64,
-) -> bool {
+) -> Floor {
     let n = points.len().min(MAX_LEGS);
     let mut active = [false; MAX_LEGS];
     active[..n].copy_from_slice(&free[..n]);
@@ -66,15 +76,19 @@ pub fn distribute_with_floor(
             }
         }
         if !low {
-            return true;
+            return Floor::Kept;
         }
         if active[..n].iter().filter(|a| **a).count() < 3 {
             break;
         }
     }
     f[..n].copy_from_slice(&fixed[..n]);
-    distribute(&points[..n], &free[..n], &mut f[..n], com, weight);
-    false
+    if distribute(&points[..n], &free[..n], &mut f[..n], com, weight) {
+        Floor::Plain
+    } else {
+        f[..n].copy_from_slice(&fixed[..n]);
+        Floor::NoSolution
+    }
 }
 
 #[cfg(test)]
@@ -134,9 +148,10 @@ mod tests {
         let mut f = [0.0; 4];
         assert!(distribute(&four, &[true; 4], &mut f, com, W));
         assert!(f.iter().any(|v| *v < 500.0), "{f:?}");
-        assert!(distribute_with_floor(
-            &four, &[true; 4], &mut f, com, W, 500.0
-        ));
+        assert_eq!(
+            distribute_with_floor(&four, &[true; 4], &mut f, com, W, 500.0),
+            Floor::Kept
+        );
         assert!(f.iter().all(|v| *v >= 500.0 - 1e-9), "{f:?}");
         let sum: f64 = f.iter().sum();
         let mx: f64 = f.iter().zip(&four).map(|(f, p)| f * p[0]).sum();
@@ -145,9 +160,10 @@ mod tests {
         assert!((my - com[1] * W).abs() < 1e-6);
         // outside the support: no floor can hold it, and the plain solution is left
         let out = [3.0, 0.0];
-        assert!(!distribute_with_floor(
-            &four, &[true; 4], &mut f, out, W, 500.0
-        ));
+        assert_eq!(
+            distribute_with_floor(&four, &[true; 4], &mut f, out, W, 500.0),
+            Floor::Plain
+        );
         let mut plain = [0.0; 4];
         distribute(&four, &[true; 4], &mut plain, out, W);
         assert_eq!(f, plain);
@@ -158,5 +174,9 @@ mod tests {
         let line = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]];
         let mut f = [0.0; 3];
         assert!(!distribute(&line, &[true; 3], &mut f, [0.0, 0.5], W));
+        assert_eq!(
+            distribute_with_floor(&line, &[true; 3], &mut f, [0.0, 0.5], W, 500.0),
+            Floor::NoSolution
+        );
     }
 }

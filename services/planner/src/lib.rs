@@ -717,18 +717,17 @@ impl Planner {
             1.0
         };
         if down >= 3 && share > 0.0 {
-            let com = [self.com.x, self.com.y];
-            let floored = distribution::distribute_with_floor(
+            // the floor cannot be kept (centre of mass at the support's edge): least-norm,
+            // clamped below at zero; no solution at all (collinear feet): nothing asked
+            if distribution::distribute_with_floor(
                 &points,
                 &free,
                 &mut force,
-                com,
+                [self.com.x, self.com.y],
                 self.weight,
                 self.cfg.force_floor_n,
-            );
-            // the floor cannot be kept (centre of mass at the support's edge): least-norm,
-            // clamped below at zero; no solution at all (collinear feet): nothing asked
-            if !floored && !distribution::distribute(&points, &free, &mut force, com, self.weight) {
+            ) == distribution::Floor::NoSolution
+            {
                 force = [0.0; LEGS];
             }
             for f in force.iter_mut() {
@@ -866,7 +865,7 @@ mod tests {
                     let leg = &robot.legs[l];
                     let q = leg.ik(&Vector3::from(sp[l].foot_pos)).unwrap();
                     assert!(
-                        (0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]),
+                        leg.in_range(&q),
                         "{gait:?} cycle {n} leg {l} unreachable: {q:?}"
                     );
                     if sp[l].phase != phase::SWING && last[l].phase != phase::SWING {
@@ -1011,7 +1010,7 @@ mod tests {
             for sp in last {
                 let leg = &robot.legs[sp.leg as usize];
                 let q = leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
-                assert!((0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]));
+                assert!(leg.in_range(&q));
             }
         }
     }
@@ -1071,10 +1070,7 @@ mod tests {
                 assert!(d.norm() < 2e-3, "leg {l} jumps at {n}");
                 let leg = &robot.legs[l];
                 let q = leg.ik(&Vector3::from(sp[l].foot_pos)).unwrap();
-                assert!(
-                    (0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]),
-                    "{n} {l}"
-                );
+                assert!(leg.in_range(&q), "{n} {l}");
             }
             last = sp;
         }
@@ -1143,13 +1139,7 @@ mod tests {
             }) {
                 let leg = &robot.legs[sp.leg as usize];
                 let q = leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
-                for k in 0..3 {
-                    assert!(
-                        q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k],
-                        "cycle {n} leg {} q {q:?}",
-                        sp.leg
-                    );
-                }
+                assert!(leg.in_range(&q), "cycle {n} leg {} q {q:?}", sp.leg);
             }
         }
     }

@@ -226,7 +226,7 @@ impl EnergyModel {
                 let pos = to_torso * Vector3::new(f.xy[0], f.xy[1], -p.height + f.lift);
                 let vel = to_torso * Vector3::from(f.vel);
                 let q = match leg.ik(&pos) {
-                    Ok(q) if (0..3).all(|k| q[k] >= leg.q_min[k] && q[k] <= leg.q_max[k]) => q,
+                    Ok(q) if leg.in_range(&q) => q,
                     _ => {
                         out.reachable = false;
                         return out;
@@ -276,8 +276,7 @@ impl EnergyModel {
             out.mean_pressure += p_s / self.samples.len() as f64;
             out.mean_flow += flow / self.samples.len() as f64;
             // the stability margin over the support feet, in the world's axes
-            let rel_com = com_w;
-            if let Some(m) = nesm::nesm(&support[..n], &rel_com) {
+            if let Some(m) = nesm::nesm(&support[..n], &com_w) {
                 out.min_nesm = out.min_nesm.min(m.nesm);
             } else {
                 out.min_nesm = f64::NEG_INFINITY;
@@ -325,7 +324,6 @@ pub struct Search {
     /// Pattern search: the next probe (axis * 2 + sign) and whether this sweep improved.
     probe: usize,
     improved: bool,
-    pub evaluations: u64,
 }
 
 const GRID: [usize; 3] = [7, 9, 5];
@@ -339,7 +337,6 @@ impl Search {
             step: [0.025, 2f64.to_radians(), 2f64.to_radians()],
             probe: 0,
             improved: false,
-            evaluations: 0,
         }
     }
 
@@ -356,7 +353,6 @@ impl Search {
     }
 
     fn try_point(&mut self, m: &EnergyModel, p: Posture) -> bool {
-        self.evaluations += 1;
         let c = m.cost(&p, &self.slope);
         if c < self.best.map_or(f64::INFINITY, |b| b.1) {
             self.best = Some((p, c));
