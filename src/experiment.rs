@@ -337,47 +337,7 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
         Ok((status.success(), s))
     };
-    for (slope, terrain) in [
-        (10, "terrain/hillside-soil-10.toml"),
-        (14, "terrain/hillside-soil-14.toml"),
-    ] {
-        for h in heights {
-            for p in pitches {
-                let text = without_posture(&base)
-                    .replace("body_height = 0.4", &format!("body_height = {h}"))
-                    .replace(
-                        "[planner]\n",
-                        &format!("[planner]\ntorso_pitch_deg = {p:.1}\n"),
-                    );
-                let slug = format!("posture-{slope}-{h}-{p}");
-                eprintln!("experiment: {slope} deg, height {h} m, pitch {p} deg ...");
-                let (ok, s) = run(&slug, &text, terrain)?;
-                let pl = &s["plant"];
-                let end = &pl["end_truth"];
-                let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
-                let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
-                let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
-                let ok = ok && !touched && clear > 0.02 && energy > 0.0;
-                rows.push(serde_json::json!({
-                    "slope_deg": slope, "height_m": h, "pitch_deg": p,
-                    "stride_energy_kj": energy / 1e3, "end_clearance_m": clear,
-                    "end_pitch_deg": end["rpy_deg"][1], "valid": ok,
-                }));
-            }
-        }
-    }
-    println!(
-        "\nenergy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)"
-    );
-    for slope in [10, 14] {
-        print_table(slope, &heights, &pitches, |h, p| {
-            let r = rows
-                .iter()
-                .find(|r| r["slope_deg"] == slope && r["height_m"] == h && r["pitch_deg"] == p)?;
-            (r["valid"] == true).then(|| r["stride_energy_kj"].as_f64().unwrap_or(f64::NAN))
-        });
-    }
-    // the model's view of the same grid, and the planner's own choice on each slope
+    // the planner's model first: its optimum roll on each slope gets a grid of its own
     let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
     let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
     let pc = launch
@@ -387,26 +347,95 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         .clone()
         .context("launch.toml has no [planner.posture]")?;
     let model = planner::posture::EnergyModel::new(&launch.file.planner, &pc, &robot, 0.05);
+    let slope_of = |slope: i32| planner::posture::Slope {
+        pitch: -(slope as f64).to_radians(),
+        roll: 0.0,
+    };
+    let grids = |slope: i32| -> Vec<(f64, &[f64])> {
+        let roll = planner::posture::optimise(&model, slope_of(slope))
+            .map_or(0.0, |p| p.roll.to_degrees().round());
+        // the rolled grid only near the ground: the level one shows energy rising with height
+        let mut g: Vec<(f64, &[f64])> = vec![(0.0, &heights[..])];
+        if roll != 0.0 {
+            g.push((roll, &heights[..3]));
+        }
+        g
+    };
+    for (slope, terrain) in [
+        (10, "terrain/hillside-soil-10.toml"),
+        (14, "terrain/hillside-soil-14.toml"),
+    ] {
+        for (roll, hs) in grids(slope) {
+            for &h in hs {
+                for p in pitches {
+                    let mut text = without_posture(&base)
+                        .replace("body_height = 0.4", &format!("body_height = {h}"))
+                        .replace(
+                            "[planner]\n",
+                            &format!("[planner]\ntorso_pitch_deg = {p:.1}\n"),
+                        );
+                    if roll != 0.0 {
+                        text = text.replace(
+                            "[planner]\n",
+                            &format!("[planner]\ntorso_roll_deg = {roll:.1}\n"),
+                        );
+                    }
+                    let slug = format!("posture-{slope}-{h}-{p}-r{roll}");
+                    eprintln!(
+                        "experiment: {slope} deg, height {h} m, pitch {p} deg, roll {roll} deg ..."
+                    );
+                    let (ok, s) = run(&slug, &text, terrain)?;
+                    let pl = &s["plant"];
+                    let end = &pl["end_truth"];
+                    let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
+                    let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
+                    let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
+                    let ok = ok && !touched && clear > 0.02 && energy > 0.0;
+                    rows.push(serde_json::json!({
+                        "slope_deg": slope, "height_m": h, "pitch_deg": p, "roll_deg": roll,
+                        "stride_energy_kj": energy / 1e3, "end_clearance_m": clear,
+                        "end_pitch_deg": end["rpy_deg"][1], "valid": ok,
+                    }));
+                }
+            }
+        }
+    }
+    println!(
+        "\nenergy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)"
+    );
+    for slope in [10, 14] {
+        for (roll, hs) in grids(slope) {
+            print_table(slope, roll, hs, &pitches, |h, p| {
+                let r = rows.iter().find(|r| {
+                    r["slope_deg"] == slope
+                        && r["height_m"] == h
+                        && r["pitch_deg"] == p
+                        && r["roll_deg"] == roll
+                })?;
+                (r["valid"] == true).then(|| r["stride_energy_kj"].as_f64().unwrap_or(f64::NAN))
+            });
+        }
+    }
+    // the model's view of the same grids, and the planner's own choice on each slope
     println!(
         "\nthe planner's energy model on the same grid, kJ (a dash: infeasible for the planner)"
     );
     let mut choices = Vec::new();
     for slope in [10, 14] {
-        let sl = planner::posture::Slope {
-            pitch: -(slope as f64).to_radians(),
-            roll: 0.0,
-        };
-        print_table(slope, &heights, &pitches, |h, p| {
-            let pose = planner::posture::Posture {
-                height: h,
-                pitch: -p.to_radians(),
-                roll: 0.0,
-            };
-            model
-                .cost(&pose, &sl)
-                .is_finite()
-                .then(|| model.evaluate(&pose, &sl).energy / 1e3)
-        });
+        let sl = slope_of(slope);
+        for (roll, hs) in grids(slope) {
+            print_table(slope, roll, hs, &pitches, |h, p| {
+                let pose = planner::posture::Posture {
+                    height: h,
+                    pitch: -p.to_radians(),
+                    roll: roll.to_radians(),
+                };
+                model
+                    .cost(&pose, &sl)
+                    .is_finite()
+                    .then(|| model.evaluate(&pose, &sl).energy / 1e3)
+            });
+        }
         let terrain = format!("terrain/hillside-soil-{slope}.toml");
         eprintln!("experiment: {slope} deg, the planner's own posture ...");
         let (ok, s) = run(&format!("posture-{slope}-planner"), &base, &terrain)?;
@@ -443,15 +472,17 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         let f = |k: &str| c[k].as_f64().unwrap_or(f64::NAN);
         let m = &c["measured_optimum"];
         println!(
-            "{} deg: the planner chose height {:.3} m, pitch {:.1} deg ({:.1} kJ a stride); the \
-             measured optimum with the safety zone kept is {:.2} m, {:.0} deg ({:.1} kJ): \
-             {:+.0} mm, {:+.1} deg",
+            "{} deg: the planner chose height {:.3} m, pitch {:.1} deg, roll {:.1} deg ({:.1} kJ a \
+             stride); the measured optimum with the safety zone kept is {:.2} m, {:.0} deg, roll \
+             {:.0} deg ({:.1} kJ): {:+.0} mm, {:+.1} deg",
             c["slope_deg"],
             f("height_m"),
             f("pitch_deg"),
+            f("roll_deg"),
             f("stride_energy_kj"),
             m["height_m"].as_f64().unwrap_or(f64::NAN),
             m["pitch_deg"].as_f64().unwrap_or(f64::NAN),
+            m["roll_deg"].as_f64().unwrap_or(f64::NAN),
             m["stride_energy_kj"].as_f64().unwrap_or(f64::NAN),
             f("height_off_mm"),
             f("pitch_off_deg"),
@@ -464,15 +495,19 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     Ok(0)
 }
 
-/// One slope's table: a row per height, a column per pitch, kJ or a dash.
+/// One slope's table at one roll: a row per height, a column per pitch, kJ or a dash.
 fn print_table(
     slope: i32,
+    roll: f64,
     heights: &[f64],
     pitches: &[f64],
     cell: impl Fn(f64, f64) -> Option<f64>,
 ) {
     let head: Vec<String> = pitches.iter().map(|p| format!("pitch {p:>4.1}")).collect();
-    println!("\n{slope} deg uphill    {}", head.join("  "));
+    println!(
+        "\n{slope} deg uphill, roll {roll:>4.1}    {}",
+        head.join("  ")
+    );
     for &h in heights {
         let cells: Vec<String> = pitches
             .iter()

@@ -312,6 +312,10 @@ pub struct PlannerConfig {
     /// ground). Unset: the torso stays parallel to the ground.
     #[serde(default)]
     pub torso_pitch_deg: Option<f64>,
+    /// Torso roll relative to the horizontal, deg (eq. 2: positive lifts the left side), taken
+    /// on like the pitch. Unset: parallel to the ground across the slope.
+    #[serde(default)]
+    pub torso_roll_deg: Option<f64>,
     /// Obstacle avoidance and heading hold (paper section 2.2.1); absent: walk straight ahead.
     #[serde(default)]
     pub avoid: Option<AvoidConfig>,
@@ -341,6 +345,12 @@ pub struct PostureConfig {
     /// How fast the torso moves to a new posture: m/s and deg/s.
     pub height_rate_m_s: f64,
     pub tilt_rate_deg_s: f64,
+    /// The horizontal force the ground pushes each support foot inward with, per unit of its
+    /// vertical force: [along the torso (front and rear legs), across it (all legs)]. The
+    /// legs' internal forces: `tests/contact_ratio.py` measures them from the foot force
+    /// sensors. Absent: vertical foot forces only.
+    #[serde(default)]
+    pub contact_ratio: [f64; 2],
 }
 
 /// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
@@ -784,15 +794,26 @@ impl Launch {
         {
             return bad("planner.torso_pitch_deg", "within +-30 deg");
         }
+        if f.planner.torso_roll_deg.is_some_and(|r| !(r.abs() <= 30.0)) {
+            return bad("planner.torso_roll_deg", "within +-30 deg");
+        }
         if !(f.planner.force_floor_n >= 0.0 && f.planner.force_floor_n < 1e5) {
             return bad("planner.force_floor_n", "within 0 to 100000 N");
         }
         if let Some(p) = &f.planner.posture {
-            if f.planner.torso_pitch_deg.is_some() {
-                return bad(
+            for (key, set) in [
+                (
                     "planner.torso_pitch_deg",
-                    "[planner.posture] chooses the pitch: set one or the other",
-                );
+                    f.planner.torso_pitch_deg.is_some(),
+                ),
+                ("planner.torso_roll_deg", f.planner.torso_roll_deg.is_some()),
+            ] {
+                if set {
+                    return bad(
+                        key,
+                        "[planner.posture] chooses the attitude: set one or the other",
+                    );
+                }
             }
             if !(p.min_height_m > 0.0 && p.min_height_m < p.max_height_m && p.max_height_m < 2.0) {
                 return bad(
@@ -811,6 +832,12 @@ impl Launch {
             }
             if !(p.height_rate_m_s > 0.0 && p.tilt_rate_deg_s > 0.0) {
                 return bad("planner.posture.height_rate_m_s", "rates must be positive");
+            }
+            if !p.contact_ratio.iter().all(|r| (0.0..1.0).contains(r)) {
+                return bad(
+                    "planner.posture.contact_ratio",
+                    "two ratios within [0, 1): [along, across]",
+                );
             }
             if p.net.as_deref() == Some("") {
                 return bad("planner.posture.net", "an empty path");
@@ -1023,6 +1050,49 @@ mod tests {
         let text = with("methods = { XX = \"af\" }", "0.01");
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("`XX` is not a leg"), "{e}");
+    }
+
+    /// A fixed attitude and the posture chooser exclude each other; the contact ratio is a
+    /// fraction of the vertical force, two of them.
+    #[test]
+    fn posture_settings_are_checked() {
+        let roll = SHIPPED.replacen("[planner]\n", "[planner]\ntorso_roll_deg = 4.0\n", 1);
+        let e = Launch::load(&write(&roll)).unwrap_err().to_string();
+        assert!(e.contains("planner.torso_roll_deg"), "{e}");
+        let fixed = without_posture(&roll);
+        assert_eq!(
+            Launch::load(&write(&fixed))
+                .unwrap()
+                .file
+                .planner
+                .torso_roll_deg,
+            Some(4.0)
+        );
+        let e = Launch::load(&write(&fixed.replace("= 4.0", "= 45.0")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("within +-30 deg"), "{e}");
+        for bad in ["[0.08, -0.1]", "[1.5, 0.1]", "[0.08]", "[nan, 0.1]"] {
+            let text = SHIPPED.replace(
+                "contact_ratio = [0.08, 0.12]",
+                &format!("contact_ratio = {bad}"),
+            );
+            let e = Launch::load(&write(&text)).unwrap_err().to_string();
+            assert!(e.contains("contact_ratio"), "{bad}: {e}");
+        }
+    }
+
+    fn without_posture(text: &str) -> String {
+        let mut skip = false;
+        text.lines()
+            .filter(|l| {
+                if l.starts_with('[') {
+                    skip = l.starts_with("[planner.posture]");
+                }
+                !skip
+            })
+            .map(|l| format!("{l}\n"))
+            .collect()
     }
 
     #[test]

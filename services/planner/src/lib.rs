@@ -455,8 +455,8 @@ impl Planner {
     }
 
     /// The torso's attitude against the ground frame the feet are planned in (rel = R_g^T R_t)
-    /// and its height, once standing: the energy-optimal posture, or `torso_pitch_deg` taken
-    /// on over the settle phase, or parallel at `body_height`.
+    /// and its height, once standing: the energy-optimal posture, or `torso_pitch_deg` and
+    /// `torso_roll_deg` taken on over the settle phase, or parallel at `body_height`.
     fn torso_pose(&mut self, time: f64) -> (Rotation3<f64>, f64) {
         let level = (Rotation3::identity(), self.cfg.body_height);
         let Some(slope) = self.slope else {
@@ -486,15 +486,19 @@ impl Planner {
                 * posture::attitude(cur.roll, cur.pitch);
             return (rel, cur.height);
         }
-        let Some(target) = self.cfg.torso_pitch_deg else {
+        let (pitch, roll) = (self.cfg.torso_pitch_deg, self.cfg.torso_roll_deg);
+        if pitch.is_none() && roll.is_none() {
             return level;
-        };
+        }
         let w =
             trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0;
-        // rpy pitch is positive nose down: the target nose up, against the ground's
-        let rel = w * (-target.to_radians() - slope[0]);
+        // from parallel to the ground towards the targets; rpy pitch is positive nose down
+        let to = |target: Option<f64>, ground: f64| {
+            target.map_or(ground, |t| ground + w * (t.to_radians() - ground))
+        };
+        let torso = posture::attitude(to(roll, slope[1]), to(pitch.map(|p| -p), slope[0]));
         (
-            Rotation3::from_euler_angles(0.0, rel, 0.0),
+            posture::attitude(slope[1], slope[0]).inverse() * torso,
             self.cfg.body_height,
         )
     }
@@ -774,6 +778,7 @@ mod tests {
             rig_ramp: 4000.0,
             rig_accel: 8000.0,
             torso_pitch_deg: None,
+            torso_roll_deg: None,
             avoid: None,
             posture: None,
             force_floor_n: 500.0,
@@ -817,6 +822,33 @@ mod tests {
                 "pitch {pitch}: {measured} vs {rise}"
             );
         }
+        // roll alone, left side up 4 deg: parallel along the slope, the left feet lower
+        let mut p = Planner::new(
+            &PlannerConfig {
+                torso_roll_deg: Some(4.0),
+                ..cfg()
+            },
+            &robot,
+        );
+        let n = (p.walk_start() * 1000.0) as u64;
+        let mut sp = None;
+        for k in 0..=n {
+            sp = Some(p.step(&PlannerInputs {
+                cycle: k,
+                terrain: Some(&est),
+                ..Default::default()
+            }));
+        }
+        let sp = sp.unwrap();
+        let (f, r, lm, rm) = (
+            sp[0].foot_pos,
+            sp[2].foot_pos,
+            sp[1].foot_pos,
+            sp[4].foot_pos,
+        );
+        assert!(((f[2] - r[2]) / (f[0] - r[0])).abs() < 1e-3);
+        let across = (lm[2] - rm[2]) / (lm[1] - rm[1]);
+        assert!((across + 4f64.to_radians().tan()).abs() < 1e-3, "{across}");
     }
 
     fn avoiding(heading_deg: f64, gait: GaitKind) -> Planner {

@@ -128,6 +128,8 @@ pub struct EnergyModel {
     robot: RobotModel,
     cfg: PostureConfig,
     samples: Box<[[Foot; LEGS]]>,
+    /// Per leg, the inward horizontal foot force per unit vertical force (`contact_ratio`).
+    inward: [[f64; 2]; LEGS],
     dt: f64,
     /// The launch file's `body_height`, m.
     nominal: f64,
@@ -143,7 +145,8 @@ impl EnergyModel {
     /// `dt` s.
     pub fn new(planner: &PlannerConfig, cfg: &PostureConfig, robot: &RobotModel, dt: f64) -> Self {
         let mut pc = planner.clone();
-        (pc.avoid, pc.posture, pc.torso_pitch_deg) = (None, None, None);
+        (pc.avoid, pc.posture) = (None, None);
+        (pc.torso_pitch_deg, pc.torso_roll_deg) = (None, None);
         let mut p = Planner::new(&pc, robot);
         let start = Planner::cycles(p.walk_start());
         let step = Planner::cycles(pc.step_time_s);
@@ -167,10 +170,17 @@ impl EnergyModel {
                 })
             })
             .collect();
+        let [along, across] = cfg.contact_ratio;
+        // the middle legs stand abreast of the centre: no force along the torso
+        let sign = |v: f64| if v.abs() < 0.1 { 0.0 } else { v.signum() };
+        let inward = robot
+            .stance
+            .map(|s| [-sign(s[0]) * along, -sign(s[1]) * across]);
         EnergyModel {
             robot: robot.clone(),
             cfg: cfg.clone(),
             samples,
+            inward,
             dt: every as f64 * 1e-3,
             nominal: planner.body_height,
         }
@@ -205,7 +215,7 @@ impl EnergyModel {
         // feet planned in the ground frame, seen from the torso: R_t^T R_g p
         let rel = ground.inverse() * torso;
         let to_torso = rel.inverse();
-        let gravity_t = torso.inverse() * Vector3::z();
+        let to_torso_w = torso.inverse();
         let mut out = Evaluation {
             energy: 0.0,
             min_clearance: self.clearance(p.height, &rel),
@@ -234,8 +244,9 @@ impl EnergyModel {
                 };
                 let (_, jac) = leg.fk_jacobian(&q);
                 let qd = jac.try_inverse().unwrap_or_else(Matrix3::zeros) * vel;
-                // the ground pushes the foot with `force` along the world vertical
-                let tau = jac.transpose() * (gravity_t * f.force);
+                // the ground pushes the foot up with `force` and inward with its share of it
+                let [ix, iy] = if f.down { self.inward[l] } else { [0.0; 2] };
+                let tau = jac.transpose() * (to_torso_w * (Vector3::new(ix, iy, 1.0) * f.force));
                 for k in 0..3 {
                     let c = &self.robot.cylinders[k];
                     let (_, lever) = c.length(q[k]);
@@ -321,7 +332,7 @@ pub struct Search {
     grid: usize,
     best: Option<(Posture, f64)>,
     step: [f64; 3],
-    /// Pattern search: the next probe (axis * 2 + sign) and whether this sweep improved.
+    /// Pattern search: the next of its probes and whether this sweep improved.
     probe: usize,
     improved: bool,
 }
@@ -390,24 +401,29 @@ impl Search {
             if self.step[0] < 1e-3 && self.step[1] < 0.1f64.to_radians() {
                 return Some(Some(best));
             }
-            let (axis, sign) = (
-                self.probe / 2,
-                if self.probe.is_multiple_of(2) {
-                    1.0
-                } else {
-                    -1.0
-                },
-            );
+            // the three axes both ways, then the diagonals of height and pitch: the safety
+            // zone is a diagonal boundary in that plane, where axis probes stall
+            const PROBES: [[f64; 3]; 10] = [
+                [1.0, 0.0, 0.0],
+                [-1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, -1.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, -1.0],
+                [1.0, 1.0, 0.0],
+                [1.0, -1.0, 0.0],
+                [-1.0, 1.0, 0.0],
+                [-1.0, -1.0, 0.0],
+            ];
+            let d = PROBES[self.probe];
             let mut p = best;
-            match axis {
-                0 => p.height += sign * self.step[0],
-                1 => p.pitch += sign * self.step[1],
-                _ => p.roll += sign * self.step[2],
-            }
+            p.height += d[0] * self.step[0];
+            p.pitch += d[1] * self.step[1];
+            p.roll += d[2] * self.step[2];
             let p = Self::clamp(m, &self.slope, p);
             self.improved |= p != best && self.try_point(m, p);
             self.probe += 1;
-            if self.probe == 6 {
+            if self.probe == PROBES.len() {
                 if !self.improved {
                     self.step = self.step.map(|s| s / 2.0);
                 }
@@ -756,7 +772,42 @@ pub(crate) mod tests {
             min_nesm_m: 0.2,
             height_rate_m_s: 0.02,
             tilt_rate_deg_s: 2.0,
+            contact_ratio: [0.08, 0.12],
         }
+    }
+
+    /// The legs' inward foot forces are what makes a high torso dear: the shank stands
+    /// steeper there, so the knee feels more of a horizontal force. With vertical forces only
+    /// the stride costs about the same at 0.3 and 0.5 m; with launch.toml's ratios it costs
+    /// clearly more high up (on the plant: 242 against 255 kJ, README).
+    #[test]
+    fn inward_foot_forces_make_a_high_torso_dear() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../launch.toml");
+        let launch = hexmesh_config::Launch::load(std::path::Path::new(path)).unwrap();
+        let slope = Slope {
+            pitch: -10f64.to_radians(),
+            roll: 0.0,
+        };
+        let rise = |ratio: [f64; 2]| {
+            let c = PostureConfig {
+                contact_ratio: ratio,
+                ..cfg()
+            };
+            let m = EnergyModel::new(&launch.file.planner, &c, &robot, 0.05);
+            let e = |h: f64| {
+                let p = Posture {
+                    height: h,
+                    pitch: slope.pitch,
+                    roll: 0.0,
+                };
+                m.evaluate(&p, &slope).energy
+            };
+            e(0.5) / e(0.3) - 1.0
+        };
+        let (vertical, inward) = (rise([0.0; 2]), rise(cfg().contact_ratio));
+        assert!(vertical.abs() < 0.01, "{vertical}");
+        assert!(inward > 0.03, "{inward}");
     }
 
     /// A cylinder with no load: extending it the pump settles at margin / (1 - A_B / D),
