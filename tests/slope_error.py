@@ -3,9 +3,12 @@
 
   slope_error.py FILE.mcap [--from-cycle N]
 
-Over the cycles (every 10th) with a valid plane and at least four feet down: the estimated
-pitch against the terrain's (GroundTruth.slope_pitch) and against a least-squares plane through
-the true positions of the same support feet (GroundTruth.foot_pos), median and p99, deg.
+Over the cycles (every 10th) with a valid plane and at least four feet down, median and p99 of
+the angle between two normals, deg (pitch and roll together):
+- slope_vs_terrain: the estimator's ground (slope_pitch, slope_roll: the support feet raised by
+  their estimated sinkage) against the terrain under the feet (GroundTruth.slope_pitch, roll);
+- support_plane_vs_true_feet: its support plane (eq. 4-5, `plane`) against a least-squares plane
+  through the true positions of the same feet (GroundTruth.foot_pos).
 """
 import json
 import math
@@ -14,8 +17,8 @@ import sys
 from mcap.reader import make_reader
 
 
-def plane_pitch(pts):
-    # least squares z = a0 + a1 x + a2 y, then the pitch of its normal
+def plane_normal(pts):
+    """Least squares z = a0 + a1 x + a2 y through the points, its upward unit normal."""
     s = [[0.0] * 3 for _ in range(3)]
     b = [0.0] * 3
     for x, y, z in pts:
@@ -34,10 +37,22 @@ def plane_pitch(pts):
                 for c in range(4):
                     m[r][c] -= f * m[i][c]
     a = [m[i][3] / m[i][i] for i in range(3)]
+    return coeff_normal(a)
+
+
+def coeff_normal(a):
     n = (-a[1], -a[2], 1.0)
     k = math.sqrt(sum(c * c for c in n))
-    # the estimator's convention: the pitch of a torso lying on the plane (negative uphill)
-    return math.degrees(math.atan2(n[0] / k, n[2] / k))
+    return tuple(c / k for c in n)
+
+
+def slope_normal(pitch, roll):
+    """The normal a torso at (pitch, roll) lies on: R_y(pitch) R_x(roll) z (eq. 2)."""
+    return (math.sin(pitch) * math.cos(roll), -math.sin(roll), math.cos(pitch) * math.cos(roll))
+
+
+def angle(n, m):
+    return math.degrees(math.acos(max(-1.0, min(1.0, sum(a * b for a, b in zip(n, m))))))
 
 
 def main():
@@ -56,16 +71,15 @@ def main():
         mask = e["contact_mask"]
         if t is None or e["plane_valid"] != 1 or bin(mask).count("1") < 4:
             continue
-        ep = math.degrees(e["slope_pitch"])
-        vs_terrain.append(abs(ep - math.degrees(t["slope_pitch"])))
+        ground = slope_normal(e["slope_pitch"], e["slope_roll"])
+        vs_terrain.append(angle(ground, slope_normal(t["slope_pitch"], t["slope_roll"])))
         feet = [t["foot_pos"][l] for l in range(6) if mask >> l & 1]
-        fp = plane_pitch(feet)
-        vs_feet.append(abs(ep - fp))
+        vs_feet.append(angle(coeff_normal(e["plane"]), plane_normal(feet)))
     q = lambda v, p: sorted(v)[int((len(v) - 1) * p)] if v else float("nan")
     print(json.dumps({
         "cycles": len(vs_terrain),
-        "vs_terrain_deg": {"median": q(vs_terrain, 0.5), "p99": q(vs_terrain, 0.99)},
-        "vs_true_feet_plane_deg": {"median": q(vs_feet, 0.5), "p99": q(vs_feet, 0.99)},
+        "slope_vs_terrain_deg": {"median": q(vs_terrain, 0.5), "p99": q(vs_terrain, 0.99)},
+        "support_plane_vs_true_feet_deg": {"median": q(vs_feet, 0.5), "p99": q(vs_feet, 0.99)},
     }))
 
 

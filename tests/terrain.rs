@@ -355,10 +355,17 @@ fn the_robot_climbs_the_soil_hillside() {
     let e: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     println!("slope estimate: {e}");
     assert!(e["cycles"].as_u64().unwrap() > 1000, "{e}");
-    let feet = e["vs_true_feet_plane_deg"]["p99"].as_f64().unwrap();
+    // the ground (feet raised by their sinkage) against the terrain, the support plane
+    // against the feet as they stand
+    let slope = e["slope_vs_terrain_deg"]["p99"].as_f64().unwrap();
+    assert!(
+        slope < 0.5,
+        "estimated slope {slope} deg off the terrain (p99)"
+    );
+    let feet = e["support_plane_vs_true_feet_deg"]["p99"].as_f64().unwrap();
     assert!(
         feet < 0.5,
-        "estimated slope {feet} deg off the support feet's plane (p99)"
+        "support plane {feet} deg off the true feet's (p99)"
     );
     assert!(c["min_nesm_m"].as_f64().unwrap() >= nesm_threshold(), "{c}");
     assert_eq!(c["torso_contact"], false);

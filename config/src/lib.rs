@@ -264,6 +264,14 @@ pub struct EstimatorConfig {
     /// Contact on above this vertical foot force, off below the lower one, N.
     pub contact_on_n: f64,
     pub contact_off_n: f64,
+    /// How long the fit of slope and sinkage (s = c F_max^2) remembers the support feet, s;
+    /// 0: the support plane as the feet stand (no sinkage correction).
+    #[serde(default = "default_sinkage_memory")]
+    pub sinkage_memory_s: f64,
+}
+
+fn default_sinkage_memory() -> f64 {
+    1.0
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -909,6 +917,9 @@ impl Launch {
                 "must be below contact_on_n (hysteresis)",
             );
         }
+        if !(0.0..=60.0).contains(&e.sinkage_memory_s) {
+            return bad("estimator.sinkage_memory_s", "within 0 to 60 s (0: off)");
+        }
         let p = &f.planner;
         if !hexmesh_robot::LEG_NAMES.contains(&p.rig_leg.as_str()) {
             return bad(
@@ -1072,6 +1083,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("within +-30 deg"), "{e}");
+        let e = Launch::load(&write(
+            &SHIPPED.replace("sinkage_memory_s = 1.0", "sinkage_memory_s = -1"),
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("estimator.sinkage_memory_s"), "{e}");
         for bad in ["[0.08, -0.1]", "[1.5, 0.1]", "[0.08]", "[nan, 0.1]"] {
             let text = SHIPPED.replace(
                 "contact_ratio = [0.08, 0.12]",

@@ -256,12 +256,13 @@ pub struct TerrainEstimate {
     pub header: Header,
     /// Foot positions in frame B (torso origin, world-aligned axes), m (eq. 3).
     pub foot_b: [[f64; 3]; LEGS],
-    /// Plane z = a0 + a1 x + a2 y in frame B (eq. 4-5).
+    /// Support plane z = a0 + a1 x + a2 y through the feet as they stand, frame B (eq. 4-5).
     pub plane: [f64; 3],
-    /// Pitch and roll of the fitted plane's normal, rad (exact, not eq. 6's single coefficient).
+    /// Pitch and roll of the ground plane's normal (`ground`), rad (exact, not eq. 6's single
+    /// coefficient).
     pub slope_pitch: f64,
     pub slope_roll: f64,
-    /// RMS residual of the fit, m.
+    /// RMS residual of the support plane's fit, m.
     pub residual: f64,
     /// Bit i set: leg i in contact.
     pub contact_mask: u32,
@@ -274,9 +275,18 @@ pub struct TerrainEstimate {
     /// 1 when the margin is defined (a support polygon of at least three feet).
     pub nesm_valid: u32,
     pub reserved: u32,
-    /// Distance of the lowest torso bottom corner above the fitted plane, m (the safety-zone
+    /// Distance of the lowest torso bottom corner above the ground plane, m (the safety-zone
     /// constraint of eq. 7-10 for every corner); valid with the plane.
     pub clearance: f64,
+    /// The ground before the feet sank: the support feet raised by `sinkage`, z = a0 + a1 x +
+    /// a2 y in frame B; the slope and the clearance refer to it.
+    #[serde(default)]
+    pub ground: [f64; 3],
+    /// Estimated sinkage per support foot, m, and c of s = c F_max^2, m/N^2.
+    #[serde(default)]
+    pub sinkage: [f64; LEGS],
+    #[serde(default)]
+    pub sinkage_coeff: f64,
 }
 
 /// Reasons sensor-io rejects a datagram; index into [`IoStats::rejected`].
@@ -462,7 +472,7 @@ mod tests {
         );
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
-            (256, 8)
+            (336, 8)
         );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (376, 8));
         assert_eq!((size_of::<LogLine>(), align_of::<LogLine>()), (544, 8));

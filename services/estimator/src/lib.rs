@@ -1,10 +1,12 @@
 //! The estimator's logic: foot positions from the joint angles (eq. 1), into frame B with the
-//! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis, and the support
-//! plane by least squares over the feet in contact (eq. 4-6), and the stability margin NESM
-//! over their support polygon (eq. 12-18).
+//! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis, the support
+//! plane by least squares over the feet in contact (eq. 4-6), the ground under it corrected
+//! for the feet's sinkage (`sinkage.rs`), and the stability margin NESM over the support
+//! polygon (eq. 12-18).
 
 pub mod nesm;
 pub mod plane;
+pub mod sinkage;
 
 use hexmesh_config::EstimatorConfig;
 use hexmesh_robot::RobotModel;
@@ -15,6 +17,7 @@ pub struct Estimator {
     cfg: EstimatorConfig,
     robot: RobotModel,
     contact: [bool; LEGS],
+    ground: sinkage::Ground,
 }
 
 /// eq. 2: torso to frame B, R = Rz(yaw) Ry(pitch) Rx(roll).
@@ -28,6 +31,7 @@ impl Estimator {
             cfg: cfg.clone(),
             robot: robot.clone(),
             contact: [false; LEGS],
+            ground: sinkage::Ground::new(cfg.sinkage_memory_s, 1e-3),
         }
     }
 
@@ -55,6 +59,7 @@ impl Estimator {
         };
         let mut support = [Vector3::zeros(); LEGS];
         let mut support_leg = [0u32; LEGS];
+        let mut feet = [Vector3::zeros(); LEGS];
         let mut n = 0;
         for l in 0..LEGS {
             let f = s.legs[l].foot_force;
@@ -66,6 +71,7 @@ impl Estimator {
             }
             let p = r * self.robot.legs[l].fk(&s.legs[l].q); // eq. 1, 3
             out.foot_b[l] = p.into();
+            feet[l] = p;
             if self.contact[l] {
                 out.contact_mask |= 1 << l;
                 support[n] = p;
@@ -73,14 +79,19 @@ impl Estimator {
                 n += 1;
             }
         }
-        if let Some(p) = plane::fit(&support[..n]) {
-            let (pitch, roll) = p.slope();
+        let fit = plane::fit(&support[..n]);
+        let force = s.legs.map(|l| l.foot_force);
+        let ground = self
+            .ground
+            .update(&feet, &force, &self.contact, fit.as_ref());
+        if let (Some(p), Some(g)) = (fit, ground) {
             out.plane = p.a;
             out.residual = p.residual;
-            out.slope_pitch = pitch;
-            out.slope_roll = roll;
+            out.ground = g.plane.a;
+            (out.sinkage, out.sinkage_coeff) = (g.sinkage, g.coeff);
+            (out.slope_pitch, out.slope_roll) = g.plane.slope();
             out.plane_valid = 1;
-            out.clearance = self.clearance(&r, &p);
+            out.clearance = self.clearance(&r, &g.plane);
         }
         let com = r * self.robot.com;
         if let Some(m) = nesm::nesm(&support[..n], &com) {
@@ -124,6 +135,7 @@ mod tests {
         EstimatorConfig {
             contact_on_n: 1500.0,
             contact_off_n: 800.0,
+            sinkage_memory_s: 1.0,
         }
     }
 

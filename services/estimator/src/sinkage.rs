@@ -1,0 +1,293 @@
+//! The ground before the feet sank into it.
+//!
+//! In soil a foot sinks along the loading curve, s = c F_max^2 (Bekker's p = k z^n with
+//! n = 1/2; F_max the most the foot has carried since touch-down, unloading is stiff). Feet
+//! carrying different loads sink by different depths, so the support plane (eq. 4-5) tilts
+//! with the load pattern. [`Ground`] fits the slope (a1, a2) and c together by recursive least
+//! squares over the last `memory` seconds of support feet, each cycle's feet centred on their
+//! mean so that the torso's own motion (a0) drops out; the ground is the support feet raised
+//! by their sinkage. A foot that lands in an earlier footprint (a rut) starts that deep: how
+//! far below the ground it touched down is its sinkage until its load digs deeper. On stiff
+//! ground c comes out near zero and the slope is the support plane's.
+
+use crate::plane::Plane;
+use ipc_types::LEGS;
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+/// Loads enter the fit in units of 10 kN (conditioning).
+const FORCE_UNIT_N: f64 = 1.0e4;
+/// Keeps c at zero while the loads are all alike (nothing tells it apart).
+const RIDGE: f64 = 1e-9;
+
+#[derive(Debug, Clone)]
+pub struct Ground {
+    /// Forgetting factor per cycle, exp(-dt / memory); 0 = no sinkage fit.
+    lambda: f64,
+    ata: Matrix3<f64>,
+    atz: Vector3<f64>,
+    f_max: [f64; LEGS],
+    /// Depth below the ground at touch-down, m (a rut), and the last fit.
+    landed: [f64; LEGS],
+    contact: [bool; LEGS],
+    last: Option<GroundFit>,
+}
+
+/// The ground plane and what the feet sank, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundFit {
+    pub plane: Plane,
+    pub sinkage: [f64; LEGS],
+    /// c of s = c F_max^2, m/N^2.
+    pub coeff: f64,
+}
+
+impl Ground {
+    /// `memory_s` of support feet at one sample every `dt_s`; 0: the support plane as it is.
+    pub fn new(memory_s: f64, dt_s: f64) -> Self {
+        Ground {
+            lambda: if memory_s > 0.0 {
+                (-dt_s / memory_s).exp()
+            } else {
+                0.0
+            },
+            ata: Matrix3::zeros(),
+            atz: Vector3::zeros(),
+            f_max: [0.0; LEGS],
+            landed: [0.0; LEGS],
+            contact: [false; LEGS],
+            last: None,
+        }
+    }
+
+    /// One cycle: the feet in frame B, their vertical loads, N, and which are in contact.
+    /// `support` is this cycle's eq. 4-5 plane over the same feet, `None` when degenerate
+    /// (then the fit keeps its memory and only the loads are tracked).
+    pub fn update(
+        &mut self,
+        feet: &[Vector3<f64>; LEGS],
+        force: &[f64; LEGS],
+        contact: &[bool; LEGS],
+        support: Option<&Plane>,
+    ) -> Option<GroundFit> {
+        // per foot: the regressor -F_max^2 (10 kN units), or a known depth in a rut
+        let c_last = self.last.map_or(0.0, |f| f.coeff * FORCE_UNIT_N.powi(2));
+        let mut g = [0.0; LEGS];
+        let mut rut = [None; LEGS];
+        for l in 0..LEGS {
+            self.f_max[l] = if contact[l] && force[l].is_finite() {
+                self.f_max[l].max(force[l])
+            } else {
+                0.0
+            };
+            if contact[l] && !self.contact[l] {
+                self.landed[l] = self.last.map_or(0.0, |f| {
+                    let a = f.plane.a;
+                    (a[0] + a[1] * feet[l].x + a[2] * feet[l].y - feet[l].z).max(0.0)
+                });
+            }
+            g[l] = (self.f_max[l] / FORCE_UNIT_N).powi(2);
+            if self.landed[l] > c_last * g[l] {
+                rut[l] = Some(self.landed[l]);
+            }
+        }
+        self.contact = *contact;
+        let fit = self.fit(feet, contact, &g, &rut, support?);
+        if fit.is_some() {
+            self.last = fit;
+        }
+        fit
+    }
+
+    fn fit(
+        &mut self,
+        feet: &[Vector3<f64>; LEGS],
+        contact: &[bool; LEGS],
+        g: &[f64; LEGS],
+        rut: &[Option<f64>; LEGS],
+        support: &Plane,
+    ) -> Option<GroundFit> {
+        if self.lambda == 0.0 {
+            return Some(GroundFit {
+                plane: *support,
+                sinkage: [0.0; LEGS],
+                coeff: 0.0,
+            });
+        }
+        let legs = || (0..LEGS).filter(|&l| contact[l]);
+        let n = legs().count() as f64;
+        // feet raised by a known rut depth; regressor -F_max^2 for the others
+        let point = |l: usize| feet[l] + Vector3::z() * rut[l].unwrap_or(0.0);
+        let q = |l: usize| if rut[l].is_some() { 0.0 } else { -g[l] };
+        let mean = legs().fold(Vector3::zeros(), |s, l| s + point(l)) / n;
+        let q_mean = legs().map(q).sum::<f64>() / n;
+        self.ata *= self.lambda;
+        self.atz *= self.lambda;
+        for l in legs() {
+            let d = point(l) - mean;
+            let row = Vector3::new(d.x, d.y, q(l) - q_mean);
+            self.ata += row * row.transpose();
+            self.atz += row * d.z;
+        }
+        let mut m = self.ata;
+        m[(2, 2)] += RIDGE * (1.0 + m.trace());
+        let (a1, a2, c) = match m.cholesky().map(|ch| ch.solve(&self.atz)) {
+            Some(s) if s[2] >= 0.0 => (s[0], s[1], s[2]),
+            // unphysical (the ground rebounds): the slope alone
+            _ => {
+                let m2 = Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
+                let s = m2
+                    .cholesky()?
+                    .solve(&Vector2::new(self.atz[0], self.atz[1]));
+                (s[0], s[1], 0.0)
+            }
+        };
+        let mut sinkage = [0.0; LEGS];
+        for l in legs() {
+            sinkage[l] = rut[l].unwrap_or(c * g[l]);
+        }
+        // a0 from this cycle's feet, raised by their sinkage
+        let a0 = legs()
+            .map(|l| feet[l].z + sinkage[l] - a1 * feet[l].x - a2 * feet[l].y)
+            .sum::<f64>()
+            / n;
+        let rss: f64 = legs()
+            .map(|l| (a0 + a1 * feet[l].x + a2 * feet[l].y - feet[l].z - sinkage[l]).powi(2))
+            .sum();
+        Some(GroundFit {
+            plane: Plane {
+                a: [a0, a1, a2],
+                residual: (rss / n).sqrt(),
+            },
+            sinkage,
+            coeff: c / FORCE_UNIT_N.powi(2),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plane;
+
+    const STANCE: [(f64, f64); LEGS] = [
+        (1.8, 1.4),
+        (0.0, 1.8),
+        (-1.8, 1.4),
+        (1.8, -1.4),
+        (0.0, -1.8),
+        (-1.8, -1.4),
+    ];
+
+    /// Feet on a 10 deg slope rising along +x, sunk by c F^2 under loads that change from
+    /// cycle to cycle (the gait shifting weight), with the torso bobbing: the support plane is
+    /// off the slope, the ground fit finds it and c.
+    #[test]
+    fn sunk_feet_give_the_slope_and_the_soil() {
+        let (c, slope) = (3.3e-10, 10f64.to_radians().tan());
+        let mut ground = Ground::new(1.0, 1e-3);
+        let contact = [true; LEGS];
+        let mut worst_support = 0.0f64;
+        let mut peak = [0.0f64; LEGS];
+        let mut last = None;
+        for k in 0..3000 {
+            let t = k as f64 * 1e-3;
+            // loads heavier at the rear, with a slow wave across the legs
+            let force: [f64; LEGS] = core::array::from_fn(|l| {
+                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
+            });
+            // each foot sunk by the most it has carried, the torso bobbing
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                peak[l] = peak[l].max(force[l]);
+                let (x, y) = STANCE[l];
+                let z = -0.4 + 0.02 * (t * 5.0).sin() + slope * x - c * peak[l].powi(2);
+                Vector3::new(x, y, z)
+            });
+            let support = plane::fit(&feet).unwrap();
+            worst_support = worst_support.max((support.a[1] - slope).abs());
+            last = ground.update(&feet, &force, &contact, Some(&support));
+        }
+        let fit = last.unwrap();
+        assert!(
+            worst_support > 0.005,
+            "the loads must tilt the support plane"
+        );
+        assert!((fit.plane.a[1] - slope).abs() < 1e-6, "{:?}", fit.plane);
+        assert!(fit.plane.a[2].abs() < 1e-6);
+        assert!((fit.coeff / c - 1.0).abs() < 1e-3, "{}", fit.coeff);
+        assert!(fit.plane.residual < 1e-6);
+    }
+
+    /// A foot that lands in a rut 40 mm deep, under less load than dug it, is that deep: the
+    /// fit takes the landing depth for its sinkage and keeps the slope.
+    #[test]
+    fn a_foot_in_a_rut_keeps_the_slope() {
+        let (c, slope) = (3.3e-10, 10f64.to_radians().tan());
+        let mut ground = Ground::new(1.0, 1e-3);
+        let mut contact = [true; LEGS];
+        let mut peak = [0.0f64; LEGS];
+        let mut last = None;
+        for k in 0..4000 {
+            let t = k as f64 * 1e-3;
+            let mut force: [f64; LEGS] = core::array::from_fn(|l| {
+                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
+            });
+            // LR lifts at 2 s and lands at 2.5 s in a rut, carrying 4 kN (9 mm in virgin soil)
+            contact[2] = !(2000..2500).contains(&k);
+            if !contact[2] {
+                (force[2], peak[2]) = (0.0, 0.0);
+            } else if k >= 2500 {
+                force[2] = 4000.0;
+            }
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                peak[l] = peak[l].max(force[l]);
+                let (x, y) = STANCE[l];
+                let sunk = if l == 2 && k >= 2500 {
+                    0.04
+                } else {
+                    c * peak[l].powi(2)
+                };
+                Vector3::new(x, y, -0.4 + slope * x - sunk)
+            });
+            let pts: Vec<_> = (0..LEGS).filter(|&l| contact[l]).map(|l| feet[l]).collect();
+            let support = plane::fit(&pts).unwrap();
+            last = ground.update(&feet, &force, &contact, Some(&support));
+        }
+        let fit = last.unwrap();
+        assert!((fit.sinkage[2] - 0.04).abs() < 1e-4, "{:?}", fit.sinkage);
+        assert!((fit.plane.a[1] - slope).abs() < 1e-5, "{:?}", fit.plane);
+        assert!((fit.coeff / c - 1.0).abs() < 1e-2, "{}", fit.coeff);
+    }
+
+    /// Equal loads tell nothing about the soil: c stays zero and the slope is the plane's.
+    #[test]
+    fn equal_loads_leave_the_support_plane() {
+        let mut ground = Ground::new(1.0, 1e-3);
+        let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+            let (x, y) = STANCE[l];
+            Vector3::new(x, y, -0.4 + 0.1 * x - 0.05 * y)
+        });
+        let support = plane::fit(&feet).unwrap();
+        let fit = ground
+            .update(&feet, &[6000.0; LEGS], &[true; LEGS], Some(&support))
+            .unwrap();
+        assert_eq!(fit.coeff, 0.0);
+        for k in 0..3 {
+            assert!(
+                (fit.plane.a[k] - support.a[k]).abs() < 1e-9,
+                "{:?}",
+                fit.plane
+            );
+        }
+        // no memory: the support plane itself
+        let mut off = Ground::new(0.0, 1e-3);
+        let fit = off
+            .update(&feet, &[6000.0; LEGS], &[true; LEGS], Some(&support))
+            .unwrap();
+        assert_eq!(fit.plane, support);
+        // a degenerate support set gives nothing, and NaN loads count as no load
+        assert!(ground
+            .update(&feet, &[f64::NAN; LEGS], &[true; LEGS], None)
+            .is_none());
+        assert_eq!(ground.f_max, [0.0; LEGS]);
+    }
+}
