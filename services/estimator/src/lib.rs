@@ -59,9 +59,10 @@ impl Estimator {
         };
         let mut support = [Vector3::zeros(); LEGS];
         let mut support_leg = [0u32; LEGS];
-        let mut feet = [Vector3::zeros(); LEGS];
+        let feet: [Vector3<f64>; LEGS] =
+            core::array::from_fn(|l| r * self.robot.legs[l].fk(&s.legs[l].q)); // eq. 1, 3
         let mut n = 0;
-        for l in 0..LEGS {
+        for (l, &p) in feet.iter().enumerate() {
             let f = s.legs[l].foot_force;
             // hysteresis: on above the upper threshold, off below the lower one
             if f > self.cfg.contact_on_n {
@@ -69,9 +70,7 @@ impl Estimator {
             } else if f < self.cfg.contact_off_n {
                 self.contact[l] = false;
             }
-            let p = r * self.robot.legs[l].fk(&s.legs[l].q); // eq. 1, 3
             out.foot_b[l] = p.into();
-            feet[l] = p;
             if self.contact[l] {
                 out.contact_mask |= 1 << l;
                 support[n] = p;
