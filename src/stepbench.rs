@@ -145,8 +145,11 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
 
     // the launch file's planner on a 10 deg slope estimate with a trunk reported ahead: the
     // posture network, heading hold and the obstacle map every cycle
+    let a = 10f64.to_radians().tan();
     let slope = ipc_types::TerrainEstimate {
         plane_valid: 1,
+        plane: [-0.4, a, 0.0],
+        ground: [-0.4, a, 0.0],
         slope_pitch: -10f64.to_radians(),
         ..Default::default()
     };

@@ -442,11 +442,18 @@ impl Planner {
         }
     }
 
-    /// Takes the cycle's terrain estimate into the low-passed slope.
+    /// Takes the cycle's support plane into the low-passed slope. The feet are planned on the
+    /// plane they stand on (eq. 4-5), not on the ground before they sank (`slope_pitch`): the
+    /// torso's attitude against its feet is what the legs set.
     fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
         if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
             let k = 1e-3 / SLOPE_FILTER_S;
-            let now = [t.slope_pitch, t.slope_roll];
+            let (pitch, roll) = estimator::plane::Plane {
+                a: t.plane,
+                residual: t.residual,
+            }
+            .slope();
+            let now = [pitch, roll];
             self.slope = Some(match self.slope {
                 Some(f) => [f[0] + k * (now[0] - f[0]), f[1] + k * (now[1] - f[1])],
                 None => now,
@@ -785,35 +792,46 @@ mod tests {
         }
     }
 
+    /// An estimate of feet and ground on a slope of `pitch` (eq. 2 convention, negative uphill).
+    pub(crate) fn sloped(pitch: f64) -> TerrainEstimate {
+        TerrainEstimate {
+            plane_valid: 1,
+            plane: [-0.4, -pitch.tan(), 0.0],
+            ground: [-0.4, -pitch.tan(), 0.0],
+            slope_pitch: pitch,
+            ..Default::default()
+        }
+    }
+
+    /// The setpoints when walking starts, the torso set by `cfg` against `est`.
+    fn at_walk_start(cfg: PlannerConfig, est: &TerrainEstimate) -> [LegSetpoint; LEGS] {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut p = Planner::new(&cfg, &robot);
+        let n = (p.walk_start() * 1000.0) as u64;
+        let mut sp = None;
+        for k in 0..=n {
+            sp = Some(p.step(&PlannerInputs {
+                cycle: k,
+                terrain: Some(est),
+                ..Default::default()
+            }));
+        }
+        sp.unwrap()
+    }
+
     /// A level torso (pitch 0) on a 10 deg uphill slope: the feet planned in the torso frame
-    /// rise towards the front with the slope; parallel (pitch 10) they lie level.
+    /// rise towards the front with the slope; parallel (pitch 10) they lie level. A roll alone
+    /// keeps them level along the slope and tilts them across.
     #[test]
     fn the_torso_pitch_is_set_against_the_estimated_slope() {
-        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let slope = 10f64.to_radians();
-        let est = TerrainEstimate {
-            plane_valid: 1,
-            slope_pitch: -slope,
-            ..Default::default()
-        };
+        let est = sloped(-slope);
         for (pitch, rise) in [(0.0, slope.tan()), (10.0, 0.0), (5.0, (slope / 2.0).tan())] {
-            let mut p = Planner::new(
-                &PlannerConfig {
-                    torso_pitch_deg: Some(pitch),
-                    ..cfg()
-                },
-                &robot,
-            );
-            let n = (p.walk_start() * 1000.0) as u64;
-            let mut sp = None;
-            for k in 0..=n {
-                sp = Some(p.step(&PlannerInputs {
-                    cycle: k,
-                    terrain: Some(&est),
-                    ..Default::default()
-                }));
-            }
-            let sp = sp.unwrap();
+            let cfg = PlannerConfig {
+                torso_pitch_deg: Some(pitch),
+                ..cfg()
+            };
+            let sp = at_walk_start(cfg, &est);
             // LF (front) and LR (rear), both down at the start of walking
             let (f, r) = (sp[0].foot_pos, sp[2].foot_pos);
             let measured = (f[2] - r[2]) / (f[0] - r[0]);
@@ -822,24 +840,12 @@ mod tests {
                 "pitch {pitch}: {measured} vs {rise}"
             );
         }
-        // roll alone, left side up 4 deg: parallel along the slope, the left feet lower
-        let mut p = Planner::new(
-            &PlannerConfig {
-                torso_roll_deg: Some(4.0),
-                ..cfg()
-            },
-            &robot,
-        );
-        let n = (p.walk_start() * 1000.0) as u64;
-        let mut sp = None;
-        for k in 0..=n {
-            sp = Some(p.step(&PlannerInputs {
-                cycle: k,
-                terrain: Some(&est),
-                ..Default::default()
-            }));
-        }
-        let sp = sp.unwrap();
+        // left side up 4 deg: the left feet lower in the torso frame
+        let cfg = PlannerConfig {
+            torso_roll_deg: Some(4.0),
+            ..cfg()
+        };
+        let sp = at_walk_start(cfg, &est);
         let (f, r, lm, rm) = (
             sp[0].foot_pos,
             sp[2].foot_pos,
@@ -986,11 +992,7 @@ mod tests {
             ..cfg()
         };
         let slope = -10f64.to_radians();
-        let est = TerrainEstimate {
-            plane_valid: 1,
-            slope_pitch: slope,
-            ..Default::default()
-        };
+        let est = sloped(slope);
         let net_path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../posture-net.toml");
         let net = posture::Net::load(std::path::Path::new(net_path)).unwrap();
         for with_net in [false, true] {
