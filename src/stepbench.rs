@@ -121,7 +121,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
 
     let mut est = estimator::Estimator::new(&f.estimator, &robot);
     out.push(measure(
-        "estimator (FK, contact, plane fit)",
+        "estimator (FK, contact, planes, sinkage)",
         200,
         1000,
         |n| {
