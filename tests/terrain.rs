@@ -5,8 +5,9 @@ mod common;
 use common::*;
 use hexsim::terrain::Terrain;
 
-/// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground, the
-/// feet carrying the weight, the torso at the attitude the planner chose (the energy-optimal
+/// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground by the
+/// posture's safety zone at the end (on the foam patch the first dips under the soft foot come
+/// before the lift answers), the feet carrying the weight, the torso at the attitude the planner chose (the energy-optimal
 /// posture of launch.toml; parallel to the true ground before it has one).
 fn stands_on(terrain: &str, port: u16) {
     let _one = exclusive();
@@ -41,7 +42,8 @@ fn stands_on(terrain: &str, port: u16) {
         0.0,
         "{terrain}: torso on the ground"
     );
-    assert!(g("torso_clearance_m") > 0.1, "{terrain}: {end}");
+    // the safety zone (eq. 7-10) the posture keeps against the estimated ground
+    assert!(g("torso_clearance_m") >= safety_zone(), "{terrain}: {end}");
     // walking slowly: the feet carry the weight within 2 %
     assert!(
         (g("foot_load_ratio") - 1.0).abs() < 0.02,
@@ -247,6 +249,11 @@ fn the_tripod_gait_walks() {
 fn nesm_threshold() -> f64 {
     let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
     launch.file.planner.posture.unwrap().min_nesm_m
+}
+
+fn safety_zone() -> f64 {
+    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
+    launch.file.planner.posture.unwrap().min_clearance_m
 }
 
 /// Runs the tripod gait on `terrain` in lockstep and reads the obstacle check of its recording

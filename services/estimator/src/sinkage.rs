@@ -7,8 +7,10 @@
 //! squares over the last `memory` seconds of support feet, each cycle's feet centred on their
 //! mean so that the torso's own motion (a0) drops out; the ground is the support feet raised
 //! by their sinkage. A foot that lands in an earlier footprint (a rut) starts that deep: how
-//! far below the ground it touched down is its sinkage until its load digs deeper. On stiff
-//! ground c comes out near zero and the slope is the support plane's.
+//! far below the ground it touched down is its sinkage until its load digs deeper. One foot
+//! of at least four that stands far deeper than its load explains (a soft patch) is taken at
+//! its depth and does not tilt the ground. On stiff ground c comes out near zero and the slope
+//! is the support plane's.
 
 use crate::plane::Plane;
 use ipc_types::LEGS;
@@ -18,6 +20,9 @@ use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 const FORCE_UNIT_N: f64 = 1.0e4;
 /// Keeps c at zero while the loads are all alike (nothing tells it apart).
 const RIDGE: f64 = 1e-9;
+/// A foot this much deeper below the ground than its load explains stands in something
+/// softer (a patch of foam, a hole): its depth is its sinkage, and it does not tilt the fit, m.
+const SOFT_M: f64 = 0.03;
 
 #[derive(Debug, Clone)]
 pub struct Ground {
@@ -88,6 +93,23 @@ impl Ground {
             g[l] = (self.f_max[l] / FORCE_UNIT_N).powi(2);
             if self.landed[l] > c_last * g[l] {
                 rut[l] = Some(self.landed[l]);
+            }
+        }
+        // the one foot deepest below the last ground beyond what explains it
+        let n = contact.iter().filter(|&&c| c).count();
+        if let (Some(last), true) = (self.last, n >= 4) {
+            let a = last.plane.a;
+            let unexplained = |l: usize| {
+                let below = a[0] + a[1] * feet[l].x + a[2] * feet[l].y - feet[l].z;
+                (below - rut[l].unwrap_or(c_last * g[l]), below)
+            };
+            let deepest = (0..LEGS)
+                .filter(|&l| contact[l])
+                .map(|l| (l, unexplained(l)))
+                .max_by(|x, y| x.1 .0.total_cmp(&y.1 .0));
+            if let Some((l, (extra, below))) = deepest.filter(|d| d.1 .0 > SOFT_M) {
+                let _ = extra;
+                rut[l] = Some(below);
             }
         }
         self.contact = *contact;

@@ -127,6 +127,8 @@ pub struct Planner {
     rig: Option<usize>,
     /// Low-passed estimated slope (pitch, roll), rad, once there is one.
     slope: Option<[f64; 2]>,
+    /// The estimator's last torso clearance above the ground, m (eq. 7-10).
+    clearance: Option<f64>,
     posture: Option<PostureState>,
     avoid: Option<Avoidance>,
     walk: Option<Walk>,
@@ -160,7 +162,14 @@ struct PostureState {
     searches: u64,
     /// The last search found no feasible posture (the target is kept).
     infeasible: bool,
+    /// Height added to the target to keep the safety zone against the estimated ground, m.
+    lift: f64,
 }
+
+/// How fast the safety-zone lift answers a clearance deficit, and gives way again once the
+/// torso clears: m/s per m of deficit or surplus, 1 / s.
+const LIFT_RISE: f64 = 5.0;
+const LIFT_FALL: f64 = 0.2;
 
 /// What the posture chooser did, for the planner's statistics.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -170,6 +179,8 @@ pub struct PostureReport {
     pub net_cycles: u64,
     pub searches: u64,
     pub infeasible: bool,
+    /// Height added for the safety zone against the estimated ground, m.
+    pub lift: f64,
 }
 
 /// One leg's plan at one instant, before forces.
@@ -183,6 +194,20 @@ struct FootPlan {
 }
 
 impl PostureState {
+    /// The safety zone (eq. 7-10) against the ground the estimator sees: a soft patch under
+    /// one foot or a bump the stride model does not know can bring the torso nearer than
+    /// `min_clearance_m`; then the target height rises (integral action) until it clears, and
+    /// sinks back once it is not needed.
+    fn guard(&mut self, clearance: Option<f64>) {
+        let c = self.model.config();
+        if let Some(clear) = clearance.filter(|c| c.is_finite()) {
+            let most = c.max_height_m - c.min_height_m;
+            let deficit = c.min_clearance_m - clear;
+            let gain = if deficit > 0.0 { LIFT_RISE } else { LIFT_FALL };
+            self.lift = (self.lift + gain * deficit * 1e-3).clamp(0.0, most);
+        }
+    }
+
     /// Updates the target for `slope`: the network when it covers the slope, else one step of
     /// the direct search (restarted when the slope has moved on).
     fn choose(&mut self, slope: &posture::Slope) {
@@ -252,6 +277,7 @@ impl Planner {
                     .unwrap_or(1)
             }),
             slope: None,
+            clearance: None,
             posture: cfg.posture.as_ref().map(|pc| PostureState {
                 model: posture::EnergyModel::new(cfg, pc, robot, POSTURE_SEARCH_DT),
                 net: None,
@@ -265,6 +291,7 @@ impl Planner {
                 net_cycles: 0,
                 searches: 0,
                 infeasible: false,
+                lift: 0.0,
             }),
             avoid: cfg.avoid.as_ref().map(Avoidance::new),
             walk: None,
@@ -454,6 +481,7 @@ impl Planner {
             }
             .slope();
             let now = [pitch, roll];
+            self.clearance = Some(t.clearance);
             self.slope = Some(match self.slope {
                 Some(f) => [f[0] + k * (now[0] - f[0]), f[1] + k * (now[1] - f[1])],
                 None => now,
@@ -478,12 +506,15 @@ impl Planner {
                 roll: slope[1],
             };
             ps.choose(&s);
+            ps.guard(self.clearance);
             let parallel = posture::Posture {
                 height: self.cfg.body_height,
                 pitch: s.pitch,
                 roll: s.roll,
             };
-            let target = ps.target.unwrap_or(parallel);
+            let mut target = ps.target.unwrap_or(parallel);
+            let top = ps.model.config().max_height_m;
+            target.height = (target.height + ps.lift).min(top.max(target.height));
             let cur = ps.current.get_or_insert(parallel);
             let step = |v: &mut f64, to: f64, max: f64| *v += (to - *v).clamp(-max, max);
             step(&mut cur.height, target.height, ps.rate[0]);
@@ -518,6 +549,7 @@ impl Planner {
             net_cycles: p.net_cycles,
             searches: p.searches,
             infeasible: p.infeasible,
+            lift: p.lift,
         })
     }
 
@@ -799,8 +831,46 @@ mod tests {
             plane: [-0.4, -pitch.tan(), 0.0],
             ground: [-0.4, -pitch.tan(), 0.0],
             slope_pitch: pitch,
+            clearance: 0.2,
             ..Default::default()
         }
+    }
+
+    /// The estimated torso clearance under the safety zone lifts the target height until it
+    /// clears; a clear torso lets the lift go again, slowly.
+    #[test]
+    fn a_torso_too_near_the_ground_is_lifted() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = PlannerConfig {
+            posture: Some(posture_cfg()),
+            ..cfg()
+        };
+        let mut p = Planner::new(&c, &robot);
+        let mut est = sloped(0.0);
+        let start = (p.walk_start() * 1000.0) as u64;
+        let run = |p: &mut Planner, est: &TerrainEstimate, from: u64, n: u64| {
+            for k in from..from + n {
+                p.step(&PlannerInputs {
+                    cycle: k,
+                    terrain: Some(est),
+                    ..Default::default()
+                });
+            }
+        };
+        run(&mut p, &est, 0, start + 1000);
+        assert_eq!(p.posture_report().unwrap().lift, 0.0);
+        // 3 cm short of the zone for 0.2 s: 5 / s x 0.03 m x 0.2 s = 0.03 m
+        est.clearance = posture_cfg().min_clearance_m - 0.03;
+        run(&mut p, &est, start + 1000, 200);
+        let lift = p.posture_report().unwrap().lift;
+        assert!((lift - 0.03).abs() < 1e-3, "{lift}");
+        // clear by 0.1 m: it gives way at 0.2 / s x 0.1 m = 0.02 m/s
+        est.clearance = posture_cfg().min_clearance_m + 0.1;
+        run(&mut p, &est, start + 1200, 1000);
+        let after = p.posture_report().unwrap().lift;
+        assert!((after - 0.01).abs() < 1e-3, "{after}");
+        run(&mut p, &est, start + 2200, 1000);
+        assert_eq!(p.posture_report().unwrap().lift, 0.0);
     }
 
     /// The setpoints when walking starts, the torso set by `cfg` against `est`.

@@ -132,6 +132,7 @@ fn main() -> Result<()> {
             "net_cycles": r.net_cycles,
             "searches": r.searches,
             "infeasible": r.infeasible,
+            "lift_m": r.lift,
         })
     });
     shell.write_stats("planner", &stats)?;
