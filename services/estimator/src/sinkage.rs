@@ -107,8 +107,7 @@ impl Ground {
                 .filter(|&l| contact[l])
                 .map(|l| (l, unexplained(l)))
                 .max_by(|x, y| x.1 .0.total_cmp(&y.1 .0));
-            if let Some((l, (extra, below))) = deepest.filter(|d| d.1 .0 > SOFT_M) {
-                let _ = extra;
+            if let Some((l, (_, below))) = deepest.filter(|d| d.1 .0 > SOFT_M) {
                 rut[l] = Some(below);
             }
         }
@@ -278,6 +277,29 @@ mod tests {
         assert!((fit.sinkage[2] - 0.04).abs() < 1e-4, "{:?}", fit.sinkage);
         assert!((fit.plane.a[1] - slope).abs() < 1e-5, "{:?}", fit.plane);
         assert!((fit.coeff / c - 1.0).abs() < 1e-2, "{}", fit.coeff);
+    }
+
+    /// One foot sinking 0.2 m into a soft patch under an ordinary load: the ground stays the
+    /// plane of the others and that foot's sinkage is its depth.
+    #[test]
+    fn a_foot_in_a_soft_patch_does_not_tilt_the_ground() {
+        let slope = 5f64.to_radians().tan();
+        let mut ground = Ground::new(1.0, 1e-3);
+        let force = [6000.0; LEGS];
+        let mut last = None;
+        for k in 0..3000 {
+            let soft = 0.2 * (k as f64 / 1000.0).min(1.0);
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                let (x, y) = STANCE[l];
+                Vector3::new(x, y, -0.4 + slope * x - if l == 1 { soft } else { 0.0 })
+            });
+            let support = plane::fit(&feet).unwrap();
+            last = ground.update(&feet, &force, &[true; LEGS], Some(&support));
+        }
+        let fit = last.unwrap();
+        assert!((fit.plane.a[1] - slope).abs() < 1e-3, "{:?}", fit.plane);
+        assert!(fit.plane.a[2].abs() < 1e-3, "{:?}", fit.plane);
+        assert!((fit.sinkage[1] - 0.2).abs() < 0.01, "{:?}", fit.sinkage);
     }
 
     /// Equal loads tell nothing about the soil: c stays zero and the slope is the plane's.
