@@ -351,7 +351,8 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         pitch: -(slope as f64).to_radians(),
         roll: 0.0,
     };
-    let grids = |slope: i32| -> Vec<(f64, &[f64])> {
+    // per slope: (roll, heights) of each grid, the model's optimum solved once
+    let grid_of = |slope: i32| -> Vec<(f64, &[f64])> {
         let roll = planner::posture::optimise(&model, slope_of(slope))
             .map_or(0.0, |p| p.roll.to_degrees().round());
         // the rolled grid only near the ground: the level one shows energy rising with height
@@ -360,6 +361,13 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             g.push((roll, &heights[..3]));
         }
         g
+    };
+    let all_grids = [(10, grid_of(10)), (14, grid_of(14))];
+    let grids = |slope: i32| {
+        all_grids
+            .iter()
+            .find(|(s, _)| *s == slope)
+            .map_or(Vec::new(), |(_, g)| g.clone())
     };
     for (slope, terrain) in [
         (10, "terrain/hillside-soil-10.toml"),

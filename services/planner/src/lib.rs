@@ -514,7 +514,7 @@ impl Planner {
             };
             let mut target = ps.target.unwrap_or(parallel);
             let top = ps.model.config().max_height_m;
-            target.height = (target.height + ps.lift).min(top.max(target.height));
+            target.height = (target.height + ps.lift).min(top);
             let cur = ps.current.get_or_insert(parallel);
             let step = |v: &mut f64, to: f64, max: f64| *v += (to - *v).clamp(-max, max);
             step(&mut cur.height, target.height, ps.rate[0]);
