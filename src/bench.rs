@@ -331,6 +331,55 @@ fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
     Ok(s)
 }
 
+/// A realtime run (no recorder) in which leg worker 2 is stopped (SIGSTOP) from 40 % to 80 %
+/// of the run: how precisely sensor-io's gather wait ends at its deadline.
+fn mesh_run_stalled(a: &BenchArgs) -> Result<Value> {
+    let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-stall", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let summary = dir.join("summary.json");
+    let launch = hexmesh_config::Launch::load(&a.file)?;
+    let (_, _, domain) = launch.resolve(None, None, None);
+    let mut child = Command::new(std::env::current_exe()?)
+        .arg("launch")
+        .arg(&a.file)
+        .args(["--clock", "realtime", "--duration", &a.duration.to_string()])
+        .arg("--no-record")
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdout(Stdio::null())
+        .spawn()
+        .context("running the mesh")?;
+    let t0 = Instant::now();
+    let pid = loop {
+        let found = crate::nodes::list(&domain)?
+            .into_iter()
+            .find(|n| n.0 == "leg-ctrl-2" && n.2 == "alive")
+            .and_then(|n| n.1.parse::<i32>().ok());
+        let sensor_io = crate::nodes::list(&domain)?
+            .iter()
+            .any(|n| n.0 == "sensor-io" && n.2 == "alive");
+        match found {
+            Some(p) if sensor_io => break p,
+            _ if t0.elapsed() > Duration::from_secs(60) => bail!("the mesh did not come up"),
+            _ => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    let up = t0.elapsed();
+    std::thread::sleep(Duration::from_secs_f64(a.duration * 0.4));
+    // SAFETY: signals to our own mesh's leg worker.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs_f64(a.duration * 0.4));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let status = child.wait()?;
+    if !status.success() {
+        bail!("stalled run failed: {status}");
+    }
+    tracing::debug!(?up, "stalled run");
+    let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(s)
+}
+
 pub fn run(a: BenchArgs) -> Result<i32> {
     println!(
         "hexmesh bench on {} ({} cores)",
@@ -364,6 +413,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     let rt = mesh_run(&a, "realtime")?;
     println!("mesh in lockstep for {} s of robot time ...", a.duration);
     let ls = mesh_run(&a, "lockstep")?;
+    println!(
+        "mesh in realtime for {} s, leg worker 2 stopped for 40 % of it ...",
+        a.duration
+    );
+    let stalled = mesh_run_stalled(&a)?;
 
     let row = |name: &str, v: &Value| {
         let g = |k: &str| v[k].as_f64().unwrap_or(0.0);
@@ -386,6 +440,17 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         100.0 * rt["deadline_misses"].as_f64().unwrap_or(0.0) / cycles.max(1) as f64,
         rt["held_leg_cycles"],
         rt["plant_overruns"]
+    );
+    let late = &stalled["gather_late_us"];
+    let held = &stalled["held_per_leg"];
+    println!(
+        "gather deadline with a stalled worker: {} cycles reached it; ended late by p50 {:.0} us, p99 {:.0} us, max {:.0} us; {} deadline misses; held per leg {}",
+        late["count"],
+        late["p50_us"].as_f64().unwrap_or(0.0),
+        late["p99_us"].as_f64().unwrap_or(0.0),
+        late["max_us"].as_f64().unwrap_or(0.0),
+        stalled["deadline_misses"],
+        held
     );
     let ls_rate = ls["cycles"].as_f64().unwrap_or(0.0) / ls["wall_s"].as_f64().unwrap_or(1.0);
     println!(
@@ -428,7 +493,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             .collect();
         let plant: serde_json::Map<String, Value> = plant.into_iter().collect();
         let pinned: serde_json::Map<String, Value> = pinned.into_iter().collect();
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned });
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)

@@ -372,6 +372,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     // children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time
     // SAFETY: prctl with integer arguments.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
+    // held for the run: the kernel drops the request when the file is closed
+    let _wakeup_latency = launch
+        .file
+        .mesh
+        .cpu_wakeup_latency_us
+        .filter(|_| clock == ClockMode::Realtime)
+        .and_then(cpu_wakeup_latency);
     let started = Instant::now();
     tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
 
@@ -816,6 +823,25 @@ impl LogForwarder {
         }
         if let Some(t) = self.thread.take() {
             let _ = t.join();
+        }
+    }
+}
+
+/// Asks Linux PM QoS for CPU wake-ups within `us` while the returned file stays open (an idle
+/// vCPU here woke an hrtimer 41 us late at p50 and 229 us at p99, 22 and 56 us with 0).
+fn cpu_wakeup_latency(us: u32) -> Option<std::fs::File> {
+    let r = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .and_then(|mut f| f.write_all(&(us as i32).to_ne_bytes()).map(|()| f));
+    match r {
+        Ok(f) => {
+            tracing::info!(us, "CPU wake-up latency requested (PM QoS)");
+            Some(f)
+        }
+        Err(e) => {
+            tracing::warn!(us, "cannot request a CPU wake-up latency (/dev/cpu_dma_latency: {e}); wake-ups may be late");
+            None
         }
     }
 }

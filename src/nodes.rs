@@ -6,6 +6,14 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 pub fn run(domain: &str) -> Result<i32> {
+    for (name, pid, kind) in list(domain)? {
+        println!("{name}\t{pid}\t{kind}");
+    }
+    Ok(0)
+}
+
+/// (name, pid, state) of every node of the domain, sorted.
+pub fn list(domain: &str) -> Result<Vec<(String, String, &'static str)>> {
     set_log_level(LogLevel::Error);
     let cfg = domain_config(domain)?;
     let mut rows = Vec::new();
@@ -24,8 +32,5 @@ pub fn run(domain: &str) -> Result<i32> {
     })
     .map_err(|e| anyhow!("listing nodes: {e:?}"))?;
     rows.sort();
-    for (name, pid, kind) in rows {
-        println!("{name}\t{pid}\t{kind}");
-    }
-    Ok(0)
+    Ok(rows)
 }

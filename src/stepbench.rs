@@ -79,7 +79,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
                 &mut buf,
             );
             let st = io.on_datagram(&buf, peer).unwrap();
-            black_box(sensor_io::to_robot_state(&st, 0));
+            black_box(sensor_io::to_robot_state(&st, false, 0));
             for l in 0..LEGS {
                 let c = LegCommand {
                     header: Header {
@@ -91,7 +91,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
                 };
                 io.on_command(&c);
             }
-            black_box(io.finish_cycle(0));
+            black_box(io.finish_cycle(0, 0));
         },
     ));
 

@@ -49,6 +49,27 @@ pub struct Summary {
     pub can_rejected: BTreeMap<String, u64>,
     /// The learning inner loop's history, when it ran.
     pub inner_loop: Option<InnerLoop>,
+    /// Runs of held cycles of a leg that had been controlled: leg, first cycle, cycles, and
+    /// the wall time they lasted, ms (a stretched cycle shows as more ms than cycles).
+    pub outages: Vec<Value>,
+    /// How late sensor-io's gather wait ended past its deadline, us (count, p50, p99, max).
+    pub gather_late_us: Value,
+    /// The robot link from sensor-io's side (docs/protocol.md): frames answered, answer time
+    /// (state in to command out, us), gaps, sessions, the robot's own missed commands.
+    pub robot_link: RobotLink,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct RobotLink {
+    pub frames_answered: u64,
+    pub answer_us: Value,
+    pub deadline_overruns: u64,
+    pub seq_gaps: u64,
+    pub sessions: u64,
+    pub robot_stop_cycles: u64,
+    pub session_hold_cycles: u64,
+    pub robot_missed_commands: u64,
+    pub last_robot_seq: u64,
 }
 
 /// Mean over the six legs, per 5 s bin of swing cycles (see `leg_ctrl::LegStats`).
@@ -152,6 +173,25 @@ impl Summary {
                 .map(|a| a.iter().map(|v| v.as_u64().unwrap_or(0)).collect())
                 .unwrap_or_default();
             s.held_leg_cycles = s.held_per_leg.iter().sum();
+            s.outages = io["outages"].as_array().cloned().unwrap_or_default();
+            s.gather_late_us = io["gather_late"].clone();
+            let g = |k: &str| io[k].as_u64().unwrap_or(0);
+            s.robot_link = RobotLink {
+                frames_answered: g("commands_sent"),
+                answer_us: io["answer"].clone(),
+                deadline_overruns: g("deadline_overruns"),
+                seq_gaps: g("seq_gaps"),
+                sessions: g("sessions"),
+                robot_stop_cycles: g("robot_stop_cycles"),
+                session_hold_cycles: g("session_hold_cycles"),
+                robot_missed_commands: g("robot_missed_commands"),
+                last_robot_seq: g("last_robot_seq"),
+            };
+            if s.plant.is_none() {
+                // a real robot: cycles are the frames answered, misses the robot's own count
+                s.cycles = s.robot_link.frames_answered;
+                s.deadline_misses = s.robot_link.robot_missed_commands;
+            }
             s.can_frames = io["can_frames"].as_u64().unwrap_or(0);
             if let Some(r) = io["can_rejected"].as_object() {
                 for (k, v) in r {
@@ -273,6 +313,64 @@ impl Summary {
                 if nonzero.is_empty() { "none".into() } else { nonzero.join(", ") },
                 g("commands_taken"),
                 g("missed_commands"),
+            ));
+        }
+        let rl = &self.robot_link;
+        let us = |k: &str| rl.answer_us[k].as_f64().unwrap_or(0.0);
+        line(format!(
+            "robot link:       {} frames answered (answer p50 {:.0} us, p99 {:.0} us, max {:.0} us, {} after the deadline), {} frames lost, {} session{}, robot reports {} missed commands",
+            rl.frames_answered,
+            us("p50_us"),
+            us("p99_us"),
+            us("max_us"),
+            rl.deadline_overruns,
+            rl.seq_gaps,
+            rl.sessions,
+            if rl.sessions == 1 { "" } else { "s" },
+            rl.robot_missed_commands,
+        ));
+        if rl.robot_stop_cycles > 0 || rl.session_hold_cycles > 0 {
+            line(format!(
+                "robot held:       {} cycles in a robot stop, {} cycles standing after a restart or stop (the mesh does not walk on)",
+                rl.robot_stop_cycles, rl.session_hold_cycles
+            ));
+        }
+        let late = |k: &str| self.gather_late_us[k].as_f64().unwrap_or(0.0);
+        if self.gather_late_us["count"].as_u64().unwrap_or(0) > 0 {
+            line(format!(
+                "gather deadline:  reached in {} cycles, ended late by p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+                self.gather_late_us["count"],
+                late("p50_us"),
+                late("p99_us"),
+                late("max_us")
+            ));
+        }
+        if !self.outages.is_empty() {
+            let mut longest: Vec<&Value> = self.outages.iter().collect();
+            longest.sort_by_key(|o| std::cmp::Reverse(o["cycles"].as_u64().unwrap_or(0)));
+            let o: Vec<String> = longest
+                .iter()
+                .take(12)
+                .map(|o| {
+                    format!(
+                        "{} {} cycles/{:.0} ms at {}",
+                        hexmesh_robot::LEG_NAMES
+                            .get(o["leg"].as_u64().unwrap_or(9) as usize)
+                            .unwrap_or(&"?"),
+                        o["cycles"],
+                        o["wall_ms"].as_f64().unwrap_or(0.0),
+                        o["first_cycle"]
+                    )
+                })
+                .collect();
+            line(format!(
+                "outages (longest): {}{}",
+                o.join(", "),
+                if self.outages.len() > 12 {
+                    format!(" and {} more", self.outages.len() - 12)
+                } else {
+                    String::new()
+                }
             ));
         }
         let r: Vec<String> = self

@@ -6,6 +6,9 @@
                                      recorder's counters and the log lines aside)
   check_mcap.py --leg-gap FILE LEG   the longest run of cycles without a command from LEG, and
                                      how much sensor-io's held counter of LEG rose over it
+  check_mcap.py --window FILE T0 T1  over host CLOCK_MONOTONIC [T0, T1] ns: plant cycles (truth
+                                     samples published), sensor-io's held counters' rise per
+                                     leg, the torso's least clearance and largest tilt
 
 Validation: the summary section and its indexes are present and consistent, every channel has
 a JSON Schema, every message of every channel decodes as JSON and has the schema's top-level
@@ -132,7 +135,41 @@ def leg_gap(path, leg):
     return 0
 
 
+def window(path, t0, t1):
+    import math
+    truth, stats = [], []
+    with open(path, "rb") as f:
+        topics = ["/hexmesh/plant/truth", "/hexmesh/io/stats"]
+        for schema, channel, message in make_reader(f).iter_messages(topics=topics, log_time_order=False):
+            body = json.loads(message.data)
+            t = body["header"]["publish_time_ns"]
+            if channel.topic == "/hexmesh/io/stats":
+                stats.append((t, body["held"]))
+            elif t0 <= t <= t1:
+                truth.append(body)
+    stats.sort(key=lambda x: x[0])
+    before = [h for t, h in stats if t < t0]
+    inside = [h for t, h in stats if t0 <= t <= t1]
+    if not before or not inside:
+        print(json.dumps({"error": "no io/stats around the window"}))
+        return 1
+    rise = [b - a for a, b in zip(before[-1], inside[-1])]
+    tilt = max((math.degrees(math.acos(max(-1.0, min(1.0, math.cos(b["rpy"][0]) * math.cos(b["rpy"][1]))))) for b in truth), default=0.0)
+    clearance = min((b["torso_clearance"] for b in truth), default=0.0)
+    print(json.dumps({
+        "wall_ms": (t1 - t0) / 1e6,
+        "plant_cycles": len(truth),
+        "io_cycles": len(inside),
+        "held_rise": rise,
+        "min_clearance_m": clearance,
+        "max_tilt_deg": tilt,
+    }))
+    return 0
+
+
 if __name__ == "__main__":
+    if len(sys.argv) == 5 and sys.argv[1] == "--window":
+        sys.exit(window(sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))
     if len(sys.argv) == 4 and sys.argv[1] == "--leg-gap":
         sys.exit(leg_gap(sys.argv[2], int(sys.argv[3])))
     if len(sys.argv) == 4 and sys.argv[1] == "--compare":

@@ -65,7 +65,9 @@ pub mod reject {
     pub const BUS_ERROR: usize = 8;
     /// The controller went bus-off.
     pub const BUS_OFF: usize = 9;
-    pub const COUNT: usize = 10;
+    /// An SLCAN reply the host did not ask for (a CR, BEL or `z` with nothing outstanding).
+    pub const UNEXPECTED_REPLY: usize = 10;
+    pub const COUNT: usize = 11;
     pub const NAMES: [&str; COUNT] = [
         "garbage",
         "unknown_id",
@@ -77,6 +79,7 @@ pub mod reject {
         "node_fault",
         "bus_error",
         "bus_off",
+        "unexpected_reply",
     ];
 }
 

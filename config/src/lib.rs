@@ -48,6 +48,11 @@ pub struct MeshSection {
     /// Time each stop stage waits before SIGKILL, s.
     #[serde(default = "default_stop_timeout")]
     pub stop_timeout_s: f64,
+    /// While the mesh runs, the launcher asks Linux PM QoS (`/dev/cpu_dma_latency`, root) for
+    /// CPU wake-ups within this many us, keeping idle CPUs out of deep idle states, as
+    /// `cyclictest` does; unset leaves the machine's setting.
+    #[serde(default)]
+    pub cpu_wakeup_latency_us: Option<u32>,
 }
 
 fn default_stop_timeout() -> f64 {
@@ -126,6 +131,26 @@ pub struct SensorIoConfig {
     pub deadline_us: u64,
     /// The same window in lockstep, ms.
     pub lockstep_deadline_ms: u64,
+    /// Robot sessions (docs/protocol.md): a frame continues the session when its `seq` is at
+    /// most this many frames ahead of the last accepted one...
+    #[serde(default = "default_session_max_gap_frames")]
+    pub session_max_gap_frames: u64,
+    /// ... and its `robot_time_ns` at most this much ahead, ms.
+    #[serde(default = "default_session_max_gap_ms")]
+    pub session_max_gap_ms: u64,
+    /// Consecutive frames of a new sequence that start a new session (a robot restart).
+    #[serde(default = "default_session_confirm_frames")]
+    pub session_confirm_frames: u32,
+}
+
+fn default_session_max_gap_frames() -> u64 {
+    50
+}
+fn default_session_max_gap_ms() -> u64 {
+    100
+}
+fn default_session_confirm_frames() -> u32 {
+    8
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -760,6 +785,25 @@ impl Launch {
             if addr.parse::<std::net::SocketAddr>().is_err() {
                 return bad(key, "not an address of the form ip:port");
             }
+        }
+        if f.mesh.cpu_wakeup_latency_us.is_some_and(|v| v > 10_000) {
+            return bad("mesh.cpu_wakeup_latency_us", "must be in 0..=10000 us");
+        }
+        let io = &f.sensor_io;
+        if !(1..=1000).contains(&io.session_max_gap_frames) {
+            return bad("sensor_io.session_max_gap_frames", "must be in 1..=1000");
+        }
+        if !(1..=10_000).contains(&io.session_max_gap_ms) {
+            return bad("sensor_io.session_max_gap_ms", "must be in 1..=10000 ms");
+        }
+        if !(2..=50).contains(&io.session_confirm_frames) {
+            return bad(
+                "sensor_io.session_confirm_frames",
+                "must be in 2..=50 (a restart is taken within 50 frames)",
+            );
+        }
+        if !(100..=100_000).contains(&io.deadline_us) {
+            return bad("sensor_io.deadline_us", "must be in 100..=100000 us");
         }
         let l = &f.leg_ctrl;
         if !(l.m_d > 0.0 && l.b_d > 0.0 && l.k_d >= 0.0) {

@@ -5,10 +5,10 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hexmesh_can::port::{poll_readable, CanPort, Role};
+use hexmesh_can::port::{CanPort, Role};
 use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
-use hexmesh_mesh::{now_ns, publish, Shell, ShellArgs};
+use hexmesh_mesh::{now_ns, poll_until, publish, Shell, ShellArgs};
 use hexmesh_protocol::{
     decode, encode_obstacles, encode_state, Frame, MAX_FRAME_LEN, OBSTACLES_FRAME_LEN,
     STATE_FRAME_LEN,
@@ -225,8 +225,10 @@ fn main() -> Result<()> {
     // realtime schedule: state frame n goes out at `tick`; its command is due by `tick + 1 ms`
     let mut tick = sent;
     let mut n: u64 = 0;
-    let mut nonblocking = false;
-    let mut set_timeout: Option<Duration> = None;
+    // every wait ends at an absolute deadline with ppoll (an hrtimer): a socket timeout would
+    // be rounded up to the kernel tick (a 700 us SO_RCVTIMEO blocked 8-12 ms here)
+    sock.set_nonblocking(true)?;
+    let fd = std::os::fd::AsRawFd::as_raw_fd(&sock);
     while n < cycles && !shell.stopping() {
         let due = tick + CYCLE_NS;
         let deadline = match clock {
@@ -235,22 +237,6 @@ fn main() -> Result<()> {
         };
         let mut answered = false;
         loop {
-            let now = mono_ns();
-            // past the deadline, take only what is already queued (the plant itself may be late)
-            let wait = deadline.saturating_sub(now);
-            if (wait < 2_000) != nonblocking {
-                nonblocking = !nonblocking;
-                sock.set_nonblocking(nonblocking)?;
-            }
-            // lockstep's timeout only guards against a dead mesh: set it once, not per datagram
-            let timeout = match clock {
-                ClockMode::Realtime => Duration::from_nanos(wait),
-                ClockMode::Lockstep => Duration::from_nanos(lockstep_timeout_ns),
-            };
-            if !nonblocking && set_timeout != Some(timeout) {
-                sock.set_read_timeout(Some(timeout))?;
-                set_timeout = (clock == ClockMode::Lockstep).then_some(timeout);
-            }
             match sock.recv(&mut inb) {
                 Ok(len) => match decode(&inb[..len]) {
                     Ok(Frame::Command(mut c)) if c.seq == frame.seq => {
@@ -262,7 +248,7 @@ fn main() -> Result<()> {
                                 if !pc.waiting(c.seq) || now >= deadline {
                                     break;
                                 }
-                                poll_readable(&can_fds, Duration::from_nanos(deadline - now))?;
+                                poll_until(&can_fds, deadline)?;
                             }
                             pc.apply(&mut c);
                         }
@@ -276,15 +262,12 @@ fn main() -> Result<()> {
                 },
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
-                    if wait < 2_000 {
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    // past the deadline, take only what was already queued
+                    if mono_ns() >= deadline || shell.stopping() {
                         break;
                     }
+                    poll_until(&[fd], deadline)?;
                 }
                 Err(e) => return Err(e.into()),
             }

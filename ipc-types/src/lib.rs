@@ -86,6 +86,24 @@ pub struct RobotState {
     /// Pump supply pressure, Pa, and supply flow, m^3/s.
     pub supply_pressure: f64,
     pub pump_flow: f64,
+    /// The robot's own `seq` of this frame (`header.seq` is the mesh's cycle, counted from
+    /// the first accepted frame; docs/protocol.md, "Sessions").
+    pub robot_seq: u64,
+    /// Robot session, 1 from the first accepted frame, +1 at every restart taken.
+    pub session: u32,
+    /// 1 while sensor-io holds every leg where it stands (a later session, or after a robot
+    /// stop): the mesh does not walk on.
+    pub session_hold: u32,
+}
+
+/// `robot_flags` bits of the state frame (docs/protocol.md).
+pub mod robot_flags {
+    /// The robot's emergency stop is pressed.
+    pub const ESTOP: u32 = 1 << 0;
+    /// The robot reports a fault of its own (hydraulics, valve drivers, sensors).
+    pub const FAULT: u32 = 1 << 1;
+    /// Either of them: the host holds every leg.
+    pub const STOP: u32 = ESTOP | FAULT;
 }
 
 /// Most obstacles in one [`Obstacles`] sample.
@@ -301,7 +319,13 @@ pub mod reject {
     pub const NON_FINITE: usize = 7;
     pub const PEER: usize = 8;
     pub const STALE: usize = 9;
-    pub const COUNT: usize = 10;
+    /// A valid state frame outside the session's window (seq or robot time jumped).
+    pub const JUMP: usize = 10;
+    /// An obstacle frame older than the last accepted state, or before any.
+    pub const OBSTACLE_STALE: usize = 11;
+    /// An obstacle frame with a class outside 1..=6.
+    pub const CLASS: usize = 12;
+    pub const COUNT: usize = 13;
     pub const NAMES: [&str; COUNT] = [
         "short",
         "long",
@@ -313,6 +337,9 @@ pub mod reject {
         "non_finite",
         "peer",
         "stale",
+        "jump",
+        "obstacle_stale",
+        "class",
     ];
 }
 
@@ -346,7 +373,15 @@ pub struct IoStats {
     pub can_frames: u64,
     /// CAN problems by reason (`hexmesh_can::reject`: garbage, unknown id, wrong DLC, out of
     /// range, late, missed, silent node, node fault, bus error, bus-off).
-    pub can_rejected: [u64; 10],
+    pub can_rejected: [u64; 11],
+    /// Robot sessions taken (1 after the first frame; docs/protocol.md).
+    pub sessions: u64,
+    /// Cycles the robot reported an emergency stop or fault (every leg held).
+    pub robot_stop_cycles: u64,
+    /// Cycles every leg was held where it stands after a restart or a robot stop.
+    pub session_hold_cycles: u64,
+    /// Cycles whose command frame left more than 100 us after the deadline (sensor-io's view).
+    pub deadline_overruns: u64,
 }
 
 /// Longest process name and message of a [`LogLine`], bytes (longer ones are cut).
@@ -460,7 +495,7 @@ mod tests {
         assert_eq!((size_of::<Header>(), align_of::<Header>()), (24, 8));
         assert_eq!(
             (size_of::<RobotState>(), align_of::<RobotState>()),
-            (608, 8)
+            (624, 8)
         );
         assert_eq!(
             (size_of::<LegSetpoint>(), align_of::<LegSetpoint>()),
@@ -474,7 +509,7 @@ mod tests {
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
             (336, 8)
         );
-        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (376, 8));
+        assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (440, 8));
         assert_eq!((size_of::<LogLine>(), align_of::<LogLine>()), (544, 8));
         assert_eq!(
             (size_of::<SampleCount>(), align_of::<SampleCount>()),

@@ -153,6 +153,7 @@ impl Shell {
         let launch = Launch::load(&args.launch)?;
         let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
         let cfg = domain_config(&domain)?;
+        precise_timers();
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
@@ -375,5 +376,138 @@ pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
 
 /// Waits on a listener for at most `timeout`, consuming its notifications.
 pub fn wait(l: &Listen, timeout: Duration) {
-    let _ = l.timed_wait(|_| {}, timeout);
+    let ns = timeout.as_nanos().min(u64::MAX as u128) as u64;
+    wait_until(l, now_ns().saturating_add(ns));
+}
+
+/// Waits on a listener until it is notified or the absolute `CLOCK_MONOTONIC` time
+/// `deadline_ns` passes, consuming its notifications; true when it was notified.
+///
+/// iceoryx2 0.10's `Listener::timed_wait` rests on `SO_RCVTIMEO` of a unix datagram socket,
+/// which the kernel counts in jiffies: a 700 us timeout blocks one to two ticks (4-12 ms
+/// measured). This waits with `ppoll` on the listener's descriptor instead: an hrtimer, exact
+/// to the process's timer slack (set it to 1 ns with [`precise_timers`]).
+pub fn wait_until(l: &Listen, deadline_ns: u64) -> bool {
+    let mut got = false;
+    let _ = l.try_wait(|_| got = true);
+    if got {
+        return true;
+    }
+    // SAFETY: the descriptor is only used for this call, while the listener lives.
+    let fd = unsafe { l.file_descriptor().native_handle() };
+    if poll_until(&[fd], deadline_ns).unwrap_or(0) != 0 {
+        let _ = l.try_wait(|_| got = true);
+    }
+    got
+}
+
+/// Waits until one of `fds` (at most 16) is readable or the absolute `CLOCK_MONOTONIC` time
+/// `deadline_ns` passes; returns the readable ones as a bit mask (0: the deadline). `ppoll`
+/// sleeps on an hrtimer, so the wait ends at the deadline to within the timer slack, unlike
+/// a socket timeout. A deadline already past only checks. EINTR ends the wait early (0).
+pub fn poll_until(fds: &[std::os::fd::RawFd], deadline_ns: u64) -> std::io::Result<u32> {
+    let mut p = [libc::pollfd {
+        fd: -1,
+        events: 0,
+        revents: 0,
+    }; 16];
+    let n = fds.len().min(16);
+    for (q, fd) in p.iter_mut().zip(fds) {
+        *q = libc::pollfd {
+            fd: *fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+    }
+    let rel = deadline_ns.saturating_sub(now_ns());
+    let ts = libc::timespec {
+        tv_sec: (rel / 1_000_000_000) as libc::time_t,
+        tv_nsec: (rel % 1_000_000_000) as _,
+    };
+    // SAFETY: p holds n initialised pollfds; ts is a valid timespec; no signal mask change.
+    let r = unsafe { libc::ppoll(p.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null()) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.kind() == std::io::ErrorKind::Interrupted {
+            Ok(0)
+        } else {
+            Err(e)
+        };
+    }
+    let mut mask = 0;
+    for (i, q) in p.iter().take(n).enumerate() {
+        if q.revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
+            mask |= 1 << i;
+        }
+    }
+    Ok(mask)
+}
+
+/// Sets this thread's timer slack to 1 ns (the default 50 us is added to every timed wait).
+pub fn precise_timers() {
+    // SAFETY: prctl with integer arguments.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
+}
+
+/// Durations in 1 us bins up to 10 ms (the last bin holds the rest; the maximum is kept
+/// exactly): fixed size, so recording one in a 1 kHz loop allocates nothing.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    bins: [u32; LATE_BINS],
+    count: u64,
+    max_ns: u64,
+}
+
+const LATE_BINS: usize = 10_001;
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            bins: [0; LATE_BINS],
+            count: 0,
+            max_ns: 0,
+        }
+    }
+}
+
+impl Histogram {
+    pub fn add(&mut self, ns: u64) {
+        let b = ((ns / 1000) as usize).min(LATE_BINS - 1);
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.count += 1;
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The `q` quantile, us (the upper edge of its bin; the maximum for `q` = 1).
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        if q >= 1.0 {
+            return self.max_ns as f64 / 1000.0;
+        }
+        let want = ((self.count as f64 * q).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, &c) in self.bins.iter().enumerate() {
+            seen += c as u64;
+            if seen >= want {
+                return ((i + 1) as f64).min(self.max_ns as f64 / 1000.0);
+            }
+        }
+        self.max_ns as f64 / 1000.0
+    }
+
+    /// count, p50, p99, max (us) for a statistics file.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "count": self.count,
+            "p50_us": self.quantile_us(0.5),
+            "p99_us": self.quantile_us(0.99),
+            "max_us": self.quantile_us(1.0),
+        })
+    }
 }

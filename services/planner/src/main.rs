@@ -61,6 +61,7 @@ fn main() -> Result<()> {
         }
     }
     let mut stats = Stats::default();
+    let mut held_by_io = false;
     shell.ready();
 
     // every state in order: each one owes the leg workers the setpoints for n + PLAN_LEAD
@@ -68,6 +69,16 @@ fn main() -> Result<()> {
         wait(&state_ev, Duration::from_millis(100));
         try_drain(&state_sub, |state| {
             let n = state.header.seq;
+            if (state.session_hold != 0) != held_by_io {
+                held_by_io = !held_by_io;
+                if held_by_io {
+                    tracing::warn!(
+                        cycle = n,
+                        session = state.session,
+                        "sensor-io holds every leg where it stands (robot restart or stop): the walk does not resume; restart the mesh to walk again"
+                    );
+                }
+            }
             let wait_for = if n >= TERRAIN_DELAY {
                 input_wait
             } else {

@@ -3,6 +3,11 @@
 //! non-finite targets. Every rejection is counted by reason; nothing here panics or allocates.
 //! Legs on CAN ([`can`]) get their sensors from their own frames and are held as well while
 //! those are missing or faulty.
+//!
+//! The robot link is a session (docs/protocol.md, "Sessions"): the mesh counts its own cycles
+//! from the first accepted frame, a frame outside the session's window is counted and dropped,
+//! and `confirm_frames` consecutive frames of a new sequence start a new session, after which
+//! every leg is held where it stands. So are they while the robot reports a stop, and after.
 
 pub mod can;
 
@@ -10,15 +15,91 @@ use hexmesh_protocol::{
     decode, CommandFrame, Frame, ObstacleFrame, StateFrame, WireError, TARGET_JOINT_ANGLES,
 };
 use ipc_types::{
-    reject, Header, Imu, IoStats, LegCommand, LegState, ObstacleReport, Obstacles, RobotState, LEGS,
+    reject, robot_flags, Header, Imu, IoStats, LegCommand, LegState, ObstacleReport, Obstacles,
+    RobotState, LEGS,
 };
 use std::net::SocketAddr;
 
+/// The session rule's parameters (`[sensor_io] session_*`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionRules {
+    /// A frame continues the session when `seq` is ahead of the last by at most this...
+    pub max_gap_frames: u64,
+    /// ... and `robot_time_ns` ahead by more than 0 and at most this.
+    pub max_gap_ns: u64,
+    /// Consecutive frames of a new sequence that start a new session.
+    pub confirm_frames: u32,
+}
+
+impl Default for SessionRules {
+    fn default() -> Self {
+        SessionRules {
+            max_gap_frames: 50,
+            max_gap_ns: 100_000_000,
+            confirm_frames: 8,
+        }
+    }
+}
+
+impl SessionRules {
+    /// `(seq, t)` continues a sequence whose last frame was `(last_seq, last_t)`.
+    fn continues(&self, last_seq: u64, last_t: u64, seq: u64, t: u64) -> bool {
+        seq > last_seq
+            && seq - last_seq <= self.max_gap_frames
+            && t > last_t
+            && t - last_t <= self.max_gap_ns
+    }
+}
+
+/// A cycle's frame as the mesh sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cycle {
+    /// The robot's frame (its own `seq` and `robot_time_ns`).
+    pub frame: StateFrame,
+    /// The mesh's cycle number: 0 at the first accepted frame, +robot gap within a session,
+    /// +1 across a restart (never backwards).
+    pub cycle: u64,
+    /// Session number, 1 for the first.
+    pub session: u32,
+    /// The first frame of a session after the first (a restart taken).
+    pub new_session: bool,
+}
+
+/// One run of cycles in which a leg that had been commanded was held.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Outage {
+    pub leg: u32,
+    /// Mesh cycle of its first held cycle.
+    pub first_cycle: u64,
+    pub cycles: u64,
+    /// Wall time from its first held cycle's end to the end of the first cycle the leg was
+    /// controlled again (or the run's end), ns.
+    pub wall_ns: u64,
+}
+
+/// Most outages kept for the statistics (the rest are counted).
+pub const MAX_OUTAGES: usize = 64;
+
 pub struct SensorIo {
     robot: SocketAddr,
+    rules: SessionRules,
     stats: IoStats,
-    last_seq: Option<u64>,
-    cycle: Option<StateFrame>,
+    /// The last accepted frame's robot seq and time, and its mesh cycle.
+    last: Option<(u64, u64, u64)>,
+    session: u32,
+    /// A possible new sequence: its last frame's seq and time, and how many in a row.
+    candidate: Option<(u64, u64, u32)>,
+    /// Every leg held where it stands (after a restart or a robot stop).
+    standing: bool,
+    stopped: bool,
+    cycle: Option<Cycle>,
+    /// Legs that were controlled (not held) at least once, and open outages.
+    commanded: u32,
+    open: [Option<Outage>; LEGS],
+    outages: [Outage; MAX_OUTAGES],
+    n_outages: usize,
+    outages_dropped: u64,
+    missed: u32,
     received: [bool; LEGS],
     targets: [[f32; 3]; LEGS],
     safe: [[f32; 3]; LEGS],
@@ -44,11 +125,13 @@ fn reason(e: WireError) -> usize {
     }
 }
 
-pub fn to_robot_state(f: &StateFrame, publish_time_ns: u64) -> RobotState {
+/// The robot state sample of cycle `c` (robot time as the robot sent it).
+pub fn to_robot_state(c: &Cycle, session_hold: bool, publish_time_ns: u64) -> RobotState {
+    let f = &c.frame;
     let i = |k: usize| f.imu[k] as f64;
     RobotState {
         header: Header {
-            seq: f.seq,
+            seq: c.cycle,
             robot_time_ns: f.robot_time_ns,
             publish_time_ns,
         },
@@ -72,13 +155,17 @@ pub fn to_robot_state(f: &StateFrame, publish_time_ns: u64) -> RobotState {
         can_errors: 0,
         supply_pressure: f.supply_pressure as f64,
         pump_flow: f.pump_flow as f64,
+        robot_seq: f.seq,
+        session: c.session,
+        session_hold: session_hold as u32,
     }
 }
 
-pub fn to_obstacles(f: &ObstacleFrame, publish_time_ns: u64) -> Obstacles {
+/// The obstacle sample of frame `f`, stamped with the mesh cycle `cycle` its `seq` maps to.
+pub fn to_obstacles(f: &ObstacleFrame, cycle: u64, publish_time_ns: u64) -> Obstacles {
     Obstacles {
         header: Header {
-            seq: f.seq,
+            seq: cycle,
             robot_time_ns: f.robot_time_ns,
             publish_time_ns,
         },
@@ -95,11 +182,26 @@ pub fn to_obstacles(f: &ObstacleFrame, publish_time_ns: u64) -> Obstacles {
 
 impl SensorIo {
     pub fn new(robot: SocketAddr) -> Self {
+        Self::with_rules(robot, SessionRules::default())
+    }
+
+    pub fn with_rules(robot: SocketAddr, rules: SessionRules) -> Self {
         SensorIo {
             robot,
+            rules,
             stats: IoStats::default(),
-            last_seq: None,
+            last: None,
+            session: 0,
+            candidate: None,
+            standing: false,
+            stopped: false,
             cycle: None,
+            commanded: 0,
+            open: [None; LEGS],
+            outages: [Outage::default(); MAX_OUTAGES],
+            n_outages: 0,
+            outages_dropped: 0,
+            missed: 0,
             received: [false; LEGS],
             targets: [[0.0; 3]; LEGS],
             safe: [[0.0; 3]; LEGS],
@@ -112,7 +214,7 @@ impl SensorIo {
 
     /// A datagram from the network: the state frame that starts a cycle, or a counted rejection.
     /// Malformed datagrams count by what is wrong with them; a valid frame from a stranger as `peer`.
-    pub fn on_datagram(&mut self, bytes: &[u8], peer: SocketAddr) -> Option<StateFrame> {
+    pub fn on_datagram(&mut self, bytes: &[u8], peer: SocketAddr) -> Option<Cycle> {
         let f = match decode(bytes) {
             Ok(Frame::State(_)) if peer != self.robot => {
                 self.stats.rejected[reject::PEER] += 1;
@@ -124,8 +226,7 @@ impl SensorIo {
                 return None;
             }
             Ok(Frame::Obstacles(o)) => {
-                self.stats.obstacle_frames += 1;
-                self.obstacles = Some(o);
+                self.on_obstacles(o);
                 return None;
             }
             Ok(Frame::Command(_)) => {
@@ -137,20 +238,162 @@ impl SensorIo {
                 return None;
             }
         };
-        if let Some(last) = self.last_seq {
-            if f.seq <= last {
-                self.stats.rejected[reject::STALE] += 1;
-                return None;
+        let (t, seq) = (f.robot_time_ns, f.seq);
+        let (cycle, new_session) = match self.last {
+            None => (0, false),
+            Some((ls, lt, lc)) if self.rules.continues(ls, lt, seq, t) => {
+                self.stats.seq_gaps += seq - ls - 1;
+                (lc + (seq - ls), false)
             }
-            self.stats.seq_gaps += f.seq - last - 1;
+            Some((ls, _, lc)) => {
+                self.stats.rejected[if seq <= ls {
+                    reject::STALE
+                } else {
+                    reject::JUMP
+                }] += 1;
+                let run = match self.candidate {
+                    Some((cs, ct, n)) if self.rules.continues(cs, ct, seq, t) => n + 1,
+                    _ => 1,
+                };
+                if run < self.rules.confirm_frames {
+                    self.candidate = Some((seq, t, run));
+                    return None;
+                }
+                // the new sequence held for `confirm_frames` frames: a restart
+                self.stats.rejected[if seq <= ls {
+                    reject::STALE
+                } else {
+                    reject::JUMP
+                }] -= 1;
+                (lc + 1, true)
+            }
+        };
+        self.candidate = None;
+        if self.last.is_none() || new_session {
+            self.session += 1;
+            self.stats.sessions += 1;
         }
-        self.last_seq = Some(f.seq);
+        if new_session {
+            // hold every leg where it stands: the plan was made for the old session
+            self.standing = true;
+            self.known = 0;
+        }
+        self.last = Some((seq, t, cycle));
+        let stop = f.robot_flags & robot_flags::STOP != 0;
+        if self.stopped && !stop {
+            // a robot stop cleared: stand where it is, do not walk on
+            self.standing = true;
+            self.known = 0;
+        }
+        self.stopped = stop;
+        self.missed = f.missed_commands;
         self.stats.frames += 1;
-        self.cycle = Some(f);
+        let c = Cycle {
+            frame: f,
+            cycle,
+            session: self.session,
+            new_session,
+        };
+        self.cycle = Some(c);
         self.received = [false; LEGS];
         self.faults = 0;
         self.learn_safe(&f, self.can_legs);
-        Some(f)
+        Some(c)
+    }
+
+    /// An obstacle frame: refused when older than the last accepted state (or before any),
+    /// far ahead of it, or with a class outside 1..=6.
+    fn on_obstacles(&mut self, o: ObstacleFrame) {
+        let Some((ls, _, _)) = self.last else {
+            self.stats.rejected[reject::OBSTACLE_STALE] += 1;
+            return;
+        };
+        if o.seq < ls {
+            self.stats.rejected[reject::OBSTACLE_STALE] += 1;
+        } else if o.seq - ls > self.rules.max_gap_frames {
+            self.stats.rejected[reject::JUMP] += 1;
+        } else if o.obstacles[..(o.count as usize).min(o.obstacles.len())]
+            .iter()
+            .any(|b| !(1..=6).contains(&b.class))
+        {
+            self.stats.rejected[reject::CLASS] += 1;
+        } else {
+            self.stats.obstacle_frames += 1;
+            self.obstacles = Some(o);
+        }
+    }
+
+    /// The mesh cycle an obstacle frame's robot `seq` maps to (it is never older than the
+    /// last accepted state).
+    pub fn obstacle_cycle(&self, o: &ObstacleFrame) -> u64 {
+        self.last
+            .map_or(0, |(ls, _, lc)| lc + o.seq.saturating_sub(ls))
+    }
+
+    /// The robot's `seq` of the last accepted frame.
+    pub fn last_robot_seq(&self) -> u64 {
+        self.last.map_or(0, |l| l.0)
+    }
+
+    /// The robot's own count of missed commands, from the last accepted frame.
+    pub fn robot_missed_commands(&self) -> u32 {
+        self.missed
+    }
+
+    /// True while every leg is held where it stands (after a restart or a robot stop).
+    pub fn standing(&self) -> bool {
+        self.standing
+    }
+
+    /// True while the robot reports an emergency stop or a fault.
+    pub fn robot_stopped(&self) -> bool {
+        self.stopped
+    }
+
+    /// The current cycle's robot state, if a cycle is open.
+    pub fn state(&self, publish_time_ns: u64) -> Option<RobotState> {
+        self.cycle
+            .map(|c| to_robot_state(&c, self.standing, publish_time_ns))
+    }
+
+    /// The longest outages so far (at most [`MAX_OUTAGES`]; the others are counted by
+    /// [`Self::outages_dropped`]).
+    pub fn outages(&self) -> &[Outage] {
+        &self.outages[..self.n_outages]
+    }
+
+    pub fn outages_dropped(&self) -> u64 {
+        self.outages_dropped
+    }
+
+    /// Keeps the longest [`MAX_OUTAGES`] outages; the shorter rest are counted.
+    fn push_outage(&mut self, o: Outage) {
+        if self.n_outages < MAX_OUTAGES {
+            self.outages[self.n_outages] = o;
+            self.n_outages += 1;
+            return;
+        }
+        self.outages_dropped += 1;
+        let (i, shortest) = self
+            .outages
+            .iter()
+            .enumerate()
+            .min_by_key(|(_, x)| x.cycles)
+            .map(|(i, x)| (i, x.cycles))
+            .unwrap_or((0, 0));
+        if o.cycles > shortest {
+            self.outages[i] = o;
+        }
+    }
+
+    /// Closes the outages still open at the end of a run (`now_ns`: its wall time).
+    pub fn close_outages(&mut self, now_ns: u64) {
+        for l in 0..LEGS {
+            if let Some(mut o) = self.open[l].take() {
+                o.wall_ns = now_ns.saturating_sub(o.wall_ns);
+                self.push_outage(o);
+            }
+        }
     }
 
     /// The legs whose sensors come over CAN (bit l: leg l).
@@ -161,7 +404,7 @@ impl SensorIo {
     /// The cycle's state with the CAN legs' values filled in, and the legs without good values.
     pub fn set_can_sensors(&mut self, f: &StateFrame, faults: u32) {
         if let Some(c) = &mut self.cycle {
-            c.legs = f.legs;
+            c.frame.legs = f.legs;
         }
         self.faults = faults;
         self.learn_safe(f, self.can_legs & !faults);
@@ -190,7 +433,7 @@ impl SensorIo {
             return;
         }
         match self.cycle {
-            Some(f) if c.header.seq == f.seq && !self.received[leg] => {
+            Some(f) if c.header.seq == f.cycle && !self.received[leg] => {
                 if c.q_target.iter().all(|v| v.is_finite()) {
                     self.targets[leg] = [
                         c.q_target[0] as f32,
@@ -202,7 +445,7 @@ impl SensorIo {
                     self.stats.bad_commands[leg] += 1;
                 }
             }
-            Some(f) if c.header.seq == f.seq => {}
+            Some(f) if c.header.seq == f.cycle => {}
             _ => self.stats.late[leg] += 1,
         }
     }
@@ -216,32 +459,61 @@ impl SensorIo {
         self.received.iter().all(|&r| r)
     }
 
-    /// Ends the cycle: the command frame to send, with missing legs held at their safe command.
-    pub fn finish_cycle(&mut self, collect_ns: u64) -> Option<CommandFrame> {
-        let f = self.cycle.take()?;
+    /// Ends the cycle: the command frame to send, with missing legs held at their safe command
+    /// (every leg, while the robot reports a stop or after a restart). `collect_ns`: the
+    /// cycle's wait; `now_ns`: host wall time, for the outages.
+    pub fn finish_cycle(&mut self, collect_ns: u64, now_ns: u64) -> Option<CommandFrame> {
+        let cy = self.cycle.take()?;
+        let f = cy.frame;
         let mut c = CommandFrame {
             seq: f.seq,
             robot_time_ns: f.robot_time_ns,
             target_kind: TARGET_JOINT_ANGLES,
             ..Default::default()
         };
+        let hold_all = self.standing || self.stopped;
+        if self.stopped {
+            self.stats.robot_stop_cycles += 1;
+        } else if self.standing {
+            self.stats.session_hold_cycles += 1;
+        }
         for l in 0..LEGS {
-            if self.received[l] && self.faults & (1 << l) == 0 {
+            let bit = 1 << l;
+            if !hold_all && self.received[l] && self.faults & bit == 0 {
                 self.safe[l] = self.targets[l];
+                self.commanded |= bit;
+                if let Some(mut o) = self.open[l].take() {
+                    o.wall_ns = now_ns.saturating_sub(o.wall_ns);
+                    self.push_outage(o);
+                }
             } else {
                 self.stats.held[l] += 1;
-                c.held_mask |= 1 << l;
+                c.held_mask |= bit;
+                if self.commanded & bit != 0 {
+                    let o = self.open[l].get_or_insert(Outage {
+                        leg: l as u32,
+                        first_cycle: cy.cycle,
+                        cycles: 0,
+                        wall_ns: now_ns,
+                    });
+                    o.cycles += 1;
+                }
             }
             c.legs[l] = self.safe[l];
         }
         self.stats.commands_sent += 1;
         self.stats.collect_ns = collect_ns;
         self.stats.header = Header {
-            seq: f.seq,
+            seq: cy.cycle,
             robot_time_ns: f.robot_time_ns,
             publish_time_ns: 0,
         };
         Some(c)
+    }
+
+    /// Counts a cycle whose command frame left after its deadline.
+    pub fn count_overrun(&mut self) {
+        self.stats.deadline_overruns += 1;
     }
 
     pub fn stats(&self) -> &IoStats {
@@ -290,22 +562,23 @@ mod tests {
     #[test]
     fn collects_six_commands_and_holds_a_missing_leg() {
         let mut io = SensorIo::new(robot());
-        io.on_datagram(&frame(1), robot()).unwrap();
+        // robot seq 1 is the mesh's cycle 0: commands carry the mesh's cycle
+        assert_eq!(io.on_datagram(&frame(1), robot()).unwrap().cycle, 0);
         for l in 0..LEGS {
-            io.on_command(&cmd(1, l, 0.5));
+            io.on_command(&cmd(0, l, 0.5));
         }
         assert!(io.complete());
-        let c = io.finish_cycle(0).unwrap();
+        let c = io.finish_cycle(0, 0).unwrap();
         assert_eq!(c.held_mask, 0);
         assert_eq!(c.legs[3], [0.5; 3]);
         // cycle 2: leg 3 silent, leg 4 sends NaN -> both held at their last safe command
         io.on_datagram(&frame(2), robot()).unwrap();
         for l in [0, 1, 2, 5] {
-            io.on_command(&cmd(2, l, 0.7));
+            io.on_command(&cmd(1, l, 0.7));
         }
-        io.on_command(&cmd(2, 4, f64::NAN));
-        io.on_command(&cmd(1, 3, 0.9)); // late
-        let c = io.finish_cycle(0).unwrap();
+        io.on_command(&cmd(1, 4, f64::NAN));
+        io.on_command(&cmd(0, 3, 0.9)); // late
+        let c = io.finish_cycle(0, 0).unwrap();
         assert_eq!(c.held_mask, 0b11000);
         assert_eq!(c.legs[3], [0.5; 3]);
         assert_eq!(c.legs[4], [0.5; 3]);
@@ -317,11 +590,224 @@ mod tests {
         );
     }
 
+    fn frame_at(seq: u64, t_ns: u64, flags: u32) -> [u8; STATE_FRAME_LEN] {
+        let mut f = StateFrame {
+            seq,
+            robot_time_ns: t_ns,
+            robot_flags: flags,
+            ..Default::default()
+        };
+        for l in 0..LEGS {
+            f.legs[l].q = [0.1 * l as f32, -0.9, 2.3 + (seq % 1000) as f32 * 1e-3];
+        }
+        let mut b = [0u8; STATE_FRAME_LEN];
+        encode_state(&f, &mut b);
+        b
+    }
+
+    /// One full cycle at robot `seq`, every leg commanded 0.5.
+    fn cycle(io: &mut SensorIo, seq: u64) -> Option<CommandFrame> {
+        let c = io.on_datagram(&frame(seq), robot())?;
+        for l in 0..LEGS {
+            io.on_command(&cmd(c.cycle, l, 0.5));
+        }
+        io.finish_cycle(0, 0)
+    }
+
+    #[test]
+    fn the_mesh_counts_its_cycles_from_the_first_accepted_frame() {
+        // a robot controller up for an hour
+        let mut io = SensorIo::new(robot());
+        let c = io.on_datagram(&frame(3_600_000), robot()).unwrap();
+        assert_eq!((c.cycle, c.session, c.new_session), (0, 1, false));
+        io.finish_cycle(0, 0);
+        let c = io.on_datagram(&frame(3_600_003), robot()).unwrap();
+        assert_eq!(c.cycle, 3, "a gap advances the mesh's cycle too");
+        let st = io.state(7).unwrap();
+        assert_eq!((st.header.seq, st.robot_seq, st.session), (3, 3_600_003, 1));
+        assert_eq!(
+            io.finish_cycle(0, 0).unwrap().seq,
+            3_600_003,
+            "commands echo the robot's seq"
+        );
+        assert_eq!(io.stats().seq_gaps, 2);
+    }
+
+    #[test]
+    fn a_robot_restart_is_taken_after_confirm_frames_and_every_leg_stands() {
+        let mut io = SensorIo::new(robot());
+        for seq in 500..1000 {
+            cycle(&mut io, seq).unwrap();
+        }
+        // the robot controller restarts: seq and robot time from 0 again
+        let confirm = SessionRules::default().confirm_frames as u64;
+        for seq in 0..confirm - 1 {
+            assert!(io.on_datagram(&frame(seq), robot()).is_none());
+        }
+        let c = io.on_datagram(&frame(confirm - 1), robot()).unwrap();
+        assert_eq!((c.cycle, c.session, c.new_session), (500, 2, true));
+        assert_eq!(io.stats().rejected[reject::STALE], confirm - 1);
+        assert_eq!(io.stats().sessions, 2);
+        assert!(io.standing() && io.state(0).unwrap().session_hold == 1);
+        // the workers' commands are not taken: every leg holds its measured joints
+        for l in 0..LEGS {
+            io.on_command(&cmd(c.cycle, l, 0.9));
+        }
+        let out = io.finish_cycle(0, 0).unwrap();
+        assert_eq!(out.held_mask, 0b111111);
+        assert_eq!(out.legs[1], c.frame.legs[1].q);
+        // and keep holding them on the next cycles
+        let out = cycle(&mut io, confirm).unwrap();
+        assert_eq!((out.held_mask, out.legs[1]), (0b111111, c.frame.legs[1].q));
+        assert_eq!(io.stats().session_hold_cycles, 2);
+    }
+
+    #[test]
+    fn an_isolated_forged_or_replayed_frame_is_dropped_without_a_lockout() {
+        let mut io = SensorIo::new(robot());
+        for seq in 100..200 {
+            cycle(&mut io, seq).unwrap();
+        }
+        // far future with a valid CRC, then an old replay, then a robot time jump
+        assert!(io.on_datagram(&frame(u64::MAX), robot()).is_none());
+        assert!(
+            cycle(&mut io, 200).is_some(),
+            "the genuine sequence goes on"
+        );
+        assert!(io.on_datagram(&frame(150), robot()).is_none());
+        assert!(io
+            .on_datagram(&frame_at(201, 9_000_000_000_000, 0), robot())
+            .is_none());
+        let out = cycle(&mut io, 201).unwrap();
+        assert_eq!(out.held_mask, 0, "still walking: no new session");
+        let s = io.stats();
+        assert_eq!(
+            (s.rejected[reject::JUMP], s.rejected[reject::STALE]),
+            (2, 1)
+        );
+        assert_eq!((s.sessions, s.frames), (1, 102));
+    }
+
+    #[test]
+    fn a_forward_jump_of_1000_frames_is_a_new_session() {
+        let mut io = SensorIo::new(robot());
+        for seq in 0..100 {
+            cycle(&mut io, seq).unwrap();
+        }
+        let confirm = SessionRules::default().confirm_frames as u64;
+        let taken = (1099..1200)
+            .find(|&seq| io.on_datagram(&frame(seq), robot()).is_some())
+            .unwrap();
+        assert_eq!(taken, 1099 + confirm - 1);
+        assert_eq!(io.stats().rejected[reject::JUMP], confirm - 1);
+        assert_eq!(
+            io.stats().seq_gaps,
+            0,
+            "the jump is a session, not lost frames"
+        );
+        let out = io.finish_cycle(0, 0).unwrap();
+        assert_eq!(out.held_mask, 0b111111);
+    }
+
+    #[test]
+    fn a_robot_stop_holds_every_leg_and_after_it_the_robot_stands() {
+        let mut io = SensorIo::new(robot());
+        for seq in 0..10 {
+            cycle(&mut io, seq).unwrap();
+        }
+        let c = io
+            .on_datagram(&frame_at(10, 10_000_000, robot_flags::ESTOP), robot())
+            .unwrap();
+        for l in 0..LEGS {
+            io.on_command(&cmd(c.cycle, l, 0.9));
+        }
+        let out = io.finish_cycle(0, 0).unwrap();
+        assert_eq!(
+            (out.held_mask, out.legs[0]),
+            (0b111111, [0.5; 3]),
+            "last safe command"
+        );
+        // cleared: hold where it stands (its measured joints), not the old plan
+        let c = io
+            .on_datagram(&frame_at(11, 11_000_000, 0), robot())
+            .unwrap();
+        for l in 0..LEGS {
+            io.on_command(&cmd(c.cycle, l, 0.9));
+        }
+        let out = io.finish_cycle(0, 0).unwrap();
+        assert_eq!((out.held_mask, out.legs[2]), (0b111111, c.frame.legs[2].q));
+        assert_eq!(io.stats().robot_stop_cycles, 1);
+        assert_eq!(io.stats().sessions, 1);
+    }
+
+    #[test]
+    fn obstacle_frames_older_than_the_state_or_of_unknown_class_are_refused() {
+        use hexmesh_protocol::{encode_obstacles, ObstacleFrame, OBSTACLES_FRAME_LEN};
+        let obstacles = |seq: u64, class: u8| {
+            let mut o = ObstacleFrame {
+                seq,
+                robot_time_ns: seq * 1_000_000,
+                count: 1,
+                ..Default::default()
+            };
+            o.obstacles[0].class = class;
+            let mut b = [0u8; OBSTACLES_FRAME_LEN];
+            encode_obstacles(&o, &mut b);
+            b
+        };
+        let mut io = SensorIo::new(robot());
+        io.on_datagram(&obstacles(5, 1), robot());
+        for seq in 1000..1010 {
+            cycle(&mut io, seq).unwrap();
+        }
+        io.on_datagram(&obstacles(1005, 1), robot()); // older than the state
+        io.on_datagram(&obstacles(1010, 7), robot()); // no such class
+        io.on_datagram(&obstacles(5000, 2), robot()); // far ahead
+        io.on_datagram(&obstacles(1010, 2), robot());
+        let o = io.take_obstacles().unwrap();
+        assert_eq!(io.obstacle_cycle(&o), 10, "stamped with the mesh's cycle");
+        let s = io.stats();
+        assert_eq!(s.rejected[reject::OBSTACLE_STALE], 2);
+        assert_eq!(
+            (s.rejected[reject::CLASS], s.rejected[reject::JUMP]),
+            (1, 1)
+        );
+        assert_eq!(s.obstacle_frames, 1);
+    }
+
+    #[test]
+    fn an_outage_is_told_in_cycles_and_wall_time() {
+        let mut io = SensorIo::new(robot());
+        // cycle 0 has no command yet: a start-up hold, not an outage
+        io.on_datagram(&frame(0), robot()).unwrap();
+        io.finish_cycle(0, 0);
+        for seq in 1..5 {
+            let c = io.on_datagram(&frame(seq), robot()).unwrap();
+            for l in 0..LEGS {
+                // leg 3 silent in cycles 2 to 4, which stretch to 5 ms each
+                if !(l == 3 && seq >= 2) {
+                    io.on_command(&cmd(c.cycle, l, 0.5));
+                }
+            }
+            io.finish_cycle(0, seq * 5_000_000);
+        }
+        io.close_outages(30_000_000);
+        assert_eq!(
+            io.outages(),
+            &[Outage {
+                leg: 3,
+                first_cycle: 2,
+                cycles: 3,
+                wall_ns: 20_000_000
+            }]
+        );
+    }
+
     #[test]
     fn before_any_command_a_leg_holds_its_measured_joints() {
         let mut io = SensorIo::new(robot());
         io.on_datagram(&frame(1), robot()).unwrap();
-        let c = io.finish_cycle(0).unwrap();
+        let c = io.finish_cycle(0, 0).unwrap();
         assert_eq!(c.held_mask, 0b111111);
         assert_eq!(c.legs[2], [0.2, -0.9, 2.3]);
     }
@@ -355,12 +841,12 @@ mod tests {
         let (allocs, ()) = alloc_count::count(|| {
             for (i, f) in frames.iter().enumerate() {
                 let st = io.on_datagram(f, robot()).unwrap();
-                let _ = to_robot_state(&st, 0);
+                let _ = to_robot_state(&st, false, 0);
                 for l in 0..LEGS {
-                    io.on_command(&cmd(i as u64 + 1, l, 0.1));
+                    io.on_command(&cmd(i as u64, l, 0.1));
                 }
                 io.on_datagram(&f[..7], robot());
-                io.finish_cycle(0).unwrap();
+                io.finish_cycle(0, 0).unwrap();
             }
         });
         assert_eq!(allocs, 0);

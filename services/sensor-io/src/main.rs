@@ -3,6 +3,8 @@
 //! passes, and one command frame goes back. Waits only on the socket and the command event.
 //! Legs on CAN: their frames of the cycle are gathered (waiting on the CAN ports) before the
 //! state goes out, and their valve commands go out on their bus before the UDP command frame.
+//! Every wait ends at an absolute deadline counted from the state frame's arrival, with
+//! `ppoll` (an hrtimer; iceoryx2's own timed wait rounds up to the kernel tick).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -10,18 +12,22 @@ use hexmesh_can::port::{poll_readable, CanPort, Role};
 use hexmesh_can::reject;
 use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
-use hexmesh_mesh::{drain, now_ns, publish, wait, Shell, ShellArgs};
+use hexmesh_mesh::{drain, now_ns, poll_until, publish, wait_until, Histogram, Shell, ShellArgs};
 use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState, LEGS};
 use sensor_io::can::CanLegs;
-use sensor_io::{to_obstacles, to_robot_state, SensorIo};
+use sensor_io::{to_obstacles, SensorIo, SessionRules};
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
+/// A command frame that leaves this long after its deadline counts as an overrun (the
+/// precision the gather wait promises, docs/architecture).
+const OVERRUN_NS: u64 = 100_000;
 
 /// Cycles before allocations are counted (first-use set-up of sockets and shared memory).
 const WARM_UP_CYCLES: u64 = 100;
@@ -53,11 +59,18 @@ fn main() -> Result<()> {
         .iter()
         .map(|n| shell.subscriber::<LegCommand>(n, 8))
         .collect::<Result<Vec<_>>>()?;
-    let deadline = match shell.clock {
-        ClockMode::Realtime => Duration::from_micros(cfg.deadline_us),
-        ClockMode::Lockstep => Duration::from_millis(cfg.lockstep_deadline_ms),
+    let deadline_ns = match shell.clock {
+        ClockMode::Realtime => cfg.deadline_us * 1_000,
+        ClockMode::Lockstep => cfg.lockstep_deadline_ms * 1_000_000,
     };
-    let mut io = SensorIo::new(robot);
+    let mut io = SensorIo::with_rules(
+        robot,
+        SessionRules {
+            max_gap_frames: cfg.session_max_gap_frames,
+            max_gap_ns: cfg.session_max_gap_ms * 1_000_000,
+            confirm_frames: cfg.session_confirm_frames,
+        },
+    );
     let can_cfg = shell.launch.file.can.clone();
     let mut ports: Vec<CanPort> = Vec::new();
     let mut can = None;
@@ -94,23 +107,31 @@ fn main() -> Result<()> {
     let can_fds: Vec<i32> = ports.iter().map(|p| p.fd()).collect();
     let mut all_fds = vec![sock.as_raw_fd()];
     all_fds.extend(&can_fds);
-    let (gather, status_poll) = match (&can_cfg, shell.clock) {
-        (Some(c), ClockMode::Realtime) => {
-            (Duration::from_micros(c.gather_us), c.status_poll_cycles)
-        }
-        (Some(c), ClockMode::Lockstep) => (
-            Duration::from_millis(c.lockstep_gather_ms),
-            c.status_poll_cycles,
-        ),
-        (None, _) => (Duration::ZERO, 0),
+    let (gather_ns, status_poll) = match (&can_cfg, shell.clock) {
+        (Some(c), ClockMode::Realtime) => (c.gather_us * 1_000, c.status_poll_cycles),
+        (Some(c), ClockMode::Lockstep) => (c.lockstep_gather_ms * 1_000_000, c.status_poll_cycles),
+        (None, _) => (0, 0),
     };
     let mut buf = [0u8; MAX_FRAME_LEN + 1];
     let mut out = [0u8; COMMAND_FRAME_LEN];
     let mut steady = alloc_count::SteadyState::new(WARM_UP_CYCLES);
+    // how late the gather wait ended past its deadline (cycles that ran into it), and how long
+    // each cycle took from the state frame's arrival to its command frame leaving
+    let mut late = Box::<Histogram>::default();
+    let mut answer = Box::<Histogram>::default();
+    let mut last_frame_ns: Option<u64> = None;
+    let mut silent = false;
     shell.ready();
-    tracing::info!(bind = %cfg.bind, %robot, ?deadline, "sensor-io running");
+    tracing::info!(bind = %cfg.bind, %robot, deadline_us = deadline_ns / 1000, "sensor-io running");
 
     while !shell.stopping() {
+        if let Some(t) = last_frame_ns {
+            // the socket's 100 ms timeout ends a wait with no frame: say so once per silence
+            if !silent && now_ns().saturating_sub(t) > 100_000_000 {
+                silent = true;
+                tracing::warn!("robot silent for more than 100 ms");
+            }
+        }
         if let Some(cl) = &mut can {
             // service the CAN ports until a datagram is in
             read_ports(&mut ports, cl);
@@ -133,23 +154,53 @@ fn main() -> Result<()> {
             }
             Err(e) => return Err(e.into()),
         };
-        let frame = io.on_datagram(&buf[..len], peer);
+        let arrived = now_ns();
+        let (sessions, stopped) = (io.stats().sessions, io.robot_stopped());
+        let cycle = io.on_datagram(&buf[..len], peer);
         if let Some(o) = io.take_obstacles() {
-            publish(&obstacles_pub, to_obstacles(&o, now_ns()))?;
+            publish(
+                &obstacles_pub,
+                to_obstacles(&o, io.obstacle_cycle(&o), now_ns()),
+            )?;
         }
-        let Some(mut frame) = frame else {
+        let Some(cycle) = cycle else {
             continue;
         };
-        let start = Instant::now();
+        if let Some(t) = last_frame_ns.replace(arrived) {
+            if silent {
+                silent = false;
+                tracing::warn!(silent_ms = (arrived - t) / 1_000_000, "robot sends again");
+            }
+        }
+        if io.stats().sessions != sessions && cycle.new_session {
+            tracing::warn!(
+                session = cycle.session,
+                robot_seq = cycle.frame.seq,
+                cycle = cycle.cycle,
+                "robot restarted (a new session): every leg held where it stands"
+            );
+        }
+        if io.robot_stopped() != stopped {
+            if io.robot_stopped() {
+                tracing::warn!(
+                    flags = cycle.frame.robot_flags,
+                    "robot reports a stop: every leg held"
+                );
+            } else {
+                tracing::warn!("robot stop cleared: every leg held where it stands");
+            }
+        }
+        let mut frame = cycle.frame;
+        let deadline = arrived + deadline_ns;
         let mut can_faults = 0;
         if let Some(cl) = &mut can {
+            let gather_end = arrived + gather_ns;
             loop {
                 read_ports(&mut ports, cl);
-                let waited = start.elapsed();
-                if !cl.waiting(frame.seq) || waited >= gather || shell.stopping() {
+                if !cl.waiting(frame.seq) || now_ns() >= gather_end || shell.stopping() {
                     break;
                 }
-                poll_readable(&can_fds, gather - waited)?;
+                poll_until(&can_fds, gather_end)?;
             }
             can_faults = cl.fill(&mut frame);
             io.set_can_sensors(&frame, can_faults);
@@ -163,7 +214,9 @@ fn main() -> Result<()> {
         for s in &commands {
             drain(s, |c| io.on_command(c));
         }
-        let mut state = to_robot_state(&frame, now_ns());
+        let Some(mut state) = io.state(now_ns()) else {
+            continue;
+        };
         if let Some(cl) = &can {
             state.can_faults = can_faults;
             state.can_errors = cl.errors().min(u32::MAX as u64) as u32;
@@ -176,13 +229,17 @@ fn main() -> Result<()> {
             for s in &commands {
                 drain(s, |c| io.on_command(c));
             }
-            let waited = start.elapsed();
-            if io.complete() || waited >= deadline || shell.stopping() {
+            let now = now_ns();
+            if io.complete() || shell.stopping() {
                 break;
             }
-            wait(&command_ev, deadline - waited);
+            if now >= deadline {
+                late.add(now - deadline);
+                break;
+            }
+            wait_until(&command_ev, deadline);
         }
-        if let Some(c) = io.finish_cycle(start.elapsed().as_nanos() as u64) {
+        if let Some(c) = io.finish_cycle(now_ns() - arrived, now_ns()) {
             if let Some(cl) = &mut can {
                 let mut failed = 0;
                 cl.commands(&c, io.known(), |bus, f| {
@@ -196,6 +253,11 @@ fn main() -> Result<()> {
             }
             encode_command(&c, &mut out);
             let _ = sock.send_to(&out, robot);
+            let sent = now_ns();
+            answer.add(sent - arrived);
+            if sent > deadline + OVERRUN_NS {
+                io.count_overrun();
+            }
         }
         let mut stats = *io.stats();
         if let Some(cl) = &can {
@@ -206,6 +268,7 @@ fn main() -> Result<()> {
         publish(&stats_pub, stats)?;
         steady.cycle(frame.seq);
     }
+    io.close_outages(now_ns());
     let mut s = *io.stats();
     if let Some(cl) = &can {
         s.can_frames = cl.frames();
@@ -213,6 +276,21 @@ fn main() -> Result<()> {
     }
     tracing::info!(frames = s.frames, held = ?s.held, rejected = ?s.rejected, can_rejected = ?s.can_rejected, "sensor-io stopping");
     let mut json = IoStatsJson::from(&s);
+    json.gather_late = late.summary();
+    json.answer = answer.summary();
+    json.outages = io
+        .outages()
+        .iter()
+        .map(|o| OutageJson {
+            leg: o.leg,
+            first_cycle: o.first_cycle,
+            cycles: o.cycles,
+            wall_ms: o.wall_ns as f64 / 1e6,
+        })
+        .collect();
+    json.outages_dropped = io.outages_dropped();
+    json.last_robot_seq = io.last_robot_seq();
+    json.robot_missed_commands = io.robot_missed_commands();
     let r = steady.result();
     (
         json.steady_cycles,
@@ -221,6 +299,14 @@ fn main() -> Result<()> {
     ) = (r.cycles, r.own, r.excluded);
     shell.write_stats("sensor-io", &json)?;
     Ok(())
+}
+
+#[derive(serde::Serialize)]
+struct OutageJson {
+    leg: u32,
+    first_cycle: u64,
+    cycles: u64,
+    wall_ms: f64,
 }
 
 #[derive(serde::Serialize)]
@@ -235,6 +321,22 @@ struct IoStatsJson {
     obstacle_frames: u64,
     can_frames: u64,
     can_rejected: std::collections::BTreeMap<&'static str, u64>,
+    /// Robot sessions taken (docs/protocol.md), cycles the robot reported a stop, cycles
+    /// every leg was held where it stands, cycles whose command left after the deadline.
+    sessions: u64,
+    robot_stop_cycles: u64,
+    session_hold_cycles: u64,
+    deadline_overruns: u64,
+    /// The robot's last `seq` and its own count of missed commands.
+    last_robot_seq: u64,
+    robot_missed_commands: u32,
+    /// How late the gather wait ended past its deadline, us (cycles that ran into it).
+    gather_late: serde_json::Value,
+    /// State frame in to command frame out, us.
+    answer: serde_json::Value,
+    /// Runs of held cycles of a leg that had been controlled.
+    outages: Vec<OutageJson>,
+    outages_dropped: u64,
     /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
     steady_cycles: u64,
     steady_allocations: usize,
@@ -258,6 +360,16 @@ impl From<&IoStats> for IoStatsJson {
             obstacle_frames: s.obstacle_frames,
             can_frames: s.can_frames,
             can_rejected: reject::NAMES.iter().copied().zip(s.can_rejected).collect(),
+            sessions: s.sessions,
+            robot_stop_cycles: s.robot_stop_cycles,
+            session_hold_cycles: s.session_hold_cycles,
+            deadline_overruns: s.deadline_overruns,
+            last_robot_seq: 0,
+            robot_missed_commands: 0,
+            gather_late: serde_json::Value::Null,
+            answer: serde_json::Value::Null,
+            outages: Vec::new(),
+            outages_dropped: 0,
             steady_cycles: 0,
             steady_allocations: 0,
             steady_iceoryx2_loan_allocations: 0,

@@ -1,0 +1,146 @@
+//! The safety path under faults (realtime): a stalled or killed leg worker must not stretch the
+//! cycle. The command frame of every cycle leaves at the gather deadline, the other legs stay
+//! controlled, the absent leg is held at its last safe command and counted.
+
+mod common;
+
+use common::*;
+use std::time::{Duration, Instant};
+
+fn mono_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// `check_mcap.py --window`: plant cycles, held rise per leg, clearance and tilt over [t0, t1].
+fn window(rec: &std::path::Path, t0: u64, t1: u64) -> serde_json::Value {
+    let out = std::process::Command::new("python3")
+        .arg(repo().join("tests/check_mcap.py"))
+        .arg("--window")
+        .arg(rec)
+        .arg(t0.to_string())
+        .arg(t1.to_string())
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("window report: {}", String::from_utf8_lossy(&out.stderr)))
+}
+
+fn pid_of(m: &TestMesh, name: &str) -> i32 {
+    m.nodes()
+        .iter()
+        .find(|n| n.0 == name && n.2 == "alive")
+        .unwrap_or_else(|| panic!("{name} runs"))
+        .1
+}
+
+/// Asserts the cycle kept going over a fault window: at least the window's length in
+/// milliseconds minus `slack` plant cycles, `leg` held nearly every cycle, the others not.
+fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
+    let ms = w["wall_ms"].as_f64().unwrap();
+    let cycles = w["plant_cycles"].as_u64().unwrap() as f64;
+    // 1 kHz: one cycle per ms; 5 of 300 may go to scheduling noise (the bound), and
+    // 3 more to the window's edges and a replacement process starting on two cores
+    assert!(
+        cycles >= ms * (295.0 / 300.0) - 3.0,
+        "{what}: the plant advanced {cycles} cycles in {ms:.1} ms: {w}"
+    );
+    let rise: Vec<u64> = w["held_rise"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    // held counters from sensor-io's statistics inside the window (a cycle under way when
+    // the fault came may still carry the leg's command)
+    let io_cycles = w["io_cycles"].as_u64().unwrap() as f64;
+    assert!(
+        rise[leg] as f64 >= 0.9 * io_cycles - 2.0,
+        "{what}: leg {leg} held {} of {io_cycles} cycles: {w}",
+        rise[leg]
+    );
+    for (l, r) in rise.iter().enumerate().filter(|(l, _)| *l != leg) {
+        assert!(
+            (*r as f64) <= 0.05 * io_cycles + 3.0,
+            "{what}: leg {l} held {r} of {cycles} cycles (it must stay controlled): {w}"
+        );
+    }
+    assert!(
+        w["min_clearance_m"].as_f64().unwrap() > 0.1 && w["max_tilt_deg"].as_f64().unwrap() < 5.0,
+        "{what}: the robot must keep standing: {w}"
+    );
+}
+
+#[test]
+fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
+    let _one = exclusive();
+    let m = TestMesh::new("stall", 41700, |t| t);
+    let mut child = m.spawn(&["--clock", "realtime", "--duration", "14"]);
+    m.wait_nodes(11, Duration::from_secs(30));
+    // mid-walk: walking starts 6.5 s after the start
+    std::thread::sleep(Duration::from_secs(7));
+    let victim = pid_of(&m, "leg-ctrl-2");
+    let t0 = mono_ns();
+    // SAFETY: signals to a process of our own test mesh.
+    unsafe { libc::kill(victim, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(300));
+    let t1 = mono_ns();
+    unsafe { libc::kill(victim, libc::SIGCONT) };
+    std::thread::sleep(Duration::from_secs(2));
+    // a killed worker, until its replacement is up
+    let victim = pid_of(&m, "leg-ctrl-4");
+    let t2 = mono_ns();
+    unsafe { libc::kill(victim, libc::SIGKILL) };
+    let start = Instant::now();
+    let t3 = loop {
+        if m.nodes()
+            .iter()
+            .any(|n| n.0 == "leg-ctrl-4" && n.2 == "alive" && n.1 != victim)
+        {
+            break mono_ns();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "leg-ctrl-4 restarted"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    let rec = recording(&s);
+    let stall = window(&rec, t0, t1);
+    eprintln!("SIGSTOP of leg-ctrl-2: {stall}");
+    assert_cycle_kept(&stall, 2, "leg-ctrl-2 stopped");
+    let kill = window(&rec, t2, t3);
+    eprintln!("kill -9 of leg-ctrl-4 until its replacement: {kill}");
+    assert_cycle_kept(&kill, 4, "leg-ctrl-4 restarting");
+    // the summary tells each outage in cycles and in wall time
+    let outages = s["outages"].as_array().expect("outages in the summary");
+    let o = outages
+        .iter()
+        .filter(|o| o["leg"] == 2)
+        .max_by_key(|o| o["cycles"].as_u64())
+        .expect("an outage of leg 2");
+    let (cycles, ms) = (
+        o["cycles"].as_f64().unwrap(),
+        o["wall_ms"].as_f64().unwrap(),
+    );
+    eprintln!("leg 2's outage: {o}");
+    assert!(cycles >= 290.0, "{o}");
+    assert!(
+        (ms - cycles).abs() <= 0.05 * cycles + 2.0,
+        "cycles of 1 ms: {o}"
+    );
+    assert!(outages.iter().any(|o| o["leg"] == 4), "{s}");
+    let late = &s["gather_late_us"];
+    eprintln!("gather deadline: {late}");
+    assert!(late["count"].as_u64().unwrap() >= 290, "{late}");
+    assert_eq!(s["cycles"], 14000);
+    assert_eq!(s["stood_up"], true);
+}
