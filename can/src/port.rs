@@ -1,7 +1,7 @@
 //! The transports behind one interface: SLCAN over a serial port (a USB-CAN adapter's tty, or a
 //! pty) and Linux SocketCAN (raw, classic and FD frames, error frames on).
 
-use crate::slcan::{self, Line};
+use crate::slcan::{self, Line, Owed, Reply};
 use crate::{reject, CanError, CanFrame};
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};
@@ -17,10 +17,16 @@ pub enum RxEvent {
     Status(u8),
     /// The host asked for the status flags (seen by the device side).
     StatusRequest,
+    /// The adapter refused to set up (`S`) or open (`O`) its channel (BEL): it sends and
+    /// receives nothing until it is opened (the host reopens it, see [`CanPort::reopen`]).
+    SetupRefused(u8),
+    /// The adapter refused a frame (BEL): its channel is closed, or its queue is full.
+    FrameRefused,
 }
 
-/// Which side of an SLCAN link this end is: the host opens the adapter (`C`, `S8`, `O`); the
-/// device side (the plant standing in for adapter and bus) sends no commands.
+/// Which side of an SLCAN link this end is: the host opens the adapter (`C`, `S8`, `O`) and
+/// matches its replies; the device side (the plant standing in for adapter and bus) answers
+/// as the documented firmware does (docs/can.md, "The adapter's replies").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
     Host,
@@ -70,22 +76,36 @@ impl CanPort {
     /// SLCAN only: asks the adapter for its status flags (answered by an `Fxx` line).
     pub fn request_status(&mut self) -> io::Result<()> {
         match self {
-            CanPort::Slcan(p) => p.write_all(b"F\r"),
+            CanPort::Slcan(p) => {
+                p.expect.push(Owed::Status);
+                p.write_all(b"F\r")
+            }
             CanPort::SocketCan(_) => Ok(()),
         }
     }
 
-    /// Answers a status request (the device side).
-    pub fn send_status(&mut self, flags: u8) -> io::Result<()> {
-        const HEX: &[u8; 16] = b"0123456789ABCDEF";
+    /// Device side: the host opened the channel. Host side and SocketCAN: always true.
+    pub fn is_open(&self) -> bool {
         match self {
-            CanPort::Slcan(p) => p.write_all(&[
-                b'F',
-                HEX[(flags >> 4) as usize],
-                HEX[(flags & 0xf) as usize],
-                b'\r',
-            ]),
-            CanPort::SocketCan(_) => Ok(()),
+            CanPort::Slcan(p) => p.role == Role::Host || p.open,
+            CanPort::SocketCan(_) => true,
+        }
+    }
+
+    /// SLCAN host only: sets the adapter up and opens its channel again (`C`, `S8`, `O`), as
+    /// at start-up; for an adapter that refused a frame or was reset.
+    pub fn reopen(&mut self) -> io::Result<()> {
+        match self {
+            CanPort::Slcan(p) if p.role == Role::Host => p.open_channel(),
+            _ => Ok(()),
+        }
+    }
+
+    /// Device side: the status flags the adapter answers `F` with from now on
+    /// ([`slcan::status`]).
+    pub fn set_status_flags(&mut self, flags: u8) {
+        if let CanPort::Slcan(p) = self {
+            p.status_flags = flags;
         }
     }
 }
@@ -130,6 +150,13 @@ pub struct SlcanPort {
     fd: std::os::fd::OwnedFd,
     decoder: slcan::Decoder,
     buf: [u8; 4096],
+    role: Role,
+    /// Device side: the channel is open (frames pass both ways).
+    open: bool,
+    /// Host side: the replies the adapter owes.
+    expect: slcan::Expect,
+    /// Device side: the status flags it answers `F` with.
+    status_flags: u8,
 }
 
 impl SlcanPort {
@@ -173,12 +200,125 @@ impl SlcanPort {
             fd,
             decoder: slcan::Decoder::default(),
             buf: [0; 4096],
+            role,
+            open: false,
+            expect: slcan::Expect::default(),
+            status_flags: 0,
         };
         if role == Role::Host {
-            // close whatever was open, 1 Mbit/s, open
-            p.write_all(b"C\rS8\rO\r").map_err(err)?;
+            p.open_channel().map_err(err)?;
         }
         Ok(p)
+    }
+
+    /// A port on a descriptor opened elsewhere (a pty master, a serial port set up by the
+    /// caller); the host side opens the adapter.
+    pub fn from_fd(fd: std::os::fd::OwnedFd, role: Role) -> io::Result<Self> {
+        let mut p = SlcanPort {
+            fd,
+            decoder: slcan::Decoder::default(),
+            buf: [0; 4096],
+            role,
+            open: false,
+            expect: slcan::Expect::default(),
+            status_flags: 0,
+        };
+        if role == Role::Host {
+            p.open_channel()?;
+        }
+        Ok(p)
+    }
+
+    /// Closes whatever was open, 1 Mbit/s, opens.
+    fn open_channel(&mut self) -> io::Result<()> {
+        self.expect.push(Owed::Close);
+        self.expect.push(Owed::Setup(b'S'));
+        self.expect.push(Owed::Setup(b'O'));
+        self.write_all(b"C\rS8\rO\r")
+    }
+
+    /// Device side: the documented firmware's answer to one line from the host.
+    fn answer(&mut self, l: &Line, out: &mut impl FnMut(RxEvent)) {
+        const OK: &[u8] = b"\r";
+        const BEL: &[u8] = b"\x07";
+        let reply: &[u8] = match *l {
+            Line::Frame(f) if self.open => {
+                out(RxEvent::Frame(f));
+                if f.extended {
+                    b"Z\r"
+                } else {
+                    b"z\r"
+                }
+            }
+            Line::Frame(_) => {
+                out(RxEvent::Reject(reject::BUS_ERROR));
+                BEL
+            }
+            Line::Command { cmd: b'C', .. } => {
+                self.open = false;
+                OK
+            }
+            Line::Command { cmd: b'S', arg } if !self.open && (b'0'..=b'8').contains(&arg) => OK,
+            Line::Command {
+                cmd: b'O' | b'L', ..
+            } if !self.open => {
+                self.open = true;
+                OK
+            }
+            Line::StatusRequest => {
+                out(RxEvent::StatusRequest);
+                const HEX: &[u8; 16] = b"0123456789ABCDEF";
+                let f = self.status_flags;
+                let _ =
+                    self.write_all(&[b'F', HEX[(f >> 4) as usize], HEX[(f & 0xf) as usize], b'\r']);
+                return;
+            }
+            Line::Remote { .. } => {
+                out(RxEvent::Reject(reject::UNKNOWN_ID));
+                BEL
+            }
+            Line::Garbage => {
+                out(RxEvent::Reject(reject::GARBAGE));
+                BEL
+            }
+            // a command this firmware does not take, or one out of order (O when open)
+            Line::Command { .. } => BEL,
+            // replies from a host: the peer is an adapter too
+            Line::Ok | Line::Ack | Line::Error | Line::Status(_) => {
+                out(RxEvent::Reject(reject::UNEXPECTED_REPLY));
+                return;
+            }
+        };
+        let _ = self.write_all(reply);
+    }
+
+    /// Host side: a line from the adapter.
+    fn take(&mut self, l: &Line, out: &mut impl FnMut(RxEvent)) {
+        match *l {
+            Line::Frame(f) => out(RxEvent::Frame(f)),
+            Line::Remote { .. } => out(RxEvent::Reject(reject::UNKNOWN_ID)),
+            Line::Garbage => out(RxEvent::Reject(reject::GARBAGE)),
+            Line::StatusRequest => out(RxEvent::StatusRequest),
+            // a host command from the peer: the peer is a host too (a bridge); nothing owed
+            Line::Command { .. } => {}
+            Line::Ok | Line::Ack | Line::Error | Line::Status(_) => {
+                match self.expect.reply(l) {
+                    Reply::Expected => {}
+                    Reply::SetupRefused(c) => {
+                        out(RxEvent::Reject(reject::BUS_ERROR));
+                        out(RxEvent::SetupRefused(c));
+                    }
+                    Reply::Refused => {
+                        out(RxEvent::Reject(reject::BUS_ERROR));
+                        out(RxEvent::FrameRefused);
+                    }
+                    Reply::Unexpected => out(RxEvent::Reject(reject::UNEXPECTED_REPLY)),
+                }
+                if let Line::Status(s) = *l {
+                    out(RxEvent::Status(s));
+                }
+            }
+        }
     }
 
     fn write_all(&mut self, mut b: &[u8]) -> io::Result<()> {
@@ -209,9 +349,20 @@ impl SlcanPort {
         Ok(())
     }
 
+    /// Host: a frame for the adapter to send. Device: a frame from the bus for the host, which
+    /// a closed channel does not pass (an error).
     pub fn send(&mut self, f: &CanFrame) -> io::Result<()> {
+        if self.role == Role::Device && !self.open {
+            return Err(io::Error::new(
+                io::ErrorKind::NotConnected,
+                "the adapter's channel is not open",
+            ));
+        }
         let mut line = [0u8; slcan::MAX_LINE + 1];
         let n = slcan::encode(f, &mut line);
+        if self.role == Role::Host {
+            self.expect.push(Owed::Frame);
+        }
         self.write_all(&line[..n])
     }
 
@@ -238,16 +389,29 @@ impl SlcanPort {
                     _ => Err(e),
                 };
             }
-            let (dec, buf) = (&mut self.decoder, &self.buf);
-            dec.feed(&buf[..n as usize], |l| match l {
-                Line::Frame(f) => out(RxEvent::Frame(f)),
-                Line::Remote { .. } => out(RxEvent::Reject(reject::UNKNOWN_ID)),
-                Line::Garbage => out(RxEvent::Reject(reject::GARBAGE)),
-                Line::Error => out(RxEvent::Reject(reject::BUS_ERROR)),
-                Line::Status(s) => out(RxEvent::Status(s)),
-                Line::StatusRequest => out(RxEvent::StatusRequest),
-                Line::Ok | Line::Command => {}
-            });
+            // lines are decoded into a fixed list first (answering writes to the same port): 64
+            // bytes hold at most 64 lines
+            let mut lines = [Line::Ok; 64];
+            let mut at = 0;
+            let n = n as usize;
+            while at < n {
+                let end = (at + 64).min(n);
+                let (dec, buf) = (&mut self.decoder, &self.buf);
+                let mut count = 0;
+                dec.feed(&buf[at..end], |l| {
+                    if count < lines.len() {
+                        lines[count] = l;
+                        count += 1;
+                    }
+                });
+                at = end;
+                for l in &lines[..count] {
+                    match self.role {
+                        Role::Host => self.take(l, out),
+                        Role::Device => self.answer(l, out),
+                    }
+                }
+            }
         }
     }
 }
@@ -323,6 +487,127 @@ impl SocketCanPort {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::fd::{FromRawFd, OwnedFd};
+
+    /// Host and device ends of one pty (the device on its master side), non-blocking.
+    fn pty_link() -> (CanPort, CanPort) {
+        let (mut m, mut s) = (0, 0);
+        // SAFETY: out-pointers to two ints; no name, termios or window size.
+        let r = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(r, 0, "openpty");
+        // SAFETY: fresh descriptors we own.
+        let (m, s) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s)) };
+        for fd in [&m, &s] {
+            // SAFETY: plain fcntl and termios calls on valid descriptors.
+            unsafe {
+                let fl = libc::fcntl(fd.as_raw_fd(), libc::F_GETFL);
+                libc::fcntl(fd.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK);
+                let mut t: libc::termios = std::mem::zeroed();
+                if libc::tcgetattr(fd.as_raw_fd(), &mut t) == 0 {
+                    libc::cfmakeraw(&mut t);
+                    libc::tcsetattr(fd.as_raw_fd(), libc::TCSANOW, &t);
+                }
+            }
+        }
+        let device = CanPort::Slcan(Box::new(SlcanPort::from_fd(m, Role::Device).unwrap()));
+        let host = CanPort::Slcan(Box::new(SlcanPort::from_fd(s, Role::Host).unwrap()));
+        (host, device)
+    }
+
+    /// Reads both ends until neither has anything for a few ms; the events of each.
+    fn exchange(host: &mut CanPort, device: &mut CanPort) -> (Vec<RxEvent>, Vec<RxEvent>) {
+        let (mut h, mut d) = (Vec::new(), Vec::new());
+        let mut quiet = 0;
+        while quiet < 5 {
+            let n = h.len() + d.len();
+            device.read(&mut |e| d.push(e)).unwrap();
+            host.read(&mut |e| h.push(e)).unwrap();
+            quiet = if h.len() + d.len() == n { quiet + 1 } else { 0 };
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        (h, d)
+    }
+
+    #[test]
+    fn the_adapter_stand_in_answers_as_the_documented_firmware_and_the_host_matches_it() {
+        let (mut host, mut device) = pty_link();
+        assert!(!device.is_open());
+        // C, S8, O: three CRs, nothing unexpected
+        let (h, d) = exchange(&mut host, &mut device);
+        assert!(device.is_open());
+        assert_eq!((h.len(), d.len()), (0, 0), "{h:?} {d:?}");
+        // a frame each way: the device acknowledges the host's with z
+        let f = CanFrame::new(0x081, &[1, 2, 3, 4, 5, 6, 7, 0]);
+        host.send(&f).unwrap();
+        device.send(&CanFrame::new(0x101, &[9; 8])).unwrap();
+        let (h, d) = exchange(&mut host, &mut device);
+        assert_eq!(d, [RxEvent::Frame(f)]);
+        assert!(
+            matches!(h[..], [RxEvent::Frame(g)] if g.id == 0x101),
+            "{h:?}"
+        );
+        // status: the flags the device is set to
+        device.set_status_flags(crate::slcan::status::ERROR_PASSIVE);
+        host.request_status().unwrap();
+        let (h, d) = exchange(&mut host, &mut device);
+        assert_eq!(d, [RxEvent::StatusRequest]);
+        assert_eq!(h, [RxEvent::Status(crate::slcan::status::ERROR_PASSIVE)]);
+        // the channel closed under the host (an adapter reset): a frame gets BEL
+        if let CanPort::Slcan(p) = &mut device {
+            p.open = false;
+        }
+        host.send(&f).unwrap();
+        let (h, d) = exchange(&mut host, &mut device);
+        assert_eq!(d, [RxEvent::Reject(reject::BUS_ERROR)]);
+        assert_eq!(
+            h,
+            [RxEvent::Reject(reject::BUS_ERROR), RxEvent::FrameRefused]
+        );
+        assert!(device.send(&f).is_err(), "a closed adapter passes nothing");
+        // reopened, frames pass again
+        host.reopen().unwrap();
+        host.send(&f).unwrap();
+        let (h, d) = exchange(&mut host, &mut device);
+        assert_eq!((h, d), (vec![], vec![RxEvent::Frame(f)]));
+        // O when open is refused (BEL): the host is told
+        if let CanPort::Slcan(p) = &mut host {
+            p.expect.push(Owed::Setup(b'O'));
+            p.write_all(b"O\r").unwrap();
+        }
+        let (h, _) = exchange(&mut host, &mut device);
+        assert_eq!(
+            h,
+            [
+                RxEvent::Reject(reject::BUS_ERROR),
+                RxEvent::SetupRefused(b'O')
+            ]
+        );
+        // a reply nobody asked for, and garbage the device refuses
+        if let CanPort::Slcan(p) = &mut device {
+            p.write_all(b"\r").unwrap();
+        }
+        if let CanPort::Slcan(p) = &mut host {
+            p.write_all(b"hello\r").unwrap();
+        }
+        let (h, d) = exchange(&mut host, &mut device);
+        assert_eq!(d, [RxEvent::Reject(reject::GARBAGE)]);
+        // the device's BEL for the garbage is owed nothing either
+        assert_eq!(
+            h,
+            [
+                RxEvent::Reject(reject::UNEXPECTED_REPLY),
+                RxEvent::Reject(reject::UNEXPECTED_REPLY)
+            ]
+        );
+    }
 
     /// SocketCAN needs a kernel with CAN (and a `vcan0`): skipped with the reason elsewhere.
     #[test]

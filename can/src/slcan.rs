@@ -4,6 +4,7 @@
 //! extension of CANable 2.0 firmware and python-can: `d`/`D` (FD), `b`/`B` (FD with bit-rate
 //! switch) with a hex length code 0-F. Adapters may append a 4-digit timestamp. Replies: CR is
 //! "ok", BEL (0x07) an error, `z`/`Z` a transmit acknowledgement, `Fxx` the status flags.
+//! [`Expect`] tracks which reply each of the host's commands and frames is owed.
 //! Lines are parsed in a fixed buffer: no allocation.
 
 use crate::CanFrame;
@@ -28,12 +29,18 @@ pub enum Line {
     Remote {
         id: u32,
     },
-    /// CR alone, or a `z`/`Z` transmit acknowledgement.
+    /// CR alone: a command done.
     Ok,
-    /// BEL: the adapter refused a command.
+    /// `z`/`Z`: a frame the host gave was sent on the bus.
+    Ack,
+    /// BEL: the adapter refused a command or a frame.
     Error,
-    /// A host command (open, close, bit rate, version, ...): the peer is a host too.
-    Command,
+    /// A host command (open, close, bit rate, version, ...): its letter and the byte after it
+    /// (0 if none). Seen by the device side; on the host side the peer is a host too.
+    Command {
+        cmd: u8,
+        arg: u8,
+    },
     /// Status flags reply.
     Status(u8),
     /// `F` alone: the host asks for the status flags.
@@ -67,7 +74,7 @@ pub fn parse_line(l: &[u8]) -> Line {
         b'R' => (8, false, true),
         b'd' | b'b' => (3, true, false),
         b'D' | b'B' => (8, true, false),
-        b'z' | b'Z' if l.len() == 1 => return Line::Ok,
+        b'z' | b'Z' if l.len() == 1 => return Line::Ack,
         b'F' if l.len() == 1 => return Line::StatusRequest,
         b'F' if l.len() == 3 => {
             return hex_n(&l[1..]).map_or(Line::Garbage, |f| Line::Status(f as u8))
@@ -76,7 +83,10 @@ pub fn parse_line(l: &[u8]) -> Line {
         | b'X' | b'W' | b'Q' | b'U' | b'A'
             if l.len() <= 10 && l[1..].iter().all(|c| c.is_ascii_alphanumeric()) =>
         {
-            return Line::Command
+            return Line::Command {
+                cmd: c,
+                arg: l.get(1).copied().unwrap_or(0),
+            }
         }
         _ => return Line::Garbage,
     };
@@ -182,6 +192,106 @@ impl Decoder {
 
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
 
+/// What the host is owed a reply for, oldest first (an SLCAN line answers in order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Owed {
+    /// `C`: CR, or BEL from an adapter that was closed already (both fine).
+    Close,
+    /// `Sn`, `O`: CR; BEL means the adapter refused to set up or open.
+    Setup(u8),
+    /// `F`: an `Fxx` line (BEL: refused).
+    Status,
+    /// A frame: `z`/`Z` once sent (BEL: refused, e.g. the channel is closed). Adapters that
+    /// never acknowledge frames are tolerated: a frame's entry is dropped when a later reply
+    /// comes or the queue is full.
+    Frame,
+}
+
+/// How a reply matched what was owed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reply {
+    /// As owed.
+    Expected,
+    /// BEL for `Sn` or `O` (the letter): the adapter is not open.
+    SetupRefused(u8),
+    /// BEL for a frame or `F`.
+    Refused,
+    /// Nothing was owed that this answers.
+    Unexpected,
+}
+
+/// The host's queue of owed replies: fixed size, no allocation.
+#[derive(Debug, Clone)]
+pub struct Expect {
+    q: [Owed; 64],
+    head: usize,
+    len: usize,
+}
+
+impl Default for Expect {
+    fn default() -> Self {
+        Expect {
+            q: [Owed::Frame; 64],
+            head: 0,
+            len: 0,
+        }
+    }
+}
+
+impl Expect {
+    pub fn push(&mut self, o: Owed) {
+        if self.len == self.q.len() {
+            // full of unacknowledged frames (or a silent adapter): forget the oldest
+            self.pop();
+        }
+        let n = self.q.len();
+        self.q[(self.head + self.len) % n] = o;
+        self.len += 1;
+    }
+
+    fn front(&self) -> Option<Owed> {
+        (self.len > 0).then(|| self.q[self.head])
+    }
+
+    fn pop(&mut self) -> Option<Owed> {
+        let o = self.front()?;
+        self.head = (self.head + 1) % self.q.len();
+        self.len -= 1;
+        Some(o)
+    }
+
+    /// Matches one reply line (`Ok`, `Ack`, `Error`, `Status`) against the oldest owed.
+    pub fn reply(&mut self, l: &Line) -> Reply {
+        if matches!(l, Line::Ack) {
+            return match self.front() {
+                Some(Owed::Frame) => {
+                    self.pop();
+                    Reply::Expected
+                }
+                _ => Reply::Unexpected,
+            };
+        }
+        if !matches!(l, Line::Error) {
+            // CR and Fxx answer commands: frames before them were not acknowledged
+            while self.front() == Some(Owed::Frame) {
+                self.pop();
+            }
+        }
+        match (self.pop(), l) {
+            (Some(Owed::Close), Line::Ok | Line::Error) => Reply::Expected,
+            (Some(Owed::Setup(_)), Line::Ok) => Reply::Expected,
+            (Some(Owed::Setup(c)), Line::Error) => Reply::SetupRefused(c),
+            (Some(Owed::Status), Line::Status(_)) => Reply::Expected,
+            (Some(Owed::Status | Owed::Frame), Line::Error) => Reply::Refused,
+            _ => Reply::Unexpected,
+        }
+    }
+
+    pub fn pending(&self) -> usize {
+        self.len
+    }
+}
+
 /// Encodes `f` as one SLCAN line with its CR; returns the length written.
 pub fn encode(f: &CanFrame, out: &mut [u8; MAX_LINE + 1]) -> usize {
     let (c, idw) = match (f.fd, f.extended) {
@@ -245,13 +355,65 @@ mod tests {
         let v = lines(b"\r\x07z\rF85\rO\rS8\rV\rhello\rt12\rt1233AABB\rt8001FF\rt1232AABB0123\r");
         assert_eq!(v[0], Line::Ok);
         assert_eq!(v[1], Line::Error);
-        assert_eq!(v[2], Line::Ok);
+        assert_eq!(v[2], Line::Ack);
         assert_eq!(v[3], Line::Status(0x85));
-        assert_eq!(&v[4..7], &[Line::Command; 3]);
+        assert_eq!(
+            &v[4..7],
+            &[
+                Line::Command { cmd: b'O', arg: 0 },
+                Line::Command {
+                    cmd: b'S',
+                    arg: b'8'
+                },
+                Line::Command { cmd: b'V', arg: 0 }
+            ]
+        );
         // no frame: unknown command, too short, data shorter than its DLC, 12-bit id
         assert_eq!(&v[7..11], &[Line::Garbage; 4]);
         // with a timestamp
         assert!(matches!(v[11], Line::Frame(f) if f.id == 0x123 && f.payload() == [0xaa, 0xbb]));
+    }
+
+    #[test]
+    fn replies_are_matched_to_what_the_host_is_owed() {
+        let mut e = Expect::default();
+        for o in [
+            Owed::Close,
+            Owed::Setup(b'S'),
+            Owed::Setup(b'O'),
+            Owed::Frame,
+            Owed::Frame,
+        ] {
+            e.push(o);
+        }
+        // a closed Lawicel adapter answers C with BEL; then CR, CR, z, BEL (a refused frame)
+        let got: Vec<Reply> = [Line::Error, Line::Ok, Line::Ok, Line::Ack, Line::Error]
+            .iter()
+            .map(|l| e.reply(l))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                Reply::Expected,
+                Reply::Expected,
+                Reply::Expected,
+                Reply::Expected,
+                Reply::Refused
+            ]
+        );
+        // nothing owed
+        assert_eq!(e.reply(&Line::Ok), Reply::Unexpected);
+        assert_eq!(e.reply(&Line::Ack), Reply::Unexpected);
+        // an adapter that refuses to open
+        e.push(Owed::Setup(b'O'));
+        assert_eq!(e.reply(&Line::Error), Reply::SetupRefused(b'O'));
+        // one that never acknowledges frames: its status reply still matches
+        for _ in 0..200 {
+            e.push(Owed::Frame);
+        }
+        e.push(Owed::Status);
+        assert_eq!(e.reply(&Line::Status(0)), Reply::Expected);
+        assert_eq!(e.pending(), 0);
     }
 
     #[test]

@@ -20,6 +20,8 @@ pub struct CanStats {
     /// Sensor values clamped to their DBC range (a saturating sensor).
     pub clamped: u64,
     pub send_errors: u64,
+    /// `F` requests the adapter stand-in answered.
+    pub status_requests: u64,
     pub rejected: [u64; reject::COUNT],
 }
 
@@ -44,6 +46,11 @@ impl PlantCan {
             target: [[0.0; 3]; LEGS],
             stats: CanStats::default(),
         }
+    }
+
+    /// Every bus's adapter channel is open (the host sent `O`).
+    pub fn all_open(&self) -> bool {
+        self.ports.iter().all(|p| p.is_open())
     }
 
     pub fn fds(&self) -> Vec<i32> {
@@ -104,12 +111,12 @@ impl PlantCan {
         }
     }
 
-    /// Reads the ports: valve commands, and status requests (answered "all clear").
+    /// Reads the ports: valve commands, and status requests (the adapter stand-in answers
+    /// them in line, "all clear").
     pub fn read(&mut self) {
         for b in 0..self.ports.len() {
             let mut frames = [CanFrame::new(0, &[]); 64];
             let mut n = 0;
-            let mut status_req = false;
             let stats = &mut self.stats;
             let _ = self.ports[b].read(&mut |e| match e {
                 RxEvent::Frame(f) if n < frames.len() => {
@@ -118,12 +125,9 @@ impl PlantCan {
                 }
                 RxEvent::Frame(_) => stats.rejected[reject::LATE] += 1,
                 RxEvent::Reject(r) => stats.rejected[r] += 1,
-                RxEvent::StatusRequest => status_req = true,
-                RxEvent::Status(_) => {}
+                RxEvent::StatusRequest => stats.status_requests += 1,
+                RxEvent::Status(_) | RxEvent::SetupRefused(_) | RxEvent::FrameRefused => {}
             });
-            if status_req {
-                let _ = self.ports[b].send_status(0);
-            }
             for f in &frames[..n] {
                 match self.map.decode(f) {
                     Ok(Decoded::Command {

@@ -217,6 +217,12 @@ fn main() -> Result<()> {
     let mut frame = plant.sense();
     let mut udp_frame = frame;
     if let Some(c) = &mut can {
+        // the adapter's channel opens when sensor-io says so (it opened its end first)
+        let t0 = Instant::now();
+        while !c.all_open() && t0.elapsed() < Duration::from_secs(5) && !shell.stopping() {
+            c.read();
+            poll_until(&can_fds, mono_ns() + 10_000_000)?;
+        }
         c.send_sensors(&mut udp_frame);
     }
     encode_state(&udp_frame, &mut out);

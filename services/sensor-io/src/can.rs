@@ -58,6 +58,8 @@ pub struct CanLegs {
     silent_after: u32,
     rejected: [u64; reject::COUNT],
     frames: u64,
+    /// Buses whose adapter refused to open or refused a frame: to be opened again.
+    reopen: u32,
 }
 
 impl CanLegs {
@@ -82,6 +84,7 @@ impl CanLegs {
             silent_after,
             rejected: [0; reject::COUNT],
             frames: 0,
+            reopen: 0,
         }
     }
 
@@ -106,8 +109,14 @@ impl CanLegs {
                 self.bus_trouble[bus] = bad;
             }
             RxEvent::Frame(f) => self.on_frame(bus, &f),
+            RxEvent::SetupRefused(_) | RxEvent::FrameRefused => self.reopen |= 1 << bus,
             RxEvent::StatusRequest => {}
         }
+    }
+
+    /// The buses whose adapter should be opened again (bit b: bus b), cleared by the call.
+    pub fn take_reopen(&mut self) -> u32 {
+        std::mem::take(&mut self.reopen)
     }
 
     fn on_frame(&mut self, bus: usize, f: &CanFrame) {

@@ -120,6 +120,8 @@ fn main() -> Result<()> {
     let mut late = Box::<Histogram>::default();
     let mut answer = Box::<Histogram>::default();
     let mut last_frame_ns: Option<u64> = None;
+    let mut last_reopen = [0u64; 16];
+    let mut reopens = 0u64;
     let mut silent = false;
     shell.ready();
     tracing::info!(bind = %cfg.bind, %robot, deadline_us = deadline_ns / 1000, "sensor-io running");
@@ -201,6 +203,22 @@ fn main() -> Result<()> {
                     break;
                 }
                 poll_until(&can_fds, gather_end)?;
+            }
+            // an adapter that refused to open or refused a frame (closed, reset): open it
+            // again, at most every 100 cycles per bus
+            let reopen = cl.take_reopen();
+            for (b, p) in ports.iter_mut().enumerate() {
+                if reopen & (1 << b) != 0 && cycle.cycle >= last_reopen[b] + 100 {
+                    last_reopen[b] = cycle.cycle;
+                    if reopens == 0 {
+                        tracing::warn!(
+                            bus = b,
+                            "the CAN adapter refused to open or refused a frame: opening it again"
+                        );
+                    }
+                    reopens += 1;
+                    let _ = p.reopen();
+                }
             }
             can_faults = cl.fill(&mut frame);
             io.set_can_sensors(&frame, can_faults);
@@ -289,6 +307,7 @@ fn main() -> Result<()> {
         })
         .collect();
     json.outages_dropped = io.outages_dropped();
+    json.can_reopens = reopens;
     json.last_robot_seq = io.last_robot_seq();
     json.robot_missed_commands = io.robot_missed_commands();
     let r = steady.result();
@@ -337,6 +356,8 @@ struct IoStatsJson {
     /// Runs of held cycles of a leg that had been controlled.
     outages: Vec<OutageJson>,
     outages_dropped: u64,
+    /// Times a CAN adapter was opened again after it refused (docs/can.md).
+    can_reopens: u64,
     /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
     steady_cycles: u64,
     steady_allocations: usize,
@@ -370,6 +391,7 @@ impl From<&IoStats> for IoStatsJson {
             answer: serde_json::Value::Null,
             outages: Vec::new(),
             outages_dropped: 0,
+            can_reopens: 0,
             steady_cycles: 0,
             steady_allocations: 0,
             steady_iceoryx2_loan_allocations: 0,
