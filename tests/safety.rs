@@ -79,7 +79,8 @@ fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
 #[test]
 fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
     let _one = exclusive();
-    let m = TestMesh::new("stall", 41700, |t| t);
+    // the shipped priorities: the deadline is a realtime promise of launch.toml
+    let m = TestMesh::with_priorities("stall", 41700, |t| t);
     let mut child = m.spawn(&["--clock", "realtime", "--duration", "14"]);
     m.wait_nodes(11, Duration::from_secs(30));
     // mid-walk: walking starts 6.5 s after the start

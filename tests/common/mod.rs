@@ -55,8 +55,24 @@ impl TestMesh {
         Self::from_file(name, "launch.toml", port, edit)
     }
 
+    /// As [`TestMesh::new`], keeping the launch file's SCHED_FIFO priorities (where the test
+    /// runs as root): for a test of a realtime promise, run alone.
+    pub fn with_priorities(name: &str, port: u16, edit: impl Fn(String) -> String) -> Self {
+        Self::build(name, "launch.toml", port, true, edit)
+    }
+
     /// As [`TestMesh::new`], from another launch file of the repository.
     pub fn from_file(name: &str, file: &str, port: u16, edit: impl Fn(String) -> String) -> Self {
+        Self::build(name, file, port, false, edit)
+    }
+
+    fn build(
+        name: &str,
+        file: &str,
+        port: u16,
+        priorities: bool,
+        edit: impl Fn(String) -> String,
+    ) -> Self {
         let dir = std::env::temp_dir().join(format!("hexmesh-e2e-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -85,7 +101,7 @@ impl TestMesh {
             )
             .lines()
             // parallel test meshes must not run SCHED_FIFO against each other on two cores
-            .filter(|l| !l.trim_start().starts_with("rt_priority"))
+            .filter(|l| priorities || !l.trim_start().starts_with("rt_priority"))
             .collect::<Vec<_>>()
             .join("\n");
         let text = edit(text);

@@ -617,6 +617,11 @@ fn main() -> Result<()> {
             taps.push(t?);
         }
     }
+    // robot/state is polled first in every pass: whatever sensor-io published before a state
+    // (the obstacle report of its cycle) is then seen in the same pass, so the 3D view that
+    // state completes is drawn from the same samples in every run
+    let state_topic = format!("/{}", names::ROBOT_STATE);
+    taps.sort_by_key(|t| t.counter().0 != state_topic);
     if taps.is_empty() {
         anyhow::bail!(
             "no mesh service to record{} (is the mesh running in this domain?)",
