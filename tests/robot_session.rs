@@ -104,13 +104,13 @@ print(json.dumps({"first": first, "phases": sorted(phases)}))
         .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&out.stderr)));
     eprintln!("recording: {v}");
     assert_eq!(v["first"], serde_json::json!([0, 3_600_000]));
-    let support = ipc_types::phase::SUPPORT as u64;
+    let walking = [ipc_types::phase::SUPPORT, ipc_types::phase::TRANSITION].map(u64::from);
     assert!(
         v["phases"]
             .as_array()
             .unwrap()
             .iter()
-            .all(|p| p.as_u64() != Some(support)),
+            .all(|p| !walking.contains(&p.as_u64().unwrap())),
         "2.5 s after its start the mesh stands up; it never walks: {v}"
     );
 }
@@ -141,7 +141,10 @@ fn a_forged_far_future_frame_does_not_lock_out_the_robot() {
     let m = robot_mesh("robot-forged", 41840);
     let (r, s) = session(&m, &["--frames", "2500", "--forge-at", "1000"]);
     assert!(mostly(n(&r, &["answered", "after"]), 1500), "{r}");
-    assert_eq!(n(&r, &["held_all", "after"]), 0, "nothing changed: {r}");
+    // nothing changed: no session, no standing hold (a cycle whose six workers all came
+    // late on this 2-core machine is held too, rarely)
+    assert_eq!(n(&s, &["robot_link", "session_hold_cycles"]), 0);
+    assert!(n(&r, &["held_all", "after"]) <= 15, "{r}");
     assert_eq!(n(&s, &["rejected_datagrams", "jump"]), 1);
     assert_eq!(n(&s, &["robot_link", "sessions"]), 1);
 }

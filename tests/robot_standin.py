@@ -90,7 +90,7 @@ def main():
     held_targets_match = True
     stray = 0
     seq, t_ns = a.start_seq, a.start_seq * 1_000_000
-    start = time.perf_counter()
+    start = begin = time.perf_counter()
     tick = 0
 
     def drain():
@@ -123,6 +123,8 @@ def main():
             drain()
             sent.clear()
             seq, t_ns, phase = 0, 0, "after"
+            # a rebooted controller paces from now (no burst to catch up)
+            start, tick = time.perf_counter(), 0
         if a.jump_at is not None and k == a.jump_at:
             seq += a.jump
             t_ns += a.jump * 1_000_000
@@ -156,7 +158,7 @@ def main():
         "first_answer_after": first_answer_after,
         "held_targets_match": held_targets_match,
         "stray_datagrams": stray,
-        "wall_s": time.perf_counter() - start,
+        "wall_s": time.perf_counter() - begin,
     }))
 
 
