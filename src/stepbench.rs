@@ -74,6 +74,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             encode_state(
                 &StateFrame {
                     seq: n + 1,
+                    robot_time_ns: (n + 1) * 1_000_000,
                     ..Default::default()
                 },
                 &mut buf,
@@ -83,7 +84,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             for l in 0..LEGS {
                 let c = LegCommand {
                     header: Header {
-                        seq: n + 1,
+                        seq: st.cycle,
                         ..Default::default()
                     },
                     leg: l as u32,
