@@ -90,6 +90,91 @@ struct Proc {
     ready: Arc<AtomicBool>,
     restarts: u32,
     last_exit: Option<ExitStatus>,
+    /// When it was last started, restarts in a row (since it last ran `restart_window_s`),
+    /// and when a restart is due (the backoff running).
+    started: Instant,
+    in_a_row: u32,
+    restart_at: Option<Instant>,
+}
+
+/// One restart: s after the launch, the process, why it ended, the delay before it started.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Restart {
+    pub at_s: f64,
+    pub process: String,
+    pub cause: String,
+    pub delay_s: f64,
+}
+
+/// "exit code N" or "signal N (NAME)".
+fn cause(st: &ExitStatus) -> String {
+    match (st.code(), st.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(sig)) => {
+            let name = match sig {
+                libc::SIGKILL => "SIGKILL",
+                libc::SIGTERM => "SIGTERM",
+                libc::SIGSEGV => "SIGSEGV",
+                libc::SIGABRT => "SIGABRT",
+                libc::SIGINT => "SIGINT",
+                libc::SIGBUS => "SIGBUS",
+                libc::SIGFPE => "SIGFPE",
+                _ => "",
+            };
+            format!("signal {sig} {name}").trim_end().to_string()
+        }
+        _ => st.to_string(),
+    }
+}
+
+/// The k-th restart in a row waits `base * 2^(k-1)`, at most `max`.
+pub fn backoff(base: f64, max: f64, k: u32) -> f64 {
+    (base * 2f64.powi(k.saturating_sub(1).min(60) as i32)).min(max)
+}
+
+/// The launcher's claim on a domain: an exclusive `flock` on a file holding its pid, released
+/// by the kernel whenever the launcher ends, even by SIGKILL.
+pub struct DomainLock {
+    _file: std::fs::File,
+}
+
+impl DomainLock {
+    pub fn path(domain: &str) -> PathBuf {
+        let name = if domain.is_empty() { "default" } else { domain };
+        std::env::temp_dir().join(format!("hexmesh-domain-{name}.lock"))
+    }
+
+    /// Claims `domain`, or says which launcher holds it (a configuration error: exit code 2).
+    pub fn acquire(domain: &str) -> Result<Self> {
+        use std::os::fd::AsRawFd;
+        let path = Self::path(domain);
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        // SAFETY: flock on a descriptor we own.
+        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let mut pid = String::new();
+            let _ = std::io::Read::read_to_string(&mut f, &mut pid);
+            let shown = if domain.is_empty() {
+                "(default)"
+            } else {
+                domain
+            };
+            return Err(BadConfig(format!(
+                "domain {shown} is in use by a running mesh (hexmesh launch, pid {});                  start this one with another --domain, or attach to that one with hexmesh record / hexmesh nodes",
+                pid.trim()
+            ))
+            .into());
+        }
+        f.set_len(0)?;
+        write!(f, "{}", std::process::id())?;
+        f.flush()?;
+        Ok(DomainLock { _file: f })
+    }
 }
 
 /// Finds a binary: a path relative to the launch file, or a bare name beside this executable,
@@ -317,6 +402,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
                 ready: Arc::new(AtomicBool::new(false)),
                 restarts: 0,
                 last_exit: None,
+                started: Instant::now(),
+                in_a_row: 0,
+                restart_at: None,
             });
         }
     }
@@ -324,8 +412,19 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         println!("{name}: ok ({} processes)", procs.len());
         return Ok(0);
     }
+    if let Some(d) = args.duration {
+        if !(0.0..=hexmesh_config::MAX_DURATION_S).contains(&d) {
+            return Err(BadConfig(format!(
+                "--duration {d}: must be a number in 0..={} s (0 runs until stopped)",
+                hexmesh_config::MAX_DURATION_S
+            ))
+            .into());
+        }
+    }
     let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
     let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
+    // one mesh per domain, refused before anything of it is created
+    let _domain_lock = DomainLock::acquire(&domain)?;
     let record = record_path(&args, &launch);
     if record.is_none() {
         procs.retain(|p| !p.cfg.records);
@@ -392,6 +491,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     };
     let has_end = procs.iter().any(|p| p.cfg.ends_run);
     let mut reason = "stopped";
+    let mut restart_log = Vec::new();
     if outcome.is_ok() {
         reason = supervise(
             &mut procs,
@@ -402,6 +502,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             has_end,
             wall_cap,
             started,
+            &mut restart_log,
         );
     }
     let mut cpu = cpu_times(&procs);
@@ -427,6 +528,10 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         leftover,
     );
     summary.add_cpu(cpu);
+    summary.restart_log = restart_log
+        .iter()
+        .map(|r| serde_json::to_value(r).unwrap_or_default())
+        .collect();
     print!("{}", summary.human());
     if let Some(p) = &args.summary_json {
         std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
@@ -466,6 +571,21 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
         .stderr(Stdio::piped());
     // own process group: a terminal's Ctrl-C reaches only the launcher, which stops in order
     cmd.process_group(0);
+    // the launcher owns its children for life: when it dies (even by SIGKILL) each gets
+    // SIGTERM and stops as on Ctrl-C. The signal follows the thread that forked: every spawn
+    // runs on the launcher's main thread, which lives as long as the launcher.
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0);
+            // the launcher may have died before the prctl: then never start
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;
@@ -513,6 +633,7 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
     }
     tracing::debug!(name = %p.name, pid, "started");
     p.child = Some(child);
+    p.started = Instant::now();
     Ok(())
 }
 
@@ -550,6 +671,7 @@ fn supervise(
     has_end: bool,
     wall_cap: Option<Duration>,
     started: Instant,
+    log: &mut Vec<Restart>,
 ) -> &'static str {
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -563,6 +685,13 @@ fn supervise(
             return WALL_CAP;
         }
         for p in procs.iter_mut() {
+            if p.restart_at.is_some_and(|t| Instant::now() >= t) {
+                p.restart_at = None;
+                if let Err(e) = spawn(p, env, record) {
+                    tracing::error!(name = %p.name, "restart failed: {e:#}");
+                    p.in_a_row = p.cfg.max_restarts + 1;
+                }
+            }
             let Some(child) = p.child.as_mut() else {
                 continue;
             };
@@ -580,14 +709,32 @@ fn supervise(
                 RestartPolicy::OnFailure => failed,
                 RestartPolicy::Never => false,
             };
-            if restart && p.restarts < p.cfg.max_restarts {
+            // a process that ran its window since its last start is healthy again
+            if p.started.elapsed().as_secs_f64() >= p.cfg.restart_window_s {
+                p.in_a_row = 0;
+            }
+            if restart && p.in_a_row < p.cfg.max_restarts {
+                p.in_a_row += 1;
                 p.restarts += 1;
-                tracing::warn!(name = %p.name, %status, restart = p.restarts, "restarting");
-                if let Err(e) = spawn(p, env, record) {
-                    tracing::error!(name = %p.name, "restart failed: {e:#}");
-                }
+                let delay = backoff(
+                    p.cfg.restart_backoff_s,
+                    p.cfg.restart_backoff_max_s,
+                    p.in_a_row,
+                );
+                tracing::warn!(name = %p.name, cause = %cause(&status), restart = p.restarts, delay_s = delay, "restarting");
+                log.push(Restart {
+                    at_s: started.elapsed().as_secs_f64(),
+                    process: p.name.clone(),
+                    cause: cause(&status),
+                    delay_s: delay,
+                });
+                p.restart_at = Some(Instant::now() + Duration::from_secs_f64(delay));
             } else {
-                tracing::error!(name = %p.name, %status, "exited; not restarted");
+                if restart {
+                    tracing::error!(name = %p.name, cause = %cause(&status), "exited; not restarted: {} restarts in a row within {} s", p.in_a_row, p.cfg.restart_window_s);
+                } else {
+                    tracing::error!(name = %p.name, cause = %cause(&status), "exited; not restarted");
+                }
                 if p.cfg.ends_run {
                     return RUN_FAILED;
                 }
@@ -701,11 +848,23 @@ pub fn leftover_shm(domain: &str) -> Vec<String> {
     let mut v: Vec<String> = rd
         .filter_map(|e| e.ok()?.file_name().into_string().ok())
         .filter(|n| n.starts_with(&prefix))
+        // iceoryx2's default domain names its files `iox2_<40 hex digits>_...`; another
+        // domain's are `iox2_<domain>_<40 hex digits>_...`: those are not this run's
+        .filter(|n| !domain.is_empty() || is_default_domain_file(n))
         // the domain's 16-byte global management file outlives every run by design
         .filter(|n| !n.ends_with(".global_mgmt"))
         .collect();
     v.sort();
     v
+}
+
+/// A shared-memory file of iceoryx2's default domain (`iox2_<40 hex digits>_...`).
+pub fn is_default_domain_file(name: &str) -> bool {
+    let Some(rest) = name.strip_prefix("iox2_") else {
+        return false;
+    };
+    let b = rest.as_bytes();
+    b.len() > 40 && b[..40].iter().all(u8::is_ascii_hexdigit) && b[40] == b'_'
 }
 
 /// Where the child processes' stderr lines go to be published on `hexmesh/log`.
@@ -843,6 +1002,24 @@ fn cpu_wakeup_latency(us: u32) -> Option<std::fs::File> {
             tracing::warn!(us, "cannot request a CPU wake-up latency (/dev/cpu_dma_latency: {e}); wake-ups may be late");
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod shm_tests {
+    #[test]
+    fn a_default_domain_run_counts_only_its_own_files() {
+        let h = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert!(super::is_default_domain_file(&format!(
+            "iox2_{h}_node.0_10_0.x"
+        )));
+        assert!(!super::is_default_domain_file(&format!(
+            "iox2_bench30670_{h}_node.0_10_0.x"
+        )));
+        assert!(!super::is_default_domain_file(&format!(
+            "iox2_e2e_burst_1_{h}_x"
+        )));
+        assert!(!super::is_default_domain_file("iox2_short"));
     }
 }
 

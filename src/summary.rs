@@ -22,6 +22,8 @@ pub struct Summary {
     pub rejected_datagrams: BTreeMap<String, u64>,
     pub restarts: BTreeMap<String, u32>,
     pub total_restarts: u32,
+    /// Every restart: s after the launch, process, cause (exit code or signal), delay.
+    pub restart_log: Vec<Value>,
     pub distance_m: f64,
     pub stood_up: bool,
     pub mean_height_m: f64,
@@ -383,6 +385,15 @@ impl Summary {
             self.total_restarts,
             r.join(", ")
         ));
+        for x in self.restart_log.iter().take(20) {
+            line(format!(
+                "                  at {:.2} s: {} after {}, restarted {:.2} s later",
+                x["at_s"].as_f64().unwrap_or(0.0),
+                x["process"].as_str().unwrap_or("?"),
+                x["cause"].as_str().unwrap_or("?"),
+                x["delay_s"].as_f64().unwrap_or(0.0)
+            ));
+        }
         line(format!(
             "robot:            stood up: {}   walked {:.2} m   mean height {:.3} m   min torso clearance {:.3} m   max tilt {:.2} deg",
             if self.stood_up { "yes" } else { "no" },

@@ -30,6 +30,9 @@ impl std::str::FromStr for ClockMode {
     }
 }
 
+/// Longest run a launch file or `--duration` may ask for, s (about 116 days).
+pub const MAX_DURATION_S: f64 = 1e7;
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeshSection {
@@ -466,8 +469,20 @@ pub struct ProcessConfig {
     pub instances: Spanned<usize>,
     #[serde(default = "never")]
     pub restart: RestartPolicy,
+    /// Restarts allowed within `restart_window_s`; one more failure in the window and the
+    /// process stays down (systemd's StartLimitBurst / StartLimitIntervalSec).
     #[serde(default = "five")]
     pub max_restarts: u32,
+    /// Delay before the k-th restart in a row: `restart_backoff_s * 2^(k-1)`, at most
+    /// `restart_backoff_max_s` (systemd's RestartSec with RestartSteps / RestartMaxDelaySec).
+    #[serde(default = "backoff")]
+    pub restart_backoff_s: f64,
+    #[serde(default = "backoff_max")]
+    pub restart_backoff_max_s: f64,
+    /// A process that ran this long since its last start is healthy again: the count of
+    /// restarts in a row and the backoff start over.
+    #[serde(default = "restart_window")]
+    pub restart_window_s: f64,
     #[serde(default = "ready_timeout")]
     pub ready_timeout_s: f64,
     /// The run is complete when this process exits with status 0 (the plant's duration ran).
@@ -504,6 +519,15 @@ fn five() -> u32 {
 }
 fn ready_timeout() -> f64 {
     10.0
+}
+fn backoff() -> f64 {
+    0.02
+}
+fn backoff_max() -> f64 {
+    5.0
+}
+fn restart_window() -> f64 {
+    60.0
 }
 fn instance_flag() -> String {
     "--instance".into()
@@ -713,11 +737,14 @@ impl Launch {
                 }
             }
         }
-        if !(f.mesh.duration_s >= 0.0) {
-            return bad("mesh.duration_s", "must be zero or positive");
+        if !(0.0..=MAX_DURATION_S).contains(&f.mesh.duration_s) {
+            return bad(
+                "mesh.duration_s",
+                &format!("must be in 0..={MAX_DURATION_S} s (0 runs until stopped)"),
+            );
         }
-        if !(f.mesh.stop_timeout_s > 0.0) {
-            return bad("mesh.stop_timeout_s", "must be positive");
+        if !(f.mesh.stop_timeout_s > 0.0 && f.mesh.stop_timeout_s <= 60.0) {
+            return bad("mesh.stop_timeout_s", "must be in (0, 60] s");
         }
         if !f
             .mesh
@@ -1043,6 +1070,38 @@ impl Launch {
                     proc.name.span(),
                     "process.rt_priority",
                     "must be 0 to 99".into(),
+                );
+            }
+            // NaN fails every comparison
+            if !(proc.ready_timeout_s > 0.0 && proc.ready_timeout_s <= 600.0) {
+                return at(
+                    proc.name.span(),
+                    "process.ready_timeout_s",
+                    "must be a number in (0, 600] s".into(),
+                );
+            }
+            for (key, v, hi) in [
+                ("process.restart_backoff_s", proc.restart_backoff_s, 60.0),
+                (
+                    "process.restart_backoff_max_s",
+                    proc.restart_backoff_max_s,
+                    600.0,
+                ),
+                ("process.restart_window_s", proc.restart_window_s, 86_400.0),
+            ] {
+                if !(0.0..=hi).contains(&v) {
+                    return at(
+                        proc.name.span(),
+                        key,
+                        format!("must be a number in [0, {hi}] s"),
+                    );
+                }
+            }
+            if proc.restart_backoff_max_s < proc.restart_backoff_s {
+                return at(
+                    proc.name.span(),
+                    "process.restart_backoff_max_s",
+                    "must not be below restart_backoff_s".into(),
                 );
             }
             if proc.binary.get_ref().trim().is_empty() {

@@ -1,0 +1,245 @@
+//! The launcher as a supervisor under faults: a killed launcher takes its mesh with it, one
+//! mesh per domain, restarts back off within a window, numbers a run would choke on are
+//! refused before anything starts.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Running: not gone and not a zombie (an orphan's exit is reaped by init, whenever it does).
+fn running(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit(')')
+                .next()
+                .map(|r| r.trim_start().chars().next() != Some('Z'))
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn a_killed_launcher_leaves_no_process_and_the_next_launch_starts_cleanly() {
+    let _one = exclusive();
+    let m = TestMesh::new("kill-launcher", 42300, |t| t);
+    let mut child = m.spawn(&["--clock", "realtime", "--duration", "30"]);
+    // the launcher's two nodes and eleven processes' (the plant's too)
+    let nodes = m.wait_nodes(13, Duration::from_secs(30));
+    // mid-walk
+    std::thread::sleep(Duration::from_secs(7));
+    let launcher = child.id() as i32;
+    let pids: Vec<(String, i32)> = nodes
+        .iter()
+        .filter(|n| n.1 != launcher)
+        .map(|n| (n.0.clone(), n.1))
+        .collect();
+    assert!(pids.len() >= 10, "{nodes:?}");
+    // SAFETY: our own launcher.
+    unsafe { libc::kill(launcher, libc::SIGKILL) };
+    let _ = child.wait();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) && pids.iter().any(|p| running(p.1)) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let left: Vec<_> = pids.iter().filter(|p| running(p.1)).collect();
+    eprintln!(
+        "{} processes stopped {:.0} ms after the launcher was killed",
+        pids.len(),
+        t0.elapsed().as_secs_f64() * 1e3
+    );
+    assert!(left.is_empty(), "still running 2 s after: {left:?}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(1),
+        "every child stops within 1 s"
+    );
+    // the next launch on the domain: clean start, complete run
+    let out = m.run(&["--clock", "lockstep", "--duration", "3"]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["cycles"], 3000);
+    assert_eq!(s["recorder_gaps"], 0);
+    assert_eq!(m.shm_files(), Vec::<String>::new());
+}
+
+#[test]
+fn a_second_mesh_on_a_running_domain_is_refused_and_the_first_loses_nothing() {
+    let _one = exclusive();
+    let m = TestMesh::new("one-per-domain", 42320, |t| t);
+    let mut first = m.spawn(&["--clock", "lockstep", "--duration", "20"]);
+    m.wait_nodes(12, Duration::from_secs(30));
+    // the same launch file (so the same domain), other ports for its plant and sensor-io
+    let text = std::fs::read_to_string(&m.launch)
+        .unwrap()
+        .replace("42320", "42330")
+        .replace("42321", "42331");
+    let second = m.dir.join("second.toml");
+    std::fs::write(&second, text).unwrap();
+    let t0 = Instant::now();
+    let out = Command::new(hexmesh())
+        .args(["launch", "--no-record"])
+        .arg(&second)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("second launch ({:.2} s): {err}", t0.elapsed().as_secs_f64());
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("pid {}", first.id())),
+        "names the running launcher: {err}"
+    );
+    // a tap still attaches
+    let nodes = Command::new(hexmesh())
+        .args(["nodes", "--domain", &m.domain])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&nodes.stdout).contains("sensor-io"));
+    let status = wait_exit(&mut first, Duration::from_secs(120)).expect("the first run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    assert_eq!(s["cycles"], 20000);
+    assert_eq!(s["recorder_gaps"], 0, "nothing lost: {}", s["messages"]);
+    // nothing injected: one terrain estimate and one state per cycle
+    for topic in [
+        "/hexmesh/est/terrain",
+        "/hexmesh/robot/state",
+        "/hexmesh/plan/leg/0",
+    ] {
+        assert_eq!(s["messages"][topic], 20001, "{topic}: {}", s["messages"]);
+    }
+}
+
+/// Two processes that fail: `crashy` every 0.2 s (its window is 60 s: it backs off and gives
+/// up after `max_restarts`), `flaky` after 0.3 s each time (its window is 0.25 s: each run
+/// counts as healthy, so it is restarted at the first delay, forever).
+#[test]
+fn restarts_back_off_and_stop_within_their_window() {
+    let _one = exclusive();
+    let m = TestMesh::new("backoff", 42340, |t| {
+        t + r#"
+[[process]]
+name = "crashy"
+binary = "sh"
+args = ["-c", "sleep 0.2; exit 3"]
+ready_paths = ["/"]
+restart = "on-failure"
+max_restarts = 4
+restart_backoff_s = 0.1
+restart_backoff_max_s = 0.5
+
+[[process]]
+name = "flaky"
+binary = "sh"
+args = ["-c", "sleep 0.3; kill -9 $$"]
+ready_paths = ["/"]
+restart = "on-failure"
+max_restarts = 2
+restart_backoff_s = 0.05
+restart_window_s = 0.25
+"#
+    });
+    let out = m.run(&["--clock", "realtime", "--duration", "6", "--no-record"]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    let log: Vec<&Value> = s["restart_log"].as_array().unwrap().iter().collect();
+    let of =
+        |p: &str| -> Vec<&Value> { log.iter().copied().filter(|r| r["process"] == p).collect() };
+    let crashy = of("crashy");
+    let delays: Vec<f64> = crashy
+        .iter()
+        .map(|r| r["delay_s"].as_f64().unwrap())
+        .collect();
+    eprintln!("crashy: {crashy:?}");
+    assert_eq!(
+        delays,
+        [0.1, 0.2, 0.4, 0.5],
+        "doubling up to the ceiling, then given up"
+    );
+    assert!(crashy.iter().all(|r| r["cause"] == "exit code 3"));
+    // each restart came its delay after the one before (0.2 s of running between)
+    for w in crashy.windows(2) {
+        let gap = w[1]["at_s"].as_f64().unwrap() - w[0]["at_s"].as_f64().unwrap();
+        let want = w[0]["delay_s"].as_f64().unwrap() + 0.2;
+        assert!(
+            (gap - want).abs() < 0.15,
+            "{gap} s between restarts, want {want}: {w:?}"
+        );
+    }
+    let flaky = of("flaky");
+    eprintln!("flaky: {} restarts, first {:?}", flaky.len(), flaky.first());
+    assert!(flaky.len() > 5, "a healthy run resets the count: {flaky:?}");
+    assert!(flaky
+        .iter()
+        .all(|r| r["delay_s"] == 0.05 && r["cause"] == "signal 9 SIGKILL"));
+    assert_eq!(s["restarts"]["crashy"], 4);
+}
+
+#[test]
+fn numbers_a_run_would_choke_on_are_refused_before_anything_starts() {
+    let _one = exclusive();
+    type Edit = fn(String) -> String;
+    let files: [(&str, Edit, &str); 5] = [
+        (
+            "stop-inf",
+            |t| t.replacen("stop_timeout_s = 1.0", "stop_timeout_s = inf", 1),
+            "stop_timeout_s",
+        ),
+        (
+            "stop-huge",
+            |t| t.replacen("stop_timeout_s = 1.0", "stop_timeout_s = 1e300", 1),
+            "stop_timeout_s",
+        ),
+        (
+            "ready-negative",
+            |t| {
+                t.replacen(
+                    "binary = \"planner\"",
+                    "binary = \"planner\"\nready_timeout_s = -1.0",
+                    1,
+                )
+            },
+            "ready_timeout_s",
+        ),
+        (
+            "duration-nan",
+            |t| t.replacen("duration_s = 30.0", "duration_s = nan", 1),
+            "duration_s",
+        ),
+        (
+            "backoff-nan",
+            |t| {
+                t.replacen(
+                    "binary = \"planner\"",
+                    "binary = \"planner\"\nrestart_backoff_s = nan",
+                    1,
+                )
+            },
+            "restart_backoff_s",
+        ),
+    ];
+    for (i, (name, edit, key)) in files.into_iter().enumerate() {
+        let m = TestMesh::new(&format!("num-{name}"), 42360 + 2 * i as u16, edit);
+        for check in [true, false] {
+            let out = m.run(if check { &["--check"][..] } else { &[][..] });
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{name} (check {check}): {err}");
+            assert!(err.contains(key), "{name}: {err}");
+        }
+        assert!(m.nodes().is_empty(), "{name}: nothing may start");
+    }
+    let m = TestMesh::new("num-cli", 42380, |t| t);
+    for d in ["inf", "1e300", "nan", "-1"] {
+        let t0 = Instant::now();
+        let out = m
+            .command(&[&format!("--duration={d}")])
+            .stdout(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--duration {d}: {err}");
+        assert!(err.contains("--duration"), "{err}");
+        assert!(t0.elapsed() < Duration::from_secs(10));
+    }
+}
