@@ -68,11 +68,8 @@ fn main() {
         Cmd::Experiment(a) => experiment::run(a),
         Cmd::Review(a) => review::run(a),
         Cmd::PostureTrain(a) => posture_train::run(a),
-        Cmd::Record(a) => {
-            // Ctrl-C is the recorder's to handle: it finalises its file, then we return
-            let _ = ctrlc::set_handler(|| {});
-            record::run(a)
-        }
+        // signals to `hexmesh record` are forwarded to its recorder, which finalises its file
+        Cmd::Record(a) => record::run(a),
         Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {

@@ -24,6 +24,10 @@ pub struct RecordArgs {
     pub rotate_s: f64,
     #[arg(long, default_value_t = 0.0)]
     pub rotate_mb: f64,
+    /// When the mesh has published nothing for this long (it ended), finalise and exit 0;
+    /// 0 waits for it to come back (default 5 s).
+    #[arg(long)]
+    pub quiet_s: Option<f64>,
 }
 
 pub fn run(a: RecordArgs) -> Result<i32> {
@@ -48,7 +52,33 @@ pub fn run(a: RecordArgs) -> Result<i32> {
     if !a.topics.is_empty() {
         c.arg("--topics").args(&a.topics);
     }
-    // the terminal's Ctrl-C reaches the recorder too (same process group): it finalises
-    let status = c.status().context("running the recorder")?;
-    Ok(status.code().unwrap_or(1))
+    if let Some(q) = a.quiet_s {
+        c.arg("--quiet-s").arg(q.to_string());
+    }
+    // the recorder dies with us even by SIGKILL (it then loses at most its last second)
+    // SAFETY: between fork and exec only prctl, getppid and _exit.
+    let parent = std::process::id() as libc::pid_t;
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut c, move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0);
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let mut child = c.spawn().context("running the recorder")?;
+    // SIGINT, SIGTERM or SIGHUP sent to us (a script, a service manager) reach the recorder
+    // as SIGTERM: it finalises its file; a terminal's Ctrl-C reaches both, which is the same
+    let pid = child.id() as libc::pid_t;
+    ctrlc::set_handler(move || {
+        // SAFETY: kill(2) on our own child, not reaped before we return.
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+    })
+    .context("signal handler")?;
+    let status = child.wait().context("waiting for the recorder")?;
+    use std::os::unix::process::ExitStatusExt;
+    Ok(status
+        .code()
+        .unwrap_or_else(|| 128 + status.signal().unwrap_or(0)))
 }

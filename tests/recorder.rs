@@ -251,3 +251,52 @@ fn review_agrees_with_the_run_and_refuses_broken_files() {
     assert!(r["cycles"].as_u64().unwrap() > 1000, "{r}");
     assert!(String::from_utf8_lossy(&o.stdout).contains("--recover"));
 }
+
+/// `hexmesh record` stops when a signal is sent to its own pid (a script, a service manager):
+/// SIGTERM and SIGINT reach its recorder, which finalises a valid file; and when the mesh it
+/// records ends, it finalises after its quiet period and exits 0.
+#[test]
+fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
+    let _one = exclusive();
+    let m = TestMesh::new("tap-signals", 42400, |t| t);
+    let mut mesh = m.spawn(&["--duration", "12", "--no-record"]);
+    let up = m.wait_nodes(11, Duration::from_secs(20));
+    assert!(up.len() >= 11, "mesh up: {up:?}");
+    let record = |name: &str, extra: &[&str]| {
+        Command::new(hexmesh())
+            .args(["record", "--domain", &m.domain, "--output"])
+            .arg(m.dir.join(name))
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    for (name, sig) in [("term.mcap", libc::SIGTERM), ("int.mcap", libc::SIGINT)] {
+        let mut tap = record(name, &[]);
+        std::thread::sleep(Duration::from_millis(1500));
+        // SAFETY: our own child.
+        unsafe { libc::kill(tap.id() as i32, sig) };
+        let t0 = Instant::now();
+        let status = wait_exit(&mut tap, Duration::from_secs(5)).expect("hexmesh record stops");
+        eprintln!("signal {sig}: stopped in {:?}, {status}", t0.elapsed());
+        assert_eq!(status.code(), Some(0), "signal {sig}");
+        let report = check_mcap(&m.dir.join(name));
+        assert!(
+            report["topics"]["/hexmesh/robot/state"].as_u64().unwrap() > 500,
+            "{report}"
+        );
+    }
+    // attached until the mesh ends: finalised after its quiet period
+    let mut tap = record("end.mcap", &["--quiet-s", "1"]);
+    let status = wait_exit(&mut mesh, Duration::from_secs(60)).expect("the mesh ends");
+    assert!(status.success());
+    let ended = Instant::now();
+    let status = wait_exit(&mut tap, Duration::from_secs(10)).expect("the tap ends with the mesh");
+    eprintln!(
+        "the tap finalised {:?} after the mesh ended",
+        ended.elapsed()
+    );
+    assert_eq!(status.code(), Some(0));
+    check_mcap(&m.dir.join("end.mcap"));
+}

@@ -51,6 +51,10 @@ struct Args {
     /// Attached: stop after this many seconds (default: until Ctrl-C or SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Attached: finalise and exit once no sample came for this long (the mesh ended);
+    /// 0 waits for the mesh to come back.
+    #[arg(long, default_value_t = 5.0)]
+    quiet_s: f64,
     /// Start a new file after this many seconds (0: never).
     #[arg(long, env = "HEXMESH_ROTATE_S", default_value_t = 0.0)]
     rotate_s: f64,
@@ -660,6 +664,7 @@ fn main() -> Result<()> {
     );
     let t0 = Instant::now();
     let mut last_flush = Instant::now();
+    let mut last_sample = Instant::now();
     let rotate_bytes = (args.rotate_mb * 1e6) as u64;
     while !stopping()
         && args
@@ -667,8 +672,21 @@ fn main() -> Result<()> {
             .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
     {
         std::thread::sleep(Duration::from_millis(2));
+        let mut got = 0;
         for t in taps.iter_mut() {
-            t.poll(&mut out.w, &clock, &mut latest)?;
+            got += t.poll(&mut out.w, &clock, &mut latest)?;
+        }
+        if got > 0 {
+            last_sample = Instant::now();
+        } else if args.attach
+            && args.quiet_s > 0.0
+            && last_sample.elapsed().as_secs_f64() >= args.quiet_s
+        {
+            tracing::info!(
+                quiet_s = args.quiet_s,
+                "the mesh published nothing for the quiet period (it ended): finalising"
+            );
+            break;
         }
         // the 3D view at 50 Hz of robot time
         let pending = latest.ready(false);
