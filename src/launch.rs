@@ -64,6 +64,9 @@ impl LaunchArgs {
 }
 
 const RUN_FAILED: &str = "run ended by a failed process";
+/// Exit code of a process that failed for good (not restarted), and of `hexmesh launch` when
+/// the run went on but its recording failed.
+pub const PERMANENT_FAILURE: i32 = 3;
 const WALL_CAP: &str = "wall-clock cap";
 
 /// A configuration problem: exit code 2, nothing started.
@@ -541,6 +544,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     // a run cut short by a failure is not a success, even though everything stopped cleanly
     Ok(if matches!(reason, RUN_FAILED | WALL_CAP) {
         1
+    } else if summary.recording_failed.is_some() {
+        PERMANENT_FAILURE
     } else {
         0
     })
@@ -704,11 +709,14 @@ fn supervise(
                 return "run complete";
             }
             let failed = !status.success();
-            let restart = match p.cfg.restart {
-                RestartPolicy::Always => true,
-                RestartPolicy::OnFailure => failed,
-                RestartPolicy::Never => false,
-            };
+            // exit code 3: a permanent failure the process reported itself (the recorder on a
+            // full disk), never restarted (systemd's RestartPreventExitStatus)
+            let restart = status.code() != Some(PERMANENT_FAILURE)
+                && match p.cfg.restart {
+                    RestartPolicy::Always => true,
+                    RestartPolicy::OnFailure => failed,
+                    RestartPolicy::Never => false,
+                };
             // a process that ran its window since its last start is healthy again
             if p.started.elapsed().as_secs_f64() >= p.cfg.restart_window_s {
                 p.in_a_row = 0;

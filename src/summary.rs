@@ -34,6 +34,10 @@ pub struct Summary {
     pub force_rms: f64,
     pub latency_us: BTreeMap<String, f64>,
     pub recording: Option<String>,
+    /// Why the recording stopped early and when (s after the recorder started): the file
+    /// holds what came until about a second before (its closed chunks).
+    pub recording_failed: Option<String>,
+    pub recording_failed_at_s: Option<f64>,
     pub messages: BTreeMap<String, u64>,
     pub recorder_gaps: u64,
     pub dead_nodes_cleaned: u64,
@@ -255,6 +259,8 @@ impl Summary {
             s.inner_loop = Some(inner);
         }
         if let Some(r) = read(dir, "recorder.json") {
+            s.recording_failed = r["failed"].as_str().map(str::to_string);
+            s.recording_failed_at_s = r["failed_at_s"].as_f64();
             if let Some(t) = r["topics"].as_object() {
                 for (k, v) in t {
                     s.messages
@@ -469,6 +475,13 @@ impl Summary {
                 ));
             }
             None => line("recording:        none".into()),
+        }
+        if let Some(cause) = &self.recording_failed {
+            line(format!(
+                "recording FAILED: {:.1} s after it started: {cause}; the mesh went on (exit code 3). The file is cut short: `hexmesh review --recover {}` makes it whole, with what was written until about 1 s before",
+                self.recording_failed_at_s.unwrap_or(0.0),
+                self.recording.as_deref().unwrap_or("FILE")
+            ));
         }
         let allocs: u64 = self.steady_allocations.values().map(|v| v.1).sum();
         let loans: u64 = self.steady_allocations.values().map(|v| v.2).sum();

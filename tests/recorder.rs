@@ -300,3 +300,73 @@ fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
     assert_eq!(status.code(), Some(0));
     check_mcap(&m.dir.join("end.mcap"));
 }
+
+/// Unmounts the small file system of a test, whatever happens in it.
+struct Mounted(PathBuf);
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A full disk ends the recording, not the run: the mesh completes every cycle without a
+/// miss, the failure is in the summary with its cause, the run exits with code 3, and the
+/// cut file is recovered by `hexmesh review --recover`.
+#[test]
+fn a_full_disk_stops_the_recording_not_the_mesh() {
+    let _one = exclusive();
+    let m = TestMesh::new("full-disk", 42420, |t| t);
+    let small = m.dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=3m", "tmpfs"])
+        .arg(&small)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: cannot mount a 3 MB tmpfs here (needs root)");
+        return;
+    }
+    let _guard = Mounted(small.clone());
+    let file = small.join("run.mcap");
+    let out = m.run(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        "6",
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "a failed recording is not a success"
+    );
+    let s = m.summary();
+    let cause = s["recording_failed"]
+        .as_str()
+        .expect("the failure in the summary");
+    assert!(cause.contains("No space left on device"), "{cause}");
+    assert_eq!(s["cycles"], 6000, "the mesh went on");
+    assert_eq!(s["deadline_misses"], 0);
+    assert_eq!(
+        s["total_restarts"], 0,
+        "a permanent failure is not restarted"
+    );
+    let recovered = m.dir.join("recovered.mcap");
+    let r = Command::new(hexmesh())
+        .args(["review", "--recover"])
+        .arg(&file)
+        .arg("--output")
+        .arg(&recovered)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let report = check_mcap(&recovered);
+    let states = report["topics"]["/hexmesh/robot/state"].as_u64().unwrap();
+    eprintln!(
+        "failed at {} s: {cause}; recovered {states} states",
+        s["recording_failed_at_s"]
+    );
+    assert!(states > 300, "{report}");
+}

@@ -552,7 +552,7 @@ impl Out {
     }
 }
 
-fn main() -> Result<()> {
+fn main() -> Result<std::process::ExitCode> {
     let args = Args::parse();
     // launched: the launch file names the run; attached: only the domain is known
     let (node, shell, stop, meta, domain) = if args.attach {
@@ -666,69 +666,99 @@ fn main() -> Result<()> {
     let mut last_flush = Instant::now();
     let mut last_sample = Instant::now();
     let rotate_bytes = (args.rotate_mb * 1e6) as u64;
-    while !stopping()
-        && args
-            .duration_s
-            .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
-    {
-        std::thread::sleep(Duration::from_millis(2));
-        let mut got = 0;
-        for t in taps.iter_mut() {
-            got += t.poll(&mut out.w, &clock, &mut latest)?;
-        }
-        if got > 0 {
-            last_sample = Instant::now();
-        } else if args.attach
-            && args.quiet_s > 0.0
-            && last_sample.elapsed().as_secs_f64() >= args.quiet_s
+    // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
+    // the failure is logged with its cause and reported (exit code 3: not restarted)
+    let mut run = || -> Result<()> {
+        while !stopping()
+            && args
+                .duration_s
+                .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
         {
-            tracing::info!(
-                quiet_s = args.quiet_s,
-                "the mesh published nothing for the quiet period (it ended): finalising"
-            );
-            break;
+            std::thread::sleep(Duration::from_millis(2));
+            let mut got = 0;
+            for t in taps.iter_mut() {
+                got += t.poll(&mut out.w, &clock, &mut latest)?;
+            }
+            if got > 0 {
+                last_sample = Instant::now();
+            } else if args.attach
+                && args.quiet_s > 0.0
+                && last_sample.elapsed().as_secs_f64() >= args.quiet_s
+            {
+                tracing::info!(
+                    quiet_s = args.quiet_s,
+                    "the mesh published nothing for the quiet period (it ended): finalising"
+                );
+                break;
+            }
+            // the 3D view at 50 Hz of robot time
+            let pending = latest.ready(false);
+            if let Some(r) = &robot {
+                for p in &pending {
+                    derived_seq += 1;
+                    out.write_derived(&clock, r, p, derived_seq)?;
+                }
+            }
+            if last_flush.elapsed() >= Duration::from_secs(1) {
+                let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
+                out.write_stats(&clock, &stats_of(&taps, &all))?;
+                out.w.flush()?; // closes the chunk: a killed recorder loses at most this second
+                last_flush = Instant::now();
+                let size = std::fs::metadata(&out.path).map_or(0, |m| m.len());
+                let by_time =
+                    args.rotate_s > 0.0 && out.opened.elapsed().as_secs_f64() >= args.rotate_s;
+                let by_size = rotate_bytes > 0 && size >= rotate_bytes;
+                if by_time || by_size {
+                    let done =
+                        std::mem::replace(&mut out, open_out(&args.output, &meta, &mut taps)?);
+                    files.push(done.finish()?);
+                }
+            }
         }
-        // the 3D view at 50 Hz of robot time
-        let pending = latest.ready(false);
+        for t in taps.iter_mut() {
+            t.poll(&mut out.w, &clock, &mut latest)?;
+        }
         if let Some(r) = &robot {
-            for p in &pending {
+            for p in &latest.ready(true) {
                 derived_seq += 1;
                 out.write_derived(&clock, r, p, derived_seq)?;
             }
         }
-        if last_flush.elapsed() >= Duration::from_secs(1) {
-            let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
-            out.write_stats(&clock, &stats_of(&taps, &all))?;
-            out.w.flush()?; // closes the chunk: a killed recorder loses at most this second
-            last_flush = Instant::now();
-            let size = std::fs::metadata(&out.path).map_or(0, |m| m.len());
-            let by_time =
-                args.rotate_s > 0.0 && out.opened.elapsed().as_secs_f64() >= args.rotate_s;
-            let by_size = rotate_bytes > 0 && size >= rotate_bytes;
-            if by_time || by_size {
-                let done = std::mem::replace(&mut out, open_out(&args.output, &meta, &mut taps)?);
-                files.push(done.finish()?);
-            }
-        }
-    }
-    for t in taps.iter_mut() {
-        t.poll(&mut out.w, &clock, &mut latest)?;
-    }
-    if let Some(r) = &robot {
-        for p in &latest.ready(true) {
-            derived_seq += 1;
-            out.write_derived(&clock, r, p, derived_seq)?;
-        }
+        Ok(())
+    };
+    let failure = run()
+        .err()
+        .map(|e| (format!("{e:#}"), t0.elapsed().as_secs_f64()));
+    if let Some((cause, at_s)) = &failure {
+        tracing::error!(at_s, "recording failed: {cause}; the mesh is not affected");
     }
     let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
     let stats = stats_of(&taps, &all);
-    out.write_stats(&clock, &stats)?;
-    files.push(out.finish()?);
+    let mut failure = failure;
+    if failure.is_none() {
+        let end = out.write_stats(&clock, &stats).and_then(|()| out.finish());
+        match end {
+            Ok(f) => files.push(f),
+            Err(e) => failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64())),
+        }
+    }
+    let mut json = serde_json::to_value(&stats)?;
+    if let Some((cause, at_s)) = &failure {
+        // the file holds what its closed chunks hold: up to about 1 s before `at_s`
+        json["failed"] = cause.clone().into();
+        json["failed_at_s"] = (*at_s).into();
+    }
     if let Some(s) = &shell {
-        s.write_stats("recorder", &stats)?;
+        s.write_stats("recorder", &json)?;
     } else {
         // attached: the counters on stdout, for whoever attached it
-        println!("{}", serde_json::to_string(&stats)?);
+        println!("{}", serde_json::to_string(&json)?);
     }
-    Ok(())
+    // returned, not exited: the subscribers and the node are dropped on the way out, so that
+    // no publisher of a lockstep mesh waits for this recorder's buffers any more
+    Ok(if failure.is_some() {
+        std::process::ExitCode::from(3)
+    } else {
+        std::process::ExitCode::SUCCESS
+    })
 }
