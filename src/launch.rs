@@ -428,6 +428,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
     // one mesh per domain, refused before anything of it is created
     let _domain_lock = DomainLock::acquire(&domain)?;
+    let sim_ports = udp_ports(&launch)?;
     let record = record_path(&args, &launch);
     if record.is_none() {
         procs.retain(|p| !p.cfg.records);
@@ -465,6 +466,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         ("HEXMESH_DURATION_S", duration.to_string()),
     ];
     let mut env = env;
+    if let Some((plant, io)) = sim_ports {
+        env.push(("HEXMESH_SIM_PORTS", format!("{plant},{io}")));
+    }
     if let Some(t) = &terrain {
         env.push((
             "HEXMESH_TERRAIN",
@@ -992,6 +996,58 @@ impl LogForwarder {
             let _ = t.join();
         }
     }
+}
+
+/// True when a UDP socket can bind `addr` now.
+fn udp_free(addr: &str) -> bool {
+    std::net::UdpSocket::bind(addr).is_ok()
+}
+
+/// The UDP ports of the run. A real robot's address stays as configured: sensor-io's in use
+/// is refused (exit code 2). The simulated robot's two ports are the run's own: when another
+/// mesh holds them, the run takes two free ones (`Some((plant, sensor_io))`) and says so.
+fn udp_ports(launch: &Launch) -> Result<Option<(u16, u16)>> {
+    let f = &launch.file;
+    let name = launch.path.display();
+    let Some(p) = &f.plant else {
+        if !udp_free(&f.sensor_io.bind) {
+            return Err(BadConfig(format!(
+                "{name}: sensor_io.bind: {} is in use (another mesh, or another program on it)",
+                f.sensor_io.bind
+            ))
+            .into());
+        }
+        return Ok(None);
+    };
+    if udp_free(&p.bind) && udp_free(&f.sensor_io.bind) {
+        return Ok(None);
+    }
+    let free_port = |addr: &str| -> Result<(std::net::UdpSocket, u16)> {
+        let mut a: std::net::SocketAddr = addr.parse()?;
+        a.set_port(0);
+        let s = std::net::UdpSocket::bind(a)?;
+        let port = s.local_addr()?.port();
+        Ok((s, port))
+    };
+    // both held while the second is chosen, so that they differ
+    let (a, plant) = free_port(&p.bind)?;
+    let (b, io) = free_port(&f.sensor_io.bind)?;
+    drop((a, b));
+    let mut probe = launch.clone();
+    if !probe.set_sim_ports(plant, io) {
+        return Err(BadConfig(format!(
+            "{name}: plant.bind {} or sensor_io.bind {} is in use, and the plant and sensor-io do not point at each other, so no other ports can be chosen",
+            p.bind, f.sensor_io.bind
+        ))
+        .into());
+    }
+    tracing::warn!(
+        configured = format!("{} / {}", p.bind, f.sensor_io.bind),
+        plant,
+        sensor_io = io,
+        "the simulated robot's ports are in use (another mesh?): this run uses others"
+    );
+    Ok(Some((plant, io)))
 }
 
 /// Asks Linux PM QoS for CPU wake-ups within `us` while the returned file stays open (an idle

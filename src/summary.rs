@@ -194,9 +194,11 @@ impl Summary {
                 last_robot_seq: g("last_robot_seq"),
             };
             if s.plant.is_none() {
-                // a real robot: cycles are the frames answered, misses the robot's own count
+                // a real robot, or a plant that died: cycles are the frames answered, misses
+                // the robot's own count, robot time from its frames
                 s.cycles = s.robot_link.frames_answered;
                 s.deadline_misses = s.robot_link.robot_missed_commands;
+                s.robot_s = io["robot_time_s"].as_f64().unwrap_or(0.0);
             }
             s.can_frames = io["can_frames"].as_u64().unwrap_or(0);
             if let Some(r) = io["can_rejected"].as_object() {
@@ -400,7 +402,10 @@ impl Summary {
                 x["delay_s"].as_f64().unwrap_or(0.0)
             ));
         }
-        line(format!(
+        if self.plant.is_none() {
+            line("robot:            no plant statistics: no plant in this launch file, or it did not finish (its log says why); the figures above come from sensor-io".into());
+        } else {
+            line(format!(
             "robot:            stood up: {}   walked {:.2} m   mean height {:.3} m   min torso clearance {:.3} m   max tilt {:.2} deg",
             if self.stood_up { "yes" } else { "no" },
             self.distance_m,
@@ -408,6 +413,7 @@ impl Summary {
             self.min_clearance_m,
             self.max_tilt_deg
         ));
+        }
         if let Some(p) = &self.plant {
             line(format!(
                 "plant:            terrain {}   hydraulic energy {:.1} kJ ({} strides, last {:.1} kJ)   peak pump pressure {:.1} MPa",

@@ -415,7 +415,13 @@ fn a_dead_plant_ends_the_run_as_a_failure() {
     unsafe { libc::kill(plant, libc::SIGKILL) };
     let status = wait_exit(&mut child, Duration::from_secs(10)).expect("launcher exits");
     assert_eq!(status.code(), Some(1));
-    assert_eq!(m.summary()["reason"], "run ended by a failed process");
+    let s = m.summary();
+    assert_eq!(s["reason"], "run ended by a failed process");
+    // what happened up to the end, from sensor-io's side: 500 ms of lockstep walking
+    let cycles = s["cycles"].as_u64().unwrap();
+    assert!(cycles > 100, "{s}");
+    let robot_s = s["robot_s"].as_f64().unwrap();
+    assert!((robot_s - cycles as f64 * 1e-3).abs() < 0.01, "{s}");
     for (name, pid, _) in &nodes {
         assert!(!alive(*pid), "{name} ({pid}) still running");
     }

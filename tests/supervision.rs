@@ -243,3 +243,58 @@ fn numbers_a_run_would_choke_on_are_refused_before_anything_starts() {
         assert!(t0.elapsed() < Duration::from_secs(10));
     }
 }
+
+/// Two simulated meshes from one launch file on two domains at once: the second finds the
+/// plant's and sensor-io's ports taken and runs on two free ones; both complete, nothing lost.
+/// A real robot's address is never moved: sensor-io's port in use is refused with exit code 2.
+#[test]
+fn two_meshes_on_two_domains_run_at_once_and_a_taken_robot_port_is_refused() {
+    let _one = exclusive();
+    let m = TestMesh::new("two-meshes", 42440, |t| t);
+    let run = |d: &str| {
+        Command::new(hexmesh())
+            .arg("launch")
+            .arg(&m.launch)
+            .args(["--clock", "lockstep", "--duration", "8", "--domain", d])
+            .arg("--summary-json")
+            .arg(m.dir.join(format!("{d}.json")))
+            .arg("--record")
+            .arg(m.dir.join(format!("{d}.mcap")))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let domain_a = format!("{}_a", m.domain);
+    let domain_b = format!("{}_b", m.domain);
+    let mut a = run(&domain_a);
+    // the second one starts once the first holds its ports
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut b = run(&domain_b);
+    for (name, c) in [("a", &mut a), ("b", &mut b)] {
+        let st = wait_exit(c, Duration::from_secs(120)).expect("both end");
+        assert_eq!(st.code(), Some(0), "mesh {name}");
+    }
+    for d in [&domain_a, &domain_b] {
+        let s: Value =
+            serde_json::from_slice(&std::fs::read(m.dir.join(format!("{d}.json"))).unwrap())
+                .unwrap();
+        assert_eq!(s["cycles"], 8000, "{d}");
+        assert_eq!(s["recorder_gaps"], 0, "{d}");
+        assert_eq!(s["messages"]["/hexmesh/robot/state"], 8001, "{d}");
+    }
+    // a real robot's configuration: sensor-io's address taken
+    let robot = TestMesh::from_file("taken-port", "launch-robot.toml", 42450, |t| {
+        t.replace("192.168.10.2", "127.0.0.1")
+            .replace("192.168.10.10", "127.0.0.1")
+    });
+    let _holder = std::net::UdpSocket::bind("127.0.0.1:42451").unwrap();
+    let out = robot.run(&["--no-record"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("sensor_io.bind") && err.contains("42451"),
+        "{err}"
+    );
+    assert!(robot.nodes().is_empty(), "nothing started");
+}

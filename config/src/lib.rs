@@ -669,7 +669,41 @@ impl Launch {
             text,
         };
         launch.validate(&name)?;
+        let mut launch = launch;
+        // the launcher's choice of the simulated robot's ports for this run (its configured
+        // ones were taken by another mesh): `plant,sensor_io`
+        if let Ok(v) = std::env::var("HEXMESH_SIM_PORTS") {
+            let ports: Vec<u16> = v.split(',').filter_map(|p| p.parse().ok()).collect();
+            if let [plant, io] = ports[..] {
+                launch.set_sim_ports(plant, io);
+            }
+        }
         Ok(launch)
+    }
+
+    /// The simulated robot's link on other ports: the plant binds `plant` and sends to
+    /// `io`, sensor-io binds `io` and takes frames from `plant`. Only for the usual pairing
+    /// (plant.host is sensor_io.bind, sensor_io.robot is plant.bind); false otherwise.
+    pub fn set_sim_ports(&mut self, plant: u16, io: u16) -> bool {
+        let f = &mut self.file;
+        let Some(p) = &mut f.plant else {
+            return false;
+        };
+        if p.host != f.sensor_io.bind || f.sensor_io.robot != p.bind {
+            return false;
+        }
+        let with = |a: &str, port: u16| match a.parse::<std::net::SocketAddr>() {
+            Ok(mut s) => {
+                s.set_port(port);
+                s.to_string()
+            }
+            Err(_) => a.to_string(),
+        };
+        p.bind = with(&p.bind, plant);
+        p.host = with(&p.host, io);
+        f.sensor_io.bind = p.host.clone();
+        f.sensor_io.robot = p.bind.clone();
+        true
     }
 
     fn validate(&self, name: &str) -> Result<(), ConfigError> {

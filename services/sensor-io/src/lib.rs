@@ -100,6 +100,9 @@ pub struct SensorIo {
     n_outages: usize,
     outages_dropped: u64,
     missed: u32,
+    /// Robot time of the session's first frame, and the spans of the sessions before, ns.
+    session_t0: u64,
+    span_ns: u64,
     received: [bool; LEGS],
     targets: [[f32; 3]; LEGS],
     safe: [[f32; 3]; LEGS],
@@ -202,6 +205,8 @@ impl SensorIo {
             n_outages: 0,
             outages_dropped: 0,
             missed: 0,
+            session_t0: 0,
+            span_ns: 0,
             received: [false; LEGS],
             targets: [[0.0; 3]; LEGS],
             safe: [[0.0; 3]; LEGS],
@@ -270,6 +275,8 @@ impl SensorIo {
         };
         self.candidate = None;
         if self.last.is_none() || new_session {
+            self.span_ns = self.robot_time_span_ns();
+            self.session_t0 = t;
             self.session += 1;
             self.stats.sessions += 1;
         }
@@ -333,6 +340,11 @@ impl SensorIo {
     /// The robot's `seq` of the last accepted frame.
     pub fn last_robot_seq(&self) -> u64 {
         self.last.map_or(0, |l| l.0)
+    }
+
+    /// Robot time the accepted frames spanned, summed over the sessions, ns.
+    pub fn robot_time_span_ns(&self) -> u64 {
+        self.span_ns + self.last.map_or(0, |l| l.1.saturating_sub(self.session_t0))
     }
 
     /// The robot's own count of missed commands, from the last accepted frame.

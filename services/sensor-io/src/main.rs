@@ -308,6 +308,7 @@ fn main() -> Result<()> {
         .collect();
     json.outages_dropped = io.outages_dropped();
     json.can_reopens = reopens;
+    json.robot_time_s = io.robot_time_span_ns() as f64 * 1e-9;
     json.last_robot_seq = io.last_robot_seq();
     json.robot_missed_commands = io.robot_missed_commands();
     let r = steady.result();
@@ -358,6 +359,8 @@ struct IoStatsJson {
     outages_dropped: u64,
     /// Times a CAN adapter was opened again after it refused (docs/can.md).
     can_reopens: u64,
+    /// Robot time from the first to the last accepted frame, summed over sessions, s.
+    robot_time_s: f64,
     /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
     steady_cycles: u64,
     steady_allocations: usize,
@@ -392,6 +395,7 @@ impl From<&IoStats> for IoStatsJson {
             outages: Vec::new(),
             outages_dropped: 0,
             can_reopens: 0,
+            robot_time_s: 0.0,
             steady_cycles: 0,
             steady_allocations: 0,
             steady_iceoryx2_loan_allocations: 0,
