@@ -122,7 +122,7 @@ fn restarts_back_off_and_stop_within_their_window() {
 [[process]]
 name = "crashy"
 binary = "sh"
-args = ["-c", "sleep 0.2; exit 3"]
+args = ["-c", "sleep 0.2; exit 4"]
 ready_paths = ["/"]
 restart = "on-failure"
 max_restarts = 4
@@ -157,7 +157,7 @@ restart_window_s = 0.25
         [0.1, 0.2, 0.4, 0.5],
         "doubling up to the ceiling, then given up"
     );
-    assert!(crashy.iter().all(|r| r["cause"] == "exit code 3"));
+    assert!(crashy.iter().all(|r| r["cause"] == "exit code 4"));
     // each restart came its delay after the one before (0.2 s of running between)
     for w in crashy.windows(2) {
         let gap = w[1]["at_s"].as_f64().unwrap() - w[0]["at_s"].as_f64().unwrap();
@@ -297,4 +297,82 @@ fn two_meshes_on_two_domains_run_at_once_and_a_taken_robot_port_is_refused() {
         "{err}"
     );
     assert!(robot.nodes().is_empty(), "nothing started");
+}
+
+/// NaN or infinity in the robot or terrain file, and a file that is not UTF-8, are refused by
+/// `--check` and by a launch with `file:line: key` (or the byte offset), exit code 2.
+#[test]
+fn robot_and_terrain_files_with_nan_inf_or_bad_bytes_are_refused() {
+    let _one = exclusive();
+    let robot = std::fs::read_to_string(repo().join("robot.toml")).unwrap();
+    let terrain = std::fs::read_to_string(repo().join("terrain/flat-hard.toml")).unwrap();
+    let cases: [(&str, Vec<u8>, Vec<u8>, &str); 4] = [
+        (
+            "robot-nan",
+            robot.replacen("yaw_deg = 45.0", "yaw_deg = nan", 1).into(),
+            terrain.clone().into(),
+            "yaw_deg",
+        ),
+        (
+            "robot-inf",
+            robot.replacen("yaw_deg = 90.0", "yaw_deg = -inf", 1).into(),
+            terrain.clone().into(),
+            "yaw_deg",
+        ),
+        (
+            "terrain-inf",
+            robot.clone().into(),
+            terrain
+                .replacen(
+                    "material = \"hard\"",
+                    "material = \"hard\"\nslope_deg = inf",
+                    1,
+                )
+                .into(),
+            "slope_deg",
+        ),
+        (
+            "robot-latin1",
+            robot
+                .replacen("yaw_deg = 45.0", "yaw_deg = 45.0 # \u{e9}", 1)
+                .replace('\u{e9}', "\u{1}")
+                .into_bytes()
+                .into_iter()
+                .map(|b| if b == 1 { 0xe9 } else { b })
+                .collect(),
+            terrain.clone().into(),
+            "offset",
+        ),
+    ];
+    for (i, (name, r, t, key)) in cases.into_iter().enumerate() {
+        let m = TestMesh::new(&format!("file-{name}"), 42460 + 2 * i as u16, |x| x);
+        let (rp, tp) = (m.dir.join("robot.toml"), m.dir.join("terrain.toml"));
+        std::fs::write(&rp, r).unwrap();
+        std::fs::write(&tp, t).unwrap();
+        let text = std::fs::read_to_string(&m.launch)
+            .unwrap()
+            .replace(
+                &format!("robot = \"{}\"", repo().join("robot.toml").display()),
+                &format!("robot = \"{}\"", rp.display()),
+            )
+            .replace(
+                &format!(
+                    "terrain = \"{}/flat-hard.toml\"",
+                    repo().join("terrain").display()
+                ),
+                &format!("terrain = \"{}\"", tp.display()),
+            );
+        std::fs::write(&m.launch, text).unwrap();
+        for check in [true, false] {
+            let out = m.run(if check { &["--check"][..] } else { &[][..] });
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{name} (check {check}): {err}");
+            assert!(err.contains(key), "{name}: {err}");
+            assert!(
+                err.contains("finite") || err.contains("UTF-8"),
+                "{name}: {err}"
+            );
+        }
+        assert!(m.nodes().is_empty(), "{name}: nothing may start");
+    }
 }

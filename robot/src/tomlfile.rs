@@ -96,7 +96,46 @@ fn unknown_field(message: &str) -> Option<String> {
     Some(rest.split('`').next()?.to_string())
 }
 
+/// The first float of `text` that is NaN or infinite (written `nan`, `inf`, or too large
+/// for an f64, like `1e400`): its key path and byte offset. No hexmesh file has a use for one.
+fn first_non_finite(text: &str) -> Option<(String, usize)> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(v: &toml::Spanned<DeValue>, path: &str) -> Option<(String, usize)> {
+        match v.get_ref() {
+            DeValue::Float(f) => {
+                let finite = f.as_str().parse::<f64>().is_ok_and(f64::is_finite);
+                (!finite).then(|| (path.to_string(), v.span().start))
+            }
+            DeValue::Array(a) => a.iter().find_map(|x| walk(x, path)),
+            DeValue::Table(t) => table(t, path),
+            _ => None,
+        }
+    }
+    fn table(t: &DeTable, path: &str) -> Option<(String, usize)> {
+        t.iter().find_map(|(k, v)| {
+            let key = k.get_ref().as_ref();
+            let p = if path.is_empty() {
+                key.to_string()
+            } else {
+                format!("{path}.{key}")
+            };
+            walk(v, &p)
+        })
+    }
+    let t = DeTable::parse(text).ok()?;
+    table(t.get_ref(), "")
+}
+
 pub fn parse<T: DeserializeOwned>(file: &str, text: &str) -> Result<T, ConfigError> {
+    if let Some((key, offset)) = first_non_finite(text) {
+        return Err(ConfigError::at(
+            file,
+            text,
+            offset,
+            &key,
+            "not a finite number (NaN and infinities are refused everywhere)",
+        ));
+    }
     toml::from_str(text).map_err(|e| {
         let message = e.message().trim().to_string();
         let offset = e.span().map_or(0, |s| s.start);
@@ -114,9 +153,19 @@ fn missing_field(message: &str) -> Option<String> {
 
 pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, String), ConfigError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
         file: file.clone(),
         source,
+    })?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        ConfigError::Io {
+            file: file.clone(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("not UTF-8 text: invalid byte at offset {at}"),
+            ),
+        }
     })?;
     Ok((parse(&file, &text)?, text))
 }
@@ -155,6 +204,16 @@ mod tests {
     #[test]
     fn unknown_key_names_line_and_key() {
         assert_eq!(err("a = 1.0\n[b]\nc = 1\nbogus = 2\n"), (4, "bogus".into()));
+    }
+
+    #[test]
+    fn nan_and_infinities_are_refused_with_line_and_key() {
+        assert_eq!(err("a = nan\n[b]\nc = 1\n"), (1, "a".into()));
+        assert_eq!(
+            err("a = 1.0\n[b]\nc = 1\nd = [1.0, -inf]\n"),
+            (4, "b.d".into())
+        );
+        assert_eq!(err("a = 1e400\n[b]\nc = 1\n"), (1, "a".into()));
     }
 
     #[test]
