@@ -62,6 +62,8 @@ pub struct Review {
     /// Why reading stopped early, if it did.
     pub truncated_at: Option<String>,
     pub messages: u64,
+    /// Messages whose payload did not decode (counted, skipped).
+    pub undecodable: u64,
     /// Log time of the first and last message read, ns since the epoch.
     pub first_log_ns: u64,
     pub last_log_ns: u64,
@@ -115,12 +117,154 @@ fn bad(file: &Path, why: impl std::fmt::Display) -> anyhow::Error {
     BadFile(format!("{}: {why}", file.display())).into()
 }
 
+/// Largest chunk a reader here decompresses (a hexmesh chunk holds about 1 s: tens of MB).
+const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
 fn read_file(file: &Path) -> Result<Vec<u8>> {
-    let data = std::fs::read(file).map_err(|e| bad(file, e))?;
+    let mut data = std::fs::read(file).map_err(|e| bad(file, e))?;
     if data.len() < 8 || &data[..8] != mcap::MAGIC {
         return Err(bad(file, "not an MCAP file (no MCAP magic)"));
     }
+    let sound = sound_prefix(&data);
+    if sound < data.len() {
+        tracing::warn!(
+            file = %file.display(),
+            "damaged from byte {sound} of {}: read up to there",
+            data.len()
+        );
+        data.truncate(sound);
+    }
     Ok(data)
+}
+
+/// The messages of an MCAP file in file order, as `mcap::MessageStream` gives them, but with
+/// every record's length (inside chunks too) checked against [`MAX_CHUNK_BYTES`] before
+/// anything is allocated for it, and chunk CRCs checked: mcap 0.26's `MessageStream` sets no
+/// record length limit, so a damaged length inside a chunk made it allocate exabytes.
+pub fn messages(data: &[u8]) -> impl Iterator<Item = Result<mcap::Message<'static>>> + '_ {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    use std::sync::Arc;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(MAX_CHUNK_BYTES as usize),
+    );
+    let mut buf = data;
+    let mut schemas: BTreeMap<u16, Arc<mcap::Schema<'static>>> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, Arc<mcap::Channel<'static>>> = BTreeMap::new();
+    let mut done = false;
+    std::iter::from_fn(move || {
+        while !done {
+            let rec = match reader.next_event()? {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(buf.len());
+                    reader.insert(n).copy_from_slice(&buf[..n]);
+                    reader.notify_read(n);
+                    buf = &buf[n..];
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
+                Err(e) => Err(e),
+            };
+            let rec = match rec {
+                Ok(r) => r,
+                Err(e) => {
+                    done = true;
+                    return Some(Err(anyhow::anyhow!("{e}")));
+                }
+            };
+            match rec {
+                mcap::records::Record::Schema { header, data } => {
+                    schemas.insert(
+                        header.id,
+                        Arc::new(mcap::Schema {
+                            id: header.id,
+                            name: header.name,
+                            encoding: header.encoding,
+                            data: std::borrow::Cow::Owned(data.into_owned()),
+                        }),
+                    );
+                }
+                mcap::records::Record::Channel(c) => {
+                    channels.insert(
+                        c.id,
+                        Arc::new(mcap::Channel {
+                            id: c.id,
+                            topic: c.topic,
+                            schema: schemas.get(&c.schema_id).cloned(),
+                            message_encoding: c.message_encoding,
+                            metadata: c.metadata,
+                        }),
+                    );
+                }
+                mcap::records::Record::Message { header, data } => {
+                    let Some(channel) = channels.get(&header.channel_id).cloned() else {
+                        done = true;
+                        return Some(Err(anyhow::anyhow!(
+                            "a message on channel {} before that channel",
+                            header.channel_id
+                        )));
+                    };
+                    return Some(Ok(mcap::Message {
+                        channel,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: std::borrow::Cow::Owned(data.into_owned()),
+                    }));
+                }
+                // the summary section repeats schemas and channels: the messages are over
+                mcap::records::Record::DataEnd(_) => done = true,
+                _ => {}
+            }
+        }
+        None
+    })
+}
+
+/// How many bytes from the start of an MCAP file hold whole records whose lengths fit in the
+/// file (and whose chunks decompress to at most [`MAX_CHUNK_BYTES`], with every inner length
+/// inside the chunk): the readers get only those, so that no length read from a damaged
+/// file makes them allocate more than the file holds, or read past its end.
+pub fn sound_prefix(data: &[u8]) -> usize {
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(b.get(at..at + 8)?.try_into().ok()?))
+    };
+    let u32_at = |b: &[u8], at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?))
+    };
+    let mut at = 8;
+    while at < data.len() {
+        if data.len() - at == 8 && data[at..] == *mcap::MAGIC {
+            return data.len();
+        }
+        let Some(len) = u64_at(data, at + 1) else {
+            return at;
+        };
+        let body = at + 9;
+        if len > (data.len() - body.min(data.len())) as u64 {
+            return at;
+        }
+        let end = body + len as usize;
+        if data[at] == 0x06 {
+            // chunk: start, end time, uncompressed size, crc, compression, records
+            let rec = &data[body..end];
+            let ok = (|| {
+                let size = u64_at(rec, 16)?;
+                let clen = u32_at(rec, 28)? as usize;
+                let rlen_at = 32usize.checked_add(clen)?;
+                let rlen = u64_at(rec, rlen_at)?;
+                let fits = rlen <= (rec.len().saturating_sub(rlen_at + 8)) as u64;
+                (size <= MAX_CHUNK_BYTES && fits).then_some(())
+            })();
+            if ok.is_none() {
+                return at;
+            }
+        }
+        at = end;
+    }
+    at
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -140,7 +284,9 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         complete,
         ..Default::default()
     };
-    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    let opts = enumset::enum_set!(
+        mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs
+    );
     for rec in mcap::read::LinearReader::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
         match rec {
             Ok(mcap::records::Record::Metadata(m)) if m.name == "hexmesh.run" => {
@@ -169,8 +315,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     let mut stood = false;
     let mut est_stood = false;
     let mut max_tilt: Option<f64> = None;
-    let stream = mcap::MessageStream::new_with_options(&data, opts).map_err(|e| bad(file, e))?;
-    for m in stream {
+    for m in messages(&data) {
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -204,10 +349,22 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 }
             }
         }
-        let json = |e: serde_json::Error| bad(file, format!("{topic}: {e}"));
+        // a message whose JSON does not decode (a damaged chunk without a CRC) is counted and
+        // skipped; the rest of the file is still read
+        macro_rules! decode {
+            ($t:ty) => {
+                match serde_json::from_slice::<$t>(&m.data) {
+                    Ok(v) => v,
+                    Err(_) => {
+                        r.undecodable += 1;
+                        continue;
+                    }
+                }
+            };
+        }
         match topic.as_str() {
             "/hexmesh/robot/state" => {
-                let s: RobotState = serde_json::from_slice(&m.data).map_err(json)?;
+                let s = decode!(RobotState);
                 r.cycles += 1;
                 r.deadline_misses = s.robot_missed_commands as u64;
                 robot_t = (
@@ -216,14 +373,14 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 );
             }
             "/hexmesh/io/stats" => {
-                let s: IoStats = serde_json::from_slice(&m.data).map_err(json)?;
+                let s = decode!(IoStats);
                 r.held_leg_cycles = s.held.iter().sum();
                 r.rejected_datagrams = s.rejected.iter().sum();
                 r.can_errors = s.can_rejected.iter().sum();
                 collect.push(s.collect_ns as f64 / 1e3);
             }
             "/hexmesh/est/terrain" => {
-                let s: TerrainEstimate = serde_json::from_slice(&m.data).map_err(json)?;
+                let s = decode!(TerrainEstimate);
                 // standing: all six feet down and the torso clear of the ground (eq. 7-10)
                 if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
                     est_stood = true;
@@ -244,7 +401,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 }
             }
             "/hexmesh/plant/truth" => {
-                let s: GroundTruth = serde_json::from_slice(&m.data).map_err(json)?;
+                let s = decode!(GroundTruth);
                 let x0 = *start_x.get_or_insert(s.position[0]);
                 r.distance_m = Some(s.position[0] - x0);
                 r.energy_j = Some(s.energy);
@@ -269,7 +426,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 }
             }
             t if t.starts_with("/hexmesh/ctrl/leg/") => {
-                let c: LegCommand = serde_json::from_slice(&m.data).map_err(json)?;
+                let c = decode!(LegCommand);
                 let l = c.leg as usize;
                 if l < LEGS {
                     if let Some(prev) = last_cmd[l] {
@@ -348,6 +505,19 @@ impl Review {
                     .as_deref()
                     .unwrap_or("the last complete chunk"),
                 "; `hexmesh review --recover` writes a valid copy"
+            ));
+        }
+        if self.complete && self.truncated_at.is_some() {
+            line(format!(
+                "warning:   damaged: read {} messages, then {}",
+                self.messages,
+                self.truncated_at.as_deref().unwrap_or("")
+            ));
+        }
+        if self.undecodable > 0 {
+            line(format!(
+                "warning:   {} messages did not decode and were skipped",
+                self.undecodable
             ));
         }
         let meta: Vec<String> = self
@@ -489,7 +659,9 @@ fn plots(dir: &Path, tr: &Traces) -> Result<Vec<PathBuf>> {
 /// MCAP; returns the number of messages.
 pub fn recover(file: &Path, out: &Path) -> Result<u64> {
     let data = read_file(file)?;
-    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    let opts = enumset::enum_set!(
+        mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs
+    );
     let f = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
@@ -508,7 +680,7 @@ pub fn recover(file: &Path, out: &Path) -> Result<u64> {
     }
     let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
     let mut n = 0;
-    for m in mcap::MessageStream::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
+    for m in messages(&data) {
         let Ok(m) = m else { break };
         let id = match channels.get(&m.channel.id) {
             Some(id) => *id,

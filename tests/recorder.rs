@@ -370,3 +370,99 @@ fn a_full_disk_stops_the_recording_not_the_mesh() {
     );
     assert!(states > 300, "{report}");
 }
+
+/// Damaged recordings (truncations, bit flips, zeroed ranges, garbage appended; a fixed
+/// seed): `hexmesh review` and `--recover` never panic or abort (exit 0 or 2), and whatever
+/// `--recover` writes, `review` reads.
+#[test]
+fn damaged_recordings_never_crash_review_or_recover() {
+    let _one = exclusive();
+    let m = TestMesh::new("fuzz-mcap", 42480, |t| t);
+    let rec = m.dir.join("run.mcap");
+    let out = m.run(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        "2",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let good = std::fs::read(&rec).unwrap();
+    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = move || {
+        // xorshift64*: the same variants in every run
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        x.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    };
+    let run = |args: &[&str], f: &Path| {
+        Command::new(hexmesh())
+            .arg("review")
+            .args(args)
+            .arg(f)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap()
+    };
+    let mut codes = std::collections::BTreeMap::new();
+    for i in 0..120 {
+        let mut d = good.clone();
+        let at = (next() % d.len() as u64) as usize;
+        let kind = i % 5;
+        match kind {
+            0 => d.truncate(at),
+            1 => d[at] ^= 1 << (next() % 8),
+            2 => d[at..(at + 16).min(good.len())].fill(0),
+            3 => d.extend((0..(next() % 4096)).map(|_| next() as u8)),
+            _ => {
+                // a record length of 2^64 - 1 somewhere
+                let end = (at + 8).min(d.len());
+                d[at..end].fill(0xff);
+            }
+        }
+        let f = m.dir.join(format!("bad-{i}.mcap"));
+        std::fs::write(&f, &d).unwrap();
+        let o = run(&[], &f);
+        let c = o.status.code();
+        assert!(
+            matches!(c, Some(0) | Some(2)),
+            "review of variant {i} (kind {kind} at {at}): {:?} {}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr)
+        );
+        *codes.entry(("review", kind, c)).or_insert(0) += 1;
+        let fixed = m.dir.join(format!("bad-{i}-fixed.mcap"));
+        let o = Command::new(hexmesh())
+            .args(["review", "--recover"])
+            .arg(&f)
+            .arg("--output")
+            .arg(&fixed)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let c = o.status.code();
+        assert!(
+            matches!(c, Some(0) | Some(2)),
+            "recover of variant {i} (kind {kind} at {at}): {:?} {}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr)
+        );
+        if c == Some(0) {
+            let o = run(&[], &fixed);
+            assert_eq!(
+                o.status.code(),
+                Some(0),
+                "review of recovered variant {i}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        *codes.entry(("recover", kind, c)).or_insert(0) += 1;
+        let _ = std::fs::remove_file(&f);
+        let _ = std::fs::remove_file(&fixed);
+    }
+    eprintln!("exit codes by (command, kind, code): {codes:?}");
+}
