@@ -376,3 +376,33 @@ fn robot_and_terrain_files_with_nan_inf_or_bad_bytes_are_refused() {
         assert!(m.nodes().is_empty(), "{name}: nothing may start");
     }
 }
+
+/// A bad key is reported at its own line, not at the line of a key of the same name in another
+/// table (`[plant] bind` comes before `[sensor_io] bind`).
+#[test]
+fn a_bad_key_is_located_in_its_own_table() {
+    let _one = exclusive();
+    let m = TestMesh::new("key-line", 42490, |t| {
+        t.replacen(
+            "[sensor_io]\nbind = \"127.0.0.1:42491\"",
+            "[sensor_io]\nbind = \"not-an-address\"",
+            1,
+        )
+    });
+    let text = std::fs::read_to_string(&m.launch).unwrap();
+    assert!(text.contains("not-an-address"), "the edit applies");
+    let out = m.run(&["--check"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let line: usize = err
+        .split(&format!("{}:", m.launch.display()))
+        .nth(1)
+        .and_then(|r| r.split(':').next())
+        .and_then(|l| l.parse().ok())
+        .unwrap_or_else(|| panic!("no line in {err}"));
+    let on_line = text.lines().nth(line - 1).unwrap_or("");
+    assert!(
+        on_line.contains("not-an-address"),
+        "line {line} is `{on_line}`: {err}"
+    );
+}

@@ -38,10 +38,14 @@ impl ConfigError {
         }
     }
 
-    /// An error about a key whose position is found by searching the text for `key =`.
+    /// An error about a key given by its table path (`sensor_io.bind`): found as `bind =` in
+    /// the `[sensor_io]` table (not in another table with a key of the same name).
     pub fn key(file: &str, text: &str, key: &str, message: impl Into<String>) -> Self {
-        let leaf = key.rsplit('.').next().unwrap_or(key);
-        let offset = find_key(text, leaf).unwrap_or(0);
+        let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
+        let offset = table_span(text, table)
+            .and_then(|(start, end)| find_key(&text[start..end], leaf).map(|o| start + o))
+            .or_else(|| find_key(text, leaf))
+            .unwrap_or(0);
         Self::at(file, text, offset, key, message)
     }
 
@@ -60,6 +64,32 @@ impl ConfigError {
         let offset = find_key(&text[start..], leaf).map_or(start, |o| start + o);
         Self::at(file, text, offset, key, message)
     }
+}
+
+/// The byte range of table `[name]` (from its header to the next header); "" is the top
+/// level, before the first header.
+fn table_span(text: &str, name: &str) -> Option<(usize, usize)> {
+    let mut at = 0;
+    let mut start = name.is_empty().then_some(0);
+    for line in text.split_inclusive('\n') {
+        let t = line.trim();
+        if t.starts_with('[') {
+            if start.is_some() {
+                return Some((start.unwrap_or(0), at));
+            }
+            let header = t
+                .trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim();
+            if header == name && !t.starts_with("[[") {
+                start = Some(at + line.len());
+            }
+        }
+        at += line.len();
+    }
+    start.map(|s| (s, text.len()))
 }
 
 fn find_key(text: &str, leaf: &str) -> Option<usize> {
@@ -214,6 +244,17 @@ mod tests {
             (4, "b.d".into())
         );
         assert_eq!(err("a = 1e400\n[b]\nc = 1\n"), (1, "a".into()));
+    }
+
+    #[test]
+    fn a_key_is_found_in_its_own_table() {
+        let text = "[plant]\nbind = \"a\"\n\n[sensor_io]\nrobot = \"b\"\nbind = \"c\"\n";
+        let line = |key: &str| match ConfigError::key("f", text, key, "m") {
+            ConfigError::Invalid { line, .. } => line,
+            e => panic!("{e}"),
+        };
+        assert_eq!(line("sensor_io.bind"), 6);
+        assert_eq!(line("plant.bind"), 2);
     }
 
     #[test]
