@@ -406,3 +406,155 @@ fn a_bad_key_is_located_in_its_own_table() {
         "line {line} is `{on_line}`: {err}"
     );
 }
+
+/// A few hundred mutated launch, robot and terrain files (fixed seed): `hexmesh launch
+/// --check` never panics or hangs; it accepts (0) or refuses (2) with the file named and, for
+/// a refusal of a value, its `file:line`.
+#[test]
+fn mutated_files_never_crash_the_check() {
+    let _one = exclusive();
+    let m = TestMesh::new("fuzz-files", 42500, |t| t);
+    let launch = std::fs::read_to_string(&m.launch).unwrap();
+    let robot = std::fs::read_to_string(repo().join("robot.toml")).unwrap();
+    let terrain = std::fs::read_to_string(repo().join("terrain/hillside-soil-10.toml")).unwrap();
+    let (rp, tp) = (m.dir.join("robot.toml"), m.dir.join("terrain.toml"));
+    let launch = launch
+        .replace(
+            &format!("robot = \"{}\"", repo().join("robot.toml").display()),
+            &format!("robot = \"{}\"", rp.display()),
+        )
+        .replace(
+            &format!(
+                "terrain = \"{}/flat-hard.toml\"",
+                repo().join("terrain").display()
+            ),
+            &format!("terrain = \"{}\"", tp.display()),
+        );
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next = move || {
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        x.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    };
+    const VALUES: [&str; 12] = [
+        "nan", "inf", "-inf", "1e308", "-1e308", "0", "-1", "1e-308", "1e20", "\"x\"", "3.5", "[]",
+    ];
+    let mutate = |text: &str, next: &mut dyn FnMut() -> u64| -> String {
+        let lines: Vec<&str> = text.lines().collect();
+        let i = (next() % lines.len() as u64) as usize;
+        let mut out: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+        match next() % 5 {
+            0 | 1 => {
+                // a value replaced
+                if let Some((k, _)) = lines[i].split_once('=') {
+                    let v = VALUES[(next() % VALUES.len() as u64) as usize];
+                    out[i] = format!("{k}= {v}");
+                }
+            }
+            2 => {
+                out.remove(i);
+            }
+            3 => {
+                // an array one longer
+                if let Some(p) = lines[i].find(']') {
+                    if lines[i].contains('[') && lines[i].contains('=') {
+                        out[i] = format!("{}, 1.0{}", &lines[i][..p], &lines[i][p..]);
+                    }
+                }
+            }
+            _ => out.truncate(i),
+        }
+        out.join("\n") + "\n"
+    };
+    let mut codes = std::collections::BTreeMap::new();
+    let mut plant_bad: Vec<String> = Vec::new();
+    let (robot_text, terrain_text) = (robot.clone(), terrain.clone());
+    let diff = |a: &str, b: &str| -> String {
+        a.lines()
+            .zip(b.lines())
+            .filter(|(x, y)| x != y)
+            .map(|(x, y)| format!("  - {x}\n  + {y}"))
+            .next()
+            .unwrap_or_else(|| "  (a line removed or the file cut)".into())
+    };
+    for i in 0..300 {
+        let which = i % 3;
+        let (l, r, t) = match which {
+            0 => (mutate(&launch, &mut next), robot.clone(), terrain.clone()),
+            1 => (launch.clone(), mutate(&robot, &mut next), terrain.clone()),
+            _ => (launch.clone(), robot.clone(), mutate(&terrain, &mut next)),
+        };
+        std::fs::write(&m.launch, &l).unwrap();
+        std::fs::write(&rp, &r).unwrap();
+        std::fs::write(&tp, &t).unwrap();
+        let t0 = Instant::now();
+        let out = Command::new(hexmesh())
+            .args(["launch", "--check"])
+            .arg(&m.launch)
+            .output()
+            .unwrap();
+        assert!(t0.elapsed() < Duration::from_secs(10), "variant {i} hung");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let code = out.status.code();
+        let file = [&m.launch, &rp, &tp][which].display().to_string();
+        assert!(
+            matches!(code, Some(0) | Some(2)),
+            "variant {i} of {file}: {:?}\n{err}",
+            out.status
+        );
+        if code == Some(2) {
+            assert!(
+                err.contains(&file) || err.contains("binary"),
+                "variant {i}: names no file: {err}"
+            );
+        }
+        *codes.entry((which, code)).or_insert(0) += 1;
+        if code == Some(0) && which > 0 {
+            // what --check accepts, the plant must run with: 200 cycles in process
+            let launch = hexmesh_config::Launch::load(&m.launch).unwrap();
+            let robot = hexmesh_robot::RobotModel::load(&rp).unwrap();
+            let terrain = hexsim::terrain::Terrain::load(&tp).unwrap();
+            let cfg = launch.file.plant.clone().unwrap();
+            let run = std::panic::catch_unwind(move || {
+                let mut p = hexsim::Plant::new(cfg, robot, terrain, 1);
+                let mut f = p.sense();
+                for _ in 0..200 {
+                    f = p.step();
+                }
+                f
+            });
+            match run {
+                Ok(f) => {
+                    let finite = f
+                        .legs
+                        .iter()
+                        .all(|l| l.q.iter().chain(&l.force).all(|v| v.is_finite()))
+                        && f.imu.iter().all(|v| v.is_finite());
+                    if !finite {
+                        plant_bad.push(format!(
+                            "variant {i}: non-finite state\n{}",
+                            diff(
+                                &[&robot_text, &terrain_text][which - 1],
+                                &[&r, &t][which - 1]
+                            )
+                        ));
+                    }
+                }
+                Err(_) => plant_bad.push(format!(
+                    "variant {i}: the plant panicked\n{}",
+                    diff(
+                        &[&robot_text, &terrain_text][which - 1],
+                        &[&r, &t][which - 1]
+                    )
+                )),
+            }
+        }
+    }
+    eprintln!("(file: 0 launch, 1 robot, 2 terrain; exit code): {codes:?}");
+    assert!(
+        plant_bad.is_empty(),
+        "accepted by --check, but the plant fails:\n{}",
+        plant_bad.join("\n")
+    );
+}

@@ -137,9 +137,17 @@ pub(crate) fn cylinder(f: &CylinderFile, q_min: f64, q_max: f64) -> Result<Cylin
         ("eye", f.eye),
         ("joint_inertia", f.joint_inertia),
     ];
+    // physical ranges (bore and rod up to 0.5 m, pivots up to 3 m from the joint, a joint's
+    // inertia from 1e-3 to 1e5 kg m^2): a heavy hexapod's cylinders are 0.06-0.2 m bores
     for (k, v) in pos {
-        if !(v > 0.0) {
-            return Err(format!("{k}: must be positive"));
+        let hi = match k {
+            "bore" | "rod" => 0.5,
+            "base" | "eye" => 3.0,
+            _ => 1e5,
+        };
+        let lo = if k == "joint_inertia" { 1e-3 } else { 0.0 };
+        if !(v > lo && v <= hi) {
+            return Err(format!("{k}: must be in ({lo}, {hi}]"));
         }
     }
     if !(f.rod < f.bore) {

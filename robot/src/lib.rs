@@ -102,20 +102,37 @@ impl RobotModel {
 
     fn from_file(name: &str, text: &str, f: RobotFile) -> Result<Self, ConfigError> {
         let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
-        if !(f.body.mass > 0.0) {
-            return Err(bad("body.mass", "must be positive"));
+        // physical ranges: from a bench rig to a machine ten times this robot's size (3.55 t,
+        // 2.4 m torso, 1.3 m shins); beyond them a number is a typing error
+        if !(f.body.mass > 0.0 && f.body.mass <= 100_000.0) {
+            return Err(bad("body.mass", "must be in (0, 100000] kg"));
         }
-        if f.body.inertia.iter().any(|&i| !(i > 0.0)) {
-            return Err(bad("body.inertia", "moments must be positive"));
+        if f.body.inertia.iter().any(|&i| !(i > 0.0 && i <= 1e7)) {
+            return Err(bad("body.inertia", "moments must be in (0, 1e7] kg m^2"));
         }
-        if f.body.size.iter().any(|&i| !(i > 0.0)) {
-            return Err(bad("body.size", "dimensions must be positive"));
+        if f.body.size.iter().any(|&i| !(i > 0.0 && i <= 20.0)) {
+            return Err(bad("body.size", "dimensions must be in (0, 20] m"));
+        }
+        if f.body.com.iter().any(|c| !(c.abs() <= 10.0)) {
+            return Err(bad(
+                "body.com",
+                "must be within 10 m of the torso frame's origin",
+            ));
         }
         let l = &f.links;
         for (k, v) in [("links.l1", l.l1), ("links.l2", l.l2), ("links.l3", l.l3)] {
-            if !(v > 0.0) {
-                return Err(bad(k, "link length must be positive"));
+            if !(v > 0.0 && v <= 10.0) {
+                return Err(bad(k, "link length must be in (0, 10] m"));
             }
+        }
+        if (0..3).any(|i| {
+            !(l.q_min[i].abs() <= 2.0 * std::f64::consts::PI
+                && l.q_max[i].abs() <= 2.0 * std::f64::consts::PI)
+        }) {
+            return Err(bad(
+                "links.q_min",
+                "joint limits must be within one turn, rad",
+            ));
         }
         if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
             return Err(bad("links.q_min", "each q_min must be below q_max"));
