@@ -534,19 +534,13 @@ fn mutated_files_never_crash_the_check() {
                     if !finite {
                         plant_bad.push(format!(
                             "variant {i}: non-finite state\n{}",
-                            diff(
-                                &[&robot_text, &terrain_text][which - 1],
-                                &[&r, &t][which - 1]
-                            )
+                            diff([&robot_text, &terrain_text][which - 1], [&r, &t][which - 1])
                         ));
                     }
                 }
                 Err(_) => plant_bad.push(format!(
                     "variant {i}: the plant panicked\n{}",
-                    diff(
-                        &[&robot_text, &terrain_text][which - 1],
-                        &[&r, &t][which - 1]
-                    )
+                    diff([&robot_text, &terrain_text][which - 1], [&r, &t][which - 1])
                 )),
             }
         }
