@@ -448,6 +448,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let iox = domain_config(&domain)?;
     let node = hexmesh_mesh::create_node("hexmesh-launcher", &iox)
         .context("creating the launcher's iceoryx2 node")?;
+    let locked = lock_global_mgmt(&domain);
+    if locked > 0 {
+        tracing::debug!(
+            files = locked,
+            "the domain's global management segment made owner-only"
+        );
+    }
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 {
         tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");
@@ -868,6 +875,41 @@ pub fn leftover_shm(domain: &str) -> Vec<String> {
         .collect();
     v.sort();
     v
+}
+
+/// iceoryx2 0.10 creates a domain's global management segment (`*.global_mgmt`, its node
+/// counter) world-writable, by design (`enable_global_access(true)`, no setting changes it):
+/// a local user who writes into it makes every later node creation fail, so a crashed worker
+/// could not be restarted. The launcher makes it owner-only (0600) once it exists; the file
+/// outlives the run, so only the first launch after a boot has a window. Returns how many
+/// files it changed.
+fn lock_global_mgmt(domain: &str) -> usize {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = if domain.is_empty() {
+        "iox2_".to_string()
+    } else {
+        format!("iox2_{domain}_")
+    };
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    let Ok(rd) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let ours = name.starts_with(&prefix)
+            && name.ends_with(".global_mgmt")
+            && (!domain.is_empty() || is_default_domain_file(&name));
+        let Ok(meta) = e.metadata() else { continue };
+        if ours && meta.uid() == me && meta.mode() & 0o077 != 0 {
+            let p = e.path();
+            if std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).is_ok() {
+                n += 1;
+            }
+        }
+    }
+    n
 }
 
 /// A shared-memory file of iceoryx2's default domain (`iox2_<40 hex digits>_...`).

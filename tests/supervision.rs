@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use serde_json::Value;
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -551,4 +552,61 @@ fn mutated_files_never_crash_the_check() {
         "accepted by --check, but the plant fails:\n{}",
         plant_bad.join("\n")
     );
+}
+
+/// iceoryx2 creates a domain's global management segment world-writable; the launcher makes
+/// it owner-only, so another local user cannot write into it (and break every later node
+/// creation). Needs root to create that user; skipped with the reason otherwise.
+#[test]
+fn another_local_user_cannot_write_the_domains_management_segment() {
+    let _one = exclusive();
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: not root, cannot create a second user");
+        return;
+    }
+    let user = "hexmesh-e2e-other";
+    let made = Command::new("useradd")
+        .args(["-M", "-r", "-s", "/usr/sbin/nologin", user])
+        .status()
+        .is_ok_and(|s| s.success() || s.code() == Some(9)); // 9: exists
+    if !made {
+        eprintln!("skipped: useradd is not available");
+        return;
+    }
+    let m = TestMesh::new("shm-perm", 42520, |t| t);
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "6", "--no-record"]);
+    m.wait_nodes(11, Duration::from_secs(30));
+    let prefix = format!("iox2_{}_", m.domain);
+    let mgmt: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            n.starts_with(&prefix) && n.ends_with(".global_mgmt")
+        })
+        .collect();
+    assert_eq!(mgmt.len(), 1, "{mgmt:?}");
+    let out = Command::new("runuser")
+        .args([
+            "-u",
+            user,
+            "--",
+            "/bin/sh",
+            "-c",
+            "printf 'xxxxxxxxxxxxxxxx' 1<> \"$1\"",
+            "sh",
+        ])
+        .arg(&mgmt[0])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("write as {user}: {:?} {err}", out.status);
+    assert!(
+        !out.status.success() && err.contains("Permission denied"),
+        "{err}"
+    );
+    let st = wait_exit(&mut child, Duration::from_secs(60)).expect("the run ends");
+    assert_eq!(st.code(), Some(0));
 }
