@@ -505,10 +505,13 @@ fn mutated_files_never_crash_the_check() {
             out.status
         );
         if code == Some(2) {
-            assert!(
-                err.contains(&file) || err.contains("binary"),
-                "variant {i}: names no file: {err}"
-            );
+            // `file:line:` of the file that was changed
+            let located = err.split(&format!("{file}:")).skip(1).any(|r| {
+                r.split(':')
+                    .next()
+                    .is_some_and(|l| !l.is_empty() && l.chars().all(|c| c.is_ascii_digit()))
+            });
+            assert!(located, "variant {i}: no {file}:line in {err}");
         }
         *codes.entry((which, code)).or_insert(0) += 1;
         if code == Some(0) && which > 0 {
