@@ -10,7 +10,7 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ClockMode {
     /// The plant steps every 1 ms on the wall clock; a late command is a counted miss.
@@ -33,7 +33,7 @@ impl std::str::FromStr for ClockMode {
 /// Longest run a launch file or `--duration` may ask for, s (about 116 days).
 pub const MAX_DURATION_S: f64 = 1e7;
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeshSection {
     pub clock: ClockMode,
@@ -63,7 +63,7 @@ fn default_stop_timeout() -> f64 {
 }
 
 /// Capacities every mesh service is created with (a later opener cannot raise them).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServicesSection {
     pub max_subscribers: usize,
@@ -74,7 +74,7 @@ pub struct ServicesSection {
     pub max_notifiers: usize,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {
     /// IMU attitude noise and the standard deviation of its constant bias, rad.
@@ -94,7 +94,7 @@ pub struct NoiseConfig {
 }
 
 /// The obstacle detector standing in for the paper's vision module.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     /// Obstacles closer than this and inside the field of view ahead are reported, m.
@@ -107,7 +107,7 @@ pub struct VisionConfig {
     pub period_cycles: u64,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantConfig {
     /// The plant's UDP address (the robot control host's).
@@ -124,7 +124,7 @@ pub struct PlantConfig {
     pub vision: VisionConfig,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorIoConfig {
     pub bind: String,
@@ -156,7 +156,7 @@ fn default_session_confirm_frames() -> u32 {
     8
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LegCtrlConfig {
     /// Target inertia m_d, damping b_d and stiffness k_d of eq. 24.
@@ -198,7 +198,7 @@ fn default_zeta() -> f64 {
 }
 
 /// The fuzzy damping adjustment (eq. 38-39); defaults are the paper's ranges.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FuzzyConfig {
     /// Ranges [min, max] of the force error E_f (N), its rate Ec_f (N/s) and the damping
@@ -228,7 +228,7 @@ impl Default for FuzzyConfig {
 }
 
 /// The inner position loop: PD plus a feedback-error-learning network per joint (eq. 19-23).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InnerLoopConfig {
     /// Off: the joint targets go to the robot's own valve loop unchanged.
@@ -286,7 +286,7 @@ impl LegCtrlConfig {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Contact on above this vertical foot force, off below the lower one, N.
@@ -302,7 +302,7 @@ fn default_sinkage_memory() -> f64 {
     1.0
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerConfig {
     /// Stand-up time from resting torso to `body_height`, s.
@@ -362,7 +362,7 @@ pub struct PlannerConfig {
 }
 
 /// `[planner.posture]`: limits of the posture search and the network that replaces it online.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PostureConfig {
     /// Weights file of the posture network (`hexmesh posture-train` writes it), relative to the
@@ -391,7 +391,7 @@ pub struct PostureConfig {
 
 /// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
 /// when no safe heading is left.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct AvoidConfig {
     /// Goal heading, world yaw, deg.
@@ -412,7 +412,7 @@ pub struct AvoidConfig {
     pub step_height_m: f64,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RigProfile {
     #[default]
@@ -433,7 +433,7 @@ fn default_rig_accel() -> f64 {
     8000.0
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GaitKind {
     /// The paper's: three steps a cycle, two legs (LF+RM, LR+RF, LM+RR) swing in each.
@@ -448,7 +448,7 @@ fn default_rig_leg() -> String {
     "LM".into()
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
     Never,
@@ -456,7 +456,7 @@ pub enum RestartPolicy {
     Always,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessConfig {
     pub name: Spanned<String>,
@@ -533,7 +533,7 @@ fn instance_flag() -> String {
     "--instance".into()
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LaunchFile {
     pub mesh: MeshSection,
@@ -551,7 +551,7 @@ pub struct LaunchFile {
 
 /// `[can]`: the DBC file and the buses; each bus names the legs whose cylinder sensors, foot
 /// force amplifier and valve drivers are on it (the IMU, pump and vision stay on UDP).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CanConfig {
     /// The DBC file, relative to the launch file: the one source of the frame layout.
@@ -586,7 +586,7 @@ fn status_poll_cycles() -> u32 {
     100
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CanBusConfig {
     pub name: String,

@@ -29,7 +29,7 @@ pub enum MaterialKind {
 }
 
 /// Friction shared by all materials.
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Friction {
     /// Coulomb coefficient foot-ground (literature 0.5-0.6).
@@ -39,7 +39,7 @@ pub struct Friction {
     pub damping: f64,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Hard {
     /// Effective normal stiffness, N/m (asphalt: 1e6-2e7, capped by foot pad and structure).
@@ -58,7 +58,7 @@ impl Default for Hard {
     }
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Foam {
     /// Elastic stiffness up to the plateau, N/m (literature 1e4-1e5).
@@ -91,7 +91,7 @@ impl Default for Foam {
     }
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Soil {
     /// Bekker exponent n.
@@ -180,7 +180,7 @@ impl Foam {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Materials {
     pub hard: Hard,
@@ -190,7 +190,7 @@ pub struct Materials {
     pub stick: Stick,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Stick {
     pub stiffness: f64,
@@ -206,7 +206,7 @@ impl Default for Stick {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct GroundFile {
     material: MaterialKind,
@@ -220,7 +220,7 @@ struct GroundFile {
     uphill_deg: f64,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct PatchFile {
     material: MaterialKind,
@@ -229,7 +229,7 @@ struct PatchFile {
     y: [f64; 2],
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct ObstacleFile {
     /// What the vision module would call it: boulder, trunk, person, car, box.
@@ -246,7 +246,7 @@ fn hard() -> MaterialKind {
     MaterialKind::Hard
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct StepFile {
     /// The step's edge, world x, m; the raised part runs from here for `length`.
@@ -286,7 +286,7 @@ impl ObstacleClass {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct TerrainFile {
     name: String,

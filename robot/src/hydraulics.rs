@@ -3,7 +3,7 @@
 
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct HydraulicsModel {
     /// Effective bulk modulus of oil and hoses, Pa (literature 0.7-1.4 GPa).
@@ -34,7 +34,7 @@ pub struct HydraulicsModel {
     pub pressure_feedback_tau: f64,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct CylinderFile {
     pub name: String,

@@ -20,7 +20,7 @@ use std::path::Path;
 pub const LEGS: usize = 6;
 pub const GRAVITY: f64 = 9.81;
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct BodyFile {
     /// Total mass, kg (paper: 3.55 t).
@@ -33,7 +33,7 @@ pub struct BodyFile {
     pub com: [f64; 3],
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinksFile {
     /// Hip, thigh and shin lengths l1, l2, l3 (paper Table 1), m.
@@ -45,7 +45,7 @@ pub struct LinksFile {
     pub q_max: [f64; 3],
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MountFile {
     pub name: String,
@@ -57,7 +57,7 @@ pub struct MountFile {
     pub stance: [f64; 2],
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotFile {
     pub body: BodyFile,

@@ -181,7 +181,51 @@ fn missing_field(message: &str) -> Option<String> {
     Some(rest.split('`').next()?.to_string())
 }
 
-pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, String), ConfigError> {
+/// The first array of `text` longer than the one the typed value holds at the same key path
+/// (a fixed-size array given extra elements, which the TOML reader drops without a word): its
+/// key path, byte offset, and both lengths.
+fn first_long_array<T: serde::Serialize>(
+    text: &str,
+    typed: &T,
+) -> Option<(String, usize, usize, usize)> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(
+        v: &toml::Spanned<DeValue>,
+        t: Option<&toml::Value>,
+        path: &str,
+    ) -> Option<(String, usize, usize, usize)> {
+        match (v.get_ref(), t) {
+            (DeValue::Array(a), Some(toml::Value::Array(b))) => {
+                if a.len() > b.len() {
+                    return Some((path.to_string(), v.span().start, a.len(), b.len()));
+                }
+                a.iter().zip(b).find_map(|(x, y)| walk(x, Some(y), path))
+            }
+            (DeValue::Table(a), Some(toml::Value::Table(b))) => table(a, b, path),
+            _ => None,
+        }
+    }
+    fn table(a: &DeTable, b: &toml::Table, path: &str) -> Option<(String, usize, usize, usize)> {
+        a.iter().find_map(|(k, v)| {
+            let key = k.get_ref().as_ref();
+            let p = if path.is_empty() {
+                key.to_string()
+            } else {
+                format!("{path}.{key}")
+            };
+            walk(v, b.get(key), &p)
+        })
+    }
+    let doc = DeTable::parse(text).ok()?;
+    let toml::Value::Table(typed) = toml::Value::try_from(typed).ok()? else {
+        return None;
+    };
+    table(doc.get_ref(), &typed, "")
+}
+
+pub fn load<T: DeserializeOwned + serde::Serialize>(
+    path: &Path,
+) -> Result<(T, String), ConfigError> {
     let file = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
         file: file.clone(),
@@ -197,7 +241,17 @@ pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, String), ConfigError
             ),
         }
     })?;
-    Ok((parse(&file, &text)?, text))
+    let t: T = parse(&file, &text)?;
+    if let Some((key, offset, n, want)) = first_long_array(&text, &t) {
+        return Err(ConfigError::at(
+            &file,
+            &text,
+            offset,
+            &key,
+            format!("{n} elements, {want} expected"),
+        ));
+    }
+    Ok((t, text))
 }
 
 #[cfg(test)]
@@ -255,6 +309,28 @@ mod tests {
         };
         assert_eq!(line("sensor_io.bind"), 6);
         assert_eq!(line("plant.bind"), 2);
+    }
+
+    #[test]
+    fn an_array_longer_than_its_field_is_refused() {
+        #[derive(Debug, Deserialize, serde::Serialize)]
+        struct A {
+            v: [f64; 3],
+            rows: Vec<[u32; 2]>,
+        }
+        let dir = std::env::temp_dir().join(format!("hexmesh-tomlfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("a.toml");
+        let check = |text: &str| {
+            std::fs::write(&f, text).unwrap();
+            load::<A>(&f).map(|_| ()).map_err(|e| e.to_string())
+        };
+        assert!(check("v = [1.0, 2.0, 3.0]\nrows = [[1, 2]]\n").is_ok());
+        let e = check("v = [1.0, 2.0, 3.0, 4.0]\nrows = [[1, 2]]\n").unwrap_err();
+        assert!(e.contains(":1: key `v`: 4 elements, 3 expected"), "{e}");
+        let e = check("v = [1.0, 2.0, 3.0]\nrows = [[1, 2], [3, 4, 5]]\n").unwrap_err();
+        assert!(e.contains("key `rows`: 3 elements, 2 expected"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
