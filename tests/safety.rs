@@ -7,15 +7,7 @@ mod common;
 use common::*;
 use std::time::{Duration, Instant};
 
-fn mono_ns() -> u64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
+use hexmesh_mesh::now_ns as mono_ns;
 
 /// `check_mcap.py --window`: plant cycles, held rise per leg, clearance and tilt over [t0, t1].
 fn window(rec: &std::path::Path, t0: u64, t1: u64) -> serde_json::Value {

@@ -110,42 +110,6 @@ impl CanPort {
     }
 }
 
-/// Waits until one of `ports` is readable or `timeout` passes; returns which are readable as a
-/// bit mask. Up to 16 ports.
-pub fn poll_readable(fds: &[RawFd], timeout: Duration) -> io::Result<u32> {
-    let mut p = [libc::pollfd {
-        fd: -1,
-        events: 0,
-        revents: 0,
-    }; 16];
-    let n = fds.len().min(16);
-    for (i, fd) in fds.iter().take(n).enumerate() {
-        p[i] = libc::pollfd {
-            fd: *fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-    }
-    let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
-    // SAFETY: p holds n initialised pollfds.
-    let r = unsafe { libc::poll(p.as_mut_ptr(), n as libc::nfds_t, ms) };
-    if r < 0 {
-        let e = io::Error::last_os_error();
-        return if e.kind() == io::ErrorKind::Interrupted {
-            Ok(0)
-        } else {
-            Err(e)
-        };
-    }
-    let mut mask = 0;
-    for (i, q) in p.iter().take(n).enumerate() {
-        if q.revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
-            mask |= 1 << i;
-        }
-    }
-    Ok(mask)
-}
-
 pub struct SlcanPort {
     fd: std::os::fd::OwnedFd,
     decoder: slcan::Decoder,
@@ -196,19 +160,7 @@ impl SlcanPort {
                 libc::tcsetattr(fd.as_raw_fd(), libc::TCSANOW, &t);
             }
         }
-        let mut p = SlcanPort {
-            fd,
-            decoder: slcan::Decoder::default(),
-            buf: [0; 4096],
-            role,
-            open: false,
-            expect: slcan::Expect::default(),
-            status_flags: 0,
-        };
-        if role == Role::Host {
-            p.open_channel().map_err(err)?;
-        }
-        Ok(p)
+        Self::from_fd(fd, role).map_err(err)
     }
 
     /// A port on a descriptor opened elsewhere (a pty master, a serial port set up by the

@@ -113,16 +113,6 @@ fn percentiles(v: &mut [u64]) -> Percentiles {
 /// Lateness of the plant's own tick after which it re-anchors its schedule, ns.
 const OVERRUN_NS: u64 = 2 * CYCLE_NS;
 
-fn mono_ns() -> u64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
-
 fn sleep_until(ns: u64) {
     let t = libc::timespec {
         tv_sec: (ns / 1_000_000_000) as libc::time_t,
@@ -221,13 +211,13 @@ fn main() -> Result<()> {
         let t0 = Instant::now();
         while !c.all_open() && t0.elapsed() < Duration::from_secs(5) && !shell.stopping() {
             c.read();
-            poll_until(&can_fds, mono_ns() + 10_000_000)?;
+            poll_until(&can_fds, now_ns() + 10_000_000)?;
         }
         c.send_sensors(&mut udp_frame);
     }
     encode_state(&udp_frame, &mut out);
     let _ = sock.send(&out);
-    let mut sent = mono_ns();
+    let mut sent = now_ns();
     // realtime schedule: state frame n goes out at `tick`; its command is due by `tick + 1 ms`
     let mut tick = sent;
     let mut n: u64 = 0;
@@ -250,7 +240,7 @@ fn main() -> Result<()> {
                             // the CAN legs' valve commands were sent before the UDP frame
                             loop {
                                 pc.read();
-                                let now = mono_ns();
+                                let now = now_ns();
                                 if !pc.waiting(c.seq) || now >= deadline {
                                     break;
                                 }
@@ -258,7 +248,7 @@ fn main() -> Result<()> {
                             }
                             pc.apply(&mut c);
                         }
-                        latencies.push(mono_ns() - sent);
+                        latencies.push(now_ns() - sent);
                         plant.apply(&c);
                         answered = true;
                         break;
@@ -270,7 +260,7 @@ fn main() -> Result<()> {
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                     // past the deadline, take only what was already queued
-                    if mono_ns() >= deadline || shell.stopping() {
+                    if now_ns() >= deadline || shell.stopping() {
                         break;
                     }
                     poll_until(&[fd], deadline)?;
@@ -285,7 +275,7 @@ fn main() -> Result<()> {
             }
         }
         if clock == ClockMode::Realtime {
-            let now = mono_ns();
+            let now = now_ns();
             if now > due + OVERRUN_NS {
                 // the plant itself was descheduled: count it and re-anchor instead of bursting
                 stats.overruns += 1;
@@ -313,7 +303,7 @@ fn main() -> Result<()> {
         }
         encode_state(&udp_frame, &mut out);
         let _ = sock.send(&out);
-        sent = mono_ns();
+        sent = now_ns();
         n += 1;
 
         let t = plant.truth();

@@ -8,7 +8,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hexmesh_can::port::{poll_readable, CanPort, Role};
+use hexmesh_can::port::{CanPort, Role};
 use hexmesh_can::reject;
 use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
@@ -137,7 +137,7 @@ fn main() -> Result<()> {
         if let Some(cl) = &mut can {
             // service the CAN ports until a datagram is in
             read_ports(&mut ports, cl);
-            let ready = poll_readable(&all_fds, Duration::from_millis(100))?;
+            let ready = poll_until(&all_fds, now_ns() + 100_000_000)?;
             if ready & 1 == 0 {
                 continue;
             }
