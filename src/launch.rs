@@ -109,6 +109,22 @@ pub struct Restart {
     pub delay_s: f64,
 }
 
+/// The child gets SIGTERM when this process dies, even by SIGKILL; one whose parent died
+/// before the `prctl` never starts. The signal follows the thread that forks.
+pub fn die_with_parent(cmd: &mut Command) {
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0);
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
 /// "exit code N" or "signal N (NAME)".
 fn cause(st: &ExitStatus) -> String {
     match (st.code(), st.signal()) {
@@ -590,18 +606,7 @@ fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>) -> Result<
     // the launcher owns its children for life: when it dies (even by SIGKILL) each gets
     // SIGTERM and stops as on Ctrl-C. The signal follows the thread that forked: every spawn
     // runs on the launcher's main thread, which lives as long as the launcher.
-    let parent = std::process::id() as libc::pid_t;
-    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
-    unsafe {
-        cmd.pre_exec(move || {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0);
-            // the launcher may have died before the prctl: then never start
-            if libc::getppid() != parent {
-                libc::_exit(1);
-            }
-            Ok(())
-        });
-    }
+    die_with_parent(&mut cmd);
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;

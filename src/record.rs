@@ -56,17 +56,7 @@ pub fn run(a: RecordArgs) -> Result<i32> {
         c.arg("--quiet-s").arg(q.to_string());
     }
     // the recorder dies with us even by SIGKILL (it then loses at most its last second)
-    // SAFETY: between fork and exec only prctl, getppid and _exit.
-    let parent = std::process::id() as libc::pid_t;
-    unsafe {
-        std::os::unix::process::CommandExt::pre_exec(&mut c, move || {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0);
-            if libc::getppid() != parent {
-                libc::_exit(1);
-            }
-            Ok(())
-        });
-    }
+    crate::launch::die_with_parent(&mut c);
     let mut child = c.spawn().context("running the recorder")?;
     // SIGINT, SIGTERM or SIGHUP sent to us (a script, a service manager) reach the recorder
     // as SIGTERM: it finalises its file; a terminal's Ctrl-C reaches both, which is the same

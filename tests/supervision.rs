@@ -10,6 +10,22 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// A test's launch file pointed at its own robot and terrain files (`rp`, `tp`).
+fn own_files(launch: &str, rp: &std::path::Path, tp: &std::path::Path) -> String {
+    launch
+        .replace(
+            &format!("robot = \"{}\"", repo().join("robot.toml").display()),
+            &format!("robot = \"{}\"", rp.display()),
+        )
+        .replace(
+            &format!(
+                "terrain = \"{}/flat-hard.toml\"",
+                repo().join("terrain").display()
+            ),
+            &format!("terrain = \"{}\"", tp.display()),
+        )
+}
+
 /// Running: not gone and not a zombie (an orphan's exit is reaped by init, whenever it does).
 fn running(pid: i32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat"))
@@ -350,19 +366,7 @@ fn robot_and_terrain_files_with_nan_inf_or_bad_bytes_are_refused() {
         let (rp, tp) = (m.dir.join("robot.toml"), m.dir.join("terrain.toml"));
         std::fs::write(&rp, r).unwrap();
         std::fs::write(&tp, t).unwrap();
-        let text = std::fs::read_to_string(&m.launch)
-            .unwrap()
-            .replace(
-                &format!("robot = \"{}\"", repo().join("robot.toml").display()),
-                &format!("robot = \"{}\"", rp.display()),
-            )
-            .replace(
-                &format!(
-                    "terrain = \"{}/flat-hard.toml\"",
-                    repo().join("terrain").display()
-                ),
-                &format!("terrain = \"{}\"", tp.display()),
-            );
+        let text = own_files(&std::fs::read_to_string(&m.launch).unwrap(), &rp, &tp);
         std::fs::write(&m.launch, text).unwrap();
         for check in [true, false] {
             let out = m.run(if check { &["--check"][..] } else { &[][..] });
@@ -419,18 +423,7 @@ fn mutated_files_never_crash_the_check() {
     let robot = std::fs::read_to_string(repo().join("robot.toml")).unwrap();
     let terrain = std::fs::read_to_string(repo().join("terrain/hillside-soil-10.toml")).unwrap();
     let (rp, tp) = (m.dir.join("robot.toml"), m.dir.join("terrain.toml"));
-    let launch = launch
-        .replace(
-            &format!("robot = \"{}\"", repo().join("robot.toml").display()),
-            &format!("robot = \"{}\"", rp.display()),
-        )
-        .replace(
-            &format!(
-                "terrain = \"{}/flat-hard.toml\"",
-                repo().join("terrain").display()
-            ),
-            &format!("terrain = \"{}\"", tp.display()),
-        );
+    let launch = own_files(&launch, &rp, &tp);
     let mut x: u64 = 0x2545_f491_4f6c_dd1d;
     let mut next = move || {
         x ^= x >> 12;

@@ -388,6 +388,8 @@ pub fn wait(l: &Listen, timeout: Duration) {
 /// measured). This waits with `ppoll` on the listener's descriptor instead: an hrtimer, exact
 /// to the process's timer slack (set it to 1 ns with [`precise_timers`]).
 pub fn wait_until(l: &Listen, deadline_ns: u64) -> bool {
+    // first what the listener already holds: not every pending notification shows as a
+    // readable descriptor (measured: without this try_wait the lockstep test ran 3.4x slower)
     let mut got = false;
     let _ = l.try_wait(|_| got = true);
     if got {
