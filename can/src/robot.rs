@@ -7,8 +7,7 @@ use crate::dbc::{CanDb, MessageDef};
 use crate::{reject, CanError, CanFrame};
 use std::path::Path;
 
-pub const LEGS: usize = 6;
-pub const LEG_NAMES: [&str; LEGS] = ["LF", "LM", "LR", "RF", "RM", "RR"];
+pub use hexmesh_robot::{LEGS, LEG_NAMES};
 
 /// Node states of `<LEG>_STATUS.node_state` (the DBC's value table).
 pub mod node_state {

@@ -20,7 +20,7 @@ use hexmesh_protocol::{
     CommandFrame, LegFrame, Obstacle, ObstacleFrame, StateFrame, LEGS, MAX_OBSTACLES,
     TARGET_JOINT_ANGLES, TARGET_VALVES,
 };
-use hexmesh_robot::{RobotModel, GRAVITY};
+use hexmesh_robot::{geometry, RobotModel, GRAVITY};
 use hydraulics::{Cylinder, Pump};
 use ipc_types::{GroundTruth, Header};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -30,8 +30,7 @@ use terrain::{Contact, Ruts, Terrain};
 
 pub use terrain::MaterialKind;
 
-pub const CYCLE_S: f64 = 0.001;
-pub const CYCLE_NS: u64 = 1_000_000;
+pub use hexmesh_robot::{CYCLE_NS, CYCLE_S};
 
 /// A foot touches down for the energy meter's stride count after this long in the air, cycles.
 const STRIDE_MIN_SWING_CYCLES: u64 = 200;
@@ -447,13 +446,10 @@ impl Plant {
     pub fn truth(&self) -> GroundTruth {
         let (roll, pitch, yaw) = self.att.euler_angles();
         let r: Rotation3<f64> = self.att.to_rotation_matrix();
-        let half = self.robot.size / 2.0;
-        let mut lowest = f64::INFINITY;
-        for c in 0..4 {
-            let p = self.p + r * (corner(&half, c | 4) - self.robot.com);
-            let below = self.terrain.height(p.x, p.y);
-            lowest = lowest.min((p.z - below) * self.terrain.normal.z);
-        }
+        let lowest = geometry::clearance(&self.robot.size, |c| {
+            let p = self.p + r * (c - self.robot.com);
+            (p.z - self.terrain.height(p.x, p.y)) * self.terrain.normal.z
+        });
         let mut t = GroundTruth {
             header: Header {
                 seq: self.seq,
@@ -484,25 +480,15 @@ impl Plant {
             t.sinkage[l] = if contact { self.feet[l].depth } else { 0.0 };
             surface[l] = Vector3::new(pf.x, pf.y, self.terrain.height(pf.x, pf.y));
         }
-        t.plane = fit_plane(&surface);
-        // a torso lying on z = a0 + a1 x + a2 y: normal (-a1, -a2, 1)
-        let n = Vector3::new(-t.plane[1], -t.plane[2], 1.0).normalize();
-        t.slope_pitch = n.x.atan2(n.z);
-        t.slope_roll = -n.y.asin();
+        // eq. 4-5 applied to the ground under the feet; flat when they are collinear
+        let plane = geometry::plane::fit(&surface).unwrap_or(geometry::Plane {
+            a: [0.0; 3],
+            residual: 0.0,
+        });
+        t.plane = plane.a;
+        (t.slope_pitch, t.slope_roll) = plane.slope();
         t
     }
-}
-
-/// Least-squares plane z = a0 + a1 x + a2 y through points (eq. 4-5 applied to the truth).
-fn fit_plane(p: &[Vector3<f64>; LEGS]) -> [f64; 3] {
-    let mut a = Matrix3::zeros();
-    let mut b = Vector3::zeros();
-    for v in p {
-        let row = Vector3::new(1.0, v.x, v.y);
-        a += row * row.transpose();
-        b += row * v.z;
-    }
-    a.lu().solve(&b).map_or([0.0; 3], |s| s.into())
 }
 
 fn gauss(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {

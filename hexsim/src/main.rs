@@ -16,7 +16,7 @@ use hexmesh_protocol::{
 use hexmesh_robot::RobotModel;
 use hexsim::can::{CanStats, PlantCan};
 use hexsim::terrain::Terrain;
-use hexsim::{Plant, CYCLE_NS};
+use hexsim::{Plant, CYCLE_NS, CYCLE_S};
 use ipc_types::{names, GroundTruth};
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
@@ -332,7 +332,7 @@ fn main() -> Result<()> {
     stats.can = can.map(|c| c.stats);
     stats.cycles = n;
     stats.wall_s = wall0.elapsed().as_secs_f64();
-    stats.robot_s = n as f64 * 1e-3;
+    stats.robot_s = n as f64 * CYCLE_S;
     stats.end = end.position;
     stats.distance_m = end.position[0] - stats.start[0];
     stats.mean_height_m = if height_n > 0 {

@@ -8,8 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// Number of legs; leg `i` is 0 LF, 1 LM, 2 LR, 3 RF, 4 RM, 5 RR.
-pub const LEGS: usize = 6;
+pub use hexmesh_robot::{CYCLE_NS, CYCLE_S, LEGS, LEG_NAMES};
 
 /// iceoryx2 user header of every sample: its publisher's running count (1, 2, ...), so that a
 /// subscriber tells samples lost on the way (a jump in `count`) from cycles a source skipped

@@ -13,7 +13,7 @@ pub const KIND_COMMAND: u16 = 2;
 pub const KIND_OBSTACLES: u16 = 3;
 pub const HEADER_LEN: usize = 28;
 pub const CRC_LEN: usize = 4;
-pub const LEGS: usize = 6;
+pub use hexmesh_robot::LEGS;
 /// Floats per leg in a state frame: theta1..3, cylinder positions x1..3, foot force fx, fy, fz.
 pub const LEG_FLOATS: usize = 9;
 pub const STATE_PAYLOAD_LEN: usize = 8 + 9 * 4 + 2 * 4 + LEGS * LEG_FLOATS * 4;

@@ -5,6 +5,7 @@
 // `!(x > 0.0)` on purpose: a NaN must fail every range check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod geometry;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod tomlfile;
@@ -17,7 +18,14 @@ use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 use std::path::Path;
 
+/// Number of legs; leg `i` is 0 LF, 1 LM, 2 LR, 3 RF, 4 RM, 5 RR ([`LEG_NAMES`]).
 pub const LEGS: usize = 6;
+/// The control cycle: the robot protocol, the mesh and every controller run at 1 kHz.
+pub const CYCLE_NS: u64 = 1_000_000;
+/// [`CYCLE_NS`] in s.
+pub const CYCLE_S: f64 = 0.001;
+/// Cycles per s (multiplying by it is exact where dividing by [`CYCLE_S`] is not).
+pub const CYCLE_HZ: f64 = 1000.0;
 pub const GRAVITY: f64 = 9.81;
 
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]

@@ -4,13 +4,12 @@
 //! for the feet's sinkage (`sinkage.rs`), and the stability margin NESM over the support
 //! polygon (eq. 12-18).
 
-pub mod nesm;
-pub mod plane;
 pub mod sinkage;
 
 use hexmesh_config::EstimatorConfig;
+use hexmesh_robot::geometry::{self, nesm, plane};
 use hexmesh_robot::RobotModel;
-use ipc_types::{Header, RobotState, TerrainEstimate, LEGS};
+use ipc_types::{Header, RobotState, TerrainEstimate, CYCLE_S, LEGS};
 use nalgebra::{Rotation3, Vector3};
 
 pub struct Estimator {
@@ -20,35 +19,23 @@ pub struct Estimator {
     ground: sinkage::Ground,
 }
 
-/// eq. 2: torso to frame B, R = Rz(yaw) Ry(pitch) Rx(roll).
-pub fn body_to_b(rpy: &[f64; 3]) -> Rotation3<f64> {
-    Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
-}
-
 impl Estimator {
     pub fn new(cfg: &EstimatorConfig, robot: &RobotModel) -> Self {
         Estimator {
             cfg: cfg.clone(),
             robot: robot.clone(),
             contact: [false; LEGS],
-            ground: sinkage::Ground::new(cfg.sinkage_memory_s, 1e-3),
+            ground: sinkage::Ground::new(cfg.sinkage_memory_s, CYCLE_S),
         }
     }
 
-    /// Safety zone (eq. 7-10): the lowest of the torso's four bottom corners above the plane.
-    /// Eq. 7 places the front corner D; checking every corner covers pitch and roll both ways.
+    /// Safety zone (eq. 7-10): the torso's lowest bottom corner above the plane.
     pub fn clearance(&self, r: &Rotation3<f64>, plane: &plane::Plane) -> f64 {
-        let half = self.robot.size / 2.0;
-        let mut lowest = f64::INFINITY;
-        for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
-            let corner = Vector3::new(sx * half.x, sy * half.y, -half.z);
-            lowest = lowest.min(plane.height_of(&(r * corner)));
-        }
-        lowest
+        geometry::clearance(&self.robot.size, |c| plane.height_of(&(r * c)))
     }
 
     pub fn step(&mut self, s: &RobotState) -> TerrainEstimate {
-        let r = body_to_b(&s.imu.rpy);
+        let r = geometry::attitude_rpy(&s.imu.rpy);
         let mut out = TerrainEstimate {
             header: Header {
                 seq: s.header.seq,
@@ -118,7 +105,7 @@ mod tests {
     fn standing(robot: &RobotModel, rpy: [f64; 3], height: f64) -> RobotState {
         let mut s = RobotState::default();
         s.imu.rpy = rpy;
-        let r = body_to_b(&rpy);
+        let r = geometry::attitude_rpy(&rpy);
         for l in 0..LEGS {
             let st = robot.stance[l];
             // choose the foot in frame B on z = -height, then express it in the torso frame

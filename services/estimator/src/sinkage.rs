@@ -12,7 +12,7 @@
 //! its depth and does not tilt the ground. On stiff ground c comes out near zero and the slope
 //! is the support plane's.
 
-use crate::plane::Plane;
+use hexmesh_robot::geometry::plane::{self, Plane};
 use ipc_types::LEGS;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
@@ -87,7 +87,7 @@ impl Ground {
             if contact[l] && !self.contact[l] {
                 self.landed[l] = self.last.map_or(0.0, |f| {
                     let a = f.plane.a;
-                    (a[0] + a[1] * feet[l].x + a[2] * feet[l].y - feet[l].z).max(0.0)
+                    (plane::z_at(&a, feet[l].x, feet[l].y) - feet[l].z).max(0.0)
                 });
             }
             g[l] = (self.f_max[l] / FORCE_UNIT_N).powi(2);
@@ -100,7 +100,7 @@ impl Ground {
         if let (Some(last), true) = (self.last, n >= 4) {
             let a = last.plane.a;
             let unexplained = |l: usize| {
-                let below = a[0] + a[1] * feet[l].x + a[2] * feet[l].y - feet[l].z;
+                let below = plane::z_at(&a, feet[l].x, feet[l].y) - feet[l].z;
                 (below - rut[l].unwrap_or(c_last * g[l]), below)
             };
             let deepest = (0..LEGS)
@@ -188,7 +188,7 @@ impl Ground {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plane;
+    use hexmesh_robot::geometry::plane;
 
     const STANCE: [(f64, f64); LEGS] = [
         (1.8, 1.4),

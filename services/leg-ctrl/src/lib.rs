@@ -18,7 +18,8 @@ use hexmesh_robot::{Leg, LEG_NAMES};
 use ipc_types::{phase, Header, LegCommand, LegSetpoint, RobotState};
 use nalgebra::Vector3;
 
-pub const DT: f64 = 0.001;
+/// The control cycle, s.
+pub const DT: f64 = hexmesh_robot::CYCLE_S;
 /// Time constant of the correction's return to zero in swing, s.
 pub const SWING_RELAX_S: f64 = 0.1;
 

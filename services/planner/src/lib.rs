@@ -28,6 +28,7 @@ pub mod trajectory;
 use avoid::{Avoidance, Decision};
 use hexmesh_config::{GaitKind, PlannerConfig, RigProfile};
 use hexmesh_robot::RobotModel;
+use hexmesh_robot::{CYCLE_HZ, CYCLE_S};
 use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
 use nalgebra::{Rotation3, Vector3};
 
@@ -204,7 +205,7 @@ impl PostureState {
             let most = c.max_height_m - c.min_height_m;
             let deficit = c.min_clearance_m - clear;
             let gain = if deficit > 0.0 { LIFT_RISE } else { LIFT_FALL };
-            self.lift = (self.lift + gain * deficit * 1e-3).clamp(0.0, most);
+            self.lift = (self.lift + gain * deficit * CYCLE_S).clamp(0.0, most);
         }
     }
 
@@ -285,8 +286,8 @@ impl Planner {
                 target: None,
                 current: None,
                 rate: [
-                    pc.height_rate_m_s * 1e-3,
-                    pc.tilt_rate_deg_s.to_radians() * 1e-3,
+                    pc.height_rate_m_s * CYCLE_S,
+                    pc.tilt_rate_deg_s.to_radians() * CYCLE_S,
                 ],
                 net_cycles: 0,
                 searches: 0,
@@ -315,7 +316,7 @@ impl Planner {
     }
 
     fn cycles(t: f64) -> u64 {
-        (t * 1000.0).round() as u64
+        (t * CYCLE_HZ).round() as u64
     }
 
     /// Support time of each foot per gait cycle, s.
@@ -474,8 +475,8 @@ impl Planner {
     /// torso's attitude against its feet is what the legs set.
     fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
         if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
-            let k = 1e-3 / SLOPE_FILTER_S;
-            let (pitch, roll) = estimator::plane::Plane {
+            let k = CYCLE_S / SLOPE_FILTER_S;
+            let (pitch, roll) = hexmesh_robot::geometry::Plane {
                 a: t.plane,
                 residual: t.residual,
             }
@@ -699,7 +700,7 @@ impl Planner {
     /// The six setpoints for `inp.cycle` (cycles come in order; a cycle before the current
     /// step restarts the walk).
     pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
-        let time = inp.cycle as f64 * 1e-3;
+        let time = inp.cycle as f64 * CYCLE_S;
         let start = Self::cycles(self.walk_start());
         let mut plans: [FootPlan; LEGS] = if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
@@ -712,7 +713,7 @@ impl Planner {
             let step = Self::cycles(self.cfg.step_time_s).max(1);
             let tau = inp.cycle - start;
             let w = self.walk_at(tau / step, inp.yaw);
-            let s = (tau % step) as f64 * 1e-3;
+            let s = (tau % step) as f64 * CYCLE_S;
             self.pose = Self::pose_at(&w, s, inp.yaw);
             if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
                 a.observe(o, self.pose);

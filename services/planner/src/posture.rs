@@ -16,9 +16,10 @@
 //! [`Search`], the same optimisation spread over cycles.
 
 use crate::Planner;
-use estimator::nesm;
 use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
+use hexmesh_robot::geometry::{self, nesm};
 use hexmesh_robot::{CylinderModel, RobotModel};
+use hexmesh_robot::{CYCLE_HZ, CYCLE_S};
 use ipc_types::{phase, LEGS};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -137,7 +138,7 @@ pub struct EnergyModel {
 
 /// The attitude of a torso at `roll`, `pitch` (eq. 2 without yaw).
 pub fn attitude(roll: f64, pitch: f64) -> Rotation3<f64> {
-    Rotation3::from_euler_angles(roll, pitch, 0.0)
+    geometry::attitude(roll, pitch, 0.0)
 }
 
 impl EnergyModel {
@@ -153,7 +154,7 @@ impl EnergyModel {
         // one gait cycle after the first, when every group has swung
         let from = start + p.groups as u64 * step;
         let stride = p.groups as u64 * step;
-        let every = ((dt * 1000.0).round() as u64).max(1);
+        let every = ((dt * CYCLE_HZ).round() as u64).max(1);
         let n = (stride / every).min(MAX_SAMPLES as u64);
         let samples = (0..n)
             .map(|k| {
@@ -181,7 +182,7 @@ impl EnergyModel {
             cfg: cfg.clone(),
             samples,
             inward,
-            dt: every as f64 * 1e-3,
+            dt: every as f64 * CYCLE_S,
             nominal: planner.body_height,
         }
     }
@@ -198,13 +199,7 @@ impl EnergyModel {
     /// Torso clearance above the plane at `rel`, the torso's attitude against it (eq. 7-10 at
     /// every bottom corner).
     fn clearance(&self, h: f64, rel: &Rotation3<f64>) -> f64 {
-        let half = self.robot.size / 2.0;
-        let mut low = f64::INFINITY;
-        for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
-            let c = rel * Vector3::new(sx * half.x, sy * half.y, -half.z);
-            low = low.min(h + c.z);
-        }
-        low
+        geometry::clearance(&self.robot.size, |c| h + (rel * c).z)
     }
 
     /// The stride at posture `p` on `slope`.

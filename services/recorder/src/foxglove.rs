@@ -8,9 +8,10 @@
 //! is the plant's true torso position when there is ground truth (a real robot has none, and B
 //! is then the root); `B -> torso` is the IMU attitude R = Rz(yaw) Ry(pitch) Rx(roll) (eq. 2).
 
+use hexmesh_robot::geometry::{self, plane};
 use hexmesh_robot::{RobotModel, LEG_NAMES};
 use ipc_types::{GroundTruth, Obstacles, RobotState, TerrainEstimate, LEGS};
-use nalgebra::{Rotation3, UnitQuaternion, Vector3 as V3};
+use nalgebra::{UnitQuaternion, Vector3 as V3};
 use schemars::JsonSchema;
 use serde::Serialize;
 
@@ -317,10 +318,6 @@ fn hull(p: &[V3<f64>]) -> Vec<V3<f64>> {
     out
 }
 
-fn plane_z(a: &[f64; 3], x: f64, y: f64) -> f64 {
-    a[0] + a[1] * x + a[2] * y
-}
-
 /// The scene of one cycle, in frame B (terrain) and the torso frame (obstacles).
 pub fn scene(
     robot: &RobotModel,
@@ -330,7 +327,7 @@ pub fn scene(
 ) -> SceneUpdate {
     let t = Time::from_ns(s.header.robot_time_ns);
     let mut entities = Vec::new();
-    let r = Rotation3::from_euler_angles(s.imu.rpy[0], s.imu.rpy[1], s.imu.rpy[2]);
+    let r = geometry::attitude_rpy(&s.imu.rpy);
     let com = r * robot.com;
     if let Some(e) = est {
         let support: Vec<V3<f64>> = (0..LEGS)
@@ -371,7 +368,7 @@ pub fn scene(
             } else {
                 support.iter().sum::<V3<f64>>() / support.len() as f64
             };
-            let centre = V3::new(c.x, c.y, plane_z(&a, c.x, c.y));
+            let centre = V3::new(c.x, c.y, plane::z_at(&a, c.x, c.y));
             let tilt = UnitQuaternion::rotation_between(&V3::z(), &n)
                 .unwrap_or_else(UnitQuaternion::identity);
             let mut plane = SceneEntity::new(t, "B", "terrain_plane");
@@ -393,7 +390,7 @@ pub fn scene(
                 pose: Pose::at(Vector3 {
                     x: com.x,
                     y: com.y,
-                    z: plane_z(&a, com.x, com.y),
+                    z: plane::z_at(&a, com.x, com.y),
                 }),
                 size: Vector3 {
                     x: 0.08,

@@ -45,12 +45,17 @@ pub fn fit(points: &[Vector3<f64>]) -> Option<Plane> {
     let a = ata.lu().solve(&atz)?;
     let rss: f64 = points
         .iter()
-        .map(|p| (a[0] + a[1] * p.x + a[2] * p.y - p.z).powi(2))
+        .map(|p| (z_at(&[a[0], a[1], a[2]], p.x, p.y) - p.z).powi(2))
         .sum();
     Some(Plane {
         a: [a[0], a[1], a[2]],
         residual: (rss / nf).sqrt(),
     })
+}
+
+/// eq. 4: the plane's height at (x, y).
+pub fn z_at(a: &[f64; 3], x: f64, y: f64) -> f64 {
+    a[0] + a[1] * x + a[2] * y
 }
 
 impl Plane {
