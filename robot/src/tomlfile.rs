@@ -38,18 +38,16 @@ impl ConfigError {
         }
     }
 
-    /// An error about a key given by its table path (`sensor_io.bind`): found as `bind =` in
-    /// the `[sensor_io]` table (not in another table with a key of the same name).
+    /// An error about a key given by its table path (`sensor_io.bind`), located by the TOML
+    /// parser's spans: the key in that table, wherever and however the file writes it
+    /// (`[sensor_io]` then `bind =`, a dotted `sensor_io.bind =`, an inline table). A key the
+    /// file leaves to its default is reported at its table.
     pub fn key(file: &str, text: &str, key: &str, message: impl Into<String>) -> Self {
-        let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
-        let offset = table_span(text, table)
-            .and_then(|(start, end)| find_key(&text[start..end], leaf).map(|o| start + o))
-            .or_else(|| find_key(text, leaf))
-            .unwrap_or(0);
-        Self::at(file, text, offset, key, message)
+        Self::at(file, text, key_offset(text, key).unwrap_or(0), key, message)
     }
 
-    /// An error about `key` inside the `index`-th `[[array]]` table of a file.
+    /// An error about `key` (`can.bus.host`) inside the `index`-th table of the array of
+    /// tables `array` (`can.bus`).
     pub fn key_in(
         file: &str,
         text: &str,
@@ -58,52 +56,50 @@ impl ConfigError {
         key: &str,
         message: impl Into<String>,
     ) -> Self {
-        let header = format!("[[{array}]]");
-        let start = text.match_indices(&header).nth(index).map_or(0, |(i, _)| i);
         let leaf = key.rsplit('.').next().unwrap_or(key);
-        let offset = find_key(&text[start..], leaf).map_or(start, |o| start + o);
-        Self::at(file, text, offset, key, message)
+        let path = format!("{array}[{index}].{leaf}");
+        Self::at(
+            file,
+            text,
+            key_offset(text, &path).unwrap_or(0),
+            key,
+            message,
+        )
     }
 }
 
-/// The byte range of table `[name]` (from its header to the next header); "" is the top
-/// level, before the first header.
-fn table_span(text: &str, name: &str) -> Option<(usize, usize)> {
-    let mut at = 0;
-    let mut start = name.is_empty().then_some(0);
-    for line in text.split_inclusive('\n') {
-        let t = line.trim();
-        if t.starts_with('[') {
-            if start.is_some() {
-                return Some((start.unwrap_or(0), at));
-            }
-            let header = t
-                .trim_start_matches('[')
-                .split(']')
-                .next()
-                .unwrap_or("")
-                .trim();
-            if header == name && !t.starts_with("[[") {
-                start = Some(at + line.len());
-            }
+/// The byte offset of the deepest part of `path` (`a.b`, `a[2].b`) the file writes: the key
+/// itself, or the table or array element it would be in.
+fn key_offset(text: &str, path: &str) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let doc = DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut found = None;
+    for seg in path.split('.') {
+        let (name, index) = match seg.split_once('[') {
+            Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
+            None => (seg, None),
+        };
+        let Some((k, mut v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name) else {
+            break;
+        };
+        found = Some(k.span().start);
+        if let Some(i) = index {
+            let DeValue::Array(a) = v.get_ref() else {
+                break;
+            };
+            let Some(e) = a.get(i) else {
+                break;
+            };
+            found = Some(e.span().start);
+            v = e;
         }
-        at += line.len();
+        let DeValue::Table(t) = v.get_ref() else {
+            break;
+        };
+        table = t;
     }
-    start.map(|s| (s, text.len()))
-}
-
-fn find_key(text: &str, leaf: &str) -> Option<usize> {
-    let mut at = 0;
-    for line in text.split_inclusive('\n') {
-        let t = line.trim_start();
-        if let Some(rest) = t.strip_prefix(leaf) {
-            if rest.trim_start().starts_with('=') {
-                return Some(at + (line.len() - t.len()));
-            }
-        }
-        at += line.len();
-    }
-    None
+    found
 }
 
 /// The key written on the line that holds `offset` (text before `=`), or the table header.
@@ -280,6 +276,38 @@ mod tests {
         }
     }
 
+    fn line_of(text: &str, key: &str) -> usize {
+        match ConfigError::key("f.toml", text, key, "m") {
+            ConfigError::Invalid { line, .. } => line,
+            e => panic!("{e}"),
+        }
+    }
+
+    /// A key that several tables have is found in its own table, however the file writes it.
+    #[test]
+    fn a_key_is_located_in_its_own_table() {
+        let text = "[plant]\nbind = 1\n\n[sensor_io]\nrobot = 2\nbind = 3\n";
+        assert_eq!(line_of(text, "plant.bind"), 2);
+        assert_eq!(line_of(text, "sensor_io.bind"), 6);
+        let dotted = "[plant]\nbind = 1\n[x]\ny = 0\n";
+        let dotted = format!("sensor_io.robot = 2\nsensor_io.bind = 3\n{dotted}");
+        assert_eq!(line_of(&dotted, "sensor_io.bind"), 2);
+        assert_eq!(line_of(&dotted, "plant.bind"), 4);
+        let inline = "plant = { bind = 1 }\nsensor_io = {\n robot = 2, bind = 3 }\n";
+        assert_eq!(line_of(inline, "sensor_io.bind"), 3);
+        // a key left to its default: its table
+        assert_eq!(line_of(text, "sensor_io.deadline_us"), 4);
+        let tables = "[[p]]\nname = 1\n[[p]]\nname = 2\nnice = 3\n";
+        let at = |i, k| match ConfigError::key_in("f.toml", tables, "p", i, k, "m") {
+            ConfigError::Invalid { line, .. } => line,
+            e => panic!("{e}"),
+        };
+        assert_eq!(
+            (at(0, "p.name"), at(1, "p.name"), at(1, "p.nice")),
+            (2, 4, 5)
+        );
+    }
+
     #[test]
     fn wrong_type_names_line_and_key() {
         assert_eq!(err("a = 1.0\n[b]\nc = \"x\"\n"), (3, "c".into()));
@@ -298,17 +326,6 @@ mod tests {
             (4, "b.d".into())
         );
         assert_eq!(err("a = 1e400\n[b]\nc = 1\n"), (1, "a".into()));
-    }
-
-    #[test]
-    fn a_key_is_found_in_its_own_table() {
-        let text = "[plant]\nbind = \"a\"\n\n[sensor_io]\nrobot = \"b\"\nbind = \"c\"\n";
-        let line = |key: &str| match ConfigError::key("f", text, key, "m") {
-            ConfigError::Invalid { line, .. } => line,
-            e => panic!("{e}"),
-        };
-        assert_eq!(line("sensor_io.bind"), 6);
-        assert_eq!(line("plant.bind"), 2);
     }
 
     #[test]

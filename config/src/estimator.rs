@@ -1,0 +1,38 @@
+//! `[estimator]`: contact thresholds and the sinkage fit's memory.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Contact on above this vertical foot force, off below the lower one, N.
+    pub contact_on_n: f64,
+    pub contact_off_n: f64,
+    /// How long the fit of slope and sinkage (s = c F_max^2) remembers the support feet, s;
+    /// 0: the support plane as the feet stand (no sinkage correction).
+    #[serde(default = "default_sinkage_memory")]
+    pub sinkage_memory_s: f64,
+}
+
+fn default_sinkage_memory() -> f64 {
+    1.0
+}
+
+impl EstimatorConfig {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if !(self.contact_off_n < self.contact_on_n) {
+            return Err(c.key(
+                "estimator.contact_off_n",
+                "must be below contact_on_n (hysteresis)",
+            ));
+        }
+        if !(0.0..=60.0).contains(&self.sinkage_memory_s) {
+            return Err(c.key("estimator.sinkage_memory_s", "within 0 to 60 s (0: off)"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,212 @@
+//! `[leg_ctrl]`: the force outer loop (eq. 24, 32-33, 38-39) and the learning inner position
+//! loop (eq. 19-23) of every leg worker.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use hexmesh_robot::LEG_NAMES;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegCtrlConfig {
+    /// Target inertia m_d, damping b_d and stiffness k_d of eq. 24.
+    pub m_d: f64,
+    pub b_d: f64,
+    pub k_d: f64,
+    /// Largest impedance position correction, m.
+    pub max_correction: f64,
+    /// Lockstep: longest wait for the cycle's setpoint, ms.
+    pub lockstep_plan_timeout_ms: u64,
+    /// Outer loop of every leg: `position`, `ic` (eq. 24), `ad` (eq. 32-33), `af` (ad with the
+    /// fuzzy damping of eq. 38-39).
+    #[serde(default)]
+    pub method: ForceMethod,
+    /// Per-leg overrides of `method`, by leg name: `{ RR = "af" }`.
+    #[serde(default)]
+    pub methods: std::collections::BTreeMap<String, ForceMethod>,
+    /// Adaptive learning rate zeta of eq. 32; must satisfy eq. 37.
+    #[serde(default = "default_zeta")]
+    pub zeta: f64,
+    #[serde(default)]
+    pub fuzzy: FuzzyConfig,
+    #[serde(default)]
+    pub inner: InnerLoopConfig,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ForceMethod {
+    Position,
+    #[default]
+    Ic,
+    Ad,
+    Af,
+}
+
+fn default_zeta() -> f64 {
+    0.01
+}
+
+/// The fuzzy damping adjustment (eq. 38-39); defaults are the paper's ranges.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FuzzyConfig {
+    /// Ranges [min, max] of the force error E_f (N), its rate Ec_f (N/s) and the damping
+    /// increment Delta b (N s/m) mapped onto [-1, 1].
+    pub e_range: [f64; 2],
+    pub ec_range: [f64; 2],
+    pub db_range: [f64; 2],
+    /// Scale of the error rate, eq. 38: Ec_f = dE_f/dt / kappa.
+    pub kappa: f64,
+    /// Low-pass time constant of dE_f/dt (the foot force is noisy), s.
+    pub ec_filter_s: f64,
+    /// The damping never goes below this, N s/m.
+    pub b_floor: f64,
+}
+
+impl Default for FuzzyConfig {
+    fn default() -> Self {
+        FuzzyConfig {
+            e_range: [-5000.0, 5000.0],
+            ec_range: [-1000.0, 1000.0],
+            db_range: [-5000.0, 5000.0],
+            kappa: 1.0,
+            ec_filter_s: 0.02,
+            b_floor: 500.0,
+        }
+    }
+}
+
+/// The inner position loop: PD plus a feedback-error-learning network per joint (eq. 19-23).
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InnerLoopConfig {
+    /// Off: the joint targets go to the robot's own valve loop unchanged.
+    pub enabled: bool,
+    /// PD on the joint error, rad per rad and rad per rad/s.
+    pub kp: f64,
+    pub kd: f64,
+    /// Network: hidden units, initial weights uniform in [-w, w], learning rate.
+    pub hidden: usize,
+    pub weight_range: f64,
+    pub learning_rate: f64,
+    /// Largest network output, rad (the bipolar sigmoid's [-1, 1] scaled).
+    pub u_max: f64,
+    /// Learning pauses while |PD output| stays below this, rad.
+    pub pause_threshold: f64,
+    /// Joint error that maps to a network input of 1, rad.
+    pub error_scale: f64,
+}
+
+impl Default for InnerLoopConfig {
+    fn default() -> Self {
+        InnerLoopConfig {
+            enabled: false,
+            kp: 0.5,
+            kd: 0.0,
+            hidden: 8,
+            weight_range: 0.1,
+            learning_rate: 0.07,
+            u_max: 0.05,
+            pause_threshold: 1e-5,
+            error_scale: 0.01,
+        }
+    }
+}
+
+impl LegCtrlConfig {
+    /// The method of leg `name`.
+    pub fn method_of(&self, name: &str) -> ForceMethod {
+        self.methods.get(name).copied().unwrap_or(self.method)
+    }
+
+    /// The smallest damping the outer loop of `method` can use, N s/m.
+    pub fn min_damping(&self, method: ForceMethod) -> f64 {
+        match method {
+            ForceMethod::Af => (self.b_d + self.fuzzy.db_range[0]).max(self.fuzzy.b_floor),
+            _ => self.b_d,
+        }
+    }
+
+    /// Eq. 37: 0 < zeta < k b_d / (m_d + k b_d), k the 1 ms sampling period.
+    pub fn zeta_bound(&self, method: ForceMethod) -> f64 {
+        let k = 0.001;
+        let b = self.min_damping(method);
+        k * b / (self.m_d + k * b)
+    }
+}
+
+impl LegCtrlConfig {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if !(self.m_d > 0.0 && self.b_d > 0.0 && self.k_d >= 0.0) {
+            return Err(c.key(
+                "leg_ctrl.m_d",
+                "m_d and b_d must be positive, k_d not negative",
+            ));
+        }
+        for name in self.methods.keys() {
+            if !LEG_NAMES.contains(&name.as_str()) {
+                return Err(c.key(
+                    "leg_ctrl.methods",
+                    format!("`{name}` is not a leg: one of {LEG_NAMES:?}"),
+                ));
+            }
+        }
+        let fz = &self.fuzzy;
+        for (key, r) in [
+            ("leg_ctrl.fuzzy.e_range", fz.e_range),
+            ("leg_ctrl.fuzzy.ec_range", fz.ec_range),
+            ("leg_ctrl.fuzzy.db_range", fz.db_range),
+        ] {
+            if !(r[0] < r[1]) {
+                return Err(c.key(key, "a range is [min, max] with min < max"));
+            }
+        }
+        if !(fz.kappa > 0.0 && fz.ec_filter_s >= 0.0 && fz.b_floor > 0.0) {
+            return Err(c.key(
+                "leg_ctrl.fuzzy.b_floor",
+                "b_floor and kappa must be positive, ec_filter_s not negative",
+            ));
+        }
+        let inner = &self.inner;
+        if inner.hidden == 0 || inner.hidden > 64 {
+            return Err(c.key("leg_ctrl.inner.hidden", "1 to 64 hidden units"));
+        }
+        if !(inner.error_scale > 0.0) {
+            return Err(c.key("leg_ctrl.inner.error_scale", "must be positive (rad)"));
+        }
+        if !(inner.kp >= 0.0
+            && inner.kd >= 0.0
+            && inner.learning_rate >= 0.0
+            && inner.weight_range >= 0.0
+            && inner.u_max >= 0.0
+            && inner.pause_threshold >= 0.0)
+        {
+            return Err(c.key(
+                "leg_ctrl.inner.kp",
+                "gains, rates and ranges must not be negative",
+            ));
+        }
+        // eq. 37 for every leg that adapts
+        for name in LEG_NAMES {
+            let m = self.method_of(name);
+            if matches!(m, ForceMethod::Ad | ForceMethod::Af) {
+                let bound = self.zeta_bound(m);
+                if !(self.zeta > 0.0 && self.zeta < bound) {
+                    return Err(c.key(
+                        "leg_ctrl.zeta",
+                        format!(
+                            "eq. 37 needs 0 < zeta < k b_d / (m_d + k b_d) = {bound:.5} for leg {name} \
+                             ({m:?}, smallest damping {:.0} N s/m, k = 1 ms); zeta = {}",
+                            self.min_damping(m),
+                            self.zeta
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,125 @@
+//! `[mesh]` (clock, seed, run length, files, domain) and `[services]` (the capacities every
+//! iceoryx2 service is created with).
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// The plant steps every 1 ms on the wall clock; a late command is a counted miss.
+    Realtime,
+    /// The plant steps once the previous frame's commands arrived (or a counted timeout).
+    Lockstep,
+}
+
+impl std::str::FromStr for ClockMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(ClockMode::Realtime),
+            "lockstep" => Ok(ClockMode::Lockstep),
+            o => Err(format!("unknown clock mode `{o}` (realtime | lockstep)")),
+        }
+    }
+}
+
+/// Longest run a launch file or `--duration` may ask for, s (about 116 days).
+pub const MAX_DURATION_S: f64 = 1e7;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSection {
+    pub clock: ClockMode,
+    pub seed: u64,
+    /// Run length, s of robot time; 0 runs until stopped.
+    pub duration_s: f64,
+    /// Robot file, relative to the launch file.
+    pub robot: String,
+    /// iceoryx2 domain: "" is iceoryx2's default (seen by `iox2`), else files are `iox2_<domain>_*`.
+    #[serde(default)]
+    pub domain: String,
+    /// Recording directory (a new file per run) or `.mcap` path; "" records nothing.
+    #[serde(default)]
+    pub record: String,
+    /// Time each stop stage waits before SIGKILL, s.
+    #[serde(default = "default_stop_timeout")]
+    pub stop_timeout_s: f64,
+    /// While the mesh runs, the launcher asks Linux PM QoS (`/dev/cpu_dma_latency`, root) for
+    /// CPU wake-ups within this many us, keeping idle CPUs out of deep idle states, as
+    /// `cyclictest` does; unset leaves the machine's setting.
+    #[serde(default)]
+    pub cpu_wakeup_latency_us: Option<u32>,
+}
+
+fn default_stop_timeout() -> f64 {
+    1.0
+}
+
+/// Capacities every mesh service is created with (a later opener cannot raise them).
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServicesSection {
+    pub max_subscribers: usize,
+    pub max_publishers: usize,
+    pub max_nodes: usize,
+    pub subscriber_max_buffer_size: usize,
+    pub max_listeners: usize,
+    pub max_notifiers: usize,
+}
+
+/// Largest capacities iceoryx2 is asked for; above them a file is refused as impossible.
+pub const MAX_CAPACITY: usize = 4096;
+
+impl MeshSection {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if !(0.0..=MAX_DURATION_S).contains(&self.duration_s) {
+            return Err(c.key(
+                "mesh.duration_s",
+                format!("must be in 0..={MAX_DURATION_S} s (0 runs until stopped)"),
+            ));
+        }
+        if !(self.stop_timeout_s > 0.0 && self.stop_timeout_s <= 60.0) {
+            return Err(c.key("mesh.stop_timeout_s", "must be in (0, 60] s"));
+        }
+        if !self
+            .domain
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+        {
+            return Err(c.key("mesh.domain", "only letters, digits and _ are allowed"));
+        }
+        if self.cpu_wakeup_latency_us.is_some_and(|v| v > 10_000) {
+            return Err(c.key("mesh.cpu_wakeup_latency_us", "must be in 0..=10000 us"));
+        }
+        Ok(())
+    }
+}
+
+impl ServicesSection {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        for (key, v, min) in [
+            ("services.max_subscribers", self.max_subscribers, 10),
+            ("services.max_publishers", self.max_publishers, 1),
+            ("services.max_nodes", self.max_nodes, 12),
+            (
+                "services.subscriber_max_buffer_size",
+                self.subscriber_max_buffer_size,
+                4,
+            ),
+            ("services.max_listeners", self.max_listeners, 10),
+            ("services.max_notifiers", self.max_notifiers, 7),
+        ] {
+            if v < min || v > MAX_CAPACITY {
+                return Err(c.key(
+                    key,
+                    format!("impossible capacity {v}: the mesh needs {min} to {MAX_CAPACITY}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,264 @@
+//! `[planner]`: gait, step, torso height and attitude, and its `[planner.posture]` and
+//! `[planner.avoid]` tables.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use hexmesh_robot::LEG_NAMES;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Stand-up time from resting torso to `body_height`, s.
+    pub stand_time_s: f64,
+    /// Pause after standing before walking, s.
+    pub settle_time_s: f64,
+    /// Torso centre above the ground plane, m (paper: 0.2-0.5, 0.4 nominal).
+    pub body_height: f64,
+    /// Foot travel in the torso frame per swing, m (paper: 0.8).
+    pub step_length: f64,
+    /// Time of one step (two legs swing, then six-leg co-support), s (paper: 3).
+    pub step_time_s: f64,
+    /// Six-leg co-support at the end of each step, s.
+    pub transition_time_s: f64,
+    /// Swing lift height, m (paper: 0.3).
+    pub lift_height: f64,
+    /// Expected force of a leg in the transition phase, N (paper: 6000).
+    pub transition_force: f64,
+    /// Least force the distribution gives a support leg, N (it keeps every foot pressing).
+    #[serde(default = "default_force_floor")]
+    pub force_floor_n: f64,
+    /// Lockstep: longest wait for the terrain estimate, ms.
+    pub lockstep_input_timeout_ms: u64,
+    /// `four-leg`: the paper's walking gait; `tripod`: three legs swing at a time, twice as fast
+    /// for the same step; both with a six-leg co-support transition at the end of every step;
+    /// `single-leg`: the force-tracking rig, five legs
+    /// stand and `rig_leg` steps in place once per `step_time_s`.
+    #[serde(default)]
+    pub gait: GaitKind,
+    #[serde(default = "default_rig_leg")]
+    pub rig_leg: String,
+    /// The rig leg's desired force in support: `distribution` (from the force distribution),
+    /// `ramp` (transition_force + rig_ramp t) or `accelerating` (transition_force + rig_accel t^2),
+    /// t from the start of support (paper Fig. 10).
+    #[serde(default)]
+    pub rig_profile: RigProfile,
+    #[serde(default = "default_rig_ramp")]
+    pub rig_ramp: f64,
+    #[serde(default = "default_rig_accel")]
+    pub rig_accel: f64,
+    /// Torso pitch relative to the horizontal, nose up positive, deg, taken on during the settle
+    /// phase against the estimated slope (paper Table 3: 0 = level, the slope = parallel to the
+    /// ground). Unset: the torso stays parallel to the ground.
+    #[serde(default)]
+    pub torso_pitch_deg: Option<f64>,
+    /// Torso roll relative to the horizontal, deg (eq. 2: positive lifts the left side), taken
+    /// on like the pitch. Unset: parallel to the ground across the slope.
+    #[serde(default)]
+    pub torso_roll_deg: Option<f64>,
+    /// Obstacle avoidance and heading hold (paper section 2.2.1); absent: walk straight ahead.
+    #[serde(default)]
+    pub avoid: Option<AvoidConfig>,
+    /// Energy-optimal posture (section 2.2.3): height and attitude chosen on the estimated
+    /// slope, replacing `body_height` and `torso_pitch_deg` once standing.
+    #[serde(default)]
+    pub posture: Option<PostureConfig>,
+}
+
+/// `[planner.posture]`: limits of the posture search and the network that replaces it online.
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PostureConfig {
+    /// Weights file of the posture network (`hexmesh posture-train` writes it), relative to the
+    /// launch file; absent: the direct optimisation only.
+    #[serde(default)]
+    pub net: Option<String>,
+    /// Torso heights searched, m (paper: 0.2-0.5).
+    pub min_height_m: f64,
+    pub max_height_m: f64,
+    /// Torso attitude searched relative to the slope, +- deg.
+    pub max_tilt_deg: f64,
+    /// Safety zone: lowest torso corner above the support plane, m (eq. 7-10).
+    pub min_clearance_m: f64,
+    /// Lowest stability margin over the stride, m (eq. 12-18).
+    pub min_nesm_m: f64,
+    /// How fast the torso moves to a new posture: m/s and deg/s.
+    pub height_rate_m_s: f64,
+    pub tilt_rate_deg_s: f64,
+    /// The horizontal force the ground pushes each support foot inward with, per unit of its
+    /// vertical force: [along the torso (front and rear legs), across it (all legs)]. The
+    /// legs' internal forces: `tests/contact_ratio.py` measures them from the foot force
+    /// sensors. Absent: vertical foot forces only.
+    #[serde(default)]
+    pub contact_ratio: [f64; 2],
+}
+
+/// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
+/// when no safe heading is left.
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AvoidConfig {
+    /// Goal heading, world yaw, deg.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// R: obstacles nearer than this along a heading make it unsafe, m.
+    pub safe_distance_m: f64,
+    /// w_2: width of the robot's safe zone (feet included), m.
+    pub zone_width_m: f64,
+    /// Extra clearance the eq. 11 deflection aims for beyond w_2 / 2, m.
+    pub margin_m: f64,
+    /// Largest torso yaw rate, deg/s (turning also slows the walk so that no foot travels
+    /// more than the step length).
+    pub max_yaw_rate_deg_s: f64,
+    /// Largest deflection from the goal heading, deg.
+    pub max_deflection_deg: f64,
+    /// Obstacles up to this high are stepped onto, not avoided, m.
+    pub step_height_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RigProfile {
+    #[default]
+    Distribution,
+    Ramp,
+    Accelerating,
+}
+
+fn default_force_floor() -> f64 {
+    500.0
+}
+
+fn default_rig_ramp() -> f64 {
+    4000.0
+}
+
+fn default_rig_accel() -> f64 {
+    8000.0
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GaitKind {
+    /// The paper's: three steps a cycle, two legs (LF+RM, LR+RF, LM+RR) swing in each.
+    #[default]
+    FourLeg,
+    /// Two steps a cycle, three legs (LF+LR+RM, LM+RF+RR) swing in each.
+    Tripod,
+    SingleLeg,
+}
+
+fn default_rig_leg() -> String {
+    "LM".into()
+}
+
+impl PlannerConfig {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if self.torso_pitch_deg.is_some_and(|p| !(p.abs() <= 30.0)) {
+            return Err(c.key("planner.torso_pitch_deg", "within +-30 deg"));
+        }
+        if self.torso_roll_deg.is_some_and(|r| !(r.abs() <= 30.0)) {
+            return Err(c.key("planner.torso_roll_deg", "within +-30 deg"));
+        }
+        if !(self.force_floor_n >= 0.0 && self.force_floor_n < 1e5) {
+            return Err(c.key("planner.force_floor_n", "within 0 to 100000 N"));
+        }
+        if let Some(p) = &self.posture {
+            for (key, set) in [
+                ("planner.torso_pitch_deg", self.torso_pitch_deg.is_some()),
+                ("planner.torso_roll_deg", self.torso_roll_deg.is_some()),
+            ] {
+                if set {
+                    return Err(c.key(
+                        key,
+                        "[planner.posture] chooses the attitude: set one or the other",
+                    ));
+                }
+            }
+            p.validate(c)?;
+        }
+        if let Some(a) = &self.avoid {
+            a.validate(c)?;
+        }
+        if !LEG_NAMES.contains(&self.rig_leg.as_str()) {
+            return Err(c.key(
+                "planner.rig_leg",
+                format!("not a leg: one of {LEG_NAMES:?}"),
+            ));
+        }
+        if !(self.transition_time_s >= 0.0 && self.transition_time_s < self.step_time_s) {
+            return Err(c.key("planner.transition_time_s", "must be in [0, step_time_s)"));
+        }
+        if !(self.body_height > 0.0 && self.stand_time_s > 0.0) {
+            return Err(c.key(
+                "planner.body_height",
+                "body height and stand time must be positive",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl PostureConfig {
+    fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        let p = self;
+        if !(p.min_height_m > 0.0 && p.min_height_m < p.max_height_m && p.max_height_m < 2.0) {
+            return Err(c.key(
+                "planner.posture.min_height_m",
+                "heights: 0 < min_height_m < max_height_m < 2 m",
+            ));
+        }
+        if !(p.max_tilt_deg > 0.0 && p.max_tilt_deg <= 30.0) {
+            return Err(c.key("planner.posture.max_tilt_deg", "within (0, 30] deg"));
+        }
+        if !(p.min_clearance_m >= 0.0 && p.min_nesm_m >= 0.0) {
+            return Err(c.key(
+                "planner.posture.min_clearance_m",
+                "clearance and NESM limits must not be negative",
+            ));
+        }
+        if !(p.height_rate_m_s > 0.0 && p.tilt_rate_deg_s > 0.0) {
+            return Err(c.key("planner.posture.height_rate_m_s", "rates must be positive"));
+        }
+        if !p.contact_ratio.iter().all(|r| (0.0..1.0).contains(r)) {
+            return Err(c.key(
+                "planner.posture.contact_ratio",
+                "two ratios within [0, 1): [along, across]",
+            ));
+        }
+        if p.net.as_deref() == Some("") {
+            return Err(c.key("planner.posture.net", "an empty path"));
+        }
+        Ok(())
+    }
+}
+
+impl AvoidConfig {
+    fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        let a = self;
+        if !(a.heading_deg.abs() <= 360.0) {
+            return Err(c.key("planner.avoid.heading_deg", "within +-360 deg"));
+        }
+        for (key, v) in [
+            ("planner.avoid.safe_distance_m", a.safe_distance_m),
+            ("planner.avoid.zone_width_m", a.zone_width_m),
+            ("planner.avoid.max_yaw_rate_deg_s", a.max_yaw_rate_deg_s),
+        ] {
+            if !(v > 0.0 && v < 1e3) {
+                return Err(c.key(key, "must be positive"));
+            }
+        }
+        if !(a.margin_m >= 0.0 && a.step_height_m >= 0.0) {
+            return Err(c.key(
+                "planner.avoid.margin_m",
+                "margin and step height not negative",
+            ));
+        }
+        if !(a.max_deflection_deg > 0.0 && a.max_deflection_deg <= 90.0) {
+            return Err(c.key("planner.avoid.max_deflection_deg", "within (0, 90] deg"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,93 @@
+//! `[plant]`: the hardware-in-the-loop stand-in for the robot (its link, physics sub-steps,
+//! terrain, sensor noise and the vision stand-in).
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// IMU attitude noise and the standard deviation of its constant bias, rad.
+    pub imu_angle: f64,
+    pub imu_angle_bias: f64,
+    /// Gyro noise and bias, rad/s.
+    pub gyro: f64,
+    pub gyro_bias: f64,
+    /// Accelerometer noise, m/s^2.
+    pub accel: f64,
+    /// Cylinder displacement sensors, m.
+    pub cylinder: f64,
+    /// Foot force sensors, per axis, N.
+    pub foot_force: f64,
+    /// Supply pressure sensor, Pa.
+    pub pressure: f64,
+}
+
+/// The obstacle detector standing in for the paper's vision module.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionConfig {
+    /// Obstacles closer than this and inside the field of view ahead are reported, m.
+    pub range_m: f64,
+    /// Full horizontal field of view, degrees.
+    pub fov_deg: f64,
+    /// Position error, standard deviation per axis, m (paper: under 8 mm).
+    pub error_m: f64,
+    /// One obstacle frame every so many cycles.
+    pub period_cycles: u64,
+}
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// The plant's UDP address (the robot control host's).
+    pub bind: String,
+    /// Where state frames go (sensor-io).
+    pub host: String,
+    /// Lockstep: longest wait for a command before the step goes ahead as a counted miss.
+    pub lockstep_timeout_ms: u64,
+    /// Physics sub-steps per 1 ms cycle.
+    pub substeps: u32,
+    /// Terrain file, relative to the launch file.
+    pub terrain: String,
+    pub noise: NoiseConfig,
+    pub vision: VisionConfig,
+}
+
+impl PlantConfig {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if self.substeps == 0 || self.substeps > 1000 {
+            return Err(c.key("plant.substeps", "must be 1 to 1000"));
+        }
+        let n = &self.noise;
+        for (key, v) in [
+            ("plant.noise.imu_angle", n.imu_angle),
+            ("plant.noise.imu_angle_bias", n.imu_angle_bias),
+            ("plant.noise.gyro", n.gyro),
+            ("plant.noise.gyro_bias", n.gyro_bias),
+            ("plant.noise.accel", n.accel),
+            ("plant.noise.cylinder", n.cylinder),
+            ("plant.noise.foot_force", n.foot_force),
+            ("plant.noise.pressure", n.pressure),
+            ("plant.vision.error_m", self.vision.error_m),
+        ] {
+            if !(v >= 0.0) {
+                return Err(c.key(key, "a standard deviation must be zero or positive"));
+            }
+        }
+        let v = &self.vision;
+        if !(v.range_m > 0.0 && v.fov_deg > 0.0 && v.fov_deg <= 360.0) {
+            return Err(c.key(
+                "plant.vision.range_m",
+                "range must be positive, fov in (0, 360]",
+            ));
+        }
+        if v.period_cycles == 0 {
+            return Err(c.key("plant.vision.period_cycles", "must be at least 1"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,158 @@
+//! `[[process]]`: what the launcher starts, how often it restarts it, and how.
+// `!(x > 0.0)` on purpose: a NaN must fail every range check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use serde::Deserialize;
+use toml::Spanned;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    Never,
+    OnFailure,
+    Always,
+}
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    pub name: Spanned<String>,
+    /// Executable; a bare name is looked up beside the `hexmesh` binary, then on PATH.
+    pub binary: Spanned<String>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Number of instances; instance i gets `--instance i` (leg workers: `--leg i`).
+    #[serde(default = "one")]
+    pub instances: Spanned<usize>,
+    #[serde(default = "never")]
+    pub restart: RestartPolicy,
+    /// Restarts allowed within `restart_window_s`; one more failure in the window and the
+    /// process stays down (systemd's StartLimitBurst / StartLimitIntervalSec).
+    #[serde(default = "five")]
+    pub max_restarts: u32,
+    /// Delay before the k-th restart in a row: `restart_backoff_s * 2^(k-1)`, at most
+    /// `restart_backoff_max_s` (systemd's RestartSec with RestartSteps / RestartMaxDelaySec).
+    #[serde(default = "backoff")]
+    pub restart_backoff_s: f64,
+    #[serde(default = "backoff_max")]
+    pub restart_backoff_max_s: f64,
+    /// A process that ran this long since its last start is healthy again: the count of
+    /// restarts in a row and the backoff start over.
+    #[serde(default = "restart_window")]
+    pub restart_window_s: f64,
+    #[serde(default = "ready_timeout")]
+    pub ready_timeout_s: f64,
+    /// The run is complete when this process exits with status 0 (the plant's duration ran).
+    #[serde(default)]
+    pub ends_run: bool,
+    /// Flag the instance index is passed with.
+    #[serde(default = "instance_flag")]
+    pub instance_flag: String,
+    /// Scheduling niceness (-20..19); the recorder runs nicer than the control path.
+    #[serde(default)]
+    pub nice: i32,
+    /// SCHED_FIFO priority (1..99) for the 1 kHz path; 0 keeps the default scheduler. Needs
+    /// root or CAP_SYS_NICE; refused with a warning otherwise.
+    #[serde(default)]
+    pub rt_priority: i32,
+    /// This process is the recorder: it gets `--output PATH`, and `--no-record` skips it.
+    #[serde(default)]
+    pub records: bool,
+    /// For a third-party tool that does not print `hexmesh:ready` (socat making a CAN pty
+    /// link): ready once these absolute paths exist. They are removed before it starts, so a
+    /// stale link of an earlier run is never taken for a new one.
+    #[serde(default)]
+    pub ready_paths: Vec<String>,
+}
+
+fn one() -> Spanned<usize> {
+    Spanned::new(0..0, 1)
+}
+fn never() -> RestartPolicy {
+    RestartPolicy::Never
+}
+fn five() -> u32 {
+    5
+}
+fn ready_timeout() -> f64 {
+    10.0
+}
+fn backoff() -> f64 {
+    0.02
+}
+fn backoff_max() -> f64 {
+    5.0
+}
+fn restart_window() -> f64 {
+    60.0
+}
+fn instance_flag() -> String {
+    "--instance".into()
+}
+
+impl ProcessConfig {
+    /// The checks of one `[[process]]` table, reported at its name (or the key's span).
+    pub(crate) fn validate(&self, index: usize, c: &Check) -> Result<(), ConfigError> {
+        let at = |sp: std::ops::Range<usize>, key: &str, msg: &str| Err(c.at(sp, key, msg));
+        let name = self.name.span();
+        if self.ready_paths.iter().any(|r| !r.starts_with('/')) {
+            return Err(c.key_in(
+                "process",
+                index,
+                "process.ready_paths",
+                "absolute paths only",
+            ));
+        }
+        if *self.instances.get_ref() == 0 || *self.instances.get_ref() > 64 {
+            return at(
+                self.instances.span(),
+                "process.instances",
+                "must be 1 to 64",
+            );
+        }
+        if !(-20..=19).contains(&self.nice) {
+            return at(name, "process.nice", "must be -20 to 19");
+        }
+        if !(0..=99).contains(&self.rt_priority) {
+            return at(name, "process.rt_priority", "must be 0 to 99");
+        }
+        // NaN fails every comparison
+        if !(self.ready_timeout_s > 0.0 && self.ready_timeout_s <= 600.0) {
+            return at(
+                name,
+                "process.ready_timeout_s",
+                "must be a number in (0, 600] s",
+            );
+        }
+        for (key, v, hi) in [
+            ("process.restart_backoff_s", self.restart_backoff_s, 60.0),
+            (
+                "process.restart_backoff_max_s",
+                self.restart_backoff_max_s,
+                600.0,
+            ),
+            ("process.restart_window_s", self.restart_window_s, 86_400.0),
+        ] {
+            if !(0.0..=hi).contains(&v) {
+                return at(
+                    name.clone(),
+                    key,
+                    &format!("must be a number in [0, {hi}] s"),
+                );
+            }
+        }
+        if self.restart_backoff_max_s < self.restart_backoff_s {
+            return at(
+                name,
+                "process.restart_backoff_max_s",
+                "must not be below restart_backoff_s",
+            );
+        }
+        if self.binary.get_ref().trim().is_empty() {
+            return at(self.binary.span(), "process.binary", "empty binary name");
+        }
+        Ok(())
+    }
+}

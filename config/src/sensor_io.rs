@@ -1,0 +1,66 @@
+//! `[sensor_io]`: the robot link, the command gather deadline and robot sessions.
+
+use crate::Check;
+use hexmesh_robot::tomlfile::ConfigError;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorIoConfig {
+    pub bind: String,
+    /// The robot's address; datagrams from any other peer are rejected.
+    pub robot: String,
+    /// Collection window for the six leg commands after a state frame, realtime, us.
+    pub deadline_us: u64,
+    /// The same window in lockstep, ms.
+    pub lockstep_deadline_ms: u64,
+    /// Robot sessions (docs/protocol.md): a frame continues the session when its `seq` is at
+    /// most this many frames ahead of the last accepted one...
+    #[serde(default = "default_session_max_gap_frames")]
+    pub session_max_gap_frames: u64,
+    /// ... and its `robot_time_ns` at most this much ahead, ms.
+    #[serde(default = "default_session_max_gap_ms")]
+    pub session_max_gap_ms: u64,
+    /// Consecutive frames of a new sequence that start a new session (a robot restart).
+    #[serde(default = "default_session_confirm_frames")]
+    pub session_confirm_frames: u32,
+}
+
+fn default_session_max_gap_frames() -> u64 {
+    50
+}
+fn default_session_max_gap_ms() -> u64 {
+    100
+}
+fn default_session_confirm_frames() -> u32 {
+    8
+}
+
+impl SensorIoConfig {
+    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        for (key, addr) in [
+            ("sensor_io.bind", &self.bind),
+            ("sensor_io.robot", &self.robot),
+        ] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return Err(c.key(key, "not an address of the form ip:port"));
+            }
+        }
+        if !(1..=1000).contains(&self.session_max_gap_frames) {
+            return Err(c.key("sensor_io.session_max_gap_frames", "must be in 1..=1000"));
+        }
+        if !(1..=10_000).contains(&self.session_max_gap_ms) {
+            return Err(c.key("sensor_io.session_max_gap_ms", "must be in 1..=10000 ms"));
+        }
+        if !(2..=50).contains(&self.session_confirm_frames) {
+            return Err(c.key(
+                "sensor_io.session_confirm_frames",
+                "must be in 2..=50 (a restart is taken within 50 frames)",
+            ));
+        }
+        if !(100..=100_000).contains(&self.deadline_us) {
+            return Err(c.key("sensor_io.deadline_us", "must be in 100..=100000 us"));
+        }
+        Ok(())
+    }
+}
