@@ -1,4 +1,4 @@
-//! `hexmesh bench`: the figures the README quotes, from one run on this machine.
+//! `hexmesh bench`: the figures of the benchmark pages in docs/results/, from one run on this machine.
 //!
 //! 1. The floor: a bare two-process ping-pong, paced at 1 kHz like the mesh, over UDP loopback
 //!    and over an iceoryx2 event pair (each round trip is two cross-process wake-ups).

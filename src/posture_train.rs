@@ -139,7 +139,7 @@ pub fn run(a: TrainArgs) -> Result<i32> {
         worst_t,
         out.display()
     );
-    // the model at one measured point of the plant (README: 0.3 m, 10 deg on the 10 deg slope)
+    // the model at one measured point of the plant (docs/results/2026-12-13-posture.md: 0.3 m, 10 deg on the 10 deg slope)
     let (s10, p10) = (
         Slope {
             pitch: -10f64.to_radians(),

@@ -347,7 +347,7 @@ fn a_wall_across_the_way_stops_the_robot() {
 /// Walking 40 s up the 10 deg soil hillside with the energy-optimal posture: the estimated slope
 /// follows the support feet, the stability margin stays above the posture's threshold, the torso
 /// never touches the ground, and the robot climbs. The estimate is also printed against the
-/// terrain file's slope (the feet sink unevenly in soil, see the README).
+/// terrain file's slope (the feet sink unevenly in soil, docs/results/2026-12-13-posture.md).
 #[test]
 fn the_robot_climbs_the_soil_hillside() {
     let _one = exclusive();

@@ -335,7 +335,10 @@ mod tests {
     fn a_key_of_several_tables_is_reported_at_its_own_line() {
         let line_of = |text: &str, e: &str, needle: &str| {
             let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;
-            assert!(e.contains(&format!(":{line}:")), "{e} (expected line {line})");
+            assert!(
+                e.contains(&format!(":{line}:")),
+                "{e} (expected line {line})"
+            );
         };
         let text = SHIPPED.replacen(
             "[sensor_io]\nbind = \"127.0.0.1:47101\"",
@@ -348,6 +351,57 @@ mod tests {
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("process.nice"), "{e}");
         line_of(&text, &e, "name = \"planner\"");
+    }
+
+    /// Every key the shipped files set, or could set with its default, is documented.
+    #[test]
+    fn docs_configuration_names_every_key() {
+        let doc = include_str!("../../docs/configuration.md");
+        fn keys(v: &toml::Value, path: &str, out: &mut Vec<String>) {
+            match v {
+                toml::Value::Table(t) => {
+                    for (k, v) in t {
+                        out.push(k.clone());
+                        keys(v, &format!("{path}.{k}"), out);
+                    }
+                }
+                toml::Value::Array(a) => a.iter().for_each(|v| keys(v, path, out)),
+                _ => {}
+            }
+        }
+        let mut all = Vec::new();
+        for text in [
+            SHIPPED,
+            include_str!("../../launch-robot.toml"),
+            include_str!("../../launch-can.toml"),
+            include_str!("../../launch-single-leg.toml"),
+        ] {
+            let l = Launch::load(&write(text)).unwrap();
+            keys(&toml::Value::try_from(&l.file).unwrap(), "", &mut all);
+        }
+        let robot: toml::Value = toml::from_str(include_str!("../../robot.toml")).unwrap();
+        keys(&robot, "", &mut all);
+        all.sort();
+        all.dedup();
+        let missing: Vec<_> = all
+            .iter()
+            .filter(|k| {
+                // a key `k`, a dotted `t.k`, a table `[t.k]` or `[[k]]`, or `k.x` under it
+                ![
+                    format!("`{k}`"),
+                    format!(".{k}`"),
+                    format!("{k}]`"),
+                    format!("{k}]]`"),
+                    format!("`{k}."),
+                ]
+                .iter()
+                .any(|f| doc.contains(f.as_str()))
+            })
+            .collect();
+        assert!(
+            missing.is_empty(),
+            "not in docs/configuration.md: {missing:?}"
+        );
     }
 
     #[test]

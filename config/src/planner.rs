@@ -89,7 +89,7 @@ pub struct PostureConfig {
     pub tilt_rate_deg_s: f64,
     /// The horizontal force the ground pushes each support foot inward with, per unit of its
     /// vertical force: [along the torso (front and rear legs), across it (all legs)]. The
-    /// legs' internal forces: `tests/contact_ratio.py` measures them from the foot force
+    /// legs' internal forces: `tools/analysis/contact_ratio.py` measures them from the foot force
     /// sensors. Absent: vertical foot forces only.
     #[serde(default)]
     pub contact_ratio: [f64; 2],

@@ -774,7 +774,7 @@ pub(crate) mod tests {
     /// The legs' inward foot forces are what makes a high torso dear: the shank stands
     /// steeper there, so the knee feels more of a horizontal force. With vertical forces only
     /// the stride costs about the same at 0.3 and 0.5 m; with launch.toml's ratios it costs
-    /// clearly more high up (on the plant: 242 against 255 kJ, README).
+    /// clearly more high up (on the plant: 242 against 255 kJ, docs/results/2026-12-13-posture.md).
     #[test]
     fn inward_foot_forces_make_a_high_torso_dear() {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();

@@ -98,7 +98,7 @@ pub fn schema_of<T: JsonSchema>() -> Vec<u8> {
 
 /// zstd level of the chunks: 1 (the fast strategy) writes 3 % more bytes than the default 3
 /// for far less CPU; with it one recorder keeps up with ten times the mesh's message rate
-/// (`hexmesh bench --recorder`, README).
+/// (`hexmesh bench --recorder`, docs/results/2026-12-13-can-and-recorder.md).
 pub const ZSTD_LEVEL: u32 = 1;
 
 /// An MCAP writer with zstd chunks.
