@@ -47,7 +47,7 @@ fn main() -> Result<()> {
         let mut io = SensorIo::new(peer);
         let mut planner = Planner::new(&f.planner, &robot);
         let mut legs: [LegController; LEGS] = core::array::from_fn(|l| {
-            LegController::new(&cfg, robot.legs[l].clone(), l as u32, f.mesh.seed)
+            LegController::new(&cfg, robot.legs[l], l as u32, f.mesh.seed)
         });
         let mut buf = [0u8; STATE_FRAME_LEN];
         let (mut sq, mut n) = (0.0, 0u32);
