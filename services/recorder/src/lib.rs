@@ -1,7 +1,10 @@
-//! The recorder's logic: per-topic sequence-gap counting, JSON Schemas for every sample type
-//! (Foxglove decodes `json` messages with a `jsonschema` schema), and the MCAP writer set-up.
+//! The recorder's logic: per-topic sequence-gap counting, the join behind the 3D view
+//! (`join.rs`), Foxglove's frames and scene (`foxglove.rs`), the rotation policy, JSON Schemas
+//! for every sample type (Foxglove decodes `json` messages with a `jsonschema` schema), and
+//! the MCAP writer set-up. `main.rs` wires them to iceoryx2 and the file.
 
 pub mod foxglove;
+pub mod join;
 
 use schemars::{generate::SchemaSettings, JsonSchema};
 use std::collections::BTreeMap;
@@ -62,6 +65,30 @@ pub fn glob_match(glob: &str, s: &str) -> bool {
                 .filter(|i| tail.is_char_boundary(*i))
                 .any(|i| glob_match(rest, &tail[i..]))
         }
+    }
+}
+
+/// When the recorder starts a new file: after `every_s` seconds or `max_bytes` bytes of the
+/// current one (0: never), checked when a chunk closes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotation {
+    pub every_s: f64,
+    pub max_bytes: u64,
+}
+
+impl Rotation {
+    /// From the command line's `--rotate-s` and `--rotate-mb` (MB of 10^6 bytes).
+    pub fn new(every_s: f64, max_mb: f64) -> Self {
+        Rotation {
+            every_s: every_s.max(0.0),
+            max_bytes: (max_mb.max(0.0) * 1e6) as u64,
+        }
+    }
+
+    /// A file open for `open_s` seconds holding `bytes` is due for its successor.
+    pub fn due(&self, open_s: f64, bytes: u64) -> bool {
+        (self.every_s > 0.0 && open_s >= self.every_s)
+            || (self.max_bytes > 0 && bytes >= self.max_bytes)
     }
 }
 
@@ -203,5 +230,16 @@ mod tests {
         let bytes = buf.into_inner();
         let n = mcap::MessageStream::new(&bytes).unwrap().count();
         assert_eq!(n, 1);
+    }
+
+    #[test]
+    fn rotation_by_time_or_size_and_never_by_default() {
+        let never = Rotation::new(0.0, 0.0);
+        assert!(!never.due(1e9, u64::MAX));
+        let by_time = Rotation::new(10.0, 0.0);
+        assert!(!by_time.due(9.9, u64::MAX) && by_time.due(10.0, 0));
+        let by_size = Rotation::new(0.0, 2.5);
+        assert!(!by_size.due(1e9, 2_499_999) && by_size.due(0.0, 2_500_000));
+        assert!(!Rotation::new(-1.0, -1.0).due(1e9, u64::MAX));
     }
 }

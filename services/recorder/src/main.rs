@@ -1,8 +1,9 @@
 //! recorder: subscribes to the mesh's services and writes MCAP. Started by the launcher, or
 //! attached to a running mesh (`--attach`, what `hexmesh record` runs): then it discovers the
-//! domain's services itself. Polls its subscribers every few milliseconds (never on the
-//! critical path: a slow recorder only overflows its own buffers, which the gap counters
-//! show), closes a chunk every second, rotates by size or duration, finalises on SIGTERM.
+//! domain's services itself. Wakes on the estimator's event and takes every sample since its
+//! last pass, at most every 10 ms (never on the critical path: a slow recorder only overflows
+//! its own buffers, which the gap counters show), closes a chunk every second, rotates by size
+//! or duration, finalises on SIGTERM.
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -11,12 +12,14 @@ use hexmesh_robot::RobotModel;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::PortFactory;
 use ipc_types::{
-    names, GroundTruth, Header, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState,
-    TerrainEstimate,
+    names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
 };
 use mcap::records::MessageHeader;
 use recorder::foxglove;
-use recorder::{glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter};
+use recorder::join::{Sample, SceneJoin, Snapshot};
+use recorder::{
+    glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, Rotation,
+};
 use std::collections::BTreeMap;
 use std::fmt::Debug;
 use std::fs::File;
@@ -27,12 +30,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 type Writer = mcap::Writer<BufWriter<File>>;
-
-/// Cycles between two frames of the 3D view (50 Hz).
-const DERIVED_EVERY: u64 = 20;
-/// Cycles of states and truths kept to match the estimates they are drawn with: topics drain
-/// a whole subscriber buffer (1024) per poll, so they can be apart by two buffers.
-const RING: usize = 4096;
 
 #[derive(Parser)]
 #[command(about = "hexmesh recorder: the mesh's samples to MCAP")]
@@ -68,110 +65,10 @@ struct Args {
     shell: ShellArgs,
 }
 
-trait Sampled {
-    fn header(&self) -> &Header;
-}
-macro_rules! sampled {
-    ($($t:ty),*) => { $(impl Sampled for $t { fn header(&self) -> &Header { &self.header } })* };
-}
-sampled!(
-    RobotState,
-    IoStats,
-    TerrainEstimate,
-    LegSetpoint,
-    LegCommand,
-    GroundTruth,
-    Obstacles
-);
-
-/// The samples the derived channels are drawn from: the 3D view of cycle n (every
-/// [`DERIVED_EVERY`]th) is drawn from that cycle's state, estimate and truth and the newest
-/// obstacle report taken up to it, once all of them are in, so that it is the same in every
-/// run with the same seed.
-struct Latest {
-    states: Box<[Option<RobotState>]>,
-    truths: Box<[Option<GroundTruth>]>,
-    /// Whether the domain has a truth topic (the plant): then the view waits for it.
-    has_truth: bool,
-    newest_state: u64,
-    obstacles: std::collections::VecDeque<Obstacles>,
-    /// Estimates of the cycles to draw, waiting for the rest.
-    want: Vec<TerrainEstimate>,
-}
-
-/// What one frame of the 3D view is drawn from.
-struct Snapshot {
-    state: RobotState,
-    estimate: TerrainEstimate,
-    truth: Option<GroundTruth>,
-    obstacles: Option<Obstacles>,
-}
-
-impl Latest {
-    fn new(has_truth: bool) -> Self {
-        Latest {
-            states: vec![None; RING].into_boxed_slice(),
-            truths: vec![None; RING].into_boxed_slice(),
-            has_truth,
-            newest_state: 0,
-            obstacles: Default::default(),
-            want: Vec::new(),
-        }
-    }
-
-    /// The snapshots now complete; the others wait. `last`: the mesh has stopped, nothing
-    /// more is coming.
-    fn ready(&mut self, last: bool) -> Vec<Snapshot> {
-        let mut out = Vec::new();
-        let (states, truths, obstacles) = (&self.states, &self.truths, &self.obstacles);
-        let (has_truth, newest) = (self.has_truth, self.newest_state);
-        self.want.retain(|t| {
-            let n = t.header.seq;
-            let slot = (n % RING as u64) as usize;
-            let state = states[slot].filter(|s| s.header.seq == n);
-            let truth = truths[slot].filter(|s| s.header.seq == n);
-            if newest >= n + RING as u64 {
-                return false; // gone by
-            }
-            // a later state: every obstacle report up to n was published before it
-            let complete =
-                state.is_some() && (truth.is_some() || !has_truth) && (newest > n || last);
-            if complete {
-                out.push(Snapshot {
-                    state: state.expect("checked"),
-                    estimate: *t,
-                    truth,
-                    obstacles: obstacles.iter().rev().find(|o| o.header.seq <= n).copied(),
-                });
-            }
-            !complete
-        });
-        out
-    }
-
-    fn note(&mut self, v: &dyn std::any::Any) {
-        if let Some(s) = v.downcast_ref::<RobotState>() {
-            self.states[(s.header.seq % RING as u64) as usize] = Some(*s);
-            self.newest_state = self.newest_state.max(s.header.seq);
-        } else if let Some(t) = v.downcast_ref::<TerrainEstimate>() {
-            if t.header.seq.is_multiple_of(DERIVED_EVERY) {
-                self.want.push(*t);
-            }
-        } else if let Some(t) = v.downcast_ref::<GroundTruth>() {
-            self.truths[(t.header.seq % RING as u64) as usize] = Some(*t);
-        } else if let Some(o) = v.downcast_ref::<Obstacles>() {
-            if self.obstacles.len() == 16 {
-                self.obstacles.pop_front();
-            }
-            self.obstacles.push_back(*o);
-        }
-    }
-}
-
 trait Tap {
     /// Adds the tap's schema and channel to a (new) file.
     fn register(&mut self, w: &mut Writer) -> Result<()>;
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, latest: &mut Latest) -> Result<usize>;
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, join: &mut SceneJoin) -> Result<usize>;
     fn counter(&self) -> (&str, GapCounter);
 }
 
@@ -208,7 +105,7 @@ impl Clock {
 
 impl<T> Tap for TopicTap<T>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sample + 'static,
 {
     fn register(&mut self, w: &mut Writer) -> Result<()> {
         let schema = w.add_schema(self.type_name, "jsonschema", &schema_of::<T>())?;
@@ -216,7 +113,7 @@ where
         Ok(())
     }
 
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, latest: &mut Latest) -> Result<usize> {
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, join: &mut SceneJoin) -> Result<usize> {
         let mut n = 0;
         while let Some(s) = self
             .sub
@@ -226,7 +123,7 @@ where
             let v: T = *s.payload();
             let count = s.user_header().count;
             drop(s);
-            latest.note(&v);
+            v.join(join);
             self.gaps
                 .observe(count, self.per_cycle.then_some(v.header().seq));
             self.buf.clear();
@@ -276,7 +173,7 @@ fn open_tap<T>(
     per_cycle: bool,
 ) -> Result<Box<dyn Tap>>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sampled + 'static,
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sample + 'static,
 {
     let sub = open_sub::<T>(node, service)?;
     Ok(Box::new(TopicTap {
@@ -305,7 +202,7 @@ impl Tap for LogTap {
         Ok(())
     }
 
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, _: &mut Latest) -> Result<usize> {
+    fn poll(&mut self, w: &mut Writer, clock: &Clock, _: &mut SceneJoin) -> Result<usize> {
         let mut n = 0;
         while let Some(s) = self
             .sub
@@ -374,6 +271,22 @@ fn open_log(node: &Node<ipc::Service>) -> Result<Box<dyn Tap>> {
         gaps: GapCounter::default(),
         buf: Vec::new(),
     }))
+}
+
+/// How long the recorder waits between two passes while samples flow: a pass takes every
+/// cycle since the last one, so the recorder wakes 100 times a second, not once a cycle.
+const BATCH_NS: u64 = 10_000_000;
+/// Longest wait for the estimator's event while nothing flows (for the stop flag, the
+/// duration and the quiet period).
+const IDLE_NS: u64 = 100_000_000;
+
+/// The recorder wakes on the estimator's event (one per cycle, after the cycle's state). A
+/// listener the estimator has not woken yet costs it nothing: iceoryx2 sends one
+/// notification until the listener takes it. `None`: no such event in the domain.
+fn wake_listener(node: &Node<ipc::Service>) -> Option<hexmesh_mesh::Listen> {
+    let sn = ServiceName::new(names::EV_TERRAIN).ok()?;
+    let event = node.service_builder(&sn).event().open().ok()?;
+    event.listener_builder().create().ok()
 }
 
 /// Every known sample service: the ones in the domain when attached, all of them otherwise.
@@ -646,7 +559,7 @@ fn main() -> Result<std::process::ExitCode> {
             None
         }
     };
-    let mut latest = Latest::new(
+    let mut join = SceneJoin::new(
         taps.iter()
             .any(|t| t.counter().0 == format!("/{}", names::TRUTH)),
     );
@@ -662,10 +575,14 @@ fn main() -> Result<std::process::ExitCode> {
         attach = args.attach,
         "recorder running"
     );
+    let wake = wake_listener(node);
+    if wake.is_none() {
+        tracing::info!("no estimator event in the domain: passes every 10 ms");
+    }
     let t0 = Instant::now();
     let mut last_flush = Instant::now();
     let mut last_sample = Instant::now();
-    let rotate_bytes = (args.rotate_mb * 1e6) as u64;
+    let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
     // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
     // the failure is logged with its cause and reported (exit code 3: not restarted)
     let mut run = || -> Result<()> {
@@ -674,10 +591,19 @@ fn main() -> Result<std::process::ExitCode> {
                 .duration_s
                 .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
         {
-            std::thread::sleep(Duration::from_millis(2));
+            let pass = hexmesh_mesh::now_ns();
+            match &wake {
+                Some(l) => {
+                    hexmesh_mesh::wait_until(l, pass + IDLE_NS);
+                }
+                None => {
+                    hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
+                }
+            }
+            let pass = hexmesh_mesh::now_ns();
             let mut got = 0;
             for t in taps.iter_mut() {
-                got += t.poll(&mut out.w, &clock, &mut latest)?;
+                got += t.poll(&mut out.w, &clock, &mut join)?;
             }
             if got > 0 {
                 last_sample = Instant::now();
@@ -692,7 +618,7 @@ fn main() -> Result<std::process::ExitCode> {
                 break;
             }
             // the 3D view at 50 Hz of robot time
-            let pending = latest.ready(false);
+            let pending = join.ready(false);
             if let Some(r) = &robot {
                 for p in &pending {
                     derived_seq += 1;
@@ -705,21 +631,21 @@ fn main() -> Result<std::process::ExitCode> {
                 out.w.flush()?; // closes the chunk: a killed recorder loses at most this second
                 last_flush = Instant::now();
                 let size = std::fs::metadata(&out.path).map_or(0, |m| m.len());
-                let by_time =
-                    args.rotate_s > 0.0 && out.opened.elapsed().as_secs_f64() >= args.rotate_s;
-                let by_size = rotate_bytes > 0 && size >= rotate_bytes;
-                if by_time || by_size {
+                if rotation.due(out.opened.elapsed().as_secs_f64(), size) {
                     let done =
                         std::mem::replace(&mut out, open_out(&args.output, &meta, &mut taps)?);
                     files.push(done.finish()?);
                 }
             }
+            if got > 0 {
+                hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
+            }
         }
         for t in taps.iter_mut() {
-            t.poll(&mut out.w, &clock, &mut latest)?;
+            t.poll(&mut out.w, &clock, &mut join)?;
         }
         if let Some(r) = &robot {
-            for p in &latest.ready(true) {
+            for p in &join.ready(true) {
                 derived_seq += 1;
                 out.write_derived(&clock, r, p, derived_seq)?;
             }

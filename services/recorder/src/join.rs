@@ -1,0 +1,211 @@
+//! The join behind the 3D view: the frame of cycle n (every [`DERIVED_EVERY`]th) is drawn from
+//! that cycle's state, estimate and truth and the newest obstacle report taken up to it, once
+//! all of them are in. Samples arrive topic by topic, so the join waits for the slowest; the
+//! view is then the same in every run with the same seed, whatever the arrival order.
+
+use ipc_types::TerrainEstimate;
+use ipc_types::{GroundTruth, Header, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState};
+use std::collections::VecDeque;
+
+/// Cycles between two frames of the 3D view (50 Hz).
+pub const DERIVED_EVERY: u64 = 20;
+/// Cycles of states and truths kept to match the estimates they are drawn with: topics drain
+/// a whole subscriber buffer (1024) per poll, so they can be apart by two buffers.
+pub const RING: usize = 4096;
+/// Obstacle reports kept (10 Hz: 1.6 s).
+const OBSTACLES: usize = 16;
+
+/// A recorded sample: its header, and what it gives the join.
+pub trait Sample {
+    fn header(&self) -> &Header;
+    /// Hands the sample to the 3D view's join; most topics give it nothing.
+    fn join(&self, _: &mut SceneJoin) {}
+}
+
+macro_rules! not_joined {
+    ($($t:ty),*) => { $(impl Sample for $t { fn header(&self) -> &Header { &self.header } })* };
+}
+not_joined!(IoStats, LegSetpoint, LegCommand);
+
+impl Sample for RobotState {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn join(&self, j: &mut SceneJoin) {
+        j.states[slot(self.header.seq)] = Some(*self);
+        j.newest_state = j.newest_state.max(self.header.seq);
+    }
+}
+
+impl Sample for TerrainEstimate {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn join(&self, j: &mut SceneJoin) {
+        if self.header.seq.is_multiple_of(DERIVED_EVERY) {
+            j.want.push(*self);
+        }
+    }
+}
+
+impl Sample for GroundTruth {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn join(&self, j: &mut SceneJoin) {
+        j.truths[slot(self.header.seq)] = Some(*self);
+    }
+}
+
+impl Sample for Obstacles {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn join(&self, j: &mut SceneJoin) {
+        if j.obstacles.len() == OBSTACLES {
+            j.obstacles.pop_front();
+        }
+        j.obstacles.push_back(*self);
+    }
+}
+
+fn slot(seq: u64) -> usize {
+    (seq % RING as u64) as usize
+}
+
+/// What one frame of the 3D view is drawn from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot {
+    pub state: RobotState,
+    pub estimate: TerrainEstimate,
+    pub truth: Option<GroundTruth>,
+    pub obstacles: Option<Obstacles>,
+}
+
+pub struct SceneJoin {
+    states: Box<[Option<RobotState>]>,
+    truths: Box<[Option<GroundTruth>]>,
+    /// Whether the domain has a truth topic (the plant): then the view waits for it.
+    has_truth: bool,
+    newest_state: u64,
+    obstacles: VecDeque<Obstacles>,
+    /// Estimates of the cycles to draw, waiting for the rest.
+    want: Vec<TerrainEstimate>,
+}
+
+impl SceneJoin {
+    pub fn new(has_truth: bool) -> Self {
+        SceneJoin {
+            states: vec![None; RING].into_boxed_slice(),
+            truths: vec![None; RING].into_boxed_slice(),
+            has_truth,
+            newest_state: 0,
+            obstacles: VecDeque::with_capacity(OBSTACLES),
+            want: Vec::new(),
+        }
+    }
+
+    /// The snapshots now complete, in the order their estimates came; the others wait.
+    /// `last`: the mesh has stopped, nothing more is coming.
+    pub fn ready(&mut self, last: bool) -> Vec<Snapshot> {
+        let mut out = Vec::new();
+        let (states, truths, obstacles) = (&self.states, &self.truths, &self.obstacles);
+        let (has_truth, newest) = (self.has_truth, self.newest_state);
+        self.want.retain(|t| {
+            let n = t.header.seq;
+            if newest >= n + RING as u64 {
+                return false; // gone by
+            }
+            let state = states[slot(n)].filter(|s| s.header.seq == n);
+            let truth = truths[slot(n)].filter(|s| s.header.seq == n);
+            // a later state: every obstacle report up to n was published before it
+            let complete =
+                state.is_some() && (truth.is_some() || !has_truth) && (newest > n || last);
+            if let (true, Some(state)) = (complete, state) {
+                out.push(Snapshot {
+                    state,
+                    estimate: *t,
+                    truth,
+                    obstacles: obstacles.iter().rev().find(|o| o.header.seq <= n).copied(),
+                });
+            }
+            !complete
+        });
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at<T: Default>(seq: u64, set: impl Fn(&mut T, Header)) -> T {
+        let mut v = T::default();
+        set(
+            &mut v,
+            Header {
+                seq,
+                ..Default::default()
+            },
+        );
+        v
+    }
+    fn state(seq: u64) -> RobotState {
+        at(seq, |s: &mut RobotState, h| s.header = h)
+    }
+    fn estimate(seq: u64) -> TerrainEstimate {
+        at(seq, |s: &mut TerrainEstimate, h| s.header = h)
+    }
+    fn truth(seq: u64) -> GroundTruth {
+        at(seq, |s: &mut GroundTruth, h| s.header = h)
+    }
+    fn obstacles(seq: u64) -> Obstacles {
+        at(seq, |s: &mut Obstacles, h| s.header = h)
+    }
+
+    /// Whatever order the topics arrive in, a frame waits for its state, truth and a later
+    /// state, and takes the newest obstacle report up to its cycle.
+    #[test]
+    fn a_frame_waits_for_every_part_in_any_order() {
+        let mut j = SceneJoin::new(true);
+        estimate(40).join(&mut j);
+        estimate(41).join(&mut j); // not a frame cycle
+        assert!(j.ready(false).is_empty());
+        state(40).join(&mut j);
+        obstacles(30).join(&mut j);
+        obstacles(45).join(&mut j); // after the frame's cycle: not taken
+        assert!(j.ready(false).is_empty(), "no truth yet");
+        truth(40).join(&mut j);
+        assert!(j.ready(false).is_empty(), "no later state yet");
+        state(41).join(&mut j);
+        let f = j.ready(false);
+        assert_eq!(f.len(), 1);
+        assert_eq!((f[0].state.header.seq, f[0].estimate.header.seq), (40, 40));
+        assert_eq!(f[0].truth.map(|t| t.header.seq), Some(40));
+        assert_eq!(f[0].obstacles.map(|o| o.header.seq), Some(30));
+        assert!(j.ready(false).is_empty(), "drawn once");
+    }
+
+    #[test]
+    fn without_a_plant_no_truth_is_waited_for_and_the_end_flushes() {
+        let mut j = SceneJoin::new(false);
+        state(20).join(&mut j);
+        estimate(20).join(&mut j);
+        assert!(
+            j.ready(false).is_empty(),
+            "a later state could still bring obstacles"
+        );
+        let f = j.ready(true);
+        assert_eq!(f.len(), 1);
+        assert!(f[0].truth.is_none() && f[0].obstacles.is_none());
+    }
+
+    #[test]
+    fn a_frame_whose_state_is_gone_by_is_dropped() {
+        let mut j = SceneJoin::new(false);
+        estimate(20).join(&mut j);
+        state(20 + RING as u64).join(&mut j); // overwrote slot 20
+        assert!(j.ready(true).is_empty());
+        assert!(j.want.is_empty(), "not kept waiting");
+    }
+}
