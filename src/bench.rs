@@ -6,10 +6,13 @@
 //! 3. The mesh in lockstep: cycles per second of wall time.
 //! 4. CPU time per process per second of robot time, from both runs.
 
+use crate::summary::Summary;
 use anyhow::{anyhow, bail, Context, Result};
 use hexmesh_mesh::domain_config;
+use hexsim::stats::RunStats as PlantStats;
 use iceoryx2::prelude::*;
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -197,7 +200,7 @@ fn iox2_pingpong(rounds: usize) -> Result<Value> {
 /// The plant process alone in lockstep: this process answers every state frame at once with a
 /// command that holds the robot's joints where they are (no mesh), for `duration` s of robot
 /// time on each shipped terrain.
-fn plant_alone(a: &BenchArgs, one_core: bool) -> Result<Vec<(String, Value)>> {
+fn plant_alone(a: &BenchArgs, one_core: bool) -> Result<Vec<(String, PlantStats)>> {
     // pinned: this process and the plant share CPU 0 (the plant inherits the mask), so each
     // cycle's two wake-ups are local switches, not this VM's 30-80 us cross-core wake-ups
     let all = affinity();
@@ -227,7 +230,7 @@ fn set_affinity(cpus: &[usize]) {
     unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
 }
 
-fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
+fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, PlantStats)>> {
     use hexmesh_protocol::{decode, encode_command, CommandFrame, Frame, COMMAND_FRAME_LEN};
     let launch = hexmesh_config::Launch::load(&a.file)?;
     let Some(plant) = &launch.file.plant else {
@@ -291,7 +294,8 @@ fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
             }
         }
         child.wait()?;
-        let stats: Value = serde_json::from_slice(&std::fs::read(run.join("plant.json"))?)?;
+        let stats: PlantStats = hexmesh_mesh::read_stats(&run, "plant.json")
+            .context("the plant wrote no statistics")?;
         let _ = std::fs::remove_dir_all(&run);
         let name = terrain
             .file_stem()
@@ -303,7 +307,7 @@ fn plant_alone_runs(a: &BenchArgs) -> Result<Vec<(String, Value)>> {
     Ok(out)
 }
 
-fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
+fn mesh_run(a: &BenchArgs, clock: &str) -> Result<(Summary, u64)> {
     let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-{clock}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let summary = dir.join("summary.json");
@@ -321,19 +325,17 @@ fn mesh_run(a: &BenchArgs, clock: &str) -> Result<Value> {
     if !status.success() {
         bail!("{clock} run failed: {status}");
     }
-    let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    let s: Summary = serde_json::from_slice(&std::fs::read(&summary)?)?;
     let bytes = std::fs::metadata(dir.join("bench.mcap"))
         .map(|m| m.len())
         .unwrap_or(0);
     let _ = std::fs::remove_dir_all(&dir);
-    let mut s = s;
-    s["recording_bytes"] = bytes.into();
-    Ok(s)
+    Ok((s, bytes))
 }
 
 /// A realtime run (no recorder) in which leg worker 2 is stopped (SIGSTOP) from 40 % to 80 %
 /// of the run: how precisely sensor-io's gather wait ends at its deadline.
-fn mesh_run_stalled(a: &BenchArgs) -> Result<Value> {
+fn mesh_run_stalled(a: &BenchArgs) -> Result<Summary> {
     let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-stall", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let summary = dir.join("summary.json");
@@ -375,7 +377,7 @@ fn mesh_run_stalled(a: &BenchArgs) -> Result<Value> {
         bail!("stalled run failed: {status}");
     }
     tracing::debug!(?up, "stalled run");
-    let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    let s: Summary = serde_json::from_slice(&std::fs::read(&summary)?)?;
     let _ = std::fs::remove_dir_all(&dir);
     Ok(s)
 }
@@ -410,9 +412,9 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     let udp = udp_pingpong(a.rounds)?;
     let iox = iox2_pingpong(a.rounds)?;
     println!("mesh in realtime for {} s ...", a.duration);
-    let rt = mesh_run(&a, "realtime")?;
+    let (rt, rt_bytes) = mesh_run(&a, "realtime")?;
     println!("mesh in lockstep for {} s of robot time ...", a.duration);
-    let ls = mesh_run(&a, "lockstep")?;
+    let (ls, _) = mesh_run(&a, "lockstep")?;
     println!(
         "mesh in realtime for {} s, leg worker 2 stopped for 40 % of it ...",
         a.duration
@@ -432,67 +434,58 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     println!("\nround trip, us                         p50      p99    p99.9      max");
     row("UDP ping-pong, 2 processes", &udp);
     row("iceoryx2 event ping-pong, 2 proc.", &iox);
-    row("mesh loop, realtime (plant->plant)", &rt["latency_us"]);
-    let cycles = rt["cycles"].as_u64().unwrap_or(0);
+    row(
+        "mesh loop, realtime (plant->plant)",
+        &serde_json::to_value(&rt.latency_us)?,
+    );
+    let cycles = rt.cycles;
     println!(
         "\nrealtime: {cycles} cycles, {} deadline misses ({:.3} %), {} held leg-cycles, {} plant overruns",
-        rt["deadline_misses"],
-        100.0 * rt["deadline_misses"].as_f64().unwrap_or(0.0) / cycles.max(1) as f64,
-        rt["held_leg_cycles"],
-        rt["plant_overruns"]
+        rt.deadline_misses,
+        100.0 * rt.deadline_misses as f64 / cycles.max(1) as f64,
+        rt.held_leg_cycles,
+        rt.plant_overruns
     );
-    let late = &stalled["gather_late_us"];
-    let held = &stalled["held_per_leg"];
+    let late = &stalled.gather_late_us;
     println!(
-        "gather deadline with a stalled worker: {} cycles reached it; ended late by p50 {:.0} us, p99 {:.0} us, max {:.0} us; {} deadline misses; held per leg {}",
-        late["count"],
-        late["p50_us"].as_f64().unwrap_or(0.0),
-        late["p99_us"].as_f64().unwrap_or(0.0),
-        late["max_us"].as_f64().unwrap_or(0.0),
-        stalled["deadline_misses"],
-        held
+        "gather deadline with a stalled worker: {} cycles reached it; ended late by p50 {:.0} us, p99 {:.0} us, max {:.0} us; {} deadline misses; held per leg {:?}",
+        late.count,
+        late.p50_us,
+        late.p99_us,
+        late.max_us,
+        stalled.deadline_misses,
+        stalled.held_per_leg
     );
-    let ls_rate = ls["cycles"].as_f64().unwrap_or(0.0) / ls["wall_s"].as_f64().unwrap_or(1.0);
+    let ls_rate = ls.cycles as f64 / ls.wall_s;
     println!(
         "lockstep: {} cycles in {:.2} s wall = {:.0} cycles/s ({:.1}x real time), {} misses",
-        ls["cycles"],
-        ls["wall_s"].as_f64().unwrap_or(0.0),
+        ls.cycles,
+        ls.wall_s,
         ls_rate,
         ls_rate / 1000.0,
-        ls["deadline_misses"]
+        ls.deadline_misses
     );
     println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep");
-    let names: Vec<String> = rt["cpu_s"]
-        .as_object()
-        .map(|o| o.keys().cloned().collect())
-        .unwrap_or_default();
-    let per = |v: &Value, n: &str| {
-        v["cpu_s"][n].as_f64().unwrap_or(f64::NAN) / v["robot_s"].as_f64().unwrap_or(1.0) * 1000.0
-    };
-    for n in &names {
+    let per =
+        |v: &Summary, n: &str| v.cpu_s.get(n).copied().unwrap_or(f64::NAN) / v.robot_s * 1000.0;
+    for n in rt.cpu_s.keys() {
         println!("  {n:<44} {:>8.1} {:>10.1}", per(&rt, n), per(&ls, n));
     }
-    let total = |v: &Value| {
-        v["cpu_s"]
-            .as_object()
-            .map_or(0.0, |o| o.values().filter_map(Value::as_f64).sum::<f64>())
-            / v["robot_s"].as_f64().unwrap_or(1.0)
-            * 1000.0
-    };
+    let total = |v: &Summary| v.cpu_s.values().sum::<f64>() / v.robot_s * 1000.0;
     println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
     print_steps(&steps);
     print_plant(&steps, &plant, &pinned);
     println!(
         "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
-        rt["recording_bytes"].as_f64().unwrap_or(0.0) / rt["robot_s"].as_f64().unwrap_or(1.0) / 1e6
+        rt_bytes as f64 / rt.robot_s / 1e6
     );
     if let Some(p) = &a.json {
         let steps: Vec<Value> = steps
             .iter()
             .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
             .collect();
-        let plant: serde_json::Map<String, Value> = plant.into_iter().collect();
-        let pinned: serde_json::Map<String, Value> = pinned.into_iter().collect();
+        let plant: BTreeMap<String, PlantStats> = plant.into_iter().collect();
+        let pinned: BTreeMap<String, PlantStats> = pinned.into_iter().collect();
         let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
@@ -511,8 +504,8 @@ fn print_steps(steps: &[crate::stepbench::StepCost]) {
 
 fn print_plant(
     steps: &[crate::stepbench::StepCost],
-    plant: &[(String, Value)],
-    pinned: &[(String, Value)],
+    plant: &[(String, PlantStats)],
+    pinned: &[(String, PlantStats)],
 ) {
     if let Some(c) = steps.iter().find(|c| c.name.starts_with("plant")) {
         println!(
@@ -522,15 +515,14 @@ fn print_plant(
         );
     }
     println!("plant process alone, lockstep, x real time        two cores   one core   misses");
-    let rate =
-        |p: &Value| p["robot_s"].as_f64().unwrap_or(0.0) / p["wall_s"].as_f64().unwrap_or(f64::NAN);
+    let rate = |p: &PlantStats| p.robot_s / p.wall_s;
     for ((name, p), (_, q)) in plant.iter().zip(pinned) {
         println!(
             "  {:<46} {:>10.1} {:>10.1} {:>8}",
             name,
             rate(p),
             rate(q),
-            p["missed_commands"].as_u64().unwrap_or(0) + q["missed_commands"].as_u64().unwrap_or(0)
+            p.missed_commands + q.missed_commands
         );
     }
 }

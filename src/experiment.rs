@@ -17,6 +17,7 @@
 //!   at touch-down, within 1 s after it, degrees.
 
 use anyhow::{bail, Context, Result};
+use ipc_types::names;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -74,14 +75,14 @@ type Attitude = BTreeMap<u64, [f64; 2]>;
 /// Reads the studied leg's commands and the truth's attitude by cycle.
 fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude)> {
     let data = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
-    let topic = format!("/hexmesh/ctrl/leg/{leg}/command");
+    let topic = format!("/{}", names::LEG_COMMAND[leg]);
     let mut cmds = Vec::new();
     let mut att = BTreeMap::new();
     for m in mcap::MessageStream::new(&data)? {
         let m = m?;
         if m.channel.topic == topic {
             cmds.push(serde_json::from_slice::<Value>(&m.data)?);
-        } else if m.channel.topic == "/hexmesh/plant/truth" {
+        } else if m.channel.topic.strip_prefix('/') == Some(names::TRUTH) {
             let v: Value = serde_json::from_slice(&m.data)?;
             let seq = v["header"]["seq"].as_u64().unwrap_or(0);
             let rpy = &v["rpy"];

@@ -7,7 +7,10 @@
 
 use crate::plot::{figure, Panel, Series};
 use anyhow::{Context, Result};
-use ipc_types::{phase, GroundTruth, IoStats, LegCommand, RobotState, TerrainEstimate, LEGS};
+use ipc_types::{
+    names, phase, GroundTruth, IoStats, LegCommand, RobotState, TerrainEstimate, LEGS,
+};
+use recorder::GapCounter;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -42,16 +45,13 @@ impl std::error::Error for BadFile {}
 
 #[derive(Debug, Default, Serialize)]
 pub struct TopicSummary {
-    pub messages: u64,
+    /// Messages, and samples lost between publisher and file (jumps in the MCAP sequence, the
+    /// publisher's sample count) or skipped by the source (jumps in `header.seq`): counted as
+    /// the recorder counts them.
+    #[serde(flatten)]
+    pub counts: GapCounter,
     /// Per second of robot time (of recorded time when there is no robot state).
     pub rate_hz: f64,
-    /// Samples lost between publisher and file: jumps in the MCAP sequence (the publisher's
-    /// sample count), and the samples they skip; a count starting again is a restart.
-    pub gaps: u64,
-    pub missing: u64,
-    pub restarts: u64,
-    /// Cycles the source did not publish: jumps in `header.seq`.
-    pub skipped: u64,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -305,8 +305,6 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     }
     let mut first_log = u64::MAX;
     let mut last_log = 0;
-    let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
-    let mut last_count: BTreeMap<String, u32> = BTreeMap::new();
     let mut robot_t = (u64::MAX, 0u64);
     let mut collect = Vec::new();
     let mut force = [(0.0f64, 0u64); LEGS];
@@ -328,27 +326,14 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         last_log = last_log.max(m.log_time);
         let topic = m.channel.topic.clone();
         let t = r.topics.entry(topic.clone()).or_default();
-        t.messages += 1;
-        match last_count.insert(topic.clone(), m.sequence) {
-            Some(last) if m.sequence <= last => t.restarts += 1,
-            Some(last) if m.sequence > last + 1 => {
-                t.gaps += 1;
-                t.missing += (m.sequence - last - 1) as u64;
-            }
-            _ => {}
-        }
         let seq = serde_json::from_slice::<SeqOnly>(&m.data)
             .ok()
             .map(|s| s.header.seq);
         // event topics (obstacles, recorder stats) count messages only
-        let per_cycle = !topic.ends_with("/obstacles") && !topic.starts_with("/hexmesh/recorder");
-        if let (Some(seq), true) = (seq, per_cycle) {
-            if let Some(last) = last_seq.insert(topic.clone(), seq) {
-                if seq > last + 1 {
-                    t.skipped += seq - last - 1;
-                }
-            }
-        }
+        let per_cycle =
+            topic != format!("/{}", names::OBSTACLES) && !topic.starts_with("/hexmesh/recorder");
+        t.counts
+            .observe(m.sequence as u64, seq.filter(|_| per_cycle));
         // a message whose JSON does not decode (a damaged chunk without a CRC) is counted and
         // skipped; the rest of the file is still read
         macro_rules! decode {
@@ -362,8 +347,8 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 }
             };
         }
-        match topic.as_str() {
-            "/hexmesh/robot/state" => {
+        match topic.strip_prefix('/').unwrap_or("") {
+            names::ROBOT_STATE => {
                 let s = decode!(RobotState);
                 r.cycles += 1;
                 r.deadline_misses = s.robot_missed_commands as u64;
@@ -372,14 +357,14 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                     robot_t.1.max(s.header.robot_time_ns),
                 );
             }
-            "/hexmesh/io/stats" => {
+            names::IO_STATS => {
                 let s = decode!(IoStats);
                 r.held_leg_cycles = s.held.iter().sum();
                 r.rejected_datagrams = s.rejected.iter().sum();
                 r.can_errors = s.can_rejected.iter().sum();
                 collect.push(s.collect_ns as f64 / 1e3);
             }
-            "/hexmesh/est/terrain" => {
+            names::EST_TERRAIN => {
                 let s = decode!(TerrainEstimate);
                 // standing: all six feet down and the torso clear of the ground (eq. 7-10)
                 if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
@@ -400,7 +385,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                     }
                 }
             }
-            "/hexmesh/plant/truth" => {
+            names::TRUTH => {
                 let s = decode!(GroundTruth);
                 let x0 = *start_x.get_or_insert(s.position[0]);
                 r.distance_m = Some(s.position[0] - x0);
@@ -425,7 +410,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                     }
                 }
             }
-            t if t.starts_with("/hexmesh/ctrl/leg/") => {
+            t if names::LEG_COMMAND.contains(&t) => {
                 let c = decode!(LegCommand);
                 let l = c.leg as usize;
                 if l < LEGS {
@@ -467,7 +452,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     };
     for t in r.topics.values_mut() {
         if per > 0.0 {
-            t.rate_hz = t.messages as f64 / per;
+            t.rate_hz = t.counts.messages as f64 / per;
         }
     }
     r.collect_us_p50 = percentile(&mut collect, 0.5);
@@ -534,12 +519,12 @@ impl Review {
         for (k, t) in &self.topics {
             line(format!(
                 "  {k:<34} {:>8} msgs {:>9.1} Hz  lost {} in {} gaps, {} cycles skipped by the source{}",
-                t.messages,
+                t.counts.messages,
                 t.rate_hz,
-                t.missing,
-                t.gaps,
-                t.skipped,
-                if t.restarts > 0 { format!(", {} publisher restarts", t.restarts) } else { String::new() }
+                t.counts.missing,
+                t.counts.gaps,
+                t.counts.skipped,
+                if t.counts.restarts > 0 { format!(", {} publisher restarts", t.counts.restarts) } else { String::new() }
             ));
         }
         line(format!(

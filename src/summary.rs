@@ -1,11 +1,14 @@
 //! The end-of-run summary, gathered from the statistics files every process writes at exit.
 
-use serde::Serialize;
+use hexmesh_mesh::{read_stats, HistogramSummary, SteadyStats};
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-#[derive(Debug, Default, Serialize)]
+/// Written by `hexmesh launch --summary-json`; `hexmesh bench` reads it back.
+#[derive(Debug, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Summary {
     pub reason: String,
     pub wall_s: f64,
@@ -47,9 +50,9 @@ pub struct Summary {
     pub steady_allocations: BTreeMap<String, (u64, u64, u64)>,
     pub leftover_shm: Vec<String>,
     /// The plant's own statistics as it wrote them (terrain, energy, final ground truth).
-    pub plant: Option<Value>,
+    pub plant: Option<hexsim::stats::RunStats>,
     /// The planner's statistics (obstacle reports, obstacles mapped, steps stopped).
-    pub planner: Option<Value>,
+    pub planner: Option<planner::RunStats>,
     /// sensor-io's CAN counters, when legs are on CAN: frames taken, problems by reason.
     pub can_frames: u64,
     pub can_rejected: BTreeMap<String, u64>,
@@ -57,18 +60,18 @@ pub struct Summary {
     pub inner_loop: Option<InnerLoop>,
     /// Runs of held cycles of a leg that had been controlled: leg, first cycle, cycles, and
     /// the wall time they lasted, ms (a stretched cycle shows as more ms than cycles).
-    pub outages: Vec<Value>,
+    pub outages: Vec<sensor_io::OutageStats>,
     /// How late sensor-io's gather wait ended past its deadline, us (count, p50, p99, max).
-    pub gather_late_us: Value,
+    pub gather_late_us: HistogramSummary,
     /// The robot link from sensor-io's side (docs/protocol.md): frames answered, answer time
     /// (state in to command out, us), gaps, sessions, the robot's own missed commands.
     pub robot_link: RobotLink,
 }
 
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 pub struct RobotLink {
     pub frames_answered: u64,
-    pub answer_us: Value,
+    pub answer_us: HistogramSummary,
     pub deadline_overruns: u64,
     pub seq_gaps: u64,
     pub sessions: u64,
@@ -79,7 +82,7 @@ pub struct RobotLink {
 }
 
 /// Mean over the six legs, per 5 s bin of swing cycles (see `leg_ctrl::LegStats`).
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Default, Serialize, Deserialize)]
 pub struct InnerLoop {
     pub bin_s: f64,
     /// Mean |PD output| and |network output|, rad, summed over the three joints.
@@ -109,14 +112,6 @@ impl InnerLoop {
     }
 }
 
-fn read(dir: &Path, file: &str) -> Option<Value> {
-    serde_json::from_slice(&std::fs::read(dir.join(file)).ok()?).ok()
-}
-
-fn f(v: &Value, k: &str) -> f64 {
-    v[k].as_f64().unwrap_or(0.0)
-}
-
 impl Summary {
     pub fn collect(
         dir: &Path,
@@ -141,77 +136,68 @@ impl Summary {
             }
             s.total_restarts += r;
         }
-        if let Some(p) = read(dir, "plant.json") {
-            s.clock = p["clock"].as_str().unwrap_or("").into();
-            s.cycles = p["cycles"].as_u64().unwrap_or(0);
-            s.robot_s = f(&p, "robot_s");
-            s.deadline_misses = p["missed_commands"].as_u64().unwrap_or(0);
-            s.plant_overruns = p["overruns"].as_u64().unwrap_or(0);
-            s.distance_m = f(&p, "distance_m");
-            s.stood_up = p["stood_up"].as_bool().unwrap_or(false);
-            s.mean_height_m = f(&p, "mean_height_m");
-            s.min_clearance_m = f(&p, "min_clearance_m");
-            s.max_tilt_deg = f(&p, "max_tilt_deg");
-            s.cpu_s.insert("plant".into(), f(&p, "cpu_s"));
-            for k in ["p50", "p99", "p999", "max"] {
-                s.latency_us
-                    .insert(k.into(), f(&p["latency_ns"], k) / 1000.0);
+        if let Some(p) = read_stats::<hexsim::stats::RunStats>(dir, "plant.json") {
+            s.clock = p.clock.clone();
+            s.cycles = p.cycles;
+            s.robot_s = p.robot_s;
+            s.deadline_misses = p.missed_commands;
+            s.plant_overruns = p.overruns;
+            s.distance_m = p.distance_m;
+            s.stood_up = p.stood_up;
+            s.mean_height_m = p.mean_height_m;
+            s.min_clearance_m = p.min_clearance_m;
+            s.max_tilt_deg = p.max_tilt_deg;
+            s.cpu_s.insert("plant".into(), p.cpu_s);
+            let l = &p.latency_ns;
+            for (k, v) in [
+                ("p50", l.p50),
+                ("p99", l.p99),
+                ("p999", l.p999),
+                ("max", l.max),
+            ] {
+                s.latency_us.insert(k.into(), v as f64 / 1000.0);
             }
             s.plant = Some(p);
         }
-        let steady = |v: &Value| {
-            let g = |k: &str| v[k].as_u64().unwrap_or(0);
+        let steady = |v: &SteadyStats| {
             (
-                g("steady_cycles"),
-                g("steady_allocations"),
-                g("steady_iceoryx2_loan_allocations"),
+                v.steady_cycles,
+                v.steady_allocations as u64,
+                v.steady_iceoryx2_loan_allocations as u64,
             )
         };
-        for name in ["sensor-io", "estimator"] {
-            if let Some(v) = read(dir, &format!("{name}.json")) {
-                s.steady_allocations.insert(name.into(), steady(&v));
-            }
+        if let Some(v) = read_stats::<SteadyStats>(dir, "estimator.json") {
+            s.steady_allocations.insert("estimator".into(), steady(&v));
         }
-        s.planner = read(dir, "planner.json");
-        if let Some(io) = read(dir, "sensor-io.json") {
-            s.held_per_leg = io["held"]
-                .as_array()
-                .map(|a| a.iter().map(|v| v.as_u64().unwrap_or(0)).collect())
-                .unwrap_or_default();
+        s.planner = read_stats(dir, "planner.json");
+        if let Some(io) = read_stats::<sensor_io::RunStats>(dir, "sensor-io.json") {
+            s.steady_allocations
+                .insert("sensor-io".into(), steady(&io.steady));
+            s.held_per_leg = io.held.to_vec();
             s.held_leg_cycles = s.held_per_leg.iter().sum();
-            s.outages = io["outages"].as_array().cloned().unwrap_or_default();
-            s.gather_late_us = io["gather_late"].clone();
-            let g = |k: &str| io[k].as_u64().unwrap_or(0);
+            s.gather_late_us = io.gather_late;
             s.robot_link = RobotLink {
-                frames_answered: g("commands_sent"),
-                answer_us: io["answer"].clone(),
-                deadline_overruns: g("deadline_overruns"),
-                seq_gaps: g("seq_gaps"),
-                sessions: g("sessions"),
-                robot_stop_cycles: g("robot_stop_cycles"),
-                session_hold_cycles: g("session_hold_cycles"),
-                robot_missed_commands: g("robot_missed_commands"),
-                last_robot_seq: g("last_robot_seq"),
+                frames_answered: io.commands_sent,
+                answer_us: io.answer,
+                deadline_overruns: io.deadline_overruns,
+                seq_gaps: io.seq_gaps,
+                sessions: io.sessions,
+                robot_stop_cycles: io.robot_stop_cycles,
+                session_hold_cycles: io.session_hold_cycles,
+                robot_missed_commands: io.robot_missed_commands as u64,
+                last_robot_seq: io.last_robot_seq,
             };
             if s.plant.is_none() {
                 // a real robot, or a plant that died: cycles are the frames answered, misses
                 // the robot's own count, robot time from its frames
                 s.cycles = s.robot_link.frames_answered;
                 s.deadline_misses = s.robot_link.robot_missed_commands;
-                s.robot_s = io["robot_time_s"].as_f64().unwrap_or(0.0);
+                s.robot_s = io.robot_time_s;
             }
-            s.can_frames = io["can_frames"].as_u64().unwrap_or(0);
-            if let Some(r) = io["can_rejected"].as_object() {
-                for (k, v) in r {
-                    s.can_rejected.insert(k.clone(), v.as_u64().unwrap_or(0));
-                }
-            }
-            if let Some(r) = io["rejected"].as_object() {
-                for (k, v) in r {
-                    s.rejected_datagrams
-                        .insert(k.clone(), v.as_u64().unwrap_or(0));
-                }
-            }
+            s.can_frames = io.can_frames;
+            s.can_rejected = io.can_rejected;
+            s.rejected_datagrams = io.rejected;
+            s.outages = io.outages;
         }
         // leg workers: one file per process instance (a restarted worker writes its own)
         let mut sums = [(0.0f64, 0u64); 6];
@@ -219,12 +205,13 @@ impl Summary {
             bin_s: 5.0,
             ..Default::default()
         };
-        let add = |to: &mut Vec<f64>, v: &Value| {
-            for (i, x) in v.as_array().into_iter().flatten().enumerate() {
-                if to.len() <= i {
-                    to.resize(i + 1, 0.0);
-                }
-                to[i] += x.as_f64().unwrap_or(0.0) / 6.0;
+        let add = |to: &mut Vec<f64>, v: &[f64]| {
+            let n = v.iter().rposition(|x| *x != 0.0).map_or(0, |i| i + 1);
+            if to.len() < n {
+                to.resize(n, 0.0);
+            }
+            for (t, x) in to.iter_mut().zip(&v[..n]) {
+                *t += x / 6.0;
             }
         };
         if let Ok(rd) = std::fs::read_dir(dir) {
@@ -236,18 +223,18 @@ impl Summary {
                 let Some(leg) = rest.split('-').next().and_then(|l| l.parse::<usize>().ok()) else {
                     continue;
                 };
-                if let (Some(v), true) = (read(dir, &name), leg < 6) {
+                if let (Some(v), true) = (read_stats::<leg_ctrl::RunStats>(dir, &name), leg < 6) {
                     let e = s
                         .steady_allocations
                         .entry(format!("leg-ctrl-{leg}"))
                         .or_default();
-                    let (c, a, x) = steady(&v);
+                    let (c, a, x) = steady(&v.steady);
                     *e = (e.0 + c, e.1 + a, e.2 + x);
-                    sums[leg].0 += f(&v, "force_err_sq_sum");
-                    sums[leg].1 += v["support_cycles"].as_u64().unwrap_or(0);
-                    add(&mut inner.pd_mean, &v["pd_mean"]);
-                    add(&mut inner.nn_mean, &v["nn_mean"]);
-                    add(&mut inner.joint_err_rms, &v["joint_err_rms"]);
+                    sums[leg].0 += v.leg.force_err_sq_sum;
+                    sums[leg].1 += v.leg.support_cycles;
+                    add(&mut inner.pd_mean, &v.leg.pd_mean);
+                    add(&mut inner.nn_mean, &v.leg.nn_mean);
+                    add(&mut inner.joint_err_rms, &v.leg.joint_err_rms);
                 }
             }
         }
@@ -260,15 +247,12 @@ impl Summary {
         if inner.span().is_some() {
             s.inner_loop = Some(inner);
         }
-        if let Some(r) = read(dir, "recorder.json") {
-            s.recording_failed = r["failed"].as_str().map(str::to_string);
-            s.recording_failed_at_s = r["failed_at_s"].as_f64();
-            if let Some(t) = r["topics"].as_object() {
-                for (k, v) in t {
-                    s.messages
-                        .insert(k.clone(), v["messages"].as_u64().unwrap_or(0));
-                    s.recorder_gaps += v["missing"].as_u64().unwrap_or(0);
-                }
+        if let Some(r) = read_stats::<recorder::RunStats>(dir, "recorder.json") {
+            s.recording_failed = r.failed;
+            s.recording_failed_at_s = r.failed_at_s;
+            for (k, v) in r.stats.topics {
+                s.messages.insert(k, v.messages);
+                s.recorder_gaps += v.missing;
             }
         }
         s
@@ -315,24 +299,27 @@ impl Summary {
                 .filter(|(_, v)| **v > 0)
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect();
-            let plant = self.plant.as_ref().map(|p| &p["can"]);
-            let g = |k: &str| plant.and_then(|c| c[k].as_u64()).unwrap_or(0);
+            let can = self
+                .plant
+                .as_ref()
+                .and_then(|p| p.can.clone())
+                .unwrap_or_default();
             line(format!(
                 "CAN:              {} sensor frames taken, problems: {}   plant: {} valve commands taken, {} missed",
                 self.can_frames,
                 if nonzero.is_empty() { "none".into() } else { nonzero.join(", ") },
-                g("commands_taken"),
-                g("missed_commands"),
+                can.commands_taken,
+                can.missed_commands,
             ));
         }
         let rl = &self.robot_link;
-        let us = |k: &str| rl.answer_us[k].as_f64().unwrap_or(0.0);
+
         line(format!(
             "robot link:       {} frames answered (answer p50 {:.0} us, p99 {:.0} us, max {:.0} us, {} after the deadline), {} frames lost, {} session{}, robot reports {} missed commands",
             rl.frames_answered,
-            us("p50_us"),
-            us("p99_us"),
-            us("max_us"),
+            rl.answer_us.p50_us,
+            rl.answer_us.p99_us,
+            rl.answer_us.max_us,
             rl.deadline_overruns,
             rl.seq_gaps,
             rl.sessions,
@@ -345,31 +332,26 @@ impl Summary {
                 rl.robot_stop_cycles, rl.session_hold_cycles
             ));
         }
-        let late = |k: &str| self.gather_late_us[k].as_f64().unwrap_or(0.0);
-        if self.gather_late_us["count"].as_u64().unwrap_or(0) > 0 {
+        let late = &self.gather_late_us;
+        if late.count > 0 {
             line(format!(
                 "gather deadline:  reached in {} cycles, ended late by p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-                self.gather_late_us["count"],
-                late("p50_us"),
-                late("p99_us"),
-                late("max_us")
+                late.count, late.p50_us, late.p99_us, late.max_us
             ));
         }
         if !self.outages.is_empty() {
-            let mut longest: Vec<&Value> = self.outages.iter().collect();
-            longest.sort_by_key(|o| std::cmp::Reverse(o["cycles"].as_u64().unwrap_or(0)));
+            let mut longest: Vec<_> = self.outages.iter().collect();
+            longest.sort_by_key(|o| std::cmp::Reverse(o.cycles));
             let o: Vec<String> = longest
                 .iter()
                 .take(12)
                 .map(|o| {
                     format!(
                         "{} {} cycles/{:.0} ms at {}",
-                        hexmesh_robot::LEG_NAMES
-                            .get(o["leg"].as_u64().unwrap_or(9) as usize)
-                            .unwrap_or(&"?"),
-                        o["cycles"],
-                        o["wall_ms"].as_f64().unwrap_or(0.0),
-                        o["first_cycle"]
+                        hexmesh_robot::LEG_NAMES.get(o.leg as usize).unwrap_or(&"?"),
+                        o.cycles,
+                        o.wall_ms,
+                        o.first_cycle
                     )
                 })
                 .collect();
@@ -417,11 +399,11 @@ impl Summary {
         if let Some(p) = &self.plant {
             line(format!(
                 "plant:            terrain {}   hydraulic energy {:.1} kJ ({} strides, last {:.1} kJ)   peak pump pressure {:.1} MPa",
-                p["terrain"].as_str().unwrap_or("?"),
-                f(p, "energy_j") / 1e3,
-                p["strides"].as_u64().unwrap_or(0),
-                f(p, "stride_energy_j") / 1e3,
-                f(p, "peak_supply_pressure_mpa"),
+                p.terrain,
+                p.energy_j / 1e3,
+                p.strides,
+                p.stride_energy_j / 1e3,
+                p.peak_supply_pressure_mpa,
             ));
         }
         let per: Vec<String> = self
@@ -430,13 +412,10 @@ impl Summary {
             .map(|v| format!("{v:.0}"))
             .collect();
         if let Some(p) = &self.planner {
-            let g = |k: &str| p[k].as_u64().unwrap_or(0);
-            if g("obstacle_reports") > 0 {
+            if p.obstacle_reports > 0 {
                 line(format!(
                     "planner:          {} obstacle reports, {} obstacles mapped, {} steps stopped for want of a safe heading",
-                    g("obstacle_reports"),
-                    g("mapped_obstacles"),
-                    g("stopped_steps")
+                    p.obstacle_reports, p.mapped_obstacles, p.stopped_steps
                 ));
             }
         }

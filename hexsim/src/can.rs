@@ -11,7 +11,7 @@ use hexmesh_protocol::{CommandFrame, StateFrame};
 /// Heartbeat period, cycles.
 pub const HEARTBEAT_CYCLES: u64 = 100;
 
-#[derive(Debug, Default, Clone, serde::Serialize)]
+#[derive(Debug, Default, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CanStats {
     pub frames_sent: u64,
     pub commands_taken: u64,

@@ -13,6 +13,7 @@
 
 pub mod can;
 pub mod hydraulics;
+pub mod stats;
 pub mod terrain;
 
 use hexmesh_config::PlantConfig;

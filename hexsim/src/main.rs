@@ -14,7 +14,8 @@ use hexmesh_protocol::{
     STATE_FRAME_LEN,
 };
 use hexmesh_robot::RobotModel;
-use hexsim::can::{CanStats, PlantCan};
+use hexsim::can::PlantCan;
+use hexsim::stats::{percentiles, EndTruth, PressureSummary, RunStats};
 use hexsim::terrain::Terrain;
 use hexsim::{Plant, CYCLE_NS, CYCLE_S};
 use ipc_types::{names, GroundTruth};
@@ -31,83 +32,6 @@ struct Args {
     /// Terrain file (overrides the launch file's `plant.terrain`).
     #[arg(long, env = "HEXMESH_TERRAIN")]
     terrain: Option<std::path::PathBuf>,
-}
-
-#[derive(serde::Serialize, Default)]
-struct Stats {
-    clock: String,
-    cycles: u64,
-    missed_commands: u64,
-    late_commands: u64,
-    /// Realtime cycles the plant itself started late by more than 2 ms (host load).
-    overruns: u64,
-    /// The first cycles whose command was missed.
-    first_misses: Vec<u64>,
-    latency_ns: Percentiles,
-    wall_s: f64,
-    robot_s: f64,
-    start: [f64; 3],
-    end: [f64; 3],
-    distance_m: f64,
-    stood_up: bool,
-    terrain: String,
-    max_tilt_deg: f64,
-    min_clearance_m: f64,
-    mean_height_m: f64,
-    /// Hydraulic energy delivered by the pump, J, and in the last complete stride.
-    energy_j: f64,
-    stride_energy_j: f64,
-    strides: u32,
-    peak_supply_pressure_mpa: f64,
-    /// Over the whole run: mean load pressure the pump followed, the share of time a hip,
-    /// thigh or knee cylinder set it, and mean chamber pressures by joint, MPa.
-    pressure: serde_json::Value,
-    obstacle_frames: u64,
-    /// The CAN side, if some legs are on CAN.
-    can: Option<CanStats>,
-    /// Ground truth at the end of the run.
-    end_truth: EndTruth,
-    /// CPU seconds of this process.
-    cpu_s: f64,
-}
-
-#[derive(serde::Serialize, Default)]
-struct EndTruth {
-    /// Sum of the feet's vertical forces over m g.
-    foot_load_ratio: f64,
-    torso_ground_force_n: f64,
-    torso_clearance_m: f64,
-    rpy_deg: [f64; 3],
-    /// Roll and pitch of a torso lying on the true plane under the feet, degrees.
-    ground_roll_deg: f64,
-    ground_pitch_deg: f64,
-    sinkage_m: [f64; 6],
-    speed_m_s: f64,
-}
-
-#[derive(serde::Serialize, Default)]
-struct Percentiles {
-    count: usize,
-    p50: u64,
-    p99: u64,
-    p999: u64,
-    max: u64,
-}
-
-fn percentiles(v: &mut [u64]) -> Percentiles {
-    v.sort_unstable();
-    let at = |q: f64| {
-        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or(0)
-    };
-    Percentiles {
-        count: v.len(),
-        p50: at(0.5),
-        p99: at(0.99),
-        p999: at(0.999),
-        max: v.last().copied().unwrap_or(0),
-    }
 }
 
 /// Lateness of the plant's own tick after which it re-anchors its schedule, ns.
@@ -186,7 +110,7 @@ fn main() -> Result<()> {
     let terrain_name = terrain.name.clone();
     let mut plant = Plant::new(cfg.clone(), robot, terrain, seed);
     let mut latencies: Vec<u64> = Vec::with_capacity(cycles.min(10_000_000) as usize);
-    let mut stats = Stats {
+    let mut stats = RunStats {
         clock: format!("{clock:?}").to_lowercase(),
         min_clearance_m: f64::INFINITY,
         terrain: terrain_name,
@@ -349,12 +273,14 @@ fn main() -> Result<()> {
     let ps = plant.pressure;
     let n = ps.sub_steps.max(1) as f64;
     let mpa = |v: f64| (v / n / 1e4).round() / 1e2;
-    stats.pressure = serde_json::json!({
-        "mean_max_load_mpa": mpa(ps.max_load),
-        "max_load_share": ps.max_load_by_joint.map(|c| (c as f64 / n * 1e3).round() / 1e3),
-        "mean_p_a_mpa": ps.p_a.map(mpa),
-        "mean_p_b_mpa": ps.p_b.map(mpa),
-    });
+    stats.pressure = PressureSummary {
+        mean_max_load_mpa: mpa(ps.max_load),
+        max_load_share: ps
+            .max_load_by_joint
+            .map(|c| (c as f64 / n * 1e3).round() / 1e3),
+        mean_p_a_mpa: ps.p_a.map(mpa),
+        mean_p_b_mpa: ps.p_b.map(mpa),
+    };
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: valid out-pointer.
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };

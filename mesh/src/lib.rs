@@ -504,12 +504,57 @@ impl Histogram {
     }
 
     /// count, p50, p99, max (us) for a statistics file.
-    pub fn summary(&self) -> serde_json::Value {
-        serde_json::json!({
-            "count": self.count,
-            "p50_us": self.quantile_us(0.5),
-            "p99_us": self.quantile_us(0.99),
-            "max_us": self.quantile_us(1.0),
-        })
+    pub fn summary(&self) -> HistogramSummary {
+        HistogramSummary {
+            count: self.count,
+            p50_us: self.quantile_us(0.5),
+            p99_us: self.quantile_us(0.99),
+            max_us: self.quantile_us(1.0),
+        }
     }
+}
+
+/// A [`Histogram`] in a statistics file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HistogramSummary {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// A 1 kHz loop's heap allocations after its warm-up (the proof of no allocation), in a
+/// statistics file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SteadyStats {
+    pub steady_cycles: u64,
+    pub steady_allocations: usize,
+    /// Inside iceoryx2 0.10's loan (one per published sample), booked apart.
+    pub steady_iceoryx2_loan_allocations: usize,
+}
+
+impl From<alloc_count::Steady> for SteadyStats {
+    fn from(r: alloc_count::Steady) -> Self {
+        SteadyStats {
+            steady_cycles: r.cycles,
+            steady_allocations: r.own,
+            steady_iceoryx2_loan_allocations: r.excluded,
+        }
+    }
+}
+
+/// A statistics file `FILE.json` of a run directory, read back as the type that wrote it;
+/// `None` when it is missing, or (with a warning) when it is not that type: JSON has no NaN,
+/// so a non-finite figure a process wrote as `null` makes its file unreadable, and says so.
+pub fn read_stats<T: serde::de::DeserializeOwned>(dir: &Path, file: &str) -> Option<T> {
+    let path = dir.join(file);
+    let bytes = std::fs::read(&path).ok()?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| {
+            tracing::warn!(
+                "{}: not a statistics file of this build: {e}",
+                path.display()
+            )
+        })
+        .ok()
 }

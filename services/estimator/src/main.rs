@@ -46,12 +46,7 @@ fn main() -> Result<()> {
             steady.cycle(last);
         }
     }
-    let r = steady.result();
-    let stats = serde_json::json!({
-        "steady_cycles": r.cycles,
-        "steady_allocations": r.own,
-        "steady_iceoryx2_loan_allocations": r.excluded,
-    });
+    let stats = hexmesh_mesh::SteadyStats::from(steady.result());
     shell.write_stats("estimator", &stats)?;
     Ok(())
 }

@@ -29,7 +29,7 @@ pub const BIN_CYCLES: u64 = 5000;
 pub const BINS: usize = 32;
 
 /// Running tracking statistics of one leg, force scored in the support phase only.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct LegStats {
     pub cycles: u64,
     pub support_cycles: u64,
@@ -55,6 +55,27 @@ mod bins {
         let n = v.iter().rposition(|x| *x != 0.0).map_or(0, |i| i + 1);
         serde::Serialize::serialize(&v[..n], s)
     }
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; BINS], D::Error> {
+        let v: Vec<f64> = serde::Deserialize::deserialize(d)?;
+        if v.len() > BINS {
+            return Err(serde::de::Error::invalid_length(
+                v.len(),
+                &"at most 32 bins",
+            ));
+        }
+        let mut out = [0.0; BINS];
+        out[..v.len()].copy_from_slice(&v);
+        Ok(out)
+    }
+}
+
+/// A leg worker's statistics file (`leg-ctrl-<leg>-<pid>.json`).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct RunStats {
+    #[serde(flatten)]
+    pub leg: LegStats,
+    #[serde(flatten)]
+    pub steady: hexmesh_mesh::SteadyStats,
 }
 
 pub struct LegController {

@@ -24,16 +24,6 @@ struct Args {
     shell: ShellArgs,
 }
 
-#[derive(serde::Serialize)]
-struct Stats {
-    #[serde(flatten)]
-    leg: leg_ctrl::LegStats,
-    /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
-    steady_cycles: u64,
-    steady_allocations: usize,
-    steady_iceoryx2_loan_allocations: usize,
-}
-
 fn main() -> Result<()> {
     let args = Args::parse();
     if args.leg >= LEGS {
@@ -86,12 +76,9 @@ fn main() -> Result<()> {
             .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
         steady.cycle(n);
     }
-    let r = steady.result();
-    let stats = Stats {
+    let stats = leg_ctrl::RunStats {
         leg: *ctrl.stats(),
-        steady_cycles: r.cycles,
-        steady_allocations: r.own,
-        steady_iceoryx2_loan_allocations: r.excluded,
+        steady: steady.result().into(),
     };
     shell.write_stats(
         &format!("leg-ctrl-{}-{}", args.leg, std::process::id()),

@@ -9,7 +9,7 @@ use hexmesh_robot::RobotModel;
 use ipc_types::{
     names, LegSetpoint, Obstacles, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY,
 };
-use planner::{Planner, PlannerInputs, WalkStatus};
+use planner::{Planner, PlannerInputs, PostureStats, RunStats, WalkStatus};
 use std::time::Duration;
 
 #[derive(Parser)]
@@ -17,19 +17,6 @@ use std::time::Duration;
 struct Args {
     #[command(flatten)]
     shell: ShellArgs,
-}
-
-#[derive(serde::Serialize, Default)]
-struct Stats {
-    cycles: u64,
-    stale_terrain: u64,
-    obstacle_reports: u64,
-    /// Steps begun with no safe heading (all feet kept down).
-    stopped_steps: u64,
-    mapped_obstacles: usize,
-    /// The energy-optimal posture at the end (height m, pitch and roll deg, pitch nose up),
-    /// its target, and how it was chosen.
-    posture: Option<serde_json::Value>,
 }
 
 fn main() -> Result<()> {
@@ -60,7 +47,7 @@ fn main() -> Result<()> {
             tracing::warn!("{}: {e}", path.display());
         }
     }
-    let mut stats = Stats::default();
+    let mut stats = RunStats::default();
     let mut held_by_io = false;
     shell.ready();
 
@@ -127,25 +114,7 @@ fn main() -> Result<()> {
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
-    stats.posture = planner.posture_report().map(|r| {
-        let show = |p: Option<planner::posture::Posture>| {
-            p.map(|p| {
-                serde_json::json!({
-                    "height_m": p.height,
-                    "pitch_up_deg": -p.pitch.to_degrees(),
-                    "roll_deg": p.roll.to_degrees(),
-                })
-            })
-        };
-        serde_json::json!({
-            "current": show(r.current),
-            "target": show(r.target),
-            "net_cycles": r.net_cycles,
-            "searches": r.searches,
-            "infeasible": r.infeasible,
-            "lift_m": r.lift,
-        })
-    });
+    stats.posture = planner.posture_report().map(PostureStats::from);
     shell.write_stats("planner", &stats)?;
     Ok(())
 }

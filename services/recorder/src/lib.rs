@@ -68,6 +68,39 @@ pub fn glob_match(glob: &str, s: &str) -> bool {
     }
 }
 
+/// The recorder's counters: on `/hexmesh/recorder/stats` every second, and in its statistics
+/// file at the end.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize, JsonSchema)]
+pub struct RecorderStats {
+    pub topics: BTreeMap<String, TopicStats>,
+    pub files: Vec<String>,
+}
+
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize, JsonSchema,
+)]
+pub struct TopicStats {
+    pub messages: u64,
+    /// Samples lost on the way to the recorder.
+    pub gaps: u64,
+    pub missing: u64,
+    /// Cycles the source skipped, and publisher restarts.
+    pub skipped: u64,
+    pub restarts: u64,
+}
+
+/// The recorder's statistics file (`recorder.json`; attached: its stdout).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunStats {
+    #[serde(flatten)]
+    pub stats: RecorderStats,
+    /// Why the recording ended early (a write failed), and when, s after its start.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub failed: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub failed_at_s: Option<f64>,
+}
+
 /// When the recorder starts a new file: after `every_s` seconds or `max_bytes` bytes of the
 /// current one (0: never), checked when a chunk closes.
 #[derive(Debug, Clone, Copy, PartialEq)]

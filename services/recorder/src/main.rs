@@ -18,7 +18,8 @@ use mcap::records::MessageHeader;
 use recorder::foxglove;
 use recorder::join::{Sample, SceneJoin, Snapshot};
 use recorder::{
-    glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, Rotation,
+    glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
+    Rotation, RunStats, TopicStats,
 };
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -320,22 +321,6 @@ fn services(attach_domain: Option<&str>) -> Result<Vec<String>> {
         known.retain(|k| present.contains(k));
     }
     Ok(known)
-}
-
-#[derive(serde::Serialize, schemars::JsonSchema)]
-struct RecorderStats {
-    topics: BTreeMap<String, TopicStats>,
-    files: Vec<String>,
-}
-#[derive(serde::Serialize, schemars::JsonSchema)]
-struct TopicStats {
-    messages: u64,
-    /// Samples lost on the way to the recorder.
-    gaps: u64,
-    missing: u64,
-    /// Cycles the source skipped, and publisher restarts.
-    skipped: u64,
-    restarts: u64,
 }
 
 fn stats_of(taps: &[Box<dyn Tap>], files: &[PathBuf]) -> RecorderStats {
@@ -668,12 +653,12 @@ fn main() -> Result<std::process::ExitCode> {
             Err(e) => failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64())),
         }
     }
-    let mut json = serde_json::to_value(&stats)?;
-    if let Some((cause, at_s)) = &failure {
-        // the file holds what its closed chunks hold: up to about 1 s before `at_s`
-        json["failed"] = cause.clone().into();
-        json["failed_at_s"] = (*at_s).into();
-    }
+    // a failed file holds what its closed chunks hold: up to about 1 s before `failed_at_s`
+    let json = RunStats {
+        stats,
+        failed: failure.as_ref().map(|f| f.0.clone()),
+        failed_at_s: failure.as_ref().map(|f| f.1),
+    };
     if let Some(s) = &shell {
         s.write_stats("recorder", &json)?;
     } else {

@@ -11,6 +11,7 @@
 
 pub mod can;
 
+use hexmesh_mesh::{HistogramSummary, SteadyStats};
 use hexmesh_protocol::{
     decode, CommandFrame, Frame, ObstacleFrame, StateFrame, WireError, TARGET_JOINT_ANGLES,
 };
@@ -530,6 +531,91 @@ impl SensorIo {
 
     pub fn stats(&self) -> &IoStats {
         &self.stats
+    }
+}
+
+/// One leg outage in the statistics file.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct OutageStats {
+    pub leg: u32,
+    pub first_cycle: u64,
+    pub cycles: u64,
+    pub wall_ms: f64,
+}
+
+/// sensor-io's statistics file (`sensor-io.json`): the last [`IoStats`] and what only the
+/// shell measures.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct RunStats {
+    pub frames: u64,
+    pub commands_sent: u64,
+    pub rejected: std::collections::BTreeMap<String, u64>,
+    pub held: [u64; LEGS],
+    pub late: [u64; LEGS],
+    pub bad_commands: [u64; LEGS],
+    pub seq_gaps: u64,
+    pub obstacle_frames: u64,
+    pub can_frames: u64,
+    pub can_rejected: std::collections::BTreeMap<String, u64>,
+    /// Robot sessions taken (docs/protocol.md), cycles the robot reported a stop, cycles
+    /// every leg was held where it stands, cycles whose command left after the deadline.
+    pub sessions: u64,
+    pub robot_stop_cycles: u64,
+    pub session_hold_cycles: u64,
+    pub deadline_overruns: u64,
+    /// The robot's last `seq` and its own count of missed commands.
+    pub last_robot_seq: u64,
+    pub robot_missed_commands: u32,
+    /// How late the gather wait ended past its deadline, us (cycles that ran into it).
+    pub gather_late: HistogramSummary,
+    /// State frame in to command frame out, us.
+    pub answer: HistogramSummary,
+    /// Runs of held cycles of a leg that had been controlled.
+    pub outages: Vec<OutageStats>,
+    pub outages_dropped: u64,
+    /// Times a CAN adapter was opened again after it refused (docs/can.md).
+    pub can_reopens: u64,
+    /// Robot time from the first to the last accepted frame, summed over sessions, s.
+    pub robot_time_s: f64,
+    #[serde(flatten)]
+    pub steady: SteadyStats,
+}
+
+impl From<&IoStats> for RunStats {
+    fn from(s: &IoStats) -> Self {
+        RunStats {
+            frames: s.frames,
+            commands_sent: s.commands_sent,
+            rejected: ipc_types::reject::NAMES
+                .iter()
+                .map(|n| n.to_string())
+                .zip(s.rejected)
+                .collect(),
+            held: s.held,
+            late: s.late,
+            bad_commands: s.bad_commands,
+            seq_gaps: s.seq_gaps,
+            obstacle_frames: s.obstacle_frames,
+            can_frames: s.can_frames,
+            can_rejected: hexmesh_can::reject::NAMES
+                .iter()
+                .map(|n| n.to_string())
+                .zip(s.can_rejected)
+                .collect(),
+            sessions: s.sessions,
+            robot_stop_cycles: s.robot_stop_cycles,
+            session_hold_cycles: s.session_hold_cycles,
+            deadline_overruns: s.deadline_overruns,
+            last_robot_seq: 0,
+            robot_missed_commands: 0,
+            gather_late: HistogramSummary::default(),
+            answer: HistogramSummary::default(),
+            outages: Vec::new(),
+            outages_dropped: 0,
+            can_reopens: 0,
+            robot_time_s: 0.0,
+            steady: SteadyStats::default(),
+        }
     }
 }
 

@@ -293,13 +293,13 @@ fn main() -> Result<()> {
         s.can_rejected = *cl.rejected();
     }
     tracing::info!(frames = s.frames, held = ?s.held, rejected = ?s.rejected, can_rejected = ?s.can_rejected, "sensor-io stopping");
-    let mut json = IoStatsJson::from(&s);
+    let mut json = sensor_io::RunStats::from(&s);
     json.gather_late = late.summary();
     json.answer = answer.summary();
     json.outages = io
         .outages()
         .iter()
-        .map(|o| OutageJson {
+        .map(|o| sensor_io::OutageStats {
             leg: o.leg,
             first_cycle: o.first_cycle,
             cycles: o.cycles,
@@ -311,96 +311,9 @@ fn main() -> Result<()> {
     json.robot_time_s = io.robot_time_span_ns() as f64 * 1e-9;
     json.last_robot_seq = io.last_robot_seq();
     json.robot_missed_commands = io.robot_missed_commands();
-    let r = steady.result();
-    (
-        json.steady_cycles,
-        json.steady_allocations,
-        json.steady_iceoryx2_loan_allocations,
-    ) = (r.cycles, r.own, r.excluded);
+    json.steady = steady.result().into();
     shell.write_stats("sensor-io", &json)?;
     Ok(())
-}
-
-#[derive(serde::Serialize)]
-struct OutageJson {
-    leg: u32,
-    first_cycle: u64,
-    cycles: u64,
-    wall_ms: f64,
-}
-
-#[derive(serde::Serialize)]
-struct IoStatsJson {
-    frames: u64,
-    commands_sent: u64,
-    rejected: std::collections::BTreeMap<&'static str, u64>,
-    held: [u64; LEGS],
-    late: [u64; LEGS],
-    bad_commands: [u64; LEGS],
-    seq_gaps: u64,
-    obstacle_frames: u64,
-    can_frames: u64,
-    can_rejected: std::collections::BTreeMap<&'static str, u64>,
-    /// Robot sessions taken (docs/protocol.md), cycles the robot reported a stop, cycles
-    /// every leg was held where it stands, cycles whose command left after the deadline.
-    sessions: u64,
-    robot_stop_cycles: u64,
-    session_hold_cycles: u64,
-    deadline_overruns: u64,
-    /// The robot's last `seq` and its own count of missed commands.
-    last_robot_seq: u64,
-    robot_missed_commands: u32,
-    /// How late the gather wait ended past its deadline, us (cycles that ran into it).
-    gather_late: serde_json::Value,
-    /// State frame in to command frame out, us.
-    answer: serde_json::Value,
-    /// Runs of held cycles of a leg that had been controlled.
-    outages: Vec<OutageJson>,
-    outages_dropped: u64,
-    /// Times a CAN adapter was opened again after it refused (docs/can.md).
-    can_reopens: u64,
-    /// Robot time from the first to the last accepted frame, summed over sessions, s.
-    robot_time_s: f64,
-    /// Cycles and heap allocations of the loop after its warm-up (proof of no allocation).
-    steady_cycles: u64,
-    steady_allocations: usize,
-    steady_iceoryx2_loan_allocations: usize,
-}
-
-impl From<&IoStats> for IoStatsJson {
-    fn from(s: &IoStats) -> Self {
-        IoStatsJson {
-            frames: s.frames,
-            commands_sent: s.commands_sent,
-            rejected: ipc_types::reject::NAMES
-                .iter()
-                .copied()
-                .zip(s.rejected)
-                .collect(),
-            held: s.held,
-            late: s.late,
-            bad_commands: s.bad_commands,
-            seq_gaps: s.seq_gaps,
-            obstacle_frames: s.obstacle_frames,
-            can_frames: s.can_frames,
-            can_rejected: reject::NAMES.iter().copied().zip(s.can_rejected).collect(),
-            sessions: s.sessions,
-            robot_stop_cycles: s.robot_stop_cycles,
-            session_hold_cycles: s.session_hold_cycles,
-            deadline_overruns: s.deadline_overruns,
-            last_robot_seq: 0,
-            robot_missed_commands: 0,
-            gather_late: serde_json::Value::Null,
-            answer: serde_json::Value::Null,
-            outages: Vec::new(),
-            outages_dropped: 0,
-            can_reopens: 0,
-            robot_time_s: 0.0,
-            steady_cycles: 0,
-            steady_allocations: 0,
-            steady_iceoryx2_loan_allocations: 0,
-        }
-    }
 }
 
 /// Reads every CAN port without blocking into the gatherer; a port that fails counts as a bus
