@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use hexmesh_config::Launch;
 use hexmesh_robot::RobotModel;
-use planner::posture::{optimise, train, EnergyModel, Posture, Slope, TrainSpec};
+use planner::posture::{optimise, train, Posture, Slope, TrainSpec};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -46,7 +46,7 @@ pub fn run(a: TrainArgs) -> Result<i32> {
         .clone()
         .or(launch.posture_net_path.clone())
         .context("no --out and no [planner.posture] net")?;
-    let model = EnergyModel::new(&launch.file.planner, &pc, &robot, 0.05);
+    let model = planner::energy_model(&launch.file.planner, &pc, &robot, 0.05);
     let (n, dt) = model.resolution();
     let grid = |range: f64| {
         let k = (range / a.step).round() as i64;

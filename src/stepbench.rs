@@ -184,8 +184,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
     if let Some(pc) = &f.planner.posture {
-        let model =
-            planner::posture::EnergyModel::new(&f.planner, pc, &robot, planner::POSTURE_SEARCH_DT);
+        let model = planner::energy_model(&f.planner, pc, &robot, planner::POSTURE_SEARCH_DT);
         let sl = planner::posture::Slope {
             pitch: -25f64.to_radians(),
             roll: 0.0,

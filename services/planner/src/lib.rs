@@ -22,20 +22,27 @@
 
 pub mod avoid;
 pub mod distribution;
+mod gait;
+mod online;
 pub mod posture;
+mod rig;
+mod stats;
 pub mod trajectory;
+mod walk;
 
-use avoid::{Avoidance, Decision};
-use hexmesh_config::{GaitKind, PlannerConfig, RigProfile};
+pub use gait::{PAIRS, TRIPODS};
+use online::PostureState;
+pub use online::{PostureReport, POSTURE_SEARCH_DT};
+pub use stats::{PostureStats, PostureValue, RunStats};
+use walk::Walk;
+pub use walk::{Twist, WalkStatus};
+
+use avoid::Avoidance;
+use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
 use hexmesh_robot::RobotModel;
 use hexmesh_robot::{CYCLE_HZ, CYCLE_S};
 use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
 use nalgebra::{Rotation3, Vector3};
-
-/// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
-pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
-/// The tripod gait's two groups: (LF, LR, RM), (LM, RF, RR).
-pub const TRIPODS: [[usize; 3]; 2] = [[0, 2, 4], [1, 3, 5]];
 
 #[derive(Default)]
 pub struct PlannerInputs<'a> {
@@ -48,66 +55,14 @@ pub struct PlannerInputs<'a> {
     pub obstacles: Option<&'a Obstacles>,
 }
 
-/// Body twist over one step: forward speed (torso x) and yaw rate.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Twist {
-    pub v: f64,
-    pub w: f64,
-}
-
-impl Twist {
-    /// A ground point at body xy `p` at the step start, `s` later: its body xy and velocity.
-    pub fn flow(&self, p: [f64; 2], s: f64) -> ([f64; 2], [f64; 2]) {
-        if self.w.abs() < 1e-12 {
-            return ([p[0] - self.v * s, p[1]], [-self.v, 0.0]);
-        }
-        // ground points turn about the instantaneous centre of rotation (0, v / w)
-        let c = self.v / self.w;
-        let (sn, cs) = (-self.w * s).sin_cos();
-        let q = [p[0], p[1] - c];
-        let r = [cs * q[0] - sn * q[1], sn * q[0] + cs * q[1]];
-        ([r[0], r[1] + c], [self.w * r[1], -self.w * r[0]])
-    }
-
-    /// Body displacement over `s`, in the body frame at its start.
-    pub fn displacement(&self, s: f64) -> [f64; 2] {
-        if self.w.abs() < 1e-12 {
-            return [self.v * s, 0.0];
-        }
-        let a = self.w * s;
-        [self.v / self.w * a.sin(), self.v / self.w * (1.0 - a.cos())]
-    }
-
-    /// A body-frame vector `s` into the step, seen in the frame at its start turned back.
-    fn turn(&self, d: [f64; 2], s: f64) -> [f64; 2] {
-        let (sn, cs) = (-self.w * s).sin_cos();
-        [cs * d[0] - sn * d[1], sn * d[0] + cs * d[1]]
-    }
-}
-
-/// Where the planner stands in its walk.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WalkStatus {
-    /// Not walking yet (repositioning, standing up, settling) or the rig.
-    Preparing,
-    Walking,
-    /// No safe heading: all feet down until one opens.
-    Stopped,
-}
-
-/// The walk of the current step.
-#[derive(Debug, Clone, Copy)]
-struct Walk {
-    k: u64,
-    twist: Twist,
-    /// Every foot at the step start (body xy, a ground point when down).
-    anchor: [[f64; 2]; LEGS],
-    /// The swinging group's touch-down ground points, in the same frame.
-    target: [[f64; 2]; LEGS],
-    swing: Option<usize>,
-    next: usize,
-    /// Odometry at the step start: x, y, yaw (world axes).
-    pose: [f64; 3],
+/// The posture model of the gait of `planner` (one stride sampled every `dt` s).
+pub fn energy_model(
+    planner: &PlannerConfig,
+    cfg: &PostureConfig,
+    robot: &RobotModel,
+    dt: f64,
+) -> posture::EnergyModel {
+    posture::EnergyModel::new(Planner::stride(planner, robot, dt), planner, cfg, robot)
 }
 
 pub struct Planner {
@@ -139,103 +94,6 @@ pub struct Planner {
     pub pose: [f64; 3],
 }
 
-/// Time constant of the slope the torso posture is set against, s.
-const SLOPE_FILTER_S: f64 = 0.5;
-
-/// Stride sampling of the planner's own posture search (the fallback), s.
-pub const POSTURE_SEARCH_DT: f64 = 0.25;
-
-/// A new search starts when the slope has moved this far from the last one's, rad.
-const RESEARCH_SLOPE: f64 = 0.5 * core::f64::consts::PI / 180.0;
-
-/// The energy-optimal posture online: the network inside its trained slopes, else the direct
-/// search, one evaluation per cycle; the torso moves to the target at limited rates.
-#[derive(Debug, Clone)]
-struct PostureState {
-    model: posture::EnergyModel,
-    net: Option<posture::Net>,
-    search: Option<posture::Search>,
-    target: Option<posture::Posture>,
-    current: Option<posture::Posture>,
-    /// Largest change per cycle: m, rad.
-    rate: [f64; 2],
-    net_cycles: u64,
-    searches: u64,
-    /// The last search found no feasible posture (the target is kept).
-    infeasible: bool,
-    /// Height added to the target to keep the safety zone against the estimated ground, m.
-    lift: f64,
-}
-
-/// How fast the safety-zone lift answers a clearance deficit, and gives way again once the
-/// torso clears: m/s per m of deficit or surplus, 1 / s.
-const LIFT_RISE: f64 = 5.0;
-const LIFT_FALL: f64 = 0.2;
-
-/// What the posture chooser did, for the planner's statistics.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PostureReport {
-    pub current: Option<posture::Posture>,
-    pub target: Option<posture::Posture>,
-    pub net_cycles: u64,
-    pub searches: u64,
-    pub infeasible: bool,
-    /// Height added for the safety zone against the estimated ground, m.
-    pub lift: f64,
-}
-
-/// The planner's statistics file (`planner.json`).
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RunStats {
-    pub cycles: u64,
-    pub stale_terrain: u64,
-    pub obstacle_reports: u64,
-    /// Steps begun with no safe heading (all feet kept down).
-    pub stopped_steps: u64,
-    pub mapped_obstacles: usize,
-    /// The energy-optimal posture at the end, its target, and how it was chosen.
-    pub posture: Option<PostureStats>,
-}
-
-/// A posture in a statistics file: height m, pitch (nose up) and roll deg.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PostureValue {
-    pub height_m: f64,
-    pub pitch_up_deg: f64,
-    pub roll_deg: f64,
-}
-
-/// [`PostureReport`] in a statistics file.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PostureStats {
-    pub current: Option<PostureValue>,
-    pub target: Option<PostureValue>,
-    pub net_cycles: u64,
-    pub searches: u64,
-    pub infeasible: bool,
-    pub lift_m: f64,
-}
-
-impl From<PostureReport> for PostureStats {
-    fn from(r: PostureReport) -> Self {
-        let show = |p: Option<posture::Posture>| {
-            p.map(|p| PostureValue {
-                height_m: p.height,
-                pitch_up_deg: -p.pitch.to_degrees(),
-                roll_deg: p.roll.to_degrees(),
-            })
-        };
-        PostureStats {
-            current: show(r.current),
-            target: show(r.target),
-            net_cycles: r.net_cycles,
-            searches: r.searches,
-            infeasible: r.infeasible,
-            lift_m: r.lift,
-        }
-    }
-}
-
 /// One leg's plan at one instant, before forces.
 #[derive(Debug, Clone, Copy)]
 struct FootPlan {
@@ -244,52 +102,6 @@ struct FootPlan {
     phase: u32,
     /// A desired force set by the plan (the rig's profiles), not by the distribution.
     fixed: Option<f64>,
-}
-
-impl PostureState {
-    /// The safety zone (eq. 7-10) against the ground the estimator sees: a soft patch under
-    /// one foot or a bump the stride model does not know can bring the torso nearer than
-    /// `min_clearance_m`; then the target height rises (integral action) until it clears, and
-    /// sinks back once it is not needed.
-    fn guard(&mut self, clearance: Option<f64>) {
-        let c = self.model.config();
-        if let Some(clear) = clearance.filter(|c| c.is_finite()) {
-            let most = c.max_height_m - c.min_height_m;
-            let deficit = c.min_clearance_m - clear;
-            let gain = if deficit > 0.0 { LIFT_RISE } else { LIFT_FALL };
-            self.lift = (self.lift + gain * deficit * CYCLE_S).clamp(0.0, most);
-        }
-    }
-
-    /// Updates the target for `slope`: the network when it covers the slope, else one step of
-    /// the direct search (restarted when the slope has moved on).
-    fn choose(&mut self, slope: &posture::Slope) {
-        if let Some(net) = self.net.filter(|n| n.in_range(slope)) {
-            self.target = Some(self.model.limit(&net.eval(slope), slope));
-            self.net_cycles += 1;
-            self.search = None;
-            return;
-        }
-        let moved = |s: &posture::Search| {
-            let o = s.slope();
-            (o.pitch - slope.pitch)
-                .abs()
-                .max((o.roll - slope.roll).abs())
-                > RESEARCH_SLOPE
-        };
-        if self.search.as_ref().is_none_or(moved) {
-            self.search = Some(posture::Search::new(*slope));
-            self.searches += 1;
-        }
-        if let Some(s) = &mut self.search {
-            if let Some(done) = s.advance(&self.model, 1) {
-                match done {
-                    Some(p) => (self.target, self.infeasible) = (Some(p), false),
-                    None => self.infeasible = true,
-                }
-            }
-        }
-    }
 }
 
 impl Planner {
@@ -332,7 +144,7 @@ impl Planner {
             slope: None,
             clearance: None,
             posture: cfg.posture.as_ref().map(|pc| PostureState {
-                model: posture::EnergyModel::new(cfg, pc, robot, POSTURE_SEARCH_DT),
+                model: energy_model(cfg, pc, robot, POSTURE_SEARCH_DT),
                 net: None,
                 search: None,
                 target: None,
@@ -367,6 +179,41 @@ impl Planner {
         self.avoid.as_ref()
     }
 
+    /// One stride (every group swings once) of `cfg`'s straight walk, sampled every `dt` s:
+    /// what the posture model evaluates.
+    pub fn stride(cfg: &PlannerConfig, robot: &RobotModel, dt: f64) -> posture::Stride {
+        let mut pc = cfg.clone();
+        (pc.avoid, pc.posture) = (None, None);
+        (pc.torso_pitch_deg, pc.torso_roll_deg) = (None, None);
+        let mut p = Planner::new(&pc, robot);
+        let start = Planner::cycles(p.walk_start());
+        let step = Planner::cycles(pc.step_time_s);
+        // one gait cycle after the first, when every group has swung
+        let from = start + p.groups as u64 * step;
+        let stride = p.groups as u64 * step;
+        let every = ((dt * CYCLE_HZ).round() as u64).max(1);
+        let n = (stride / every).min(posture::MAX_SAMPLES as u64);
+        let samples = (0..n)
+            .map(|k| {
+                let sp = p.step(&PlannerInputs {
+                    cycle: from + k * every,
+                    ..Default::default()
+                });
+                core::array::from_fn(|l| posture::Foot {
+                    xy: [sp[l].foot_pos[0], sp[l].foot_pos[1]],
+                    lift: sp[l].foot_pos[2] + pc.body_height,
+                    vel: sp[l].foot_vel,
+                    force: sp[l].force_desired,
+                    down: sp[l].phase != phase::SWING,
+                })
+            })
+            .collect();
+        posture::Stride {
+            samples,
+            dt: every as f64 * CYCLE_S,
+        }
+    }
+
     fn cycles(t: f64) -> u64 {
         (t * CYCLE_HZ).round() as u64
     }
@@ -374,379 +221,6 @@ impl Planner {
     /// Support time of each foot per gait cycle, s.
     fn support_time(&self) -> f64 {
         self.groups as f64 * self.cfg.step_time_s - self.swing_time
-    }
-
-    /// The twist and swing group of step `next`, from pose (x, y, yaw): the goal or the avoiding
-    /// heading within the yaw-rate limit, scaled down so that no foot travels more than the step
-    /// length over its support; `None` to stop.
-    fn choose(&mut self, pose: [f64; 3]) -> Option<Twist> {
-        let v = self.speed;
-        let Some(a) = &mut self.avoid else {
-            return Some(Twist { v, w: 0.0 });
-        };
-        let heading = match a.decide(pose) {
-            Decision::Heading(h) => h,
-            Decision::Stop => return None,
-        };
-        let max = a.max_yaw_rate();
-        let w = (avoid::wrap(heading - pose[2]) / self.cfg.step_time_s).clamp(-max, max);
-        // below 1e-5 rad/s (0.03 deg a step) go straight: a centre of rotation kilometres away
-        // would cost the flow its precision
-        let w = if w.abs() < 1e-5 { 0.0 } else { w };
-        // a ground point at p moves at |(v - w y, w x)| relative to the body
-        let mid = self.x_hi - self.cfg.step_length / 2.0;
-        let fastest = self
-            .stance
-            .iter()
-            .map(|st| (v - w * st[1]).hypot(w * (st[0] + mid)))
-            .fold(0.0, f64::max);
-        let k = if fastest > v { v / fastest } else { 1.0 };
-        Some(Twist { v: k * v, w: k * w })
-    }
-
-    /// Touch-down points of group `g` under `twist`: passing the stance point half-way through
-    /// support.
-    fn targets(&self, g: usize, twist: &Twist, target: &mut [[f64; 2]; LEGS]) {
-        let mid = self.x_hi - self.cfg.step_length / 2.0;
-        let back = -(self.swing_time + self.support_time() / 2.0);
-        for l in (0..LEGS).filter(|&l| self.pair_of[l] == g) {
-            let st = self.stance[l];
-            target[l] = twist.flow([st[0] + mid, st[1]], back).0;
-        }
-    }
-
-    /// Starts step `k` of a walk from `anchor` at `pose`.
-    fn begin(&mut self, k: u64, anchor: [[f64; 2]; LEGS], next: usize, pose: [f64; 3]) -> Walk {
-        let twist = self.choose(pose);
-        let mut w = Walk {
-            k,
-            twist: twist.unwrap_or_default(),
-            anchor,
-            target: anchor,
-            swing: twist.map(|_| next),
-            next,
-            pose,
-        };
-        match w.swing {
-            Some(g) => {
-                self.targets(g, &w.twist, &mut w.target);
-                w.next = (g + 1) % self.groups;
-            }
-            None => self.stopped_steps += 1,
-        }
-        w
-    }
-
-    /// The walk at step `k`, advanced from the current one (or begun at the walk's start).
-    fn walk_at(&mut self, k: u64, yaw: Option<f64>) -> Walk {
-        let current = self.walk.filter(|w| w.k <= k);
-        let mut w = match current {
-            Some(w) => w,
-            None => {
-                let anchor = core::array::from_fn(|l| {
-                    let st = self.stance[l];
-                    [st[0] + self.start_offset(self.pair_of[l]), st[1]]
-                });
-                let w = self.begin(0, anchor, 0, [0.0, 0.0, yaw.unwrap_or(0.0)]);
-                self.walk = Some(w);
-                w
-            }
-        };
-        let t = self.cfg.step_time_s;
-        while w.k < k {
-            let anchor = core::array::from_fn(|l| {
-                let from = if w.swing == Some(self.pair_of[l]) {
-                    w.target[l]
-                } else {
-                    w.anchor[l]
-                };
-                w.twist.flow(from, t).0
-            });
-            let pose = Self::pose_at(&w, t, yaw);
-            w = self.begin(w.k + 1, anchor, w.next, pose);
-            self.walk = Some(w);
-        }
-        w
-    }
-
-    /// Odometry pose `s` into the walk's step.
-    fn pose_at(w: &Walk, s: f64, yaw: Option<f64>) -> [f64; 3] {
-        let d = w.twist.displacement(s);
-        let (sn, cs) = w.pose[2].sin_cos();
-        [
-            w.pose[0] + cs * d[0] - sn * d[1],
-            w.pose[1] + sn * d[0] + cs * d[1],
-            yaw.unwrap_or(w.pose[2] + w.twist.w * s),
-        ]
-    }
-
-    /// One foot `s` into the walk's step.
-    fn walk_plan(&self, w: &Walk, leg: usize, s: f64) -> FootPlan {
-        let st_z = -self.cfg.body_height;
-        let tw = &w.twist;
-        if w.swing == Some(self.pair_of[leg]) {
-            if s < self.swing_time {
-                let u = s / self.swing_time;
-                let (q0, q1) = (w.anchor[leg], w.target[leg]);
-                let d = [q1[0] - q0[0], q1[1] - q0[1]];
-                let (c, dc) = trajectory::cycloid(u);
-                let (l, dl) = trajectory::lift(u);
-                let (p, gv) = tw.flow([q0[0] + d[0] * c, q0[1] + d[1] * c], s);
-                let rel = tw.turn(d, s);
-                let k = dc / self.swing_time;
-                return FootPlan {
-                    pos: [p[0], p[1], st_z + self.cfg.lift_height * l],
-                    vel: [
-                        gv[0] + rel[0] * k,
-                        gv[1] + rel[1] * k,
-                        self.cfg.lift_height * dl / self.swing_time,
-                    ],
-                    phase: phase::SWING,
-                    fixed: None,
-                };
-            }
-            let (p, v) = tw.flow(w.target[leg], s);
-            return FootPlan {
-                pos: [p[0], p[1], st_z],
-                vel: [v[0], v[1], 0.0],
-                phase: phase::TRANSITION,
-                fixed: None,
-            };
-        }
-        let (p, v) = tw.flow(w.anchor[leg], s);
-        FootPlan {
-            pos: [p[0], p[1], st_z],
-            vel: [v[0], v[1], 0.0],
-            phase: phase::SUPPORT,
-            fixed: None,
-        }
-    }
-
-    /// Takes the cycle's support plane into the low-passed slope. The feet are planned on the
-    /// plane they stand on (eq. 4-5), not on the ground before they sank (`slope_pitch`): the
-    /// torso's attitude against its feet is what the legs set.
-    fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
-        if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
-            let k = CYCLE_S / SLOPE_FILTER_S;
-            let (pitch, roll) = hexmesh_robot::geometry::Plane {
-                a: t.plane,
-                residual: t.residual,
-            }
-            .slope();
-            let now = [pitch, roll];
-            self.clearance = Some(t.clearance);
-            self.slope = Some(match self.slope {
-                Some(f) => [f[0] + k * (now[0] - f[0]), f[1] + k * (now[1] - f[1])],
-                None => now,
-            });
-        }
-    }
-
-    /// The torso's attitude against the ground frame the feet are planned in (rel = R_g^T R_t)
-    /// and its height, once standing: the energy-optimal posture, or `torso_pitch_deg` and
-    /// `torso_roll_deg` taken on over the settle phase, or parallel at `body_height`.
-    fn torso_pose(&mut self, time: f64) -> (Rotation3<f64>, f64) {
-        let level = (Rotation3::identity(), self.cfg.body_height);
-        let Some(slope) = self.slope else {
-            return level;
-        };
-        if time <= self.stand_end() {
-            return level;
-        }
-        if let Some(ps) = &mut self.posture {
-            let s = posture::Slope {
-                pitch: slope[0],
-                roll: slope[1],
-            };
-            ps.choose(&s);
-            ps.guard(self.clearance);
-            let parallel = posture::Posture {
-                height: self.cfg.body_height,
-                pitch: s.pitch,
-                roll: s.roll,
-            };
-            let mut target = ps.target.unwrap_or(parallel);
-            let top = ps.model.config().max_height_m;
-            target.height = (target.height + ps.lift).min(top);
-            let cur = ps.current.get_or_insert(parallel);
-            let step = |v: &mut f64, to: f64, max: f64| *v += (to - *v).clamp(-max, max);
-            step(&mut cur.height, target.height, ps.rate[0]);
-            step(&mut cur.pitch, target.pitch, ps.rate[1]);
-            step(&mut cur.roll, target.roll, ps.rate[1]);
-            let rel = posture::attitude(s.roll, s.pitch).inverse()
-                * posture::attitude(cur.roll, cur.pitch);
-            return (rel, cur.height);
-        }
-        let (pitch, roll) = (self.cfg.torso_pitch_deg, self.cfg.torso_roll_deg);
-        if pitch.is_none() && roll.is_none() {
-            return level;
-        }
-        let w =
-            trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0;
-        // from parallel to the ground towards the targets; rpy pitch is positive nose down
-        let to = |target: Option<f64>, ground: f64| {
-            target.map_or(ground, |t| ground + w * (t.to_radians() - ground))
-        };
-        let torso = posture::attitude(to(roll, slope[1]), to(pitch.map(|p| -p), slope[0]));
-        (
-            posture::attitude(slope[1], slope[0]).inverse() * torso,
-            self.cfg.body_height,
-        )
-    }
-
-    /// The posture chooser's state.
-    pub fn posture_report(&self) -> Option<PostureReport> {
-        self.posture.as_ref().map(|p| PostureReport {
-            current: p.current,
-            target: p.target,
-            net_cycles: p.net_cycles,
-            searches: p.searches,
-            infeasible: p.infeasible,
-            lift: p.lift,
-        })
-    }
-
-    /// The network that replaces the posture search inside its trained slopes; refused when
-    /// it was trained for another gait (the search is used instead).
-    pub fn set_posture_net(&mut self, net: posture::Net) -> Result<(), String> {
-        if net.gait != self.cfg.gait {
-            return Err(format!(
-                "the posture network was trained for the {:?} gait, this walk is {:?}: \
-                 using the direct search (retrain with hexmesh posture-train)",
-                net.gait, self.cfg.gait
-            ));
-        }
-        if let Some(p) = &mut self.posture {
-            p.net = Some(net);
-        }
-        Ok(())
-    }
-
-    /// The rig leg in `single-leg` mode at rig time `tau`: swing in place for the first half of
-    /// the step without the transition, then transition, then support.
-    fn rig_step(&self, st: [f64; 2], tau: f64) -> FootPlan {
-        let t = self.cfg.step_time_s;
-        let t_sw = (t - self.cfg.transition_time_s) / 2.0;
-        let s = tau.rem_euclid(t);
-        let h = self.cfg.body_height;
-        if s < t_sw {
-            let (l, dl) = trajectory::lift(s / t_sw);
-            FootPlan {
-                pos: [st[0], st[1], -h + self.cfg.lift_height * l],
-                vel: [0.0, 0.0, self.cfg.lift_height * dl / t_sw],
-                phase: phase::SWING,
-                fixed: None,
-            }
-        } else {
-            let support = s - t_sw - self.cfg.transition_time_s;
-            let f0 = self.cfg.transition_force;
-            FootPlan {
-                pos: [st[0], st[1], -h],
-                vel: [0.0; 3],
-                phase: if support < 0.0 {
-                    phase::TRANSITION
-                } else {
-                    phase::SUPPORT
-                },
-                fixed: match self.cfg.rig_profile {
-                    _ if support < 0.0 => None,
-                    RigProfile::Distribution => None,
-                    RigProfile::Ramp => Some(f0 + self.cfg.rig_ramp * support),
-                    RigProfile::Accelerating => Some(f0 + self.cfg.rig_accel * support * support),
-                },
-            }
-        }
-    }
-
-    /// Starting x offset of group `p` (zero on the rig: nothing walks): group 0 lifts off at
-    /// x_hi - a, group p has been down for (n - p) t - t_sw, moving back at the body speed.
-    fn start_offset(&self, p: usize) -> f64 {
-        if self.rig.is_some() {
-            0.0
-        } else if p == 0 {
-            self.x_hi - self.cfg.step_length
-        } else {
-            let down = (self.groups - p) as f64 * self.cfg.step_time_s - self.swing_time;
-            self.x_hi - self.speed * down
-        }
-    }
-
-    fn reposition_end(&self) -> f64 {
-        self.swing_time
-    }
-
-    fn stand_end(&self) -> f64 {
-        self.reposition_end() + self.cfg.stand_time_s
-    }
-
-    /// Time walking starts, s.
-    pub fn walk_start(&self) -> f64 {
-        self.stand_end() + self.cfg.settle_time_s
-    }
-
-    fn foot_plan(&self, leg: usize, time: f64) -> FootPlan {
-        let st = self.stance[leg];
-        let p = self.pair_of[leg];
-        let h = self.cfg.body_height;
-        let rest = self.rest_height;
-        if time < self.reposition_end() {
-            // torso on the ground: the groups step to their starting offsets
-            let x0 = self.start_offset(p);
-            if x0.abs() < 1e-9 {
-                return FootPlan {
-                    pos: [st[0], st[1], -rest],
-                    vel: [0.0; 3],
-                    phase: phase::STAND,
-                    fixed: None,
-                };
-            }
-            let u = time / self.swing_time;
-            let (c, dc) = trajectory::cycloid(u);
-            let (l, dl) = trajectory::lift(u);
-            let lift = self.cfg.lift_height / 2.0;
-            return FootPlan {
-                pos: [st[0] + x0 * c, st[1], -rest + lift * l],
-                vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
-                phase: phase::SWING,
-                fixed: None,
-            };
-        }
-        let x0 = self.start_offset(p);
-        // past the settle phase only the rig comes here (walking feet come from walk_plan)
-        if time < self.walk_start() || self.rig.is_none() {
-            let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
-            let (c, dc) = trajectory::cycloid(u);
-            let z = -rest - (h - rest) * c;
-            let vz = if time < self.stand_end() {
-                -(h - rest) * dc / self.cfg.stand_time_s
-            } else {
-                0.0
-            };
-            return FootPlan {
-                pos: [st[0] + x0, st[1], z],
-                vel: [0.0, 0.0, vz],
-                phase: phase::STAND,
-                fixed: None,
-            };
-        }
-        if self.rig == Some(leg) {
-            return self.rig_step(st, time - self.walk_start());
-        }
-        FootPlan {
-            pos: [st[0], st[1], -h],
-            vel: [0.0; 3],
-            phase: phase::SUPPORT,
-            fixed: None,
-        }
-    }
-
-    /// Fraction of the weight the feet carry while standing up (the torso rests on the ground).
-    fn load_share(&self, time: f64) -> f64 {
-        if time < self.reposition_end() {
-            0.0
-        } else {
-            trajectory::cycloid((time - self.reposition_end()) / self.cfg.stand_time_s).0
-        }
     }
 
     /// The six setpoints for `inp.cycle` (cycles come in order; a cycle before the current
@@ -848,6 +322,7 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hexmesh_config::RigProfile;
     use hexmesh_robot::DEFAULT_ROBOT_TOML;
 
     #[global_allocator]
@@ -1151,7 +626,7 @@ mod tests {
                     roll: 0.0,
                 })
             } else {
-                let m = posture::EnergyModel::new(&c, &posture_cfg(), &robot, POSTURE_SEARCH_DT);
+                let m = energy_model(&c, &posture_cfg(), &robot, POSTURE_SEARCH_DT);
                 posture::optimise(
                     &m,
                     posture::Slope {

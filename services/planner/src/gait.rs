@@ -1,0 +1,126 @@
+//! The gait's timeline: while the torso still rests on the ground the leg groups step to
+//! their starting offsets, then the robot stands up, settles, and walks (or the rig steps).
+
+use crate::{trajectory, FootPlan, Planner};
+use ipc_types::phase;
+
+/// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
+pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
+/// The tripod gait's two groups: (LF, LR, RM), (LM, RF, RR).
+pub const TRIPODS: [[usize; 3]; 2] = [[0, 2, 4], [1, 3, 5]];
+
+/// Where the timeline stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Stage {
+    /// The torso rests on the ground; the leg groups step to their starting offsets.
+    Reposition,
+    /// The torso rises to `body_height` (a cycloid over `stand_time_s`).
+    StandUp,
+    /// Standing still for `settle_time_s` (the torso takes on its posture).
+    Settle,
+    /// Walking, or the rig stepping.
+    Walk,
+}
+
+impl Planner {
+    /// Starting x offset of group `p` (zero on the rig: nothing walks): group 0 lifts off at
+    /// x_hi - a, group p has been down for (n - p) t - t_sw, moving back at the body speed.
+    pub(crate) fn start_offset(&self, p: usize) -> f64 {
+        if self.rig.is_some() {
+            0.0
+        } else if p == 0 {
+            self.x_hi - self.cfg.step_length
+        } else {
+            let down = (self.groups - p) as f64 * self.cfg.step_time_s - self.swing_time;
+            self.x_hi - self.speed * down
+        }
+    }
+
+    pub(crate) fn reposition_end(&self) -> f64 {
+        self.swing_time
+    }
+
+    pub(crate) fn stand_end(&self) -> f64 {
+        self.reposition_end() + self.cfg.stand_time_s
+    }
+
+    /// Time walking starts, s.
+    pub fn walk_start(&self) -> f64 {
+        self.stand_end() + self.cfg.settle_time_s
+    }
+
+    /// The stage of the timeline at `time`, s.
+    pub(crate) fn stage(&self, time: f64) -> Stage {
+        if time < self.reposition_end() {
+            Stage::Reposition
+        } else if time < self.stand_end() {
+            Stage::StandUp
+        } else if time < self.walk_start() {
+            Stage::Settle
+        } else {
+            Stage::Walk
+        }
+    }
+
+    /// One foot at `time` before walking, and every foot on the rig (walking feet come from
+    /// `walk_plan`).
+    pub(crate) fn foot_plan(&self, leg: usize, time: f64) -> FootPlan {
+        let st = self.stance[leg];
+        let x0 = self.start_offset(self.pair_of[leg]);
+        let (h, rest) = (self.cfg.body_height, self.rest_height);
+        let stage = self.stage(time);
+        match stage {
+            // torso on the ground: the groups step to their starting offsets
+            Stage::Reposition if x0.abs() < 1e-9 => FootPlan {
+                pos: [st[0], st[1], -rest],
+                vel: [0.0; 3],
+                phase: phase::STAND,
+                fixed: None,
+            },
+            Stage::Reposition => {
+                let u = time / self.swing_time;
+                let (c, dc) = trajectory::cycloid(u);
+                let (l, dl) = trajectory::lift(u);
+                let lift = self.cfg.lift_height / 2.0;
+                FootPlan {
+                    pos: [st[0] + x0 * c, st[1], -rest + lift * l],
+                    vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
+                    phase: phase::SWING,
+                    fixed: None,
+                }
+            }
+            Stage::Walk if self.rig == Some(leg) => self.rig_step(st, time - self.walk_start()),
+            Stage::Walk if self.rig.is_some() => FootPlan {
+                pos: [st[0], st[1], -h],
+                vel: [0.0; 3],
+                phase: phase::SUPPORT,
+                fixed: None,
+            },
+            // the torso rises from resting to `body_height`, then holds it
+            Stage::StandUp | Stage::Settle | Stage::Walk => {
+                let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
+                let (c, dc) = trajectory::cycloid(u);
+                let vz = if stage == Stage::StandUp {
+                    -(h - rest) * dc / self.cfg.stand_time_s
+                } else {
+                    0.0
+                };
+                FootPlan {
+                    pos: [st[0] + x0, st[1], -rest - (h - rest) * c],
+                    vel: [0.0, 0.0, vz],
+                    phase: phase::STAND,
+                    fixed: None,
+                }
+            }
+        }
+    }
+
+    /// Fraction of the weight the feet carry while standing up (the torso rests on the ground).
+    pub(crate) fn load_share(&self, time: f64) -> f64 {
+        if time < self.reposition_end() {
+            0.0
+        } else {
+            trajectory::cycloid((time - self.reposition_end()) / self.cfg.stand_time_s).0
+        }
+    }
+}
