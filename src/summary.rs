@@ -2,7 +2,6 @@
 
 use hexmesh_mesh::{read_stats, HistogramSummary, SteadyStats};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -26,7 +25,7 @@ pub struct Summary {
     pub restarts: BTreeMap<String, u32>,
     pub total_restarts: u32,
     /// Every restart: s after the launch, process, cause (exit code or signal), delay.
-    pub restart_log: Vec<Value>,
+    pub restart_log: Vec<crate::launch::Restart>,
     pub distance_m: f64,
     pub stood_up: bool,
     pub mean_height_m: f64,
@@ -378,10 +377,7 @@ impl Summary {
         for x in self.restart_log.iter().take(20) {
             line(format!(
                 "                  at {:.2} s: {} after {}, restarted {:.2} s later",
-                x["at_s"].as_f64().unwrap_or(0.0),
-                x["process"].as_str().unwrap_or("?"),
-                x["cause"].as_str().unwrap_or("?"),
-                x["delay_s"].as_f64().unwrap_or(0.0)
+                x.at_s, x.process, x.cause, x.delay_s
             ));
         }
         if self.plant.is_none() {

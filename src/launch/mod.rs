@@ -1,0 +1,418 @@
+//! `hexmesh launch`: validate the launch file, create every service with the mesh's
+//! capacities, start the processes in file order (each waits until the previous is ready),
+//! reap and restart them by policy, and stop them in reverse order with a timeout.
+
+mod accounting;
+mod domain;
+mod logs;
+mod supervise;
+
+pub use accounting::cpu_seconds;
+use accounting::{cpu_times, self_cpu};
+use domain::{cpu_wakeup_latency, lock_global_mgmt, udp_ports};
+pub use domain::{create_services, leftover_shm, DomainLock};
+use logs::{LogForwarder, LOG_TX};
+pub use supervise::{die_with_parent, resolve, Restart};
+use supervise::{spawn, stop_all, supervise, wait_ready, Proc};
+
+use crate::summary::Summary;
+use anyhow::{bail, Context, Result};
+use hexmesh_config::{ClockMode, Launch, ProcessConfig, RestartPolicy};
+use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event, PubSub};
+use hexmesh_robot::{ConfigError, RobotModel};
+use iceoryx2::prelude::*;
+use ipc_types::{
+    names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
+};
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct LaunchArgs {
+    /// Launch file.
+    #[arg(default_value = "launch.toml")]
+    pub file: PathBuf,
+    /// Validate the launch file and the binaries it names, start nothing.
+    #[arg(long)]
+    pub check: bool,
+    /// Run length in s of robot time (overrides the file; 0 runs until stopped).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    #[arg(long)]
+    pub clock: Option<ClockMode>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Record to this file (overrides the file's `mesh.record`).
+    #[arg(long, conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Start no recorder.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Write the summary as JSON here.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
+    /// iceoryx2 domain (overrides the file's `mesh.domain`).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// The plant's terrain file (overrides the file's `plant.terrain`).
+    #[arg(long)]
+    pub terrain: Option<PathBuf>,
+}
+
+impl LaunchArgs {
+    /// `hexmesh` without arguments: the default launch file.
+    pub fn parse_default() -> Self {
+        #[derive(clap::Parser)]
+        struct Wrap {
+            #[command(flatten)]
+            a: LaunchArgs,
+        }
+        <Wrap as clap::Parser>::parse_from(["hexmesh"]).a
+    }
+}
+
+const RUN_FAILED: &str = "run ended by a failed process";
+
+/// Exit code of a process that failed for good (not restarted), and of `hexmesh launch` when
+/// the run went on but its recording failed.
+pub const PERMANENT_FAILURE: i32 = 3;
+
+const WALL_CAP: &str = "wall-clock cap";
+
+/// A configuration problem: exit code 2, nothing started.
+#[derive(Debug)]
+pub struct BadConfig(pub String);
+
+impl std::fmt::Display for BadConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadConfig {}
+
+fn bad(e: ConfigError) -> anyhow::Error {
+    BadConfig(e.to_string()).into()
+}
+
+/// UTC timestamp for file names, without a date crate.
+pub fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // civil from days (H. Hinnant)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+fn record_path(args: &LaunchArgs, launch: &Launch) -> Option<PathBuf> {
+    if args.no_record {
+        return None;
+    }
+    if let Some(p) = &args.record {
+        return Some(p.clone());
+    }
+    let r = &launch.file.mesh.record;
+    if r.is_empty() {
+        None
+    } else if r.ends_with(".mcap") {
+        Some(PathBuf::from(r))
+    } else {
+        Some(Path::new(r).join(format!(
+            "hexmesh-{}-{}.mcap",
+            utc_stamp(),
+            std::process::id()
+        )))
+    }
+}
+
+/// Under `cargo run`, only `hexmesh` itself is built: build the workspace's other binaries with
+/// the same profile before looking for them, so that `cargo run --release` is the whole job.
+/// Cargo builds only the run package's binaries and has no way to ask for the others, so the
+/// launcher does it, only under cargo and only for binaries that are missing; an installed
+/// `hexmesh` never runs cargo.
+fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
+    let (Some(cargo), Some(manifest)) = (
+        std::env::var_os("CARGO"),
+        std::env::var_os("CARGO_MANIFEST_DIR"),
+    ) else {
+        return Ok(());
+    };
+    if Path::new(&manifest) != Path::new(env!("CARGO_MANIFEST_DIR")) {
+        return Ok(());
+    }
+    let missing: Vec<&str> = launch
+        .file
+        .process
+        .iter()
+        .map(|p| p.binary.get_ref().as_str())
+        .filter(|b| !b.contains('/') && resolve(b, launch_dir).is_none())
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let exe = std::env::current_exe()?;
+    let profile = exe
+        .parent()
+        .and_then(|d| d.file_name())
+        .and_then(|n| n.to_str())
+        .unwrap_or("debug");
+    let profile = if profile == "debug" { "dev" } else { profile };
+    eprintln!(
+        "hexmesh: building the mesh's binaries ({}) with cargo --profile {profile}",
+        missing.join(", ")
+    );
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "--workspace",
+            "--bins",
+            "--profile",
+            profile,
+            "--manifest-path",
+        ])
+        .arg(Path::new(&manifest).join("Cargo.toml"))
+        .status()
+        .context("running cargo build")?;
+    if !status.success() {
+        bail!("cargo build of the mesh's binaries failed ({status})");
+    }
+    Ok(())
+}
+
+pub fn run(args: LaunchArgs) -> Result<i32> {
+    let launch = Launch::load(&args.file).map_err(bad)?;
+    RobotModel::load(&launch.robot_path).map_err(bad)?;
+    if let Some(d) = &launch.dbc_path {
+        hexmesh_can::robot::RobotCan::load(d).map_err(|e| BadConfig(e.to_string()))?;
+    }
+    if let Some(n) = &launch.posture_net_path {
+        planner::posture::Net::load(n).map_err(|e| BadConfig(e.to_string()))?;
+    }
+    let terrain = args.terrain.clone().or(launch.terrain_path.clone());
+    if let Some(t) = &terrain {
+        if launch.file.plant.is_none() {
+            return Err(BadConfig(format!(
+                "--terrain {}: the launch file has no [plant]",
+                t.display()
+            ))
+            .into());
+        }
+        hexsim::terrain::Terrain::load(t).map_err(bad)?;
+    }
+    let name = args.file.display().to_string();
+    let launch_dir = args
+        .file
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let launch_dir = if launch_dir.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        launch_dir
+    };
+    build_missing_binaries(&launch, &launch_dir)?;
+    let mut procs = Vec::new();
+    for p in &launch.file.process {
+        let Some(exe) = resolve(p.binary.get_ref(), &launch_dir) else {
+            let e = ConfigError::at(
+                &name,
+                &launch.text,
+                p.binary.span().start,
+                "process.binary",
+                format!(
+                    "binary `{}` not found (beside hexmesh or on PATH)",
+                    p.binary.get_ref()
+                ),
+            );
+            return Err(bad(e));
+        };
+        let n = *p.instances.get_ref();
+        for i in 0..n {
+            let pname = if n > 1 {
+                format!("{}-{i}", p.name.get_ref())
+            } else {
+                p.name.get_ref().clone()
+            };
+            procs.push(Proc {
+                name: pname,
+                cfg: p.clone(),
+                exe: exe.clone(),
+                instance: (n > 1).then_some(i),
+                child: None,
+                ready: Arc::new(AtomicBool::new(false)),
+                restarts: 0,
+                last_exit: None,
+                started: Instant::now(),
+                in_a_row: 0,
+                restart_at: None,
+            });
+        }
+    }
+    if args.check {
+        println!("{name}: ok ({} processes)", procs.len());
+        return Ok(0);
+    }
+    if let Some(d) = args.duration {
+        if !(0.0..=hexmesh_config::MAX_DURATION_S).contains(&d) {
+            return Err(BadConfig(format!(
+                "--duration {d}: must be a number in 0..={} s (0 runs until stopped)",
+                hexmesh_config::MAX_DURATION_S
+            ))
+            .into());
+        }
+    }
+    let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
+    let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
+    // one mesh per domain, refused before anything of it is created
+    let _domain_lock = DomainLock::acquire(&domain)?;
+    let sim_ports = udp_ports(&launch)?;
+    let record = record_path(&args, &launch);
+    if record.is_none() {
+        procs.retain(|p| !p.cfg.records);
+    }
+    let run_dir = std::env::temp_dir().join(format!(
+        "hexmesh-run-{}-{}",
+        std::process::id(),
+        utc_stamp()
+    ));
+    std::fs::create_dir_all(&run_dir)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+
+    set_log_level(LogLevel::Error);
+    let iox = domain_config(&domain)?;
+    let node = hexmesh_mesh::create_node("hexmesh-launcher", &iox)
+        .context("creating the launcher's iceoryx2 node")?;
+    let locked = lock_global_mgmt(&domain);
+    if locked > 0 {
+        tracing::debug!(
+            files = locked,
+            "the domain's global management segment made owner-only"
+        );
+    }
+    let cleaned = node.try_cleanup_dead_nodes();
+    if cleaned.cleanups > 0 {
+        tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");
+    }
+    let services =
+        create_services(&node, &launch, clock).context("creating the mesh's services")?;
+
+    let log_forwarder = LogForwarder::start(&domain, &launch.file.services, clock)?;
+    let abs_launch = std::fs::canonicalize(&args.file)?;
+    let env: Vec<(&str, String)> = vec![
+        ("HEXMESH_LAUNCH", abs_launch.display().to_string()),
+        ("HEXMESH_CLOCK", format!("{clock:?}").to_lowercase()),
+        ("HEXMESH_SEED", seed.to_string()),
+        ("HEXMESH_DOMAIN", domain.clone()),
+        ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
+        ("HEXMESH_DURATION_S", duration.to_string()),
+    ];
+    let mut env = env;
+    if let Some((plant, io)) = sim_ports {
+        env.push(("HEXMESH_SIM_PORTS", format!("{plant},{io}")));
+    }
+    if let Some(t) = &terrain {
+        env.push((
+            "HEXMESH_TERRAIN",
+            std::fs::canonicalize(t)?.display().to_string(),
+        ));
+    }
+    // children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time
+    // SAFETY: prctl with integer arguments.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
+    // held for the run: the kernel drops the request when the file is closed
+    let _wakeup_latency = launch
+        .file
+        .mesh
+        .cpu_wakeup_latency_us
+        .filter(|_| clock == ClockMode::Realtime)
+        .and_then(cpu_wakeup_latency);
+    let started = Instant::now();
+    tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
+
+    let outcome = procs
+        .iter_mut()
+        .try_for_each(|p| spawn(p, &env, record.as_deref()).and_then(|()| wait_ready(p, &stop)));
+    let wall_cap = if duration > 0.0 {
+        Some(Duration::from_secs_f64(duration * 5.0 + 60.0))
+    } else {
+        None
+    };
+    let has_end = procs.iter().any(|p| p.cfg.ends_run);
+    let mut reason = "stopped";
+    let mut restart_log = Vec::new();
+    if outcome.is_ok() {
+        reason = supervise(
+            &mut procs,
+            &env,
+            record.as_deref(),
+            &stop,
+            duration,
+            has_end,
+            wall_cap,
+            started,
+            &mut restart_log,
+        );
+    }
+    let mut cpu = cpu_times(&procs);
+    stop_all(
+        &mut procs,
+        Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
+    );
+    cpu.insert("hexmesh launcher".into(), self_cpu());
+    let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
+    log_forwarder.stop();
+    let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
+    drop(services);
+    drop(node);
+    let leftover = leftover_shm(&domain);
+    let wall_s = started.elapsed().as_secs_f64();
+    let mut summary = Summary::collect(
+        &run_dir,
+        record.as_deref(),
+        &restarts,
+        wall_s,
+        reason,
+        cleaned.cleanups,
+        leftover,
+    );
+    summary.add_cpu(cpu);
+    summary.restart_log = restart_log;
+    print!("{}", summary.human());
+    if let Some(p) = &args.summary_json {
+        std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    outcome?;
+    // a run cut short by a failure is not a success, even though everything stopped cleanly
+    Ok(if matches!(reason, RUN_FAILED | WALL_CAP) {
+        1
+    } else if summary.recording_failed.is_some() {
+        PERMANENT_FAILURE
+    } else {
+        0
+    })
+}
