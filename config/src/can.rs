@@ -74,6 +74,30 @@ impl CanConfig {
         if self.bus.len() > 8 {
             return Err(c.key("can.bus", "at most 8 buses"));
         }
+        c.within(&[
+            ("can.gather_us", self.gather_us as f64, 1.0, 100_000.0, "us"),
+            (
+                "can.lockstep_gather_ms",
+                self.lockstep_gather_ms as f64,
+                1.0,
+                60_000.0,
+                "ms",
+            ),
+            (
+                "can.status_poll_cycles",
+                self.status_poll_cycles as f64,
+                0.0,
+                1e6,
+                "cycles",
+            ),
+            (
+                "can.silent_after_cycles",
+                self.silent_after_cycles as f64,
+                1.0,
+                1e6,
+                "cycles",
+            ),
+        ])?;
         if self.silent_after_cycles == 0 {
             return Err(c.key("can.silent_after_cycles", "must be at least 1"));
         }

@@ -24,6 +24,10 @@ fn default_sinkage_memory() -> f64 {
 
 impl EstimatorConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        c.within(&[
+            ("estimator.contact_on_n", self.contact_on_n, 0.0, 1e6, "N"),
+            ("estimator.contact_off_n", self.contact_off_n, 0.0, 1e6, "N"),
+        ])?;
         if !(self.contact_off_n < self.contact_on_n) {
             return Err(c.key(
                 "estimator.contact_off_n",

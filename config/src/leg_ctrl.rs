@@ -140,12 +140,74 @@ impl LegCtrlConfig {
 
 impl LegCtrlConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
-        if !(self.m_d > 0.0 && self.b_d > 0.0 && self.k_d >= 0.0) {
-            return Err(c.key(
-                "leg_ctrl.m_d",
-                "m_d and b_d must be positive, k_d not negative",
-            ));
+        // physical ranges: a tenth to a hundred times this robot's figures
+        c.above(&[
+            ("leg_ctrl.m_d", self.m_d, 0.0, 1e5, "kg"),
+            ("leg_ctrl.b_d", self.b_d, 0.0, 1e7, "N s/m"),
+            (
+                "leg_ctrl.max_correction",
+                self.max_correction,
+                0.0,
+                1.0,
+                "m",
+            ),
+        ])?;
+        c.within(&[
+            ("leg_ctrl.k_d", self.k_d, 0.0, 1e8, "N/m"),
+            (
+                "leg_ctrl.lockstep_plan_timeout_ms",
+                self.lockstep_plan_timeout_ms as f64,
+                1.0,
+                60_000.0,
+                "ms",
+            ),
+        ])?;
+        let (fz, inner) = (&self.fuzzy, &self.inner);
+        for (key, r, most) in [
+            ("leg_ctrl.fuzzy.e_range", fz.e_range, 1e6),
+            ("leg_ctrl.fuzzy.ec_range", fz.ec_range, 1e7),
+            ("leg_ctrl.fuzzy.db_range", fz.db_range, 1e7),
+        ] {
+            c.within(&[(key, r[0], -most, most, ""), (key, r[1], -most, most, "")])?;
         }
+        c.above(&[
+            ("leg_ctrl.fuzzy.kappa", fz.kappa, 0.0, 1e3, ""),
+            ("leg_ctrl.fuzzy.b_floor", fz.b_floor, 0.0, 1e7, "N s/m"),
+            (
+                "leg_ctrl.inner.error_scale",
+                inner.error_scale,
+                0.0,
+                10.0,
+                "rad",
+            ),
+        ])?;
+        c.within(&[
+            ("leg_ctrl.fuzzy.ec_filter_s", fz.ec_filter_s, 0.0, 10.0, "s"),
+            ("leg_ctrl.inner.kp", inner.kp, 0.0, 100.0, "rad/rad"),
+            ("leg_ctrl.inner.kd", inner.kd, 0.0, 100.0, "rad s/rad"),
+            (
+                "leg_ctrl.inner.learning_rate",
+                inner.learning_rate,
+                0.0,
+                10.0,
+                "",
+            ),
+            (
+                "leg_ctrl.inner.weight_range",
+                inner.weight_range,
+                0.0,
+                10.0,
+                "",
+            ),
+            ("leg_ctrl.inner.u_max", inner.u_max, 0.0, 1.0, "rad"),
+            (
+                "leg_ctrl.inner.pause_threshold",
+                inner.pause_threshold,
+                0.0,
+                1.0,
+                "rad",
+            ),
+        ])?;
         for name in self.methods.keys() {
             if !LEG_NAMES.contains(&name.as_str()) {
                 return Err(c.key(

@@ -46,6 +46,25 @@ impl Check<'_> {
     pub(crate) fn at(&self, span: std::ops::Range<usize>, key: &str, msg: &str) -> ConfigError {
         ConfigError::at(self.file, self.text, span.start, key, msg)
     }
+
+    /// Each `(key, value, lo, hi, unit)` within `[lo, hi]`.
+    pub(crate) fn within(&self, keys: &[(&str, f64, f64, f64, &str)]) -> Result<(), ConfigError> {
+        self.ranges(keys, false)
+    }
+
+    /// Each `(key, value, lo, hi, unit)` within `(lo, hi]`.
+    pub(crate) fn above(&self, keys: &[(&str, f64, f64, f64, &str)]) -> Result<(), ConfigError> {
+        self.ranges(keys, true)
+    }
+
+    fn ranges(&self, keys: &[(&str, f64, f64, f64, &str)], open: bool) -> Result<(), ConfigError> {
+        for &(key, v, lo, hi, unit) in keys {
+            if let Some(msg) = tomlfile::out_of_range(v, lo, hi, open, unit) {
+                return Err(self.key(key, msg));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
@@ -402,6 +421,52 @@ mod tests {
             missing.is_empty(),
             "not in docs/configuration.md: {missing:?}"
         );
+    }
+
+    /// Every number has a physical range; a value outside it names its key.
+    #[test]
+    fn numbers_outside_their_physical_range_are_refused() {
+        for (from, to, key) in [
+            (
+                "max_correction = 0.15",
+                "max_correction = 5.0",
+                "leg_ctrl.max_correction",
+            ),
+            ("m_d = 100.0 ", "m_d = 1e9 ", "leg_ctrl.m_d"),
+            ("kappa = 1.0", "kappa = 1e9", "leg_ctrl.fuzzy.kappa"),
+            ("u_max = 0.05", "u_max = 3.0", "leg_ctrl.inner.u_max"),
+            (
+                "step_length = 0.8",
+                "step_length = 80.0",
+                "planner.step_length",
+            ),
+            (
+                "lift_height = 0.3",
+                "lift_height = -0.3",
+                "planner.lift_height",
+            ),
+            (
+                "contact_on_n = 1500.0",
+                "contact_on_n = 1e9",
+                "estimator.contact_on_n",
+            ),
+            (
+                "bind = \"127.0.0.1:47100\"",
+                "bind = \"plant\"",
+                "plant.bind",
+            ),
+            (
+                "foot_force = 20.0",
+                "foot_force = 1e9",
+                "plant.noise.foot_force",
+            ),
+        ] {
+            assert!(SHIPPED.contains(from), "{from}");
+            let e = Launch::load(&write(&SHIPPED.replacen(from, to, 1)))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("`{key}`")), "{to}: {e}");
+        }
     }
 
     #[test]

@@ -156,6 +156,32 @@ fn default_rig_leg() -> String {
 
 impl PlannerConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        c.above(&[
+            ("planner.stand_time_s", self.stand_time_s, 0.0, 600.0, "s"),
+            ("planner.body_height", self.body_height, 0.0, 2.0, "m"),
+            ("planner.step_length", self.step_length, 0.0, 5.0, "m"),
+            ("planner.step_time_s", self.step_time_s, 0.0, 60.0, "s"),
+        ])?;
+        c.within(&[
+            ("planner.settle_time_s", self.settle_time_s, 0.0, 600.0, "s"),
+            ("planner.lift_height", self.lift_height, 0.0, 2.0, "m"),
+            (
+                "planner.transition_force",
+                self.transition_force,
+                0.0,
+                1e6,
+                "N",
+            ),
+            (
+                "planner.lockstep_input_timeout_ms",
+                self.lockstep_input_timeout_ms as f64,
+                1.0,
+                60_000.0,
+                "ms",
+            ),
+            ("planner.rig_ramp", self.rig_ramp, 0.0, 1e7, "N/s"),
+            ("planner.rig_accel", self.rig_accel, 0.0, 1e8, "N/s^2"),
+        ])?;
         if self.torso_pitch_deg.is_some_and(|p| !(p.abs() <= 30.0)) {
             return Err(c.key("planner.torso_pitch_deg", "within +-30 deg"));
         }

@@ -59,6 +59,43 @@ pub struct PlantConfig {
 
 impl PlantConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        for (key, addr) in [("plant.bind", &self.bind), ("plant.host", &self.host)] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return Err(c.key(key, "not an address of the form ip:port"));
+            }
+        }
+        c.within(&[(
+            "plant.lockstep_timeout_ms",
+            self.lockstep_timeout_ms as f64,
+            1.0,
+            600_000.0,
+            "ms",
+        )])?;
+        let n = &self.noise;
+        c.within(&[
+            ("plant.noise.imu_angle", n.imu_angle, 0.0, 0.1, "rad"),
+            (
+                "plant.noise.imu_angle_bias",
+                n.imu_angle_bias,
+                0.0,
+                0.1,
+                "rad",
+            ),
+            ("plant.noise.gyro", n.gyro, 0.0, 1.0, "rad/s"),
+            ("plant.noise.gyro_bias", n.gyro_bias, 0.0, 1.0, "rad/s"),
+            ("plant.noise.accel", n.accel, 0.0, 10.0, "m/s^2"),
+            ("plant.noise.cylinder", n.cylinder, 0.0, 0.01, "m"),
+            ("plant.noise.foot_force", n.foot_force, 0.0, 1e4, "N"),
+            ("plant.noise.pressure", n.pressure, 0.0, 1e7, "Pa"),
+            ("plant.vision.error_m", self.vision.error_m, 0.0, 1.0, "m"),
+            (
+                "plant.vision.range_m",
+                self.vision.range_m,
+                0.0,
+                1000.0,
+                "m",
+            ),
+        ])?;
         if self.substeps == 0 || self.substeps > 1000 {
             return Err(c.key("plant.substeps", "must be 1 to 1000"));
         }

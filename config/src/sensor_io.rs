@@ -58,6 +58,13 @@ impl SensorIoConfig {
                 "must be in 2..=50 (a restart is taken within 50 frames)",
             ));
         }
+        c.within(&[(
+            "sensor_io.lockstep_deadline_ms",
+            self.lockstep_deadline_ms as f64,
+            1.0,
+            60_000.0,
+            "ms",
+        )])?;
         if !(100..=100_000).contains(&self.deadline_us) {
             return Err(c.key("sensor_io.deadline_us", "must be in 100..=100000 us"));
         }

@@ -375,8 +375,24 @@ impl Terrain {
         if !(g.slope_deg >= 0.0 && g.slope_deg < 45.0) {
             return Err(bad("ground.slope_deg", "must be in [0, 45) degrees"));
         }
-        if !g.height.is_finite() || !g.uphill_deg.is_finite() {
-            return Err(bad("ground.height", "must be finite"));
+        if !(g.height.abs() <= 1e4) || !(g.uphill_deg.abs() <= 360.0) {
+            return Err(bad(
+                "ground.height",
+                "height within +-10 km, uphill_deg within +-360 deg",
+            ));
+        }
+        // a terrain 100 km across at the most
+        let far = |v: &f64| !(v.abs() <= 1e5);
+        if f.patch.iter().any(|p| p.x.iter().chain(&p.y).any(far))
+            || f.obstacle.iter().any(|o| o.center.iter().any(far))
+            || f.step
+                .iter()
+                .any(|s| far(&s.x) || s.y.iter().any(far) || far(&s.length))
+        {
+            return Err(bad(
+                "patch.x",
+                "positions must be within 100 km of the origin",
+            ));
         }
         check_materials(&f.materials, &bad)?;
         let (s, h) = (g.slope_deg.to_radians(), g.uphill_deg.to_radians());
@@ -403,11 +419,8 @@ impl Terrain {
             });
         }
         for o in &f.obstacle {
-            if o.size.iter().any(|&v| !(v > 0.0)) || o.center.iter().any(|v| !v.is_finite()) {
-                return Err(bad(
-                    "obstacle.size",
-                    "sizes must be positive, centre finite",
-                ));
+            if o.size.iter().any(|&v| !(v > 0.0 && v <= 100.0)) {
+                return Err(bad("obstacle.size", "sizes must be in (0, 100] m"));
             }
             let c = Vector2::from(o.center);
             let half = Vector2::new(o.size[0], o.size[1]) / 2.0;
@@ -420,7 +433,7 @@ impl Terrain {
             });
         }
         for s in &f.step {
-            if !(s.height > 0.0) || !(s.length > 0.0) || !(s.y[0] < s.y[1]) || !s.x.is_finite() {
+            if !(s.height > 0.0 && s.height <= 10.0 && s.length > 0.0 && s.y[0] < s.y[1]) {
                 return Err(bad(
                     "step.height",
                     "height and length must be positive, y = [min, max]",
@@ -550,6 +563,41 @@ fn check_materials(
     for (k, v) in non_negative {
         if !(v >= 0.0) {
             return Err(bad(k, "must be zero or positive"));
+        }
+    }
+    // upper bounds: steel on steel is 2e10 N/m; Wong's soils stay far below these
+    for (k, v, hi) in [
+        ("materials.hard.stiffness", m.hard.stiffness, 1e10),
+        ("materials.hard.damping", m.hard.damping, 1e8),
+        ("materials.hard.friction", m.hard.friction, 2.0),
+        ("materials.foam.stiffness", m.foam.stiffness, 1e10),
+        ("materials.foam.plateau_force", m.foam.plateau_force, 1e7),
+        ("materials.foam.thickness", m.foam.thickness, 10.0),
+        (
+            "materials.foam.dense_stiffness",
+            m.foam.dense_stiffness,
+            1e10,
+        ),
+        (
+            "materials.foam.plateau_stiffness",
+            m.foam.plateau_stiffness,
+            1e10,
+        ),
+        ("materials.foam.damping", m.foam.damping, 1e8),
+        ("materials.foam.friction", m.foam.friction, 2.0),
+        ("materials.soil.n", m.soil.n, 2.0),
+        ("materials.soil.foot_radius", m.soil.foot_radius, 2.0),
+        ("materials.soil.k_c", m.soil.k_c, 1e7),
+        ("materials.soil.k_phi", m.soil.k_phi, 1e7),
+        ("materials.soil.k_0", m.soil.k_0, 1e12),
+        ("materials.soil.a_u", m.soil.a_u, 1e12),
+        ("materials.soil.damping", m.soil.damping, 1e8),
+        ("materials.soil.friction", m.soil.friction, 2.0),
+        ("materials.stick.stiffness", m.stick.stiffness, 1e10),
+        ("materials.stick.damping", m.stick.damping, 1e8),
+    ] {
+        if !(v <= hi) {
+            return Err(bad(k, &format!("must be at most {hi}")));
         }
     }
     if !(m.foam.densification > 0.0 && m.foam.densification <= 1.0) {

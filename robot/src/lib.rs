@@ -145,6 +145,18 @@ impl RobotModel {
         if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
             return Err(bad("links.q_min", "each q_min must be below q_max"));
         }
+        for m in &f.mount {
+            let far = m.pos.iter().chain(&m.stance).any(|v| !(v.abs() <= 10.0));
+            if far {
+                return Err(bad(
+                    "mount.pos",
+                    "mount and stance positions must be within 10 m of the torso frame",
+                ));
+            }
+            if !(m.yaw_deg.abs() <= 360.0) {
+                return Err(bad("mount.yaw_deg", "must be within +-360 deg"));
+            }
+        }
         if f.mount.len() != LEGS {
             return Err(bad("mount", "exactly six [[mount]] tables are required"));
         }
@@ -175,6 +187,103 @@ impl RobotModel {
             })?;
         }
         let h = &f.hydraulics;
+        // upper bounds: beyond any mobile hydraulics (100 MPa, 1 m^3/s valves, 10 kHz spools)
+        for (k, v, lo, hi, open, unit) in [
+            (
+                "hydraulics.bulk_modulus",
+                h.bulk_modulus,
+                0.0,
+                1e11,
+                true,
+                "Pa",
+            ),
+            ("hydraulics.supply_max", h.supply_max, 0.0, 1e8, true, "Pa"),
+            (
+                "hydraulics.load_sensing_margin",
+                h.load_sensing_margin,
+                0.0,
+                1e8,
+                false,
+                "Pa",
+            ),
+            (
+                "hydraulics.pump_time_constant",
+                h.pump_time_constant,
+                0.0,
+                10.0,
+                true,
+                "s",
+            ),
+            (
+                "hydraulics.tank_pressure",
+                h.tank_pressure,
+                0.0,
+                1e7,
+                false,
+                "Pa",
+            ),
+            (
+                "hydraulics.valve_rated_flow",
+                h.valve_rated_flow,
+                0.0,
+                1.0,
+                true,
+                "m^3/s",
+            ),
+            (
+                "hydraulics.valve_rated_drop",
+                h.valve_rated_drop,
+                0.0,
+                1e8,
+                true,
+                "Pa",
+            ),
+            (
+                "hydraulics.valve_bandwidth_hz",
+                h.valve_bandwidth_hz,
+                0.0,
+                1e4,
+                true,
+                "Hz",
+            ),
+            (
+                "hydraulics.leakage",
+                h.leakage,
+                0.0,
+                1e-6,
+                false,
+                "m^3/(s Pa)",
+            ),
+            (
+                "hydraulics.piston_friction",
+                h.piston_friction,
+                0.0,
+                1e8,
+                false,
+                "N s/m",
+            ),
+            ("hydraulics.servo_gain", h.servo_gain, 0.0, 1e6, true, "1/m"),
+            (
+                "hydraulics.pressure_feedback",
+                h.pressure_feedback,
+                0.0,
+                1.0,
+                false,
+                "1/Pa",
+            ),
+            (
+                "hydraulics.pressure_feedback_tau",
+                h.pressure_feedback_tau,
+                0.0,
+                10.0,
+                true,
+                "s",
+            ),
+        ] {
+            if let Some(msg) = tomlfile::out_of_range(v, lo, hi, open, unit) {
+                return Err(bad(k, &msg));
+            }
+        }
         let positive = [
             ("hydraulics.bulk_modulus", h.bulk_modulus),
             ("hydraulics.supply_max", h.supply_max),
