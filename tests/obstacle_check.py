@@ -58,7 +58,7 @@ def main():
             track.append((d["header"]["seq"], p[0], p[1]))
             c, s = math.cos(yaw), math.sin(yaw)
             pts = [(p[0] + c * x - s * y, p[1] + s * x + c * y) for x, y in corners]
-            pts += [(q[0], q[1]) for q in d["foot_pos"]]
+            pts += [(q["x"], q["y"]) for q in d["foot_pos"]]
             for i, (_, bc, half) in enumerate(boxes):
                 closest[i] = min(closest[i], min(box_distance(q, bc, half) for q in pts))
     end_seq = last["header"]["seq"]

@@ -73,7 +73,7 @@ def main():
             continue
         ground = slope_normal(e["slope_pitch"], e["slope_roll"])
         vs_terrain.append(angle(ground, slope_normal(t["slope_pitch"], t["slope_roll"])))
-        feet = [t["foot_pos"][l] for l in range(6) if mask >> l & 1]
+        feet = [(p["x"], p["y"], p["z"]) for l, p in enumerate(t["foot_pos"]) if mask >> l & 1]
         vs_feet.append(angle(coeff_normal(e["plane"]), plane_normal(feet)))
     q = lambda v, p: sorted(v)[int((len(v) - 1) * p)] if v else float("nan")
     print(json.dumps({

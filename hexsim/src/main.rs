@@ -244,7 +244,7 @@ fn main() -> Result<()> {
     }
     let end = plant.truth();
     stats.end_truth = EndTruth {
-        foot_load_ratio: end.foot_force.iter().map(|f| f[2]).sum::<f64>() / plant.robot().weight(),
+        foot_load_ratio: end.foot_force.iter().map(|f| f.z).sum::<f64>() / plant.robot().weight(),
         torso_ground_force_n: end.torso_ground_force,
         torso_clearance_m: end.torso_clearance,
         rpy_deg: end.rpy.map(f64::to_degrees),

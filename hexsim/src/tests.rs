@@ -61,7 +61,7 @@ fn run(p: &mut Plant, cycles: usize) {
 }
 
 fn vertical_sum(t: &GroundTruth) -> f64 {
-    t.foot_force.iter().map(|f| f[2]).sum::<f64>()
+    t.foot_force.iter().map(|f| f.z).sum::<f64>()
 }
 
 #[test]

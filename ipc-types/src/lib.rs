@@ -10,6 +10,47 @@ use serde::{Deserialize, Serialize};
 
 pub use hexmesh_robot::{CYCLE_NS, CYCLE_S, LEGS, LEG_NAMES};
 
+/// A point or force in 3-D, m or N. A struct rather than `[f64; 3]` where a sample holds one
+/// per leg: Foxglove's JSON-schema reader takes arrays of objects, not arrays of arrays.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("hexmesh.Vec3")]
+#[repr(C)]
+pub struct Vec3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl From<[f64; 3]> for Vec3 {
+    fn from([x, y, z]: [f64; 3]) -> Self {
+        Vec3 { x, y, z }
+    }
+}
+
+impl From<Vec3> for [f64; 3] {
+    fn from(v: Vec3) -> Self {
+        [v.x, v.y, v.z]
+    }
+}
+
+impl From<nalgebra::Vector3<f64>> for Vec3 {
+    fn from(v: nalgebra::Vector3<f64>) -> Self {
+        Vec3 {
+            x: v.x,
+            y: v.y,
+            z: v.z,
+        }
+    }
+}
+
+impl From<Vec3> for nalgebra::Vector3<f64> {
+    fn from(v: Vec3) -> Self {
+        nalgebra::Vector3::new(v.x, v.y, v.z)
+    }
+}
+
 /// iceoryx2 user header of every sample: its publisher's running count (1, 2, ...), so that a
 /// subscriber tells samples lost on the way (a jump in `count`) from cycles a source skipped
 /// (a jump in [`Header::seq`]). A restarted publisher counts from 1 again.
@@ -152,8 +193,8 @@ pub struct GroundTruth {
     pub rpy: [f64; 3],
     pub rate: [f64; 3],
     /// Foot positions and the ground's force on each foot, world, m and N.
-    pub foot_pos: [[f64; 3]; LEGS],
-    pub foot_force: [[f64; 3]; LEGS],
+    pub foot_pos: [Vec3; LEGS],
+    pub foot_force: [Vec3; LEGS],
     /// Depth of each foot below the undisturbed surface, m (soil and foam sink).
     pub sinkage: [f64; LEGS],
     /// Bit i set: foot i touches the ground.
@@ -272,7 +313,7 @@ pub struct LegCommand {
 pub struct TerrainEstimate {
     pub header: Header,
     /// Foot positions in frame B (torso origin, world-aligned axes), m (eq. 3).
-    pub foot_b: [[f64; 3]; LEGS],
+    pub foot_b: [Vec3; LEGS],
     /// Support plane z = a0 + a1 x + a2 y through the feet as they stand, frame B (eq. 4-5).
     pub plane: [f64; 3],
     /// Pitch and roll of the ground plane's normal (`ground`), rad (exact, not eq. 6's single

@@ -264,7 +264,7 @@ impl Planner {
         }
         // foot positions for the distribution: measured (frame B) when known, else planned
         let points: [[f64; 2]; LEGS] = core::array::from_fn(|l| match inp.terrain {
-            Some(t) => [t.foot_b[l][0], t.foot_b[l][1]],
+            Some(t) => [t.foot_b[l].x, t.foot_b[l].y],
             None => [plans[l].pos[0], plans[l].pos[1]],
         });
         let mut force = [0.0; LEGS];

@@ -154,6 +154,57 @@ pub struct TextPrimitive {
 }
 
 #[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct ArrowPrimitive {
+    /// The arrow points along the pose's +x.
+    pub pose: Pose,
+    pub shaft_length: f64,
+    pub shaft_diameter: f64,
+    pub head_length: f64,
+    pub head_diameter: f64,
+    pub color: Color,
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct CylinderPrimitive {
+    pub pose: Pose,
+    pub size: Vector3,
+    pub bottom_scale: f64,
+    pub top_scale: f64,
+    pub color: Color,
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct TriangleListPrimitive {
+    pub pose: Pose,
+    pub points: Vec<Vector3>,
+    pub color: Color,
+    pub colors: Vec<Color>,
+    pub indices: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct ModelPrimitive {
+    pub pose: Pose,
+    pub scale: Vector3,
+    pub color: Color,
+    pub override_color: bool,
+    pub url: String,
+    pub media_type: String,
+    /// Base64 (MCAP JSON encodes bytes so).
+    pub data: String,
+}
+
+/// `foxglove.SceneEntityDeletion`
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct SceneEntityDeletion {
+    pub timestamp: Time,
+    /// 0 the entity `id`, 1 every entity.
+    #[serde(rename = "type")]
+    pub kind: u8,
+    pub id: String,
+}
+
+#[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct KeyValuePair {
     pub key: String,
     pub value: String,
@@ -168,14 +219,14 @@ pub struct SceneEntity {
     pub lifetime: Time,
     pub frame_locked: bool,
     pub metadata: Vec<KeyValuePair>,
-    pub arrows: Vec<serde_json::Value>,
+    pub arrows: Vec<ArrowPrimitive>,
     pub cubes: Vec<CubePrimitive>,
     pub spheres: Vec<SpherePrimitive>,
-    pub cylinders: Vec<serde_json::Value>,
+    pub cylinders: Vec<CylinderPrimitive>,
     pub lines: Vec<LinePrimitive>,
-    pub triangles: Vec<serde_json::Value>,
+    pub triangles: Vec<TriangleListPrimitive>,
     pub texts: Vec<TextPrimitive>,
-    pub models: Vec<serde_json::Value>,
+    pub models: Vec<ModelPrimitive>,
 }
 
 impl SceneEntity {
@@ -202,7 +253,7 @@ impl SceneEntity {
 /// `foxglove.SceneUpdate`
 #[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct SceneUpdate {
-    pub deletions: Vec<serde_json::Value>,
+    pub deletions: Vec<SceneEntityDeletion>,
     pub entities: Vec<SceneEntity>,
 }
 
@@ -228,13 +279,15 @@ fn tf(t: Time, parent: &str, child: &str, p: V3<f64>, q: UnitQuaternion<f64>) ->
     }
 }
 
-/// The frame tree of one cycle (eq. 1-3).
+/// The frame tree of one cycle (eq. 1-3), stamped `stamp_ns` (the recording's time of the
+/// cycle).
 pub fn transforms(
     robot: &RobotModel,
     s: &RobotState,
     truth: Option<&GroundTruth>,
+    stamp_ns: u64,
 ) -> FrameTransforms {
-    let t = Time::from_ns(s.header.robot_time_ns);
+    let t = Time::from_ns(stamp_ns);
     let mut v = Vec::with_capacity(2 + 4 * LEGS);
     if let Some(g) = truth {
         v.push(tf(
@@ -318,14 +371,16 @@ fn hull(p: &[V3<f64>]) -> Vec<V3<f64>> {
     out
 }
 
-/// The scene of one cycle, in frame B (terrain) and the torso frame (obstacles).
+/// The scene of one cycle, in frame B (terrain) and the torso frame (obstacles), stamped
+/// `stamp_ns`.
 pub fn scene(
     robot: &RobotModel,
     s: &RobotState,
     est: Option<&TerrainEstimate>,
     obstacles: Option<&Obstacles>,
+    stamp_ns: u64,
 ) -> SceneUpdate {
-    let t = Time::from_ns(s.header.robot_time_ns);
+    let t = Time::from_ns(stamp_ns);
     let mut entities = Vec::new();
     let r = geometry::attitude_rpy(&s.imu.rpy);
     let com = r * robot.com;
@@ -452,7 +507,7 @@ mod tests {
         let robot = robot();
         let mut s = RobotState::default();
         s.legs[4].q = [0.2, -0.4, 1.9];
-        let tfs = transforms(&robot, &s, None);
+        let tfs = transforms(&robot, &s, None, s.header.robot_time_ns);
         let get = |c: &str| {
             tfs.transforms
                 .iter()
@@ -498,12 +553,12 @@ mod tests {
         let s = RobotState::default();
         let mut e = TerrainEstimate::default();
         for l in 0..LEGS {
-            e.foot_b[l] = [robot.stance[l][0], robot.stance[l][1], -0.5];
+            e.foot_b[l] = [robot.stance[l][0], robot.stance[l][1], -0.5].into();
         }
         e.contact_mask = 0b11_1111;
         e.plane = [-0.5, 0.0, 0.0];
         (e.plane_valid, e.nesm_valid, e.nesm) = (1, 1, 0.3);
-        let u = scene(&robot, &s, Some(&e), None);
+        let u = scene(&robot, &s, Some(&e), None, s.header.robot_time_ns);
         let ids: Vec<&str> = u.entities.iter().map(|e| e.id.as_str()).collect();
         assert_eq!(ids, ["terrain_plane", "support"]);
         let sup = &u.entities[1];

@@ -89,6 +89,37 @@ pub struct TopicStats {
     pub restarts: u64,
 }
 
+/// [`RecorderStats`] as the `/hexmesh/recorder/stats` channel carries it: a list, not a map
+/// (Foxglove's JSON-schema reader drops an object with only `additionalProperties`).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, JsonSchema)]
+pub struct RecorderStatsMessage {
+    pub topics: Vec<NamedTopicStats>,
+    pub files: Vec<String>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, JsonSchema)]
+pub struct NamedTopicStats {
+    pub topic: String,
+    #[serde(flatten)]
+    pub stats: TopicStats,
+}
+
+impl From<&RecorderStats> for RecorderStatsMessage {
+    fn from(s: &RecorderStats) -> Self {
+        RecorderStatsMessage {
+            topics: s
+                .topics
+                .iter()
+                .map(|(topic, stats)| NamedTopicStats {
+                    topic: topic.clone(),
+                    stats: *stats,
+                })
+                .collect(),
+            files: s.files.clone(),
+        }
+    }
+}
+
 /// The recorder's statistics file (`recorder.json`; attached: its stdout).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunStats {

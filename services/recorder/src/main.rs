@@ -19,7 +19,7 @@ use recorder::foxglove;
 use recorder::join::{Sample, SceneJoin, Snapshot};
 use recorder::{
     glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
-    Rotation, RunStats, TopicStats,
+    RecorderStatsMessage, Rotation, RunStats, TopicStats,
 };
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -84,23 +84,50 @@ struct TopicTap<T: Debug + ZeroCopySend + 'static> {
     buf: Vec<u8>,
 }
 
-/// Host monotonic to wall-clock ns, fixed at start.
+/// The recording's times. Host monotonic to wall-clock ns, fixed at start; and in lockstep
+/// robot time on the timeline: a sample's log time is the recorder's start plus the robot
+/// time of its cycle, so that a 15 s run is 15 s long whatever it took to compute. In
+/// realtime (and attached) the log time is when the sample arrived.
 struct Clock {
     offset: i128,
+    /// Lockstep: the wall time robot time 0 is put at.
+    robot_base: Option<u64>,
+    /// The newest robot time seen (log lines and counters have none of their own).
+    latest_robot: std::cell::Cell<u64>,
 }
 
 impl Clock {
-    fn new() -> Self {
+    fn new(robot_time: bool) -> Self {
         let wall = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap()
             .as_nanos() as i128;
         Clock {
             offset: wall - hexmesh_mesh::now_ns() as i128,
+            robot_base: robot_time.then_some(wall.max(0) as u64),
+            latest_robot: std::cell::Cell::new(0),
         }
     }
     fn wall(&self, mono: u64) -> u64 {
         (mono as i128 + self.offset).max(0) as u64
+    }
+    /// The log time of a sample of robot time `robot_ns` (`None`: the newest seen).
+    fn log_time(&self, robot_ns: Option<u64>) -> u64 {
+        match self.robot_base {
+            Some(base) => {
+                let r = robot_ns.unwrap_or(self.latest_robot.get());
+                self.latest_robot.set(self.latest_robot.get().max(r));
+                base + r
+            }
+            None => self.wall(hexmesh_mesh::now_ns()),
+        }
+    }
+    /// The stamp of a derived message (the 3D view) of the state `s`.
+    fn stamp(&self, s: &RobotState) -> u64 {
+        match self.robot_base {
+            Some(base) => base + s.header.robot_time_ns,
+            None => self.wall(s.header.publish_time_ns),
+        }
     }
 }
 
@@ -133,7 +160,7 @@ where
                 channel_id: self.channel,
                 // the publisher's count: a reader sees losses as sequence jumps
                 sequence: count as u32,
-                log_time: clock.wall(hexmesh_mesh::now_ns()),
+                log_time: clock.log_time(Some(v.header().robot_time_ns)),
                 publish_time: clock.wall(v.header().publish_time_ns),
             };
             w.write_to_known_channel(&h, &self.buf)?;
@@ -215,8 +242,9 @@ impl Tap for LogTap {
             drop(s);
             self.gaps.observe(count, None);
             let t = clock.wall(l.header.publish_time_ns);
+            let at = clock.log_time(None);
             let log = foxglove::Log {
-                timestamp: foxglove::Time::from_ns(t),
+                timestamp: foxglove::Time::from_ns(at),
                 level: l.level.clamp(1, 5) as u8,
                 message: l.message().to_string(),
                 name: l.name().to_string(),
@@ -228,7 +256,7 @@ impl Tap for LogTap {
             let h = MessageHeader {
                 channel_id: self.channel,
                 sequence: count as u32,
-                log_time: t,
+                log_time: at,
                 publish_time: t,
             };
             w.write_to_known_channel(&h, &self.buf)?;
@@ -370,7 +398,7 @@ fn open_out(path: &Path, meta: &[(&str, String)], taps: &mut [Box<dyn Tap>]) -> 
     let schema = w.add_schema(
         "hexmesh.RecorderStats",
         "jsonschema",
-        &schema_of::<RecorderStats>(),
+        &schema_of::<RecorderStatsMessage>(),
     )?;
     let stats_channel =
         w.add_channel(schema, "/hexmesh/recorder/stats", "json", &BTreeMap::new())?;
@@ -401,7 +429,7 @@ fn open_out(path: &Path, meta: &[(&str, String)], taps: &mut [Box<dyn Tap>]) -> 
 impl Out {
     fn write_stats(&mut self, clock: &Clock, stats: &RecorderStats) -> Result<()> {
         self.stats_seq += 1;
-        let now = clock.wall(hexmesh_mesh::now_ns());
+        let now = clock.log_time(None);
         let h = MessageHeader {
             channel_id: self.stats_channel,
             sequence: self.stats_seq,
@@ -409,7 +437,7 @@ impl Out {
             publish_time: now,
         };
         self.w
-            .write_to_known_channel(&h, &serde_json::to_vec(stats)?)?;
+            .write_to_known_channel(&h, &serde_json::to_vec(&RecorderStatsMessage::from(stats))?)?;
         Ok(())
     }
 
@@ -421,11 +449,10 @@ impl Out {
         v: &Snapshot,
         seq: u32,
     ) -> Result<()> {
-        let now = clock.wall(hexmesh_mesh::now_ns());
         let s = &v.state;
-        let t = clock.wall(s.header.publish_time_ns);
-        let tfs = foxglove::transforms(robot, s, v.truth.as_ref());
-        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref());
+        let (at, t) = (clock.stamp(s), clock.wall(s.header.publish_time_ns));
+        let tfs = foxglove::transforms(robot, s, v.truth.as_ref(), at);
+        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
         for (channel, body) in [
             (self.tf_channel, serde_json::to_vec(&tfs)?),
             (self.scene_channel, serde_json::to_vec(&scene)?),
@@ -433,7 +460,7 @@ impl Out {
             let h = MessageHeader {
                 channel_id: channel,
                 sequence: seq,
-                log_time: now,
+                log_time: at,
                 publish_time: t,
             };
             self.w.write_to_known_channel(&h, &body)?;
@@ -549,7 +576,12 @@ fn main() -> Result<std::process::ExitCode> {
             .any(|t| t.counter().0 == format!("/{}", names::TRUTH)),
     );
     let mut derived_seq = 0u32;
-    let clock = Clock::new();
+    // lockstep: robot time on the timeline (a launched recorder knows the clock)
+    let clock = Clock::new(
+        shell
+            .as_ref()
+            .is_some_and(|s| s.clock == hexmesh_config::ClockMode::Lockstep),
+    );
     let mut files = Vec::new();
     let mut out = open_out(&args.output, &meta, &mut taps)?;
     if let Some(s) = &shell {
