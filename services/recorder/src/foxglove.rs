@@ -344,6 +344,64 @@ pub fn transforms(
     FrameTransforms { transforms: v }
 }
 
+/// Foot force arrows: 0.08 m per kN.
+const ARROW_M_PER_N: f64 = 0.08e-3;
+
+/// The robot as bodies on the frames of [`transforms`]: the torso box of robot.toml, each
+/// leg's three links as boxes along their frames' +x (eq. 1), and each foot's measured force
+/// as an arrow at the foot. Scene primitives rather than a URDF: they follow the same frames
+/// as the rest of the scene, need no file beside the recording, and Foxglove 1.48 reads them
+/// from the MCAP alone.
+fn robot_bodies(robot: &RobotModel, s: &RobotState, t: Time) -> Vec<SceneEntity> {
+    let cube = |centre: V3<f64>, size: V3<f64>, color: Color| CubePrimitive {
+        pose: Pose::at(centre.into()),
+        size: size.into(),
+        color,
+    };
+    let mut torso = SceneEntity::new(t, "torso", "torso_body");
+    torso
+        .cubes
+        .push(cube(V3::zeros(), robot.size, rgba(0.55, 0.58, 0.62, 0.85)));
+    let mut out = vec![torso];
+    let mut forces = SceneEntity::new(t, "torso", "foot_forces");
+    for (l, leg) in robot.legs.iter().enumerate() {
+        let n = LEG_NAMES[l];
+        for (link, len, w) in [
+            ("hip", leg.l1, 0.16),
+            ("thigh", leg.l2, 0.14),
+            ("shank", leg.l3, 0.1),
+        ] {
+            let mut e = SceneEntity::new(t, &format!("{n}_{link}"), &format!("{n}_{link}_body"));
+            e.cubes.push(cube(
+                V3::new(len / 2.0, 0.0, 0.0),
+                V3::new(len, w, w),
+                rgba(0.95, 0.75, 0.15, 1.0),
+            ));
+            out.push(e);
+        }
+        let f = V3::from(s.legs[l].foot_force_xyz);
+        if f.norm() > 50.0 {
+            let dir = UnitQuaternion::rotation_between(&V3::x(), &f).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&V3::y_axis(), -core::f64::consts::FRAC_PI_2)
+            });
+            let length = f.norm() * ARROW_M_PER_N;
+            forces.arrows.push(ArrowPrimitive {
+                pose: Pose {
+                    position: leg.fk(&s.legs[l].q).into(),
+                    orientation: dir.into(),
+                },
+                shaft_length: length,
+                shaft_diameter: 0.05,
+                head_length: 0.1,
+                head_diameter: 0.13,
+                color: rgba(0.9, 0.2, 0.6, 1.0),
+            });
+        }
+    }
+    out.push(forces);
+    out
+}
+
 /// Convex hull of points in the xy-plane (gift wrapping), counter-clockwise.
 fn hull(p: &[V3<f64>]) -> Vec<V3<f64>> {
     if p.len() < 3 {
@@ -473,6 +531,7 @@ pub fn scene(
         });
         entities.push(poly);
     }
+    entities.extend(robot_bodies(robot, s, t));
     if let Some(o) = obstacles {
         let mut ent = SceneEntity::new(t, "torso", "obstacles");
         for ob in o.obstacles.iter().take(o.count as usize) {
