@@ -19,7 +19,9 @@ import sys
 
 from mcap.reader import make_reader
 
-HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns"}
+# host clock fields: the samples' publish and collect times, and the Foxglove stamps of /tf
+# and /scene (the recording's start time plus robot time in lockstep, arrival time in realtime)
+HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns", "timestamp"}
 
 
 def strip(v):

@@ -371,6 +371,9 @@ impl Terrain {
 
     fn from_file(name: &str, text: &str, f: TerrainFile) -> Result<Self, ConfigError> {
         let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
+        let bad_in = |array: &str, i: usize, key: &str, msg: &str| {
+            ConfigError::key_in(name, text, array, i, key, msg)
+        };
         let g = &f.ground;
         if !(g.slope_deg >= 0.0 && g.slope_deg < 45.0) {
             return Err(bad("ground.slope_deg", "must be in [0, 45) degrees"));
@@ -408,9 +411,14 @@ impl Terrain {
             patches: Vec::new(),
             blocks: Vec::new(),
         };
-        for p in &f.patch {
+        for (i, p) in f.patch.iter().enumerate() {
             if !(p.x[0] < p.x[1]) || !(p.y[0] < p.y[1]) {
-                return Err(bad("patch.x", "ranges must be [min, max] with min < max"));
+                return Err(bad_in(
+                    "patch",
+                    i,
+                    "patch.x",
+                    "ranges must be [min, max] with min < max",
+                ));
             }
             t.patches.push(Patch {
                 material: p.material,
@@ -418,9 +426,14 @@ impl Terrain {
                 y: p.y,
             });
         }
-        for o in &f.obstacle {
+        for (i, o) in f.obstacle.iter().enumerate() {
             if o.size.iter().any(|&v| !(v > 0.0 && v <= 100.0)) {
-                return Err(bad("obstacle.size", "sizes must be in (0, 100] m"));
+                return Err(bad_in(
+                    "obstacle",
+                    i,
+                    "obstacle.size",
+                    "sizes must be in (0, 100] m",
+                ));
             }
             let c = Vector2::from(o.center);
             let half = Vector2::new(o.size[0], o.size[1]) / 2.0;
@@ -432,9 +445,11 @@ impl Terrain {
                 material: o.material,
             });
         }
-        for s in &f.step {
+        for (i, s) in f.step.iter().enumerate() {
             if !(s.height > 0.0 && s.height <= 10.0 && s.length > 0.0 && s.y[0] < s.y[1]) {
-                return Err(bad(
+                return Err(bad_in(
+                    "step",
+                    i,
                     "step.height",
                     "height and length must be positive, y = [min, max]",
                 ));

@@ -145,16 +145,19 @@ impl RobotModel {
         if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
             return Err(bad("links.q_min", "each q_min must be below q_max"));
         }
-        for m in &f.mount {
+        let bad_mount =
+            |i: usize, key: &str, msg: &str| ConfigError::key_in(name, text, "mount", i, key, msg);
+        for (i, m) in f.mount.iter().enumerate() {
             let far = m.pos.iter().chain(&m.stance).any(|v| !(v.abs() <= 10.0));
             if far {
-                return Err(bad(
+                return Err(bad_mount(
+                    i,
                     "mount.pos",
                     "mount and stance positions must be within 10 m of the torso frame",
                 ));
             }
             if !(m.yaw_deg.abs() <= 360.0) {
-                return Err(bad("mount.yaw_deg", "must be within +-360 deg"));
+                return Err(bad_mount(i, "mount.yaw_deg", "must be within +-360 deg"));
             }
         }
         if f.mount.len() != LEGS {

@@ -90,20 +90,29 @@ fn key_offset(text: &str, path: &str) -> Option<usize> {
     let doc = DeTable::parse(text).ok()?;
     let mut table = doc.get_ref();
     let mut found = None;
-    for seg in path.split('.') {
+    let segs: Vec<&str> = path.split('.').collect();
+    for (n, seg) in segs.iter().enumerate() {
         let (name, index) = match seg.split_once('[') {
             Some((n, i)) => (n, i.trim_end_matches(']').parse::<usize>().ok()),
-            None => (seg, None),
+            None => (*seg, None),
         };
         let Some((k, mut v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name) else {
             break;
         };
         found = Some(k.span().start);
-        if let Some(i) = index {
-            let DeValue::Array(a) = v.get_ref() else {
-                break;
+        if let DeValue::Array(a) = v.get_ref() {
+            // an element by index, or (an array of tables without one) the first element
+            // that has the next key
+            let next = segs.get(n + 1).map(|s| s.split('[').next().unwrap_or(s));
+            let has = |e: &&toml::Spanned<DeValue>| match (e.get_ref(), next) {
+                (DeValue::Table(t), Some(k)) => t.iter().any(|(x, _)| x.get_ref().as_ref() == k),
+                _ => false,
             };
-            let Some(e) = a.get(i) else {
+            let e = match index {
+                Some(i) => a.get(i),
+                None => a.iter().find(has),
+            };
+            let Some(e) = e else {
                 break;
             };
             found = Some(e.span().start);
@@ -321,6 +330,8 @@ mod tests {
             (at(0, "p.name"), at(1, "p.name"), at(1, "p.nice")),
             (2, 4, 5)
         );
+        // without an index: the first table of the array that has the key
+        assert_eq!(line_of(tables, "p.nice"), 5);
     }
 
     #[test]

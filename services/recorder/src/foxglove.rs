@@ -619,7 +619,13 @@ mod tests {
         (e.plane_valid, e.nesm_valid, e.nesm) = (1, 1, 0.3);
         let u = scene(&robot, &s, Some(&e), None, s.header.robot_time_ns);
         let ids: Vec<&str> = u.entities.iter().map(|e| e.id.as_str()).collect();
-        assert_eq!(ids, ["terrain_plane", "support"]);
+        assert_eq!(ids[..3], ["terrain_plane", "support", "torso_body"]);
+        // the torso, three links per leg on their frames, the foot forces
+        assert_eq!(ids.len(), 3 + 3 * LEGS + 1, "{ids:?}");
+        assert!(u
+            .entities
+            .iter()
+            .any(|e| e.frame_id == "RR_shank" && e.cubes.len() == 1));
         let sup = &u.entities[1];
         assert_eq!(sup.lines[0].points.len(), 6);
         assert_eq!(
