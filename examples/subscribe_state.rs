@@ -27,15 +27,20 @@ fn main() -> anyhow::Result<()> {
         .open()?;
     let listener = event.listener_builder().create()?;
     let (mut got, mut first, mut last) = (0, None, RobotState::default());
-    // a mesh that says nothing for 5 s has ended
-    let mut woke = true;
-    while got < samples && woke {
-        woke = false;
-        listener.timed_wait(|_| woke = true, Duration::from_secs(5))?;
+    let mut heard = std::time::Instant::now();
+    // a mesh that sends nothing for 5 s has ended
+    while got < samples && heard.elapsed() < Duration::from_secs(5) {
+        // what the listener holds first: a pending notification does not always wake a wait
+        let mut woke = false;
+        listener.try_wait(|_| woke = true)?;
+        if !woke {
+            listener.timed_wait(|_| {}, Duration::from_millis(100))?;
+        }
         while let Some(sample) = subscriber.receive()? {
             first.get_or_insert(sample.header.seq);
             last = *sample;
             got += 1;
+            heard = std::time::Instant::now();
         }
     }
     println!(
