@@ -330,8 +330,8 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
             .ok()
             .map(|s| s.header.seq);
         // event topics (obstacles, recorder stats) count messages only
-        let per_cycle =
-            topic != format!("/{}", names::OBSTACLES) && !topic.starts_with("/hexmesh/recorder");
+        let per_cycle = topic.strip_prefix('/') != Some(names::OBSTACLES)
+            && !topic.starts_with("/hexmesh/recorder");
         t.counts
             .observe(m.sequence as u64, seq.filter(|_| per_cycle));
         // a message whose JSON does not decode (a damaged chunk without a CRC) is counted and

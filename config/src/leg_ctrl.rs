@@ -226,30 +226,8 @@ impl LegCtrlConfig {
                 return Err(c.key(key, "a range is [min, max] with min < max"));
             }
         }
-        if !(fz.kappa > 0.0 && fz.ec_filter_s >= 0.0 && fz.b_floor > 0.0) {
-            return Err(c.key(
-                "leg_ctrl.fuzzy.b_floor",
-                "b_floor and kappa must be positive, ec_filter_s not negative",
-            ));
-        }
-        let inner = &self.inner;
         if inner.hidden == 0 || inner.hidden > 64 {
             return Err(c.key("leg_ctrl.inner.hidden", "1 to 64 hidden units"));
-        }
-        if !(inner.error_scale > 0.0) {
-            return Err(c.key("leg_ctrl.inner.error_scale", "must be positive (rad)"));
-        }
-        if !(inner.kp >= 0.0
-            && inner.kd >= 0.0
-            && inner.learning_rate >= 0.0
-            && inner.weight_range >= 0.0
-            && inner.u_max >= 0.0
-            && inner.pause_threshold >= 0.0)
-        {
-            return Err(c.key(
-                "leg_ctrl.inner.kp",
-                "gains, rates and ranges must not be negative",
-            ));
         }
         // eq. 37 for every leg that adapts
         for name in LEG_NAMES {

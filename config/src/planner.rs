@@ -217,12 +217,6 @@ impl PlannerConfig {
         if !(self.transition_time_s >= 0.0 && self.transition_time_s < self.step_time_s) {
             return Err(c.key("planner.transition_time_s", "must be in [0, step_time_s)"));
         }
-        if !(self.body_height > 0.0 && self.stand_time_s > 0.0) {
-            return Err(c.key(
-                "planner.body_height",
-                "body height and stand time must be positive",
-            ));
-        }
         Ok(())
     }
 }

@@ -88,40 +88,15 @@ impl PlantConfig {
             ("plant.noise.foot_force", n.foot_force, 0.0, 1e4, "N"),
             ("plant.noise.pressure", n.pressure, 0.0, 1e7, "Pa"),
             ("plant.vision.error_m", self.vision.error_m, 0.0, 1.0, "m"),
-            (
-                "plant.vision.range_m",
-                self.vision.range_m,
-                0.0,
-                1000.0,
-                "m",
-            ),
         ])?;
         if self.substeps == 0 || self.substeps > 1000 {
             return Err(c.key("plant.substeps", "must be 1 to 1000"));
         }
-        let n = &self.noise;
-        for (key, v) in [
-            ("plant.noise.imu_angle", n.imu_angle),
-            ("plant.noise.imu_angle_bias", n.imu_angle_bias),
-            ("plant.noise.gyro", n.gyro),
-            ("plant.noise.gyro_bias", n.gyro_bias),
-            ("plant.noise.accel", n.accel),
-            ("plant.noise.cylinder", n.cylinder),
-            ("plant.noise.foot_force", n.foot_force),
-            ("plant.noise.pressure", n.pressure),
-            ("plant.vision.error_m", self.vision.error_m),
-        ] {
-            if !(v >= 0.0) {
-                return Err(c.key(key, "a standard deviation must be zero or positive"));
-            }
-        }
         let v = &self.vision;
-        if !(v.range_m > 0.0 && v.fov_deg > 0.0 && v.fov_deg <= 360.0) {
-            return Err(c.key(
-                "plant.vision.range_m",
-                "range must be positive, fov in (0, 360]",
-            ));
-        }
+        c.above(&[
+            ("plant.vision.range_m", v.range_m, 0.0, 1000.0, "m"),
+            ("plant.vision.fov_deg", v.fov_deg, 0.0, 360.0, "deg"),
+        ])?;
         if v.period_cycles == 0 {
             return Err(c.key("plant.vision.period_cycles", "must be at least 1"));
         }

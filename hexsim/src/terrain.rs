@@ -546,45 +546,9 @@ fn check_materials(
     m: &Materials,
     bad: &dyn Fn(&str, &str) -> ConfigError,
 ) -> Result<(), ConfigError> {
-    let positive = [
-        ("materials.hard.stiffness", m.hard.stiffness),
-        ("materials.foam.stiffness", m.foam.stiffness),
-        ("materials.foam.plateau_force", m.foam.plateau_force),
-        ("materials.foam.thickness", m.foam.thickness),
-        ("materials.foam.dense_stiffness", m.foam.dense_stiffness),
-        ("materials.soil.n", m.soil.n),
-        ("materials.soil.foot_radius", m.soil.foot_radius),
-        ("materials.stick.stiffness", m.stick.stiffness),
-    ];
-    for (k, v) in positive {
-        if !(v > 0.0) {
-            return Err(bad(k, "must be positive"));
-        }
-    }
-    let non_negative = [
-        ("materials.hard.damping", m.hard.damping),
-        ("materials.hard.friction", m.hard.friction),
-        ("materials.foam.plateau_stiffness", m.foam.plateau_stiffness),
-        ("materials.foam.damping", m.foam.damping),
-        ("materials.foam.friction", m.foam.friction),
-        ("materials.soil.k_c", m.soil.k_c),
-        ("materials.soil.k_phi", m.soil.k_phi),
-        ("materials.soil.k_0", m.soil.k_0),
-        ("materials.soil.a_u", m.soil.a_u),
-        ("materials.soil.damping", m.soil.damping),
-        ("materials.soil.friction", m.soil.friction),
-        ("materials.stick.damping", m.stick.damping),
-    ];
-    for (k, v) in non_negative {
-        if !(v >= 0.0) {
-            return Err(bad(k, "must be zero or positive"));
-        }
-    }
-    // upper bounds: steel on steel is 2e10 N/m; Wong's soils stay far below these
-    for (k, v, hi) in [
+    // up to: steel on steel is 2e10 N/m; Wong's soils stay far below these
+    let above = [
         ("materials.hard.stiffness", m.hard.stiffness, 1e10),
-        ("materials.hard.damping", m.hard.damping, 1e8),
-        ("materials.hard.friction", m.hard.friction, 2.0),
         ("materials.foam.stiffness", m.foam.stiffness, 1e10),
         ("materials.foam.plateau_force", m.foam.plateau_force, 1e7),
         ("materials.foam.thickness", m.foam.thickness, 10.0),
@@ -593,6 +557,13 @@ fn check_materials(
             m.foam.dense_stiffness,
             1e10,
         ),
+        ("materials.soil.n", m.soil.n, 2.0),
+        ("materials.soil.foot_radius", m.soil.foot_radius, 2.0),
+        ("materials.stick.stiffness", m.stick.stiffness, 1e10),
+    ];
+    let from_zero = [
+        ("materials.hard.damping", m.hard.damping, 1e8),
+        ("materials.hard.friction", m.hard.friction, 2.0),
         (
             "materials.foam.plateau_stiffness",
             m.foam.plateau_stiffness,
@@ -600,21 +571,16 @@ fn check_materials(
         ),
         ("materials.foam.damping", m.foam.damping, 1e8),
         ("materials.foam.friction", m.foam.friction, 2.0),
-        ("materials.soil.n", m.soil.n, 2.0),
-        ("materials.soil.foot_radius", m.soil.foot_radius, 2.0),
         ("materials.soil.k_c", m.soil.k_c, 1e7),
         ("materials.soil.k_phi", m.soil.k_phi, 1e7),
         ("materials.soil.k_0", m.soil.k_0, 1e12),
         ("materials.soil.a_u", m.soil.a_u, 1e12),
         ("materials.soil.damping", m.soil.damping, 1e8),
         ("materials.soil.friction", m.soil.friction, 2.0),
-        ("materials.stick.stiffness", m.stick.stiffness, 1e10),
         ("materials.stick.damping", m.stick.damping, 1e8),
-    ] {
-        if !(v <= hi) {
-            return Err(bad(k, &format!("must be at most {hi}")));
-        }
-    }
+    ];
+    tomlfile::ranges(&above, true, bad)?;
+    tomlfile::ranges(&from_zero, false, bad)?;
     if !(m.foam.densification > 0.0 && m.foam.densification <= 1.0) {
         return Err(bad("materials.foam.densification", "must be in (0, 1]"));
     }

@@ -190,129 +190,30 @@ impl RobotModel {
             })?;
         }
         let h = &f.hydraulics;
-        // upper bounds: beyond any mobile hydraulics (100 MPa, 1 m^3/s valves, 10 kHz spools)
-        for (k, v, lo, hi, open, unit) in [
-            (
-                "hydraulics.bulk_modulus",
-                h.bulk_modulus,
-                0.0,
-                1e11,
-                true,
-                "Pa",
-            ),
-            ("hydraulics.supply_max", h.supply_max, 0.0, 1e8, true, "Pa"),
-            (
-                "hydraulics.load_sensing_margin",
-                h.load_sensing_margin,
-                0.0,
-                1e8,
-                false,
-                "Pa",
-            ),
-            (
-                "hydraulics.pump_time_constant",
-                h.pump_time_constant,
-                0.0,
-                10.0,
-                true,
-                "s",
-            ),
-            (
-                "hydraulics.tank_pressure",
-                h.tank_pressure,
-                0.0,
-                1e7,
-                false,
-                "Pa",
-            ),
-            (
-                "hydraulics.valve_rated_flow",
-                h.valve_rated_flow,
-                0.0,
-                1.0,
-                true,
-                "m^3/s",
-            ),
-            (
-                "hydraulics.valve_rated_drop",
-                h.valve_rated_drop,
-                0.0,
-                1e8,
-                true,
-                "Pa",
-            ),
-            (
-                "hydraulics.valve_bandwidth_hz",
-                h.valve_bandwidth_hz,
-                0.0,
-                1e4,
-                true,
-                "Hz",
-            ),
-            (
-                "hydraulics.leakage",
-                h.leakage,
-                0.0,
-                1e-6,
-                false,
-                "m^3/(s Pa)",
-            ),
-            (
-                "hydraulics.piston_friction",
-                h.piston_friction,
-                0.0,
-                1e8,
-                false,
-                "N s/m",
-            ),
-            ("hydraulics.servo_gain", h.servo_gain, 0.0, 1e6, true, "1/m"),
-            (
-                "hydraulics.pressure_feedback",
-                h.pressure_feedback,
-                0.0,
-                1.0,
-                false,
-                "1/Pa",
-            ),
+        // up to beyond any mobile hydraulics: 100 MPa, 1 m^3/s valves, 10 kHz spools
+        let above = [
+            ("hydraulics.bulk_modulus", h.bulk_modulus, 1e11),
+            ("hydraulics.supply_max", h.supply_max, 1e8),
+            ("hydraulics.pump_time_constant", h.pump_time_constant, 10.0),
+            ("hydraulics.valve_rated_flow", h.valve_rated_flow, 1.0),
+            ("hydraulics.valve_rated_drop", h.valve_rated_drop, 1e8),
+            ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz, 1e4),
+            ("hydraulics.servo_gain", h.servo_gain, 1e6),
             (
                 "hydraulics.pressure_feedback_tau",
                 h.pressure_feedback_tau,
-                0.0,
                 10.0,
-                true,
-                "s",
             ),
-        ] {
-            if let Some(msg) = tomlfile::out_of_range(v, lo, hi, open, unit) {
-                return Err(bad(k, &msg));
-            }
-        }
-        let positive = [
-            ("hydraulics.bulk_modulus", h.bulk_modulus),
-            ("hydraulics.supply_max", h.supply_max),
-            ("hydraulics.pump_time_constant", h.pump_time_constant),
-            ("hydraulics.valve_rated_flow", h.valve_rated_flow),
-            ("hydraulics.valve_rated_drop", h.valve_rated_drop),
-            ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz),
-            ("hydraulics.servo_gain", h.servo_gain),
-            ("hydraulics.pressure_feedback_tau", h.pressure_feedback_tau),
         ];
-        for (k, v) in positive {
-            if !(v > 0.0) {
-                return Err(bad(k, "must be positive"));
-            }
-        }
-        for (k, v) in [
-            ("hydraulics.leakage", h.leakage),
-            ("hydraulics.piston_friction", h.piston_friction),
-            ("hydraulics.tank_pressure", h.tank_pressure),
-            ("hydraulics.load_sensing_margin", h.load_sensing_margin),
-            ("hydraulics.pressure_feedback", h.pressure_feedback),
-        ] {
-            if !(v >= 0.0) {
-                return Err(bad(k, "must be zero or positive"));
-            }
-        }
+        let from_zero = [
+            ("hydraulics.load_sensing_margin", h.load_sensing_margin, 1e8),
+            ("hydraulics.tank_pressure", h.tank_pressure, 1e7),
+            ("hydraulics.leakage", h.leakage, 1e-6),
+            ("hydraulics.piston_friction", h.piston_friction, 1e8),
+            ("hydraulics.pressure_feedback", h.pressure_feedback, 1.0),
+        ];
+        tomlfile::ranges(&above, true, &bad)?;
+        tomlfile::ranges(&from_zero, false, &bad)?;
         if !(h.standby_pressure > h.tank_pressure && h.standby_pressure <= h.supply_max) {
             return Err(bad(
                 "hydraulics.standby_pressure",
