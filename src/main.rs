@@ -10,6 +10,7 @@ mod posture_train;
 mod recbench;
 mod record;
 mod review;
+mod sim;
 mod stepbench;
 mod summary;
 
@@ -34,6 +35,8 @@ struct Cli {
 enum Cmd {
     /// Start the mesh from a launch file, watch it, stop it cleanly.
     Launch(launch::LaunchArgs),
+    /// The launch file's mesh stepped in one process: the same payloads as `launch --clock lockstep`.
+    Sim(sim::SimArgs),
     /// Benchmark: ping-pong floor, realtime loop latency, lockstep rate, CPU per process.
     Bench(bench::BenchArgs),
     /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
@@ -65,6 +68,7 @@ fn main() {
         Cmd::Launch(a) => launch::run(a),
         Cmd::Nodes { domain } => nodes::run(&domain),
         Cmd::Bench(a) => bench::run(a),
+        Cmd::Sim(a) => sim::run(a),
         Cmd::Experiment(a) => experiment::run(a),
         Cmd::Review(a) => review::run(a),
         Cmd::PostureTrain(a) => posture_train::run(a),

@@ -15,9 +15,9 @@ use hexmesh_protocol::{
 };
 use hexmesh_robot::RobotModel;
 use hexsim::can::PlantCan;
-use hexsim::stats::{percentiles, EndTruth, PressureSummary, RunStats};
+use hexsim::stats::{process_cpu_s, Meter};
 use hexsim::terrain::Terrain;
-use hexsim::{Plant, CYCLE_NS, CYCLE_S};
+use hexsim::{Plant, CYCLE_NS};
 use ipc_types::{names, GroundTruth};
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
@@ -109,17 +109,12 @@ fn main() -> Result<()> {
 
     let terrain_name = terrain.name.clone();
     let mut plant = Plant::new(cfg.clone(), robot, terrain, seed);
-    let mut latencies: Vec<u64> = Vec::with_capacity(cycles.min(10_000_000) as usize);
-    let mut stats = RunStats {
-        clock: format!("{clock:?}").to_lowercase(),
-        min_clearance_m: f64::INFINITY,
-        terrain: terrain_name,
-        ..Default::default()
-    };
-    let start_truth = plant.truth();
-    stats.start = start_truth.position;
-    let mut height_sum = 0.0;
-    let mut height_n = 0u64;
+    let mut meter = Meter::new(
+        &format!("{clock:?}").to_lowercase(),
+        &terrain_name,
+        &plant.truth(),
+        cycles,
+    );
     let mut out = [0u8; STATE_FRAME_LEN];
     let mut inb = [0u8; MAX_FRAME_LEN + 1];
     let mut obstacles_out = [0u8; OBSTACLES_FRAME_LEN];
@@ -172,12 +167,14 @@ fn main() -> Result<()> {
                             }
                             pc.apply(&mut c);
                         }
-                        latencies.push(now_ns() - sent);
+                        meter.answered(now_ns() - sent);
                         plant.apply(&c);
                         answered = true;
                         break;
                     }
-                    Ok(Frame::Command(c)) if c.seq < frame.seq => stats.late_commands += 1,
+                    Ok(Frame::Command(c)) if c.seq < frame.seq => {
+                        meter.stats_mut().late_commands += 1
+                    }
                     _ => {}
                 },
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
@@ -193,16 +190,13 @@ fn main() -> Result<()> {
             }
         }
         if !answered {
-            stats.missed_commands += 1;
-            if stats.first_misses.len() < 32 {
-                stats.first_misses.push(n);
-            }
+            meter.missed(n);
         }
         if clock == ClockMode::Realtime {
             let now = now_ns();
             if now > due + OVERRUN_NS {
                 // the plant itself was descheduled: count it and re-anchor instead of bursting
-                stats.overruns += 1;
+                meter.stats_mut().overruns += 1;
                 tick = now;
             } else {
                 sleep_until(due);
@@ -214,11 +208,11 @@ fn main() -> Result<()> {
             publish(&truth_pub, stamped(plant.truth()))?;
         }
         frame = plant.step();
-        frame.missed_commands = stats.missed_commands as u32;
+        frame.missed_commands = meter.stats_mut().missed_commands as u32;
         if frame.seq % cfg.vision.period_cycles == 0 {
             encode_obstacles(&plant.detect(), &mut obstacles_out);
             let _ = sock.send(&obstacles_out);
-            stats.obstacle_frames += 1;
+            meter.stats_mut().obstacle_frames += 1;
         }
         let mut udp_frame = frame;
         if let Some(c) = &mut can {
@@ -232,62 +226,12 @@ fn main() -> Result<()> {
 
         let t = plant.truth();
         publish(&truth_pub, stamped(t))?;
-        stats.peak_supply_pressure_mpa =
-            stats.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
-        stats.stood_up |= t.standing();
-        if stats.stood_up {
-            stats.max_tilt_deg = stats.max_tilt_deg.max(t.tilt_deg());
-            stats.min_clearance_m = stats.min_clearance_m.min(t.torso_clearance);
-            height_sum += t.position[2];
-            height_n += 1;
-        }
+        meter.observe(&t);
     }
-    let end = plant.truth();
-    stats.end_truth = EndTruth {
-        foot_load_ratio: end.foot_force.iter().map(|f| f.z).sum::<f64>() / plant.robot().weight(),
-        torso_ground_force_n: end.torso_ground_force,
-        torso_clearance_m: end.torso_clearance,
-        rpy_deg: end.rpy.map(f64::to_degrees),
-        ground_roll_deg: end.slope_roll.to_degrees(),
-        ground_pitch_deg: end.slope_pitch.to_degrees(),
-        sinkage_m: end.sinkage,
-        speed_m_s: end.velocity.iter().map(|v| v * v).sum::<f64>().sqrt(),
-    };
+    let mut stats = meter.finish(&plant, n);
     stats.can = can.map(|c| c.stats);
-    stats.cycles = n;
     stats.wall_s = wall0.elapsed().as_secs_f64();
-    stats.robot_s = n as f64 * CYCLE_S;
-    stats.end = end.position;
-    stats.distance_m = end.position[0] - stats.start[0];
-    stats.mean_height_m = if height_n > 0 {
-        height_sum / height_n as f64
-    } else {
-        0.0
-    };
-    if !stats.min_clearance_m.is_finite() {
-        stats.min_clearance_m = end.torso_clearance;
-    }
-    stats.latency_ns = percentiles(&mut latencies);
-    (stats.energy_j, stats.stride_energy_j, stats.strides) =
-        (end.energy, end.stride_energy, end.strides);
-    let ps = plant.pressure;
-    let n = ps.sub_steps.max(1) as f64;
-    let mpa = |v: f64| (v / n / 1e4).round() / 1e2;
-    stats.pressure = PressureSummary {
-        mean_max_load_mpa: mpa(ps.max_load),
-        max_load_share: ps
-            .max_load_by_joint
-            .map(|c| (c as f64 / n * 1e3).round() / 1e3),
-        mean_p_a_mpa: ps.p_a.map(mpa),
-        mean_p_b_mpa: ps.p_b.map(mpa),
-    };
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
-    stats.cpu_s = u.ru_utime.tv_sec as f64
-        + u.ru_utime.tv_usec as f64 * 1e-6
-        + u.ru_stime.tv_sec as f64
-        + u.ru_stime.tv_usec as f64 * 1e-6;
+    stats.cpu_s = process_cpu_s();
     tracing::info!(
         cycles = n,
         missed = stats.missed_commands,

@@ -2,6 +2,8 @@
 //! launcher's summary.
 
 use crate::can::CanStats;
+use crate::{Plant, CYCLE_S};
+use ipc_types::GroundTruth;
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 /// The plant's statistics file (`plant.json`).
@@ -91,4 +93,119 @@ pub struct PressureSummary {
     /// Mean chamber pressures by joint, MPa.
     pub mean_p_a_mpa: [f64; 3],
     pub mean_p_b_mpa: [f64; 3],
+}
+
+/// The plant's run accounting, truth by truth: fed by `hexsim` (a process behind UDP) and by
+/// `hexmesh sim` (in one process) alike, so both write the same statistics file.
+#[derive(Debug)]
+pub struct Meter {
+    stats: RunStats,
+    latencies: Vec<u64>,
+    height_sum: f64,
+    height_n: u64,
+}
+
+impl Meter {
+    /// `start`: the truth before the first step; `cycles`: room for that many latencies.
+    pub fn new(clock: &str, terrain: &str, start: &GroundTruth, cycles: u64) -> Self {
+        Meter {
+            stats: RunStats {
+                clock: clock.into(),
+                min_clearance_m: f64::INFINITY,
+                terrain: terrain.into(),
+                start: start.position,
+                ..Default::default()
+            },
+            latencies: Vec::with_capacity(cycles.min(10_000_000) as usize),
+            height_sum: 0.0,
+            height_n: 0,
+        }
+    }
+
+    pub fn stats_mut(&mut self) -> &mut RunStats {
+        &mut self.stats
+    }
+
+    /// A command answered the state frame `ns` after it left.
+    pub fn answered(&mut self, ns: u64) {
+        if self.latencies.len() < self.latencies.capacity() {
+            self.latencies.push(ns);
+        }
+    }
+
+    /// A command missed its cycle `n`.
+    pub fn missed(&mut self, n: u64) {
+        self.stats.missed_commands += 1;
+        if self.stats.first_misses.len() < 32 {
+            self.stats.first_misses.push(n);
+        }
+    }
+
+    /// The truth after a step.
+    pub fn observe(&mut self, t: &GroundTruth) {
+        let s = &mut self.stats;
+        s.peak_supply_pressure_mpa = s.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
+        s.stood_up |= t.standing();
+        if s.stood_up {
+            s.max_tilt_deg = s.max_tilt_deg.max(t.tilt_deg());
+            s.min_clearance_m = s.min_clearance_m.min(t.torso_clearance);
+            self.height_sum += t.position[2];
+            self.height_n += 1;
+        }
+    }
+
+    /// The statistics after `cycles` steps (`cpu_s`, `can` and `wall_s` are the caller's).
+    pub fn finish(mut self, plant: &Plant, cycles: u64) -> RunStats {
+        let end = plant.truth();
+        let mut stats = self.stats;
+        stats.end_truth = EndTruth {
+            foot_load_ratio: end.foot_force.iter().map(|f| f.z).sum::<f64>()
+                / plant.robot().weight(),
+            torso_ground_force_n: end.torso_ground_force,
+            torso_clearance_m: end.torso_clearance,
+            rpy_deg: end.rpy.map(f64::to_degrees),
+            ground_roll_deg: end.slope_roll.to_degrees(),
+            ground_pitch_deg: end.slope_pitch.to_degrees(),
+            sinkage_m: end.sinkage,
+            speed_m_s: end.velocity.iter().map(|v| v * v).sum::<f64>().sqrt(),
+        };
+        stats.cycles = cycles;
+        stats.robot_s = cycles as f64 * CYCLE_S;
+        stats.end = end.position;
+        stats.distance_m = end.position[0] - stats.start[0];
+        stats.mean_height_m = if self.height_n > 0 {
+            self.height_sum / self.height_n as f64
+        } else {
+            0.0
+        };
+        if !stats.min_clearance_m.is_finite() {
+            stats.min_clearance_m = end.torso_clearance;
+        }
+        stats.latency_ns = percentiles(&mut self.latencies);
+        (stats.energy_j, stats.stride_energy_j, stats.strides) =
+            (end.energy, end.stride_energy, end.strides);
+        let ps = plant.pressure;
+        let n = ps.sub_steps.max(1) as f64;
+        let mpa = |v: f64| (v / n / 1e4).round() / 1e2;
+        stats.pressure = PressureSummary {
+            mean_max_load_mpa: mpa(ps.max_load),
+            max_load_share: ps
+                .max_load_by_joint
+                .map(|c| (c as f64 / n * 1e3).round() / 1e3),
+            mean_p_a_mpa: ps.p_a.map(mpa),
+            mean_p_b_mpa: ps.p_b.map(mpa),
+        };
+        stats
+    }
+}
+
+/// CPU seconds (user and system) of this process so far.
+pub fn process_cpu_s() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    u.ru_utime.tv_sec as f64
+        + u.ru_utime.tv_usec as f64 * 1e-6
+        + u.ru_stime.tv_sec as f64
+        + u.ru_stime.tv_usec as f64 * 1e-6
 }

@@ -66,20 +66,18 @@ fn main() -> Result<()> {
                     );
                 }
             }
-            let wait_for = if n >= TERRAIN_DELAY {
-                input_wait
-            } else {
-                Duration::ZERO
-            };
-            let t = match terrain.get(n.saturating_sub(TERRAIN_DELAY), wait_for, || {
-                shell.stopping()
-            }) {
-                Input::Exact(t) => Some(t),
-                Input::Stale(t) => {
-                    stats.stale_terrain += 1;
-                    Some(t)
-                }
-                Input::Missing => None,
+            // before TERRAIN_DELAY no estimate is owed yet: none is taken (not a race with
+            // the estimator's first one)
+            let t = match n.checked_sub(TERRAIN_DELAY) {
+                None => None,
+                Some(k) => match terrain.get(k, input_wait, || shell.stopping()) {
+                    Input::Exact(t) => Some(t),
+                    Input::Stale(t) => {
+                        stats.stale_terrain += 1;
+                        Some(t)
+                    }
+                    Input::Missing => None,
+                },
             };
             stats.obstacle_reports += drain(&obstacle_sub, |o| {
                 reports.rotate_right(1);

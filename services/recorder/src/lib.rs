@@ -5,6 +5,7 @@
 
 pub mod foxglove;
 pub mod join;
+pub mod recording;
 
 use schemars::{generate::SchemaSettings, JsonSchema};
 use std::collections::BTreeMap;

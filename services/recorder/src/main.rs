@@ -14,23 +14,14 @@ use iceoryx2::service::port_factory::PortFactory;
 use ipc_types::{
     names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
 };
-use mcap::records::MessageHeader;
-use recorder::foxglove;
-use recorder::join::{Sample, SceneJoin, Snapshot};
-use recorder::{
-    glob_match, mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
-    RecorderStatsMessage, Rotation, RunStats, TopicStats,
-};
-use std::collections::BTreeMap;
+use recorder::join::Sample;
+use recorder::recording::{self, mesh_services, Clock, Recording};
+use recorder::{glob_match, Rotation, RunStats};
 use std::fmt::Debug;
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-type Writer = mcap::Writer<BufWriter<File>>;
+use std::time::Instant;
 
 #[derive(Parser)]
 #[command(about = "hexmesh recorder: the mesh's samples to MCAP")]
@@ -66,82 +57,21 @@ struct Args {
     shell: ShellArgs,
 }
 
+/// One subscriber of the recording: samples into the recording's topic `topic`.
 trait Tap {
-    /// Adds the tap's schema and channel to a (new) file.
-    fn register(&mut self, w: &mut Writer) -> Result<()>;
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, join: &mut SceneJoin) -> Result<usize>;
-    fn counter(&self) -> (&str, GapCounter);
+    fn poll(&mut self, rec: &mut Recording) -> Result<usize>;
 }
 
 struct TopicTap<T: Debug + ZeroCopySend + 'static> {
-    topic: String,
-    type_name: &'static str,
     sub: Sub<T>,
-    channel: u16,
-    gaps: GapCounter,
-    /// Per-cycle topics also count skipped cycles; event topics (obstacles) do not.
-    per_cycle: bool,
-    buf: Vec<u8>,
-}
-
-/// The recording's times. Host monotonic to wall-clock ns, fixed at start; and in lockstep
-/// robot time on the timeline: a sample's log time is the recorder's start plus the robot
-/// time of its cycle, so that a 15 s run is 15 s long whatever it took to compute. In
-/// realtime (and attached) the log time is when the sample arrived.
-struct Clock {
-    offset: i128,
-    /// Lockstep: the wall time robot time 0 is put at.
-    robot_base: Option<u64>,
-    /// The newest robot time seen (log lines and counters have none of their own).
-    latest_robot: std::cell::Cell<u64>,
-}
-
-impl Clock {
-    fn new(robot_time: bool) -> Self {
-        let wall = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_nanos() as i128;
-        Clock {
-            offset: wall - hexmesh_mesh::now_ns() as i128,
-            robot_base: robot_time.then_some(wall.max(0) as u64),
-            latest_robot: std::cell::Cell::new(0),
-        }
-    }
-    fn wall(&self, mono: u64) -> u64 {
-        (mono as i128 + self.offset).max(0) as u64
-    }
-    /// The log time of a sample of robot time `robot_ns` (`None`: the newest seen).
-    fn log_time(&self, robot_ns: Option<u64>) -> u64 {
-        match self.robot_base {
-            Some(base) => {
-                let r = robot_ns.unwrap_or(self.latest_robot.get());
-                self.latest_robot.set(self.latest_robot.get().max(r));
-                base + r
-            }
-            None => self.wall(hexmesh_mesh::now_ns()),
-        }
-    }
-    /// The stamp of a derived message (the 3D view) of the state `s`.
-    fn stamp(&self, s: &RobotState) -> u64 {
-        match self.robot_base {
-            Some(base) => base + s.header.robot_time_ns,
-            None => self.wall(s.header.publish_time_ns),
-        }
-    }
+    topic: usize,
 }
 
 impl<T> Tap for TopicTap<T>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sample + 'static,
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
 {
-    fn register(&mut self, w: &mut Writer) -> Result<()> {
-        let schema = w.add_schema(self.type_name, "jsonschema", &schema_of::<T>())?;
-        self.channel = w.add_channel(schema, &self.topic, "json", &BTreeMap::new())?;
-        Ok(())
-    }
-
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, join: &mut SceneJoin) -> Result<usize> {
+    fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
         let mut n = 0;
         while let Some(s) = self
             .sub
@@ -151,25 +81,34 @@ where
             let v: T = *s.payload();
             let count = s.user_header().count;
             drop(s);
-            v.join(join);
-            self.gaps
-                .observe(count, self.per_cycle.then_some(v.header().seq));
-            self.buf.clear();
-            serde_json::to_writer(&mut self.buf, &v)?;
-            let h = MessageHeader {
-                channel_id: self.channel,
-                // the publisher's count: a reader sees losses as sequence jumps
-                sequence: count as u32,
-                log_time: clock.log_time(Some(v.header().robot_time_ns)),
-                publish_time: clock.wall(v.header().publish_time_ns),
-            };
-            w.write_to_known_channel(&h, &self.buf)?;
+            rec.sample(self.topic, count, &v)?;
             n += 1;
         }
         Ok(n)
     }
-    fn counter(&self) -> (&str, GapCounter) {
-        (&self.topic, self.gaps)
+}
+
+/// `hexmesh/log` to `foxglove.Log` on `/log`.
+struct LogTap {
+    sub: Sub<ipc_types::LogLine>,
+    topic: usize,
+}
+
+impl Tap for LogTap {
+    fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
+        let mut n = 0;
+        while let Some(s) = self
+            .sub
+            .receive()
+            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
+        {
+            let count = s.user_header().count;
+            let l = *s.payload();
+            drop(s);
+            rec.log(self.topic, count, &l)?;
+            n += 1;
+        }
+        Ok(n)
     }
 }
 
@@ -194,112 +133,32 @@ fn open_sub<T: Debug + ZeroCopySend + 'static>(
         .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))
 }
 
-fn open_tap<T>(
-    node: &Node<ipc::Service>,
-    service: &str,
-    type_name: &'static str,
-    per_cycle: bool,
-) -> Result<Box<dyn Tap>>
+fn topic_tap<T>(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + schemars::JsonSchema + Sample + 'static,
+    T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
 {
-    let sub = open_sub::<T>(node, service)?;
     Ok(Box::new(TopicTap {
-        topic: format!("/{service}"),
-        type_name,
-        sub,
-        channel: 0,
-        gaps: GapCounter::default(),
-        per_cycle,
-        buf: Vec::with_capacity(4096),
+        sub: open_sub::<T>(node, service)?,
+        topic,
     }))
 }
 
-/// `hexmesh/log` to `foxglove.Log` on `/log`.
-struct LogTap {
-    sub: Sub<ipc_types::LogLine>,
-    channel: u16,
-    gaps: GapCounter,
-    buf: Vec<u8>,
-}
-
-impl Tap for LogTap {
-    fn register(&mut self, w: &mut Writer) -> Result<()> {
-        let schema = w.add_schema("foxglove.Log", "jsonschema", &schema_of::<foxglove::Log>())?;
-        self.channel = w.add_channel(schema, "/log", "json", &BTreeMap::new())?;
-        Ok(())
-    }
-
-    fn poll(&mut self, w: &mut Writer, clock: &Clock, _: &mut SceneJoin) -> Result<usize> {
-        let mut n = 0;
-        while let Some(s) = self
-            .sub
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
-        {
-            let count = s.user_header().count;
-            let l = *s.payload();
-            drop(s);
-            self.gaps.observe(count, None);
-            let t = clock.wall(l.header.publish_time_ns);
-            let at = clock.log_time(None);
-            let log = foxglove::Log {
-                timestamp: foxglove::Time::from_ns(at),
-                level: l.level.clamp(1, 5) as u8,
-                message: l.message().to_string(),
-                name: l.name().to_string(),
-                file: String::new(),
-                line: 0,
-            };
-            self.buf.clear();
-            serde_json::to_writer(&mut self.buf, &log)?;
-            let h = MessageHeader {
-                channel_id: self.channel,
-                sequence: count as u32,
-                log_time: at,
-                publish_time: t,
-            };
-            w.write_to_known_channel(&h, &self.buf)?;
-            n += 1;
-        }
-        Ok(n)
-    }
-
-    fn counter(&self) -> (&str, GapCounter) {
-        ("/log", self.gaps)
-    }
-}
-
-/// The tap for one of the mesh's services, by name.
-fn tap_for(node: &Node<ipc::Service>, service: &str) -> Option<Result<Box<dyn Tap>>> {
+/// The tap for one of the mesh's services, by name, into topic `topic`.
+fn tap_for(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>> {
     let s = service;
-    Some(match s {
-        _ if s == names::ROBOT_STATE => open_tap::<RobotState>(node, s, "hexmesh.RobotState", true),
-        _ if s == names::IO_STATS => open_tap::<IoStats>(node, s, "hexmesh.IoStats", true),
-        _ if s == names::EST_TERRAIN => {
-            open_tap::<TerrainEstimate>(node, s, "hexmesh.TerrainEstimate", true)
-        }
-        _ if s == names::TRUTH => open_tap::<GroundTruth>(node, s, "hexmesh.GroundTruth", true),
-        _ if s == names::OBSTACLES => open_tap::<Obstacles>(node, s, "hexmesh.Obstacles", false),
-        _ if names::PLAN_LEG.contains(&s) => {
-            open_tap::<LegSetpoint>(node, s, "hexmesh.LegSetpoint", true)
-        }
-        _ if names::LEG_COMMAND.contains(&s) => {
-            open_tap::<LegCommand>(node, s, "hexmesh.LegCommand", true)
-        }
-        _ if s == names::LOG => open_log(node),
-        _ => return None,
-    })
-}
-
-fn open_log(node: &Node<ipc::Service>) -> Result<Box<dyn Tap>> {
-    let sub = open_sub::<ipc_types::LogLine>(node, names::LOG)?;
-    Ok(Box::new(LogTap {
-        sub,
-        channel: 0,
-        gaps: GapCounter::default(),
-        buf: Vec::new(),
-    }))
+    match s {
+        _ if s == names::ROBOT_STATE => topic_tap::<RobotState>(node, s, topic),
+        _ if s == names::IO_STATS => topic_tap::<IoStats>(node, s, topic),
+        _ if s == names::EST_TERRAIN => topic_tap::<TerrainEstimate>(node, s, topic),
+        _ if s == names::TRUTH => topic_tap::<GroundTruth>(node, s, topic),
+        _ if s == names::OBSTACLES => topic_tap::<Obstacles>(node, s, topic),
+        _ if names::PLAN_LEG.contains(&s) => topic_tap::<LegSetpoint>(node, s, topic),
+        _ if names::LEG_COMMAND.contains(&s) => topic_tap::<LegCommand>(node, s, topic),
+        _ => Ok(Box::new(LogTap {
+            sub: open_sub::<ipc_types::LogLine>(node, names::LOG)?,
+            topic,
+        })),
+    }
 }
 
 /// How long the recorder waits between two passes while samples flow: a pass takes every
@@ -319,20 +178,8 @@ fn wake_listener(node: &Node<ipc::Service>) -> Option<hexmesh_mesh::Listen> {
 }
 
 /// Every known sample service: the ones in the domain when attached, all of them otherwise.
-fn services(attach_domain: Option<&str>) -> Result<Vec<String>> {
-    let mut known: Vec<String> = [
-        names::ROBOT_STATE,
-        names::IO_STATS,
-        names::EST_TERRAIN,
-        names::TRUTH,
-        names::OBSTACLES,
-        names::LOG,
-    ]
-    .iter()
-    .chain(names::PLAN_LEG.iter())
-    .chain(names::LEG_COMMAND.iter())
-    .map(|s| s.to_string())
-    .collect();
+fn services(attach_domain: Option<&str>) -> Result<Vec<&'static str>> {
+    let mut known = mesh_services();
     if let Some(domain) = attach_domain {
         let cfg = domain_config(domain)?;
         let mut present = Vec::new();
@@ -346,135 +193,9 @@ fn services(attach_domain: Option<&str>) -> Result<Vec<String>> {
             CallbackProgression::Continue
         })
         .map_err(|e| anyhow::anyhow!("listing the services of domain `{domain}`: {e:?}"))?;
-        known.retain(|k| present.contains(k));
+        known.retain(|k| present.iter().any(|p| p == k));
     }
     Ok(known)
-}
-
-fn stats_of(taps: &[Box<dyn Tap>], files: &[PathBuf]) -> RecorderStats {
-    RecorderStats {
-        topics: taps
-            .iter()
-            .map(|t| {
-                let (name, g) = t.counter();
-                (
-                    name.to_string(),
-                    TopicStats {
-                        messages: g.messages,
-                        gaps: g.gaps,
-                        missing: g.missing,
-                        skipped: g.skipped,
-                        restarts: g.restarts,
-                    },
-                )
-            })
-            .collect(),
-        files: files.iter().map(|p| p.display().to_string()).collect(),
-    }
-}
-
-/// One output file: its writer, the recorder-stats channel, and where it started.
-struct Out {
-    w: Writer,
-    stats_channel: u16,
-    tf_channel: u16,
-    scene_channel: u16,
-    stats_seq: u32,
-    path: PathBuf,
-    opened: Instant,
-}
-
-fn open_out(path: &Path, meta: &[(&str, String)], taps: &mut [Box<dyn Tap>]) -> Result<Out> {
-    let path = next_free_path(path);
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
-    w.write_metadata(&run_metadata(meta))?;
-    for t in taps.iter_mut() {
-        t.register(&mut w)?;
-    }
-    let schema = w.add_schema(
-        "hexmesh.RecorderStats",
-        "jsonschema",
-        &schema_of::<RecorderStatsMessage>(),
-    )?;
-    let stats_channel =
-        w.add_channel(schema, "/hexmesh/recorder/stats", "json", &BTreeMap::new())?;
-    let schema = w.add_schema(
-        "foxglove.FrameTransforms",
-        "jsonschema",
-        &schema_of::<foxglove::FrameTransforms>(),
-    )?;
-    let tf_channel = w.add_channel(schema, "/tf", "json", &BTreeMap::new())?;
-    let schema = w.add_schema(
-        "foxglove.SceneUpdate",
-        "jsonschema",
-        &schema_of::<foxglove::SceneUpdate>(),
-    )?;
-    let scene_channel = w.add_channel(schema, "/scene", "json", &BTreeMap::new())?;
-    tracing::info!(output = %path.display(), "recording");
-    Ok(Out {
-        w,
-        stats_channel,
-        tf_channel,
-        scene_channel,
-        stats_seq: 0,
-        path,
-        opened: Instant::now(),
-    })
-}
-
-impl Out {
-    fn write_stats(&mut self, clock: &Clock, stats: &RecorderStats) -> Result<()> {
-        self.stats_seq += 1;
-        let now = clock.log_time(None);
-        let h = MessageHeader {
-            channel_id: self.stats_channel,
-            sequence: self.stats_seq,
-            log_time: now,
-            publish_time: now,
-        };
-        self.w
-            .write_to_known_channel(&h, &serde_json::to_vec(&RecorderStatsMessage::from(stats))?)?;
-        Ok(())
-    }
-
-    /// The 3D view's frames and scene of the newest state.
-    fn write_derived(
-        &mut self,
-        clock: &Clock,
-        robot: &RobotModel,
-        v: &Snapshot,
-        seq: u32,
-    ) -> Result<()> {
-        let s = &v.state;
-        let (at, t) = (clock.stamp(s), clock.wall(s.header.publish_time_ns));
-        let tfs = foxglove::transforms(robot, s, v.truth.as_ref(), at);
-        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
-        for (channel, body) in [
-            (self.tf_channel, serde_json::to_vec(&tfs)?),
-            (self.scene_channel, serde_json::to_vec(&scene)?),
-        ] {
-            let h = MessageHeader {
-                channel_id: channel,
-                sequence: seq,
-                log_time: at,
-                publish_time: t,
-            };
-            self.w.write_to_known_channel(&h, &body)?;
-        }
-        Ok(())
-    }
-
-    fn finish(mut self) -> Result<PathBuf> {
-        self.w.finish()?;
-        let out = self.w.into_inner();
-        out.into_inner().map_err(|e| e.into_error())?.sync_all()?;
-        tracing::info!(output = %self.path.display(), "recording finalised");
-        Ok(self.path)
-    }
 }
 
 fn main() -> Result<std::process::ExitCode> {
@@ -532,26 +253,23 @@ fn main() -> Result<std::process::ExitCode> {
         stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
             || shell.as_ref().is_some_and(|s| s.stopping())
     };
-    let mut taps: Vec<Box<dyn Tap>> = Vec::new();
+    let mut specs = Vec::new();
+    let mut wanted = Vec::new();
     for s in services(domain.as_deref())? {
         if !args.topics.is_empty()
             && !args
                 .topics
                 .iter()
-                .any(|g| glob_match(g.trim_start_matches('/'), &s))
+                .any(|g| glob_match(g.trim_start_matches('/'), s))
         {
             continue;
         }
-        if let Some(t) = tap_for(node, &s) {
-            taps.push(t?);
+        if let Some(spec) = recording::spec_for(s) {
+            specs.push(spec);
+            wanted.push(s);
         }
     }
-    // robot/state is polled first in every pass: whatever sensor-io published before a state
-    // (the obstacle report of its cycle) is then seen in the same pass, so the 3D view that
-    // state completes is drawn from the same samples in every run
-    let state_topic = format!("/{}", names::ROBOT_STATE);
-    taps.sort_by_key(|t| t.counter().0 != state_topic);
-    if taps.is_empty() {
+    if specs.is_empty() {
         anyhow::bail!(
             "no mesh service to record{} (is the mesh running in this domain?)",
             if args.topics.is_empty() {
@@ -561,6 +279,11 @@ fn main() -> Result<std::process::ExitCode> {
             }
         );
     }
+    let mut taps = wanted
+        .iter()
+        .enumerate()
+        .map(|(i, s)| tap_for(node, s, i))
+        .collect::<Result<Vec<_>>>()?;
     let robot_path = shell
         .as_ref()
         .map_or(args.robot.clone(), |s| s.launch.robot_path.clone());
@@ -571,19 +294,15 @@ fn main() -> Result<std::process::ExitCode> {
             None
         }
     };
-    let mut join = SceneJoin::new(
-        taps.iter()
-            .any(|t| t.counter().0 == format!("/{}", names::TRUTH)),
-    );
-    let mut derived_seq = 0u32;
     // lockstep: robot time on the timeline (a launched recorder knows the clock)
     let clock = Clock::new(
         shell
             .as_ref()
             .is_some_and(|s| s.clock == hexmesh_config::ClockMode::Lockstep),
     );
-    let mut files = Vec::new();
-    let mut out = open_out(&args.output, &meta, &mut taps)?;
+    let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
+    let meta = meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    let mut rec = Recording::create(&args.output, meta, specs, clock, robot, rotation)?;
     if let Some(s) = &shell {
         s.ready();
     }
@@ -597,12 +316,10 @@ fn main() -> Result<std::process::ExitCode> {
         tracing::info!("no estimator event in the domain: passes every 10 ms");
     }
     let t0 = Instant::now();
-    let mut last_flush = Instant::now();
     let mut last_sample = Instant::now();
-    let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
     // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
     // the failure is logged with its cause and reported (exit code 3: not restarted)
-    let mut run = || -> Result<()> {
+    let mut run = |rec: &mut Recording| -> Result<()> {
         while !stopping()
             && args
                 .duration_s
@@ -620,7 +337,7 @@ fn main() -> Result<std::process::ExitCode> {
             let pass = hexmesh_mesh::now_ns();
             let mut got = 0;
             for t in taps.iter_mut() {
-                got += t.poll(&mut out.w, &clock, &mut join)?;
+                got += t.poll(rec)?;
             }
             if got > 0 {
                 last_sample = Instant::now();
@@ -634,55 +351,27 @@ fn main() -> Result<std::process::ExitCode> {
                 );
                 break;
             }
-            // the 3D view at 50 Hz of robot time
-            let pending = join.ready(false);
-            if let Some(r) = &robot {
-                for p in &pending {
-                    derived_seq += 1;
-                    out.write_derived(&clock, r, p, derived_seq)?;
-                }
-            }
-            if last_flush.elapsed() >= Duration::from_secs(1) {
-                let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
-                out.write_stats(&clock, &stats_of(&taps, &all))?;
-                out.w.flush()?; // closes the chunk: a killed recorder loses at most this second
-                last_flush = Instant::now();
-                let size = std::fs::metadata(&out.path).map_or(0, |m| m.len());
-                if rotation.due(out.opened.elapsed().as_secs_f64(), size) {
-                    let done =
-                        std::mem::replace(&mut out, open_out(&args.output, &meta, &mut taps)?);
-                    files.push(done.finish()?);
-                }
-            }
+            rec.end_pass(false)?;
             if got > 0 {
                 hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
             }
         }
         for t in taps.iter_mut() {
-            t.poll(&mut out.w, &clock, &mut join)?;
-        }
-        if let Some(r) = &robot {
-            for p in &join.ready(true) {
-                derived_seq += 1;
-                out.write_derived(&clock, r, p, derived_seq)?;
-            }
+            t.poll(rec)?;
         }
         Ok(())
     };
-    let failure = run()
+    let failure = run(&mut rec)
         .err()
         .map(|e| (format!("{e:#}"), t0.elapsed().as_secs_f64()));
     if let Some((cause, at_s)) = &failure {
         tracing::error!(at_s, "recording failed: {cause}; the mesh is not affected");
     }
-    let all: Vec<PathBuf> = files.iter().chain([&out.path]).cloned().collect();
-    let stats = stats_of(&taps, &all);
+    let stats = rec.stats();
     let mut failure = failure;
     if failure.is_none() {
-        let end = out.write_stats(&clock, &stats).and_then(|()| out.finish());
-        match end {
-            Ok(f) => files.push(f),
-            Err(e) => failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64())),
+        if let Err(e) = rec.finish() {
+            failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64()));
         }
     }
     // a failed file holds what its closed chunks hold: up to about 1 s before `failed_at_s`
@@ -705,3 +394,4 @@ fn main() -> Result<std::process::ExitCode> {
         std::process::ExitCode::SUCCESS
     })
 }
+

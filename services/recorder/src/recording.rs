@@ -1,0 +1,414 @@
+//! One recording: the MCAP files of a run (rotated by time or size), its channels, its clock,
+//! the 3D view's join and every topic's gap counter. Fed sample by sample by whoever has the
+//! samples: the recorder process from its iceoryx2 subscribers, `hexmesh sim` from the
+//! services it steps in one thread. Both write the same bytes for the same samples.
+
+use crate::foxglove;
+use crate::join::{Sample, SceneJoin, Snapshot};
+use crate::{
+    mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
+    RecorderStatsMessage, Rotation, TopicStats,
+};
+use anyhow::{Context, Result};
+use hexmesh_robot::RobotModel;
+use ipc_types::{names, LogLine, RobotState};
+use mcap::records::MessageHeader;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+type Writer = mcap::Writer<BufWriter<File>>;
+
+/// The recording's times. Host monotonic to wall-clock ns, fixed at start; and in lockstep
+/// robot time on the timeline: a sample's log time is the recording's start plus the robot
+/// time of its cycle, so that a 15 s run is 15 s long whatever it took to compute. In
+/// realtime (and attached) the log time is when the sample arrived.
+pub struct Clock {
+    offset: i128,
+    /// Lockstep: the wall time robot time 0 is put at.
+    robot_base: Option<u64>,
+    /// The newest robot time seen (log lines and counters have none of their own).
+    latest_robot: u64,
+}
+
+impl Clock {
+    /// `robot_time`: lockstep (robot time on the timeline).
+    pub fn new(robot_time: bool) -> Self {
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos() as i128;
+        Clock {
+            offset: wall - hexmesh_mesh::now_ns() as i128,
+            robot_base: robot_time.then_some(wall.max(0) as u64),
+            latest_robot: 0,
+        }
+    }
+    /// Host monotonic ns as wall-clock ns.
+    pub fn wall(&self, mono: u64) -> u64 {
+        (mono as i128 + self.offset).max(0) as u64
+    }
+    /// The log time of a sample of robot time `robot_ns` (`None`: the newest seen).
+    fn log_time(&mut self, robot_ns: Option<u64>) -> u64 {
+        match self.robot_base {
+            Some(base) => {
+                let r = robot_ns.unwrap_or(self.latest_robot);
+                self.latest_robot = self.latest_robot.max(r);
+                base + r
+            }
+            None => self.wall(hexmesh_mesh::now_ns()),
+        }
+    }
+    /// The stamp of a derived message (the 3D view) of the state `s`.
+    fn stamp(&self, s: &RobotState) -> u64 {
+        match self.robot_base {
+            Some(base) => base + s.header.robot_time_ns,
+            None => self.wall(s.header.publish_time_ns),
+        }
+    }
+}
+
+/// One channel of the recording.
+#[derive(Debug, Clone)]
+pub struct TopicSpec {
+    /// Channel name, `/` + the service name.
+    pub topic: String,
+    pub type_name: &'static str,
+    schema: Vec<u8>,
+    /// Per-cycle topics also count skipped cycles; event topics (obstacles, logs) do not.
+    pub per_cycle: bool,
+}
+
+impl TopicSpec {
+    pub fn of<T: schemars::JsonSchema>(
+        service: &str,
+        type_name: &'static str,
+        per_cycle: bool,
+    ) -> Self {
+        TopicSpec {
+            topic: format!("/{service}"),
+            type_name,
+            schema: schema_of::<T>(),
+            per_cycle,
+        }
+    }
+    /// `hexmesh/log` as `foxglove.Log` on `/log`.
+    pub fn log() -> Self {
+        TopicSpec {
+            topic: "/log".into(),
+            type_name: "foxglove.Log",
+            schema: schema_of::<foxglove::Log>(),
+            per_cycle: false,
+        }
+    }
+}
+
+/// The topic of one of the mesh's sample services, by name (`None`: not a sample service).
+pub fn spec_for(service: &str) -> Option<TopicSpec> {
+    use ipc_types::*;
+    let s = service;
+    Some(match s {
+        _ if s == names::ROBOT_STATE => TopicSpec::of::<RobotState>(s, "hexmesh.RobotState", true),
+        _ if s == names::IO_STATS => TopicSpec::of::<IoStats>(s, "hexmesh.IoStats", true),
+        _ if s == names::EST_TERRAIN => {
+            TopicSpec::of::<TerrainEstimate>(s, "hexmesh.TerrainEstimate", true)
+        }
+        _ if s == names::TRUTH => TopicSpec::of::<GroundTruth>(s, "hexmesh.GroundTruth", true),
+        _ if s == names::OBSTACLES => TopicSpec::of::<Obstacles>(s, "hexmesh.Obstacles", false),
+        _ if names::PLAN_LEG.contains(&s) => {
+            TopicSpec::of::<LegSetpoint>(s, "hexmesh.LegSetpoint", true)
+        }
+        _ if names::LEG_COMMAND.contains(&s) => {
+            TopicSpec::of::<LegCommand>(s, "hexmesh.LegCommand", true)
+        }
+        _ if s == names::LOG => TopicSpec::log(),
+        _ => return None,
+    })
+}
+
+/// Every sample service of the mesh, in the order a recording polls them: robot/state first
+/// (whatever sensor-io published before a state, the obstacle report of its cycle, is then
+/// seen in the same pass, so the 3D view is drawn from the same samples in every run).
+pub fn mesh_services() -> Vec<&'static str> {
+    [names::ROBOT_STATE, names::IO_STATS, names::EST_TERRAIN]
+        .into_iter()
+        .chain([names::TRUTH, names::OBSTACLES, names::LOG])
+        .chain(names::PLAN_LEG)
+        .chain(names::LEG_COMMAND)
+        .collect()
+}
+
+/// One open file: its writer, channels and where it started.
+struct Out {
+    w: Writer,
+    channels: Vec<u16>,
+    stats_channel: u16,
+    tf_channel: u16,
+    scene_channel: u16,
+    path: PathBuf,
+    opened: Instant,
+}
+
+/// The run's recording: what is written where, and the counters.
+pub struct Recording {
+    out: Out,
+    base: PathBuf,
+    meta: Vec<(String, String)>,
+    topics: Vec<TopicSpec>,
+    gaps: Vec<GapCounter>,
+    clock: Clock,
+    join: SceneJoin,
+    robot: Option<RobotModel>,
+    rotation: Rotation,
+    files: Vec<PathBuf>,
+    stats_seq: u32,
+    derived_seq: u32,
+    last_flush: Instant,
+    buf: Vec<u8>,
+}
+
+impl Recording {
+    /// Creates the first file at `path` (never overwriting: `-1`, `-2`, ... are appended).
+    /// `robot`: the model the 3D view is drawn with (`None`: no `/tf` and `/scene` content).
+    pub fn create(
+        path: &Path,
+        meta: Vec<(String, String)>,
+        topics: Vec<TopicSpec>,
+        clock: Clock,
+        robot: Option<RobotModel>,
+        rotation: Rotation,
+    ) -> Result<Self> {
+        let has_truth = topics
+            .iter()
+            .any(|t| t.topic == format!("/{}", names::TRUTH));
+        let out = open_out(path, &meta, &topics)?;
+        Ok(Recording {
+            out,
+            base: path.to_path_buf(),
+            meta,
+            gaps: vec![GapCounter::default(); topics.len()],
+            topics,
+            clock,
+            join: SceneJoin::new(has_truth),
+            robot,
+            rotation,
+            files: Vec::new(),
+            stats_seq: 0,
+            derived_seq: 0,
+            last_flush: Instant::now(),
+            buf: Vec::with_capacity(4096),
+        })
+    }
+
+    pub fn topics(&self) -> &[TopicSpec] {
+        &self.topics
+    }
+
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// The sample `v` of topic `topic` (an index into [`Recording::topics`]), `count` its
+    /// publisher's sample count (from 1).
+    pub fn sample<T: serde::Serialize + Sample>(
+        &mut self,
+        topic: usize,
+        count: u64,
+        v: &T,
+    ) -> Result<()> {
+        v.join(&mut self.join);
+        let seq = self.topics[topic].per_cycle.then_some(v.header().seq);
+        self.gaps[topic].observe(count, seq);
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v)?;
+        let h = MessageHeader {
+            channel_id: self.out.channels[topic],
+            // the publisher's count: a reader sees losses as sequence jumps
+            sequence: count as u32,
+            log_time: self.clock.log_time(Some(v.header().robot_time_ns)),
+            publish_time: self.clock.wall(v.header().publish_time_ns),
+        };
+        self.out.w.write_to_known_channel(&h, &self.buf)?;
+        Ok(())
+    }
+
+    /// A process's log line on `/log` (topic index `topic`).
+    pub fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
+        self.gaps[topic].observe(count, None);
+        let t = self.clock.wall(l.header.publish_time_ns);
+        let at = self.clock.log_time(None);
+        let log = foxglove::Log {
+            timestamp: foxglove::Time::from_ns(at),
+            level: l.level.clamp(1, 5) as u8,
+            message: l.message().to_string(),
+            name: l.name().to_string(),
+            file: String::new(),
+            line: 0,
+        };
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &log)?;
+        let h = MessageHeader {
+            channel_id: self.out.channels[topic],
+            sequence: count as u32,
+            log_time: at,
+            publish_time: t,
+        };
+        self.out.w.write_to_known_channel(&h, &self.buf)?;
+        Ok(())
+    }
+
+    /// Ends a pass over the samples: writes the 3D view's frames now complete (`last`: nothing
+    /// more is coming), and every second the counters, a closed chunk (a killed recorder loses
+    /// at most this second) and, when due, the next file.
+    pub fn end_pass(&mut self, last: bool) -> Result<()> {
+        for p in self.join.ready(last) {
+            self.derived_seq += 1;
+            self.write_derived(&p)?;
+        }
+        if self.last_flush.elapsed().as_secs_f64() >= 1.0 {
+            self.write_stats()?;
+            self.out.w.flush()?;
+            self.last_flush = Instant::now();
+            let size = std::fs::metadata(&self.out.path).map_or(0, |m| m.len());
+            if self
+                .rotation
+                .due(self.out.opened.elapsed().as_secs_f64(), size)
+            {
+                let next = open_out(&self.base, &self.meta, &self.topics)?;
+                let done = std::mem::replace(&mut self.out, next);
+                self.files.push(finish(done)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// Every topic's counters and the files so far.
+    pub fn stats(&self) -> RecorderStats {
+        RecorderStats {
+            topics: self
+                .topics
+                .iter()
+                .zip(&self.gaps)
+                .map(|(t, g)| {
+                    (
+                        t.topic.clone(),
+                        TopicStats {
+                            messages: g.messages,
+                            gaps: g.gaps,
+                            missing: g.missing,
+                            skipped: g.skipped,
+                            restarts: g.restarts,
+                        },
+                    )
+                })
+                .collect(),
+            files: self
+                .files
+                .iter()
+                .chain([&self.out.path])
+                .map(|p| p.display().to_string())
+                .collect(),
+        }
+    }
+
+    fn write_stats(&mut self) -> Result<()> {
+        self.stats_seq += 1;
+        let now = self.clock.log_time(None);
+        let h = MessageHeader {
+            channel_id: self.out.stats_channel,
+            sequence: self.stats_seq,
+            log_time: now,
+            publish_time: now,
+        };
+        let body = serde_json::to_vec(&RecorderStatsMessage::from(&self.stats()))?;
+        self.out.w.write_to_known_channel(&h, &body)?;
+        Ok(())
+    }
+
+    /// The 3D view's frames and scene of one snapshot.
+    fn write_derived(&mut self, v: &Snapshot) -> Result<()> {
+        let Some(robot) = &self.robot else {
+            return Ok(());
+        };
+        let s = &v.state;
+        let (at, t) = (self.clock.stamp(s), self.clock.wall(s.header.publish_time_ns));
+        let tfs = foxglove::transforms(robot, s, v.truth.as_ref(), at);
+        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
+        for (channel, body) in [
+            (self.out.tf_channel, serde_json::to_vec(&tfs)?),
+            (self.out.scene_channel, serde_json::to_vec(&scene)?),
+        ] {
+            let h = MessageHeader {
+                channel_id: channel,
+                sequence: self.derived_seq,
+                log_time: at,
+                publish_time: t,
+            };
+            self.out.w.write_to_known_channel(&h, &body)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the last frames and counters and closes the file: every file of the run.
+    pub fn finish(mut self) -> Result<Vec<PathBuf>> {
+        self.end_pass(true)?;
+        self.write_stats()?;
+        self.files.push(finish(self.out)?);
+        Ok(self.files)
+    }
+}
+
+fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Result<Out> {
+    let path = next_free_path(path);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
+    let pairs: Vec<(&str, String)> = meta.iter().map(|(k, v)| (k.as_str(), v.clone())).collect();
+    w.write_metadata(&run_metadata(&pairs))?;
+    let mut channels = Vec::with_capacity(topics.len());
+    for t in topics {
+        let schema = w.add_schema(t.type_name, "jsonschema", &t.schema)?;
+        channels.push(w.add_channel(schema, &t.topic, "json", &BTreeMap::new())?);
+    }
+    let mut add = |name: &str, schema: Vec<u8>, topic: &str| -> Result<u16> {
+        let s = w.add_schema(name, "jsonschema", &schema)?;
+        Ok(w.add_channel(s, topic, "json", &BTreeMap::new())?)
+    };
+    let stats_channel = add(
+        "hexmesh.RecorderStats",
+        schema_of::<RecorderStatsMessage>(),
+        "/hexmesh/recorder/stats",
+    )?;
+    let tf_channel = add(
+        "foxglove.FrameTransforms",
+        schema_of::<foxglove::FrameTransforms>(),
+        "/tf",
+    )?;
+    let scene_channel = add(
+        "foxglove.SceneUpdate",
+        schema_of::<foxglove::SceneUpdate>(),
+        "/scene",
+    )?;
+    tracing::info!(output = %path.display(), "recording");
+    Ok(Out {
+        w,
+        channels,
+        stats_channel,
+        tf_channel,
+        scene_channel,
+        path,
+        opened: Instant::now(),
+    })
+}
+
+fn finish(mut out: Out) -> Result<PathBuf> {
+    out.w.finish()?;
+    let file = out.w.into_inner();
+    file.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+    tracing::info!(output = %out.path.display(), "recording finalised");
+    Ok(out.path)
+}
