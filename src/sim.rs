@@ -58,6 +58,10 @@ pub fn run(a: SimArgs) -> Result<i32> {
         Vec::new(),
     );
     let _ = std::fs::remove_dir_all(&dir);
+    // one process did all of it
+    if let Some(cpu) = summary.cpu_s.remove("plant") {
+        summary.cpu_s.insert("hexmesh sim".into(), cpu);
+    }
     print!("{}", summary.human());
     if let Some(p) = &a.summary_json {
         summary.wall_s = wall_s;

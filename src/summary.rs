@@ -214,8 +214,13 @@ impl Summary {
             }
         };
         if let Ok(rd) = std::fs::read_dir(dir) {
-            for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().to_string();
+            // in name order: the sums over legs are then the same in every run
+            let mut names: Vec<String> = rd
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .collect();
+            names.sort();
+            for name in names {
                 let Some(rest) = name.strip_prefix("leg-ctrl-") else {
                     continue;
                 };
@@ -467,9 +472,13 @@ impl Summary {
         let allocs: u64 = self.steady_allocations.values().map(|v| v.1).sum();
         let loans: u64 = self.steady_allocations.values().map(|v| v.2).sum();
         let cycles: u64 = self.steady_allocations.values().map(|v| v.0).sum();
+        let loans = if loans > 0 {
+            format!(" (+{loans} inside iceoryx2 0.10's loan, one per published sample)")
+        } else {
+            String::new()
+        };
         line(format!(
-            "1 kHz loops:      {allocs} own heap allocations in {cycles} process-cycles after warm-up \
-             (+{loans} inside iceoryx2 0.10's loan, one per published sample)"
+            "1 kHz loops:      {allocs} own heap allocations in {cycles} process-cycles after warm-up{loans}"
         ));
         if !self.leftover_shm.is_empty() {
             line(format!(

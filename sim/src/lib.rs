@@ -20,8 +20,8 @@ use anyhow::{bail, Context, Result};
 use estimator::Estimator;
 use hexmesh_config::{ClockMode, Launch};
 use hexmesh_protocol::{
-    decode, encode_command, encode_obstacles, encode_state, CommandFrame, Frame,
-    COMMAND_FRAME_LEN, OBSTACLES_FRAME_LEN, STATE_FRAME_LEN,
+    decode, encode_command, encode_obstacles, encode_state, CommandFrame, Frame, COMMAND_FRAME_LEN,
+    OBSTACLES_FRAME_LEN, STATE_FRAME_LEN,
 };
 use hexmesh_robot::RobotModel;
 use hexsim::stats::Meter;
@@ -103,6 +103,8 @@ pub struct Sim {
     frame_sent_ns: u64,
     terrain_path: PathBuf,
     steady: alloc_count::SteadyState,
+    /// State frame in to command frame out, in this thread.
+    answer: Box<hexmesh_mesh::Histogram>,
     state_buf: [u8; STATE_FRAME_LEN],
     obstacles_buf: [u8; OBSTACLES_FRAME_LEN],
     command_buf: [u8; COMMAND_FRAME_LEN],
@@ -111,9 +113,13 @@ pub struct Sim {
 /// Why a launch file cannot run in one process.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("{0}: no [plant] section: `hexmesh sim` steps the plant (a real robot runs only as a mesh)")]
+    #[error(
+        "{0}: no [plant] section: `hexmesh sim` steps the plant (a real robot runs only as a mesh)"
+    )]
     NoPlant(String),
-    #[error("{0}: legs on CAN run only as a mesh (`hexmesh launch`): the CAN link is the point of it")]
+    #[error(
+        "{0}: legs on CAN run only as a mesh (`hexmesh launch`): the CAN link is the point of it"
+    )]
     Can(String),
     #[error("{0}: a run in one process needs a finite duration (mesh.duration_s or --duration)")]
     Endless(String),
@@ -231,6 +237,7 @@ impl Sim {
             frame_sent_ns: hexmesh_mesh::now_ns(),
             terrain_path,
             steady: alloc_count::SteadyState::new(100),
+            answer: Box::default(),
             state_buf: [0; STATE_FRAME_LEN],
             obstacles_buf: [0; OBSTACLES_FRAME_LEN],
             command_buf: [0; COMMAND_FRAME_LEN],
@@ -338,6 +345,7 @@ impl Sim {
             .finish_cycle(hexmesh_mesh::now_ns() - arrived, hexmesh_mesh::now_ns())
         {
             encode_command(&c, &mut self.command_buf);
+            self.answer.add(hexmesh_mesh::now_ns() - arrived);
         }
         let mut stats = *self.io.stats();
         stats.header.publish_time_ns = hexmesh_mesh::now_ns();
@@ -407,14 +415,20 @@ impl Sim {
         plant.wall_s = wall_s;
         plant.cpu_s = cpu_s;
         write_json(dir, "plant", &plant)?;
-        let steady = SteadyStats::from(self.steady.result());
+        // one loop for all of it, booked as sensor-io's (the cycle's start and end); what the
+        // caller allocated for the samples (a recording) is not the loop's and not iceoryx2's
+        let steady = SteadyStats {
+            steady_iceoryx2_loan_allocations: 0,
+            ..SteadyStats::from(self.steady.result())
+        };
         let mut io = sensor_io::RunStats::from(self.io.stats());
         io.steady = steady;
         io.robot_time_s = self.io.robot_time_span_ns() as f64 * 1e-9;
         io.last_robot_seq = self.io.last_robot_seq();
         io.robot_missed_commands = self.io.robot_missed_commands();
+        io.answer = self.answer.summary();
         write_json(dir, "sensor-io", &io)?;
-        write_json(dir, "estimator", &steady)?;
+        write_json(dir, "estimator", &SteadyStats::default())?;
         let mut p = self.planner_stats.clone();
         p.stopped_steps = self.planner.stopped_steps;
         p.mapped_obstacles = self.planner.avoidance().map_or(0, |a| a.mapped().len());
@@ -426,7 +440,7 @@ impl Sim {
         for (l, c) in self.legs.iter().enumerate() {
             let s = leg_ctrl::RunStats {
                 leg: *c.stats(),
-                steady,
+                steady: SteadyStats::default(),
             };
             write_json(dir, &format!("leg-ctrl-{l}-sim"), &s)?;
         }

@@ -12,8 +12,8 @@ pub const DERIVED_EVERY: u64 = 20;
 /// Cycles of states and truths kept to match the estimates they are drawn with: topics drain
 /// a whole subscriber buffer (1024) per poll, so they can be apart by two buffers.
 pub const RING: usize = 4096;
-/// Obstacle reports kept (10 Hz: 1.6 s).
-const OBSTACLES: usize = 16;
+/// Obstacle reports kept at most (a mesh whose estimator never publishes).
+const OBSTACLES: usize = RING;
 
 /// A recorded sample: its header, and what it gives the join.
 pub trait Sample {
@@ -42,6 +42,7 @@ impl Sample for TerrainEstimate {
         &self.header
     }
     fn join(&self, j: &mut SceneJoin) {
+        j.newest_estimate = Some(self.header.seq);
         if self.header.seq.is_multiple_of(DERIVED_EVERY) {
             j.want.push(*self);
         }
@@ -66,6 +67,7 @@ impl Sample for Obstacles {
             j.obstacles.pop_front();
         }
         j.obstacles.push_back(*self);
+        j.prune_obstacles();
     }
 }
 
@@ -88,6 +90,10 @@ pub struct SceneJoin {
     /// Whether the domain has a truth topic (the plant): then the view waits for it.
     has_truth: bool,
     newest_state: u64,
+    newest_estimate: Option<u64>,
+    /// Every report a frame still to draw may take: the newest up to the lowest such
+    /// frame's cycle, and all after it (a recorder that fell a buffer behind on the
+    /// estimates has taken many reports ahead of them; a count would drop the one it needs).
     obstacles: VecDeque<Obstacles>,
     /// Estimates of the cycles to draw, waiting for the rest.
     want: Vec<TerrainEstimate>,
@@ -100,8 +106,24 @@ impl SceneJoin {
             truths: vec![None; RING].into_boxed_slice(),
             has_truth,
             newest_state: 0,
-            obstacles: VecDeque::with_capacity(OBSTACLES),
+            newest_estimate: None,
+            obstacles: VecDeque::new(),
             want: Vec::new(),
+        }
+    }
+
+    /// Drops the reports no frame can take any more: those before the newest report up to
+    /// the lowest cycle still to be drawn (a waiting frame, or the next estimate's).
+    fn prune_obstacles(&mut self) {
+        let next = self.newest_estimate.map_or(0, |n| n + 1);
+        let lowest = self
+            .want
+            .iter()
+            .map(|t| t.header.seq)
+            .min()
+            .map_or(next, |w| w.min(next));
+        while self.obstacles.len() > 1 && self.obstacles[1].header.seq <= lowest {
+            self.obstacles.pop_front();
         }
     }
 
@@ -131,6 +153,7 @@ impl SceneJoin {
             }
             !complete
         });
+        self.prune_obstacles();
         out
     }
 }
@@ -184,6 +207,31 @@ mod tests {
         assert_eq!(f[0].truth.map(|t| t.header.seq), Some(40));
         assert_eq!(f[0].obstacles.map(|o| o.header.seq), Some(30));
         assert!(j.ready(false).is_empty(), "drawn once");
+    }
+
+    /// A recorder that fell behind on the estimates takes many reports ahead of them: the one
+    /// a waiting frame needs is kept however many come after it.
+    #[test]
+    fn a_frame_far_behind_the_reports_keeps_its_report() {
+        let mut j = SceneJoin::new(false);
+        obstacles(1800).join(&mut j);
+        state(1880).join(&mut j);
+        state(1881).join(&mut j);
+        estimate(1879).join(&mut j);
+        for k in 19..=40 {
+            obstacles(k * 100).join(&mut j);
+        }
+        estimate(1880).join(&mut j);
+        let f = j.ready(false);
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].obstacles.map(|o| o.header.seq), Some(1800));
+        // once drawn, the reports before the next frame's are dropped
+        estimate(1881).join(&mut j);
+        j.ready(false);
+        assert!(j.obstacles.front().unwrap().header.seq >= 1800);
+        estimate(3900).join(&mut j);
+        j.ready(false);
+        assert_eq!(j.obstacles.front().unwrap().header.seq, 3900);
     }
 
     #[test]

@@ -394,4 +394,3 @@ fn main() -> Result<std::process::ExitCode> {
         std::process::ExitCode::SUCCESS
     })
 }
-

@@ -333,7 +333,10 @@ impl Recording {
             return Ok(());
         };
         let s = &v.state;
-        let (at, t) = (self.clock.stamp(s), self.clock.wall(s.header.publish_time_ns));
+        let (at, t) = (
+            self.clock.stamp(s),
+            self.clock.wall(s.header.publish_time_ns),
+        );
         let tfs = foxglove::transforms(robot, s, v.truth.as_ref(), at);
         let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
         for (channel, body) in [
