@@ -4,7 +4,9 @@
 //!    and over an iceoryx2 event pair (each round trip is two cross-process wake-ups).
 //! 2. The mesh in realtime: plant-to-plant loop latency (state frame out, command frame back).
 //! 3. The mesh in lockstep: cycles per second of wall time.
-//! 4. CPU time per process per second of robot time, from both runs.
+//! 4. The same lockstep work in one process (`hexmesh sim`): the floor of the mesh's cost, with
+//!    and without the recording; the isolation overhead is the mesh's wall time over it.
+//! 5. CPU time per process per second of robot time, from the runs.
 
 use crate::summary::Summary;
 use anyhow::{anyhow, bail, Context, Result};
@@ -333,6 +335,30 @@ fn mesh_run(a: &BenchArgs, clock: &str) -> Result<(Summary, u64)> {
     Ok((s, bytes))
 }
 
+/// `hexmesh sim` of the launch file: the lockstep mesh's work in one process.
+fn sim_run(a: &BenchArgs, record: bool) -> Result<Summary> {
+    let dir = std::env::temp_dir().join(format!("hexmesh-bench-{}-sim", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let summary = dir.join("summary.json");
+    let mut c = Command::new(std::env::current_exe()?);
+    c.arg("sim")
+        .arg(&a.file)
+        .args(["--duration", &a.duration.to_string()])
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdout(Stdio::null());
+    if record {
+        c.arg("--record").arg(dir.join("sim.mcap"));
+    }
+    let status = c.status().context("running hexmesh sim")?;
+    if !status.success() {
+        bail!("hexmesh sim failed: {status}");
+    }
+    let s: Summary = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(s)
+}
+
 /// A realtime run (no recorder) in which leg worker 2 is stopped (SIGSTOP) from 40 % to 80 %
 /// of the run: how precisely sensor-io's gather wait ends at its deadline.
 fn mesh_run_stalled(a: &BenchArgs) -> Result<Summary> {
@@ -415,6 +441,9 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     let (rt, rt_bytes) = mesh_run(&a, "realtime")?;
     println!("mesh in lockstep for {} s of robot time ...", a.duration);
     let (ls, _) = mesh_run(&a, "lockstep")?;
+    println!("the same in one process (hexmesh sim), with and without the recording ...");
+    let sim = sim_run(&a, true)?;
+    let sim_bare = sim_run(&a, false)?;
     println!(
         "mesh in realtime for {} s, leg worker 2 stopped for 40 % of it ...",
         a.duration
@@ -465,6 +494,13 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         ls_rate / 1000.0,
         ls.deadline_misses
     );
+    let x = |v: &Summary| v.robot_s / v.wall_s;
+    let isolation = ls.wall_s / sim.wall_s;
+    println!(
+        "one process: {:.1}x real time recorded, {:.1}x without the recording; the mesh in lockstep takes {isolation:.1}x the one process's wall time (isolation overhead)",
+        x(&sim),
+        x(&sim_bare)
+    );
     println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep");
     let per =
         |v: &Summary, n: &str| v.cpu_s.get(n).copied().unwrap_or(f64::NAN) / v.robot_s * 1000.0;
@@ -473,6 +509,40 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     }
     let total = |v: &Summary| v.cpu_s.values().sum::<f64>() / v.robot_s * 1000.0;
     println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
+    println!(
+        "  {:<44} {:>8} {:>10.1}",
+        "one process (hexmesh sim), recorded",
+        "",
+        total(&sim)
+    );
+    let no_rec = |v: &Summary| {
+        v.cpu_s
+            .iter()
+            .filter(|(k, _)| k.as_str() != "recorder")
+            .map(|(_, c)| c)
+            .sum::<f64>()
+            / v.robot_s
+            * 1000.0
+    };
+    let udp_p50 = udp["p50"].as_f64().unwrap_or(f64::NAN);
+    let loop_us = |k: &str| rt.latency_us.get(k).copied().unwrap_or(f64::NAN);
+    let ratios = serde_json::json!({
+        "loop_p50_over_udp_p50": loop_us("p50") / udp_p50,
+        "loop_p99_over_udp_p50": loop_us("p99") / udp_p50,
+        "loop_p99_over_udp_p99": loop_us("p99") / udp["p99"].as_f64().unwrap_or(f64::NAN),
+        "realtime_cpu_ms_per_robot_s": total(&rt),
+        "realtime_cpu_ms_per_robot_s_without_recorder": no_rec(&rt),
+        "lockstep_x_realtime": x(&ls),
+        "in_process_x_realtime_recorded": x(&sim),
+        "in_process_x_realtime": x(&sim_bare),
+        "isolation_overhead": isolation,
+    });
+    println!(
+        "\nratios: loop p50 {:.1}x and p99 {:.1}x the UDP ping-pong's p50; realtime CPU without the recorder {:.0} ms per robot-s",
+        ratios["loop_p50_over_udp_p50"].as_f64().unwrap_or(f64::NAN),
+        ratios["loop_p99_over_udp_p50"].as_f64().unwrap_or(f64::NAN),
+        no_rec(&rt)
+    );
     print_steps(&steps);
     print_plant(&steps, &plant, &pinned);
     println!(
@@ -486,7 +556,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             .collect();
         let plant: BTreeMap<String, PlantStats> = plant.into_iter().collect();
         let pinned: BTreeMap<String, PlantStats> = pinned.into_iter().collect();
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned });
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned, "in_process": sim, "in_process_unrecorded": sim_bare, "ratios": ratios });
         std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
     }
     Ok(0)

@@ -37,6 +37,26 @@ pub struct ExperimentArgs {
     /// Seed of every run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Run every case in one process (`hexmesh sim`: the same payloads as the lockstep mesh,
+    /// many times faster) instead of as a lockstep mesh.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Robot time of every run, s (default: each experiment's own).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// A lockstep run of `launch`: the mesh (`hexmesh launch --clock lockstep`) or the same work
+/// in one process (`hexmesh sim`).
+fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
+    let mut c = Command::new(exe);
+    if a.in_process {
+        c.arg("sim").arg(launch);
+    } else {
+        c.arg("launch").arg(launch).args(["--clock", "lockstep"]);
+    }
+    c.args(["--seed", &a.seed.to_string()]);
+    c
 }
 
 /// One configuration to run: a launch file, a terrain and edits to the launch text.
@@ -324,11 +344,13 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         let launch = a.out.join(format!("{slug}.toml"));
         std::fs::write(&launch, text)?;
         let summary = a.out.join(format!("{slug}.json"));
-        let status = Command::new(&exe)
-            .arg("launch")
-            .arg(&launch)
-            .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
-            .args(["--duration", "30", "--no-record", "--terrain"])
+        let mut c = lockstep(a, &exe, &launch);
+        if !a.in_process {
+            c.arg("--no-record"); // one process records only when asked
+        }
+        let status = c
+            .args(["--duration", &a.duration.unwrap_or(30.0).to_string()])
+            .arg("--terrain")
             .arg(repo.join(terrain))
             .arg("--summary-json")
             .arg(&summary)
@@ -564,10 +586,17 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 Some(name) => format!("method = \"ic\"\nmethods = {{ {name} = \"{method}\" }}"),
                 None => format!("method = \"{method}\""),
             };
-            let mut text = text.replace("method = \"ic\"", &method_line).replace(
-                "robot = \"robot.toml\"",
-                &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-            );
+            // the launch file goes into --out: its relative paths are made absolute
+            let mut text = text
+                .replace("method = \"ic\"", &method_line)
+                .replace(
+                    "robot = \"robot.toml\"",
+                    &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+                )
+                .replace(
+                    "net = \"posture-net.toml\"",
+                    &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
+                );
             for (from, to) in &case.edits {
                 text = text.replace(from, to);
             }
@@ -576,11 +605,11 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
             std::fs::write(&launch, text)?;
             let rec = a.out.join(format!("{slug}.mcap"));
             eprintln!("experiment: {} with {method} ...", case.name);
-            let status = Command::new(&exe)
-                .arg("launch")
-                .arg(&launch)
-                .args(["--clock", "lockstep", "--seed", &a.seed.to_string()])
-                .args(["--duration", &case.duration.to_string()])
+            let status = lockstep(&a, &exe, &launch)
+                .args([
+                    "--duration",
+                    &a.duration.unwrap_or(case.duration).to_string(),
+                ])
                 .arg("--terrain")
                 .arg(repo.join(case.terrain))
                 .arg("--record")
