@@ -193,6 +193,14 @@ impl Launch {
         let mut seen = HashSet::new();
         for (i, p) in f.process.iter().enumerate() {
             p.validate(i, &c)?;
+            if p.pin_instances && p.cpus.is_empty() && f.mesh.cpus.is_empty() {
+                return Err(c.key_in(
+                    "process",
+                    i,
+                    "process.pin_instances",
+                    "needs a CPU list: the process's `cpus` or the mesh's",
+                ));
+            }
             if !seen.insert(p.name.get_ref().clone()) {
                 return Err(c.at(
                     p.name.span(),

@@ -53,6 +53,25 @@ pub struct MeshSection {
     /// `cyclictest` does; unset leaves the machine's setting.
     #[serde(default)]
     pub cpu_wakeup_latency_us: Option<u32>,
+    /// CPUs every process may run on unless its `[[process]]` says otherwise (set with
+    /// `sched_setaffinity` before exec); empty: wherever the launcher may run.
+    #[serde(default)]
+    pub cpus: Vec<usize>,
+}
+
+/// Largest CPU number a launch file may name (glibc's CPU_SETSIZE).
+pub const MAX_CPU: usize = 1023;
+
+/// A CPU list: CPUs in 0..=MAX_CPU, each once.
+pub(crate) fn check_cpus(cpus: &[usize]) -> Result<(), String> {
+    if let Some(c) = cpus.iter().find(|c| **c > MAX_CPU) {
+        return Err(format!("cpu {c} is not a CPU number (0 to {MAX_CPU})"));
+    }
+    let mut seen = std::collections::HashSet::new();
+    if let Some(c) = cpus.iter().find(|c| !seen.insert(**c)) {
+        return Err(format!("cpu {c} listed twice"));
+    }
+    Ok(())
 }
 
 fn default_stop_timeout() -> f64 {
@@ -95,6 +114,7 @@ impl MeshSection {
         if self.cpu_wakeup_latency_us.is_some_and(|v| v > 10_000) {
             return Err(c.key("mesh.cpu_wakeup_latency_us", "must be in 0..=10000 us"));
         }
+        check_cpus(&self.cpus).map_err(|m| c.key("mesh.cpus", m))?;
         Ok(())
     }
 }

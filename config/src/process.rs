@@ -65,6 +65,29 @@ pub struct ProcessConfig {
     /// stale link of an earlier run is never taken for a new one.
     #[serde(default)]
     pub ready_paths: Vec<String>,
+    /// CPUs this process may run on (set with `sched_setaffinity` before exec); empty: the
+    /// mesh's `cpus`.
+    #[serde(default)]
+    pub cpus: Vec<usize>,
+    /// Instance i runs on the single CPU `cpus[i % len]` (its own or the mesh's list): leg
+    /// workers spread over the cores.
+    #[serde(default)]
+    pub pin_instances: bool,
+}
+
+impl ProcessConfig {
+    /// The CPUs instance `i` may run on, `mesh` the mesh's default list (empty: anywhere).
+    pub fn cpus_of(&self, i: usize, mesh: &[usize]) -> Vec<usize> {
+        let set = if self.cpus.is_empty() {
+            mesh
+        } else {
+            &self.cpus
+        };
+        match (self.pin_instances, set.is_empty()) {
+            (true, false) => vec![set[i % set.len()]],
+            _ => set.to_vec(),
+        }
+    }
 }
 
 fn one() -> Spanned<usize> {
@@ -150,6 +173,8 @@ impl ProcessConfig {
                 "must not be below restart_backoff_s",
             );
         }
+        crate::mesh::check_cpus(&self.cpus)
+            .map_err(|m| c.key_in("process", index, "process.cpus", &m))?;
         if self.binary.get_ref().trim().is_empty() {
             return at(self.binary.span(), "process.binary", "empty binary name");
         }

@@ -248,7 +248,25 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             return Err(bad(e));
         };
         let n = *p.instances.get_ref();
+        let allowed = supervise::allowed_cpus();
         for i in 0..n {
+            let cpus = p.cpus_of(i, &launch.file.mesh.cpus);
+            if let Some(c) = cpus.iter().find(|c| !allowed.contains(c)) {
+                let e = ConfigError::at(
+                    &name,
+                    &launch.text,
+                    p.name.span().start,
+                    if p.cpus.is_empty() {
+                        "mesh.cpus"
+                    } else {
+                        "process.cpus"
+                    },
+                    format!(
+                        "cpu {c} is not available here (this machine lets hexmesh run on cpus {allowed:?})"
+                    ),
+                );
+                return Err(bad(e));
+            }
             let pname = if n > 1 {
                 format!("{}-{i}", p.name.get_ref())
             } else {
@@ -259,6 +277,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
                 cfg: p.clone(),
                 exe: exe.clone(),
                 instance: (n > 1).then_some(i),
+                cpus,
                 child: None,
                 ready: Arc::new(AtomicBool::new(false)),
                 restarts: 0,
@@ -401,7 +420,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     );
     summary.add_cpu(cpu);
     summary.restart_log = restart_log;
-    print!("{}", summary.human());
+    // a closed stdout (the caller went away) must not turn a clean stop into a panic
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.human().as_bytes());
     if let Some(p) = &args.summary_json {
         std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
     }

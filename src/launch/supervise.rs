@@ -10,6 +10,8 @@ pub(crate) struct Proc {
     pub(crate) cfg: ProcessConfig,
     pub(crate) exe: PathBuf,
     pub(crate) instance: Option<usize>,
+    /// The CPUs it may run on (empty: wherever the launcher may).
+    pub(crate) cpus: Vec<usize>,
     pub(crate) child: Option<Child>,
     pub(crate) ready: Arc<AtomicBool>,
     pub(crate) restarts: u32,
@@ -44,6 +46,39 @@ pub fn die_with_parent(cmd: &mut Command) {
             Ok(())
         });
     }
+}
+
+/// The child runs only on `cpus`: set between fork and exec, so that every thread it
+/// starts inherits it.
+fn pin(cmd: &mut Command, cpus: &[usize]) {
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET stays inside it (cpus < 1024,
+    // checked at load).
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for c in cpus {
+        unsafe { libc::CPU_SET(*c, &mut set) };
+    }
+    // SAFETY: sched_setaffinity is a plain syscall, async-signal-safe.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// The CPUs this process may run on.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a valid out-pointer of the size given.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0
+    {
+        return Vec::new();
+    }
+    (0..1024)
+        .filter(|c| unsafe { libc::CPU_ISSET(*c, &set) })
+        .collect()
 }
 
 /// "exit code N" or "signal N (NAME)".
@@ -120,6 +155,9 @@ pub(crate) fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>)
     // SIGTERM and stops as on Ctrl-C. The signal follows the thread that forked: every spawn
     // runs on the launcher's main thread, which lives as long as the launcher.
     die_with_parent(&mut cmd);
+    if !p.cpus.is_empty() {
+        pin(&mut cmd, &p.cpus);
+    }
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;
