@@ -45,6 +45,9 @@ pub struct Summary {
     pub dead_nodes_cleaned: u64,
     /// CPU seconds per process over the run (the plant's from its own accounting).
     pub cpu_s: BTreeMap<String, f64>,
+    /// Voluntary context switches (wake-ups from a wait) per process over the run, start-up
+    /// included (the plant's from its own accounting).
+    pub wakeups: BTreeMap<String, u64>,
     /// Per 1 kHz loop after its warm-up: (cycles, own heap allocations, iceoryx2 loan allocations).
     pub steady_allocations: BTreeMap<String, (u64, u64, u64)>,
     pub leftover_shm: Vec<String>,
@@ -147,6 +150,7 @@ impl Summary {
             s.min_clearance_m = p.min_clearance_m;
             s.max_tilt_deg = p.max_tilt_deg;
             s.cpu_s.insert("plant".into(), p.cpu_s);
+            s.wakeups.insert("plant".into(), p.wakeups);
             let l = &p.latency_ns;
             for (k, v) in [
                 ("p50", l.p50),
@@ -451,6 +455,21 @@ impl Summary {
         }
         let l = |k: &str| self.latency_us.get(k).copied().unwrap_or(0.0);
         line(format!("loop latency:     p50 {:.0} us  p99 {:.0} us  p99.9 {:.0} us  max {:.0} us (state out -> command back)", l("p50"), l("p99"), l("p999"), l("max")));
+        if self.cycles > 0 && !self.wakeups.is_empty() {
+            let per = |w: u64| w as f64 / self.cycles as f64;
+            let total: u64 = self.wakeups.values().sum();
+            let top: Vec<String> = self
+                .wakeups
+                .iter()
+                .filter(|(n, _)| n.as_str() == "sensor-io" || n.as_str() == "plant")
+                .map(|(n, w)| format!("{n} {:.1}", per(*w)))
+                .collect();
+            line(format!(
+                "wake-ups:         {:.1} per cycle for the mesh ({}; start-up included)",
+                per(total),
+                top.join(", ")
+            ));
+        }
         match &self.recording {
             Some(p) => {
                 let total: u64 = self.messages.values().sum();

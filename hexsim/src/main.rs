@@ -15,7 +15,7 @@ use hexmesh_protocol::{
 };
 use hexmesh_robot::RobotModel;
 use hexsim::can::PlantCan;
-use hexsim::stats::{process_cpu_s, Meter};
+use hexsim::stats::{process_cpu_s, process_wakeups, Meter};
 use hexsim::terrain::Terrain;
 use hexsim::{Plant, CYCLE_NS};
 use ipc_types::{names, GroundTruth};
@@ -232,6 +232,7 @@ fn main() -> Result<()> {
     stats.can = can.map(|c| c.stats);
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.cpu_s = process_cpu_s();
+    stats.wakeups = process_wakeups();
     tracing::info!(
         cycles = n,
         missed = stats.missed_commands,

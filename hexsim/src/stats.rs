@@ -42,6 +42,9 @@ pub struct RunStats {
     pub end_truth: EndTruth,
     /// CPU seconds of this process.
     pub cpu_s: f64,
+    /// Its voluntary context switches (wake-ups from a wait).
+    #[serde(default)]
+    pub wakeups: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -197,6 +200,14 @@ impl Meter {
         };
         stats
     }
+}
+
+/// Voluntary context switches of this process so far.
+pub fn process_wakeups() -> u64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    u.ru_nvcsw as u64
 }
 
 /// CPU seconds (user and system) of this process so far.

@@ -2,7 +2,10 @@
 //! mesh's services with the capacities from the launch file, the readiness line, and the
 //! termination flag. No control logic lives here.
 
+pub mod gather;
 pub mod ring;
+
+pub use gather::Gather;
 
 pub use ring::SeqRing;
 
@@ -59,6 +62,8 @@ pub struct Shell {
     pub launch: Launch,
     pub clock: ClockMode,
     pub seed: u64,
+    /// The iceoryx2 domain ("" = iceoryx2's default).
+    pub domain: String,
     pub node: Node<ipc::Service>,
     pub run_dir: Option<PathBuf>,
     stop: Arc<AtomicBool>,
@@ -162,6 +167,7 @@ impl Shell {
             launch,
             clock,
             seed,
+            domain: domain.clone(),
             node,
             run_dir: args.run_dir.clone(),
             stop,

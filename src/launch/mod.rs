@@ -8,7 +8,7 @@ mod logs;
 mod supervise;
 
 pub use accounting::cpu_seconds;
-use accounting::{cpu_times, self_cpu};
+use accounting::{cpu_times, self_cpu, wakeups};
 use domain::{cpu_wakeup_latency, lock_global_mgmt, udp_ports};
 pub use domain::{create_services, leftover_shm, DomainLock};
 use logs::{LogForwarder, LOG_TX};
@@ -397,6 +397,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         );
     }
     let mut cpu = cpu_times(&procs);
+    let woken = wakeups(&procs);
     stop_all(
         &mut procs,
         Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
@@ -407,6 +408,8 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
     drop(services);
     drop(node);
+    // the leg workers' command counter (hexmesh_mesh::gather) goes with the mesh
+    hexmesh_mesh::Gather::remove(&domain);
     let leftover = leftover_shm(&domain);
     let wall_s = started.elapsed().as_secs_f64();
     let mut summary = Summary::collect(
@@ -419,6 +422,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         leftover,
     );
     summary.add_cpu(cpu);
+    summary.wakeups.extend(woken);
     summary.restart_log = restart_log;
     // a closed stdout (the caller went away) must not turn a clean stop into a panic
     let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.human().as_bytes());

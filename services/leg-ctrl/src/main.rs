@@ -41,6 +41,8 @@ fn main() -> Result<()> {
     let state_ev = shell.listener(names::EV_STATE)?;
     let cmd_pub = shell.publisher::<LegCommand>(names::LEG_COMMAND[args.leg])?;
     let cmd_ev = shell.notifier(names::EV_COMMAND)?;
+    // sensor-io is woken once a cycle, by the worker whose command completes it
+    let gather = hexmesh_mesh::Gather::open(&shell.domain)?;
     let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
     let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32, shell.seed);
     tracing::info!(leg = args.leg, method = ?ctrl.method(), inner = cfg.inner.enabled, "leg worker running");
@@ -71,9 +73,11 @@ fn main() -> Result<()> {
         });
         cmd.header.publish_time_ns = now_ns();
         publish(&cmd_pub, cmd)?;
-        cmd_ev
-            .notify_with_custom_event_id(EventId::new(args.leg))
-            .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        if gather.report(n, LEGS as u64) {
+            cmd_ev
+                .notify_with_custom_event_id(EventId::new(args.leg))
+                .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        }
         steady.cycle(n);
     }
     let stats = leg_ctrl::RunStats {

@@ -55,6 +55,8 @@ fn main() -> Result<()> {
     let obstacles_pub = shell.publisher::<Obstacles>(names::OBSTACLES)?;
     let state_ev = shell.notifier(names::EV_STATE)?;
     let command_ev = shell.listener(names::EV_COMMAND)?;
+    // the leg workers count their commands here; the one completing a cycle notifies
+    let gather = hexmesh_mesh::Gather::open(&shell.domain)?;
     let commands = names::LEG_COMMAND
         .iter()
         .map(|n| shell.subscriber::<LegCommand>(n, 8))
@@ -239,6 +241,7 @@ fn main() -> Result<()> {
             state.can_faults = can_faults;
             state.can_errors = cl.errors().min(u32::MAX as u64) as u32;
         }
+        gather.open_cycle(state.header.seq);
         publish(&state_pub, state)?;
         state_ev
             .notify()
