@@ -501,14 +501,37 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         x(&sim),
         x(&sim_bare)
     );
-    println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep");
+    println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep   realtime wake-ups per cycle");
     let per =
         |v: &Summary, n: &str| v.cpu_s.get(n).copied().unwrap_or(f64::NAN) / v.robot_s * 1000.0;
+    let woken = |n: &str| {
+        rt.wakeups
+            .get(n)
+            .map_or(f64::NAN, |w| *w as f64 / rt.cycles.max(1) as f64)
+    };
     for n in rt.cpu_s.keys() {
-        println!("  {n:<44} {:>8.1} {:>10.1}", per(&rt, n), per(&ls, n));
+        println!(
+            "  {n:<44} {:>8.1} {:>10.1} {:>10.2}",
+            per(&rt, n),
+            per(&ls, n),
+            woken(n)
+        );
     }
     let total = |v: &Summary| v.cpu_s.values().sum::<f64>() / v.robot_s * 1000.0;
-    println!("  {:<44} {:>8.1} {:>10.1}", "all", total(&rt), total(&ls));
+    let mesh_wakeups = rt
+        .wakeups
+        .iter()
+        .filter(|(n, _)| !n.contains("launcher"))
+        .map(|(_, w)| *w)
+        .sum::<u64>() as f64
+        / rt.cycles.max(1) as f64;
+    println!(
+        "  {:<44} {:>8.1} {:>10.1} {:>10.2}",
+        "all",
+        total(&rt),
+        total(&ls),
+        mesh_wakeups
+    );
     println!(
         "  {:<44} {:>8} {:>10.1}",
         "one process (hexmesh sim), recorded",
@@ -536,6 +559,8 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         "in_process_x_realtime_recorded": x(&sim),
         "in_process_x_realtime": x(&sim_bare),
         "isolation_overhead": isolation,
+        "realtime_wakeups_per_cycle": mesh_wakeups,
+        "realtime_wakeups_per_cycle_by_process": rt.wakeups.iter().map(|(n, w)| (n.clone(), *w as f64 / rt.cycles.max(1) as f64)).collect::<BTreeMap<_, _>>(),
     });
     println!(
         "\nratios: loop p50 {:.1}x and p99 {:.1}x the UDP ping-pong's p50; realtime CPU without the recorder {:.0} ms per robot-s",

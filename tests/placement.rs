@@ -85,7 +85,8 @@ fn every_process_runs_where_the_launch_file_places_it() {
 #[test]
 fn placements_the_machine_cannot_take_are_refused() {
     let none = machine_cpus().last().unwrap() + 1;
-    let cases: Vec<(&str, Box<dyn Fn(String) -> String>, String)> = vec![
+    type Edit = Box<dyn Fn(String) -> String>;
+    let cases: Vec<(&str, Edit, String)> = vec![
         (
             "cpus-absent",
             Box::new(move |t| place(&t, "planner", &format!("cpus = [{none}]"))),

@@ -161,7 +161,8 @@ fn one_process_runs_are_reproducible() {
 
 #[test]
 fn launch_files_it_cannot_stand_in_for_are_refused() {
-    let cases: [(&str, &str, fn(String) -> String, &str); 3] = [
+    type Edit = fn(String) -> String;
+    let cases: [(&str, &str, Edit, &str); 3] = [
         ("sim-can", "launch-can.toml", |t| t, "CAN"),
         (
             "sim-endless",

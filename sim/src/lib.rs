@@ -300,7 +300,7 @@ impl Sim {
         } else {
             None
         };
-        debug_assert!(TERRAIN_DELAY == 1, "one estimate is kept");
+        const { assert!(TERRAIN_DELAY == 1, "one estimate is kept") };
         let obstacles = self
             .reports
             .iter()
@@ -368,7 +368,7 @@ impl Sim {
         if let Some(m) = &mut self.meter {
             self.frame.missed_commands = m.stats_mut().missed_commands as u32;
         }
-        if self.frame.seq % self.vision_period == 0 {
+        if self.frame.seq.is_multiple_of(self.vision_period) {
             encode_obstacles(&self.plant.detect(), &mut self.obstacles_buf);
             if let Some(m) = &mut self.meter {
                 m.stats_mut().obstacle_frames += 1;

@@ -1,0 +1,70 @@
+//! Every experiment runs as shipped: short smoke runs of `rig` and `posture` in one process and
+//! of `robot` through the lockstep mesh (its launch files are written into `--out`, away from
+//! the repository: every relative path in them must be made absolute).
+
+mod common;
+
+use common::*;
+use std::path::Path;
+use std::process::Command;
+
+fn experiment(which: &str, out: &Path, extra: &[&str]) {
+    let st = Command::new(hexmesh())
+        .current_dir(repo())
+        .args(["experiment", which, "--out"])
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "experiment {which}: {}\n{}",
+        String::from_utf8_lossy(&st.stdout),
+        String::from_utf8_lossy(&st.stderr)
+    );
+}
+
+fn csv_rows(p: &Path) -> usize {
+    std::fs::read_to_string(p).unwrap().lines().count() - 1
+}
+
+fn out_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("hexmesh-exp-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn rig_runs_in_one_process() {
+    let out = out_dir("rig");
+    experiment(
+        "rig",
+        &out,
+        &["--in-process", "--duration", "10", "--methods", "ic,af"],
+    );
+    // three grounds, two force profiles, two methods
+    assert_eq!(csv_rows(&out.join("rig.csv")), 12);
+    assert!(out.join("rig-foam-ramp.png").is_file());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn robot_runs_through_the_mesh() {
+    let _one = exclusive();
+    let out = out_dir("robot");
+    experiment("robot", &out, &["--duration", "3", "--methods", "ic"]);
+    // hard and soft ground, every leg or RR alone
+    assert_eq!(csv_rows(&out.join("robot.csv")), 4);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn posture_runs_in_one_process() {
+    let out = out_dir("posture");
+    experiment("posture", &out, &["--in-process", "--duration", "2"]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("posture.json")).unwrap()).unwrap();
+    assert!(v["grid"].as_array().unwrap().len() >= 70, "{}", v["grid"]);
+    assert_eq!(v["planner"].as_array().unwrap().len(), 2);
+    let _ = std::fs::remove_dir_all(&out);
+}
