@@ -4,15 +4,26 @@ mod common;
 
 use common::*;
 
-/// A 90 s lockstep walk with the shipped launch file: in swing, the PD's share of the inner
+/// A 90 s lockstep walk with the shipped launch file, in one process (`hexmesh sim`, the
+/// lockstep mesh's payloads bit for bit: tests/sim.rs): in swing, the PD's share of the inner
 /// loop's command falls by at least 80 % from the first 5 s to the last, and the joint error
 /// does not grow.
 #[test]
 fn the_network_takes_over_from_the_pd_on_the_plant() {
-    let _one = exclusive();
     let m = TestMesh::new("inner-loop", 41900, |t| t);
-    let out = m.run(&["--clock", "lockstep", "--duration", "90", "--no-record"]);
-    assert_eq!(out.status.code(), Some(0));
+    let out = std::process::Command::new(hexmesh())
+        .arg("sim")
+        .arg(&m.launch)
+        .args(["--duration", "90", "--summary-json"])
+        .arg(m.summary_path())
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s = m.summary();
     assert_eq!(s["deadline_misses"], 0);
     let i = &s["inner_loop"];

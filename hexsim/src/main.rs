@@ -54,6 +54,38 @@ fn sleep_until(ns: u64) {
     {}
 }
 
+/// `SIOCGSTAMPNS` of linux/sockios.h (the libc crate does not name it for Linux): the
+/// arrival time of the last datagram read. Its first call turns the stamping on (and finds
+/// no datagram yet); `SO_TIMESTAMPNS` would instead move the stamp into a control message.
+const SIOCGSTAMPNS: libc::c_ulong = 0x8907;
+
+/// Has the kernel stamp every datagram of `fd` as it arrives.
+fn stamp_arrivals(fd: i32) {
+    let _ = rx_stamp(fd);
+}
+
+/// When the last datagram read from `fd` arrived, as host monotonic ns (the kernel stamps
+/// CLOCK_REALTIME; the offset to CLOCK_MONOTONIC is read now).
+fn rx_stamp(fd: i32) -> Option<u64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: SIOCGSTAMPNS writes one timespec.
+    if unsafe { libc::ioctl(fd, SIOCGSTAMPNS as _, &mut ts) } != 0 {
+        return None;
+    }
+    let mut rt = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut rt) };
+    let ns = |t: libc::timespec| t.tv_sec as i128 * 1_000_000_000 + t.tv_nsec as i128;
+    let age = ns(rt) - ns(ts);
+    (age >= 0).then(|| now_ns().saturating_sub(age as u64))
+}
+
 /// The truth sample stamped with the host clock.
 fn stamped(mut t: GroundTruth) -> GroundTruth {
     t.header.publish_time_ns = now_ns();
@@ -144,12 +176,18 @@ fn main() -> Result<()> {
     // be rounded up to the kernel tick (a 700 us SO_RCVTIMEO blocked 8-12 ms here)
     sock.set_nonblocking(true)?;
     let fd = std::os::fd::AsRawFd::as_raw_fd(&sock);
+    stamp_arrivals(fd);
     while n < cycles && !shell.stopping() {
         let due = tick + CYCLE_NS;
         let deadline = match clock {
             ClockMode::Realtime => due,
             ClockMode::Lockstep => sent + lockstep_timeout_ns,
         };
+        if clock == ClockMode::Realtime {
+            // the command is due by the tick: sleep until then and take what arrived (one
+            // wake-up a cycle, not two); its arrival time is the kernel's receive stamp
+            sleep_until(due);
+        }
         let mut answered = false;
         loop {
             match sock.recv(&mut inb) {
@@ -167,7 +205,11 @@ fn main() -> Result<()> {
                             }
                             pc.apply(&mut c);
                         }
-                        meter.answered(now_ns() - sent);
+                        let arrived = match clock {
+                            ClockMode::Realtime => rx_stamp(fd).unwrap_or_else(now_ns),
+                            ClockMode::Lockstep => now_ns(),
+                        };
+                        meter.answered(arrived.saturating_sub(sent));
                         plant.apply(&c);
                         answered = true;
                         break;
