@@ -47,6 +47,11 @@ fn main() -> Result<()> {
     let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32, shell.seed);
     tracing::info!(leg = args.leg, method = ?ctrl.method(), inner = cfg.inner.enabled, "leg worker running");
     let mut steady = alloc_count::SteadyState::new(100);
+    // the notifier connects to its listeners on its first notify (allocating): do it now, not
+    // in the loop, where a worker may complete its first cycle long after the warm-up
+    cmd_ev
+        .notify_with_custom_event_id(EventId::new(args.leg))
+        .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
     shell.ready();
 
     while !shell.stopping() {
