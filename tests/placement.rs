@@ -23,6 +23,15 @@ fn allowed_list(pid: i32) -> Vec<usize> {
     out
 }
 
+/// The launch text without its `cpus` lines.
+fn unplaced(text: &str) -> String {
+    text.lines()
+        .filter(|l| !l.starts_with("cpus = "))
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n"
+}
+
 fn machine_cpus() -> Vec<usize> {
     allowed_list(std::process::id() as i32)
 }
@@ -41,7 +50,7 @@ fn every_process_runs_where_the_launch_file_places_it() {
     let cpus = machine_cpus();
     let (first, last) = (cpus[0], *cpus.last().unwrap());
     let m = TestMesh::new("placement", 42690, |t| {
-        let t = t.replace(
+        let t = unplaced(&t).replace(
             "cpu_wakeup_latency_us = 0",
             &format!("cpu_wakeup_latency_us = 0\ncpus = [{first}]"),
         );
@@ -114,7 +123,8 @@ fn placements_the_machine_cannot_take_are_refused() {
         ),
     ];
     for (i, (name, edit, says)) in cases.into_iter().enumerate() {
-        let m = TestMesh::new(name, 42700 + 2 * i as u16, edit);
+        // the shipped placement taken out first
+        let m = TestMesh::new(name, 42700 + 2 * i as u16, |t| edit(unplaced(&t)));
         let out = m.run(&["--check"]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {err}");
