@@ -68,6 +68,17 @@ fn pin(cmd: &mut Command, cpus: &[usize]) {
     }
 }
 
+/// SCHED_FIFO `prio` for the process `pid` (its main thread, where the loop runs).
+fn set_fifo(name: &str, pid: i32, prio: i32) {
+    let param = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: a plain syscall on our child's pid.
+    if unsafe { libc::sched_setscheduler(pid, libc::SCHED_FIFO, &param) } != 0 {
+        tracing::warn!(%name, "cannot set SCHED_FIFO {prio} (needs root or CAP_SYS_NICE)");
+    }
+}
+
 /// The CPUs this process may run on.
 pub fn allowed_cpus() -> Vec<usize> {
     // SAFETY: a valid out-pointer of the size given.
@@ -175,9 +186,19 @@ pub(crate) fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>)
     let ready = Arc::new(AtomicBool::new(false));
     p.ready = ready.clone();
     let name = p.name.clone();
+    let pid = child.id() as i32;
+    // SCHED_FIFO from the ready line on: a process starting (or restarting beside a running
+    // mesh) sets itself up at normal priority, below the 1 kHz path on its core. A tool that
+    // prints no ready line gets it at once. Lockstep has no deadline: real-time priorities
+    // would only starve the other stages.
+    let fifo = (p.cfg.rt_priority > 0 && realtime).then_some(p.cfg.rt_priority);
+    let fifo_on_ready = fifo.filter(|_| p.cfg.ready_paths.is_empty());
     std::thread::spawn(move || {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             if line == "hexmesh:ready" {
+                if let Some(prio) = fifo_on_ready {
+                    set_fifo(&name, pid, prio);
+                }
                 ready.store(true, Ordering::Relaxed);
             } else {
                 // a closed stdout (`hexmesh launch | head`) must not kill the forwarder
@@ -185,23 +206,14 @@ pub(crate) fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>)
             }
         }
     });
-    let pid = child.id() as i32;
-    // SAFETY: plain syscalls on our child's pid.
-    unsafe {
-        if p.cfg.nice != 0
-            && libc::setpriority(libc::PRIO_PROCESS, pid as libc::id_t, p.cfg.nice) != 0
-        {
-            tracing::warn!(name = %p.name, "cannot set nice {}", p.cfg.nice);
-        }
-        // lockstep has no deadline: real-time priorities would only starve the other stages
-        if p.cfg.rt_priority > 0 && realtime {
-            let param = libc::sched_param {
-                sched_priority: p.cfg.rt_priority,
-            };
-            if libc::sched_setscheduler(pid, libc::SCHED_FIFO, &param) != 0 {
-                tracing::warn!(name = %p.name, "cannot set SCHED_FIFO {} (needs root or CAP_SYS_NICE)", p.cfg.rt_priority);
-            }
-        }
+    // SAFETY: a plain syscall on our child's pid.
+    if p.cfg.nice != 0
+        && unsafe { libc::setpriority(libc::PRIO_PROCESS, pid as libc::id_t, p.cfg.nice) } != 0
+    {
+        tracing::warn!(name = %p.name, "cannot set nice {}", p.cfg.nice);
+    }
+    if let (Some(prio), false) = (fifo, p.cfg.ready_paths.is_empty()) {
+        set_fifo(&p.name, pid, prio);
     }
     tracing::debug!(name = %p.name, pid, "started");
     p.child = Some(child);

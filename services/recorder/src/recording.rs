@@ -260,26 +260,34 @@ impl Recording {
     }
 
     /// Ends a pass over the samples: writes the 3D view's frames now complete (`last`: nothing
-    /// more is coming), and every second the counters, a closed chunk (a killed recorder loses
-    /// at most this second) and, when due, the next file.
+    /// more is coming, and no new file is started), and every second the counters, a closed
+    /// chunk (a killed recorder loses at most this second) and, when due, the next file.
     pub fn end_pass(&mut self, last: bool) -> Result<()> {
-        for p in self.join.ready(last) {
-            self.derived_seq += 1;
-            self.write_derived(&p)?;
-        }
-        if self.last_flush.elapsed().as_secs_f64() >= 1.0 {
+        self.write_frames(last)?;
+        if !last && self.last_flush.elapsed().as_secs_f64() >= 1.0 {
             self.write_stats()?;
             self.out.w.flush()?;
-            self.last_flush = Instant::now();
+            // one instant for the flush and the next file's start: a file of `every_s` is
+            // then due at the flush `every_s` later, not one flush after
+            let now = Instant::now();
+            self.last_flush = now;
             let size = std::fs::metadata(&self.out.path).map_or(0, |m| m.len());
-            if self
-                .rotation
-                .due(self.out.opened.elapsed().as_secs_f64(), size)
-            {
-                let next = open_out(&self.base, &self.meta, &self.topics)?;
+            let open_s = now.duration_since(self.out.opened).as_secs_f64();
+            if self.rotation.due(open_s, size) {
+                let mut next = open_out(&self.base, &self.meta, &self.topics)?;
+                next.opened = now;
                 let done = std::mem::replace(&mut self.out, next);
                 self.files.push(finish(done)?);
             }
+        }
+        Ok(())
+    }
+
+    /// The 3D view's frames now complete (`last`: all of them, nothing more is coming).
+    fn write_frames(&mut self, last: bool) -> Result<()> {
+        for p in self.join.ready(last) {
+            self.derived_seq += 1;
+            self.write_derived(&p)?;
         }
         Ok(())
     }
