@@ -46,6 +46,19 @@ pub struct ExperimentArgs {
     pub duration: Option<f64>,
 }
 
+/// A shipped launch text with its robot and posture-network paths made absolute: the runs'
+/// launch files go into `--out`, away from the repository `repo`.
+fn absolute_paths(text: &str, repo: &Path) -> String {
+    text.replace(
+        "robot = \"robot.toml\"",
+        &format!("robot = \"{}\"", repo.join("robot.toml").display()),
+    )
+    .replace(
+        "net = \"posture-net.toml\"",
+        &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
+    )
+}
+
 /// A lockstep run of `launch`: the mesh (`hexmesh launch --clock lockstep`) or the same work
 /// in one process (`hexmesh sim`).
 fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
@@ -331,15 +344,7 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     let heights = [0.3, 0.35, 0.4, 0.45, 0.5];
     let pitches: [f64; 7] = [0.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0];
     let mut rows = Vec::new();
-    let base = std::fs::read_to_string(repo.join("launch.toml"))?
-        .replace(
-            "robot = \"robot.toml\"",
-            &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-        )
-        .replace(
-            "net = \"posture-net.toml\"",
-            &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
-        );
+    let base = absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo);
     let run = |slug: &str, text: &str, terrain: &str| -> Result<(bool, Value)> {
         let launch = a.out.join(format!("{slug}.toml"));
         std::fs::write(&launch, text)?;
@@ -586,17 +591,7 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 Some(name) => format!("method = \"ic\"\nmethods = {{ {name} = \"{method}\" }}"),
                 None => format!("method = \"{method}\""),
             };
-            // the launch file goes into --out: its relative paths are made absolute
-            let mut text = text
-                .replace("method = \"ic\"", &method_line)
-                .replace(
-                    "robot = \"robot.toml\"",
-                    &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-                )
-                .replace(
-                    "net = \"posture-net.toml\"",
-                    &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
-                );
+            let mut text = absolute_paths(&text, &repo).replace("method = \"ic\"", &method_line);
             for (from, to) in &case.edits {
                 text = text.replace(from, to);
             }

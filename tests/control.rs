@@ -11,19 +11,9 @@ use common::*;
 #[test]
 fn the_network_takes_over_from_the_pd_on_the_plant() {
     let m = TestMesh::new("inner-loop", 41900, |t| t);
-    let out = std::process::Command::new(hexmesh())
-        .arg("sim")
-        .arg(&m.launch)
-        .args(["--duration", "90", "--summary-json"])
-        .arg(m.summary_path())
-        .output()
-        .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let summary = m.summary_path().display().to_string();
+    let out = m.sim(&["--duration", "90", "--summary-json", &summary]);
+    assert_eq!(out.status.code(), Some(0));
     let s = m.summary();
     assert_eq!(s["deadline_misses"], 0);
     let i = &s["inner_loop"];

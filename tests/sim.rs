@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Instant;
 
 fn compare(a: &Path, b: &Path) -> (bool, String) {
@@ -21,23 +21,6 @@ fn compare(a: &Path, b: &Path) -> (bool, String) {
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).to_string(),
     )
-}
-
-fn sim(m: &TestMesh, extra: &[&str]) -> std::process::Output {
-    let out = Command::new(hexmesh())
-        .arg("sim")
-        .arg(&m.launch)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
-    eprintln!(
-        "--- sim stdout\n{}\n--- sim stderr\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 /// The same run through the mesh (eleven processes) and in one process: equal recordings.
@@ -69,7 +52,7 @@ fn same_payloads(name: &str, file: &str, port: u16, terrain: Option<&str>, secon
     ]);
     let sim_args: Vec<&str> = sim_args.iter().map(|s| s.as_str()).collect();
     let t0 = Instant::now();
-    assert_eq!(sim(&m, &sim_args).status.code(), Some(0));
+    assert_eq!(m.sim(&sim_args).status.code(), Some(0));
     let sim_wall = t0.elapsed().as_secs_f64();
     eprintln!("{name}: mesh {mesh_wall:.2} s, one process {sim_wall:.2} s (wall, with recording)");
 
@@ -121,17 +104,14 @@ fn one_process_runs_are_reproducible() {
         .iter()
         .map(|tag| {
             let p = m.dir.join(format!("{tag}.mcap"));
-            let out = sim(
-                &m,
-                &[
-                    "--duration",
-                    "3",
-                    "--seed",
-                    "11",
-                    "--record",
-                    p.to_str().unwrap(),
-                ],
-            );
+            let out = m.sim(&[
+                "--duration",
+                "3",
+                "--seed",
+                "11",
+                "--record",
+                p.to_str().unwrap(),
+            ]);
             assert_eq!(out.status.code(), Some(0));
             p
         })
@@ -142,17 +122,14 @@ fn one_process_runs_are_reproducible() {
     assert_eq!(c["ok"], true, "{c}");
     // another seed is another run
     let p = m.dir.join("c.mcap");
-    sim(
-        &m,
-        &[
-            "--duration",
-            "3",
-            "--seed",
-            "12",
-            "--record",
-            p.to_str().unwrap(),
-        ],
-    );
+    m.sim(&[
+        "--duration",
+        "3",
+        "--seed",
+        "12",
+        "--record",
+        p.to_str().unwrap(),
+    ]);
     assert!(
         !compare(&recs[0], &p).0,
         "seed 12 recorded the same as seed 11"
@@ -174,7 +151,7 @@ fn launch_files_it_cannot_stand_in_for_are_refused() {
     ];
     for (i, (name, file, edit, says)) in cases.into_iter().enumerate() {
         let m = TestMesh::from_file(name, file, 42670 + 2 * i as u16, edit);
-        let out = sim(&m, &[]);
+        let out = m.sim(&[]);
         assert_eq!(out.status.code(), Some(2), "{name}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(says), "{name}: {err}");

@@ -32,8 +32,8 @@ use ipc_types::{
     PLAN_LEAD, TERRAIN_DELAY,
 };
 use leg_ctrl::{LegController, LegInputs};
-use planner::{Planner, PlannerInputs};
-use sensor_io::{to_obstacles, SensorIo, SessionRules};
+use planner::{ObstacleReports, Planner, PlannerInputs};
+use sensor_io::{SensorIo, SessionRules};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
@@ -63,6 +63,20 @@ pub enum Published<'a> {
 }
 
 impl Published<'_> {
+    /// Its place in [`recorder::recording::mesh_services`]: state, stats, estimate, truth,
+    /// obstacles, the log, six setpoints, six commands.
+    fn ordinal(&self) -> usize {
+        match self {
+            Published::State(_) => 0,
+            Published::IoStats(_) => 1,
+            Published::Estimate(_) => 2,
+            Published::Truth(_) => 3,
+            Published::Obstacles(_) => 4,
+            Published::Setpoint(l, _) => 6 + l,
+            Published::Command(l, _) => 6 + LEGS + l,
+        }
+    }
+
     /// The iceoryx2 service the mesh publishes this sample on.
     pub fn service(&self) -> &'static str {
         use ipc_types::names;
@@ -80,7 +94,6 @@ impl Published<'_> {
 
 /// The mesh in one thread.
 pub struct Sim {
-    pub clock_name: &'static str,
     seed: u64,
     cycles: u64,
     n: u64,
@@ -97,8 +110,8 @@ pub struct Sim {
     last_estimate: Option<TerrainEstimate>,
     /// Setpoints by the cycle they are for, slot `cycle % PLAN_RING`.
     plans: [Option<[LegSetpoint; LEGS]>; PLAN_RING],
-    /// The last few obstacle reports, newest first (the planner's shell keeps four).
-    reports: [Option<Obstacles>; 4],
+    /// The planner's obstacle reports (the rule its shell uses).
+    reports: ObstacleReports,
     planner_stats: planner::RunStats,
     frame_sent_ns: u64,
     terrain_path: PathBuf,
@@ -217,7 +230,6 @@ impl Sim {
         let meter = Meter::new("lockstep", &terrain_name, &plant.truth(), cycles);
         let frame = plant.sense();
         Ok(Sim {
-            clock_name: "lockstep",
             seed,
             cycles,
             n: 0,
@@ -232,7 +244,7 @@ impl Sim {
             frame,
             last_estimate: None,
             plans: [None; PLAN_RING],
-            reports: [None; 4],
+            reports: ObstacleReports::default(),
             planner_stats: planner::RunStats::default(),
             frame_sent_ns: hexmesh_mesh::now_ns(),
             terrain_path,
@@ -275,10 +287,8 @@ impl Sim {
             encode_state(&self.frame, &mut self.state_buf);
         }
         // 1. sensor-io: the report sent before the frame, then the frame
-        if let Some(o) = self.io.take_obstacles() {
-            let report = to_obstacles(&o, self.io.obstacle_cycle(&o), hexmesh_mesh::now_ns());
-            self.reports.rotate_right(1);
-            self.reports[0] = Some(report);
+        if let Some(report) = self.io.take_obstacle_report(hexmesh_mesh::now_ns()) {
+            self.reports.push(report);
             self.planner_stats.obstacle_reports += 1;
             emit(out, Published::Obstacles(&report));
         }
@@ -301,17 +311,11 @@ impl Sim {
             None
         };
         const { assert!(TERRAIN_DELAY == 1, "one estimate is kept") };
-        let obstacles = self
-            .reports
-            .iter()
-            .flatten()
-            .find(|o| o.header.seq <= n)
-            .copied();
         let mut plan = self.planner.step(&PlannerInputs {
             cycle: n + PLAN_LEAD,
             terrain: terrain.as_ref(),
             yaw: Some(state.imu.rpy[2]),
-            obstacles: obstacles.as_ref(),
+            obstacles: self.reports.up_to(n),
         });
         self.planner_stats.cycles += 1;
         let now = hexmesh_mesh::now_ns();
@@ -458,8 +462,8 @@ fn emit(out: &mut impl FnMut(Published), p: Published) {
 /// time on the timeline.
 pub struct RecordingTap {
     rec: recorder::recording::Recording,
-    /// Topic index and its publisher's sample count, per service.
-    topics: Vec<(&'static str, usize, u64)>,
+    /// Each topic's publisher's sample count, by [`Published::ordinal`] (the topic's index).
+    counts: Vec<u64>,
     samples: u64,
 }
 
@@ -495,25 +499,16 @@ impl RecordingTap {
         )?;
         Ok(RecordingTap {
             rec,
-            topics: services
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (*s, i, 0))
-                .collect(),
+            counts: vec![0; services.len()],
             samples: 0,
         })
     }
 
     /// One sample; every 20 samples a pass ends (the 3D view, the counters once a second).
     pub fn record(&mut self, p: Published) -> Result<()> {
-        let service = p.service();
-        let t = self
-            .topics
-            .iter_mut()
-            .find(|t| t.0 == service)
-            .context("a service the recording does not know")?;
-        t.2 += 1;
-        let (i, count) = (t.1, t.2);
+        let i = p.ordinal();
+        self.counts[i] += 1;
+        let count = self.counts[i];
         match p {
             Published::State(v) => self.rec.sample(i, count, v)?,
             Published::IoStats(v) => self.rec.sample(i, count, v)?,
@@ -589,4 +584,35 @@ pub fn run(
         hexsim::stats::process_cpu_s() - cpu0,
     )?;
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sample's topic index is the place of its service in the recording's topic list.
+    #[test]
+    fn ordinals_are_the_recordings_topic_order() {
+        let services = recorder::recording::mesh_services();
+        let (s, t, e, g, o) = (
+            RobotState::default(),
+            IoStats::default(),
+            TerrainEstimate::default(),
+            GroundTruth::default(),
+            Obstacles::default(),
+        );
+        let (sp, c) = (LegSetpoint::default(), LegCommand::default());
+        let mut all = vec![
+            Published::State(&s),
+            Published::IoStats(&t),
+            Published::Estimate(&e),
+            Published::Truth(&g),
+            Published::Obstacles(&o),
+        ];
+        all.extend((0..LEGS).map(|l| Published::Setpoint(l, &sp)));
+        all.extend((0..LEGS).map(|l| Published::Command(l, &c)));
+        for p in all {
+            assert_eq!(services[p.ordinal()], p.service());
+        }
+    }
 }

@@ -143,6 +143,24 @@ impl TestMesh {
         out
     }
 
+    /// `hexmesh sim` of this launch file (the same run in one process), its output printed.
+    pub fn sim(&self, extra: &[&str]) -> Output {
+        let out = Command::new(hexmesh())
+            .arg("sim")
+            .arg(&self.launch)
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap();
+        eprintln!(
+            "--- sim stdout\n{}\n--- sim stderr\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    }
+
     pub fn spawn(&self, extra: &[&str]) -> Child {
         self.command(extra)
             .stdout(Stdio::piped())

@@ -31,6 +31,29 @@ pub mod trajectory;
 mod walk;
 
 pub use gait::{PAIRS, TRIPODS};
+
+/// The obstacle reports a planner takes its input from. A report arrives before the state of
+/// its cycle, and the planner can run a few cycles behind sensor-io, so it keeps the last few
+/// and plans cycle n's state with the newest report up to n: the same report in every run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ObstacleReports {
+    newest_first: [Option<ipc_types::Obstacles>; 4],
+}
+
+impl ObstacleReports {
+    pub fn push(&mut self, o: ipc_types::Obstacles) {
+        self.newest_first.rotate_right(1);
+        self.newest_first[0] = Some(o);
+    }
+
+    /// The newest report of cycle `n` or before.
+    pub fn up_to(&self, n: u64) -> Option<&ipc_types::Obstacles> {
+        self.newest_first
+            .iter()
+            .flatten()
+            .find(|o| o.header.seq <= n)
+    }
+}
 use online::PostureState;
 pub use online::{PostureReport, POSTURE_SEARCH_DT};
 pub use stats::{PostureStats, PostureValue, RunStats};

@@ -9,7 +9,7 @@ use hexmesh_robot::RobotModel;
 use ipc_types::{
     names, LegSetpoint, Obstacles, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY,
 };
-use planner::{Planner, PlannerInputs, PostureStats, RunStats, WalkStatus};
+use planner::{ObstacleReports, Planner, PlannerInputs, PostureStats, RunStats, WalkStatus};
 use std::time::Duration;
 
 #[derive(Parser)]
@@ -37,8 +37,7 @@ fn main() -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     let plan_ev = shell.notifier(names::EV_PLAN)?;
     let obstacle_sub = shell.subscriber::<Obstacles>(names::OBSTACLES, 8)?;
-    // reports arrive before the state of their cycle: keep the last few, use the newest <= n
-    let mut reports: [Option<Obstacles>; 4] = [None; 4];
+    let mut reports = ObstacleReports::default();
     let mut status = WalkStatus::Preparing;
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
     let mut planner = Planner::new(&cfg, &robot);
@@ -79,11 +78,8 @@ fn main() -> Result<()> {
                     Input::Missing => None,
                 },
             };
-            stats.obstacle_reports += drain(&obstacle_sub, |o| {
-                reports.rotate_right(1);
-                reports[0] = Some(*o);
-            }) as u64;
-            let obstacles = reports.iter().flatten().find(|o| o.header.seq <= n);
+            stats.obstacle_reports += drain(&obstacle_sub, |o| reports.push(*o)) as u64;
+            let obstacles = reports.up_to(n);
             let setpoints = planner.step(&PlannerInputs {
                 cycle: n + PLAN_LEAD,
                 terrain: t.as_ref(),

@@ -72,19 +72,7 @@ where
     T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
 {
     fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
-        let mut n = 0;
-        while let Some(s) = self
-            .sub
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
-        {
-            let v: T = *s.payload();
-            let count = s.user_header().count;
-            drop(s);
-            rec.sample(self.topic, count, &v)?;
-            n += 1;
-        }
-        Ok(n)
+        receive_all(&self.sub, |count, v| rec.sample(self.topic, count, &v))
     }
 }
 
@@ -96,20 +84,27 @@ struct LogTap {
 
 impl Tap for LogTap {
     fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
-        let mut n = 0;
-        while let Some(s) = self
-            .sub
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
-        {
-            let count = s.user_header().count;
-            let l = *s.payload();
-            drop(s);
-            rec.log(self.topic, count, &l)?;
-            n += 1;
-        }
-        Ok(n)
+        receive_all(&self.sub, |count, l| rec.log(self.topic, count, &l))
     }
+}
+
+/// Every sample the subscriber holds, copied out of shared memory with its publisher's count
+/// (the sample is released before `f` runs); how many.
+fn receive_all<T: Debug + ZeroCopySend + Copy>(
+    sub: &Sub<T>,
+    mut f: impl FnMut(u64, T) -> Result<()>,
+) -> Result<usize> {
+    let mut n = 0;
+    while let Some(s) = sub
+        .receive()
+        .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
+    {
+        let (count, v) = (s.user_header().count, *s.payload());
+        drop(s);
+        f(count, v)?;
+        n += 1;
+    }
+    Ok(n)
 }
 
 /// A subscriber on an existing service (the launcher, or whoever started the mesh, created

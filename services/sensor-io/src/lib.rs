@@ -468,6 +468,13 @@ impl SensorIo {
         self.obstacles.take()
     }
 
+    /// The obstacle report received since the last call, as the sample to publish (stamped
+    /// with the mesh cycle its frame maps to).
+    pub fn take_obstacle_report(&mut self, publish_time_ns: u64) -> Option<Obstacles> {
+        let o = self.obstacles.take()?;
+        Some(to_obstacles(&o, self.obstacle_cycle(&o), publish_time_ns))
+    }
+
     pub fn complete(&self) -> bool {
         self.received.iter().all(|&r| r)
     }

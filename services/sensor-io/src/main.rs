@@ -17,7 +17,7 @@ use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState, LEGS};
 use sensor_io::can::CanLegs;
-use sensor_io::{to_obstacles, SensorIo, SessionRules};
+use sensor_io::{SensorIo, SessionRules};
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
 use std::time::Duration;
@@ -161,11 +161,8 @@ fn main() -> Result<()> {
         let arrived = now_ns();
         let (sessions, stopped) = (io.stats().sessions, io.robot_stopped());
         let cycle = io.on_datagram(&buf[..len], peer);
-        if let Some(o) = io.take_obstacles() {
-            publish(
-                &obstacles_pub,
-                to_obstacles(&o, io.obstacle_cycle(&o), now_ns()),
-            )?;
+        if let Some(o) = io.take_obstacle_report(now_ns()) {
+            publish(&obstacles_pub, o)?;
         }
         let Some(cycle) = cycle else {
             continue;
