@@ -6,6 +6,7 @@ use anyhow::{bail, Result};
 use clap::Parser;
 use hexmesh_mesh::{drain, now_ns, publish, wait, CycleInput, Input, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::EventId;
 use ipc_types::{names, LegCommand, LegSetpoint, RobotState, LEGS, PLAN_LEAD};
 use leg_ctrl::{LegController, LegInputs};
@@ -47,11 +48,10 @@ fn main() -> Result<()> {
     let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32, shell.seed);
     tracing::info!(leg = args.leg, method = ?ctrl.method(), inner = cfg.inner.enabled, "leg worker running");
     let mut steady = alloc_count::SteadyState::new(100);
-    // the notifier connects to its listeners on its first notify (allocating): do it now, not
-    // in the loop, where a worker may complete its first cycle long after the warm-up
-    cmd_ev
-        .notify_with_custom_event_id(EventId::new(args.leg))
-        .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+    // the notifier connects to sensor-io's listener on its first notify (allocating); a worker
+    // may complete its first cycle long after the warm-up, so it connects on its first state
+    // (sensor-io, started after the workers, is up by then)
+    let mut connected = false;
     shell.ready();
 
     while !shell.stopping() {
@@ -59,6 +59,12 @@ fn main() -> Result<()> {
         let mut state = None;
         drain(&state_sub, |s| state = Some(*s));
         let Some(state) = state else { continue };
+        if !connected {
+            cmd_ev
+                .update_connections()
+                .map_err(|e| anyhow::anyhow!("connecting to sensor-io's listener: {e:?}"))?;
+            connected = true;
+        }
         let n = state.header.seq;
         // before PLAN_LEAD no setpoint is owed yet: do not wait for one
         let wait_for = if n >= PLAN_LEAD {
