@@ -64,7 +64,7 @@ fn subscribe_state_receives_a_running_meshs_states() {
     let _one = exclusive();
     let m = TestMesh::new("example-sub", 42610, |t| t);
     let mut mesh = m.spawn(&["--clock", "lockstep", "--duration", "20", "--no-record"]);
-    m.wait_nodes(10, std::time::Duration::from_secs(20));
+    m.wait_mesh(Mesh::NoRecorder);
     let text = output(example("subscribe_state").args([m.domain.as_str(), "500"]));
     assert_eq!(number_before(&text, "states,"), 500.0, "{text}");
     assert!(text.contains("session 1"), "{text}");

@@ -93,9 +93,7 @@ fn sigint_stops_every_process_and_leaves_no_shared_memory() {
     let _one = exclusive();
     let m = TestMesh::new("sigint", 41200, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0"]);
-    let nodes = m.wait_nodes(11, Duration::from_secs(30));
-    // launcher, recorder, estimator, planner, six leg workers, sensor-io (+ the plant, no node)
-    assert!(nodes.len() >= 11, "{nodes:?}");
+    let nodes = m.wait_mesh(Mesh::Full);
     let legs: Vec<i32> = nodes
         .iter()
         .filter(|n| n.0.starts_with("leg-ctrl-"))
@@ -133,7 +131,7 @@ fn killed_leg_worker_is_restarted_and_held_meanwhile() {
     let m = TestMesh::new("kill-leg", 41300, |t| t);
     // realtime: the leg's 0.8 ms deadline passes many times while its replacement starts
     let mut child = m.spawn(&["--clock", "realtime", "--duration", "12"]);
-    let before = m.wait_nodes(11, Duration::from_secs(30));
+    let before = m.wait_mesh(Mesh::Full);
     std::thread::sleep(Duration::from_secs(1));
     let victim = before
         .iter()
@@ -194,7 +192,7 @@ fn datagram_burst_is_counted_and_the_loop_keeps_its_cycle() {
     use hexmesh_protocol::*;
     let m = TestMesh::new("burst", 41400, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "10", "--no-record"]);
-    m.wait_nodes(10, Duration::from_secs(30));
+    m.wait_mesh(Mesh::NoRecorder);
     std::thread::sleep(Duration::from_millis(500));
     let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let target = format!("127.0.0.1:{}", m.port + 1);
@@ -393,8 +391,7 @@ fn a_dead_plant_ends_the_run_as_a_failure() {
     let _one = exclusive();
     let m = TestMesh::new("dead-plant", 41600, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "0", "--no-record"]);
-    let nodes = m.wait_nodes(10, Duration::from_secs(30)); // no recorder
-                                                           // the plant starts last, once sensor-io is ready
+    let nodes = m.wait_mesh(Mesh::NoRecorder);
     let t0 = Instant::now();
     let plant: i32 = loop {
         let out = std::process::Command::new("pgrep")

@@ -71,8 +71,7 @@ fn every_process_runs_where_the_launch_file_places_it() {
     }
     let _stop = Stop(child.id() as i32);
     // launcher, estimator, planner, six leg workers, sensor-io, the plant
-    let nodes = m.wait_nodes(11, Duration::from_secs(30));
-    assert!(nodes.len() >= 11, "{nodes:?}");
+    let nodes = m.wait_mesh(Mesh::NoRecorder);
     for (name, pid, _) in &nodes {
         let got = allowed_list(*pid);
         let want = match name.as_str() {

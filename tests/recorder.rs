@@ -42,8 +42,7 @@ fn an_attached_recorder_records_every_sample_until_it_detaches() {
     let _one = exclusive();
     let m = TestMesh::new("tap", 42100, |t| t);
     let mut mesh = m.spawn(&["--duration", "10", "--no-record"]);
-    let up = m.wait_nodes(11, Duration::from_secs(20));
-    assert!(up.len() >= 11, "mesh up: {up:?}");
+    m.wait_mesh(Mesh::NoRecorder);
     std::thread::sleep(Duration::from_millis(1500));
     let out_path = m.dir.join("tap.mcap");
     let out = Command::new(hexmesh())
@@ -110,7 +109,7 @@ fn a_killed_recording_loses_at_most_its_last_second_and_is_recovered() {
     let _one = exclusive();
     let m = TestMesh::new("kill-rec", 42110, |t| t);
     let mut mesh = m.spawn(&["--duration", "8"]);
-    let up = m.wait_nodes(12, Duration::from_secs(20));
+    let up = m.wait_mesh(Mesh::Full);
     let rec = up
         .iter()
         .find(|n| n.0 == "recorder")
@@ -260,8 +259,7 @@ fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
     let _one = exclusive();
     let m = TestMesh::new("tap-signals", 42400, |t| t);
     let mut mesh = m.spawn(&["--duration", "12", "--no-record"]);
-    let up = m.wait_nodes(11, Duration::from_secs(20));
-    assert!(up.len() >= 11, "mesh up: {up:?}");
+    m.wait_mesh(Mesh::NoRecorder);
     let record = |name: &str, extra: &[&str]| {
         Command::new(hexmesh())
             .args(["record", "--domain", &m.domain, "--output"])

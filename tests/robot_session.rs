@@ -20,12 +20,7 @@ fn robot_mesh(name: &str, port: u16) -> TestMesh {
 /// Runs the stand-in against a started mesh, stops the mesh, returns (stand-in report, summary).
 fn session(m: &TestMesh, args: &[&str]) -> (Value, Value) {
     let mut child = m.spawn(&["--record", m.dir.join("run.mcap").to_str().unwrap()]);
-    // launcher (two nodes), recorder, estimator, planner, six leg workers, sensor-io
-    let up = m.wait_nodes(12, Duration::from_secs(30));
-    assert!(
-        up.iter().any(|n| n.0 == "sensor-io"),
-        "sensor-io is up: {up:?}"
-    );
+    m.wait_mesh(Mesh::NoPlant);
     let out = Command::new("python3")
         .arg(repo().join("tests/robot_standin.py"))
         .args(["--bind", &format!("127.0.0.1:{}", m.port)])

@@ -74,7 +74,7 @@ fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
     // the shipped priorities: the deadline is a realtime promise of launch.toml
     let m = TestMesh::with_priorities("stall", 41700, |t| t);
     let mut child = m.spawn(&["--clock", "realtime", "--duration", "14"]);
-    m.wait_nodes(11, Duration::from_secs(30));
+    m.wait_mesh(Mesh::Full);
     // mid-walk: walking starts 6.5 s after the start
     std::thread::sleep(Duration::from_secs(7));
     let victim = pid_of(&m, "leg-ctrl-2");

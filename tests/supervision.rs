@@ -43,8 +43,7 @@ fn a_killed_launcher_leaves_no_process_and_the_next_launch_starts_cleanly() {
     let _one = exclusive();
     let m = TestMesh::new("kill-launcher", 42300, |t| t);
     let mut child = m.spawn(&["--clock", "realtime", "--duration", "30"]);
-    // the launcher's two nodes and eleven processes' (the plant's too)
-    let nodes = m.wait_nodes(13, Duration::from_secs(30));
+    let nodes = m.wait_mesh(Mesh::Full);
     // mid-walk
     std::thread::sleep(Duration::from_secs(7));
     let launcher = child.id() as i32;
@@ -86,7 +85,7 @@ fn a_second_mesh_on_a_running_domain_is_refused_and_the_first_loses_nothing() {
     let _one = exclusive();
     let m = TestMesh::new("one-per-domain", 42320, |t| t);
     let mut first = m.spawn(&["--clock", "lockstep", "--duration", "20"]);
-    m.wait_nodes(12, Duration::from_secs(30));
+    m.wait_mesh(Mesh::Full);
     // the same launch file (so the same domain), other ports for its plant and sensor-io
     let text = std::fs::read_to_string(&m.launch)
         .unwrap()
@@ -572,7 +571,7 @@ fn another_local_user_cannot_write_the_domains_management_segment() {
     }
     let m = TestMesh::new("shm-perm", 42520, |t| t);
     let mut child = m.spawn(&["--clock", "lockstep", "--duration", "6", "--no-record"]);
-    m.wait_nodes(11, Duration::from_secs(30));
+    m.wait_mesh(Mesh::NoRecorder);
     let prefix = format!("iox2_{}_", m.domain);
     let mgmt: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
         .unwrap()

@@ -192,8 +192,9 @@ impl TestMesh {
             .collect()
     }
 
-    /// Waits until `n` alive nodes are listed.
-    pub fn wait_nodes(&self, n: usize, timeout: Duration) -> Vec<(String, i32, String)> {
+    /// Waits until every node of `names` is alive (or `timeout`); returns the alive nodes.
+    /// Waiting by name, not by count: the launcher alone has two nodes.
+    pub fn wait_named(&self, names: &[String], timeout: Duration) -> Vec<(String, i32, String)> {
         let t0 = Instant::now();
         loop {
             let nodes: Vec<_> = self
@@ -201,11 +202,22 @@ impl TestMesh {
                 .into_iter()
                 .filter(|x| x.2 == "alive")
                 .collect();
-            if nodes.len() >= n || t0.elapsed() > timeout {
+            let up = names.iter().all(|n| nodes.iter().any(|x| &x.0 == n));
+            if up || t0.elapsed() > timeout {
                 return nodes;
             }
             std::thread::sleep(Duration::from_millis(100));
         }
+    }
+
+    /// Waits until every process of the standard mesh is up (see [`mesh_nodes`]).
+    pub fn wait_mesh(&self, with: Mesh) -> Vec<(String, i32, String)> {
+        let names = mesh_nodes(with);
+        let nodes = self.wait_named(&names, Duration::from_secs(30));
+        for n in &names {
+            assert!(nodes.iter().any(|x| &x.0 == n), "{n} is up: {nodes:?}");
+        }
+        nodes
     }
 
     pub fn shm_files(&self) -> Vec<String> {
@@ -254,4 +266,31 @@ pub fn wait_exit(child: &mut Child, timeout: Duration) -> Option<std::process::E
 /// The recording file the summary names.
 pub fn recording(summary: &Value) -> PathBuf {
     PathBuf::from(summary["recording"].as_str().expect("a recording"))
+}
+
+/// Which of the optional processes a standard mesh runs.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Mesh {
+    /// recorder and plant
+    Full,
+    /// `--no-record`: the plant, no recorder
+    NoRecorder,
+    /// a robot (or its stand-in) outside the mesh: the recorder, no plant
+    NoPlant,
+}
+
+/// The node names of the standard mesh's processes.
+pub fn mesh_nodes(with: Mesh) -> Vec<String> {
+    let mut n: Vec<String> = ["hexmesh-launcher", "estimator", "planner", "sensor-io"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain((0..6).map(|i| format!("leg-ctrl-{i}")))
+        .collect();
+    if with != Mesh::NoRecorder {
+        n.push("recorder".into());
+    }
+    if with != Mesh::NoPlant {
+        n.push("hexsim".into());
+    }
+    n
 }
