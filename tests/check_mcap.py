@@ -10,18 +10,53 @@
                                      samples published), sensor-io's held counters' rise per
                                      leg, the torso's least clearance and largest tilt
 
-Validation: the summary section and its indexes are present and consistent, every channel has
-a JSON Schema, every message of every channel decodes as JSON and has the schema's top-level
-keys. Exit code 1 on any failure.
+Validation: the summary section and its indexes are present and consistent; every channel has
+a JSON Schema with JSON messages (the mesh's samples) or a protobuf schema with protobuf messages
+(Foxglove's well-known types: /tf, /scene, /log); every message decodes by its schema and has
+the schema's top-level fields. Exit code 1 on any failure.
 """
 import json
 import sys
 
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 # host clock fields: the samples' publish and collect times, and the Foxglove stamps of /tf
 # and /scene (the recording's start time plus robot time in lockstep, arrival time in realtime)
 HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns", "timestamp"}
+
+
+def as_dict(msg):
+    """A protobuf message as plain values, every field present (defaults too)."""
+    out = {}
+    for field in msg.DESCRIPTOR.fields:
+        v = getattr(msg, field.name)
+        repeated = field.is_repeated if hasattr(field, "is_repeated") else field.label == field.LABEL_REPEATED
+        if repeated:
+            v = [as_dict(x) if field.message_type else x for x in v]
+        elif field.message_type:
+            v = as_dict(v) if msg.HasField(field.name) else None
+        out[field.name] = v
+    return out
+
+
+class Decoder:
+    """Decodes a message by its channel's encoding: JSON, or protobuf by the schema."""
+
+    def __init__(self):
+        self.factory = DecoderFactory()
+        self.by_schema = {}
+
+    def __call__(self, schema, channel, message):
+        if channel.message_encoding == "json":
+            return json.loads(message.data)
+        if channel.message_encoding != "protobuf" or schema is None:
+            raise ValueError(f"unknown message encoding {channel.message_encoding!r}")
+        d = self.by_schema.get(schema.id)
+        if d is None:
+            d = self.factory.decoder_for("protobuf", schema)
+            self.by_schema[schema.id] = d
+        return as_dict(d(message.data))
 
 
 def strip(v):
@@ -44,20 +79,29 @@ def check(path):
             errors.append("no statistics record")
         counts = {}
         required = {}
+        decode = Decoder()
         for cid, ch in summary.channels.items():
             schema = summary.schemas.get(ch.schema_id)
-            if schema is None or schema.encoding != "jsonschema" or ch.message_encoding != "json":
-                errors.append(f"channel {ch.topic}: missing or non-JSON schema")
+            if schema is not None and schema.encoding == "jsonschema" and ch.message_encoding == "json":
+                s = json.loads(schema.data)
+                required[cid] = set(s.get("properties", {}).keys())
+            elif schema is not None and schema.encoding == "protobuf" and ch.message_encoding == "protobuf":
+                # decoded messages hold every field of the descriptor: nothing to require
+                try:
+                    decode.factory.decoder_for("protobuf", schema)
+                except Exception as e:  # a schema the protobuf runtime cannot load
+                    errors.append(f"channel {ch.topic}: bad protobuf schema: {e}")
+                    continue
+            else:
+                errors.append(f"channel {ch.topic}: missing schema or mixed encodings")
                 continue
-            s = json.loads(schema.data)
-            required[cid] = set(s.get("properties", {}).keys())
             counts[ch.topic] = 0
         chunk_count = len(summary.chunk_indexes)
         n = 0
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             try:
-                body = json.loads(message.data)
-            except ValueError as e:
+                body = decode(schema, channel, message)
+            except Exception as e:
                 errors.append(f"{channel.topic} seq {message.sequence}: {e}")
                 continue
             missing = required.get(channel.id, set()) - set(body.keys())
@@ -90,12 +134,13 @@ def check(path):
 
 def payloads(path):
     out = {}
+    decode = Decoder()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
             # the recorder's own counters and the processes' log lines are host-side text
             if channel.topic in ("/hexmesh/recorder/stats", "/log"):
                 continue
-            body = strip(json.loads(message.data))
+            body = strip(decode(schema, channel, message))
             out.setdefault(channel.topic, []).append(json.dumps(body, sort_keys=True))
     return out
 

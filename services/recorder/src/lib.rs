@@ -3,9 +3,9 @@
 //! for every sample type (Foxglove decodes `json` messages with a `jsonschema` schema), and
 //! the MCAP writer set-up. `main.rs` wires them to iceoryx2 and the file.
 
-pub mod foxglove;
 pub mod join;
 pub mod recording;
+pub mod view3d;
 
 use schemars::{generate::SchemaSettings, JsonSchema};
 use std::collections::BTreeMap;

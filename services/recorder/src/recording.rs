@@ -3,13 +3,14 @@
 //! samples: the recorder process from its iceoryx2 subscribers, `hexmesh sim` from the
 //! services it steps in one thread. Both write the same bytes for the same samples.
 
-use crate::foxglove;
 use crate::join::{Sample, SceneJoin, Snapshot};
+use crate::view3d;
 use crate::{
     mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
     RecorderStatsMessage, Rotation, TopicStats,
 };
 use anyhow::{Context, Result};
+use foxglove::Encode;
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, LogLine, RobotState};
 use mcap::records::MessageHeader;
@@ -75,13 +76,18 @@ impl Clock {
 pub struct TopicSpec {
     /// Channel name, `/` + the service name.
     pub topic: String,
-    pub type_name: &'static str,
-    schema: Vec<u8>,
+    pub type_name: String,
+    /// `jsonschema` (the mesh's own samples, as JSON) or `protobuf` (Foxglove's types).
+    pub schema_encoding: &'static str,
+    pub schema: Vec<u8>,
+    /// `json` or `protobuf`.
+    pub message_encoding: &'static str,
     /// Per-cycle topics also count skipped cycles; event topics (obstacles, logs) do not.
     pub per_cycle: bool,
 }
 
 impl TopicSpec {
+    /// A mesh sample as JSON with its JSON Schema.
     pub fn of<T: schemars::JsonSchema>(
         service: &str,
         type_name: &'static str,
@@ -89,19 +95,67 @@ impl TopicSpec {
     ) -> Self {
         TopicSpec {
             topic: format!("/{service}"),
-            type_name,
+            type_name: type_name.into(),
+            schema_encoding: "jsonschema",
             schema: schema_of::<T>(),
+            message_encoding: "json",
             per_cycle,
+        }
+    }
+    /// One of Foxglove's well-known types, with the `foxglove` crate's schema and encoding.
+    pub fn foxglove<T: Encode>(topic: &str) -> Self {
+        let s = T::get_schema().expect("every foxglove schema type has its schema");
+        let encoding = T::get_message_encoding();
+        TopicSpec {
+            topic: topic.into(),
+            type_name: s.name,
+            schema_encoding: if s.encoding == "protobuf" {
+                "protobuf"
+            } else {
+                "jsonschema"
+            },
+            schema: s.data.into_owned(),
+            message_encoding: if encoding == "protobuf" {
+                "protobuf"
+            } else {
+                "json"
+            },
+            per_cycle: false,
         }
     }
     /// `hexmesh/log` as `foxglove.Log` on `/log`.
     pub fn log() -> Self {
-        TopicSpec {
-            topic: "/log".into(),
-            type_name: "foxglove.Log",
-            schema: schema_of::<foxglove::Log>(),
-            per_cycle: false,
-        }
+        Self::foxglove::<foxglove::schemas::Log>("/log")
+    }
+}
+
+/// The channels a recording adds to the mesh's: its counters, the 3D view's frames and scene.
+pub fn derived_specs() -> [TopicSpec; 3] {
+    let mut stats = TopicSpec::of::<RecorderStatsMessage>("", "hexmesh.RecorderStats", false);
+    stats.topic = "/hexmesh/recorder/stats".into();
+    [
+        stats,
+        TopicSpec::foxglove::<foxglove::schemas::FrameTransforms>("/tf"),
+        TopicSpec::foxglove::<foxglove::schemas::SceneUpdate>("/scene"),
+    ]
+}
+
+/// `v` encoded into `buf` (cleared first).
+pub fn encode<T: Encode>(buf: &mut Vec<u8>, v: &T) -> Result<()> {
+    buf.clear();
+    v.encode(buf)
+        .map_err(|e| anyhow::anyhow!("encoding a Foxglove message: {e}"))
+}
+
+/// `l` as `foxglove.Log`, stamped `at` (ns since the epoch).
+pub fn log_message(l: &LogLine, at: u64) -> foxglove::schemas::Log {
+    foxglove::schemas::Log {
+        timestamp: Some(view3d::time(at)),
+        level: l.level.clamp(1, 5) as i32,
+        message: l.message().to_string(),
+        name: l.name().to_string(),
+        file: String::new(),
+        line: 0,
     }
 }
 
@@ -239,16 +293,7 @@ impl Recording {
         self.gaps[topic].observe(count, None);
         let t = self.clock.wall(l.header.publish_time_ns);
         let at = self.clock.log_time(None);
-        let log = foxglove::Log {
-            timestamp: foxglove::Time::from_ns(at),
-            level: l.level.clamp(1, 5) as u8,
-            message: l.message().to_string(),
-            name: l.name().to_string(),
-            file: String::new(),
-            line: 0,
-        };
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, &log)?;
+        encode(&mut self.buf, &log_message(l, at))?;
         let h = MessageHeader {
             channel_id: self.out.channels[topic],
             sequence: count as u32,
@@ -345,11 +390,14 @@ impl Recording {
             self.clock.stamp(s),
             self.clock.wall(s.header.publish_time_ns),
         );
-        let tfs = foxglove::transforms(robot, s, v.truth.as_ref(), at);
-        let scene = foxglove::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
+        let tfs = view3d::transforms(robot, s, v.truth.as_ref(), at);
+        let scene = view3d::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
+        let mut scene_buf = Vec::new();
+        encode(&mut self.buf, &tfs)?;
+        encode(&mut scene_buf, &scene)?;
         for (channel, body) in [
-            (self.out.tf_channel, serde_json::to_vec(&tfs)?),
-            (self.out.scene_channel, serde_json::to_vec(&scene)?),
+            (self.out.tf_channel, &self.buf),
+            (self.out.scene_channel, &scene_buf),
         ] {
             let h = MessageHeader {
                 channel_id: channel,
@@ -357,7 +405,7 @@ impl Recording {
                 log_time: at,
                 publish_time: t,
             };
-            self.out.w.write_to_known_channel(&h, &body)?;
+            self.out.w.write_to_known_channel(&h, body)?;
         }
         Ok(())
     }
@@ -380,30 +428,13 @@ fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Res
     let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
     let pairs: Vec<(&str, String)> = meta.iter().map(|(k, v)| (k.as_str(), v.clone())).collect();
     w.write_metadata(&run_metadata(&pairs))?;
-    let mut channels = Vec::with_capacity(topics.len());
-    for t in topics {
-        let schema = w.add_schema(t.type_name, "jsonschema", &t.schema)?;
-        channels.push(w.add_channel(schema, &t.topic, "json", &BTreeMap::new())?);
-    }
-    let mut add = |name: &str, schema: Vec<u8>, topic: &str| -> Result<u16> {
-        let s = w.add_schema(name, "jsonschema", &schema)?;
-        Ok(w.add_channel(s, topic, "json", &BTreeMap::new())?)
+    let mut add = |t: &TopicSpec| -> Result<u16> {
+        let schema = w.add_schema(&t.type_name, t.schema_encoding, &t.schema)?;
+        Ok(w.add_channel(schema, &t.topic, t.message_encoding, &BTreeMap::new())?)
     };
-    let stats_channel = add(
-        "hexmesh.RecorderStats",
-        schema_of::<RecorderStatsMessage>(),
-        "/hexmesh/recorder/stats",
-    )?;
-    let tf_channel = add(
-        "foxglove.FrameTransforms",
-        schema_of::<foxglove::FrameTransforms>(),
-        "/tf",
-    )?;
-    let scene_channel = add(
-        "foxglove.SceneUpdate",
-        schema_of::<foxglove::SceneUpdate>(),
-        "/scene",
-    )?;
+    let channels = topics.iter().map(&mut add).collect::<Result<Vec<_>>>()?;
+    let [stats, tf, scene] = derived_specs();
+    let (stats_channel, tf_channel, scene_channel) = (add(&stats)?, add(&tf)?, add(&scene)?);
     tracing::info!(output = %path.display(), "recording");
     Ok(Out {
         w,
