@@ -45,6 +45,8 @@ enum Cmd {
     PostureTrain(posture_train::TrainArgs),
     /// Attach a recorder to a running mesh (discovers its services), until Ctrl-C or --duration.
     Record(record::RecordArgs),
+    /// Serve a running mesh live to the Foxglove app (WebSocket), until Ctrl-C or --duration.
+    View(record::ViewArgs),
     /// Review a recording: summary, `--plot DIR` PNGs, `--recover` a truncated file.
     Review(review::ReviewArgs),
     /// (internal) The echo side of the benchmark's ping-pong.
@@ -74,6 +76,7 @@ fn main() {
         Cmd::PostureTrain(a) => posture_train::run(a),
         // signals to `hexmesh record` are forwarded to its recorder, which finalises its file
         Cmd::Record(a) => record::run(a),
+        Cmd::View(a) => record::view(a),
         Cmd::BenchPeer(a) => bench::peer(a),
     };
     match code {

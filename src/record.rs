@@ -1,5 +1,6 @@
-//! `hexmesh record`: attach a recorder to a mesh someone else started. It runs the recorder
-//! binary in attach mode (it discovers the domain's services) and returns its exit code.
+//! `hexmesh record`: attach a recorder to a mesh someone else started; `hexmesh view`: serve
+//! it live to the Foxglove app. Both run the recorder binary in attach mode (it discovers the
+//! domain's services) and return its exit code.
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
@@ -31,12 +32,10 @@ pub struct RecordArgs {
 }
 
 pub fn run(a: RecordArgs) -> Result<i32> {
-    let exe = crate::launch::resolve("recorder", Path::new("."))
-        .context("the recorder binary is not beside hexmesh (cargo build --release --workspace)")?;
     let output = a.output.unwrap_or_else(|| {
         PathBuf::from("recordings").join(format!("tap-{}.mcap", crate::launch::utc_stamp()))
     });
-    let mut c = Command::new(exe);
+    let mut c = recorder()?;
     c.arg("--attach")
         .arg("--output")
         .arg(&output)
@@ -55,6 +54,66 @@ pub fn run(a: RecordArgs) -> Result<i32> {
     if let Some(q) = a.quiet_s {
         c.arg("--quiet-s").arg(q.to_string());
     }
+    supervise(c)
+}
+
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// iceoryx2 domain of the mesh ("" = iceoryx2's default).
+    #[arg(long, default_value = "")]
+    pub domain: String,
+    /// Where the Foxglove app connects (Open connection → Foxglove WebSocket: ws://ADDR:PORT).
+    #[arg(long, default_value = "127.0.0.1:8765")]
+    pub bind: String,
+    /// Only services matching these globs, e.g. `hexmesh/robot/*` (all by default).
+    #[arg(long, num_args = 1..)]
+    pub topics: Vec<String>,
+    /// Per-cycle topics at this rate of robot time, Hz (the 3D view is always 50 Hz).
+    #[arg(long, default_value_t = 50.0)]
+    pub rate_hz: f64,
+    /// The robot file the 3D view is drawn with.
+    #[arg(long, default_value = "robot.toml")]
+    pub robot: PathBuf,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// When the mesh has published nothing for this long (it ended), stop; 0 waits for it to
+    /// come back (default 5 s).
+    #[arg(long)]
+    pub quiet_s: Option<f64>,
+}
+
+pub fn view(a: ViewArgs) -> Result<i32> {
+    let mut c = recorder()?;
+    c.arg("--attach")
+        .arg("--view")
+        .arg(&a.bind)
+        .arg("--rate-hz")
+        .arg(a.rate_hz.to_string())
+        .arg("--domain")
+        .arg(&a.domain)
+        .arg("--robot")
+        .arg(&a.robot);
+    if let Some(d) = a.duration {
+        c.arg("--duration-s").arg(d.to_string());
+    }
+    if !a.topics.is_empty() {
+        c.arg("--topics").args(&a.topics);
+    }
+    if let Some(q) = a.quiet_s {
+        c.arg("--quiet-s").arg(q.to_string());
+    }
+    supervise(c)
+}
+
+fn recorder() -> Result<Command> {
+    let exe = crate::launch::resolve("recorder", Path::new("."))
+        .context("the recorder binary is not beside hexmesh (cargo build --release --workspace)")?;
+    Ok(Command::new(exe))
+}
+
+/// Runs the recorder, forwarding our stop signals to it; its exit code.
+fn supervise(mut c: Command) -> Result<i32> {
     // the recorder dies with us even by SIGKILL (it then loses at most its last second)
     crate::launch::die_with_parent(&mut c);
     let mut child = c.spawn().context("running the recorder")?;

@@ -86,3 +86,169 @@ fn a_lockstep_recording_opens_in_the_foxglove_app() {
 fn a_realtime_recording_opens_in_the_foxglove_app() {
     opens_in_the_app("realtime", 42630);
 }
+
+/// `hexmesh view` attached to the mesh of `m`, its stdout piped; returns once it serves.
+fn start_view(m: &TestMesh, bind: &str) -> std::process::Child {
+    use std::io::BufRead;
+    let mut view = Command::new(hexmesh())
+        .args([
+            "view",
+            "--domain",
+            &m.domain,
+            "--bind",
+            bind,
+            "--quiet-s",
+            "0",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(view.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert!(line.starts_with("hexmesh:view ws://"), "{line}");
+    // the counters come on stdout at the end
+    let bind = bind.to_string();
+    std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = std::io::Read::read_to_string(&mut out, &mut rest);
+        let _ = std::fs::write(std::env::temp_dir().join(format!("view-{bind}.json")), rest);
+    });
+    view
+}
+
+/// Stops the view with SIGINT; its counters (what reached it from the mesh).
+fn stop_view(mut view: std::process::Child, bind: &str) -> serde_json::Value {
+    unsafe { libc::kill(view.id() as i32, libc::SIGINT) };
+    let status = wait_exit(&mut view, std::time::Duration::from_secs(10)).expect("the view stops");
+    assert!(status.success(), "{status:?}");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let text =
+        std::fs::read_to_string(std::env::temp_dir().join(format!("view-{bind}.json"))).unwrap();
+    serde_json::from_str(text.lines().last().unwrap()).unwrap()
+}
+
+/// An endless realtime mesh, stopped by SIGINT when dropped.
+struct Endless(std::process::Child);
+impl Drop for Endless {
+    fn drop(&mut self) {
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
+        let _ = wait_exit(&mut self.0, std::time::Duration::from_secs(20));
+    }
+}
+
+fn walking(m: &TestMesh) -> Endless {
+    let mesh = Endless(m.spawn(&["--duration", "0", "--no-record"]));
+    m.wait_mesh(Mesh::NoRecorder);
+    mesh
+}
+
+/// The live view of a walking mesh opens in the app: no problem, every channel (the mesh's 18
+/// and the recorder's three) listed.
+#[test]
+fn the_live_view_of_a_walking_mesh_opens_in_the_foxglove_app() {
+    let Some(check) = app_check() else {
+        eprintln!("SKIPPED: no foxglove-app-check (set HEXMESH_FOXGLOVE_APP_CHECK)");
+        return;
+    };
+    let _one = exclusive();
+    let m = TestMesh::new("foxglove-live", 42720, |t| t);
+    let _mesh = walking(&m);
+    let bind = "127.0.0.1:42722";
+    let view = start_view(&m, bind);
+    let out = m.dir.join("app-live");
+    let o = Command::new(&check)
+        .arg(format!("ws://{bind}"))
+        .arg("--layout")
+        .arg(repo().join("docs/foxglove-layout.json"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{}", stdout.lines().last().unwrap_or(""));
+    let stats = stop_view(view, bind);
+    if o.status.code() == Some(3) {
+        eprintln!(
+            "SKIPPED: the app harness could not run here: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        return;
+    }
+    let problems = std::fs::read_to_string(out.join("problems.txt")).unwrap_or_default();
+    assert_eq!(o.status.code(), Some(0), "the app reports:\n{problems}");
+    let listed = std::fs::read_to_string(out.join("topics.txt")).unwrap();
+    assert_eq!(
+        listed.lines().count(),
+        21,
+        "every channel listed:\n{listed}"
+    );
+    for (topic, t) in stats["topics"].as_object().unwrap() {
+        assert!(
+            t["messages"].as_u64().unwrap() > 0,
+            "{topic} reached the view"
+        );
+    }
+}
+
+/// A client that subscribes to everything and stops reading never holds up the view: the
+/// server drops what that client cannot take, and the view keeps taking every sample off its
+/// subscribers (no gap in any publisher's count) while the client stalls.
+#[test]
+fn a_stalled_client_does_not_hold_up_the_live_view() {
+    let _one = exclusive();
+    let m = TestMesh::new("foxglove-stall", 42730, |t| t);
+    let _mesh = walking(&m);
+    let bind = "127.0.0.1:42732";
+    let view = start_view(&m, bind);
+    let o = Command::new("python3")
+        .arg(repo().join("tests/ws_stall.py"))
+        .args(["127.0.0.1", "42732", "12"])
+        .output()
+        .unwrap();
+    let said: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(said["subscribed"], 21, "{said}");
+    let stats = stop_view(view, bind);
+    let topics = stats["topics"].as_object().unwrap();
+    let state = &topics["/hexmesh/robot/state"];
+    // 12 s of stall at 1 kHz
+    assert!(state["messages"].as_u64().unwrap() > 12_000, "{state}");
+    for (topic, t) in topics {
+        assert_eq!(t["gaps"], 0, "{topic}: {t}");
+    }
+}
+
+/// `hexmesh launch --foxglove ADDR:PORT` serves the mesh while it runs, as one of its
+/// processes; an address that is none is refused before anything starts (exit code 2).
+#[test]
+fn launch_with_foxglove_serves_the_mesh_while_it_runs() {
+    let _one = exclusive();
+    let m = TestMesh::new("foxglove-launch", 42740, |t| t);
+    let bad = m.run(&["--check", "--foxglove", "no-port-here"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected ADDR:PORT"));
+    let mut child = m.spawn(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        "40",
+        "--no-record",
+        "--foxglove",
+        "127.0.0.1:42742",
+    ]);
+    let mut names = mesh_nodes(Mesh::NoRecorder);
+    names.push("view".into());
+    let up = m.wait_named(&names, std::time::Duration::from_secs(30));
+    assert!(up.iter().any(|n| n.0 == "view"), "{up:?}");
+    let o = Command::new("python3")
+        .arg(repo().join("tests/ws_stall.py"))
+        .args(["127.0.0.1", "42742", "0.5"])
+        .output()
+        .unwrap();
+    let said: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(said["channels"], 21, "{said}");
+    let status = wait_exit(&mut child, std::time::Duration::from_secs(120)).expect("run ends");
+    assert!(status.success(), "{status:?}");
+    let s = m.summary();
+    assert!(s["cpu_s"].get("view").is_some(), "{}", s["cpu_s"]);
+}

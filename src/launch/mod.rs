@@ -62,6 +62,10 @@ pub struct LaunchArgs {
     /// The plant's terrain file (overrides the file's `plant.terrain`).
     #[arg(long)]
     pub terrain: Option<PathBuf>,
+    /// Serve the mesh live to the Foxglove app on ADDR:PORT (`hexmesh view` started with the
+    /// mesh, supervised like its other processes).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub foxglove: Option<String>,
 }
 
 impl LaunchArgs {
@@ -200,6 +204,42 @@ fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The live view of `--foxglove ADDR:PORT`: the recorder binary serving instead of recording,
+/// started first (before anything publishes) and restarted on failure like the recorder.
+fn view_process(bind: &str, launch_dir: &Path, mesh_cpus: &[usize]) -> Result<Proc> {
+    use std::net::ToSocketAddrs;
+    if bind
+        .to_socket_addrs()
+        .map_or(true, |mut a| a.next().is_none())
+    {
+        return Err(BadConfig(format!(
+            "--foxglove {bind}: expected ADDR:PORT, e.g. 127.0.0.1:8765"
+        ))
+        .into());
+    }
+    let cfg: ProcessConfig = toml::from_str(&format!(
+        "name = \"view\"\nbinary = \"recorder\"\nargs = [\"--view\", {bind:?}]\n\
+         nice = 10\nrestart = \"on-failure\"\n"
+    ))
+    .context("the view's process entry")?;
+    let exe = resolve("recorder", launch_dir)
+        .ok_or_else(|| BadConfig("--foxglove: the recorder binary is not beside hexmesh".into()))?;
+    Ok(Proc {
+        name: "view".into(),
+        cpus: cfg.cpus_of(0, mesh_cpus),
+        cfg,
+        exe,
+        instance: None,
+        child: None,
+        ready: Arc::new(AtomicBool::new(false)),
+        restarts: 0,
+        last_exit: None,
+        started: Instant::now(),
+        in_a_row: 0,
+        restart_at: None,
+    })
+}
+
 pub fn run(args: LaunchArgs) -> Result<i32> {
     let launch = Launch::load(&args.file).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
@@ -287,6 +327,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
                 restart_at: None,
             });
         }
+    }
+    if let Some(bind) = &args.foxglove {
+        procs.insert(0, view_process(bind, &launch_dir, &launch.file.mesh.cpus)?);
     }
     if args.check {
         println!("{name}: ok ({} processes)", procs.len());

@@ -4,6 +4,7 @@
 //! the MCAP writer set-up. `main.rs` wires them to iceoryx2 and the file.
 
 pub mod join;
+pub mod live;
 pub mod recording;
 pub mod view3d;
 

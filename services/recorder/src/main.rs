@@ -3,7 +3,8 @@
 //! domain's services itself. Wakes on the estimator's event and takes every sample since its
 //! last pass, at most every 10 ms (never on the critical path: a slow recorder only overflows
 //! its own buffers, which the gap counters show), closes a chunk every second, rotates by size
-//! or duration, finalises on SIGTERM.
+//! or duration, finalises on SIGTERM. With `--view HOST:PORT` it serves the same channels live
+//! to the Foxglove app instead (what `hexmesh view` runs).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -15,6 +16,7 @@ use ipc_types::{
     names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
 };
 use recorder::join::Sample;
+use recorder::live::LiveView;
 use recorder::recording::{self, mesh_services, Clock, Recording};
 use recorder::{glob_match, Rotation, RunStats};
 use std::fmt::Debug;
@@ -27,8 +29,15 @@ use std::time::Instant;
 #[command(about = "hexmesh recorder: the mesh's samples to MCAP")]
 struct Args {
     /// Output file; an existing file is never overwritten (`-1`, `-2`, ... are appended).
-    #[arg(long, env = "HEXMESH_RECORD")]
-    output: PathBuf,
+    #[arg(long, env = "HEXMESH_RECORD", required_unless_present = "view")]
+    output: Option<PathBuf>,
+    /// Serve the live view to Foxglove on HOST:PORT (its WebSocket protocol) instead of
+    /// writing a file.
+    #[arg(long, conflicts_with = "output")]
+    view: Option<String>,
+    /// Live view: per-cycle topics at this rate of robot time, Hz (the 3D view is 50 Hz).
+    #[arg(long, default_value_t = recorder::live::DEFAULT_RATE_HZ)]
+    rate_hz: f64,
     /// Attach to a running mesh: discover the services of `--domain` instead of reading a
     /// launch file.
     #[arg(long)]
@@ -57,9 +66,41 @@ struct Args {
     shell: ShellArgs,
 }
 
+/// Where the samples go: a recording, or the live view.
+enum Sink {
+    File(Box<Recording>),
+    Live(Box<LiveView>),
+}
+
+impl Sink {
+    fn sample<T: serde::Serialize + Sample>(
+        &mut self,
+        topic: usize,
+        count: u64,
+        v: &T,
+    ) -> Result<()> {
+        match self {
+            Sink::File(r) => r.sample(topic, count, v),
+            Sink::Live(l) => l.sample(topic, count, v),
+        }
+    }
+    fn log(&mut self, topic: usize, count: u64, l: &ipc_types::LogLine) -> Result<()> {
+        match self {
+            Sink::File(r) => r.log(topic, count, l),
+            Sink::Live(v) => v.log(topic, count, l),
+        }
+    }
+    fn end_pass(&mut self) -> Result<()> {
+        match self {
+            Sink::File(r) => r.end_pass(false),
+            Sink::Live(l) => l.end_pass(),
+        }
+    }
+}
+
 /// One subscriber of the recording: samples into the recording's topic `topic`.
 trait Tap {
-    fn poll(&mut self, rec: &mut Recording) -> Result<usize>;
+    fn poll(&mut self, rec: &mut Sink) -> Result<usize>;
 }
 
 struct TopicTap<T: Debug + ZeroCopySend + 'static> {
@@ -71,7 +112,7 @@ impl<T> Tap for TopicTap<T>
 where
     T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
 {
-    fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
+    fn poll(&mut self, rec: &mut Sink) -> Result<usize> {
         receive_all(&self.sub, |count, v| rec.sample(self.topic, count, &v))
     }
 }
@@ -83,7 +124,7 @@ struct LogTap {
 }
 
 impl Tap for LogTap {
-    fn poll(&mut self, rec: &mut Recording) -> Result<usize> {
+    fn poll(&mut self, rec: &mut Sink) -> Result<usize> {
         receive_all(&self.sub, |count, l| rec.log(self.topic, count, &l))
     }
 }
@@ -195,13 +236,23 @@ fn services(attach_domain: Option<&str>) -> Result<Vec<&'static str>> {
 
 fn main() -> Result<std::process::ExitCode> {
     let args = Args::parse();
+    if args.view.is_some() && std::env::var_os("RUST_LOG").is_none() {
+        // the WebSocket server logs every message it could not send to a client that went
+        // away (hundreds of lines); the live view says itself when clients come and go
+        std::env::set_var("RUST_LOG", "info,foxglove=off");
+    }
     // launched: the launch file names the run; attached: only the domain is known
     let (node, shell, stop, meta, domain) = if args.attach {
         hexmesh_mesh::init_tracing();
         set_log_level(LogLevel::Error);
         let domain = args.shell.domain.clone().unwrap_or_default();
         let cfg = domain_config(&domain)?;
-        let node = create_node(&format!("recorder-tap-{}", std::process::id()), &cfg)?;
+        let kind = if args.view.is_some() {
+            "view"
+        } else {
+            "recorder-tap"
+        };
+        let node = create_node(&format!("{kind}-{}", std::process::id()), &cfg)?;
         // like the launcher's own recorder: never compete with the control path
         // SAFETY: setpriority on this process.
         unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
@@ -215,7 +266,14 @@ fn main() -> Result<std::process::ExitCode> {
         ];
         (Some(node), None, Some(stop), meta, Some(domain))
     } else {
-        let shell = Shell::open(&args.shell, "recorder")?;
+        let shell = Shell::open(
+            &args.shell,
+            if args.view.is_some() {
+                "view"
+            } else {
+                "recorder"
+            },
+        )?;
         let l = &shell.launch;
         let robot_text = std::fs::read_to_string(&l.robot_path).unwrap_or_default();
         let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
@@ -297,7 +355,23 @@ fn main() -> Result<std::process::ExitCode> {
     );
     let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
     let meta = meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
-    let mut rec = Recording::create(&args.output, meta, specs, clock, robot, rotation)?;
+    let mut rec = match (&args.view, &args.output) {
+        (Some(bind), _) => {
+            let v = LiveView::start(bind, specs, clock, robot, args.rate_hz)?;
+            // the address a client connects to, on stdout for whoever started the view
+            println!(
+                "hexmesh:view ws://{}:{}",
+                bind.rsplit_once(':').map_or("", |b| b.0),
+                v.port()
+            );
+            tracing::info!(port = v.port(), rate_hz = args.rate_hz, "live view serving");
+            Sink::Live(Box::new(v))
+        }
+        (None, Some(out)) => Sink::File(Box::new(Recording::create(
+            out, meta, specs, clock, robot, rotation,
+        )?)),
+        (None, None) => unreachable!("clap requires one"),
+    };
     if let Some(s) = &shell {
         s.ready();
     }
@@ -314,7 +388,7 @@ fn main() -> Result<std::process::ExitCode> {
     let mut last_sample = Instant::now();
     // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
     // the failure is logged with its cause and reported (exit code 3: not restarted)
-    let mut run = |rec: &mut Recording| -> Result<()> {
+    let mut run = |rec: &mut Sink| -> Result<()> {
         while !stopping()
             && args
                 .duration_s
@@ -346,7 +420,7 @@ fn main() -> Result<std::process::ExitCode> {
                 );
                 break;
             }
-            rec.end_pass(false)?;
+            rec.end_pass()?;
             if got > 0 {
                 hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
             }
@@ -362,10 +436,16 @@ fn main() -> Result<std::process::ExitCode> {
     if let Some((cause, at_s)) = &failure {
         tracing::error!(at_s, "recording failed: {cause}; the mesh is not affected");
     }
-    let stats = rec.stats();
+    let (stats, done) = match rec {
+        Sink::File(r) => (r.stats(), r.finish().map(|_| ())),
+        Sink::Live(v) => {
+            tracing::info!(sent = v.sent(), "live view stopping");
+            (v.stats(), v.finish())
+        }
+    };
     let mut failure = failure;
     if failure.is_none() {
-        if let Err(e) = rec.finish() {
+        if let Err(e) = done {
             failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64()));
         }
     }
@@ -376,7 +456,14 @@ fn main() -> Result<std::process::ExitCode> {
         failed_at_s: failure.as_ref().map(|f| f.1),
     };
     if let Some(s) = &shell {
-        s.write_stats("recorder", &json)?;
+        s.write_stats(
+            if args.view.is_some() {
+                "view"
+            } else {
+                "recorder"
+            },
+            &json,
+        )?;
     } else {
         // attached: the counters on stdout, for whoever attached it
         println!("{}", serde_json::to_string(&json)?);

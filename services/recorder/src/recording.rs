@@ -52,7 +52,7 @@ impl Clock {
         (mono as i128 + self.offset).max(0) as u64
     }
     /// The log time of a sample of robot time `robot_ns` (`None`: the newest seen).
-    fn log_time(&mut self, robot_ns: Option<u64>) -> u64 {
+    pub(crate) fn log_time(&mut self, robot_ns: Option<u64>) -> u64 {
         match self.robot_base {
             Some(base) => {
                 let r = robot_ns.unwrap_or(self.latest_robot);
@@ -63,7 +63,7 @@ impl Clock {
         }
     }
     /// The stamp of a derived message (the 3D view) of the state `s`.
-    fn stamp(&self, s: &RobotState) -> u64 {
+    pub(crate) fn stamp(&self, s: &RobotState) -> u64 {
         match self.robot_base {
             Some(base) => base + s.header.robot_time_ns,
             None => self.wall(s.header.publish_time_ns),

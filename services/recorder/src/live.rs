@@ -1,0 +1,250 @@
+//! The live view: the mesh's samples served to the Foxglove app over its WebSocket protocol
+//! (the `foxglove` crate's server) instead of written to a file. The same channels, schemas,
+//! clock and 3D view as a recording; per-cycle topics decimated to `rate_hz` of robot time (the
+//! same cycles on every topic), event topics (obstacles, logs) and the 3D view (50 Hz) whole.
+//!
+//! It never holds up the mesh: it takes the samples off its subscribers every pass like the
+//! recorder, and the server queues what it sends per client (at most [`BACKLOG`] messages,
+//! the oldest dropped for a slow client) on its own threads.
+
+use crate::join::{Sample, SceneJoin, Snapshot};
+use crate::recording::{derived_specs, encode, log_message, Clock, TopicSpec};
+use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage, TopicStats};
+use anyhow::{Context as _, Result};
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use hexmesh_robot::{RobotModel, CYCLE_NS};
+use ipc_types::{names, LogLine};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Messages queued per client before the oldest are dropped (about 2 s of the default rate).
+pub const BACKLOG: usize = 4096;
+/// The default rate of the per-cycle topics, Hz of robot time.
+pub const DEFAULT_RATE_HZ: f64 = 50.0;
+
+pub struct LiveView {
+    ctx: Arc<Context>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    channels: Vec<Arc<RawChannel>>,
+    stats_channel: Arc<RawChannel>,
+    tf_channel: Arc<RawChannel>,
+    scene_channel: Arc<RawChannel>,
+    topics: Vec<TopicSpec>,
+    gaps: Vec<GapCounter>,
+    clock: Clock,
+    join: SceneJoin,
+    robot: Option<RobotModel>,
+    /// Cycles between two served samples of a per-cycle topic.
+    every: u64,
+    last_stats: Instant,
+    /// Clients connected at the last pass.
+    clients: usize,
+    /// Messages handed to the server.
+    sent: u64,
+    buf: Vec<u8>,
+    scene_buf: Vec<u8>,
+}
+
+impl LiveView {
+    /// Starts the server on `bind` (`HOST:PORT`; port 0 takes a free one) with a channel per
+    /// topic. `rate_hz`: per-cycle topics are served at this rate of robot time (at most 1000).
+    pub fn start(
+        bind: &str,
+        topics: Vec<TopicSpec>,
+        clock: Clock,
+        robot: Option<RobotModel>,
+        rate_hz: f64,
+    ) -> Result<Self> {
+        if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
+            anyhow::bail!("rate {rate_hz} Hz: must be in (0, 1000]");
+        }
+        let (host, port) = bind
+            .rsplit_once(':')
+            .and_then(|(h, p)| Some((h.trim_matches(['[', ']']), p.parse::<u16>().ok()?)))
+            .with_context(|| format!("--view {bind}: expected HOST:PORT"))?;
+        let ctx = Context::new();
+        let channel = |t: &TopicSpec| -> Result<Arc<RawChannel>> {
+            ChannelBuilder::new(&t.topic)
+                .context(&ctx)
+                .message_encoding(t.message_encoding)
+                .schema(Schema::new(
+                    t.type_name.clone(),
+                    t.schema_encoding,
+                    t.schema.clone(),
+                ))
+                .build_raw()
+                .with_context(|| format!("channel {}", t.topic))
+        };
+        let channels = topics.iter().map(channel).collect::<Result<Vec<_>>>()?;
+        let [stats, tf, scene] = derived_specs();
+        let server = WebSocketServer::new()
+            .name("hexmesh")
+            .bind(host, port)
+            .context(&ctx)
+            .message_backlog_size(BACKLOG)
+            .start_blocking()
+            .map_err(|e| anyhow::anyhow!("serving the live view on {bind}: {e}"))?;
+        let has_truth = topics
+            .iter()
+            .any(|t| t.topic == format!("/{}", names::TRUTH));
+        let every = ((1e9 / rate_hz) / CYCLE_NS as f64).round().max(1.0) as u64;
+        Ok(LiveView {
+            stats_channel: channel(&stats)?,
+            tf_channel: channel(&tf)?,
+            scene_channel: channel(&scene)?,
+            ctx,
+            server: Some(server),
+            channels,
+            gaps: vec![GapCounter::default(); topics.len()],
+            topics,
+            clock,
+            join: SceneJoin::new(has_truth),
+            robot,
+            every,
+            last_stats: Instant::now(),
+            clients: 0,
+            sent: 0,
+            buf: Vec::with_capacity(4096),
+            scene_buf: Vec::with_capacity(16384),
+        })
+    }
+
+    /// The port the server listens on.
+    pub fn port(&self) -> u16 {
+        self.server.as_ref().map_or(0, |s| s.port())
+    }
+
+    /// Clients connected now.
+    pub fn clients(&self) -> usize {
+        self.server.as_ref().map_or(0, |s| s.client_count())
+    }
+
+    pub fn topics(&self) -> &[TopicSpec] {
+        &self.topics
+    }
+
+    /// Messages handed to the server so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    fn send(&mut self, channel: &Arc<RawChannel>, log_time: u64, body: &[u8]) {
+        channel.log_with_meta(
+            body,
+            PartialMetadata {
+                log_time: Some(log_time),
+            },
+        );
+        self.sent += 1;
+    }
+
+    /// The sample `v` of topic `topic`, `count` its publisher's count: joined for the 3D view
+    /// and counted always, served when its cycle is one of the decimated ones.
+    pub fn sample<T: serde::Serialize + Sample>(
+        &mut self,
+        topic: usize,
+        count: u64,
+        v: &T,
+    ) -> Result<()> {
+        v.join(&mut self.join);
+        let per_cycle = self.topics[topic].per_cycle;
+        let seq = v.header().seq;
+        self.gaps[topic].observe(count, per_cycle.then_some(seq));
+        if per_cycle && !seq.is_multiple_of(self.every) {
+            return Ok(());
+        }
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v)?;
+        let at = self.clock.log_time(Some(v.header().robot_time_ns));
+        let (channel, body) = (self.channels[topic].clone(), std::mem::take(&mut self.buf));
+        self.send(&channel, at, &body);
+        self.buf = body;
+        Ok(())
+    }
+
+    /// A process's log line on `/log`.
+    pub fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
+        self.gaps[topic].observe(count, None);
+        let at = self.clock.log_time(None);
+        let mut body = std::mem::take(&mut self.buf);
+        encode(&mut body, &log_message(l, at))?;
+        let channel = self.channels[topic].clone();
+        self.send(&channel, at, &body);
+        self.buf = body;
+        Ok(())
+    }
+
+    /// Ends a pass: the 3D view's frames now complete, and every second the counters.
+    pub fn end_pass(&mut self) -> Result<()> {
+        for p in self.join.ready(false) {
+            self.write_derived(&p)?;
+        }
+        if self.last_stats.elapsed().as_secs_f64() >= 1.0 {
+            self.last_stats = Instant::now();
+            let clients = self.clients();
+            if clients != self.clients {
+                tracing::info!(clients, "live view clients connected");
+                self.clients = clients;
+            }
+            let at = self.clock.log_time(None);
+            let body = serde_json::to_vec(&RecorderStatsMessage::from(&self.stats()))?;
+            let channel = self.stats_channel.clone();
+            self.send(&channel, at, &body);
+        }
+        Ok(())
+    }
+
+    fn write_derived(&mut self, v: &Snapshot) -> Result<()> {
+        let Some(robot) = &self.robot else {
+            return Ok(());
+        };
+        let s = &v.state;
+        let at = self.clock.stamp(s);
+        let tfs = view3d::transforms(robot, s, v.truth.as_ref(), at);
+        let scene = view3d::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
+        let (mut tf_buf, mut scene_buf) = (
+            std::mem::take(&mut self.buf),
+            std::mem::take(&mut self.scene_buf),
+        );
+        encode(&mut tf_buf, &tfs)?;
+        encode(&mut scene_buf, &scene)?;
+        let (tf, sc) = (self.tf_channel.clone(), self.scene_channel.clone());
+        self.send(&tf, at, &tf_buf);
+        self.send(&sc, at, &scene_buf);
+        (self.buf, self.scene_buf) = (tf_buf, scene_buf);
+        Ok(())
+    }
+
+    /// Every topic's counters (what reached the view, before decimation).
+    pub fn stats(&self) -> RecorderStats {
+        RecorderStats {
+            topics: self
+                .topics
+                .iter()
+                .zip(&self.gaps)
+                .map(|(t, g)| {
+                    (
+                        t.topic.clone(),
+                        TopicStats {
+                            messages: g.messages,
+                            gaps: g.gaps,
+                            missing: g.missing,
+                            skipped: g.skipped,
+                            restarts: g.restarts,
+                        },
+                    )
+                })
+                .collect(),
+            files: Vec::new(),
+        }
+    }
+
+    /// Stops the server (its clients are disconnected).
+    pub fn finish(mut self) -> Result<()> {
+        if let Some(s) = self.server.take() {
+            s.stop().wait_blocking();
+        }
+        drop(self.ctx);
+        Ok(())
+    }
+}
