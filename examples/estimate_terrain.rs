@@ -21,15 +21,16 @@ fn main() -> Result<()> {
     let bytes = std::fs::read(rec).with_context(|| format!("reading {rec}"))?;
     // the run's states and estimates by cycle (the file is in arrival order)
     let (mut states, mut recorded) = (BTreeMap::new(), BTreeMap::new());
+    let mut decoder = recorder::decode::Decoder::default();
     for m in mcap::MessageStream::new(&bytes)? {
         let m = m?;
         match m.channel.topic.as_str() {
             "/hexmesh/robot/state" => {
-                let s: RobotState = serde_json::from_slice(&m.data)?;
+                let s: RobotState = serde_json::from_value(decoder.value(&m)?)?;
                 states.insert(s.header.seq, s);
             }
             "/hexmesh/est/terrain" => {
-                let t: TerrainEstimate = serde_json::from_slice(&m.data)?;
+                let t: TerrainEstimate = serde_json::from_value(decoder.value(&m)?)?;
                 recorded.insert(t.header.seq, t);
             }
             _ => {}

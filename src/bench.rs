@@ -571,7 +571,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     print_steps(&steps);
     print_plant(&steps, &plant, &pinned);
     println!(
-        "\nrecording: {:.2} MB per s of robot time (zstd MCAP, JSON messages)",
+        "\nrecording: {:.2} MB per s of robot time (zstd MCAP, protobuf messages)",
         rt_bytes as f64 / rt.robot_s / 1e6
     );
     if let Some(p) = &a.json {

@@ -111,12 +111,13 @@ fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude)> {
     let topic = format!("/{}", names::LEG_COMMAND[leg]);
     let mut cmds = Vec::new();
     let mut att = BTreeMap::new();
+    let mut decoder = recorder::decode::Decoder::default();
     for m in mcap::MessageStream::new(&data)? {
         let m = m?;
         if m.channel.topic == topic {
-            cmds.push(serde_json::from_slice::<Value>(&m.data)?);
+            cmds.push(decoder.value(&m)?);
         } else if m.channel.topic.strip_prefix('/') == Some(names::TRUTH) {
-            let v: Value = serde_json::from_slice(&m.data)?;
+            let v: Value = decoder.value(&m)?;
             let seq = v["header"]["seq"].as_u64().unwrap_or(0);
             let rpy = &v["rpy"];
             att.insert(

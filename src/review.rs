@@ -313,6 +313,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     let mut stood = false;
     let mut est_stood = false;
     let mut max_tilt: Option<f64> = None;
+    let mut decoder = recorder::decode::Decoder::default();
     for m in messages(&data) {
         let m = match m {
             Ok(m) => m,
@@ -326,21 +327,25 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         last_log = last_log.max(m.log_time);
         let topic = m.channel.topic.clone();
         let t = r.topics.entry(topic.clone()).or_default();
-        let seq = serde_json::from_slice::<SeqOnly>(&m.data)
-            .ok()
-            .map(|s| s.header.seq);
+        // the mesh's samples (the 3D view and the logs are Foxglove's, not read here)
+        let value = if topic.starts_with("/hexmesh/") {
+            decoder.value(&m).ok()
+        } else {
+            None
+        };
+        let seq = value.as_ref().and_then(|v| v["header"]["seq"].as_u64());
         // event topics (obstacles, recorder stats) count messages only
         let per_cycle = topic.strip_prefix('/') != Some(names::OBSTACLES)
             && !topic.starts_with("/hexmesh/recorder");
         t.counts
             .observe(m.sequence as u64, seq.filter(|_| per_cycle));
-        // a message whose JSON does not decode (a damaged chunk without a CRC) is counted and
+        // a message that does not decode (a damaged chunk without a CRC) is counted and
         // skipped; the rest of the file is still read
         macro_rules! decode {
             ($t:ty) => {
-                match serde_json::from_slice::<$t>(&m.data) {
-                    Ok(v) => v,
-                    Err(_) => {
+                match value.as_ref().map(<$t as serde::Deserialize>::deserialize) {
+                    Some(Ok(v)) => v,
+                    _ => {
                         r.undecodable += 1;
                         continue;
                     }
@@ -464,15 +469,6 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         .collect();
     r.max_tilt_deg = max_tilt;
     Ok(r)
-}
-
-#[derive(serde::Deserialize)]
-struct SeqOnly {
-    header: SeqHeader,
-}
-#[derive(serde::Deserialize)]
-struct SeqHeader {
-    seq: u64,
 }
 
 impl Review {

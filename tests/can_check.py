@@ -13,6 +13,7 @@ import json
 import sys
 
 from mcap.reader import make_reader
+from mcap_decode import Decoder
 
 LEGS = ["LF", "LM", "LR", "RF", "RM", "RR"]
 log = json.load(open(sys.argv[1]))
@@ -20,13 +21,14 @@ names = sys.argv[3:]
 idx = {n: LEGS.index(n) for n in names}
 states, commands = {}, {n: {} for n in names}
 with open(sys.argv[2], "rb") as f:
-    for _, ch, m in make_reader(f).iter_messages():
+    decode = Decoder()
+    for schema, ch, m in make_reader(f).iter_messages():
         if ch.topic == "/hexmesh/robot/state":
-            s = json.loads(m.data)
+            s = decode(schema, ch, m)
             states[s["header"]["seq"]] = s
         for n in names:
             if ch.topic == f"/hexmesh/ctrl/leg/{idx[n]}/command":
-                c = json.loads(m.data)
+                c = decode(schema, ch, m)
                 commands[n][c["header"]["seq"]] = c["q_target"]
 
 r = {"states": len(states), "legs": {}}

@@ -11,52 +11,19 @@
                                      leg, the torso's least clearance and largest tilt
 
 Validation: the summary section and its indexes are present and consistent; every channel has
-a JSON Schema with JSON messages (the mesh's samples) or a protobuf schema with protobuf messages
-(Foxglove's well-known types: /tf, /scene, /log); every message decodes by its schema and has
-the schema's top-level fields. Exit code 1 on any failure.
+a protobuf schema with protobuf messages (the mesh's samples and Foxglove's /tf, /scene, /log)
+or a JSON Schema with JSON messages (the recorder's counters); every message decodes by its
+schema and has the schema's top-level fields. Exit code 1 on any failure.
 """
 import json
 import sys
 
 from mcap.reader import make_reader
-from mcap_protobuf.decoder import DecoderFactory
+from mcap_decode import Decoder
 
 # host clock fields: the samples' publish and collect times, and the Foxglove stamps of /tf
 # and /scene (the recording's start time plus robot time in lockstep, arrival time in realtime)
 HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns", "timestamp"}
-
-
-def as_dict(msg):
-    """A protobuf message as plain values, every field present (defaults too)."""
-    out = {}
-    for field in msg.DESCRIPTOR.fields:
-        v = getattr(msg, field.name)
-        repeated = field.is_repeated if hasattr(field, "is_repeated") else field.label == field.LABEL_REPEATED
-        if repeated:
-            v = [as_dict(x) if field.message_type else x for x in v]
-        elif field.message_type:
-            v = as_dict(v) if msg.HasField(field.name) else None
-        out[field.name] = v
-    return out
-
-
-class Decoder:
-    """Decodes a message by its channel's encoding: JSON, or protobuf by the schema."""
-
-    def __init__(self):
-        self.factory = DecoderFactory()
-        self.by_schema = {}
-
-    def __call__(self, schema, channel, message):
-        if channel.message_encoding == "json":
-            return json.loads(message.data)
-        if channel.message_encoding != "protobuf" or schema is None:
-            raise ValueError(f"unknown message encoding {channel.message_encoding!r}")
-        d = self.by_schema.get(schema.id)
-        if d is None:
-            d = self.factory.decoder_for("protobuf", schema)
-            self.by_schema[schema.id] = d
-        return as_dict(d(message.data))
 
 
 def strip(v):
@@ -164,8 +131,9 @@ def leg_gap(path, leg):
     commands, held = [], {}
     with open(path, "rb") as f:
         topics = [f"/hexmesh/ctrl/leg/{leg}/command", "/hexmesh/io/stats"]
+        decode = Decoder()
         for schema, channel, message in make_reader(f).iter_messages(topics=topics, log_time_order=False):
-            body = json.loads(message.data)
+            body = decode(schema, channel, message)
             seq = body["header"]["seq"]
             if channel.topic == "/hexmesh/io/stats":
                 held[seq] = body["held"][leg]
@@ -187,8 +155,9 @@ def window(path, t0, t1):
     truth, stats = [], []
     with open(path, "rb") as f:
         topics = ["/hexmesh/plant/truth", "/hexmesh/io/stats"]
+        decode = Decoder()
         for schema, channel, message in make_reader(f).iter_messages(topics=topics, log_time_order=False):
-            body = json.loads(message.data)
+            body = decode(schema, channel, message)
             t = body["header"]["publish_time_ns"]
             if channel.topic == "/hexmesh/io/stats":
                 stats.append((t, body["held"]))

@@ -16,6 +16,7 @@ import sys
 import tomllib
 
 from mcap.reader import make_reader
+from mcap_decode import Decoder
 
 
 def box_distance(p, c, half):
@@ -40,8 +41,9 @@ def main():
     track = []
     min_nesm = math.inf
     with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages(topics=["/hexmesh/plant/truth", "/hexmesh/est/terrain"]):
-            d = json.loads(m.data)
+        decode = Decoder()
+        for schema, ch, m in make_reader(f).iter_messages(topics=["/hexmesh/plant/truth", "/hexmesh/est/terrain"]):
+            d = decode(schema, ch, m)
             if ch.topic == "/hexmesh/est/terrain":
                 if d["nesm_valid"] == 1 and d["header"]["seq"] > 8000:
                     min_nesm = min(min_nesm, d["nesm"])

@@ -15,6 +15,7 @@ import math
 import sys
 
 from mcap.reader import make_reader
+from mcap_decode import Decoder
 
 
 def plane_normal(pts):
@@ -60,8 +61,9 @@ def main():
     start = int(sys.argv[sys.argv.index("--from-cycle") + 1]) if "--from-cycle" in sys.argv else 8000
     est, tru = {}, {}
     with open(path, "rb") as f:
-        for _, ch, m in make_reader(f).iter_messages(topics=["/hexmesh/est/terrain", "/hexmesh/plant/truth"]):
-            d = json.loads(m.data)
+        decode = Decoder()
+        for schema, ch, m in make_reader(f).iter_messages(topics=["/hexmesh/est/terrain", "/hexmesh/plant/truth"]):
+            d = decode(schema, ch, m)
             n = d["header"]["seq"]
             if n % 10 == 0 and n >= start:
                 (est if ch.topic.endswith("terrain") else tru)[n] = d

@@ -482,9 +482,11 @@ fn mutated_files_never_crash_the_check() {
         std::fs::write(&rp, &r).unwrap();
         std::fs::write(&tp, &t).unwrap();
         let t0 = Instant::now();
+        // a mutated binary name must not start `cargo build` (hexmesh does so under cargo)
         let out = Command::new(hexmesh())
             .args(["launch", "--check"])
             .arg(&m.launch)
+            .env_remove("CARGO")
             .output()
             .unwrap();
         assert!(t0.elapsed() < Duration::from_secs(10), "variant {i} hung");

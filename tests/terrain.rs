@@ -148,10 +148,11 @@ fn single_leg_rig_steps_onto_the_foam() {
         .arg(
             "import json, sys\n\
              from mcap.reader import make_reader\n\
-             air = down = 0; sink = 0.0\n\
+             from mcap_decode import Decoder\n\
+             air = down = 0; sink = 0.0; decode = Decoder()\n\
              with open(sys.argv[1], 'rb') as f:\n\
-             \x20   for _, c, m in make_reader(f).iter_messages(topics=['/hexmesh/plant/truth']):\n\
-             \x20       d = json.loads(m.data)\n\
+             \x20   for s, c, m in make_reader(f).iter_messages(topics=['/hexmesh/plant/truth']):\n\
+             \x20       d = decode(s, c, m)\n\
              \x20       if d['header']['seq'] < 9000: continue\n\
              \x20       lm = (d['contact_mask'] >> 1) & 1\n\
              \x20       others = all((d['contact_mask'] >> l) & 1 for l in (0, 2, 3, 4, 5))\n\
@@ -160,6 +161,7 @@ fn single_leg_rig_steps_onto_the_foam() {
              print(json.dumps({'air': air, 'down': down, 'sink': sink}))\n",
         )
         .arg(&rec)
+        .env("PYTHONPATH", repo().join("tests"))
         .output()
         .unwrap();
     assert!(

@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """A Foxglove WebSocket client that subscribes to every channel and then stops reading.
 
-  ws_stall.py HOST PORT SECONDS
+  ws_stall.py HOST PORT SECONDS [--read]
 
 Opens the connection (subprotocol foxglove.sdk.v1), reads the server's `serverInfo` and
 `advertise` messages, subscribes to every advertised channel, then sleeps SECONDS without
 reading a byte, so the server's queue for it fills. Prints {"channels": N, "subscribed": N}.
+With --read it reads for SECONDS instead, a client that keeps up, and counts the data frames.
 Written from RFC 6455 and the Foxglove WebSocket protocol, with the standard library only.
 """
 import base64
@@ -50,7 +51,7 @@ def read_frame(s):
     return b0 & 0x0F, read_exact(s, n)
 
 
-def main(host, port, seconds):
+def main(host, port, seconds, read=False):
     s = socket.create_connection((host, port), timeout=10)
     key = base64.b64encode(os.urandom(16)).decode()
     s.sendall(
@@ -77,15 +78,22 @@ def main(host, port, seconds):
                 break
     subs = [{"id": i + 1, "channelId": c} for i, c in enumerate(channels)]
     s.sendall(frame(json.dumps({"op": "subscribe", "subscriptions": subs}).encode()))
-    # the stall: the socket stays open, nothing more is read
-    time.sleep(seconds)
-    print(json.dumps({"channels": len(channels), "subscribed": len(subs)}))
+    frames = 0
+    if read:
+        end = time.time() + seconds
+        while time.time() < end:
+            op, _ = read_frame(s)
+            frames += op == 2
+    else:
+        # the stall: the socket stays open, nothing more is read
+        time.sleep(seconds)
+    print(json.dumps({"channels": len(channels), "subscribed": len(subs), "frames": frames}))
     s.close()
     return 0
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 4:
+    if len(sys.argv) not in (4, 5) or sys.argv[4:] not in ([], ["--read"]):
         print(__doc__)
         sys.exit(2)
-    sys.exit(main(sys.argv[1], int(sys.argv[2]), float(sys.argv[3])))
+    sys.exit(main(sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4:] == ["--read"]))

@@ -12,6 +12,7 @@ pub use hexmesh_robot::{CYCLE_NS, CYCLE_S, LEGS, LEG_NAMES};
 
 /// A point or force in 3-D, m or N. A struct rather than `[f64; 3]` where a sample holds one
 /// per leg: Foxglove's JSON-schema reader takes arrays of objects, not arrays of arrays.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -62,6 +63,7 @@ pub struct SampleCount {
 }
 
 /// Common header of every sample.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -75,6 +77,7 @@ pub struct Header {
     pub publish_time_ns: u64,
 }
 
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -88,6 +91,7 @@ pub struct Imu {
     pub accel: [f64; 3],
 }
 
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -105,6 +109,7 @@ pub struct LegState {
 }
 
 /// `hexmesh/robot/state`: one robot state frame as sensor-io received it.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -149,6 +154,7 @@ pub mod robot_flags {
 /// Most obstacles in one [`Obstacles`] sample.
 pub const MAX_OBSTACLES: usize = 8;
 
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -164,6 +170,7 @@ pub struct ObstacleReport {
 }
 
 /// `hexmesh/robot/obstacles`: the vision module's latest detections (sensor-io forwards them).
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -179,6 +186,7 @@ pub struct Obstacles {
 
 /// `hexmesh/plant/truth`: the plant's ground truth of one cycle, for scoring and review. A real
 /// robot has no such topic.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -254,6 +262,7 @@ pub mod phase {
 }
 
 /// `hexmesh/plan/leg/N`: the planner's setpoint for leg N, stamped with the cycle it is for.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -273,6 +282,7 @@ pub struct LegSetpoint {
 }
 
 /// `hexmesh/ctrl/leg/N/command`: leg worker N's joint targets for one cycle.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -305,6 +315,7 @@ pub struct LegCommand {
 }
 
 /// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
@@ -384,6 +395,7 @@ pub mod reject {
 }
 
 /// `hexmesh/io/stats`: sensor-io's counters, published every cycle.
+#[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]

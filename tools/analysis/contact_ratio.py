@@ -16,6 +16,9 @@ import sys
 
 from mcap.reader import make_reader
 
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "tests"))
+from mcap_decode import Decoder  # noqa: E402
+
 LEGS = 6
 
 
@@ -34,8 +37,9 @@ def main():
     sums = [[0.0, 0.0, 0.0] for _ in range(LEGS)]
     count = [0] * LEGS
     with open(path, "rb") as f:
-        for _, _, m in make_reader(f).iter_messages(topics=["/hexmesh/robot/state"]):
-            d = json.loads(m.data)
+        decode = Decoder()
+        for schema, channel, m in make_reader(f).iter_messages(topics=["/hexmesh/robot/state"]):
+            d = decode(schema, channel, m)
             if not lo <= d["header"]["seq"] < hi:
                 continue
             roll, pitch = d["imu"]["rpy"][0], d["imu"]["rpy"][1]

@@ -9,14 +9,18 @@ import sys
 
 from mcap.reader import make_reader
 
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "tests"))
+from mcap_decode import Decoder  # noqa: E402
+
 
 def main():
     path = sys.argv[1]
     lo, hi = (int(sys.argv[2]), int(sys.argv[3])) if len(sys.argv) > 3 else (16500, 25500)
     p, q, e = [], [], []
     with open(path, "rb") as f:
-        for _, _, m in make_reader(f).iter_messages(topics=["/hexmesh/plant/truth"]):
-            d = json.loads(m.data)
+        decode = Decoder()
+        for schema, channel, m in make_reader(f).iter_messages(topics=["/hexmesh/plant/truth"]):
+            d = decode(schema, channel, m)
             if lo <= d["header"]["seq"] < hi:
                 p.append(d["supply_pressure"])
                 q.append(d["pump_flow"])

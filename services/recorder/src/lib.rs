@@ -3,6 +3,7 @@
 //! for every sample type (Foxglove decodes `json` messages with a `jsonschema` schema), and
 //! the MCAP writer set-up. `main.rs` wires them to iceoryx2 and the file.
 
+pub mod decode;
 pub mod join;
 pub mod live;
 pub mod recording;
@@ -192,9 +193,10 @@ pub fn schema_of<T: JsonSchema>() -> Vec<u8> {
 /// zstd level of the chunks: 1 (the fast strategy) writes 3 % more bytes than the default 3
 /// for far less CPU; with it one recorder keeps up with ten times the mesh's message rate
 /// (`hexmesh bench --recorder`, docs/results/2026-12-13-can-and-recorder.md).
-pub const ZSTD_LEVEL: u32 = 1;
+pub const ZSTD_LEVEL: u32 = 3;
 
-/// An MCAP writer with zstd chunks.
+/// An MCAP writer with zstd chunks and message indexes (16 bytes a message, uncompressed, a
+/// sixth of the file; Foxglove 1.48 refuses chunks without them).
 pub fn mcap_writer<W: Write + Seek>(w: W) -> mcap::McapResult<mcap::Writer<W>> {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))

@@ -140,7 +140,7 @@ impl LiveView {
 
     /// The sample `v` of topic `topic`, `count` its publisher's count: joined for the 3D view
     /// and counted always, served when its cycle is one of the decimated ones.
-    pub fn sample<T: serde::Serialize + Sample>(
+    pub fn sample<T: foxglove::Encode + Sample>(
         &mut self,
         topic: usize,
         count: u64,
@@ -153,8 +153,7 @@ impl LiveView {
         if per_cycle && !seq.is_multiple_of(self.every) {
             return Ok(());
         }
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, v)?;
+        encode(&mut self.buf, v)?;
         let at = self.clock.log_time(Some(v.header().robot_time_ns));
         let (channel, body) = (self.channels[topic].clone(), std::mem::take(&mut self.buf));
         self.send(&channel, at, &body);

@@ -73,7 +73,7 @@ enum Sink {
 }
 
 impl Sink {
-    fn sample<T: serde::Serialize + Sample>(
+    fn sample<T: foxglove::Encode + Sample>(
         &mut self,
         topic: usize,
         count: u64,
@@ -110,7 +110,7 @@ struct TopicTap<T: Debug + ZeroCopySend + 'static> {
 
 impl<T> Tap for TopicTap<T>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
+    T: Debug + ZeroCopySend + Copy + foxglove::Encode + Sample + 'static,
 {
     fn poll(&mut self, rec: &mut Sink) -> Result<usize> {
         receive_all(&self.sub, |count, v| rec.sample(self.topic, count, &v))
@@ -171,7 +171,7 @@ fn open_sub<T: Debug + ZeroCopySend + 'static>(
 
 fn topic_tap<T>(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>>
 where
-    T: Debug + ZeroCopySend + Copy + serde::Serialize + Sample + 'static,
+    T: Debug + ZeroCopySend + Copy + foxglove::Encode + Sample + 'static,
 {
     Ok(Box::new(TopicTap {
         sub: open_sub::<T>(node, service)?,

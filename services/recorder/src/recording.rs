@@ -87,19 +87,22 @@ pub struct TopicSpec {
 }
 
 impl TopicSpec {
-    /// A mesh sample as JSON with its JSON Schema.
-    pub fn of<T: schemars::JsonSchema>(
-        service: &str,
-        type_name: &'static str,
-        per_cycle: bool,
-    ) -> Self {
+    /// A mesh sample, protobuf with the schema `foxglove::Encode` derives for it.
+    pub fn of<T: Encode>(service: &str, per_cycle: bool) -> Self {
         TopicSpec {
-            topic: format!("/{service}"),
+            per_cycle,
+            ..Self::foxglove::<T>(&format!("/{service}"))
+        }
+    }
+    /// JSON with its JSON Schema (the recorder's own counters, once a second).
+    pub fn json<T: schemars::JsonSchema>(topic: &str, type_name: &str) -> Self {
+        TopicSpec {
+            topic: topic.into(),
             type_name: type_name.into(),
             schema_encoding: "jsonschema",
             schema: schema_of::<T>(),
             message_encoding: "json",
-            per_cycle,
+            per_cycle: false,
         }
     }
     /// One of Foxglove's well-known types, with the `foxglove` crate's schema and encoding.
@@ -131,10 +134,8 @@ impl TopicSpec {
 
 /// The channels a recording adds to the mesh's: its counters, the 3D view's frames and scene.
 pub fn derived_specs() -> [TopicSpec; 3] {
-    let mut stats = TopicSpec::of::<RecorderStatsMessage>("", "hexmesh.RecorderStats", false);
-    stats.topic = "/hexmesh/recorder/stats".into();
     [
-        stats,
+        TopicSpec::json::<RecorderStatsMessage>("/hexmesh/recorder/stats", "hexmesh.RecorderStats"),
         TopicSpec::foxglove::<foxglove::schemas::FrameTransforms>("/tf"),
         TopicSpec::foxglove::<foxglove::schemas::SceneUpdate>("/scene"),
     ]
@@ -164,19 +165,13 @@ pub fn spec_for(service: &str) -> Option<TopicSpec> {
     use ipc_types::*;
     let s = service;
     Some(match s {
-        _ if s == names::ROBOT_STATE => TopicSpec::of::<RobotState>(s, "hexmesh.RobotState", true),
-        _ if s == names::IO_STATS => TopicSpec::of::<IoStats>(s, "hexmesh.IoStats", true),
-        _ if s == names::EST_TERRAIN => {
-            TopicSpec::of::<TerrainEstimate>(s, "hexmesh.TerrainEstimate", true)
-        }
-        _ if s == names::TRUTH => TopicSpec::of::<GroundTruth>(s, "hexmesh.GroundTruth", true),
-        _ if s == names::OBSTACLES => TopicSpec::of::<Obstacles>(s, "hexmesh.Obstacles", false),
-        _ if names::PLAN_LEG.contains(&s) => {
-            TopicSpec::of::<LegSetpoint>(s, "hexmesh.LegSetpoint", true)
-        }
-        _ if names::LEG_COMMAND.contains(&s) => {
-            TopicSpec::of::<LegCommand>(s, "hexmesh.LegCommand", true)
-        }
+        _ if s == names::ROBOT_STATE => TopicSpec::of::<RobotState>(s, true),
+        _ if s == names::IO_STATS => TopicSpec::of::<IoStats>(s, true),
+        _ if s == names::EST_TERRAIN => TopicSpec::of::<TerrainEstimate>(s, true),
+        _ if s == names::TRUTH => TopicSpec::of::<GroundTruth>(s, true),
+        _ if s == names::OBSTACLES => TopicSpec::of::<Obstacles>(s, false),
+        _ if names::PLAN_LEG.contains(&s) => TopicSpec::of::<LegSetpoint>(s, true),
+        _ if names::LEG_COMMAND.contains(&s) => TopicSpec::of::<LegCommand>(s, true),
         _ if s == names::LOG => TopicSpec::log(),
         _ => return None,
     })
@@ -266,17 +261,11 @@ impl Recording {
 
     /// The sample `v` of topic `topic` (an index into [`Recording::topics`]), `count` its
     /// publisher's sample count (from 1).
-    pub fn sample<T: serde::Serialize + Sample>(
-        &mut self,
-        topic: usize,
-        count: u64,
-        v: &T,
-    ) -> Result<()> {
+    pub fn sample<T: Encode + Sample>(&mut self, topic: usize, count: u64, v: &T) -> Result<()> {
         v.join(&mut self.join);
         let seq = self.topics[topic].per_cycle.then_some(v.header().seq);
         self.gaps[topic].observe(count, seq);
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, v)?;
+        encode(&mut self.buf, v)?;
         let h = MessageHeader {
             channel_id: self.out.channels[topic],
             // the publisher's count: a reader sees losses as sequence jumps
