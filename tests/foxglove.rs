@@ -219,7 +219,8 @@ fn a_stalled_client_does_not_hold_up_the_live_view() {
 }
 
 /// `hexmesh launch --foxglove ADDR:PORT` serves the mesh while it runs, as one of its
-/// processes; an address that is none is refused before anything starts (exit code 2).
+/// processes, with no allocation in any 1 kHz loop; an address that is none is refused before
+/// anything starts (exit code 2).
 #[test]
 fn launch_with_foxglove_serves_the_mesh_while_it_runs() {
     let _one = exclusive();
@@ -251,4 +252,8 @@ fn launch_with_foxglove_serves_the_mesh_while_it_runs() {
     assert!(status.success(), "{status:?}");
     let s = m.summary();
     assert!(s["cpu_s"].get("view").is_some(), "{}", s["cpu_s"]);
+    // the view subscribed before the loops started: no connection is made inside one of them
+    for (name, v) in s["steady_allocations"].as_object().unwrap() {
+        assert_eq!(v[1], 0, "{name} allocated in its loop: {v}");
+    }
 }
