@@ -38,3 +38,33 @@ fn the_network_takes_over_from_the_pd_on_the_plant() {
     assert!(share(last) <= 0.2 * share(first), "{i}");
     assert!(err[last] <= err[first], "{i}");
 }
+
+/// A 300 s lockstep walk with the shipped launch file, in one process: the learning stays out
+/// of the network's saturation (eq. 21 alone drove it there after about 2 minutes, and then the
+/// feet landed with up to 60 kN and the pump ran into its limit), so no foot ever carries more
+/// than two thirds of the robot's weight on flat ground and the pump stays below 90 % of its
+/// largest pressure.
+#[test]
+fn a_long_walk_keeps_the_learning_inner_loop_bounded() {
+    let m = TestMesh::new("inner-long", 41910, |t| t);
+    let summary = m.summary_path().display().to_string();
+    let out = m.sim(&["--duration", "300", "--summary-json", &summary]);
+    assert_eq!(out.status.code(), Some(0));
+    let s = m.summary();
+    let plant = &s["plant"];
+    let robot = hexmesh_robot::RobotModel::load(&repo().join("robot.toml")).unwrap();
+    let weight = robot.mass * 9.81;
+    let max_foot = plant["max_foot_force_n"].as_f64().unwrap();
+    eprintln!(
+        "largest foot force {max_foot:.0} N ({:.0} % of m g), peak pump pressure {} MPa, last stride {} kJ",
+        100.0 * max_foot / weight,
+        plant["peak_supply_pressure_mpa"],
+        plant["stride_energy_j"].as_f64().unwrap() / 1e3
+    );
+    assert!(max_foot < 2.0 / 3.0 * weight, "{plant}");
+    let limit = robot.hydraulics.supply_max / 1e6;
+    assert!(
+        plant["peak_supply_pressure_mpa"].as_f64().unwrap() < 0.9 * limit,
+        "{plant}"
+    );
+}

@@ -98,6 +98,9 @@ pub struct InnerLoopConfig {
     pub pause_threshold: f64,
     /// Joint error that maps to a network input of 1, rad.
     pub error_scale: f64,
+    /// Leakage (sigma-modification): while learning, the weights decay towards zero with this
+    /// time constant, s of learning; 0 keeps eq. 21 as the paper writes it.
+    pub forget_s: f64,
 }
 
 impl Default for InnerLoopConfig {
@@ -112,6 +115,7 @@ impl Default for InnerLoopConfig {
             u_max: 0.05,
             pause_threshold: 1e-5,
             error_scale: 0.01,
+            forget_s: 0.0,
         }
     }
 }
@@ -207,6 +211,7 @@ impl LegCtrlConfig {
                 1.0,
                 "rad",
             ),
+            ("leg_ctrl.inner.forget_s", inner.forget_s, 0.0, 1e6, "s"),
         ])?;
         for name in self.methods.keys() {
             if !LEG_NAMES.contains(&name.as_str()) {

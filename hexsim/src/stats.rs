@@ -32,6 +32,9 @@ pub struct RunStats {
     pub stride_energy_j: f64,
     pub strides: u32,
     pub peak_supply_pressure_mpa: f64,
+    /// The largest true ground force on one foot (its z component), N.
+    #[serde(default)]
+    pub max_foot_force_n: f64,
     /// Over the whole run: mean load pressure the pump followed, the share of time a hip,
     /// thigh or knee cylinder set it, and mean chamber pressures by joint, MPa.
     pub pressure: PressureSummary,
@@ -148,6 +151,9 @@ impl Meter {
     pub fn observe(&mut self, t: &GroundTruth) {
         let s = &mut self.stats;
         s.peak_supply_pressure_mpa = s.peak_supply_pressure_mpa.max(t.supply_pressure / 1e6);
+        for f in &t.foot_force {
+            s.max_foot_force_n = s.max_foot_force_n.max(f.z);
+        }
         s.stood_up |= t.standing();
         if s.stood_up {
             s.max_tilt_deg = s.max_tilt_deg.max(t.tilt_deg());

@@ -41,6 +41,8 @@ pub struct Fel {
     kp: f64,
     kd: f64,
     pause: f64,
+    /// Per learning step, the weights' decay (dt / forget_s; 0: none).
+    forget_s: f64,
     /// Input scales: reference and error, rad.
     r_scale: f64,
     e_scale: f64,
@@ -75,6 +77,7 @@ impl Fel {
             kp: c.kp,
             kd: c.kd,
             pause: c.pause_threshold,
+            forget_s: c.forget_s,
             r_scale: 3.0,
             e_scale: c.error_scale,
             e_prev: 0.0,
@@ -125,6 +128,17 @@ impl Fel {
                     self.w_hi[j][i] += self.eta * g_h * x[i];
                 }
                 self.theta[j] += self.eta * g_h;
+            }
+            // sigma-modification (Ioannou and Sun, Robust Adaptive Control, 8.4.1): without it
+            // a persistent PD output integrates the weights into the sigmoid's saturation,
+            // where the slope, and so all learning, vanishes
+            if self.forget_s > 0.0 {
+                let keep = 1.0 - dt / self.forget_s;
+                for j in 0..self.hidden {
+                    self.w_hi[j].iter_mut().for_each(|w| *w *= keep);
+                    self.theta[j] *= keep;
+                    self.w_oh[j] *= keep;
+                }
             }
             // eq. 22-23: eta(t) = 2^lambda eta(t - 1), lambda the sign of agreement
             let lambda = (dir * self.last_dir).signum();
