@@ -45,16 +45,21 @@ pub fn run(a: RecordArgs) -> Result<i32> {
         .arg(a.rotate_s.to_string())
         .arg("--rotate-mb")
         .arg(a.rotate_mb.to_string());
-    if let Some(d) = a.duration {
+    attach_args(&mut c, a.duration, &a.topics, a.quiet_s);
+    supervise(c)
+}
+
+/// The arguments `record` and `view` share: when to stop, which services.
+fn attach_args(c: &mut Command, duration: Option<f64>, topics: &[String], quiet_s: Option<f64>) {
+    if let Some(d) = duration {
         c.arg("--duration-s").arg(d.to_string());
     }
-    if !a.topics.is_empty() {
-        c.arg("--topics").args(&a.topics);
+    if !topics.is_empty() {
+        c.arg("--topics").args(topics);
     }
-    if let Some(q) = a.quiet_s {
+    if let Some(q) = quiet_s {
         c.arg("--quiet-s").arg(q.to_string());
     }
-    supervise(c)
 }
 
 #[derive(clap::Args)]
@@ -94,15 +99,7 @@ pub fn view(a: ViewArgs) -> Result<i32> {
         .arg(&a.domain)
         .arg("--robot")
         .arg(&a.robot);
-    if let Some(d) = a.duration {
-        c.arg("--duration-s").arg(d.to_string());
-    }
-    if !a.topics.is_empty() {
-        c.arg("--topics").args(&a.topics);
-    }
-    if let Some(q) = a.quiet_s {
-        c.arg("--quiet-s").arg(q.to_string());
-    }
+    attach_args(&mut c, a.duration, &a.topics, a.quiet_s);
     supervise(c)
 }
 

@@ -403,12 +403,13 @@ impl Summary {
         }
         if let Some(p) = &self.plant {
             line(format!(
-                "plant:            terrain {}   hydraulic energy {:.1} kJ ({} strides, last {:.1} kJ)   peak pump pressure {:.1} MPa",
+                "plant:            terrain {}   hydraulic energy {:.1} kJ ({} strides, last {:.1} kJ)   peak pump pressure {:.1} MPa   largest foot force {:.1} kN",
                 p.terrain,
                 p.energy_j / 1e3,
                 p.strides,
                 p.stride_energy_j / 1e3,
                 p.peak_supply_pressure_mpa,
+                p.max_foot_force_n / 1e3,
             ));
         }
         let per: Vec<String> = self

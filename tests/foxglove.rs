@@ -16,6 +16,34 @@ fn app_check() -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
+/// The app opened on `source` (a file or `ws://...`) with the shipped layout: `None` where the
+/// harness cannot run on this machine (said so), else (exit code, Problems panel, topic list).
+fn open_in_app(
+    check: &PathBuf,
+    source: &str,
+    out: &std::path::Path,
+) -> Option<(Option<i32>, String, String)> {
+    let o = Command::new(check)
+        .arg(source)
+        .arg("--layout")
+        .arg(repo().join("docs/foxglove-layout.json"))
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{}", stdout.lines().last().unwrap_or(""));
+    if o.status.code() == Some(3) {
+        eprintln!(
+            "SKIPPED: the app harness could not run here: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        return None;
+    }
+    let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap_or_default();
+    Some((o.status.code(), read("problems.txt"), read("topics.txt")))
+}
+
 fn opens_in_the_app(clock: &str, port: u16) {
     let Some(check) = app_check() else {
         eprintln!("SKIPPED: no foxglove-app-check (set HEXMESH_FOXGLOVE_APP_CHECK)");
@@ -29,32 +57,12 @@ fn opens_in_the_app(clock: &str, port: u16) {
         .success());
     let rec = recording(&m.summary());
     let channels = check_mcap(&rec)["topics"].as_object().unwrap().len();
-    let out = m.dir.join("app");
-    let o = Command::new(&check)
-        .arg(&rec)
-        .arg("--layout")
-        .arg(repo().join("docs/foxglove-layout.json"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    let last = stdout.lines().last().unwrap_or("");
-    eprintln!("{last}");
-    if o.status.code() == Some(3) {
-        eprintln!(
-            "SKIPPED: the app harness could not run here: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+    let Some((code, problems, listed)) =
+        open_in_app(&check, &rec.display().to_string(), &m.dir.join("app"))
+    else {
         return;
-    }
-    let problems = std::fs::read_to_string(out.join("problems.txt")).unwrap_or_default();
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{clock}: the app reports:\n{problems}\n{last}"
-    );
-    let listed = std::fs::read_to_string(out.join("topics.txt")).unwrap();
+    };
+    assert_eq!(code, Some(0), "{clock}: the app reports:\n{problems}");
     assert_eq!(
         listed.lines().count(),
         channels,
@@ -156,28 +164,12 @@ fn the_live_view_of_a_walking_mesh_opens_in_the_foxglove_app() {
     let _mesh = walking(&m);
     let bind = "127.0.0.1:42722";
     let view = start_view(&m, bind);
-    let out = m.dir.join("app-live");
-    let o = Command::new(&check)
-        .arg(format!("ws://{bind}"))
-        .arg("--layout")
-        .arg(repo().join("docs/foxglove-layout.json"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    eprintln!("{}", stdout.lines().last().unwrap_or(""));
+    let opened = open_in_app(&check, &format!("ws://{bind}"), &m.dir.join("app-live"));
     let stats = stop_view(view, bind);
-    if o.status.code() == Some(3) {
-        eprintln!(
-            "SKIPPED: the app harness could not run here: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+    let Some((code, problems, listed)) = opened else {
         return;
-    }
-    let problems = std::fs::read_to_string(out.join("problems.txt")).unwrap_or_default();
-    assert_eq!(o.status.code(), Some(0), "the app reports:\n{problems}");
-    let listed = std::fs::read_to_string(out.join("topics.txt")).unwrap();
+    };
+    assert_eq!(code, Some(0), "the app reports:\n{problems}");
     assert_eq!(
         listed.lines().count(),
         21,

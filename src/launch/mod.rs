@@ -224,20 +224,8 @@ fn view_process(bind: &str, launch_dir: &Path, mesh_cpus: &[usize]) -> Result<Pr
     .context("the view's process entry")?;
     let exe = resolve("recorder", launch_dir)
         .ok_or_else(|| BadConfig("--foxglove: the recorder binary is not beside hexmesh".into()))?;
-    Ok(Proc {
-        name: "view".into(),
-        cpus: cfg.cpus_of(0, mesh_cpus),
-        cfg,
-        exe,
-        instance: None,
-        child: None,
-        ready: Arc::new(AtomicBool::new(false)),
-        restarts: 0,
-        last_exit: None,
-        started: Instant::now(),
-        in_a_row: 0,
-        restart_at: None,
-    })
+    let cpus = cfg.cpus_of(0, mesh_cpus);
+    Ok(Proc::new("view".into(), cfg, exe, None, cpus))
 }
 
 pub fn run(args: LaunchArgs) -> Result<i32> {
@@ -312,20 +300,13 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             } else {
                 p.name.get_ref().clone()
             };
-            procs.push(Proc {
-                name: pname,
-                cfg: p.clone(),
-                exe: exe.clone(),
-                instance: (n > 1).then_some(i),
+            procs.push(Proc::new(
+                pname,
+                p.clone(),
+                exe.clone(),
+                (n > 1).then_some(i),
                 cpus,
-                child: None,
-                ready: Arc::new(AtomicBool::new(false)),
-                restarts: 0,
-                last_exit: None,
-                started: Instant::now(),
-                in_a_row: 0,
-                restart_at: None,
-            });
+            ));
         }
     }
     if let Some(bind) = &args.foxglove {

@@ -23,6 +23,32 @@ pub(crate) struct Proc {
     pub(crate) restart_at: Option<Instant>,
 }
 
+impl Proc {
+    /// A process not started yet.
+    pub(crate) fn new(
+        name: String,
+        cfg: ProcessConfig,
+        exe: PathBuf,
+        instance: Option<usize>,
+        cpus: Vec<usize>,
+    ) -> Self {
+        Proc {
+            name,
+            cfg,
+            exe,
+            instance,
+            cpus,
+            child: None,
+            ready: Arc::new(AtomicBool::new(false)),
+            restarts: 0,
+            last_exit: None,
+            started: Instant::now(),
+            in_a_row: 0,
+            restart_at: None,
+        }
+    }
+}
+
 /// One restart: s after the launch, the process, why it ended, the delay before it started.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Restart {

@@ -8,8 +8,8 @@
 //! the oldest dropped for a slow client) on its own threads.
 
 use crate::join::{Sample, SceneJoin, Snapshot};
-use crate::recording::{derived_specs, encode, log_message, Clock, TopicSpec};
-use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage, TopicStats};
+use crate::recording::{derived_specs, encode, log_message, topic_stats, Clock, TopicSpec};
+use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage};
 use anyhow::{Context as _, Result};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use hexmesh_robot::{RobotModel, CYCLE_NS};
@@ -217,23 +217,7 @@ impl LiveView {
     /// Every topic's counters (what reached the view, before decimation).
     pub fn stats(&self) -> RecorderStats {
         RecorderStats {
-            topics: self
-                .topics
-                .iter()
-                .zip(&self.gaps)
-                .map(|(t, g)| {
-                    (
-                        t.topic.clone(),
-                        TopicStats {
-                            messages: g.messages,
-                            gaps: g.gaps,
-                            missing: g.missing,
-                            skipped: g.skipped,
-                            restarts: g.restarts,
-                        },
-                    )
-                })
-                .collect(),
+            topics: topic_stats(&self.topics, &self.gaps),
             files: Vec::new(),
         }
     }

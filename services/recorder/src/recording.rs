@@ -141,6 +141,26 @@ pub fn derived_specs() -> [TopicSpec; 3] {
     ]
 }
 
+/// Each topic's counters, by topic name.
+pub fn topic_stats(topics: &[TopicSpec], gaps: &[GapCounter]) -> BTreeMap<String, TopicStats> {
+    topics
+        .iter()
+        .zip(gaps)
+        .map(|(t, g)| {
+            (
+                t.topic.clone(),
+                TopicStats {
+                    messages: g.messages,
+                    gaps: g.gaps,
+                    missing: g.missing,
+                    skipped: g.skipped,
+                    restarts: g.restarts,
+                },
+            )
+        })
+        .collect()
+}
+
 /// `v` encoded into `buf` (cleared first).
 pub fn encode<T: Encode>(buf: &mut Vec<u8>, v: &T) -> Result<()> {
     buf.clear();
@@ -329,23 +349,7 @@ impl Recording {
     /// Every topic's counters and the files so far.
     pub fn stats(&self) -> RecorderStats {
         RecorderStats {
-            topics: self
-                .topics
-                .iter()
-                .zip(&self.gaps)
-                .map(|(t, g)| {
-                    (
-                        t.topic.clone(),
-                        TopicStats {
-                            messages: g.messages,
-                            gaps: g.gaps,
-                            missing: g.missing,
-                            skipped: g.skipped,
-                            restarts: g.restarts,
-                        },
-                    )
-                })
-                .collect(),
+            topics: topic_stats(&self.topics, &self.gaps),
             files: self
                 .files
                 .iter()
