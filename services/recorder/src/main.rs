@@ -324,7 +324,12 @@ fn main() -> Result<std::process::ExitCode> {
     }
     if specs.is_empty() {
         anyhow::bail!(
-            "no mesh service to record{} (is the mesh running in this domain?)",
+            "no mesh service to {}{} (is the mesh running in this domain?)",
+            if args.view.is_some() {
+                "serve"
+            } else {
+                "record"
+            },
             if args.topics.is_empty() {
                 ""
             } else {
