@@ -190,13 +190,13 @@ pub fn schema_of<T: JsonSchema>() -> Vec<u8> {
     serde_json::to_vec(&schema).expect("schema serialises")
 }
 
-/// zstd level of the chunks: 1 (the fast strategy) writes 3 % more bytes than the default 3
-/// for far less CPU; with it one recorder keeps up with ten times the mesh's message rate
-/// (`hexmesh bench --recorder`, docs/results/2026-12-13-can-and-recorder.md).
-pub const ZSTD_LEVEL: u32 = 3;
+/// zstd level of the chunks: 1 (the fast strategy). On the protobuf samples level 3 wrote 6 %
+/// fewer bytes for half as much again recorder CPU, and lost twice as many samples at ten
+/// times the mesh's rate (docs/results/2026-12-15-foxglove-live.md).
+pub const ZSTD_LEVEL: u32 = 1;
 
-/// An MCAP writer with zstd chunks and message indexes (16 bytes a message, uncompressed, a
-/// sixth of the file; Foxglove 1.48 refuses chunks without them).
+/// An MCAP writer with zstd chunks and message indexes (16 bytes a message, uncompressed, an
+/// eighth to a sixth of the file; Foxglove 1.48 refuses chunks without them).
 pub fn mcap_writer<W: Write + Seek>(w: W) -> mcap::McapResult<mcap::Writer<W>> {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
