@@ -136,6 +136,18 @@ fn stop_view(mut view: std::process::Child, bind: &str) -> serde_json::Value {
     serde_json::from_str(text.lines().last().unwrap()).unwrap()
 }
 
+/// `tests/ws_stall.py` on 127.0.0.1:`port`: subscribes to every channel, then reads nothing for
+/// `seconds`; what it says.
+fn stalled_client(port: u16, seconds: f64) -> serde_json::Value {
+    let o = Command::new("python3")
+        .arg(repo().join("tests/ws_stall.py"))
+        .args(["127.0.0.1", &port.to_string(), &seconds.to_string()])
+        .output()
+        .unwrap();
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|_| panic!("{}", String::from_utf8_lossy(&o.stderr)))
+}
+
 /// An endless realtime mesh, stopped by SIGINT when dropped.
 struct Endless(std::process::Child);
 impl Drop for Endless {
@@ -193,12 +205,7 @@ fn a_stalled_client_does_not_hold_up_the_live_view() {
     let _mesh = walking(&m);
     let bind = "127.0.0.1:42732";
     let view = start_view(&m, bind);
-    let o = Command::new("python3")
-        .arg(repo().join("tests/ws_stall.py"))
-        .args(["127.0.0.1", "42732", "12"])
-        .output()
-        .unwrap();
-    let said: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let said = stalled_client(42732, 12.0);
     assert_eq!(said["subscribed"], 21, "{said}");
     let stats = stop_view(view, bind);
     let topics = stats["topics"].as_object().unwrap();
@@ -233,12 +240,7 @@ fn launch_with_foxglove_serves_the_mesh_while_it_runs() {
     names.push("view".into());
     let up = m.wait_named(&names, std::time::Duration::from_secs(30));
     assert!(up.iter().any(|n| n.0 == "view"), "{up:?}");
-    let o = Command::new("python3")
-        .arg(repo().join("tests/ws_stall.py"))
-        .args(["127.0.0.1", "42742", "0.5"])
-        .output()
-        .unwrap();
-    let said: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let said = stalled_client(42742, 0.5);
     assert_eq!(said["channels"], 21, "{said}");
     let status = wait_exit(&mut child, std::time::Duration::from_secs(120)).expect("run ends");
     assert!(status.success(), "{status:?}");

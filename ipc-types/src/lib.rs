@@ -5,17 +5,14 @@
 //! by the test at the bottom of this file.
 
 use iceoryx2::prelude::ZeroCopySend;
-use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 pub use hexmesh_robot::{CYCLE_NS, CYCLE_S, LEGS, LEG_NAMES};
 
 /// A point or force in 3-D, m or N. A struct rather than `[f64; 3]` where a sample holds one
-/// per leg: Foxglove's JSON-schema reader takes arrays of objects, not arrays of arrays.
+/// per leg: protobuf (and so the `foxglove` derive the recorder uses) has no arrays of arrays.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.Vec3")]
 #[repr(C)]
 pub struct Vec3 {
@@ -64,9 +61,7 @@ pub struct SampleCount {
 
 /// Common header of every sample.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Header {
     /// Control cycle the sample belongs to (the robot's state frame sequence number).
@@ -78,9 +73,7 @@ pub struct Header {
 }
 
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Imu {
     /// Roll, pitch, yaw of the torso in the world frame, rad (paper's beta, alpha, gamma).
@@ -92,9 +85,7 @@ pub struct Imu {
 }
 
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct LegState {
     /// Joint angles theta1 (hip), theta2 (thigh), theta3 (shin), rad.
@@ -110,9 +101,7 @@ pub struct LegState {
 
 /// `hexmesh/robot/state`: one robot state frame as sensor-io received it.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.RobotState")]
 #[repr(C)]
 pub struct RobotState {
@@ -155,9 +144,7 @@ pub mod robot_flags {
 pub const MAX_OBSTACLES: usize = 8;
 
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct ObstacleReport {
     /// 1 boulder, 2 trunk, 3 person, 4 car, 5 box, 6 step.
@@ -171,9 +158,7 @@ pub struct ObstacleReport {
 
 /// `hexmesh/robot/obstacles`: the vision module's latest detections (sensor-io forwards them).
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.Obstacles")]
 #[repr(C)]
 pub struct Obstacles {
@@ -187,9 +172,7 @@ pub struct Obstacles {
 /// `hexmesh/plant/truth`: the plant's ground truth of one cycle, for scoring and review. A real
 /// robot has no such topic.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.GroundTruth")]
 #[repr(C)]
 pub struct GroundTruth {
@@ -263,9 +246,7 @@ pub mod phase {
 
 /// `hexmesh/plan/leg/N`: the planner's setpoint for leg N, stamped with the cycle it is for.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.LegSetpoint")]
 #[repr(C)]
 pub struct LegSetpoint {
@@ -283,9 +264,7 @@ pub struct LegSetpoint {
 
 /// `hexmesh/ctrl/leg/N/command`: leg worker N's joint targets for one cycle.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.LegCommand")]
 #[repr(C)]
 pub struct LegCommand {
@@ -316,9 +295,7 @@ pub struct LegCommand {
 
 /// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.TerrainEstimate")]
 #[repr(C)]
 pub struct TerrainEstimate {
@@ -396,9 +373,7 @@ pub mod reject {
 
 /// `hexmesh/io/stats`: sensor-io's counters, published every cycle.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("hexmesh.IoStats")]
 #[repr(C)]
 pub struct IoStats {

@@ -264,28 +264,31 @@ mod tests {
     #[test]
     fn schemas_are_inlined_objects() {
         let s: serde_json::Value =
-            serde_json::from_slice(&schema_of::<ipc_types::RobotState>()).unwrap();
+            serde_json::from_slice(&schema_of::<RecorderStatsMessage>()).unwrap();
         assert_eq!(s["type"], "object");
-        assert!(s["properties"]["legs"]["items"]["properties"]["foot_force"].is_object());
-        assert!(!String::from_utf8(schema_of::<ipc_types::LegCommand>())
+        assert!(!String::from_utf8(schema_of::<RecorderStatsMessage>())
             .unwrap()
             .contains("$ref"));
     }
 
+    /// A sample written as protobuf with its derived schema reads back, by that schema, as
+    /// the same sample.
     #[test]
     fn a_written_file_reads_back() {
+        let spec = recording::TopicSpec::of::<ipc_types::LegCommand>("x", true);
+        let mut sent = ipc_types::LegCommand::default();
+        (sent.header.seq, sent.q_target, sent.force_measured) = (7, [0.1, -0.0, 2.5], 1234.5);
         let mut buf = std::io::Cursor::new(Vec::new());
         {
             let mut w = mcap_writer(&mut buf).unwrap();
             let sid = w
-                .add_schema(
-                    "hexmesh.LegCommand",
-                    "jsonschema",
-                    &schema_of::<ipc_types::LegCommand>(),
-                )
+                .add_schema(&spec.type_name, &spec.schema_encoding, &spec.schema)
                 .unwrap();
-            let cid = w.add_channel(sid, "/x", "json", &BTreeMap::new()).unwrap();
-            let msg = serde_json::to_vec(&ipc_types::LegCommand::default()).unwrap();
+            let cid = w
+                .add_channel(sid, &spec.topic, &spec.message_encoding, &BTreeMap::new())
+                .unwrap();
+            let mut msg = Vec::new();
+            recording::encode(&mut msg, &sent).unwrap();
             let h = mcap::records::MessageHeader {
                 channel_id: cid,
                 sequence: 1,
@@ -298,6 +301,15 @@ mod tests {
         let bytes = buf.into_inner();
         let n = mcap::MessageStream::new(&bytes).unwrap().count();
         assert_eq!(n, 1);
+        let m = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap();
+        let v = decode::Decoder::default().value(&m).unwrap();
+        let back: ipc_types::LegCommand = serde_json::from_value(v).unwrap();
+        assert_eq!(back, sent);
+        assert!(back.q_target[1].is_sign_negative(), "-0.0 kept");
     }
 
     #[test]

@@ -25,6 +25,8 @@ pub const DEFAULT_RATE_HZ: f64 = 50.0;
 pub struct LiveView {
     ctx: Arc<Context>,
     server: Option<foxglove::WebSocketServerHandle>,
+    /// The host it was asked to bind, as given (`[::1]` bracketed).
+    host: String,
     channels: Vec<Arc<RawChannel>>,
     stats_channel: Arc<RawChannel>,
     tf_channel: Arc<RawChannel>,
@@ -42,7 +44,15 @@ pub struct LiveView {
     /// Messages handed to the server.
     sent: u64,
     buf: Vec<u8>,
-    scene_buf: Vec<u8>,
+}
+
+/// One of the view's channels.
+#[derive(Clone, Copy)]
+enum Channel {
+    Topic(usize),
+    Stats,
+    Tf,
+    Scene,
 }
 
 impl LiveView {
@@ -66,10 +76,10 @@ impl LiveView {
         let channel = |t: &TopicSpec| -> Result<Arc<RawChannel>> {
             ChannelBuilder::new(&t.topic)
                 .context(&ctx)
-                .message_encoding(t.message_encoding)
+                .message_encoding(t.message_encoding.clone())
                 .schema(Schema::new(
                     t.type_name.clone(),
-                    t.schema_encoding,
+                    t.schema_encoding.clone(),
                     t.schema.clone(),
                 ))
                 .build_raw()
@@ -94,6 +104,7 @@ impl LiveView {
             scene_channel: channel(&scene)?,
             ctx,
             server: Some(server),
+            host: bind.rsplit_once(':').map_or("", |b| b.0).to_string(),
             channels,
             gaps: vec![GapCounter::default(); topics.len()],
             topics,
@@ -104,14 +115,18 @@ impl LiveView {
             last_stats: Instant::now(),
             clients: 0,
             sent: 0,
-            buf: Vec::with_capacity(4096),
-            scene_buf: Vec::with_capacity(16384),
+            buf: Vec::with_capacity(16384),
         })
     }
 
     /// The port the server listens on.
     pub fn port(&self) -> u16 {
         self.server.as_ref().map_or(0, |s| s.port())
+    }
+
+    /// Where a client connects.
+    pub fn url(&self) -> String {
+        format!("ws://{}:{}", self.host, self.port())
     }
 
     /// Clients connected now.
@@ -128,9 +143,16 @@ impl LiveView {
         self.sent
     }
 
-    fn send(&mut self, channel: &Arc<RawChannel>, log_time: u64, body: &[u8]) {
-        channel.log_with_meta(
-            body,
+    /// `self.buf` to the server on `channel`.
+    fn send_buf(&mut self, channel: Channel, log_time: u64) {
+        let ch = match channel {
+            Channel::Topic(i) => &self.channels[i],
+            Channel::Stats => &self.stats_channel,
+            Channel::Tf => &self.tf_channel,
+            Channel::Scene => &self.scene_channel,
+        };
+        ch.log_with_meta(
+            &self.buf,
             PartialMetadata {
                 log_time: Some(log_time),
             },
@@ -155,9 +177,7 @@ impl LiveView {
         }
         encode(&mut self.buf, v)?;
         let at = self.clock.log_time(Some(v.header().robot_time_ns));
-        let (channel, body) = (self.channels[topic].clone(), std::mem::take(&mut self.buf));
-        self.send(&channel, at, &body);
-        self.buf = body;
+        self.send_buf(Channel::Topic(topic), at);
         Ok(())
     }
 
@@ -165,11 +185,8 @@ impl LiveView {
     pub fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
         self.gaps[topic].observe(count, None);
         let at = self.clock.log_time(None);
-        let mut body = std::mem::take(&mut self.buf);
-        encode(&mut body, &log_message(l, at))?;
-        let channel = self.channels[topic].clone();
-        self.send(&channel, at, &body);
-        self.buf = body;
+        encode(&mut self.buf, &log_message(l, at))?;
+        self.send_buf(Channel::Topic(topic), at);
         Ok(())
     }
 
@@ -186,9 +203,10 @@ impl LiveView {
                 self.clients = clients;
             }
             let at = self.clock.log_time(None);
-            let body = serde_json::to_vec(&RecorderStatsMessage::from(&self.stats()))?;
-            let channel = self.stats_channel.clone();
-            self.send(&channel, at, &body);
+            self.buf.clear();
+            let stats = RecorderStatsMessage::from(&self.stats());
+            serde_json::to_writer(&mut self.buf, &stats)?;
+            self.send_buf(Channel::Stats, at);
         }
         Ok(())
     }
@@ -197,20 +215,12 @@ impl LiveView {
         let Some(robot) = &self.robot else {
             return Ok(());
         };
-        let s = &v.state;
-        let at = self.clock.stamp(s);
-        let tfs = view3d::transforms(robot, s, v.truth.as_ref(), at);
-        let scene = view3d::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
-        let (mut tf_buf, mut scene_buf) = (
-            std::mem::take(&mut self.buf),
-            std::mem::take(&mut self.scene_buf),
-        );
-        encode(&mut tf_buf, &tfs)?;
-        encode(&mut scene_buf, &scene)?;
-        let (tf, sc) = (self.tf_channel.clone(), self.scene_channel.clone());
-        self.send(&tf, at, &tf_buf);
-        self.send(&sc, at, &scene_buf);
-        (self.buf, self.scene_buf) = (tf_buf, scene_buf);
+        let at = self.clock.stamp(&v.state);
+        let (tfs, scene) = view3d::view(robot, v, at);
+        encode(&mut self.buf, &tfs)?;
+        self.send_buf(Channel::Tf, at);
+        encode(&mut self.buf, &scene)?;
+        self.send_buf(Channel::Scene, at);
         Ok(())
     }
 

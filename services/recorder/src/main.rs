@@ -66,6 +66,17 @@ struct Args {
     shell: ShellArgs,
 }
 
+impl Args {
+    /// The process's name in the launcher's run: `view` when it serves, else `recorder`.
+    fn role(&self) -> &'static str {
+        if self.view.is_some() {
+            "view"
+        } else {
+            "recorder"
+        }
+    }
+}
+
 /// Where the samples go: a recording, or the live view.
 enum Sink {
     File(Box<Recording>),
@@ -247,12 +258,12 @@ fn main() -> Result<std::process::ExitCode> {
         set_log_level(LogLevel::Error);
         let domain = args.shell.domain.clone().unwrap_or_default();
         let cfg = domain_config(&domain)?;
-        let kind = if args.view.is_some() {
+        let tap = if args.view.is_some() {
             "view"
         } else {
             "recorder-tap"
         };
-        let node = create_node(&format!("{kind}-{}", std::process::id()), &cfg)?;
+        let node = create_node(&format!("{tap}-{}", std::process::id()), &cfg)?;
         // like the launcher's own recorder: never compete with the control path
         // SAFETY: setpriority on this process.
         unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
@@ -266,14 +277,7 @@ fn main() -> Result<std::process::ExitCode> {
         ];
         (Some(node), None, Some(stop), meta, Some(domain))
     } else {
-        let shell = Shell::open(
-            &args.shell,
-            if args.view.is_some() {
-                "view"
-            } else {
-                "recorder"
-            },
-        )?;
+        let shell = Shell::open(&args.shell, args.role())?;
         let l = &shell.launch;
         let robot_text = std::fs::read_to_string(&l.robot_path).unwrap_or_default();
         let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
@@ -364,11 +368,7 @@ fn main() -> Result<std::process::ExitCode> {
         (Some(bind), _) => {
             let v = LiveView::start(bind, specs, clock, robot, args.rate_hz)?;
             // the address a client connects to, on stdout for whoever started the view
-            println!(
-                "hexmesh:view ws://{}:{}",
-                bind.rsplit_once(':').map_or("", |b| b.0),
-                v.port()
-            );
+            println!("hexmesh:view {}", v.url());
             tracing::info!(port = v.port(), rate_hz = args.rate_hz, "live view serving");
             Sink::Live(Box::new(v))
         }
@@ -461,14 +461,7 @@ fn main() -> Result<std::process::ExitCode> {
         failed_at_s: failure.as_ref().map(|f| f.1),
     };
     if let Some(s) = &shell {
-        s.write_stats(
-            if args.view.is_some() {
-                "view"
-            } else {
-                "recorder"
-            },
-            &json,
-        )?;
+        s.write_stats(args.role(), &json)?;
     } else {
         // attached: the counters on stdout, for whoever attached it
         println!("{}", serde_json::to_string(&json)?);

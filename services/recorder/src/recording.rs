@@ -77,11 +77,11 @@ pub struct TopicSpec {
     /// Channel name, `/` + the service name.
     pub topic: String,
     pub type_name: String,
-    /// `jsonschema` (the mesh's own samples, as JSON) or `protobuf` (Foxglove's types).
-    pub schema_encoding: &'static str,
+    /// `protobuf` (the mesh's samples, Foxglove's types) or `jsonschema` (the counters).
+    pub schema_encoding: String,
     pub schema: Vec<u8>,
-    /// `json` or `protobuf`.
-    pub message_encoding: &'static str,
+    /// `protobuf` or `json`.
+    pub message_encoding: String,
     /// Per-cycle topics also count skipped cycles; event topics (obstacles, logs) do not.
     pub per_cycle: bool,
 }
@@ -99,30 +99,21 @@ impl TopicSpec {
         TopicSpec {
             topic: topic.into(),
             type_name: type_name.into(),
-            schema_encoding: "jsonschema",
+            schema_encoding: "jsonschema".into(),
             schema: schema_of::<T>(),
-            message_encoding: "json",
+            message_encoding: "json".into(),
             per_cycle: false,
         }
     }
     /// One of Foxglove's well-known types, with the `foxglove` crate's schema and encoding.
     pub fn foxglove<T: Encode>(topic: &str) -> Self {
         let s = T::get_schema().expect("every foxglove schema type has its schema");
-        let encoding = T::get_message_encoding();
         TopicSpec {
             topic: topic.into(),
             type_name: s.name,
-            schema_encoding: if s.encoding == "protobuf" {
-                "protobuf"
-            } else {
-                "jsonschema"
-            },
+            schema_encoding: s.encoding,
             schema: s.data.into_owned(),
-            message_encoding: if encoding == "protobuf" {
-                "protobuf"
-            } else {
-                "json"
-            },
+            message_encoding: T::get_message_encoding(),
             per_cycle: false,
         }
     }
@@ -286,15 +277,10 @@ impl Recording {
         let seq = self.topics[topic].per_cycle.then_some(v.header().seq);
         self.gaps[topic].observe(count, seq);
         encode(&mut self.buf, v)?;
-        let h = MessageHeader {
-            channel_id: self.out.channels[topic],
-            // the publisher's count: a reader sees losses as sequence jumps
-            sequence: count as u32,
-            log_time: self.clock.log_time(Some(v.header().robot_time_ns)),
-            publish_time: self.clock.wall(v.header().publish_time_ns),
-        };
-        self.out.w.write_to_known_channel(&h, &self.buf)?;
-        Ok(())
+        let at = self.clock.log_time(Some(v.header().robot_time_ns));
+        let t = self.clock.wall(v.header().publish_time_ns);
+        // the publisher's count as the sequence: a reader sees losses as sequence jumps
+        self.write_buf(self.out.channels[topic], count as u32, at, t)
     }
 
     /// A process's log line on `/log` (topic index `topic`).
@@ -303,14 +289,7 @@ impl Recording {
         let t = self.clock.wall(l.header.publish_time_ns);
         let at = self.clock.log_time(None);
         encode(&mut self.buf, &log_message(l, at))?;
-        let h = MessageHeader {
-            channel_id: self.out.channels[topic],
-            sequence: count as u32,
-            log_time: at,
-            publish_time: t,
-        };
-        self.out.w.write_to_known_channel(&h, &self.buf)?;
-        Ok(())
+        self.write_buf(self.out.channels[topic], count as u32, at, t)
     }
 
     /// Ends a pass over the samples: writes the 3D view's frames now complete (`last`: nothing
@@ -362,15 +341,10 @@ impl Recording {
     fn write_stats(&mut self) -> Result<()> {
         self.stats_seq += 1;
         let now = self.clock.log_time(None);
-        let h = MessageHeader {
-            channel_id: self.out.stats_channel,
-            sequence: self.stats_seq,
-            log_time: now,
-            publish_time: now,
-        };
-        let body = serde_json::to_vec(&RecorderStatsMessage::from(&self.stats()))?;
-        self.out.w.write_to_known_channel(&h, &body)?;
-        Ok(())
+        self.buf.clear();
+        let stats = RecorderStatsMessage::from(&self.stats());
+        serde_json::to_writer(&mut self.buf, &stats)?;
+        self.write_buf(self.out.stats_channel, self.stats_seq, now, now)
     }
 
     /// The 3D view's frames and scene of one snapshot.
@@ -383,23 +357,28 @@ impl Recording {
             self.clock.stamp(s),
             self.clock.wall(s.header.publish_time_ns),
         );
-        let tfs = view3d::transforms(robot, s, v.truth.as_ref(), at);
-        let scene = view3d::scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), at);
-        let mut scene_buf = Vec::new();
+        let (tfs, scene) = view3d::view(robot, v, at);
         encode(&mut self.buf, &tfs)?;
-        encode(&mut scene_buf, &scene)?;
-        for (channel, body) in [
-            (self.out.tf_channel, &self.buf),
-            (self.out.scene_channel, &scene_buf),
-        ] {
-            let h = MessageHeader {
-                channel_id: channel,
-                sequence: self.derived_seq,
-                log_time: at,
-                publish_time: t,
-            };
-            self.out.w.write_to_known_channel(&h, body)?;
-        }
+        self.write_buf(self.out.tf_channel, self.derived_seq, at, t)?;
+        encode(&mut self.buf, &scene)?;
+        self.write_buf(self.out.scene_channel, self.derived_seq, at, t)
+    }
+
+    /// `self.buf` as a message of `channel`.
+    fn write_buf(
+        &mut self,
+        channel: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+    ) -> Result<()> {
+        let h = MessageHeader {
+            channel_id: channel,
+            sequence,
+            log_time,
+            publish_time,
+        };
+        self.out.w.write_to_known_channel(&h, &self.buf)?;
         Ok(())
     }
 
@@ -422,8 +401,8 @@ fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Res
     let pairs: Vec<(&str, String)> = meta.iter().map(|(k, v)| (k.as_str(), v.clone())).collect();
     w.write_metadata(&run_metadata(&pairs))?;
     let mut add = |t: &TopicSpec| -> Result<u16> {
-        let schema = w.add_schema(&t.type_name, t.schema_encoding, &t.schema)?;
-        Ok(w.add_channel(schema, &t.topic, t.message_encoding, &BTreeMap::new())?)
+        let schema = w.add_schema(&t.type_name, &t.schema_encoding, &t.schema)?;
+        Ok(w.add_channel(schema, &t.topic, &t.message_encoding, &BTreeMap::new())?)
     };
     let channels = topics.iter().map(&mut add).collect::<Result<Vec<_>>>()?;
     let [stats, tf, scene] = derived_specs();

@@ -159,6 +159,19 @@ pub fn transforms(
     FrameTransforms { transforms: v }
 }
 
+/// The frames and the scene of one joined cycle, stamped `stamp_ns`.
+pub fn view(
+    robot: &RobotModel,
+    v: &crate::join::Snapshot,
+    stamp_ns: u64,
+) -> (FrameTransforms, SceneUpdate) {
+    let s = &v.state;
+    (
+        transforms(robot, s, v.truth.as_ref(), stamp_ns),
+        scene(robot, s, Some(&v.estimate), v.obstacles.as_ref(), stamp_ns),
+    )
+}
+
 /// Foot force arrows: 0.08 m per kN.
 const ARROW_M_PER_N: f64 = 0.08e-3;
 
