@@ -180,6 +180,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
                 terrain: Some(&slope),
                 yaw: Some(0.01),
                 obstacles: Some(&trunk),
+                foot_force: Some([5800.0; ipc_types::LEGS]),
             }));
         },
     ));

@@ -68,6 +68,27 @@ pub struct PlannerConfig {
     /// slope, replacing `body_height` and `torso_pitch_deg` once standing.
     #[serde(default)]
     pub posture: Option<PostureConfig>,
+    /// Touch-down reaction and load transfer in the walk (issue 20); absent: the feet follow
+    /// the timeline whatever they meet.
+    #[serde(default)]
+    pub touchdown: Option<TouchdownConfig>,
+}
+
+/// `[planner.touchdown]`: how the walk answers the feet's measured forces.
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TouchdownConfig {
+    /// A foot descending in swing that carries more than this has landed: it stops where it
+    /// is and its transition starts, N.
+    pub force_n: f64,
+    /// A foot that reaches its planned touch-down without that force searches downward at
+    /// this speed while the step waits, m/s, ...
+    pub search_speed_m_s: f64,
+    /// ... down to this far below its planned height, m; then the step goes on.
+    pub search_depth_m: f64,
+    /// The last part of the six-leg co-support over which the group that swings next hands
+    /// its load to the others (its share of the distribution ramps to zero), s.
+    pub unload_time_s: f64,
 }
 
 /// `[planner.posture]`: limits of the posture search and the network that replaces it online.
@@ -210,6 +231,31 @@ impl PlannerConfig {
         }
         if let Some(a) = &self.avoid {
             a.validate(c)?;
+        }
+        if let Some(t) = &self.touchdown {
+            c.above(&[
+                ("planner.touchdown.force_n", t.force_n, 0.0, 1e5, "N"),
+                (
+                    "planner.touchdown.search_speed_m_s",
+                    t.search_speed_m_s,
+                    0.0,
+                    10.0,
+                    "m/s",
+                ),
+            ])?;
+            c.within(&[(
+                "planner.touchdown.search_depth_m",
+                t.search_depth_m,
+                0.0,
+                1.0,
+                "m",
+            )])?;
+            if !(t.unload_time_s >= 0.0 && t.unload_time_s <= self.transition_time_s) {
+                return Err(c.key(
+                    "planner.touchdown.unload_time_s",
+                    "must be in [0, transition_time_s]",
+                ));
+            }
         }
         if !LEG_NAMES.contains(&self.rig_leg.as_str()) {
             return Err(c.key(

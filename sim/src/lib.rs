@@ -315,6 +315,7 @@ impl Sim {
             cycle: n + PLAN_LEAD,
             terrain: terrain.as_ref(),
             yaw: Some(state.imu.rpy[2]),
+            foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
             obstacles: self.reports.up_to(n),
         });
         self.planner_stats.cycles += 1;
@@ -435,6 +436,7 @@ impl Sim {
         write_json(dir, "estimator", &SteadyStats::default())?;
         let mut p = self.planner_stats.clone();
         p.stopped_steps = self.planner.stopped_steps;
+        p.touchdowns = self.planner.touchdowns;
         p.mapped_obstacles = self.planner.avoidance().map_or(0, |a| a.mapped().len());
         p.posture = self
             .planner

@@ -170,7 +170,9 @@ impl LegController {
         self.last_phase = sp.phase;
         let e_f = sp.force_desired - measured;
         let c = match sp.phase {
-            phase::SWING => self.imp.relax(SWING_RELAX_S, self.dt),
+            phase::SWING => self
+                .imp
+                .relax(SWING_RELAX_S, self.dt, sp.foot_vel[2] * self.dt),
             _ => self.imp.step(e_f, self.dt),
         };
         if sp.phase == phase::SUPPORT {
@@ -304,6 +306,52 @@ mod tests {
         let leg = ctrl.leg;
         assert!(leg.fk(&cmd.q_target).z < -0.4);
         assert!(ctrl.stats().force_err_sq_sum > 0.0);
+    }
+
+    /// The force loop lifted the foot to unload it before lift-off (too much force measured):
+    /// in swing the correction goes no faster than the plan rises, so the commanded foot never
+    /// moves down; once the plan rises fast it is gone.
+    #[test]
+    fn lift_off_never_presses_the_foot_back_down() {
+        let (mut ctrl, mut state, mut sp) = setup();
+        state.legs[2].foot_force = 9000.0;
+        for n in 0..300 {
+            state.header.seq = n;
+            ctrl.step(&LegInputs {
+                state: &state,
+                setpoint: Some(&sp),
+                stale: false,
+            });
+        }
+        let c0 = ctrl.imp.correction();
+        assert!(c0 < -1e-3, "{c0}");
+        let z0 = sp.foot_pos[2];
+        let mut last = ctrl.leg.fk(&ctrl.last_q.unwrap()).z;
+        sp.phase = phase::SWING;
+        for n in 0..1000u64 {
+            // the swing's lift: slow at first (a cycloid), 0.3 m over 1.25 s
+            let u = n as f64 / 1250.0;
+            let (l, dl) = crate::tests::cycloid(u);
+            sp.foot_pos[2] = z0 + 0.3 * l;
+            sp.foot_vel[2] = 0.3 * dl / 1.25;
+            state.header.seq = 300 + n;
+            ctrl.step(&LegInputs {
+                state: &state,
+                setpoint: Some(&sp),
+                stale: false,
+            });
+            let z = ctrl.leg.fk(&ctrl.last_q.unwrap()).z;
+            // within a micrometre: the bound uses the plan's velocity, not its exact step
+            assert!(z >= last - 1e-6, "{n}: {z} below {last}");
+            last = z;
+        }
+        let c = ctrl.imp.correction();
+        assert!(c.abs() < 1e-4, "{c} left of {c0}");
+    }
+
+    fn cycloid(u: f64) -> (f64, f64) {
+        let tau = core::f64::consts::TAU;
+        (u - (tau * u).sin() / tau, 1.0 - (tau * u).cos())
     }
 
     #[test]

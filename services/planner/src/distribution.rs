@@ -1,6 +1,7 @@
 //! Vertical foot-force distribution: force and moment equilibrium about the centre of mass
 //! with the smallest forces (least-norm solution); legs with a fixed expected force (the
-//! transition phase) are taken out first.
+//! transition phase) are taken out first. A leg's share can be scaled down (weighted least
+//! norm, min sum f_i^2 / s_i): a leg about to lift off hands its load to the others.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -13,12 +14,29 @@ pub fn distribute(
     com: [f64; 2],
     weight: f64,
 ) -> bool {
+    let n = points.len().min(MAX_LEGS);
+    let mut scale = [0.0; MAX_LEGS];
+    for i in 0..n {
+        scale[i] = if free[i] { 1.0 } else { 0.0 };
+    }
+    distribute_scaled(&points[..n], &scale[..n], &mut f[..n], com, weight)
+}
+
+/// As [`distribute`] with a share `scale[i]` >= 0 per leg (0: fixed at `f[i]`): the forces
+/// minimising sum f_i^2 / s_i under equilibrium, f_i = s_i a_i . lambda.
+pub fn distribute_scaled(
+    points: &[[f64; 2]],
+    scale: &[f64],
+    f: &mut [f64],
+    com: [f64; 2],
+    weight: f64,
+) -> bool {
     let mut b = Vector3::new(weight, weight * com[0], weight * com[1]);
     let mut aat = Matrix3::zeros();
     for i in 0..points.len() {
         let row = Vector3::new(1.0, points[i][0], points[i][1]);
-        if free[i] {
-            aat += row * row.transpose();
+        if scale[i] > 0.0 {
+            aat += row * row.transpose() * scale[i];
         } else {
             b -= row * f[i];
         }
@@ -27,8 +45,8 @@ pub fn distribute(
         return false;
     };
     for i in 0..points.len() {
-        if free[i] {
-            f[i] = lambda.dot(&Vector3::new(1.0, points[i][0], points[i][1]));
+        if scale[i] > 0.0 {
+            f[i] = scale[i] * lambda.dot(&Vector3::new(1.0, points[i][0], points[i][1]));
         }
     }
     true
@@ -48,42 +66,42 @@ pub enum Floor {
     NoSolution,
 }
 
-/// As [`distribute`], with every free leg's force at least `floor`: legs the least-norm
-/// solution puts below it are fixed at the floor and the rest solved again (an active set;
-/// at most one pass per leg). Falls back to the plain least-norm forces when the floor cannot
-/// be kept (fewer than three legs left free, or one of them still below).
+/// As [`distribute_scaled`], with every free leg's force at least `floor` times its share:
+/// legs the solution puts below it are fixed there and the rest solved again (an active set;
+/// at most one pass per leg). Falls back to the plain solution when the floor cannot be kept
+/// (fewer than three legs left free, or one of them still below).
 pub fn distribute_with_floor(
     points: &[[f64; 2]],
-    free: &[bool],
+    scale: &[f64],
     f: &mut [f64],
     com: [f64; 2],
     weight: f64,
     floor: f64,
 ) -> Floor {
     let n = points.len().min(MAX_LEGS);
-    let mut active = [false; MAX_LEGS];
-    active[..n].copy_from_slice(&free[..n]);
+    let mut active = [0.0; MAX_LEGS];
+    active[..n].copy_from_slice(&scale[..n]);
     let mut fixed = [0.0; MAX_LEGS];
     fixed[..n].copy_from_slice(&f[..n]);
     for _ in 0..=n {
-        if !distribute(&points[..n], &active[..n], &mut f[..n], com, weight) {
+        if !distribute_scaled(&points[..n], &active[..n], &mut f[..n], com, weight) {
             break;
         }
         let mut low = false;
         for i in 0..n {
-            if active[i] && f[i] < floor {
-                (active[i], f[i], low) = (false, floor, true);
+            if active[i] > 0.0 && f[i] < floor * active[i] {
+                (f[i], active[i], low) = (floor * active[i], 0.0, true);
             }
         }
         if !low {
             return Floor::Kept;
         }
-        if active[..n].iter().filter(|a| **a).count() < 3 {
+        if active[..n].iter().filter(|a| **a > 0.0).count() < 3 {
             break;
         }
     }
     f[..n].copy_from_slice(&fixed[..n]);
-    if distribute(&points[..n], &free[..n], &mut f[..n], com, weight) {
+    if distribute_scaled(&points[..n], &scale[..n], &mut f[..n], com, weight) {
         Floor::Plain
     } else {
         f[..n].copy_from_slice(&fixed[..n]);
@@ -149,7 +167,7 @@ mod tests {
         assert!(distribute(&four, &[true; 4], &mut f, com, W));
         assert!(f.iter().any(|v| *v < 500.0), "{f:?}");
         assert_eq!(
-            distribute_with_floor(&four, &[true; 4], &mut f, com, W, 500.0),
+            distribute_with_floor(&four, &[1.0; 4], &mut f, com, W, 500.0),
             Floor::Kept
         );
         assert!(f.iter().all(|v| *v >= 500.0 - 1e-9), "{f:?}");
@@ -161,7 +179,7 @@ mod tests {
         // outside the support: no floor can hold it, and the plain solution is left
         let out = [3.0, 0.0];
         assert_eq!(
-            distribute_with_floor(&four, &[true; 4], &mut f, out, W, 500.0),
+            distribute_with_floor(&four, &[1.0; 4], &mut f, out, W, 500.0),
             Floor::Plain
         );
         let mut plain = [0.0; 4];
@@ -175,8 +193,43 @@ mod tests {
         let mut f = [0.0; 3];
         assert!(!distribute(&line, &[true; 3], &mut f, [0.0, 0.5], W));
         assert_eq!(
-            distribute_with_floor(&line, &[true; 3], &mut f, [0.0, 0.5], W, 500.0),
+            distribute_with_floor(&line, &[1.0; 3], &mut f, [0.0, 0.5], W, 500.0),
             Floor::NoSolution
         );
+    }
+
+    /// A leg whose share falls to zero hands its load to the others: its force falls with
+    /// the share, equilibrium holds throughout, and at zero it carries nothing.
+    #[test]
+    fn a_scaled_share_hands_the_load_over() {
+        let six = [
+            [1.2, 0.9],
+            [0.0, 0.9],
+            [-1.2, 0.9],
+            [1.2, -0.9],
+            [0.0, -0.9],
+            [-1.2, -0.9],
+        ];
+        let mut last = f64::INFINITY;
+        for k in 0..=10 {
+            let s = 1.0 - k as f64 / 10.0;
+            let scale = [1.0, 1.0, s, s, 1.0, 1.0];
+            let mut f = [0.0; 6];
+            assert!(distribute_scaled(&six, &scale, &mut f, [0.1, 0.05], W));
+            let sum: f64 = f.iter().sum();
+            let mx: f64 = f.iter().zip(&six).map(|(f, p)| f * p[0]).sum();
+            let my: f64 = f.iter().zip(&six).map(|(f, p)| f * p[1]).sum();
+            assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6);
+            assert!((my - 0.05 * W).abs() < 1e-6);
+            assert!(f[2] < last, "{k}: {f:?}");
+            last = f[2];
+            // the floor scales with the share
+            assert_eq!(
+                distribute_with_floor(&six, &scale, &mut f, [0.1, 0.05], W, 500.0),
+                Floor::Kept
+            );
+            assert!(f[3] >= 500.0 * s - 1e-9);
+        }
+        assert_eq!(last, 0.0);
     }
 }

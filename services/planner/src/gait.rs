@@ -2,7 +2,7 @@
 //! their starting offsets, then the robot stands up, settles, and walks (or the rig steps).
 
 use crate::{trajectory, FootPlan, Planner};
-use ipc_types::phase;
+use ipc_types::{phase, LEGS};
 
 /// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
 pub const PAIRS: [[usize; 2]; 3] = [[0, 4], [2, 3], [1, 5]];
@@ -33,6 +33,24 @@ impl Planner {
         } else {
             let down = (self.groups - p) as f64 * self.cfg.step_time_s - self.swing_time;
             self.x_hi - self.speed * down
+        }
+    }
+
+    /// The touch-down reaction while repositioning: a descending foot carrying more than the
+    /// threshold stands from then on (its plan goes on, the force loop takes it over).
+    pub(crate) fn rest_feet(&mut self, time: f64, f: &[f64; LEGS]) {
+        let Some(td) = &self.cfg.touchdown else {
+            return;
+        };
+        if self.rig.is_some() || self.stage(time) != Stage::Reposition {
+            return;
+        }
+        let descending = time > self.reposition_end() / 2.0;
+        for (rested, &f) in self.rested.iter_mut().zip(f) {
+            if !*rested && descending && f > td.force_n {
+                *rested = true;
+                self.touchdowns.early += 1;
+            }
         }
     }
 
@@ -76,6 +94,7 @@ impl Planner {
                 vel: [0.0; 3],
                 phase: phase::STAND,
                 fixed: None,
+                share: 1.0,
             },
             Stage::Reposition => {
                 let u = time / self.swing_time;
@@ -85,8 +104,14 @@ impl Planner {
                 FootPlan {
                     pos: [st[0] + x0 * c, st[1], -rest + lift * l],
                     vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
-                    phase: phase::SWING,
+                    // a foot that met the ground already stands (the touch-down reaction)
+                    phase: if self.rested[leg] {
+                        phase::STAND
+                    } else {
+                        phase::SWING
+                    },
                     fixed: None,
+                    share: 1.0,
                 }
             }
             Stage::Walk if self.rig == Some(leg) => self.rig_step(st, time - self.walk_start()),
@@ -95,6 +120,7 @@ impl Planner {
                 vel: [0.0; 3],
                 phase: phase::SUPPORT,
                 fixed: None,
+                share: 1.0,
             },
             // the torso rises from resting to `body_height`, then holds it
             Stage::StandUp | Stage::Settle | Stage::Walk => {
@@ -105,11 +131,21 @@ impl Planner {
                 } else {
                     0.0
                 };
+                // the end of settling: the group that swings first hands its load over
+                let unload = self.cfg.touchdown.as_ref().map_or(0.0, |t| t.unload_time_s);
+                let to_walk = self.walk_start() - time;
+                let share = if stage == Stage::Settle && self.pair_of[leg] == 0 && to_walk < unload
+                {
+                    (to_walk / unload).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
                 FootPlan {
                     pos: [st[0] + x0, st[1], -rest - (h - rest) * c],
                     vel: [0.0, 0.0, vz],
                     phase: phase::STAND,
                     fixed: None,
+                    share,
                 }
             }
         }

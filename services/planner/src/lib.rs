@@ -58,7 +58,7 @@ use online::PostureState;
 pub use online::{PostureReport, POSTURE_SEARCH_DT};
 pub use stats::{PostureStats, PostureValue, RunStats};
 use walk::Walk;
-pub use walk::{Twist, WalkStatus};
+pub use walk::{Touchdowns, Twist, WalkStatus};
 
 use avoid::Avoidance;
 use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
@@ -75,6 +75,9 @@ pub struct PlannerInputs<'a> {
     pub yaw: Option<f64>,
     /// The newest obstacle report.
     pub obstacles: Option<&'a Obstacles>,
+    /// Measured foot forces along the torso z axis, N (`LegState::foot_force` of the state
+    /// the plan is computed on): the touch-down reaction's input; none, no reaction.
+    pub foot_force: Option<[f64; LEGS]>,
 }
 
 /// The posture model of the gait of `planner` (one stride sampled every `dt` s).
@@ -112,6 +115,14 @@ pub struct Planner {
     walk: Option<Walk>,
     /// Steps begun without a safe heading.
     pub stopped_steps: u64,
+    /// Feet landed early, searched for, not found (`[planner.touchdown]`).
+    pub touchdowns: Touchdowns,
+    /// Cycles the walk's timeline has waited for feet searching down.
+    held: u64,
+    /// Feet that met the ground while repositioning.
+    rested: [bool; LEGS],
+    /// The touch-down reaction runs (configured, and the last step had measured forces).
+    reacting: bool,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
     pub pose: [f64; 3],
 }
@@ -124,6 +135,8 @@ struct FootPlan {
     phase: u32,
     /// A desired force set by the plan (the rig's profiles), not by the distribution.
     fixed: Option<f64>,
+    /// The leg's share in the distribution (below 1: handing its load over before lift-off).
+    share: f64,
 }
 
 impl Planner {
@@ -183,6 +196,10 @@ impl Planner {
             avoid: cfg.avoid.as_ref().map(Avoidance::new),
             walk: None,
             stopped_steps: 0,
+            touchdowns: Touchdowns::default(),
+            held: 0,
+            rested: [false; LEGS],
+            reacting: false,
             pose: [0.0; 3],
         }
     }
@@ -245,6 +262,7 @@ impl Planner {
     /// step restarts the walk).
     pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
         let time = self.cfg.cycle.time_s(inp.cycle);
+        self.reacting = self.cfg.touchdown.is_some() && inp.foot_force.is_some();
         let start = self.cfg.cycle.cycles(self.walk_start());
         let mut plans: [FootPlan; LEGS] = if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
@@ -252,17 +270,42 @@ impl Planner {
             if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
                 a.observe(o, self.pose);
             }
+            if let Some(f) = &inp.foot_force {
+                self.rest_feet(time, f);
+            }
             core::array::from_fn(|l| self.foot_plan(l, time))
         } else {
             let step = self.cfg.cycle.cycles(self.cfg.step_time_s).max(1);
-            let tau = inp.cycle - start;
-            let w = self.walk_at(tau / step, inp.yaw);
-            let s = self.cfg.cycle.time_s(tau % step);
+            let tau = inp.cycle.saturating_sub(start + self.held);
+            let mut w = self.walk_at(tau / step, inp.yaw);
+            let mut s = self.cfg.cycle.time_s(tau % step);
+            let waiting = match inp.foot_force {
+                Some(f) => self.touch_down(&mut w, tau % step, &f),
+                None => false,
+            };
+            if waiting {
+                s = self.swing_time;
+            }
+            self.walk = Some(w);
             self.pose = Self::pose_at(&w, s, inp.yaw);
             if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
                 a.observe(o, self.pose);
             }
-            core::array::from_fn(|l| self.walk_plan(&w, l, s))
+            let mut plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.walk_plan(&w, l, s));
+            if waiting {
+                // the torso waits: every foot holds still but the searching ones
+                for (l, p) in plans.iter_mut().enumerate() {
+                    p.vel = [0.0; 3];
+                    if w.landed[l].is_none() && w.swing == Some(self.pair_of[l]) {
+                        p.vel[2] = -self
+                            .cfg
+                            .touchdown
+                            .as_ref()
+                            .map_or(0.0, |t| t.search_speed_m_s);
+                    }
+                }
+            }
+            plans
         };
         // the torso pitched by `rel` against the ground: feet in the torso frame, R_y(rel)^T p
         self.filter_slope(inp.terrain);
@@ -286,30 +329,30 @@ impl Planner {
             None => [plans[l].pos[0], plans[l].pos[1]],
         });
         let mut force = [0.0; LEGS];
-        let mut free = [false; LEGS];
+        let mut share = [0.0; LEGS];
         let mut down = 0;
         for l in 0..LEGS {
             match (plans[l].fixed, plans[l].phase) {
                 (Some(f), _) => force[l] = f,
                 (None, phase::TRANSITION) => force[l] = self.cfg.transition_force,
                 (None, phase::SUPPORT | phase::STAND) => {
-                    free[l] = true;
+                    share[l] = plans[l].share;
                     down += 1;
                 }
                 _ => {}
             }
         }
-        let share = if plans.iter().any(|p| p.phase == phase::STAND) {
+        let carried = if plans.iter().any(|p| p.phase == phase::STAND) {
             self.load_share(time)
         } else {
             1.0
         };
-        if down >= 3 && share > 0.0 {
+        if down >= 3 && carried > 0.0 {
             // the floor cannot be kept (centre of mass at the support's edge): least-norm,
             // clamped below at zero; no solution at all (collinear feet): nothing asked
             if distribution::distribute_with_floor(
                 &points,
-                &free,
+                &share,
                 &mut force,
                 [self.com.x, self.com.y],
                 self.weight,
@@ -319,7 +362,7 @@ impl Planner {
                 force = [0.0; LEGS];
             }
             for f in force.iter_mut() {
-                *f = (*f * share).max(0.0);
+                *f = (*f * carried).max(0.0);
             }
         }
         core::array::from_fn(|l| LegSetpoint {
@@ -368,6 +411,7 @@ mod tests {
             avoid: None,
             posture: None,
             force_floor_n: 500.0,
+            touchdown: None,
         }
     }
 
@@ -866,16 +910,200 @@ mod tests {
 
     #[test]
     fn a_step_allocates_nothing() {
-        let mut p = planner();
-        let (n, ()) = alloc_count::count(|| {
-            for c in 0..20_000 {
-                std::hint::black_box(p.step(&PlannerInputs {
-                    cycle: c,
-                    terrain: None,
-                    ..Default::default()
-                }));
+        for mut p in [planner(), reacting()] {
+            let (n, ()) = alloc_count::count(|| {
+                for c in 0..20_000 {
+                    std::hint::black_box(p.step(&PlannerInputs {
+                        cycle: c,
+                        terrain: None,
+                        foot_force: Some([(c % 3000) as f64; LEGS]),
+                        ..Default::default()
+                    }));
+                }
+            });
+            assert_eq!(n, 0);
+        }
+    }
+
+    fn reacting() -> Planner {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = PlannerConfig {
+            touchdown: Some(hexmesh_config::TouchdownConfig {
+                force_n: 1000.0,
+                search_speed_m_s: 0.05,
+                search_depth_m: 0.1,
+                unload_time_s: 0.25,
+            }),
+            ..cfg()
+        };
+        Planner::new(&c, &robot)
+    }
+
+    /// The walk's first `n` cycles over ground of 1e6 N/m: a swinging LF meets it at torso z
+    /// `lf_ground`, the other swinging feet 2 mm above their planned touch-down (the torso's
+    /// sag); feet down measure what they were asked. `each` sees every cycle's setpoints.
+    fn walk_over(
+        p: &mut Planner,
+        lf_ground: f64,
+        n: u64,
+        mut each: impl FnMut(u64, &[LegSetpoint; LEGS]),
+    ) {
+        let mut f = [0.0; LEGS];
+        for k in 0..n {
+            let sp = p.step(&PlannerInputs {
+                cycle: k,
+                foot_force: Some(f),
+                ..Default::default()
+            });
+            for l in 0..LEGS {
+                let ground = if l == 0 { lf_ground } else { -0.398 };
+                f[l] = if sp[l].phase == phase::SWING {
+                    (1e6 * (ground - sp[l].foot_pos[2])).max(0.0)
+                } else {
+                    sp[l].force_desired
+                };
+            }
+            let total: f64 = sp.iter().map(|s| s.force_desired).sum();
+            if k > p.cfg.cycle.cycles(p.stand_end()) {
+                assert!((total - p.weight).abs() < 1e-6, "{k}: {total}");
+            }
+            each(k, &sp);
+        }
+    }
+
+    /// LF meets a 0.1 m block on its way down: it lands there, stops descending and moving
+    /// along the ground (a ground point from then on), expects the transition force, and the
+    /// next step goes on from where it stands; its height returns to the plan over that step.
+    #[test]
+    fn a_foot_meeting_the_ground_early_is_taken_into_support() {
+        let mut p = reacting();
+        let start = p.cfg.cycle.cycles(p.walk_start());
+        let planned = start + p.cfg.cycle.cycles(p.swing_time);
+        let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+        let (mut landed, mut held, mut prev) = (None, None::<[f64; 3]>, None::<LegSetpoint>);
+        walk_over(&mut p, -0.3, start + 2 * step, |k, sp| {
+            let lf = sp[0];
+            if k >= start && landed.is_none() && lf.phase == phase::TRANSITION {
+                landed = Some(k);
+                assert!(
+                    (-0.305..=-0.3).contains(&lf.foot_pos[2]),
+                    "{:?}",
+                    lf.foot_pos
+                );
+            }
+            if landed.is_some() && k < start + step {
+                // the transition, then the handover (the last 0.25 s) in support
+                let want = if k < start + step - 250 {
+                    phase::TRANSITION
+                } else {
+                    phase::SUPPORT
+                };
+                assert_eq!(lf.phase, want, "{k}");
+                if want == phase::TRANSITION {
+                    assert_eq!(lf.force_desired, 6000.0);
+                }
+                // a ground point: it moves back at the body speed, at the height it landed
+                if let Some(h) = held {
+                    let dx = lf.foot_pos[0] - h[0];
+                    assert!((dx + 1e-3 * 0.8 / 6.5).abs() < 1e-9, "{k}: {dx}");
+                    assert_eq!(lf.foot_pos[2], h[2]);
+                }
+                held = Some(lf.foot_pos);
+            }
+            if let Some(q) = prev {
+                let d = Vector3::from(lf.foot_pos) - Vector3::from(q.foot_pos);
+                assert!(d.norm() < 2e-3, "LF jumps at {k}");
+            }
+            prev = Some(lf);
+        });
+        let landed = landed.expect("LF landed");
+        assert!(landed + 200 < planned, "{landed} vs {planned}");
+        assert_eq!(p.touchdowns.searched, 0);
+        assert!(p.touchdowns.early >= 1);
+        // one step later it stands at the planned height again
+        assert!((prev.unwrap().foot_pos[2] + 0.4).abs() < 1e-9);
+    }
+
+    /// LF finds no ground at its planned touch-down: the step waits with every other foot
+    /// still while LF searches down at the set speed; found 5 cm lower, it lands there and the
+    /// walk goes on a second later. A hole deeper than the search depth: the step goes on
+    /// after the search, the foot held at the limit.
+    #[test]
+    fn a_foot_finding_no_ground_searches_down_while_the_step_waits() {
+        for (ground, depth, exhausted) in [(-0.45, 0.05, 0), (-0.7, 0.1, 1)] {
+            let mut p = reacting();
+            let start = p.cfg.cycle.cycles(p.walk_start());
+            let planned = start + p.cfg.cycle.cycles(p.swing_time);
+            let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+            let (mut found, mut lr_lifts, mut last) = (None, None, None::<[LegSetpoint; LEGS]>);
+            walk_over(&mut p, ground, start + 2 * step + 2500, |k, sp| {
+                if k > planned && found.is_none() {
+                    if sp[0].phase == phase::SWING {
+                        // searching: LF descends at 0.05 m/s, every other foot holds still
+                        let l = last.unwrap();
+                        let dz = sp[0].foot_pos[2] - l[0].foot_pos[2];
+                        assert!((dz + 0.05e-3).abs() < 1e-9, "{k}: {dz}");
+                        for j in 1..LEGS {
+                            assert_eq!(sp[j].foot_pos, l[j].foot_pos, "{k} leg {j}");
+                            assert_eq!(sp[j].foot_vel, [0.0; 3]);
+                        }
+                    } else {
+                        found = Some(k);
+                        let z = sp[0].foot_pos[2];
+                        let want = (ground - 1e-3).max(-0.5);
+                        assert!((z - want).abs() < 2e-4, "{k}: {z} vs {want}");
+                    }
+                }
+                if lr_lifts.is_none() && k > start && sp[2].phase == phase::SWING {
+                    lr_lifts = Some(k);
+                }
+                last = Some(*sp);
+            });
+            let waited = found.unwrap() - planned;
+            let want = (depth / 0.05 * 1000.0) as u64;
+            assert!(
+                waited.abs_diff(want) <= 25,
+                "waited {waited} cycles, {want}"
+            );
+            // the next group lifts off a transition after LF's landing
+            let lifts = lr_lifts.unwrap();
+            assert!(lifts.abs_diff(found.unwrap() + 500) <= 2, "{lifts}");
+            assert_eq!(
+                (p.touchdowns.searched, p.touchdowns.exhausted),
+                (1, exhausted)
+            );
+        }
+    }
+
+    /// The last quarter second of the co-support hands the next group's load to the other
+    /// legs: its forces fall to nearly nothing by lift-off while the weight stays carried.
+    #[test]
+    fn the_group_about_to_swing_hands_its_load_over() {
+        let mut p = reacting();
+        let start = p.cfg.cycle.cycles(p.walk_start());
+        let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+        let window = start + step - 250..start + step;
+        let mut last = [f64::INFINITY; 2];
+        walk_over(&mut p, -0.398, start + step + 10, |k, sp| {
+            // the first group's share before the walk, the second's at step 0's end
+            let g = if k < start { 0 } else { 1 };
+            if (start - 250..start).contains(&k) || window.contains(&k) {
+                for (i, &l) in PAIRS[g].iter().enumerate() {
+                    assert!(sp[l].force_desired < last[i], "{k} leg {l}");
+                    last[i] = sp[l].force_desired;
+                }
+            } else {
+                last = [f64::INFINITY; 2];
+            }
+            if k == start - 1 || k == start + step - 1 {
+                for l in PAIRS[g] {
+                    assert!(
+                        sp[l].force_desired < 60.0,
+                        "{k} leg {l}: {}",
+                        sp[l].force_desired
+                    );
+                }
             }
         });
-        assert_eq!(n, 0);
     }
 }

@@ -84,6 +84,7 @@ fn main() -> Result<()> {
                 cycle: n + PLAN_LEAD,
                 terrain: t.as_ref(),
                 yaw: Some(state.imu.rpy[2]),
+                foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
                 obstacles,
             });
             if planner.status() != status {
@@ -107,6 +108,7 @@ fn main() -> Result<()> {
         })?;
     }
     stats.stopped_steps = planner.stopped_steps;
+    stats.touchdowns = planner.touchdowns;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
     stats.posture = planner.posture_report().map(PostureStats::from);
     shell.write_stats("planner", &stats)?;

@@ -19,6 +19,7 @@ impl Planner {
                 vel: [0.0, 0.0, self.cfg.lift_height * dl / t_sw],
                 phase: phase::SWING,
                 fixed: None,
+                share: 1.0,
             }
         } else {
             let support = s - t_sw - self.cfg.transition_time_s;
@@ -37,6 +38,7 @@ impl Planner {
                     RigProfile::Ramp => Some(f0 + self.cfg.rig_ramp * support),
                     RigProfile::Accelerating => Some(f0 + self.cfg.rig_accel * support * support),
                 },
+                share: 1.0,
             }
         }
     }

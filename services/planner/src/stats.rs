@@ -10,6 +10,9 @@ pub struct RunStats {
     pub obstacle_reports: u64,
     /// Steps begun with no safe heading (all feet kept down).
     pub stopped_steps: u64,
+    /// The touch-down reaction's counts.
+    #[serde(default)]
+    pub touchdowns: crate::Touchdowns,
     pub mapped_obstacles: usize,
     /// The energy-optimal posture at the end, its target, and how it was chosen.
     pub posture: Option<PostureStats>,

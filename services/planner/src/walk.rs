@@ -66,6 +66,35 @@ pub(crate) struct Walk {
     pub(crate) next: usize,
     /// Odometry at the step start: x, y, yaw (world axes).
     pub(crate) pose: [f64; 3],
+    /// Where the swinging feet met the ground (the touch-down reaction).
+    pub(crate) landed: [Option<Landed>; LEGS],
+    /// Each foot's height above its planned one at the step start, m: where the feet that
+    /// landed in the step before stand; it returns to zero over this step.
+    pub(crate) height: [f64; LEGS],
+    /// Time the step has waited at its planned touch-down for a foot searching down, s.
+    pub(crate) searched: f64,
+}
+
+/// A swinging foot that met the ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Landed {
+    /// Time into the step, s.
+    pub(crate) s: f64,
+    /// The ground point, body xy at the step start.
+    pub(crate) xy: [f64; 2],
+    /// Height above the planned touch-down, m (negative: found below it).
+    pub(crate) dz: f64,
+}
+
+/// The touch-down reaction's counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Touchdowns {
+    /// Swinging feet that met the ground before their planned touch-down.
+    pub early: u64,
+    /// Feet that met no ground at their planned touch-down and searched down for it.
+    pub searched: u64,
+    /// Searches that reached the depth limit without ground (the step then went on).
+    pub exhausted: u64,
 }
 
 impl Planner {
@@ -125,6 +154,9 @@ impl Planner {
             swing: twist.map(|_| next),
             next,
             pose,
+            landed: [None; LEGS],
+            height: [0.0; LEGS],
+            searched: 0.0,
         };
         match w.swing {
             Some(g) => {
@@ -154,15 +186,17 @@ impl Planner {
         let t = self.cfg.step_time_s;
         while w.k < k {
             let anchor = core::array::from_fn(|l| {
-                let from = if w.swing == Some(self.pair_of[l]) {
-                    w.target[l]
-                } else {
-                    w.anchor[l]
+                let from = match w.landed[l] {
+                    Some(d) => d.xy,
+                    None if w.swing == Some(self.pair_of[l]) => w.target[l],
+                    None => w.anchor[l],
                 };
                 w.twist.flow(from, t).0
             });
             let pose = Self::pose_at(&w, t, yaw);
+            let landed = w.landed;
             w = self.begin(w.k + 1, anchor, w.next, pose);
+            w.height = core::array::from_fn(|l| landed[l].map_or(0.0, |d| d.dz));
             self.walk = Some(w);
         }
         w
@@ -183,8 +217,19 @@ impl Planner {
     pub(crate) fn walk_plan(&self, w: &Walk, leg: usize, s: f64) -> FootPlan {
         let st_z = -self.cfg.body_height;
         let tw = &w.twist;
+        let t = self.cfg.step_time_s;
+        let unload = self
+            .cfg
+            .touchdown
+            .as_ref()
+            .map_or(0.0, |td| td.unload_time_s);
+        // the last `unload` s of the co-support: the group that swings next hands its load over
+        // and the feet that landed share it (no fixed force)
+        let handover = (w.swing.is_some() && unload > 0.0 && s >= t - unload)
+            .then(|| ((t - s) / unload).clamp(0.0, 1.0));
         if w.swing == Some(self.pair_of[leg]) {
-            if s < self.swing_time {
+            let landed = w.landed[leg].filter(|d| s >= d.s);
+            if landed.is_none() && s < self.swing_time {
                 let u = s / self.swing_time;
                 let (q0, q1) = (w.anchor[leg], w.target[leg]);
                 let d = [q1[0] - q0[0], q1[1] - q0[1]];
@@ -202,22 +247,100 @@ impl Planner {
                     ],
                     phase: phase::SWING,
                     fixed: None,
+                    share: 1.0,
                 };
             }
-            let (p, v) = tw.flow(w.target[leg], s);
+            // landed where it met the ground, or down at the planned touch-down (searching
+            // below it while the step waits)
+            let (xy, dz) = match landed {
+                Some(d) => (d.xy, d.dz),
+                None => (w.target[leg], -self.search_depth(w.searched)),
+            };
+            let (p, v) = tw.flow(xy, s);
             return FootPlan {
-                pos: [p[0], p[1], st_z],
+                pos: [p[0], p[1], st_z + dz],
                 vel: [v[0], v[1], 0.0],
-                phase: phase::TRANSITION,
+                phase: match (landed, handover) {
+                    // still in the air: searching, position-controlled, carrying nothing
+                    (None, _) if self.reacting => phase::SWING,
+                    (_, Some(_)) => phase::SUPPORT,
+                    _ => phase::TRANSITION,
+                },
                 fixed: None,
+                share: 1.0,
             };
         }
         let (p, v) = tw.flow(w.anchor[leg], s);
+        // where it landed, returning to the planned height over the step
+        let (c, dc) = trajectory::cycloid(s / t);
+        let h = w.height[leg];
         FootPlan {
-            pos: [p[0], p[1], st_z],
-            vel: [v[0], v[1], 0.0],
+            pos: [p[0], p[1], st_z + h * (1.0 - c)],
+            vel: [v[0], v[1], -h * dc / t],
             phase: phase::SUPPORT,
             fixed: None,
+            share: match handover {
+                Some(r) if self.pair_of[leg] == w.next => r,
+                _ => 1.0,
+            },
         }
+    }
+
+    /// The touch-down reaction `sc` cycles into the walk's step, on the measured foot forces
+    /// `f`: a descending swing foot carrying more than the threshold lands where it is planned
+    /// now; past the planned touch-down a foot without it searches downward while the step
+    /// waits, down to the depth limit. True while the step waits (its time held at touch-down).
+    pub(crate) fn touch_down(&mut self, w: &mut Walk, sc: u64, f: &[f64; LEGS]) -> bool {
+        let (Some(td), Some(g)) = (self.cfg.touchdown.as_ref(), w.swing) else {
+            return false;
+        };
+        let (force_n, depth) = (td.force_n, td.search_depth_m);
+        let at = self.cfg.cycle.cycles(self.swing_time);
+        let swinging = |w: &Walk, l: usize| self.pair_of[l] == g && w.landed[l].is_none();
+        let pending = (0..LEGS).filter(|&l| swinging(w, l)).count() as u64;
+        let waiting = sc > at && pending > 0;
+        let s = if waiting {
+            if w.searched == 0.0 {
+                self.touchdowns.searched += pending;
+            }
+            self.held += sc - at;
+            w.searched += self.cfg.cycle.time_s(sc - at);
+            self.swing_time
+        } else {
+            self.cfg.cycle.time_s(sc)
+        };
+        for (l, &f) in f.iter().enumerate() {
+            if !swinging(w, l) || s <= self.swing_time / 2.0 {
+                continue;
+            }
+            let found = f > force_n;
+            let given_up = s >= self.swing_time && self.search_depth(w.searched) >= depth;
+            if !(found || given_up) {
+                continue;
+            }
+            let (xy, dz) = if s < self.swing_time {
+                self.touchdowns.early += 1;
+                let u = s / self.swing_time;
+                let (q0, q1) = (w.anchor[l], w.target[l]);
+                let c = trajectory::cycloid(u).0;
+                let xy = [q0[0] + (q1[0] - q0[0]) * c, q0[1] + (q1[1] - q0[1]) * c];
+                (xy, self.cfg.lift_height * trajectory::lift(u).0)
+            } else {
+                if !found {
+                    self.touchdowns.exhausted += 1;
+                }
+                (w.target[l], -self.search_depth(w.searched))
+            };
+            w.landed[l] = Some(Landed { s, xy, dz });
+        }
+        waiting
+    }
+
+    /// How far a foot searching for the ground has gone below its planned touch-down after
+    /// `searched` s, m.
+    pub(crate) fn search_depth(&self, searched: f64) -> f64 {
+        self.cfg.touchdown.as_ref().map_or(0.0, |td| {
+            (td.search_speed_m_s * searched).min(td.search_depth_m)
+        })
     }
 }
