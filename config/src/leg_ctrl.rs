@@ -36,6 +36,24 @@ pub struct LegCtrlConfig {
     pub fuzzy: FuzzyConfig,
     #[serde(default)]
     pub inner: InnerLoopConfig,
+    /// A support foot near the friction limit yields along the ground's tangential force
+    /// (issue 20 item 2); absent: the feet's horizontal position is the plan's.
+    #[serde(default)]
+    pub slip: Option<SlipConfig>,
+}
+
+/// `[leg_ctrl.slip]`: the support foot's horizontal yield at the friction cone.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlipConfig {
+    /// Lowest friction coefficient of the ground walked on.
+    pub mu_min: f64,
+    /// Share of mu_min F_n past which the foot yields (the cone's margin).
+    pub margin: f64,
+    /// Admittance of the yield, N s/m: it moves at (|F_t| - margin mu_min F_n) / damping.
+    pub damping: f64,
+    /// Largest yield per stance, m.
+    pub max_m: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -147,6 +165,14 @@ impl LegCtrlConfig {
 
 impl LegCtrlConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
+        if let Some(sl) = &self.slip {
+            c.above(&[
+                ("leg_ctrl.slip.mu_min", sl.mu_min, 0.0, 2.0, ""),
+                ("leg_ctrl.slip.margin", sl.margin, 0.0, 1.0, ""),
+                ("leg_ctrl.slip.damping", sl.damping, 0.0, 1e8, "N s/m"),
+            ])?;
+            c.within(&[("leg_ctrl.slip.max_m", sl.max_m, 0.0, 0.5, "m")])?;
+        }
         // physical ranges: a tenth to a hundred times this robot's figures
         c.above(&[
             ("leg_ctrl.m_d", self.m_d, 0.0, 1e5, "kg"),

@@ -243,8 +243,10 @@ pub mod budget {
     ];
 }
 
-/// The robot counts as standing once its torso bottom is this far off the ground, m.
-pub const STOOD_UP_CLEARANCE_M: f64 = 0.15;
+/// The robot counts as standing once its torso bottom is this far off the ground, m: the
+/// launch files' safety zone (`[planner.posture] min_clearance_m`); the posture's lowest torso
+/// (0.25 m, half height 0.15 m) stands above it.
+pub const STOOD_UP_CLEARANCE_M: f64 = 0.08;
 
 impl GroundTruth {
     /// The torso off the ground by [`STOOD_UP_CLEARANCE_M`] and not touching it.

@@ -36,6 +36,11 @@ pub struct LegStats {
     pub stale_setpoints: u64,
     pub missing_setpoints: u64,
     pub ik_failures: u64,
+    /// Support cycles the foot yielded at the friction cone, and its largest yield, m.
+    #[serde(default)]
+    pub slip_cycles: u64,
+    #[serde(default)]
+    pub max_slip_m: f64,
     /// Per 5 s bin of the run, over its swing cycles: mean |u_f| (PD), mean |u_n| (network)
     /// and RMS joint error, rad, summed over the three joints.
     #[serde(with = "bins")]
@@ -91,6 +96,9 @@ pub struct LegController {
     /// Sums of the current bin: |u_f|, |u_n|, joint error^2, swing cycles.
     bin: [f64; 4],
     inner_gain: f64,
+    slip: Option<hexmesh_config::SlipConfig>,
+    /// The support foot's horizontal yield (torso x, y), m.
+    yield_xy: [f64; 2],
 }
 
 /// Fade time of the inner loop's correction at touch-down and lift-off, s.
@@ -132,6 +140,8 @@ impl LegController {
             stats: LegStats::default(),
             bin: [0.0; 4],
             inner_gain: 0.0,
+            slip: cfg.slip.clone(),
+            yield_xy: [0.0; 2],
         }
     }
 
@@ -181,7 +191,9 @@ impl LegController {
             self.stats.force_err_sq_sum += e * e;
             self.stats.max_abs_force_err = self.stats.max_abs_force_err.max(e.abs());
         }
-        let foot = Vector3::from(sp.foot_pos) - Vector3::new(0.0, 0.0, c);
+        self.yield_at_the_cone(sp.phase, &me.foot_force_xyz);
+        let [yx, yy] = self.yield_xy;
+        let foot = Vector3::from(sp.foot_pos) + Vector3::new(yx, yy, -c);
         let q = match self.leg.ik(&foot) {
             Ok(mut q) => {
                 self.leg.clamp(&mut q);
@@ -244,6 +256,37 @@ impl LegController {
         cmd
     }
 
+    /// The foot's yield at the friction cone: in contact, a tangential force past the margin
+    /// moves the target along it (the ground pushes the foot that way; the leg stops pushing
+    /// back), bounded per stance; in swing the yield fades like the correction.
+    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3]) {
+        let Some(sl) = &self.slip else {
+            return;
+        };
+        if ph == phase::SWING {
+            let k = 1.0 - (self.dt / SWING_RELAX_S).min(1.0);
+            self.yield_xy = self.yield_xy.map(|v| v * k);
+            return;
+        }
+        let f_t = f[0].hypot(f[1]);
+        let excess = f_t - sl.margin * sl.mu_min * f[2].max(0.0);
+        if excess <= 0.0 || !excess.is_finite() {
+            return;
+        }
+        let step = excess / sl.damping * self.dt / f_t;
+        let mut y = [
+            self.yield_xy[0] + f[0] * step,
+            self.yield_xy[1] + f[1] * step,
+        ];
+        let n = y[0].hypot(y[1]);
+        if n > sl.max_m {
+            y = y.map(|v| v * sl.max_m / n);
+        }
+        self.yield_xy = y;
+        self.stats.slip_cycles += 1;
+        self.stats.max_slip_m = self.stats.max_slip_m.max(n.min(sl.max_m));
+    }
+
     pub fn stats(&self) -> &LegStats {
         &self.stats
     }
@@ -270,6 +313,7 @@ mod tests {
             zeta: 0.01,
             fuzzy: Default::default(),
             inner: Default::default(),
+            slip: None,
         }
     }
 
@@ -347,6 +391,56 @@ mod tests {
         }
         let c = ctrl.imp.correction();
         assert!(c.abs() < 1e-4, "{c} left of {c0}");
+    }
+
+    /// A support foot pushed sideways past the cone's margin yields along the ground's force,
+    /// at the admittance's rate and no further than its bound; inside the cone it holds; in
+    /// swing the yield fades.
+    #[test]
+    fn a_foot_at_the_friction_limit_yields_along_the_ground_force() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = LegCtrlConfig {
+            slip: Some(hexmesh_config::SlipConfig {
+                mu_min: 0.5,
+                margin: 0.8,
+                damping: 1e5,
+                max_m: 0.01,
+            }),
+            method: ForceMethod::Position,
+            ..cfg()
+        };
+        let (_, mut state, mut sp) = setup();
+        let mut ctrl = LegController::new(&c, robot.legs[2], 2, 1);
+        let foot = |ctrl: &LegController| ctrl.leg.fk(&ctrl.last_q.unwrap());
+        let mut run = |ctrl: &mut LegController, sp: &LegSetpoint, f: [f64; 3], n: u64| {
+            state.legs[2].foot_force_xyz = f;
+            state.legs[2].foot_force = f[2];
+            for _ in 0..n {
+                state.header.seq += 1;
+                ctrl.step(&LegInputs {
+                    state: &state,
+                    setpoint: Some(sp),
+                    stale: false,
+                });
+            }
+        };
+        // inside the cone (0.3 < 0.4): held
+        run(&mut ctrl, &sp, [1500.0, 0.0, 5000.0], 100);
+        let x0 = foot(&ctrl).x;
+        assert!((x0 - sp.foot_pos[0]).abs() < 1e-9);
+        // 1 kN past the margin along -y: 1000 / 1e5 = 0.01 m/s, 1 mm in 0.1 s
+        run(&mut ctrl, &sp, [0.0, -3000.0, 5000.0], 100);
+        let p = foot(&ctrl);
+        assert!((p.y - (sp.foot_pos[1] - 1e-3)).abs() < 1e-6, "{p:?}");
+        assert!((p.x - x0).abs() < 1e-9);
+        // no further than the bound
+        run(&mut ctrl, &sp, [0.0, -3000.0, 5000.0], 5000);
+        assert!((foot(&ctrl).y - (sp.foot_pos[1] - 0.01)).abs() < 1e-6);
+        assert_eq!(ctrl.stats().slip_cycles, 5100);
+        // swing: it fades
+        sp.phase = phase::SWING;
+        run(&mut ctrl, &sp, [0.0; 3], 1000);
+        assert!((foot(&ctrl).y - sp.foot_pos[1]).abs() < 1e-6);
     }
 
     fn cycloid(u: f64) -> (f64, f64) {
