@@ -36,9 +36,8 @@ impl Planner {
         }
     }
 
-    /// The touch-down reaction while repositioning (the torso rests on the ground, no foot
-    /// carries load): a descending foot carrying more than the threshold stops descending and
-    /// holds that height, position-controlled, until the stand-up takes it down.
+    /// The touch-down reaction while repositioning: a descending foot carrying more than the
+    /// threshold stands from then on (its plan goes on, the force loop takes it over).
     pub(crate) fn rest_feet(&mut self, time: f64, f: &[f64; LEGS]) {
         let Some(td) = &self.cfg.touchdown else {
             return;
@@ -46,11 +45,10 @@ impl Planner {
         if self.rig.is_some() || self.stage(time) != Stage::Reposition {
             return;
         }
-        let u = time / self.swing_time;
-        let dz = self.cfg.lift_height / 2.0 * trajectory::lift(u).0;
+        let descending = time > self.reposition_end() / 2.0;
         for (rested, &f) in self.rested.iter_mut().zip(f) {
-            if rested.is_none() && u > 0.5 && f > td.force_n {
-                *rested = Some(dz);
+            if !*rested && descending && f > td.force_n {
+                *rested = true;
                 self.touchdowns.early += 1;
             }
         }
@@ -103,15 +101,15 @@ impl Planner {
                 let (c, dc) = trajectory::cycloid(u);
                 let (l, dl) = trajectory::lift(u);
                 let lift = self.cfg.lift_height / 2.0;
-                // a foot that met the ground holds that height
-                let (z, vz) = match self.rested[leg] {
-                    Some(dz) => (-rest + dz, 0.0),
-                    None => (-rest + lift * l, lift * dl / self.swing_time),
-                };
                 FootPlan {
-                    pos: [st[0] + x0 * c, st[1], z],
-                    vel: [x0 * dc / self.swing_time, 0.0, vz],
-                    phase: phase::SWING,
+                    pos: [st[0] + x0 * c, st[1], -rest + lift * l],
+                    vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
+                    // a foot that met the ground already stands (the touch-down reaction)
+                    phase: if self.rested[leg] {
+                        phase::STAND
+                    } else {
+                        phase::SWING
+                    },
                     fixed: None,
                     share: 1.0,
                 }
@@ -128,10 +126,8 @@ impl Planner {
             Stage::StandUp | Stage::Settle | Stage::Walk => {
                 let u = ((time - self.reposition_end()) / self.cfg.stand_time_s).min(1.0);
                 let (c, dc) = trajectory::cycloid(u);
-                // from where it met the ground while repositioning
-                let dz = self.rested[leg].unwrap_or(0.0);
                 let vz = if stage == Stage::StandUp {
-                    -(h - rest + dz) * dc / self.cfg.stand_time_s
+                    -(h - rest) * dc / self.cfg.stand_time_s
                 } else {
                     0.0
                 };
@@ -145,7 +141,7 @@ impl Planner {
                     1.0
                 };
                 FootPlan {
-                    pos: [st[0] + x0, st[1], -rest + dz * (1.0 - c) - (h - rest) * c],
+                    pos: [st[0] + x0, st[1], -rest - (h - rest) * c],
                     vel: [0.0, 0.0, vz],
                     phase: phase::STAND,
                     fixed: None,

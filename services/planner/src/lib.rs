@@ -119,8 +119,8 @@ pub struct Planner {
     pub touchdowns: Touchdowns,
     /// Cycles the walk's timeline has waited for feet searching down.
     held: u64,
-    /// Feet that met the ground while repositioning: their height above the resting plan, m.
-    rested: [Option<f64>; LEGS],
+    /// Feet that met the ground while repositioning.
+    rested: [bool; LEGS],
     /// The touch-down reaction runs (configured, and the last step had measured forces).
     reacting: bool,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
@@ -198,7 +198,7 @@ impl Planner {
             stopped_steps: 0,
             touchdowns: Touchdowns::default(),
             held: 0,
-            rested: [None; LEGS],
+            rested: [false; LEGS],
             reacting: false,
             pose: [0.0; 3],
         }
