@@ -247,11 +247,16 @@ pub mod budget {
 /// launch files' safety zone (`[planner.posture] min_clearance_m`); the posture's lowest torso
 /// (0.25 m, half height 0.15 m) stands above it.
 pub const STOOD_UP_CLEARANCE_M: f64 = 0.08;
+/// ... and no longer rising faster than this, m/s (the stand-up has ended).
+pub const STOOD_UP_RISE_M_S: f64 = 0.01;
 
 impl GroundTruth {
-    /// The torso off the ground by [`STOOD_UP_CLEARANCE_M`] and not touching it.
+    /// The torso off the ground by [`STOOD_UP_CLEARANCE_M`], not touching it, and no longer
+    /// rising: the stand-up is over.
     pub fn standing(&self) -> bool {
-        self.torso_clearance > STOOD_UP_CLEARANCE_M && self.torso_ground_force.abs() < 1.0
+        self.torso_clearance > STOOD_UP_CLEARANCE_M
+            && self.torso_ground_force.abs() < 1.0
+            && self.velocity[2] < STOOD_UP_RISE_M_S
     }
 
     /// Angle between the torso's z axis and the vertical, deg.

@@ -129,14 +129,18 @@ impl Impedance {
     /// Swing: no force tracking; the correction returns to zero with time constant `tau`,
     /// the adaptation is frozen. A foot the force loop left above its plan (c < 0) is let down
     /// no faster than the plan lifts it (`rise`, m this cycle): lift-off never presses the
-    /// ground again.
-    pub fn relax(&mut self, tau: f64, dt: f64, rise: f64) -> f64 {
+    /// ground again. A foot still on the ground after lift-off (`loaded`) is not let down at
+    /// all, whichever way the plan moves (in the torso frame a pitched torso's plan can dip).
+    pub fn relax(&mut self, tau: f64, dt: f64, rise: f64, loaded: bool) -> f64 {
         let relaxed = self.c * (1.0 - (dt / tau).min(1.0));
-        self.c = if self.c < 0.0 {
+        self.c = if loaded {
+            relaxed.min(self.c + rise)
+        } else if self.c < 0.0 {
             relaxed.min(self.c + rise.max(0.0))
         } else {
             relaxed
-        };
+        }
+        .clamp(-self.max_correction, self.max_correction);
         self.c_dot = 0.0;
         self.e_prev = 0.0;
         self.e_rate = 0.0;
@@ -271,7 +275,7 @@ mod tests {
         }
         assert_eq!(imp.correction(), 0.1);
         for _ in 0..2000 {
-            imp.relax(0.1, 1e-3, 1.0);
+            imp.relax(0.1, 1e-3, 1.0, false);
         }
         assert!(imp.correction().abs() < 1e-6);
     }

@@ -20,6 +20,9 @@ use nalgebra::Vector3;
 
 /// Time constant of the correction's return to zero in swing, s.
 pub const SWING_RELAX_S: f64 = 0.1;
+/// A foot that lifted off is off the ground once it carries less than this, N (above the
+/// foot force sensor's noise); until then it is not let down.
+pub const SWING_LOADED_N: f64 = 500.0;
 
 /// Length of a bin of the inner loop's history, s.
 pub const BIN_S: f64 = 5.0;
@@ -99,6 +102,8 @@ pub struct LegController {
     slip: Option<hexmesh_config::SlipConfig>,
     /// The support foot's horizontal yield (torso x, y), m.
     yield_xy: [f64; 2],
+    /// Lifted off and still carrying load.
+    lifting: bool,
 }
 
 /// Fade time of the inner loop's correction at touch-down and lift-off, s.
@@ -142,6 +147,7 @@ impl LegController {
             inner_gain: 0.0,
             slip: cfg.slip.clone(),
             yield_xy: [0.0; 2],
+            lifting: false,
         }
     }
 
@@ -177,12 +183,22 @@ impl LegController {
         if down && self.last_phase == phase::SWING {
             self.imp.touch_down();
         }
+        // lift-off: the foot leaves the ground once it has handed over its load
+        if sp.phase == phase::SWING && self.last_phase != phase::SWING {
+            self.lifting = true;
+        }
+        if sp.phase != phase::SWING || measured < SWING_LOADED_N {
+            self.lifting = false;
+        }
         self.last_phase = sp.phase;
         let e_f = sp.force_desired - measured;
         let c = match sp.phase {
-            phase::SWING => self
-                .imp
-                .relax(SWING_RELAX_S, self.dt, sp.foot_vel[2] * self.dt),
+            phase::SWING => self.imp.relax(
+                SWING_RELAX_S,
+                self.dt,
+                sp.foot_vel[2] * self.dt,
+                self.lifting,
+            ),
             _ => self.imp.step(e_f, self.dt),
         };
         if sp.phase == phase::SUPPORT {
