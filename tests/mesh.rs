@@ -35,8 +35,8 @@ fn lockstep_walk_is_complete_and_reproducible() {
                 "the robot walks forward: {s}"
             );
             assert!(
-                s["min_clearance_m"].as_f64().unwrap() > 0.1,
-                "the torso stays up: {s}"
+                s["min_clearance_m"].as_f64().unwrap() > safety_zone(),
+                "the torso stays above the posture's safety zone: {s}"
             );
             assert_eq!(s["recorder_gaps"], 0);
             // sensor-io, the six leg workers and the estimator allocate nothing per cycle
@@ -358,8 +358,8 @@ fn default_launch_walks_in_realtime() {
     );
     assert!(s["distance_m"].as_f64().unwrap() > 2.0, "walked: {s}");
     assert!(
-        s["min_clearance_m"].as_f64().unwrap() > 0.1,
-        "torso up: {s}"
+        s["min_clearance_m"].as_f64().unwrap() > safety_zone(),
+        "torso above the posture's safety zone: {s}"
     );
     let report = check_mcap(&rec);
     let cycles = s["cycles"].as_u64().unwrap();

@@ -301,7 +301,10 @@ fn the_tripod_gait_walks() {
     let s = m.summary();
     assert_eq!(s["deadline_misses"], 0);
     assert_eq!(s["stood_up"], true);
-    assert!(s["min_clearance_m"].as_f64().unwrap() > 0.1, "{s}");
+    assert!(
+        s["min_clearance_m"].as_f64().unwrap() > safety_zone(),
+        "{s}"
+    );
     assert_eq!(s["plant"]["end_truth"]["torso_ground_force_n"], 0.0);
     let d = s["distance_m"].as_f64().unwrap();
     assert!(d > 1.5, "walked {d} m");
@@ -323,11 +326,6 @@ fn the_tripod_gait_walks() {
 fn nesm_threshold() -> f64 {
     let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
     launch.file.planner.posture.unwrap().min_nesm_m
-}
-
-fn safety_zone() -> f64 {
-    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
-    launch.file.planner.posture.unwrap().min_clearance_m
 }
 
 /// Runs the tripod gait on `terrain` in lockstep and reads the obstacle check of its recording
@@ -469,12 +467,16 @@ fn slope_error(rec: &std::path::Path) -> serde_json::Value {
 /// only where significant): on flat ground and the 14 deg asphalt the estimated sinkage is
 /// within 3 mm of the truth at p99, and on the foam patch the torso's clearance is not read
 /// low (docs/results/2026-12-20-ground-fit-and-feet.md: 36 mm before). 20 s each, in one
-/// process (lockstep), from cycle 8000.
+/// process (lockstep), from cycle 8000. The same runs' feet (`hexmesh review`): the touch-down
+/// reaction lands feet early and every search finds ground, and on the asphalt slope swing
+/// feet carry more than 2 kN in at most 50 foot-cycles (issue 20's target, met there;
+/// docs/results/2026-12-20-touchdown.md has the terrains where it is not).
 #[test]
 fn hard_ground_shows_no_phantom_sinkage() {
     for terrain in ["flat-hard", "asphalt-14", "foam-patch"] {
         let m = TestMesh::new(&format!("sinkage-{terrain}"), 42820, |t| t);
         let rec = m.dir.join("run.mcap");
+        let summary = m.dir.join("summary.json");
         let file = repo().join("terrain").join(format!("{terrain}.toml"));
         let out = m.sim(&[
             "--duration",
@@ -485,8 +487,29 @@ fn hard_ground_shows_no_phantom_sinkage() {
             file.to_str().unwrap(),
             "--record",
             rec.to_str().unwrap(),
+            "--summary-json",
+            summary.to_str().unwrap(),
         ]);
         assert!(out.status.success(), "{terrain}");
+        let s: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap();
+        let td = &s["planner"]["touchdowns"];
+        assert!(td["early"].as_u64().unwrap() > 0, "{terrain}: {td}");
+        assert_eq!(td["exhausted"], 0, "{terrain}: {td}");
+        let review = m.dir.join("review.json");
+        let o = std::process::Command::new(hexmesh())
+            .args(["review", rec.to_str().unwrap(), "--json"])
+            .arg(&review)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&review).unwrap()).unwrap();
+        let feet = &r["feet"];
+        println!("{terrain}: feet {feet}");
+        if terrain == "asphalt-14" {
+            assert!(feet["swing_loaded"].as_u64().unwrap() <= 50, "{feet}");
+        }
         let e = slope_error(&rec);
         println!("{terrain}: {e}");
         let clearance = e["clearance_error_m"]["median"].as_f64().unwrap();

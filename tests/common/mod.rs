@@ -21,6 +21,12 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The safety zone launch.toml's posture keeps the torso above (eq. 7-10), m.
+pub fn safety_zone() -> f64 {
+    let launch = hexmesh_config::Launch::load(&repo().join("launch.toml")).unwrap();
+    launch.file.planner.posture.unwrap().min_clearance_m
+}
+
 pub fn hexmesh() -> PathBuf {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_hexmesh"));
     let dir = exe.parent().unwrap();

@@ -114,6 +114,15 @@ mod tests {
     use super::*;
 
     const W: f64 = 34825.5;
+    /// Six feet on a 2.4 x 1.8 m rectangle.
+    const SIX: [[f64; 2]; 6] = [
+        [1.2, 0.9],
+        [0.0, 0.9],
+        [-1.2, 0.9],
+        [1.2, -0.9],
+        [0.0, -0.9],
+        [-1.2, -0.9],
+    ];
 
     #[test]
     fn known_answers_four_and_six_feet() {
@@ -124,36 +133,20 @@ mod tests {
         assert!(f.iter().all(|v| (v - 8706.375).abs() < 1e-6));
         assert!(distribute(&four, &[true; 4], &mut f, [0.2, 0.0], W));
         assert!((f[0] - 10447.65).abs() < 1e-6 && (f[3] - 6965.10).abs() < 1e-6);
-        let six = [
-            [1.2, 0.9],
-            [0.0, 0.9],
-            [-1.2, 0.9],
-            [1.2, -0.9],
-            [0.0, -0.9],
-            [-1.2, -0.9],
-        ];
         let mut f = [0.0; 6];
-        assert!(distribute(&six, &[true; 6], &mut f, [0.0, 0.0], W));
+        assert!(distribute(&SIX, &[true; 6], &mut f, [0.0, 0.0], W));
         assert!(f.iter().all(|v| (v - 5804.25).abs() < 1e-6));
     }
 
     #[test]
     fn fixed_legs_keep_their_force_and_equilibrium_holds() {
-        let six = [
-            [1.2, 0.9],
-            [0.0, 0.9],
-            [-1.2, 0.9],
-            [1.2, -0.9],
-            [0.0, -0.9],
-            [-1.2, -0.9],
-        ];
         let mut f = [6000.0, 0.0, 0.0, 0.0, 6000.0, 0.0];
         let free = [false, true, true, true, false, true];
-        assert!(distribute(&six, &free, &mut f, [0.1, 0.0], W));
+        assert!(distribute(&SIX, &free, &mut f, [0.1, 0.0], W));
         assert_eq!((f[0], f[4]), (6000.0, 6000.0));
         let sum: f64 = f.iter().sum();
-        let mx: f64 = f.iter().zip(&six).map(|(f, p)| f * p[0]).sum();
-        let my: f64 = f.iter().zip(&six).map(|(f, p)| f * p[1]).sum();
+        let mx: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[0]).sum();
+        let my: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[1]).sum();
         assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6 && my.abs() < 1e-6);
     }
 
@@ -202,30 +195,22 @@ mod tests {
     /// the share, equilibrium holds throughout, and at zero it carries nothing.
     #[test]
     fn a_scaled_share_hands_the_load_over() {
-        let six = [
-            [1.2, 0.9],
-            [0.0, 0.9],
-            [-1.2, 0.9],
-            [1.2, -0.9],
-            [0.0, -0.9],
-            [-1.2, -0.9],
-        ];
         let mut last = f64::INFINITY;
         for k in 0..=10 {
             let s = 1.0 - k as f64 / 10.0;
             let scale = [1.0, 1.0, s, s, 1.0, 1.0];
             let mut f = [0.0; 6];
-            assert!(distribute_scaled(&six, &scale, &mut f, [0.1, 0.05], W));
+            assert!(distribute_scaled(&SIX, &scale, &mut f, [0.1, 0.05], W));
             let sum: f64 = f.iter().sum();
-            let mx: f64 = f.iter().zip(&six).map(|(f, p)| f * p[0]).sum();
-            let my: f64 = f.iter().zip(&six).map(|(f, p)| f * p[1]).sum();
+            let mx: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[0]).sum();
+            let my: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[1]).sum();
             assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6);
             assert!((my - 0.05 * W).abs() < 1e-6);
             assert!(f[2] < last, "{k}: {f:?}");
             last = f[2];
             // the floor scales with the share
             assert_eq!(
-                distribute_with_floor(&six, &scale, &mut f, [0.1, 0.05], W, 500.0),
+                distribute_with_floor(&SIX, &scale, &mut f, [0.1, 0.05], W, 500.0),
                 Floor::Kept
             );
             assert!(f[3] >= 500.0 * s - 1e-9);
