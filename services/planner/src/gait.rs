@@ -132,13 +132,9 @@ impl Planner {
                     0.0
                 };
                 // the end of settling: the group that swings first hands its load over
-                let unload = self.cfg.touchdown.as_ref().map_or(0.0, |t| t.unload_time_s);
-                let to_walk = self.walk_start() - time;
-                let share = if stage == Stage::Settle && self.pair_of[leg] == 0 && to_walk < unload
-                {
-                    (to_walk / unload).clamp(0.0, 1.0)
-                } else {
-                    1.0
+                let share = match self.handover(self.walk_start() - time) {
+                    Some(r) if stage == Stage::Settle && self.pair_of[leg] == 0 => r,
+                    _ => 1.0,
                 };
                 FootPlan {
                     pos: [st[0] + x0, st[1], -rest - (h - rest) * c],

@@ -121,8 +121,6 @@ pub struct Planner {
     held: u64,
     /// Feet that met the ground while repositioning.
     rested: [bool; LEGS],
-    /// The touch-down reaction runs (configured, and the last step had measured forces).
-    reacting: bool,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
     pub pose: [f64; 3],
 }
@@ -199,7 +197,6 @@ impl Planner {
             touchdowns: Touchdowns::default(),
             held: 0,
             rested: [false; LEGS],
-            reacting: false,
             pose: [0.0; 3],
         }
     }
@@ -262,7 +259,6 @@ impl Planner {
     /// step restarts the walk).
     pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
         let time = self.cfg.cycle.time_s(inp.cycle);
-        self.reacting = self.cfg.touchdown.is_some() && inp.foot_force.is_some();
         let start = self.cfg.cycle.cycles(self.walk_start());
         let mut plans: [FootPlan; LEGS] = if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
@@ -291,18 +287,13 @@ impl Planner {
             if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
                 a.observe(o, self.pose);
             }
-            let mut plans: [FootPlan; LEGS] = core::array::from_fn(|l| self.walk_plan(&w, l, s));
+            let reacting = self.cfg.touchdown.is_some() && inp.foot_force.is_some();
+            let mut plans: [FootPlan; LEGS] =
+                core::array::from_fn(|l| self.walk_plan(&w, l, s, reacting));
             if waiting {
-                // the torso waits: every foot holds still but the searching ones
-                for (l, p) in plans.iter_mut().enumerate() {
+                // the torso waits: every foot down holds still
+                for p in plans.iter_mut().filter(|p| p.phase != phase::SWING) {
                     p.vel = [0.0; 3];
-                    if w.landed[l].is_none() && w.swing == Some(self.pair_of[l]) {
-                        p.vel[2] = -self
-                            .cfg
-                            .touchdown
-                            .as_ref()
-                            .map_or(0.0, |t| t.search_speed_m_s);
-                    }
                 }
             }
             plans

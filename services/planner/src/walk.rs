@@ -213,20 +213,15 @@ impl Planner {
         ]
     }
 
-    /// One foot `s` into the walk's step.
-    pub(crate) fn walk_plan(&self, w: &Walk, leg: usize, s: f64) -> FootPlan {
+    /// One foot `s` into the walk's step; `reacting`: the touch-down reaction runs (a foot
+    /// in the air past its planned touch-down is searching).
+    pub(crate) fn walk_plan(&self, w: &Walk, leg: usize, s: f64, reacting: bool) -> FootPlan {
         let st_z = -self.cfg.body_height;
         let tw = &w.twist;
         let t = self.cfg.step_time_s;
-        let unload = self
-            .cfg
-            .touchdown
-            .as_ref()
-            .map_or(0.0, |td| td.unload_time_s);
-        // the last `unload` s of the co-support: the group that swings next hands its load over
-        // and the feet that landed share it (no fixed force)
-        let handover = (w.swing.is_some() && unload > 0.0 && s >= t - unload)
-            .then(|| ((t - s) / unload).clamp(0.0, 1.0));
+        // the end of the co-support: the group that swings next hands its load over and the
+        // feet that landed share it (no fixed force)
+        let handover = w.swing.and(self.handover(t - s));
         if w.swing == Some(self.pair_of[leg]) {
             let landed = w.landed[leg].filter(|d| s >= d.s);
             if landed.is_none() && s < self.swing_time {
@@ -257,12 +252,26 @@ impl Planner {
                 None => (w.target[leg], -self.search_depth(w.searched)),
             };
             let (p, v) = tw.flow(xy, s);
+            // still in the air: searching, position-controlled, carrying nothing, while the
+            // step waits (the torso still)
+            let searching = landed.is_none() && reacting;
             return FootPlan {
                 pos: [p[0], p[1], st_z + dz],
-                vel: [v[0], v[1], 0.0],
-                phase: match (landed, handover) {
-                    // still in the air: searching, position-controlled, carrying nothing
-                    (None, _) if self.reacting => phase::SWING,
+                vel: if searching {
+                    [
+                        0.0,
+                        0.0,
+                        -self
+                            .cfg
+                            .touchdown
+                            .as_ref()
+                            .map_or(0.0, |t| t.search_speed_m_s),
+                    ]
+                } else {
+                    [v[0], v[1], 0.0]
+                },
+                phase: match (searching, handover) {
+                    (true, _) => phase::SWING,
                     (_, Some(_)) => phase::SUPPORT,
                     _ => phase::TRANSITION,
                 },
@@ -334,6 +343,13 @@ impl Planner {
             w.landed[l] = Some(Landed { s, xy, dz });
         }
         waiting
+    }
+
+    /// The share a leg handing its load over keeps `to_end` s before the end of the handover
+    /// window (the last `unload_time_s` of a co-support or of settling); `None` outside it.
+    pub(crate) fn handover(&self, to_end: f64) -> Option<f64> {
+        let unload = self.cfg.touchdown.as_ref().map_or(0.0, |t| t.unload_time_s);
+        (unload > 0.0 && to_end <= unload).then(|| (to_end / unload).clamp(0.0, 1.0))
     }
 
     /// How far a foot searching for the ground has gone below its planned touch-down after
