@@ -102,6 +102,8 @@ pub struct Review {
     /// How the feet met the ground (ground truth, the recorded terrain and each leg's phase):
     /// loaded swing feet, feet at the friction limit, dragged stances.
     pub feet: Option<hexsim::feet::FootStats>,
+    /// The estimated NESM against the truth's support set (runs with a plant's truth).
+    pub margin: Option<hexsim::margin::MarginStats>,
 }
 
 type Trace = Vec<(f64, f64)>;
@@ -338,6 +340,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
     let mut max_tilt: Option<f64> = None;
     let mut phases = [None::<u32>; LEGS];
     let mut feet = terrain.as_ref().map(|_| hexsim::feet::FootStats::default());
+    let mut margin = hexsim::margin::MarginStats::default();
     let mut decoder = recorder::decode::Decoder::default();
     for m in messages(&data) {
         let m = match m {
@@ -400,6 +403,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
                     est_stood = true;
                 }
+                margin.estimate(s.header.seq, (s.nesm_valid == 1).then_some(s.nesm));
                 if s.nesm_valid == 1 && est_stood {
                     r.min_nesm_m = Some(r.min_nesm_m.map_or(s.nesm, |v| v.min(s.nesm)));
                 }
@@ -425,6 +429,7 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
                 last_stride = (s.stride_energy, s.stride_time, s.stride_distance);
                 r.strides = Some(s.strides);
                 stood |= s.standing();
+                margin.truth(s.header.seq, &s, stood);
                 if let (Some(f), Some(t)) = (feet.as_mut(), terrain.as_ref()) {
                     f.observe(&s, &phases, t);
                 }
@@ -499,6 +504,10 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
         .collect();
     r.max_tilt_deg = max_tilt;
+    if margin.cycles + margin.undefined_one_side > 0 {
+        margin.finish();
+        r.margin = Some(margin);
+    }
     r.feet = feet.map(|mut f| {
         f.finish();
         f
@@ -621,6 +630,9 @@ impl Review {
         ));
         if let Some(f) = &self.feet {
             line(format!("feet:      {}", f.human()));
+        }
+        if let Some(m) = &self.margin {
+            line(format!("margin:    {}", m.human()));
         }
         o
     }

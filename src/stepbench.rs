@@ -127,7 +127,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         1000,
         |n| {
             state.header.seq = n;
-            black_box(est.step(&state));
+            black_box(est.step(&state, &[Some(ipc_types::phase::SUPPORT); ipc_types::LEGS]));
         },
     ));
 

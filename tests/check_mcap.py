@@ -152,15 +152,18 @@ def leg_gap(path, leg):
 
 def window(path, t0, t1):
     import math
-    truth, stats = [], []
+    truth, stats, est = [], [], []
     with open(path, "rb") as f:
-        topics = ["/hexmesh/plant/truth", "/hexmesh/io/stats"]
+        topics = ["/hexmesh/plant/truth", "/hexmesh/io/stats", "/hexmesh/est/terrain"]
         decode = Decoder()
         for schema, channel, message in make_reader(f).iter_messages(topics=topics, log_time_order=False):
             body = decode(schema, channel, message)
             t = body["header"]["publish_time_ns"]
             if channel.topic == "/hexmesh/io/stats":
                 stats.append((t, body["held"]))
+            elif channel.topic == "/hexmesh/est/terrain":
+                if t0 <= t <= t1:
+                    est.append(body)
             elif t0 <= t <= t1:
                 truth.append(body)
     stats.sort(key=lambda x: x[0])
@@ -179,6 +182,9 @@ def window(path, t0, t1):
         "held_rise": rise,
         "min_clearance_m": clearance,
         "max_tilt_deg": tilt,
+        "estimates": len(est),
+        "estimates_without_margin": sum(1 for e in est if e["nesm_valid"] != 1),
+        "min_contact_feet": min((bin(e["contact_mask"]).count("1") for e in est), default=0),
     }))
     return 0
 

@@ -1,6 +1,8 @@
 //! The safety path under faults (realtime): a stalled or killed leg worker must not stretch the
 //! cycle. The command frame of every cycle leaves at the gather deadline, the other legs stay
-//! controlled, the absent leg is held at its last safe command and counted.
+//! controlled, the absent leg is held at its last safe command and counted. A stopped planner
+//! does not hold up the estimator, which takes each leg's contact from its force alone once
+//! the plan is old.
 
 mod common;
 
@@ -135,5 +137,44 @@ fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
     eprintln!("gather deadline: {late}");
     assert!(late["count"].as_u64().unwrap() >= 290, "{late}");
     assert_eq!(s["cycles"], 14000);
+    assert_eq!(s["stood_up"], true);
+}
+
+#[test]
+fn a_stopped_planner_does_not_hold_up_the_estimator() {
+    let _one = exclusive();
+    let m = TestMesh::with_priorities("planstop", 41720, |t| t);
+    let mut child = m.spawn(&["--clock", "realtime", "--duration", "10"]);
+    m.wait_mesh(Mesh::Full);
+    // mid-walk: walking starts 6.5 s after the start
+    std::thread::sleep(Duration::from_secs(7));
+    let victim = pid_of(&m, "planner");
+    let t0 = mono_ns();
+    // SAFETY: signals to a process of our own test mesh.
+    unsafe { libc::kill(victim, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(300));
+    let t1 = mono_ns();
+    unsafe { libc::kill(victim, libc::SIGCONT) };
+    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    let w = window(&recording(&s), t0, t1);
+    eprintln!("SIGSTOP of the planner: {w}");
+    let cycles = w["plant_cycles"].as_u64().unwrap() as f64;
+    let ms = w["wall_ms"].as_f64().unwrap();
+    // the estimator never waits for setpoints in realtime: one estimate per plant cycle
+    assert!(
+        cycles >= ms * (295.0 / 300.0) - 3.0,
+        "the plant advanced {cycles} cycles in {ms:.1} ms: {w}"
+    );
+    let estimates = w["estimates"].as_u64().unwrap() as f64;
+    assert!(estimates >= cycles - 3.0, "estimates kept coming: {w}");
+    // the robot stands on its support feet meanwhile, and the estimator sees them
+    assert_eq!(w["estimates_without_margin"], 0, "{w}");
+    assert!(w["min_contact_feet"].as_u64().unwrap() >= 3, "{w}");
+    assert!(
+        w["min_clearance_m"].as_f64().unwrap() > safety_zone(),
+        "the robot keeps standing: {w}"
+    );
     assert_eq!(s["stood_up"], true);
 }

@@ -510,6 +510,23 @@ fn hard_ground_shows_no_phantom_sinkage() {
         if terrain == "asphalt-14" {
             assert!(feet["swing_loaded"].as_u64().unwrap() <= 50, "{feet}");
         }
+        // the estimated margin against the truth's support set: where the feet leave and meet
+        // the ground in their planned phases (asphalt), within the 30 mm at p99; on
+        // every ground it errs to the safe side (under the truth) but in under 1 % of cycles
+        let margin = &r["margin"];
+        println!("{terrain}: margin {margin}");
+        let compared = margin["cycles"].as_u64().unwrap();
+        assert!(compared > 10_000, "{terrain}: {margin}");
+        if terrain == "asphalt-14" {
+            assert!(
+                margin["abs_error_p99_m"].as_f64().unwrap() < 0.03,
+                "{margin}"
+            );
+        }
+        assert!(
+            margin["overstated"].as_u64().unwrap() * 100 < compared,
+            "{terrain}: {margin}"
+        );
         let e = slope_error(&rec);
         println!("{terrain}: {e}");
         let clearance = e["clearance_error_m"]["median"].as_f64().unwrap();

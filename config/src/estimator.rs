@@ -15,6 +15,10 @@ pub struct EstimatorConfig {
     /// Contact on above this vertical foot force, off below the lower one, N.
     pub contact_on_n: f64,
     pub contact_off_n: f64,
+    /// A foot the plan has on the ground (transition, support, stand) is in contact above
+    /// this force, and out below half of it, N; absent: the force thresholds alone.
+    #[serde(default)]
+    pub contact_planned_n: Option<f64>,
     /// How long the fit of slope and sinkage (s = c F_max^2) remembers the support feet, s;
     /// 0: the support plane as the feet stand (no sinkage correction).
     #[serde(default = "default_sinkage_memory")]
@@ -31,6 +35,14 @@ impl EstimatorConfig {
             ("estimator.contact_on_n", self.contact_on_n, 0.0, 1e6, "N"),
             ("estimator.contact_off_n", self.contact_off_n, 0.0, 1e6, "N"),
         ])?;
+        if let Some(v) = self.contact_planned_n {
+            if !(v > 0.0 && v <= self.contact_on_n) {
+                return Err(c.key(
+                    "estimator.contact_planned_n",
+                    format!("must be in (0, contact_on_n] N, got {v}"),
+                ));
+            }
+        }
         if !(self.contact_off_n < self.contact_on_n) {
             return Err(c.key(
                 "estimator.contact_off_n",

@@ -521,6 +521,11 @@ mod tests {
                 "estimator.contact_on_n",
             ),
             (
+                "contact_planned_n = 600.0",
+                "contact_planned_n = nan",
+                "estimator.contact_planned_n",
+            ),
+            (
                 "bind = \"127.0.0.1:47100\"",
                 "bind = \"plant\"",
                 "plant.bind",

@@ -17,6 +17,7 @@
 pub mod can;
 pub mod feet;
 pub mod hydraulics;
+pub mod margin;
 pub mod stats;
 pub mod terrain;
 

@@ -101,15 +101,19 @@ pub fn create_node(name: &str, cfg: &Config) -> Result<Node<ipc::Service>> {
         .map_err(|e| anyhow::anyhow!("creating node {name}: {e:?}"))
 }
 
-/// An input stamped with the cycle it belongs to, read through a [`SeqRing`]: a consumer asks
-/// for exactly the sample of cycle `seq` and waits for it up to a limit (lockstep), or takes
-/// the newest one before it, flagged stale (realtime, or a producer that is gone).
-pub struct CycleInput<T: Debug + ZeroCopySend + Copy + 'static, const N: usize> {
-    sub: Sub<T>,
+/// Inputs stamped with the cycle they belong to, read through a [`SeqRing`] each: a consumer
+/// asks for exactly the samples of cycle `seq` and waits for them up to a limit (lockstep), or
+/// takes the newest one before it, flagged stale (realtime, or a producer that is gone). `K`
+/// services share one event (the six legs' setpoints, say).
+pub struct CycleInputs<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize> {
+    subs: [Sub<T>; K],
     event: Listen,
-    ring: SeqRing<T, N>,
+    rings: [SeqRing<T, N>; K],
     seq_of: fn(&T) -> u64,
 }
+
+/// One input of its own event: [`CycleInputs`] of one service.
+pub type CycleInput<T, const N: usize> = CycleInputs<T, N, 1>;
 
 /// What [`CycleInput::get`] found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,34 +123,61 @@ pub enum Input<T> {
     Missing,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize> CycleInput<T, N> {
-    pub fn new(sub: Sub<T>, event: Listen, seq_of: fn(&T) -> u64) -> Self {
-        CycleInput {
-            sub,
+impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
+    CycleInputs<T, N, K>
+{
+    pub fn many(subs: [Sub<T>; K], event: Listen, seq_of: fn(&T) -> u64) -> Self {
+        CycleInputs {
+            subs,
             event,
-            ring: SeqRing::default(),
+            rings: core::array::from_fn(|_| SeqRing::default()),
             seq_of,
         }
     }
 
     fn take(&mut self) {
-        let (ring, seq_of) = (&mut self.ring, self.seq_of);
-        drain(&self.sub, |v| ring.insert(seq_of(v), *v));
+        let seq_of = self.seq_of;
+        for (sub, ring) in self.subs.iter().zip(self.rings.iter_mut()) {
+            drain(sub, |v| ring.insert(seq_of(v), *v));
+        }
+    }
+
+    /// The samples of cycle `seq`, waiting for all at most `max_wait` while `!stopping()`.
+    pub fn get_all(
+        &mut self,
+        seq: u64,
+        max_wait: Duration,
+        stopping: impl Fn() -> bool,
+    ) -> [Input<T>; K] {
+        self.take();
+        let start = std::time::Instant::now();
+        while self.rings.iter().any(|r| r.exact(seq).is_none())
+            && start.elapsed() < max_wait
+            && !stopping()
+        {
+            wait(&self.event, max_wait.saturating_sub(start.elapsed()));
+            self.take();
+        }
+        core::array::from_fn(|k| {
+            let ring = &self.rings[k];
+            match (ring.exact(seq), ring.newest_not_after(seq)) {
+                (Some(v), _) => Input::Exact(v),
+                (None, Some((_, v))) => Input::Stale(v),
+                (None, None) => Input::Missing,
+            }
+        })
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize> CycleInputs<T, N, 1> {
+    pub fn new(sub: Sub<T>, event: Listen, seq_of: fn(&T) -> u64) -> Self {
+        Self::many([sub], event, seq_of)
     }
 
     /// The sample of cycle `seq`, waiting for it at most `max_wait` while `!stopping()`.
     pub fn get(&mut self, seq: u64, max_wait: Duration, stopping: impl Fn() -> bool) -> Input<T> {
-        self.take();
-        let start = std::time::Instant::now();
-        while self.ring.exact(seq).is_none() && start.elapsed() < max_wait && !stopping() {
-            wait(&self.event, max_wait.saturating_sub(start.elapsed()));
-            self.take();
-        }
-        match (self.ring.exact(seq), self.ring.newest_not_after(seq)) {
-            (Some(v), _) => Input::Exact(v),
-            (None, Some((_, v))) => Input::Stale(v),
-            (None, None) => Input::Missing,
-        }
+        let [v] = self.get_all(seq, max_wait, stopping);
+        v
     }
 }
 

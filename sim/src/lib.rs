@@ -6,7 +6,7 @@
 //! One cycle n, as the lockstep mesh runs it (docs/architecture.md):
 //! 1. the plant's obstacle frame (at `vision.rate_hz`) and state frame n go to
 //!    sensor-io, which publishes the report and `robot/state` n;
-//! 2. the estimator steps on state n;
+//! 2. the estimator steps on state n with the phases planned for n (none before PLAN_LEAD);
 //! 3. the planner steps on state n with the estimate of n - TERRAIN_DELAY (none before) and
 //!    the newest obstacle report up to n, and plans cycle n + PLAN_LEAD;
 //! 4. each leg worker steps on state n with the setpoint planned for n (none before PLAN_LEAD);
@@ -300,8 +300,15 @@ impl Sim {
             .state(hexmesh_mesh::now_ns())
             .context("sensor-io has no state")?;
         emit(out, Published::State(&state));
-        // 2. estimator
-        let mut est = self.estimator.step(&state);
+        // 2. estimator, with the phases planned for n (none before PLAN_LEAD)
+        let slot = (n % PLAN_RING as u64) as usize;
+        let planned = match self.plans[slot].as_ref() {
+            Some(p) if n >= PLAN_LEAD && p[0].header.seq == n => {
+                core::array::from_fn(|l| Some(p[l].phase))
+            }
+            _ => [None; LEGS],
+        };
+        let mut est = self.estimator.step(&state, &planned);
         est.header.publish_time_ns = hexmesh_mesh::now_ns();
         emit(out, Published::Estimate(&est));
         // 3. planner: the estimate of n - TERRAIN_DELAY, none before
@@ -326,7 +333,6 @@ impl Sim {
         }
         self.last_estimate = Some(est);
         // 4. legs: the setpoint planned for n, none before PLAN_LEAD
-        let slot = (n % PLAN_RING as u64) as usize;
         let mine = if n >= PLAN_LEAD {
             self.plans[slot].take()
         } else {

@@ -1,5 +1,6 @@
 //! The estimator's logic: foot positions from the joint angles (eq. 1), into frame B with the
-//! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis, the support
+//! IMU attitude (eq. 2-3), contact per leg by force threshold with hysteresis (lower for a
+//! foot the plan has on the ground), the support
 //! plane by least squares over the feet in contact (eq. 4-6), the ground under it corrected
 //! for the feet's sinkage (`sinkage.rs`), and the stability margin NESM over the support
 //! polygon (eq. 12-18).
@@ -9,7 +10,7 @@ pub mod sinkage;
 use hexmesh_config::EstimatorConfig;
 use hexmesh_robot::geometry::{self, nesm, plane};
 use hexmesh_robot::RobotModel;
-use ipc_types::{Header, RobotState, TerrainEstimate, LEGS};
+use ipc_types::{phase, Header, RobotState, TerrainEstimate, LEGS};
 use nalgebra::{Rotation3, Vector3};
 
 pub struct Estimator {
@@ -47,7 +48,22 @@ impl Estimator {
         leg.fk(q) + self.robot.structure.foot_compliance(leg, q) * f
     }
 
-    pub fn step(&mut self, s: &RobotState) -> TerrainEstimate {
+    /// Contact thresholds (on, off) of leg phase `planned`, N: a foot the plan has on the
+    /// ground counts from `contact_planned_n`, so the support polygon follows the feet that
+    /// carry the robot; the others (swing, no plan yet) by force alone.
+    fn thresholds(&self, planned: Option<u32>) -> (f64, f64) {
+        let down = matches!(
+            planned,
+            Some(phase::TRANSITION | phase::SUPPORT | phase::STAND)
+        );
+        match self.cfg.contact_planned_n {
+            Some(on) if down => (on, 0.5 * on),
+            _ => (self.cfg.contact_on_n, self.cfg.contact_off_n),
+        }
+    }
+
+    /// One state, with each leg's planned phase for its cycle (`None`: no setpoint yet).
+    pub fn step(&mut self, s: &RobotState, planned: &[Option<u32>; LEGS]) -> TerrainEstimate {
         let r = geometry::attitude_rpy(&s.imu.rpy);
         let mut out = TerrainEstimate {
             header: Header {
@@ -64,9 +80,10 @@ impl Estimator {
         for (l, &p) in feet.iter().enumerate() {
             let f = s.legs[l].foot_force;
             // hysteresis: on above the upper threshold, off below the lower one
-            if f > self.cfg.contact_on_n {
+            let (on, off) = self.thresholds(planned[l]);
+            if f > on {
                 self.contact[l] = true;
-            } else if f < self.cfg.contact_off_n {
+            } else if f < off {
                 self.contact[l] = false;
             }
             out.foot_b[l] = p.into();
@@ -110,6 +127,8 @@ mod tests {
     #[global_allocator]
     static A: alloc_count::Counting = alloc_count::Counting;
 
+    const NO_PLAN: [Option<u32>; LEGS] = [None; LEGS];
+
     fn robot() -> RobotModel {
         RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap()
     }
@@ -135,6 +154,7 @@ mod tests {
             cycle: Default::default(),
             contact_on_n: 1500.0,
             contact_off_n: 800.0,
+            contact_planned_n: Some(600.0),
             sinkage_memory_s: 1.0,
         }
     }
@@ -145,7 +165,7 @@ mod tests {
         // yaw must not change the slope; roll and pitch of the torso must be undone by eq. 2-3
         for rpy in [[0.05, -0.08, 0.0], [0.05, -0.08, 1.2]] {
             let mut e = Estimator::new(&cfg(), &robot);
-            let t = e.step(&standing(&robot, rpy, 0.4));
+            let t = e.step(&standing(&robot, rpy, 0.4), &NO_PLAN);
             assert_eq!(t.plane_valid, 1);
             assert!((t.plane[0] + 0.4).abs() < 1e-9, "{:?}", t.plane);
             assert!(t.slope_pitch.abs() < 1e-9 && t.slope_roll.abs() < 1e-9);
@@ -167,12 +187,12 @@ mod tests {
         let robot = robot();
         let mut e = Estimator::new(&cfg(), &robot);
         // level torso 0.4 m above level ground, box 0.3 m high: 0.25 m
-        let t = e.step(&standing(&robot, [0.0; 3], 0.4));
+        let t = e.step(&standing(&robot, [0.0; 3], 0.4), &NO_PLAN);
         assert!((t.clearance - 0.25).abs() < 1e-9, "{}", t.clearance);
         // pitched 10 deg nose down (R = Ry(10 deg)): the front corner drops to
         // -(1.2 sin 10 + 0.15 cos 10)
         let a = 10f64.to_radians();
-        let t = e.step(&standing(&robot, [0.0, a, 0.0], 0.4));
+        let t = e.step(&standing(&robot, [0.0, a, 0.0], 0.4), &NO_PLAN);
         let expect = 0.4 - (1.2 * a.sin() + 0.15 * a.cos());
         assert!(
             (t.clearance - expect).abs() < 1e-9,
@@ -186,18 +206,57 @@ mod tests {
         let robot = robot();
         let mut e = Estimator::new(&cfg(), &robot);
         let mut s = standing(&robot, [0.0; 3], 0.4);
-        e.step(&s);
+        e.step(&s, &NO_PLAN);
         for l in 0..LEGS {
             s.legs[l].foot_force = 1000.0; // between thresholds: stays on
         }
-        assert_eq!(e.step(&s).contact_mask, 0b111111);
+        assert_eq!(e.step(&s, &NO_PLAN).contact_mask, 0b111111);
         for l in 2..LEGS {
             s.legs[l].foot_force = 100.0;
         }
-        let t = e.step(&s);
+        let t = e.step(&s, &NO_PLAN);
         assert_eq!(t.contact_mask, 0b11);
         assert_eq!(t.plane_valid, 0);
         assert!(t.plane.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_foot_planned_down_counts_from_a_lower_force() {
+        let robot = robot();
+        let mut e = Estimator::new(&cfg(), &robot);
+        let mut s = standing(&robot, [0.0; 3], 0.4);
+        let six = Estimator::new(&cfg(), &robot).step(&s, &NO_PLAN).nesm;
+        let mut plan = [Some(phase::SUPPORT); LEGS];
+        plan[0] = Some(phase::SWING);
+        // LF and LM touching with 1 kN, LF still swung by the plan: only LM counts
+        for l in 0..2 {
+            s.legs[l].foot_force = 1000.0;
+        }
+        let t = e.step(&s, &plan);
+        assert_eq!(t.contact_mask, 0b111110);
+        // the margin is over the five feet that count: LF's corner is cut off
+        assert_eq!(t.nesm_valid, 1);
+        assert!(t.nesm < six && !t.nesm_edge.contains(&0), "{t:?}");
+        // without the plan, neither counts until 1.5 kN
+        let mut e = Estimator::new(&cfg(), &robot);
+        assert_eq!(e.step(&s, &NO_PLAN).contact_mask, 0b111100);
+        // a foot planned down stays in contact down to half the threshold
+        let mut e = Estimator::new(&cfg(), &robot);
+        e.step(&s, &plan);
+        s.legs[1].foot_force = 350.0;
+        assert_eq!(e.step(&s, &plan).contact_mask & 0b10, 0b10);
+        s.legs[1].foot_force = 250.0;
+        assert_eq!(e.step(&s, &plan).contact_mask & 0b10, 0);
+        // off by default: the force thresholds alone, whatever the plan says
+        let mut e = Estimator::new(
+            &EstimatorConfig {
+                contact_planned_n: None,
+                ..cfg()
+            },
+            &robot,
+        );
+        s.legs[1].foot_force = 1000.0;
+        assert_eq!(e.step(&s, &plan).contact_mask, 0b111100);
     }
 
     #[test]
@@ -207,7 +266,7 @@ mod tests {
         let s = standing(&robot, [0.01, 0.02, 0.3], 0.4);
         let (n, ()) = alloc_count::count(|| {
             for _ in 0..10_000 {
-                std::hint::black_box(e.step(&s));
+                std::hint::black_box(e.step(&s, &NO_PLAN));
             }
         });
         assert_eq!(n, 0);

@@ -1,15 +1,21 @@
-//! estimator: waits for each robot state and publishes that cycle's terrain estimate.
+//! estimator: waits for each robot state, takes the phases the planner planned for that cycle
+//! (lockstep waits for them; realtime takes the newest) and publishes the cycle's terrain
+//! estimate.
 
 use anyhow::Result;
 use clap::Parser;
 use estimator::Estimator;
-use hexmesh_mesh::{now_ns, publish, try_drain, wait, Shell, ShellArgs};
+use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInputs, Input, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
-use ipc_types::{names, RobotState, TerrainEstimate};
+use ipc_types::{names, LegSetpoint, RobotState, TerrainEstimate, LEGS, PLAN_LEAD};
 use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
+
+/// A setpoint this many cycles old still gives its leg's phase; an older one (the planner
+/// stopped or gone) does not, and contact goes by force alone.
+const STALE_PLAN_CYCLES: u64 = 10;
 
 #[derive(Parser)]
 #[command(about = "hexmesh estimator: support plane and contacts from the feet")]
@@ -24,6 +30,17 @@ fn main() -> Result<()> {
     let robot = RobotModel::load(&shell.launch.robot_path)?;
     let state_sub = shell.subscriber::<RobotState>(names::ROBOT_STATE, 64)?;
     let state_ev = shell.listener(names::EV_STATE)?;
+    let subs = names::PLAN_LEG.map(|n| shell.subscriber::<LegSetpoint>(n, 16));
+    let mut plans: CycleInputs<LegSetpoint, 32, LEGS> = CycleInputs::many(
+        subs.into_iter()
+            .collect::<Result<Vec<_>>>()?
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("six plan subscribers"))?,
+        shell.listener(names::EV_PLAN)?,
+        |p| p.header.seq,
+    );
+    // the legs' wait for the same setpoints
+    let plan_wait = shell.input_wait(shell.launch.file.leg_ctrl.lockstep_plan_timeout_ms);
     let est_pub = shell.publisher::<TerrainEstimate>(names::EST_TERRAIN)?;
     let est_ev = shell.notifier(names::EV_TERRAIN)?;
     let mut est = Estimator::new(&shell.launch.file.estimator, &robot);
@@ -35,7 +52,20 @@ fn main() -> Result<()> {
         wait(&state_ev, Duration::from_millis(100));
         let n = try_drain(&state_sub, |state| {
             last = state.header.seq;
-            let mut out = est.step(state);
+            // before PLAN_LEAD no setpoint is owed yet: do not wait for one
+            let wait_for = if last >= PLAN_LEAD {
+                plan_wait
+            } else {
+                Duration::ZERO
+            };
+            let planned = plans
+                .get_all(last, wait_for, || shell.stopping())
+                .map(|p| match p {
+                    Input::Exact(p) => Some(p.phase),
+                    Input::Stale(p) if last - p.header.seq <= STALE_PLAN_CYCLES => Some(p.phase),
+                    _ => None,
+                });
+            let mut out = est.step(state, &planned);
             out.header.publish_time_ns = now_ns();
             publish(&est_pub, out)
         })?;
