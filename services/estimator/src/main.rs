@@ -39,7 +39,14 @@ fn main() -> Result<()> {
         shell.listener(names::EV_PLAN)?,
         |p| p.header.seq,
     );
-    // the legs' wait for the same setpoints
+    // the legs' wait for the same setpoints; a mesh without a planner has none to wait for
+    let planned_mesh =
+        shell.launch.file.process.iter().any(|p| {
+            std::path::Path::new(p.binary.get_ref()).file_name() == Some("planner".as_ref())
+        });
+    if !planned_mesh {
+        tracing::info!("no planner in the launch file: contact from the foot forces alone");
+    }
     let plan_wait = shell.input_wait(shell.launch.file.leg_ctrl.lockstep_plan_timeout_ms);
     let est_pub = shell.publisher::<TerrainEstimate>(names::EST_TERRAIN)?;
     let est_ev = shell.notifier(names::EV_TERRAIN)?;
@@ -58,13 +65,19 @@ fn main() -> Result<()> {
             } else {
                 Duration::ZERO
             };
-            let planned = plans
-                .get_all(last, wait_for, || shell.stopping())
-                .map(|p| match p {
-                    Input::Exact(p) => Some(p.phase),
-                    Input::Stale(p) if last - p.header.seq <= STALE_PLAN_CYCLES => Some(p.phase),
-                    _ => None,
-                });
+            let planned = if !planned_mesh {
+                [None; LEGS]
+            } else {
+                plans
+                    .get_all(last, wait_for, || shell.stopping())
+                    .map(|p| match p {
+                        Input::Exact(p) => Some(p.phase),
+                        Input::Stale(p) if last - p.header.seq <= STALE_PLAN_CYCLES => {
+                            Some(p.phase)
+                        }
+                        _ => None,
+                    })
+            };
             let mut out = est.step(state, &planned);
             out.header.publish_time_ns = now_ns();
             publish(&est_pub, out)

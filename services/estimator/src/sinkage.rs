@@ -25,6 +25,12 @@ const RIDGE: f64 = 1e-9;
 /// The sinkage is taken only where it explains at least this share of what the slope alone
 /// leaves unexplained in the feet's heights (a significance test; on stiff ground c is 0).
 pub const SIGNIFICANT: f64 = 0.5;
+/// A foot that touches down deeper than this below the last ground is in a rut (an earlier
+/// footprint), and one that sinks this much deeper than it touched down is not (it is fresh
+/// ground giving under its load), m: over the estimate's noise on hard ground (p99 2 mm,
+/// docs/results), under the 10-60 mm this robot's feet sink into soil. Without both, a c of 0
+/// made every landing a rut and kept c at 0.
+const RUT_M: f64 = 0.005;
 /// A foot this much deeper below the ground than its load explains stands in something
 /// softer (a patch of foam, a hole): its depth is its sinkage, and it does not tilt the fit, m.
 const SOFT_M: f64 = 0.03;
@@ -40,6 +46,8 @@ pub struct Ground {
     f_max: [f64; LEGS],
     /// Depth below the ground at touch-down, m (a rut), and the last fit.
     landed: [f64; LEGS],
+    /// Sunk `RUT_M` deeper than it touched down since it did: fresh ground, not a rut.
+    sinking: [bool; LEGS],
     contact: [bool; LEGS],
     last: Option<GroundFit>,
 }
@@ -69,6 +77,7 @@ impl Ground {
             ztz: 0.0,
             f_max: [0.0; LEGS],
             landed: [0.0; LEGS],
+            sinking: [false; LEGS],
             contact: [false; LEGS],
             last: None,
         }
@@ -94,14 +103,18 @@ impl Ground {
             } else {
                 0.0
             };
+            let below = self
+                .last
+                .map(|f| plane::z_at(&f.plane.a, feet[l].x, feet[l].y) - feet[l].z);
             if contact[l] && !self.contact[l] {
-                self.landed[l] = self.last.map_or(0.0, |f| {
-                    let a = f.plane.a;
-                    (plane::z_at(&a, feet[l].x, feet[l].y) - feet[l].z).max(0.0)
-                });
+                self.landed[l] = below.map_or(0.0, |d| d.max(0.0));
+                self.sinking[l] = false;
+            }
+            if below.is_some_and(|d| d > self.landed[l] + RUT_M) {
+                self.sinking[l] = true;
             }
             g[l] = (self.f_max[l] / FORCE_UNIT_N).powi(2);
-            if self.landed[l] > c_last * g[l] {
+            if self.landed[l] > RUT_M && !self.sinking[l] && self.landed[l] > c_last * g[l] {
                 rut[l] = Some(self.landed[l]);
             }
         }
@@ -261,6 +274,65 @@ mod tests {
         assert!((fit.coeff / c - 1.0).abs() < 1e-3, "{}", fit.coeff);
         assert!(fit.explained > 0.99, "{}", fit.explained);
         assert!(fit.plane.residual < 1e-6);
+    }
+
+    /// Fresh soil, the feet repositioned one by one after the stand-up (as the gait's start
+    /// does), each touching down 2 mm below the depth its sunk foot stood at (a gently uneven
+    /// field), then the
+    /// walk's changing loads: no landing is a rut, and the fit finds c. (With the c of 0 the
+    /// uniform stand-up leaves, every landing below the ground read as a rut: six ruts, no
+    /// regressor, c kept at 0.)
+    #[test]
+    fn fresh_soil_landings_are_not_ruts() {
+        let c = 3.3e-10;
+        let mut ground = Ground::new(1.0, 1e-3);
+        let (mut peak, mut base) = ([0.0f64; LEGS], [0.0f64; LEGS]);
+        let mut contact = [true; LEGS];
+        let mut last = None;
+        for k in 0..5000 {
+            let t = k as f64 * 1e-3;
+            // 1 s standing; from 1 s to 2.2 s each foot in turn is lifted for 0.1 s of 0.2 s
+            let lifted = |l: usize| {
+                (1.0..2.2).contains(&t) && {
+                    let i = ((t - 1.0) / 0.2) as usize;
+                    i == l && (t - 1.0) - 0.2 * (i as f64) < 0.1
+                }
+            };
+            let n = (0..LEGS).filter(|&l| !lifted(l)).count() as f64;
+            let force: [f64; LEGS] = core::array::from_fn(|l| match () {
+                _ if lifted(l) => 0.0,
+                _ if t < 2.2 => 34_800.0 / n,
+                // the walk: heavier at the rear, a slow wave across the legs
+                _ => 6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin(),
+            });
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                if lifted(l) {
+                    if contact[l] {
+                        base[l] -= c * peak[l].powi(2) + 0.002;
+                    }
+                    contact[l] = false;
+                    peak[l] = 0.0;
+                    return Vector3::new(STANCE[l].0, STANCE[l].1, -0.3);
+                }
+                contact[l] = true;
+                peak[l] = peak[l].max(force[l]);
+                Vector3::new(
+                    STANCE[l].0,
+                    STANCE[l].1,
+                    -0.4 + base[l] - c * peak[l].powi(2),
+                )
+            });
+            let pts: Vec<_> = (0..LEGS).filter(|&l| contact[l]).map(|l| feet[l]).collect();
+            let support = plane::fit(&pts);
+            last = ground
+                .update(&feet, &force, &contact, support.as_ref())
+                .or(last);
+        }
+        // the ground under each relanded foot lies lower than the loads alone put it, which no
+        // c explains exactly: c within 20 %, and significant
+        let fit: GroundFit = last.unwrap();
+        assert!((fit.coeff / c - 1.0).abs() < 0.2, "{fit:?}");
+        assert!(fit.explained > SIGNIFICANT, "{fit:?}");
     }
 
     /// Hard ground under the same changing loads: the feet sink F / k_e (1e7 N/m, a linear
