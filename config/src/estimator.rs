@@ -19,7 +19,7 @@ pub struct EstimatorConfig {
     /// this force, and out below half of it, N; absent: the force thresholds alone.
     #[serde(default)]
     pub contact_planned_n: Option<f64>,
-    /// How long the fit of slope and sinkage (s = c F_max^2) remembers the support feet, s;
+    /// How long the fit of slope and sinkage (s = c F_max^e, e of `EXPONENTS`) remembers the support feet, s;
     /// 0: the support plane as the feet stand (no sinkage correction).
     #[serde(default = "default_sinkage_memory")]
     pub sinkage_memory_s: f64,

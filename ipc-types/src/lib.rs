@@ -366,7 +366,7 @@ pub struct TerrainEstimate {
     /// a2 y in frame B; the slope and the clearance refer to it.
     #[serde(default)]
     pub ground: [f64; 3],
-    /// Estimated sinkage per support foot, m, and c of s = c F_max^2, m/N^2.
+    /// Estimated sinkage per support foot, m, and c of s = c F_max^e, m/N^e (`sinkage_exponent`).
     #[serde(default)]
     pub sinkage: [f64; LEGS],
     #[serde(default)]
@@ -375,6 +375,10 @@ pub struct TerrainEstimate {
     /// explains, 0-1 (c is 0 below the estimator's significance threshold).
     #[serde(default)]
     pub sinkage_explained: f64,
+    /// e of s = c F_max^e (1/n of Bekker's p = k z^n) that fits the feet best; `sinkage_coeff`
+    /// is in m/N^e.
+    #[serde(default)]
+    pub sinkage_exponent: f64,
 }
 
 /// Reasons sensor-io rejects a datagram; index into [`IoStats::rejected`].
@@ -576,7 +580,7 @@ mod tests {
         );
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),
-            (344, 8)
+            (352, 8)
         );
         assert_eq!((size_of::<IoStats>(), align_of::<IoStats>()), (440, 8));
         assert_eq!((size_of::<LogLine>(), align_of::<LogLine>()), (544, 8));

@@ -105,6 +105,7 @@ impl Estimator {
             out.ground = g.plane.a;
             (out.sinkage, out.sinkage_coeff, out.sinkage_explained) =
                 (g.sinkage, g.coeff, g.explained);
+            out.sinkage_exponent = g.exponent;
             (out.slope_pitch, out.slope_roll) = g.plane.slope();
             out.plane_valid = 1;
             out.clearance = self.clearance(&r, &g.plane);

@@ -1,12 +1,13 @@
 //! The ground before the feet sank into it.
 //!
-//! In soil a foot sinks along the loading curve, s = c F_max^2 (Bekker's p = k z^n with
-//! n = 1/2; F_max the most the foot has carried since touch-down, unloading is stiff). Feet
-//! carrying different loads sink by different depths, so the support plane (eq. 4-5) tilts
-//! with the load pattern. [`Ground`] fits the slope (a1, a2) and c together by recursive least
-//! squares over the last `memory` seconds of support feet, each cycle's feet centred on their
-//! mean so that the torso's own motion (a0) drops out; the ground is the support feet raised
-//! by their sinkage. A foot that lands in an earlier footprint (a rut) starts that deep: how
+//! In soil a foot sinks along the loading curve, s = c F_max^e (Bekker's p = k z^n gives
+//! e = 1/n: 2 in clay, n = 1/2, 0.9 in dry sand, n = 1.1; F_max the most the foot has carried
+//! since touch-down, unloading is stiff). Feet carrying different loads sink by different
+//! depths, so the support plane (eq. 4-5) tilts with the load pattern. [`Ground`] fits the
+//! slope (a1, a2) and c together by recursive least squares over the last `memory` seconds of
+//! support feet, one fit per exponent of [`EXPONENTS`], and takes the exponent whose fit leaves
+//! the least residual; each cycle's feet are centred on their mean so that the torso's own
+//! motion (a0) drops out; the ground is the support feet raised by their sinkage. A foot that lands in an earlier footprint (a rut) starts that deep: how
 //! far below the ground it touched down is its sinkage until its load digs deeper. One foot
 //! of at least four that stands far deeper than its load explains (a soft patch) is taken at
 //! its depth and does not tilt the ground. c is taken only where it is significant: where the
@@ -20,6 +21,14 @@ use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// Loads enter the fit in units of 10 kN (conditioning).
 const FORCE_UNIT_N: f64 = 1.0e4;
+/// Exponents e of s = c F_max^e fitted side by side: 1/n for Bekker's n from 1.25 down to 1/2
+/// (Wong's terrain values: dry sand 1.1, loams 0.7-1.0, clays 0.5).
+pub const EXPONENTS: [f64; 5] = [0.8, 1.0, 1.25, 1.6, 2.0];
+const BANK: usize = EXPONENTS.len();
+/// The exponent is chosen by each fit's residual remembered this many times longer than the
+/// fit's own memory: a soil's exponent changes slowly, one second of loads barely tells the
+/// exponents apart.
+const EXPONENT_MEMORY: f64 = 10.0;
 /// Keeps c at zero while the loads are all alike (nothing tells it apart).
 const RIDGE: f64 = 1e-9;
 /// The sinkage is taken only where it explains at least this share of what the slope alone
@@ -39,10 +48,14 @@ const SOFT_M: f64 = 0.03;
 pub struct Ground {
     /// Forgetting factor per cycle, exp(-dt / memory); 0 = no sinkage fit.
     lambda: f64,
-    ata: Matrix3<f64>,
-    atz: Vector3<f64>,
+    /// Normal equations per exponent of [`EXPONENTS`].
+    ata: [Matrix3<f64>; BANK],
+    atz: [Vector3<f64>; BANK],
     /// Sum of the centred heights squared (the residual sums come from it).
     ztz: f64,
+    /// Forgetting factor of the exponent's choice, and each exponent's remembered residual.
+    lambda_e: f64,
+    score: [f64; BANK],
     f_max: [f64; LEGS],
     /// Depth below the ground at touch-down, m (a rut), and the last fit.
     landed: [f64; LEGS],
@@ -57,8 +70,9 @@ pub struct Ground {
 pub struct GroundFit {
     pub plane: Plane,
     pub sinkage: [f64; LEGS],
-    /// c of s = c F_max^2, m/N^2.
+    /// c of s = c F_max^e, m/N^e, and e.
     pub coeff: f64,
+    pub exponent: f64,
     /// Share of the slope-only fit's residual sum of squares that the sinkage term removes.
     pub explained: f64,
 }
@@ -72,9 +86,15 @@ impl Ground {
             } else {
                 0.0
             },
-            ata: Matrix3::zeros(),
-            atz: Vector3::zeros(),
+            ata: [Matrix3::zeros(); BANK],
+            atz: [Vector3::zeros(); BANK],
             ztz: 0.0,
+            lambda_e: if memory_s > 0.0 {
+                (-dt_s / (EXPONENT_MEMORY * memory_s)).exp()
+            } else {
+                0.0
+            },
+            score: [0.0; BANK],
             f_max: [0.0; LEGS],
             landed: [0.0; LEGS],
             sinking: [false; LEGS],
@@ -93,8 +113,10 @@ impl Ground {
         contact: &[bool; LEGS],
         support: Option<&Plane>,
     ) -> Option<GroundFit> {
-        // per foot: the regressor -F_max^2 (10 kN units), or a known depth in a rut
-        let c_last = self.last.map_or(0.0, |f| f.coeff * FORCE_UNIT_N.powi(2));
+        // per foot: the regressor -F_max^e (10 kN units), or a known depth in a rut
+        let (c_last, e_last) = self.last.map_or((0.0, 2.0), |f| {
+            (f.coeff * FORCE_UNIT_N.powf(f.exponent), f.exponent)
+        });
         let mut g = [0.0; LEGS];
         let mut rut = [None; LEGS];
         for l in 0..LEGS {
@@ -113,7 +135,7 @@ impl Ground {
             if below.is_some_and(|d| d > self.landed[l] + RUT_M) {
                 self.sinking[l] = true;
             }
-            g[l] = (self.f_max[l] / FORCE_UNIT_N).powi(2);
+            g[l] = (self.f_max[l] / FORCE_UNIT_N).powf(e_last);
             if self.landed[l] > RUT_M && !self.sinking[l] && self.landed[l] > c_last * g[l] {
                 rut[l] = Some(self.landed[l]);
             }
@@ -135,6 +157,9 @@ impl Ground {
             }
         }
         self.contact = *contact;
+        let g: [[f64; LEGS]; BANK] = core::array::from_fn(|k| {
+            core::array::from_fn(|l| (self.f_max[l] / FORCE_UNIT_N).powf(EXPONENTS[k]))
+        });
         let fit = self.fit(feet, contact, &g, &rut, support?);
         if fit.is_some() {
             self.last = fit;
@@ -146,7 +171,7 @@ impl Ground {
         &mut self,
         feet: &[Vector3<f64>; LEGS],
         contact: &[bool; LEGS],
-        g: &[f64; LEGS],
+        g: &[[f64; LEGS]; BANK],
         rut: &[Option<f64>; LEGS],
         support: &Plane,
     ) -> Option<GroundFit> {
@@ -155,52 +180,72 @@ impl Ground {
                 plane: *support,
                 sinkage: [0.0; LEGS],
                 coeff: 0.0,
+                exponent: 2.0,
                 explained: 0.0,
             });
         }
         let legs = || (0..LEGS).filter(|&l| contact[l]);
         let n = legs().count() as f64;
-        // feet raised by a known rut depth; regressor -F_max^2 for the others
+        // feet raised by a known rut depth; regressor -F_max^e for the others
         let point = |l: usize| feet[l] + Vector3::z() * rut[l].unwrap_or(0.0);
-        let q = |l: usize| if rut[l].is_some() { 0.0 } else { -g[l] };
         let mean = legs().fold(Vector3::zeros(), |s, l| s + point(l)) / n;
-        let q_mean = legs().map(q).sum::<f64>() / n;
-        self.ata *= self.lambda;
-        self.atz *= self.lambda;
         self.ztz *= self.lambda;
         for l in legs() {
             let d = point(l) - mean;
-            let row = Vector3::new(d.x, d.y, q(l) - q_mean);
-            self.ata += row * row.transpose();
-            self.atz += row * d.z;
             self.ztz += d.z * d.z;
         }
-        // the slope alone, and the slope with the sinkage; residual sums of the memory
-        let rss = |b: &Vector3<f64>| {
-            (self.ztz - 2.0 * b.dot(&self.atz) + b.dot(&(self.ata * b))).max(0.0)
+        for (k, g) in g.iter().enumerate() {
+            let q = |l: usize| if rut[l].is_some() { 0.0 } else { -g[l] };
+            let q_mean = legs().map(q).sum::<f64>() / n;
+            self.ata[k] *= self.lambda;
+            self.atz[k] *= self.lambda;
+            for l in legs() {
+                let d = point(l) - mean;
+                let row = Vector3::new(d.x, d.y, q(l) - q_mean);
+                self.ata[k] += row * row.transpose();
+                self.atz[k] += row * d.z;
+            }
+        }
+        // residual sums of the memory; the slope alone is the same for every exponent
+        let rss = |k: usize, b: &Vector3<f64>| {
+            (self.ztz - 2.0 * b.dot(&self.atz[k]) + b.dot(&(self.ata[k] * b))).max(0.0)
         };
-        let a = &self.ata;
+        let a = &self.ata[0];
         let slope = Matrix2::new(a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)])
             .cholesky()?
-            .solve(&Vector2::new(self.atz[0], self.atz[1]));
+            .solve(&Vector2::new(self.atz[0][0], self.atz[0][1]));
         let slope = Vector3::new(slope[0], slope[1], 0.0);
-        let mut m = self.ata;
-        m[(2, 2)] += RIDGE * (1.0 + m.trace());
-        let with = m.cholesky().map(|ch| ch.solve(&self.atz));
-        let rss0 = rss(&slope);
-        let explained = match with {
-            Some(b) if b[2] >= 0.0 && rss0 > 0.0 => 1.0 - rss(&b) / rss0,
+        let rss0 = rss(0, &slope);
+        // each exponent's fit and residual, the unphysical (the ground rebounds) scored as the
+        // slope alone; the exponent of least remembered residual
+        let fits: [(Option<Vector3<f64>>, f64); BANK] = core::array::from_fn(|k| {
+            let mut m = self.ata[k];
+            m[(2, 2)] += RIDGE * (1.0 + m.trace());
+            match m.cholesky().map(|ch| ch.solve(&self.atz[k])) {
+                Some(b) if b[2] >= 0.0 => (Some(b), rss(k, &b)),
+                _ => (None, rss0),
+            }
+        });
+        for (score, fit) in self.score.iter_mut().zip(&fits) {
+            *score = self.lambda_e * *score + (1.0 - self.lambda_e) * fit.1;
+        }
+        let k = (0..BANK)
+            .min_by(|&x, &y| self.score[x].total_cmp(&self.score[y]))
+            .unwrap_or(BANK - 1);
+        let best = fits[k].0.map(|b| (k, b, fits[k].1));
+        let explained = match best {
+            Some((_, _, r)) if rss0 > 0.0 => 1.0 - r / rss0,
             _ => 0.0,
         };
-        // unphysical (the ground rebounds) or not significant: the slope alone
-        let b = match with {
-            Some(b) if b[2] >= 0.0 && explained >= SIGNIFICANT => b,
-            _ => slope,
+        // not significant: the slope alone
+        let (k, b) = match best {
+            Some((k, b, _)) if explained >= SIGNIFICANT => (k, b),
+            _ => (BANK - 1, slope),
         };
         let (a1, a2, c) = (b[0], b[1], b[2]);
         let mut sinkage = [0.0; LEGS];
         for l in legs() {
-            sinkage[l] = rut[l].unwrap_or(c * g[l]);
+            sinkage[l] = rut[l].unwrap_or(c * g[k][l]);
         }
         // a0 from this cycle's feet, raised by their sinkage
         let a0 = legs()
@@ -216,7 +261,8 @@ impl Ground {
                 residual: (rss / n).sqrt(),
             },
             sinkage,
-            coeff: c / FORCE_UNIT_N.powi(2),
+            coeff: c / FORCE_UNIT_N.powf(EXPONENTS[k]),
+            exponent: EXPONENTS[k],
             explained,
         })
     }
@@ -333,6 +379,37 @@ mod tests {
         let fit: GroundFit = last.unwrap();
         assert!((fit.coeff / c - 1.0).abs() < 0.2, "{fit:?}");
         assert!(fit.explained > SIGNIFICANT, "{fit:?}");
+    }
+
+    /// The same walk on a sand-like soil (Bekker n = 1, so s = c F_max): the fit takes the
+    /// exponent 1 over the clay's 2, and its c.
+    #[test]
+    fn sand_takes_its_own_exponent() {
+        let (c, slope) = (5e-6, 10f64.to_radians().tan()); // 30 mm at 6 kN
+        let mut ground = Ground::new(1.0, 1e-3);
+        let mut peak = [0.0f64; LEGS];
+        let mut last = None;
+        for k in 0..5000 {
+            let t = k as f64 * 1e-3;
+            let force: [f64; LEGS] = core::array::from_fn(|l| {
+                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
+            });
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                peak[l] = peak[l].max(force[l]);
+                let (x, y) = STANCE[l];
+                Vector3::new(
+                    x,
+                    y,
+                    -0.4 + 0.02 * (t * 5.0).sin() + slope * x - c * peak[l],
+                )
+            });
+            let support = plane::fit(&feet).unwrap();
+            last = ground.update(&feet, &force, &[true; LEGS], Some(&support));
+        }
+        let fit = last.unwrap();
+        assert_eq!(fit.exponent, 1.0, "{fit:?}");
+        assert!((fit.coeff / c - 1.0).abs() < 1e-3, "{fit:?}");
+        assert!((fit.plane.a[1] - slope).abs() < 1e-6, "{fit:?}");
     }
 
     /// Hard ground under the same changing loads: the feet sink F / k_e (1e7 N/m, a linear
