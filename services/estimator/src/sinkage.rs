@@ -282,35 +282,39 @@ mod tests {
         (-1.8, -1.4),
     ];
 
+    /// `cycles` ms of six feet on a slope of `slope` rising along +x under loads that change from
+    /// cycle to cycle (heavier at the rear, a slow wave across the legs: the gait shifting
+    /// weight), each sunk by `sink` of the most it has carried, the torso bobbing. The last
+    /// fit, and the support plane's largest slope error.
+    fn walk(slope: f64, cycles: usize, sink: impl Fn(f64) -> f64) -> (GroundFit, f64) {
+        let mut ground = Ground::new(1.0, 1e-3);
+        let (mut peak, mut worst_support) = ([0.0f64; LEGS], 0.0f64);
+        let mut last = None;
+        for k in 0..cycles {
+            let t = k as f64 * 1e-3;
+            let force: [f64; LEGS] = core::array::from_fn(|l| {
+                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
+            });
+            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
+                peak[l] = peak[l].max(force[l]);
+                let (x, y) = STANCE[l];
+                let z = -0.4 + 0.02 * (t * 5.0).sin() + slope * x - sink(peak[l]);
+                Vector3::new(x, y, z)
+            });
+            let support = plane::fit(&feet).unwrap();
+            worst_support = worst_support.max((support.a[1] - slope).abs());
+            last = ground.update(&feet, &force, &[true; LEGS], Some(&support));
+        }
+        (last.unwrap(), worst_support)
+    }
+
     /// Feet on a 10 deg slope rising along +x, sunk by c F^2 under loads that change from
     /// cycle to cycle (the gait shifting weight), with the torso bobbing: the support plane is
     /// off the slope, the ground fit finds it and c.
     #[test]
     fn sunk_feet_give_the_slope_and_the_soil() {
         let (c, slope) = (3.3e-10, 10f64.to_radians().tan());
-        let mut ground = Ground::new(1.0, 1e-3);
-        let contact = [true; LEGS];
-        let mut worst_support = 0.0f64;
-        let mut peak = [0.0f64; LEGS];
-        let mut last = None;
-        for k in 0..3000 {
-            let t = k as f64 * 1e-3;
-            // loads heavier at the rear, with a slow wave across the legs
-            let force: [f64; LEGS] = core::array::from_fn(|l| {
-                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
-            });
-            // each foot sunk by the most it has carried, the torso bobbing
-            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
-                peak[l] = peak[l].max(force[l]);
-                let (x, y) = STANCE[l];
-                let z = -0.4 + 0.02 * (t * 5.0).sin() + slope * x - c * peak[l].powi(2);
-                Vector3::new(x, y, z)
-            });
-            let support = plane::fit(&feet).unwrap();
-            worst_support = worst_support.max((support.a[1] - slope).abs());
-            last = ground.update(&feet, &force, &contact, Some(&support));
-        }
-        let fit = last.unwrap();
+        let (fit, worst_support) = walk(slope, 3000, |f| c * f * f);
         assert!(
             worst_support > 0.005,
             "the loads must tilt the support plane"
@@ -386,27 +390,7 @@ mod tests {
     #[test]
     fn sand_takes_its_own_exponent() {
         let (c, slope) = (5e-6, 10f64.to_radians().tan()); // 30 mm at 6 kN
-        let mut ground = Ground::new(1.0, 1e-3);
-        let mut peak = [0.0f64; LEGS];
-        let mut last = None;
-        for k in 0..5000 {
-            let t = k as f64 * 1e-3;
-            let force: [f64; LEGS] = core::array::from_fn(|l| {
-                6000.0 - 1500.0 * STANCE[l].0 + 2000.0 * (t * 2.0 + l as f64).sin()
-            });
-            let feet: [Vector3<f64>; LEGS] = core::array::from_fn(|l| {
-                peak[l] = peak[l].max(force[l]);
-                let (x, y) = STANCE[l];
-                Vector3::new(
-                    x,
-                    y,
-                    -0.4 + 0.02 * (t * 5.0).sin() + slope * x - c * peak[l],
-                )
-            });
-            let support = plane::fit(&feet).unwrap();
-            last = ground.update(&feet, &force, &[true; LEGS], Some(&support));
-        }
-        let fit = last.unwrap();
+        let (fit, _) = walk(slope, 5000, |f| c * f);
         assert_eq!(fit.exponent, 1.0, "{fit:?}");
         assert!((fit.coeff / c - 1.0).abs() < 1e-3, "{fit:?}");
         assert!((fit.plane.a[1] - slope).abs() < 1e-6, "{fit:?}");
