@@ -33,9 +33,20 @@ fn pid_of(m: &TestMesh, name: &str) -> i32 {
         .1
 }
 
-/// Asserts the cycle kept going over a fault window: at least the window's length in
-/// milliseconds minus `slack` plant cycles, `leg` held nearly every cycle, the others not.
-fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
+/// Stops the mesh's process `name` for `ms` (SIGSTOP, then SIGCONT): the window, monotonic ns.
+fn stop_for(m: &TestMesh, name: &str, ms: u64) -> (u64, u64) {
+    let victim = pid_of(m, name);
+    let t0 = mono_ns();
+    // SAFETY: signals to a process of our own test mesh.
+    unsafe { libc::kill(victim, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(ms));
+    let t1 = mono_ns();
+    unsafe { libc::kill(victim, libc::SIGCONT) };
+    (t0, t1)
+}
+
+/// Asserts the plant kept its cycle over a fault window; its plant cycles.
+fn assert_plant_kept(w: &serde_json::Value, what: &str) -> f64 {
     let ms = w["wall_ms"].as_f64().unwrap();
     let cycles = w["plant_cycles"].as_u64().unwrap() as f64;
     // 1 kHz: one cycle per ms; 5 of 300 may go to scheduling noise (the bound), and
@@ -44,6 +55,13 @@ fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
         cycles >= ms * (295.0 / 300.0) - 3.0,
         "{what}: the plant advanced {cycles} cycles in {ms:.1} ms: {w}"
     );
+    cycles
+}
+
+/// Asserts the cycle kept going over a fault window (`assert_plant_kept`), `leg` held nearly
+/// every cycle, the others not.
+fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
+    let cycles = assert_plant_kept(w, what);
     let rise: Vec<u64> = w["held_rise"]
         .as_array()
         .unwrap()
@@ -79,13 +97,7 @@ fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
     m.wait_mesh(Mesh::Full);
     // mid-walk: walking starts 6.5 s after the start
     std::thread::sleep(Duration::from_secs(7));
-    let victim = pid_of(&m, "leg-ctrl-2");
-    let t0 = mono_ns();
-    // SAFETY: signals to a process of our own test mesh.
-    unsafe { libc::kill(victim, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(300));
-    let t1 = mono_ns();
-    unsafe { libc::kill(victim, libc::SIGCONT) };
+    let (t0, t1) = stop_for(&m, "leg-ctrl-2", 300);
     std::thread::sleep(Duration::from_secs(2));
     // a killed worker, until its replacement is up
     let victim = pid_of(&m, "leg-ctrl-4");
@@ -148,25 +160,14 @@ fn a_stopped_planner_does_not_hold_up_the_estimator() {
     m.wait_mesh(Mesh::Full);
     // mid-walk: walking starts 6.5 s after the start
     std::thread::sleep(Duration::from_secs(7));
-    let victim = pid_of(&m, "planner");
-    let t0 = mono_ns();
-    // SAFETY: signals to a process of our own test mesh.
-    unsafe { libc::kill(victim, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_millis(300));
-    let t1 = mono_ns();
-    unsafe { libc::kill(victim, libc::SIGCONT) };
+    let (t0, t1) = stop_for(&m, "planner", 300);
     let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
     assert_eq!(status.code(), Some(0));
     let s = m.summary();
     let w = window(&recording(&s), t0, t1);
     eprintln!("SIGSTOP of the planner: {w}");
-    let cycles = w["plant_cycles"].as_u64().unwrap() as f64;
-    let ms = w["wall_ms"].as_f64().unwrap();
     // the estimator never waits for setpoints in realtime: one estimate per plant cycle
-    assert!(
-        cycles >= ms * (295.0 / 300.0) - 3.0,
-        "the plant advanced {cycles} cycles in {ms:.1} ms: {w}"
-    );
+    let cycles = assert_plant_kept(&w, "planner stopped");
     let estimates = w["estimates"].as_u64().unwrap() as f64;
     assert!(estimates >= cycles - 3.0, "estimates kept coming: {w}");
     // the robot stands on its support feet meanwhile, and the estimator sees them
