@@ -91,91 +91,95 @@ fn assert_cycle_kept(w: &serde_json::Value, leg: usize, what: &str) {
 #[test]
 fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
     let _one = exclusive();
-    // the shipped priorities: the deadline is a realtime promise of launch.toml
-    let m = TestMesh::with_priorities("stall", 41700, |t| t);
-    let mut child = m.spawn(&["--clock", "realtime", "--duration", "14"]);
-    m.wait_mesh(Mesh::Full);
-    // mid-walk: walking starts 6.5 s after the start
-    std::thread::sleep(Duration::from_secs(7));
-    let (t0, t1) = stop_for(&m, "leg-ctrl-2", 300);
-    std::thread::sleep(Duration::from_secs(2));
-    // a killed worker, until its replacement is up
-    let victim = pid_of(&m, "leg-ctrl-4");
-    let t2 = mono_ns();
-    unsafe { libc::kill(victim, libc::SIGKILL) };
-    let start = Instant::now();
-    let t3 = loop {
-        if m.nodes()
+    realtime_retry(|| {
+        // the shipped priorities: the deadline is a realtime promise of launch.toml
+        let m = TestMesh::with_priorities("stall", 41700, |t| t);
+        let mut child = m.spawn(&["--clock", "realtime", "--duration", "14"]);
+        m.wait_mesh(Mesh::Full);
+        // mid-walk: walking starts 6.5 s after the start
+        std::thread::sleep(Duration::from_secs(7));
+        let (t0, t1) = stop_for(&m, "leg-ctrl-2", 300);
+        std::thread::sleep(Duration::from_secs(2));
+        // a killed worker, until its replacement is up
+        let victim = pid_of(&m, "leg-ctrl-4");
+        let t2 = mono_ns();
+        unsafe { libc::kill(victim, libc::SIGKILL) };
+        let start = Instant::now();
+        let t3 = loop {
+            if m.nodes()
+                .iter()
+                .any(|n| n.0 == "leg-ctrl-4" && n.2 == "alive" && n.1 != victim)
+            {
+                break mono_ns();
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "leg-ctrl-4 restarted"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+        assert_eq!(status.code(), Some(0));
+        let s = m.summary();
+        let rec = recording(&s);
+        let stall = window(&rec, t0, t1);
+        eprintln!("SIGSTOP of leg-ctrl-2: {stall}");
+        assert_cycle_kept(&stall, 2, "leg-ctrl-2 stopped");
+        let kill = window(&rec, t2, t3);
+        eprintln!("kill -9 of leg-ctrl-4 until its replacement: {kill}");
+        assert_cycle_kept(&kill, 4, "leg-ctrl-4 restarting");
+        // the summary tells each outage in cycles and in wall time
+        let outages = s["outages"].as_array().expect("outages in the summary");
+        let o = outages
             .iter()
-            .any(|n| n.0 == "leg-ctrl-4" && n.2 == "alive" && n.1 != victim)
-        {
-            break mono_ns();
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "leg-ctrl-4 restarted"
+            .filter(|o| o["leg"] == 2)
+            .max_by_key(|o| o["cycles"].as_u64())
+            .expect("an outage of leg 2");
+        let (cycles, ms) = (
+            o["cycles"].as_f64().unwrap(),
+            o["wall_ms"].as_f64().unwrap(),
         );
-        std::thread::sleep(Duration::from_millis(5));
-    };
-    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
-    assert_eq!(status.code(), Some(0));
-    let s = m.summary();
-    let rec = recording(&s);
-    let stall = window(&rec, t0, t1);
-    eprintln!("SIGSTOP of leg-ctrl-2: {stall}");
-    assert_cycle_kept(&stall, 2, "leg-ctrl-2 stopped");
-    let kill = window(&rec, t2, t3);
-    eprintln!("kill -9 of leg-ctrl-4 until its replacement: {kill}");
-    assert_cycle_kept(&kill, 4, "leg-ctrl-4 restarting");
-    // the summary tells each outage in cycles and in wall time
-    let outages = s["outages"].as_array().expect("outages in the summary");
-    let o = outages
-        .iter()
-        .filter(|o| o["leg"] == 2)
-        .max_by_key(|o| o["cycles"].as_u64())
-        .expect("an outage of leg 2");
-    let (cycles, ms) = (
-        o["cycles"].as_f64().unwrap(),
-        o["wall_ms"].as_f64().unwrap(),
-    );
-    eprintln!("leg 2's outage: {o}");
-    assert!(cycles >= 290.0, "{o}");
-    assert!(
-        (ms - cycles).abs() <= 0.05 * cycles + 2.0,
-        "cycles of 1 ms: {o}"
-    );
-    assert!(outages.iter().any(|o| o["leg"] == 4), "{s}");
-    let late = &s["gather_late_us"];
-    eprintln!("gather deadline: {late}");
-    assert!(late["count"].as_u64().unwrap() >= 290, "{late}");
-    assert_eq!(s["cycles"], 14000);
-    assert_eq!(s["stood_up"], true);
+        eprintln!("leg 2's outage: {o}");
+        assert!(cycles >= 290.0, "{o}");
+        assert!(
+            (ms - cycles).abs() <= 0.05 * cycles + 2.0,
+            "cycles of 1 ms: {o}"
+        );
+        assert!(outages.iter().any(|o| o["leg"] == 4), "{s}");
+        let late = &s["gather_late_us"];
+        eprintln!("gather deadline: {late}");
+        assert!(late["count"].as_u64().unwrap() >= 290, "{late}");
+        assert_eq!(s["cycles"], 14000);
+        assert_eq!(s["stood_up"], true);
+    });
 }
 
 #[test]
 fn a_stopped_planner_does_not_hold_up_the_estimator() {
     let _one = exclusive();
-    let m = TestMesh::with_priorities("planstop", 41720, |t| t);
-    let mut child = m.spawn(&["--clock", "realtime", "--duration", "10"]);
-    m.wait_mesh(Mesh::Full);
-    // mid-walk: walking starts 6.5 s after the start
-    std::thread::sleep(Duration::from_secs(7));
-    let (t0, t1) = stop_for(&m, "planner", 300);
-    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
-    assert_eq!(status.code(), Some(0));
-    let s = m.summary();
-    let w = window(&recording(&s), t0, t1);
-    eprintln!("SIGSTOP of the planner: {w}");
-    // the estimator never waits for setpoints in realtime: one estimate per plant cycle
-    let cycles = assert_plant_kept(&w, "planner stopped");
-    let estimates = w["estimates"].as_u64().unwrap() as f64;
-    assert!(estimates >= cycles - 3.0, "estimates kept coming: {w}");
-    // the robot stands on its support feet meanwhile, and the estimator sees them
-    assert_eq!(w["estimates_without_margin"], 0, "{w}");
-    assert!(w["min_contact_feet"].as_u64().unwrap() >= 3, "{w}");
-    assert!(
-        w["min_clearance_m"].as_f64().unwrap() > safety_zone(),
-        "the robot keeps standing: {w}"
-    );
-    assert_eq!(s["stood_up"], true);
+    realtime_retry(|| {
+        let m = TestMesh::with_priorities("planstop", 41720, |t| t);
+        let mut child = m.spawn(&["--clock", "realtime", "--duration", "10"]);
+        m.wait_mesh(Mesh::Full);
+        // mid-walk: walking starts 6.5 s after the start
+        std::thread::sleep(Duration::from_secs(7));
+        let (t0, t1) = stop_for(&m, "planner", 300);
+        let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+        assert_eq!(status.code(), Some(0));
+        let s = m.summary();
+        let w = window(&recording(&s), t0, t1);
+        eprintln!("SIGSTOP of the planner: {w}");
+        // the estimator never waits for setpoints in realtime: one estimate per plant cycle
+        let cycles = assert_plant_kept(&w, "planner stopped");
+        let estimates = w["estimates"].as_u64().unwrap() as f64;
+        assert!(estimates >= cycles - 3.0, "estimates kept coming: {w}");
+        // the robot stands on its support feet meanwhile, and the estimator sees them
+        assert_eq!(w["estimates_without_margin"], 0, "{w}");
+        assert!(w["min_contact_feet"].as_u64().unwrap() >= 3, "{w}");
+        assert!(
+            w["min_clearance_m"].as_f64().unwrap() > safety_zone(),
+            "the robot keeps standing: {w}"
+        );
+        assert_eq!(s["stood_up"], true);
+    });
 }

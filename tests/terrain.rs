@@ -1,27 +1,42 @@
-//! The whole mesh on every shipped terrain, and the single-leg rig, in lockstep on the plant.
+//! The whole control stack on every shipped terrain, and the single-leg rig, in lockstep on the
+//! plant: in one process (`hexmesh sim`, equal bit for bit to the lockstep mesh, tests/sim.rs),
+//! so that these walks test the control and not the scheduler, two at a time.
 
 mod common;
 
 use common::*;
 use hexsim::terrain::Terrain;
 
-/// 12 s of the shipped launch file through the mesh, in lockstep, on `terrain`: its summary.
+/// `hexmesh sim` of `m`'s launch file for `secs` s of robot time, on `terrain` (a file of
+/// terrain/) when given, recorded to `run.mcap` in its directory when `record`: its summary.
+fn sim_run(m: &TestMesh, secs: u32, terrain: Option<&str>, record: bool) -> serde_json::Value {
+    let summary = m.dir.join("summary.json");
+    let rec = m.dir.join("run.mcap");
+    let secs = secs.to_string();
+    let mut args = vec![
+        "--duration",
+        &secs,
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ];
+    let file = terrain.map(|t| repo().join("terrain").join(t));
+    if let Some(f) = &file {
+        args.extend(["--terrain", f.to_str().unwrap()]);
+    }
+    if record {
+        args.extend(["--record", rec.to_str().unwrap()]);
+    }
+    let out = m.sim(&args);
+    assert_eq!(out.status.code(), Some(0), "{terrain:?}");
+    serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap()
+}
+
+/// 12 s of the shipped launch file on `terrain`, in lockstep: its summary.
 fn walk_12_s(terrain: &str, port: u16) -> (serde_json::Value, Terrain) {
     let name = terrain.trim_end_matches(".toml");
-    let file = repo().join("terrain").join(terrain);
-    let t = Terrain::load(&file).unwrap();
+    let t = Terrain::load(&repo().join("terrain").join(terrain)).unwrap();
     let m = TestMesh::new(&format!("terrain-{name}"), port, |t| t);
-    let out = m.run(&[
-        "--clock",
-        "lockstep",
-        "--duration",
-        "12",
-        "--no-record",
-        "--terrain",
-        file.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0), "{terrain}");
-    (m.summary(), t)
+    (sim_run(&m, 12, Some(terrain), false), t)
 }
 
 /// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground by the
@@ -29,7 +44,6 @@ fn walk_12_s(terrain: &str, port: u16) -> (serde_json::Value, Terrain) {
 /// docs/terrain.md), the feet carrying the weight, the torso at the attitude the planner chose (the energy-optimal
 /// posture of launch.toml; parallel to the true ground before it has one).
 fn stands_on(terrain: &str, port: u16, keeps_zone: bool) {
-    let _one = exclusive();
     let (s, t) = walk_12_s(terrain, port);
     assert_eq!(s["cycles"], 12000);
     assert_eq!(
@@ -108,7 +122,6 @@ fn stands_on_the_foam_patch() {
 /// the torso stays off the sand, the posture's safety zone lifts it. The torso does not reach
 /// the zone's clearance here (reported, docs/terrain.md): the feet sink about 0.1 m.
 fn walks_on_sand(terrain: &str, port: u16) {
-    let _one = exclusive();
     let (s, t) = walk_12_s(terrain, port);
     assert_eq!(
         (s["cycles"].as_u64(), s["deadline_misses"].as_u64()),
@@ -202,11 +215,8 @@ fn every_shipped_terrain_is_covered() {
 /// ground truth shows it in the air, then pressing into the foam.
 #[test]
 fn single_leg_rig_steps_onto_the_foam() {
-    let _one = exclusive();
     let m = TestMesh::from_file("rig", "launch-single-leg.toml", 42150, |t| t);
-    let out = m.run(&["--duration", "14"]);
-    assert_eq!(out.status.code(), Some(0));
-    let s = m.summary();
+    let s = sim_run(&m, 14, None, true);
     assert_eq!(s["clock"], "lockstep");
     assert_eq!(s["deadline_misses"], 0);
     assert!(
@@ -292,13 +302,10 @@ fn a_broken_terrain_file_is_refused_with_file_line_and_key() {
 /// with the four-leg gait.
 #[test]
 fn the_tripod_gait_walks() {
-    let _one = exclusive();
     let m = TestMesh::new("tripod", 42160, |t| {
         t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
     });
-    let out = m.run(&["--clock", "lockstep", "--duration", "20"]);
-    assert_eq!(out.status.code(), Some(0));
-    let s = m.summary();
+    let s = sim_run(&m, 20, None, true);
     assert_eq!(s["deadline_misses"], 0);
     assert_eq!(s["stood_up"], true);
     assert!(
@@ -345,16 +352,7 @@ fn walk_among_obstacles(
         }
     });
     let file = repo().join("terrain").join(terrain);
-    let out = m.run(&[
-        "--clock",
-        "lockstep",
-        "--duration",
-        &secs.to_string(),
-        "--terrain",
-        file.to_str().unwrap(),
-    ]);
-    assert_eq!(out.status.code(), Some(0));
-    let s = m.summary();
+    let s = sim_run(&m, secs, Some(terrain), true);
     assert_eq!(s["deadline_misses"], 0, "{s}");
     let rec = recording(&s);
     let o = std::process::Command::new("python3")
@@ -373,7 +371,6 @@ fn walk_among_obstacles(
 /// feet and torso off the trunk, and ends up past it, stable, torso never on the ground.
 #[test]
 fn the_robot_yaws_around_a_tree_trunk() {
-    let _one = exclusive();
     let (s, c) = walk_among_obstacles("tree", "tree-trunk.toml", 42180, 70, true);
     assert!(
         s["planner"]["mapped_obstacles"].as_u64().unwrap() >= 1,
@@ -398,7 +395,6 @@ fn the_robot_yaws_around_a_tree_trunk() {
 /// heading and stops well short of it with all six feet down, stable.
 #[test]
 fn a_wall_across_the_way_stops_the_robot() {
-    let _one = exclusive();
     let (s, c) = walk_among_obstacles("wall", "wall.toml", 42190, 45, true);
     assert!(s["planner"]["stopped_steps"].as_u64().unwrap() > 0, "{s}");
     assert!(
@@ -422,7 +418,6 @@ fn a_wall_across_the_way_stops_the_robot() {
 /// terrain file's slope (the feet sink unevenly in soil, docs/results/2026-12-13-posture.md).
 #[test]
 fn the_robot_climbs_the_soil_hillside() {
-    let _one = exclusive();
     let (s, c) = walk_among_obstacles("hillside", "hillside-soil-10.toml", 42200, 40, false);
     let e = slope_error(&recording(&s));
     println!("slope estimate: {e}");

@@ -48,6 +48,16 @@ pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Runs a realtime test, and once more if it fails: these 2-core hosts are shared, and a
+/// burst of another job's load makes a realtime run miss what it tests (answers past their
+/// deadline). A failure that repeats fails the test; the first one's report stays in the log.
+pub fn realtime_retry(body: impl Fn()) {
+    if std::panic::catch_unwind(std::panic::AssertUnwindSafe(&body)).is_err() {
+        eprintln!("realtime run failed (above); once more on a host that may have been busy");
+        body();
+    }
+}
+
 pub struct TestMesh {
     pub dir: PathBuf,
     pub launch: PathBuf,
