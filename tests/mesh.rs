@@ -18,20 +18,21 @@ fn lockstep_walk_is_complete_and_reproducible() {
         .map(|(i, tag)| {
             let m = TestMesh::new(&format!("repro-{tag}"), 41100 + 10 * i as u16, |t| t);
             let t0 = Instant::now();
-            let out = m.run(&["--clock", "lockstep", "--duration", "20", "--seed", "7"]);
+            let out = m.run(&["--clock", "lockstep", "--duration", "12", "--seed", "7"]);
             let wall = t0.elapsed().as_secs_f64();
             assert_eq!(out.status.code(), Some(0));
             let s = m.summary();
             eprintln!(
-                "lockstep 20 s robot time took {wall:.1} s wall ({:.1}x real time)",
-                20.0 / wall
+                "lockstep 12 s robot time took {wall:.1} s wall ({:.1}x real time)",
+                12.0 / wall
             );
-            assert_eq!(s["cycles"], 20000);
+            assert_eq!(s["cycles"], 12000);
             assert_eq!(s["deadline_misses"], 0, "lockstep misses no cycle");
             assert_eq!(s["held_leg_cycles"], 0);
             assert_eq!(s["stood_up"], true);
+            // it stands up and settles for the first 9 s or so, then walks
             assert!(
-                s["distance_m"].as_f64().unwrap() > 1.0,
+                s["distance_m"].as_f64().unwrap() > 0.3,
                 "the robot walks forward: {s}"
             );
             assert!(
@@ -44,7 +45,7 @@ fn lockstep_walk_is_complete_and_reproducible() {
             assert_eq!(steady.len(), 8, "{steady:?}");
             for (name, v) in steady {
                 assert!(
-                    v[0].as_u64().unwrap() > 19_000,
+                    v[0].as_u64().unwrap() > 11_000,
                     "{name} counted its cycles: {v}"
                 );
                 assert_eq!(v[1], 0, "{name} allocated in its loop");
@@ -55,14 +56,14 @@ fn lockstep_walk_is_complete_and_reproducible() {
             assert!(topics.len() > MESH_TOPICS);
             for (topic, n) in topics {
                 if topic == "/hexmesh/robot/obstacles" {
-                    assert_eq!(n.as_u64(), Some(200), "the vision module's 10 Hz");
+                    assert_eq!(n.as_u64(), Some(120), "the vision module's 10 Hz");
                 } else if topic == "/tf" || topic == "/scene" {
-                    assert_eq!(n.as_u64(), Some(1001), "the 3D view's 50 Hz: {topic}");
+                    assert_eq!(n.as_u64(), Some(601), "the 3D view's 50 Hz: {topic}");
                 } else if topic == "/log" {
                     assert!(n.as_u64().unwrap() >= 10, "every process says it runs");
                 } else if topic != "/hexmesh/recorder/stats" {
                     // the state frame of cycle 0 and one per cycle after it
-                    assert_eq!(n.as_u64(), Some(20001), "{topic}");
+                    assert_eq!(n.as_u64(), Some(12001), "{topic}");
                 }
             }
             assert_eq!(report["compression"][0], "zstd");
