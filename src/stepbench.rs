@@ -170,7 +170,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             .map_err(anyhow::Error::msg)?;
     }
     out.push(measure(
-        "planner (+ posture network, heading, obstacle map)",
+        "planner (+ posture network, heading, obstacle map, friction cones)",
         200,
         1000,
         |n| {
@@ -181,6 +181,8 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
                 yaw: Some(0.01),
                 obstacles: Some(&trunk),
                 foot_force: Some([5800.0; ipc_types::LEGS]),
+                foot_force_xyz: Some([[300.0, -200.0, 5800.0]; ipc_types::LEGS]),
+                rpy: Some([0.0, 0.02, 0.01]),
             }));
         },
     ));

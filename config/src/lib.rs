@@ -361,6 +361,34 @@ mod tests {
         assert!(e.contains("`XX` is not a leg"), "{e}");
     }
 
+    /// `[planner.friction]`: the commented-out block of launch.toml loads; a margin past the
+    /// cone or a NaN friction is refused at its line.
+    #[test]
+    fn friction_cones_are_checked() {
+        let with = |mu: &str, margin: &str| {
+            SHIPPED
+                .replacen("# [planner.friction]", "[planner.friction]", 1)
+                .replacen("# mu_min = 0.5 ", &format!("mu_min = {mu} "), 1)
+                .replacen("# margin = 0.6", &format!("margin = {margin}"), 1)
+        };
+        let l = Launch::load(&write(&with("0.5", "0.6"))).unwrap();
+        let f = l.file.planner.friction.unwrap();
+        assert_eq!((f.mu_min, f.margin), (0.5, 0.6));
+        for (mu, margin, key, at) in [
+            ("0.5", "1.5", "planner.friction.margin", "margin = 1.5"),
+            ("0.5", "0.0", "planner.friction.margin", "margin = 0.0"),
+            ("nan", "0.6", "planner.friction.mu_min", "mu_min = nan"),
+        ] {
+            let text = with(mu, margin);
+            let e = Launch::load(&write(&text)).unwrap_err().to_string();
+            let line = text.lines().position(|l| l.starts_with(at)).unwrap() + 1;
+            assert!(
+                e.contains(key) && e.contains(&format!(":{line}:")),
+                "{at}: {e}"
+            );
+        }
+    }
+
     /// A fixed attitude and the posture chooser exclude each other; the contact ratio is a
     /// fraction of the vertical force, two of them.
     #[test]

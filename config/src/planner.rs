@@ -72,6 +72,20 @@ pub struct PlannerConfig {
     /// the timeline whatever they meet.
     #[serde(default)]
     pub touchdown: Option<TouchdownConfig>,
+    /// Friction cones in the force distribution (issue 20); absent: vertical forces only.
+    #[serde(default)]
+    pub friction: Option<FrictionConfig>,
+}
+
+/// `[planner.friction]`: every support foot is planned enough normal force to carry its
+/// measured tangential force inside `margin` of its friction cone.
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionConfig {
+    /// Lowest friction coefficient of the ground walked on.
+    pub mu_min: f64,
+    /// Share of the cone a planned force may use, 0-1.
+    pub margin: f64,
 }
 
 /// `[planner.touchdown]`: how the walk answers the feet's measured forces.
@@ -256,6 +270,12 @@ impl PlannerConfig {
                     "must be in [0, transition_time_s]",
                 ));
             }
+        }
+        if let Some(f) = &self.friction {
+            c.above(&[
+                ("planner.friction.mu_min", f.mu_min, 0.0, 5.0, ""),
+                ("planner.friction.margin", f.margin, 0.0, 1.0, ""),
+            ])?;
         }
         if !LEG_NAMES.contains(&self.rig_leg.as_str()) {
             return Err(c.key(

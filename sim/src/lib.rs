@@ -323,6 +323,8 @@ impl Sim {
             terrain: terrain.as_ref(),
             yaw: Some(state.imu.rpy[2]),
             foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
+            foot_force_xyz: Some(core::array::from_fn(|l| state.legs[l].foot_force_xyz)),
+            rpy: Some(state.imu.rpy),
             obstacles: self.reports.up_to(n),
         });
         self.planner_stats.cycles += 1;
@@ -443,6 +445,7 @@ impl Sim {
         let mut p = self.planner_stats.clone();
         p.stopped_steps = self.planner.stopped_steps;
         p.touchdowns = self.planner.touchdowns;
+        p.cones = self.planner.cones;
         p.mapped_obstacles = self.planner.avoidance().map_or(0, |a| a.mapped().len());
         p.posture = self
             .planner

@@ -1,7 +1,8 @@
 //! Vertical foot-force distribution: force and moment equilibrium about the centre of mass
 //! with the smallest forces (least-norm solution); legs with a fixed expected force (the
 //! transition phase) are taken out first. A leg's share can be scaled down (weighted least
-//! norm, min sum f_i^2 / s_i): a leg about to lift off hands its load to the others.
+//! norm, min sum f_i^2 / s_i): a leg about to lift off hands its load to the others. A leg's
+//! floor can come from its friction cone ([`cone_floor`]).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -66,10 +67,7 @@ pub enum Floor {
     NoSolution,
 }
 
-/// As [`distribute_scaled`], with every free leg's force at least `floor` times its share:
-/// legs the solution puts below it are fixed there and the rest solved again (an active set;
-/// at most one pass per leg). Falls back to the plain solution when the floor cannot be kept
-/// (fewer than three legs left free, or one of them still below).
+/// As [`distribute_scaled`], with every free leg's force at least `floor` times its share.
 pub fn distribute_with_floor(
     points: &[[f64; 2]],
     scale: &[f64],
@@ -77,6 +75,26 @@ pub fn distribute_with_floor(
     com: [f64; 2],
     weight: f64,
     floor: f64,
+) -> Floor {
+    let n = points.len().min(MAX_LEGS);
+    let mut floors = [0.0; MAX_LEGS];
+    for i in 0..n {
+        floors[i] = floor * scale[i];
+    }
+    distribute_with_floors(points, scale, f, com, weight, &floors[..n])
+}
+
+/// As [`distribute_scaled`], with every free leg's force at least `floors[i]`: legs the
+/// solution puts below theirs are fixed there and the rest solved again (an active set; at
+/// most one pass per leg). Falls back to the plain solution when the floors cannot be kept
+/// (fewer than three legs left free, or one of them still below).
+pub fn distribute_with_floors(
+    points: &[[f64; 2]],
+    scale: &[f64],
+    f: &mut [f64],
+    com: [f64; 2],
+    weight: f64,
+    floors: &[f64],
 ) -> Floor {
     let n = points.len().min(MAX_LEGS);
     let mut active = [0.0; MAX_LEGS];
@@ -89,8 +107,8 @@ pub fn distribute_with_floor(
         }
         let mut low = false;
         for i in 0..n {
-            if active[i] > 0.0 && f[i] < floor * active[i] {
-                (f[i], active[i], low) = (floor * active[i], 0.0, true);
+            if active[i] > 0.0 && f[i] < floors[i] {
+                (f[i], active[i], low) = (floors[i], 0.0, true);
             }
         }
         if !low {
@@ -107,6 +125,27 @@ pub fn distribute_with_floor(
         f[..n].copy_from_slice(&fixed[..n]);
         Floor::NoSolution
     }
+}
+
+/// The least force along the torso z axis that keeps a foot's force inside `margin` of its
+/// friction cone: `h` the measured force less its torso-z part, `z` the torso z axis and `n`
+/// the ground normal (unit vectors, one frame). |t(h)| + F |t(z)| <= mu (n.h + F n.z), t the
+/// part tangential to the ground (the triangle inequality: a bound, never short). None when
+/// no force along z can (the torso tilted past the cone).
+pub fn cone_floor(
+    h: &Vector3<f64>,
+    z: &Vector3<f64>,
+    n: &Vector3<f64>,
+    mu: f64,
+    margin: f64,
+) -> Option<f64> {
+    let m = mu * margin;
+    let tangential = |v: &Vector3<f64>| (v - n * v.dot(n)).norm();
+    let per_newton = m * z.dot(n) - tangential(z);
+    if per_newton <= 0.0 {
+        return None;
+    }
+    Some(((tangential(h) - m * h.dot(n)) / per_newton).max(0.0))
 }
 
 #[cfg(test)]
@@ -216,5 +255,56 @@ mod tests {
             assert!(f[3] >= 500.0 * s - 1e-9);
         }
         assert_eq!(last, 0.0);
+    }
+
+    /// Known answers of the cone's floor: flat ground, a slope under a level torso, a torso
+    /// tilted past the cone.
+    #[test]
+    fn the_cone_floor_carries_the_tangential_force() {
+        let z = Vector3::z();
+        // flat: 300 N sideways at mu 0.5, margin 0.6 needs 300 / 0.3 = 1000 N
+        let h = Vector3::new(300.0, 0.0, 0.0);
+        let f = cone_floor(&h, &z, &z, 0.5, 0.6).unwrap();
+        assert!((f - 1000.0).abs() < 1e-9, "{f}");
+        assert_eq!(cone_floor(&Vector3::zeros(), &z, &z, 0.5, 0.6), Some(0.0));
+        // 14 deg slope, level torso: a vertical force alone is inside 0.3's cone
+        // (tan 14 deg = 0.249), needs nothing more; 300 N uphill needs more than on the flat
+        let a = 14f64.to_radians();
+        let n = Vector3::new(-a.sin(), 0.0, a.cos());
+        assert_eq!(cone_floor(&Vector3::zeros(), &z, &n, 0.5, 0.6), Some(0.0));
+        let up = cone_floor(&h, &z, &n, 0.5, 0.6).unwrap();
+        // |t(h)| = 300 cos a, n.h = -300 sin a; per newton 0.3 cos a - sin a
+        let want = (300.0 * a.cos() + 0.3 * 300.0 * a.sin()) / (0.3 * a.cos() - a.sin());
+        assert!((up - want).abs() < 1e-9 && up > 1000.0, "{up} {want}");
+        // a cone narrower than the tilt: no force along z keeps the foot inside
+        assert_eq!(cone_floor(&h, &z, &n, 0.5, 0.4), None);
+    }
+
+    /// A leg's own floor is kept with equilibrium; the others carry less.
+    #[test]
+    fn per_leg_floors_are_kept_with_equilibrium() {
+        let mut plain = [0.0; 6];
+        distribute(&SIX, &[true; 6], &mut plain, [0.1, 0.05], W);
+        let mut floors = [500.0; 6];
+        floors[1] = plain[1] + 3000.0;
+        let mut f = [0.0; 6];
+        assert_eq!(
+            distribute_with_floors(&SIX, &[1.0; 6], &mut f, [0.1, 0.05], W, &floors),
+            Floor::Kept
+        );
+        assert!((f[1] - floors[1]).abs() < 1e-9, "{f:?}");
+        let sum: f64 = f.iter().sum();
+        let mx: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[0]).sum();
+        let my: f64 = f.iter().zip(&SIX).map(|(f, p)| f * p[1]).sum();
+        assert!((sum - W).abs() < 1e-6 && (mx - 0.1 * W).abs() < 1e-6);
+        assert!((my - 0.05 * W).abs() < 1e-6);
+        assert!(f.iter().zip(&floors).all(|(f, m)| *f >= m - 1e-9), "{f:?}");
+        // more than the robot weighs: not kept, the plain solution instead
+        floors[1] = 2.0 * W;
+        assert_eq!(
+            distribute_with_floors(&SIX, &[1.0; 6], &mut f, [0.1, 0.05], W, &floors),
+            Floor::Plain
+        );
+        assert_eq!(f, plain);
     }
 }

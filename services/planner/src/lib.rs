@@ -78,6 +78,19 @@ pub struct PlannerInputs<'a> {
     /// Measured foot forces along the torso z axis, N (`LegState::foot_force` of the state
     /// the plan is computed on): the touch-down reaction's input; none, no reaction.
     pub foot_force: Option<[f64; LEGS]>,
+    /// Measured foot forces, torso frame, N (`LegState::foot_force_xyz`), with the torso's
+    /// measured roll, pitch and yaw (IMU): the friction cones' input; none, no cones.
+    pub foot_force_xyz: Option<[[f64; 3]; LEGS]>,
+    pub rpy: Option<[f64; 3]>,
+}
+
+/// The friction cones' counts (`[planner.friction]`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ConeStats {
+    /// Support foot-cycles planned more than the force floor to stay inside the cone.
+    pub raised: u64,
+    /// Cycles whose floors could not all be kept with equilibrium (plain least norm instead).
+    pub unkept: u64,
 }
 
 /// The posture model of the gait of `planner` (one stride sampled every `dt` s).
@@ -121,6 +134,8 @@ pub struct Planner {
     held: u64,
     /// Feet that met the ground while repositioning.
     rested: [bool; LEGS],
+    /// The friction cones' counts.
+    pub cones: ConeStats,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
     pub pose: [f64; 3],
 }
@@ -197,6 +212,7 @@ impl Planner {
             touchdowns: Touchdowns::default(),
             held: 0,
             rested: [false; LEGS],
+            cones: ConeStats::default(),
             pose: [0.0; 3],
         }
     }
@@ -248,6 +264,42 @@ impl Planner {
             samples,
             dt: pc.cycle.time_s(every),
         }
+    }
+
+    /// Each leg's least planned force, N: the floor times its share and, for a leg at its
+    /// full share with `[planner.friction]`, what keeps its measured tangential force inside
+    /// the cone (divided by `carried`, the load share the distribution is scaled by).
+    fn floors(&mut self, inp: &PlannerInputs, share: &[f64; LEGS], carried: f64) -> [f64; LEGS] {
+        let mut floors = share.map(|s| self.cfg.force_floor_n * s);
+        let (Some(fc), Some(t), Some(xyz), Some(rpy)) = (
+            &self.cfg.friction,
+            inp.terrain,
+            &inp.foot_force_xyz,
+            &inp.rpy,
+        ) else {
+            return floors;
+        };
+        if t.plane_valid == 0 {
+            return floors;
+        }
+        let r = hexmesh_robot::geometry::attitude_rpy(rpy);
+        let z = r * Vector3::z();
+        let n = Vector3::new(-t.ground[1], -t.ground[2], 1.0).normalize();
+        for l in 0..LEGS {
+            if share[l] < 1.0 {
+                continue;
+            }
+            let f = xyz[l];
+            let h = r * Vector3::new(f[0], f[1], 0.0);
+            if let Some(cone) = distribution::cone_floor(&h, &z, &n, fc.mu_min, fc.margin) {
+                let cone = cone / carried;
+                if cone > floors[l] {
+                    floors[l] = cone;
+                    self.cones.raised += 1;
+                }
+            }
+        }
+        floors
     }
 
     /// Support time of each foot per gait cycle, s.
@@ -339,18 +391,20 @@ impl Planner {
             1.0
         };
         if down >= 3 && carried > 0.0 {
-            // the floor cannot be kept (centre of mass at the support's edge): least-norm,
+            let floors = self.floors(inp, &share, carried);
+            // the floors cannot be kept (centre of mass at the support's edge): least-norm,
             // clamped below at zero; no solution at all (collinear feet): nothing asked
-            if distribution::distribute_with_floor(
+            match distribution::distribute_with_floors(
                 &points,
                 &share,
                 &mut force,
                 [self.com.x, self.com.y],
                 self.weight,
-                self.cfg.force_floor_n,
-            ) == distribution::Floor::NoSolution
-            {
-                force = [0.0; LEGS];
+                &floors,
+            ) {
+                distribution::Floor::NoSolution => force = [0.0; LEGS],
+                distribution::Floor::Plain if self.cfg.friction.is_some() => self.cones.unkept += 1,
+                _ => {}
             }
             for f in force.iter_mut() {
                 *f = (*f * carried).max(0.0);
@@ -403,6 +457,7 @@ mod tests {
             posture: None,
             force_floor_n: 500.0,
             touchdown: None,
+            friction: None,
         }
     }
 
@@ -1096,5 +1151,52 @@ mod tests {
                 }
             }
         });
+    }
+
+    /// A support foot pushed sideways is planned the normal force its friction cone needs
+    /// (`[planner.friction]`); the other feet carry the rest of the weight.
+    #[test]
+    fn a_foot_pushed_sideways_is_planned_inside_its_cone() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = PlannerConfig {
+            friction: Some(hexmesh_config::FrictionConfig {
+                mu_min: 0.5,
+                margin: 0.6,
+            }),
+            ..cfg()
+        };
+        let k = (Planner::new(&c, &robot).walk_start() * 1000.0) as u64 - 500;
+        let feet = Planner::new(&c, &robot).step(&PlannerInputs {
+            cycle: k,
+            ..Default::default()
+        });
+        let mut est = sloped(0.0);
+        for (b, sp) in est.foot_b.iter_mut().zip(&feet) {
+            *b = sp.foot_pos.into();
+        }
+        let plan = |xyz: [[f64; 3]; LEGS]| {
+            let mut p = Planner::new(&c, &robot);
+            let sp = p.step(&PlannerInputs {
+                cycle: k,
+                terrain: Some(&est),
+                foot_force_xyz: Some(xyz),
+                rpy: Some([0.0; 3]),
+                ..Default::default()
+            });
+            (sp.map(|s| s.force_desired), p.cones)
+        };
+        let mut xyz = [[0.0, 0.0, 5800.0]; LEGS];
+        let (plain, cones) = plan(xyz);
+        assert_eq!(cones.raised, 0);
+        // 2 kN sideways at mu 0.5, margin 0.6: 2000 / 0.3 N along the normal
+        xyz[1][1] = 2000.0;
+        let (coned, cones) = plan(xyz);
+        let need = 2000.0 / 0.3;
+        assert!(plain[1] < need - 500.0, "{plain:?}");
+        assert!((coned[1] - need).abs() < 1e-6, "{coned:?}");
+        assert_eq!((cones.raised, cones.unkept), (1, 0));
+        let total: f64 = coned.iter().sum();
+        assert!((total - robot.weight()).abs() < 1e-6, "{total}");
+        assert!(coned.iter().all(|f| *f >= 500.0 - 1e-9), "{coned:?}");
     }
 }

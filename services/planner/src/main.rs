@@ -85,6 +85,8 @@ fn main() -> Result<()> {
                 terrain: t.as_ref(),
                 yaw: Some(state.imu.rpy[2]),
                 foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
+                foot_force_xyz: Some(core::array::from_fn(|l| state.legs[l].foot_force_xyz)),
+                rpy: Some(state.imu.rpy),
                 obstacles,
             });
             if planner.status() != status {
@@ -109,6 +111,7 @@ fn main() -> Result<()> {
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.touchdowns = planner.touchdowns;
+    stats.cones = planner.cones;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
     stats.posture = planner.posture_report().map(PostureStats::from);
     shell.write_stats("planner", &stats)?;

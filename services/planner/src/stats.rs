@@ -13,6 +13,9 @@ pub struct RunStats {
     /// The touch-down reaction's counts.
     #[serde(default)]
     pub touchdowns: crate::Touchdowns,
+    /// The friction cones' counts.
+    #[serde(default)]
+    pub cones: crate::ConeStats,
     pub mapped_obstacles: usize,
     /// The energy-optimal posture at the end, its target, and how it was chosen.
     pub posture: Option<PostureStats>,
