@@ -3,11 +3,12 @@
 //! ground truth), printed as a table and written as CSV and JSON, with one PNG per case.
 //!
 //! - `rig` (Fig. 10): `launch-single-leg.toml`, leg LM stepping every 2 s onto hard ground,
-//!   foam or soil, with a ramp and an accelerating desired force in support, per method of LM
-//!   (the five standing legs keep IC).
+//!   foam, soil or sand, with a ramp and an accelerating desired force in support, per method
+//!   of LM (the five standing legs keep IC).
 //! - `robot` (Fig. 16, Table 4): the four-leg walk of `launch.toml` on hard ground and on the
 //!   soft soil hillside, leg RR through swing, the 6000 N transition and support, per method,
-//!   once with every leg under the method and once with RR alone under it.
+//!   once with every leg under the method and once with RR alone under it; and with every leg
+//!   on the 14 deg asphalt, flat sand (leg RR) and the foam patch (leg LM).
 //!
 //! Scores per touch-down of the studied leg, then the median over touch-downs:
 //! - settle time: from the start of the transition until the force stays within 10 % of the
@@ -232,6 +233,7 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                 ("hard", "terrain/flat-hard.toml"),
                 ("foam", "terrain/foam-patch.toml"),
                 ("soil", "terrain/soil-patch.toml"),
+                ("sand", "terrain/flat-sand.toml"),
             ] {
                 for profile in ["ramp", "accelerating"] {
                     out.push(Case {
@@ -250,17 +252,23 @@ fn cases(which: &str) -> Result<Vec<Case>> {
             }
         }
         "robot" => {
-            for (tname, terrain) in [
-                ("hard", "terrain/flat-hard.toml"),
-                ("soft", "terrain/hillside-soil-10.toml"),
+            // the paper's hard and soft ground, leg RR, with every leg and with RR alone (the
+            // others under IC); asphalt and sand with every leg; foam with every leg, leg LM
+            // (the patch lies under LM's first footholds)
+            for (tname, terrain, leg, alone) in [
+                ("hard", "terrain/flat-hard.toml", 5, true),
+                ("soft", "terrain/hillside-soil-10.toml", 5, true),
+                ("asphalt", "terrain/asphalt-14.toml", 5, false),
+                ("foam", "terrain/foam-patch.toml", 1, false),
+                ("sand", "terrain/flat-sand.toml", 5, false),
             ] {
-                // every leg with the method, and RR alone with it (the others under IC)
-                for (suffix, only) in [("all legs", None), ("RR only", Some("RR"))] {
+                let rr = [("all legs", None), ("RR only", Some("RR"))];
+                for (suffix, only) in rr.into_iter().take(if alone { 2 } else { 1 }) {
                     out.push(Case {
                         name: format!("robot {tname} {suffix}"),
                         launch: "launch.toml",
                         terrain,
-                        leg: 5,
+                        leg,
                         only,
                         duration: 34.0,
                         edits: Vec::new(),

@@ -42,8 +42,8 @@ fn rig_runs_in_one_process() {
         &out,
         &["--in-process", "--duration", "10", "--methods", "ic,af"],
     );
-    // three grounds, two force profiles, two methods
-    assert_eq!(csv_rows(&out.join("rig.csv")), 12);
+    // four grounds, two force profiles, two methods
+    assert_eq!(csv_rows(&out.join("rig.csv")), 16);
     assert!(out.join("rig-foam-ramp.png").is_file());
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -53,8 +53,8 @@ fn robot_runs_through_the_mesh() {
     let _one = exclusive();
     let out = out_dir("robot");
     experiment("robot", &out, &["--duration", "3", "--methods", "ic"]);
-    // hard and soft ground, every leg or RR alone
-    assert_eq!(csv_rows(&out.join("robot.csv")), 4);
+    // hard and soft ground, every leg or RR alone; asphalt, foam and sand, every leg
+    assert_eq!(csv_rows(&out.join("robot.csv")), 7);
     let _ = std::fs::remove_dir_all(&out);
 }
 
