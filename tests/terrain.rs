@@ -465,7 +465,8 @@ fn slope_error(rec: &std::path::Path) -> serde_json::Value {
 /// process (lockstep), from cycle 8000. The same runs' feet (`hexmesh review`): the touch-down
 /// reaction lands feet early and every search finds ground, and on the asphalt slope swing
 /// feet carry more than 2 kN in at most 50 foot-cycles (issue 20's target, met there;
-/// docs/results/2026-12-20-touchdown.md has the terrains where it is not).
+/// docs/results/2026-12-20-touchdown.md has the terrains where it is not); on all three, under
+/// 0.5 % of loaded support foot-cycles sit at the friction limit.
 #[test]
 fn hard_ground_shows_no_phantom_sinkage() {
     for terrain in ["flat-hard", "asphalt-14", "foam-patch"] {
@@ -505,6 +506,14 @@ fn hard_ground_shows_no_phantom_sinkage() {
         if terrain == "asphalt-14" {
             assert!(feet["swing_loaded"].as_u64().unwrap() <= 50, "{feet}");
         }
+        // loaded support feet off the friction limit (issue 20's 0.5 %, met on these three:
+        // docs/results/2026-12-21-friction.md)
+        let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
+        let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
+        assert!(
+            loaded > 50_000.0 && at_limit < 0.005 * loaded,
+            "{terrain}: {feet}"
+        );
         // the estimated margin against the truth's support set: where the feet leave and meet
         // the ground in their planned phases (asphalt), within the issue's 30 mm at p99; on
         // every ground it errs to the safe side (under the truth) but in under 1 % of cycles
