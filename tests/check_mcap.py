@@ -26,6 +26,29 @@ from mcap_decode import Decoder
 HOST_CLOCK_FIELDS = {"publish_time_ns", "collect_ns", "timestamp"}
 
 
+def clock_paths(desc, depth=0):
+    """Paths to the host clock fields in a protobuf descriptor: tuples of (field, repeated)."""
+    out = []
+    for f in desc.fields:
+        rep = f.is_repeated if hasattr(f, "is_repeated") else f.label == f.LABEL_REPEATED
+        if f.name in HOST_CLOCK_FIELDS:
+            out.append(((f.name, rep),))
+        elif f.message_type is not None and depth < 8:
+            out += [((f.name, rep),) + p for p in clock_paths(f.message_type, depth + 1)]
+    return out
+
+
+def clear(msg, path):
+    (name, rep), rest = path[0], path[1:]
+    if not rest:
+        msg.ClearField(name)
+    elif rep:
+        for x in getattr(msg, name):
+            clear(x, rest)
+    elif msg.HasField(name):
+        clear(getattr(msg, name), rest)
+
+
 def strip(v):
     if isinstance(v, dict):
         return {k: strip(x) for k, x in v.items() if k not in HOST_CLOCK_FIELDS}
@@ -67,11 +90,12 @@ def check(path):
         n = 0
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             try:
-                body = decode(schema, channel, message)
+                # a protobuf message parsed by its schema holds every field
+                body = decode.parse(schema, channel, message)
             except Exception as e:
                 errors.append(f"{channel.topic} seq {message.sequence}: {e}")
                 continue
-            missing = required.get(channel.id, set()) - set(body.keys())
+            missing = required.get(channel.id, set()) - set(body.keys()) if channel.id in required else set()
             if missing:
                 errors.append(f"{channel.topic} seq {message.sequence}: missing {sorted(missing)}")
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
@@ -102,13 +126,22 @@ def check(path):
 def payloads(path):
     out = {}
     decode = Decoder()
+    paths = {}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
             # the recorder's own counters and the processes' log lines are host-side text
             if channel.topic in ("/hexmesh/recorder/stats", "/log"):
                 continue
-            body = strip(decode(schema, channel, message))
-            out.setdefault(channel.topic, []).append(json.dumps(body, sort_keys=True))
+            body = decode.parse(schema, channel, message)
+            if isinstance(body, dict):
+                out.setdefault(channel.topic, []).append(json.dumps(strip(body), sort_keys=True))
+                continue
+            # protobuf: the host clock fields cleared, the rest compared as deterministic bytes
+            if schema.id not in paths:
+                paths[schema.id] = clock_paths(body.DESCRIPTOR)
+            for p in paths[schema.id]:
+                clear(body, p)
+            out.setdefault(channel.topic, []).append(body.SerializeToString(deterministic=True))
     return out
 
 

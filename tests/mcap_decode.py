@@ -34,6 +34,11 @@ class Decoder:
         self.by_schema = {}
 
     def __call__(self, schema, channel, message):
+        body = self.parse(schema, channel, message)
+        return body if channel.message_encoding == "json" else as_dict(body)
+
+    def parse(self, schema, channel, message):
+        """The message as JSON values, or as the protobuf message itself (no conversion)."""
         if channel.message_encoding == "json":
             return json.loads(message.data)
         if channel.message_encoding != "protobuf" or schema is None:
@@ -42,4 +47,4 @@ class Decoder:
         if d is None:
             d = self.factory.decoder_for("protobuf", schema)
             self.by_schema[schema.id] = d
-        return as_dict(d(message.data))
+        return d(message.data)
