@@ -80,20 +80,20 @@ fn a_robot_up_for_hours_starts_the_mesh_timeline_at_its_first_frame() {
             .arg("-c")
             .arg(
                 r#"
-    import json, sys
-    from mcap.reader import make_reader
-    from mcap_decode import Decoder
-    first, phases = None, set()
-    decode = Decoder()
-    with open(sys.argv[1], "rb") as f:
-        for schema, ch, msg in make_reader(f).iter_messages(log_time_order=False):
-            b = decode(schema, ch, msg)
-            if ch.topic == "/hexmesh/robot/state" and (first is None or b["header"]["seq"] < first[0]):
-                first = (b["header"]["seq"], b["robot_seq"])
-            if ch.topic.startswith("/hexmesh/plan/leg/"):
-                phases.add(b["phase"])
-    print(json.dumps({"first": first, "phases": sorted(phases)}))
-    "#,
+import json, sys
+from mcap.reader import make_reader
+from mcap_decode import Decoder
+first, phases = None, set()
+decode = Decoder()
+with open(sys.argv[1], "rb") as f:
+    for schema, ch, msg in make_reader(f).iter_messages(log_time_order=False):
+        b = decode(schema, ch, msg)
+        if ch.topic == "/hexmesh/robot/state" and (first is None or b["header"]["seq"] < first[0]):
+            first = (b["header"]["seq"], b["robot_seq"])
+        if ch.topic.startswith("/hexmesh/plan/leg/"):
+            phases.add(b["phase"])
+print(json.dumps({"first": first, "phases": sorted(phases)}))
+"#,
             )
             .arg(m.dir.join("run.mcap"))
             .env("PYTHONPATH", repo().join("tests"))

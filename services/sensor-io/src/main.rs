@@ -42,6 +42,46 @@ struct Args {
     shell: ShellArgs,
 }
 
+/// The robot link's receive buffer, bytes: a burst of about 900 small datagrams (the kernel books
+/// about 1 KiB for each) waits while the loop is elsewhere, to be read and counted, instead of
+/// being dropped by the kernel, which the default 208 KiB does after about 180.
+const RECV_BUFFER_BYTES: libc::c_int = 1 << 20;
+
+/// Asks for `bytes` of receive buffer; what the kernel granted (it books twice the request,
+/// capped by `net.core.rmem_max`), halved to compare with the request.
+fn set_recv_buffer(sock: &UdpSocket, bytes: libc::c_int) -> std::io::Result<libc::c_int> {
+    use std::os::fd::AsRawFd;
+    let size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: a socket this process owns; an int option and its size.
+    let r = unsafe {
+        libc::setsockopt(
+            sock.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&bytes as *const libc::c_int).cast(),
+            size,
+        )
+    };
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let (mut got, mut len) = (0 as libc::c_int, size);
+    // SAFETY: as above, with room for the int the kernel writes.
+    let r = unsafe {
+        libc::getsockopt(
+            sock.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&mut got as *mut libc::c_int).cast(),
+            &mut len,
+        )
+    };
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(got / 2)
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
     let shell = Shell::open(&args.shell, "sensor-io")?;
@@ -49,6 +89,10 @@ fn main() -> Result<()> {
     let robot: SocketAddr = cfg.robot.parse()?;
     let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let rcvbuf = set_recv_buffer(&sock, RECV_BUFFER_BYTES).context("SO_RCVBUF")?;
+    if rcvbuf < RECV_BUFFER_BYTES {
+        tracing::warn!(rcvbuf, "the kernel caps the robot link's receive buffer (net.core.rmem_max): a burst of datagrams may be dropped uncounted");
+    }
 
     let state_pub = shell.publisher::<RobotState>(names::ROBOT_STATE)?;
     let stats_pub = shell.publisher::<IoStats>(names::IO_STATS)?;
