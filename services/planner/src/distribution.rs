@@ -53,10 +53,10 @@ pub fn distribute_scaled(
     true
 }
 
-/// Most legs [`distribute_with_floor`] handles.
+/// Most legs [`distribute_with_floors`] handles.
 pub const MAX_LEGS: usize = 8;
 
-/// What [`distribute_with_floor`] could do.
+/// What [`distribute_with_floors`] could do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Floor {
     /// Equilibrium with every free leg at or above the floor.
@@ -65,23 +65,6 @@ pub enum Floor {
     Plain,
     /// No equilibrium at all (collinear feet); `f` is left as given.
     NoSolution,
-}
-
-/// As [`distribute_scaled`], with every free leg's force at least `floor` times its share.
-pub fn distribute_with_floor(
-    points: &[[f64; 2]],
-    scale: &[f64],
-    f: &mut [f64],
-    com: [f64; 2],
-    weight: f64,
-    floor: f64,
-) -> Floor {
-    let n = points.len().min(MAX_LEGS);
-    let mut floors = [0.0; MAX_LEGS];
-    for i in 0..n {
-        floors[i] = floor * scale[i];
-    }
-    distribute_with_floors(points, scale, f, com, weight, &floors[..n])
 }
 
 /// As [`distribute_scaled`], with every free leg's force at least `floors[i]`: legs the
@@ -151,6 +134,19 @@ pub fn cone_floor(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// [`distribute_with_floors`] with every free leg's floor `floor` times its share.
+    fn distribute_with_floor(
+        points: &[[f64; 2]],
+        scale: &[f64],
+        f: &mut [f64],
+        com: [f64; 2],
+        weight: f64,
+        floor: f64,
+    ) -> Floor {
+        let floors: Vec<f64> = scale.iter().map(|s| floor * s).collect();
+        distribute_with_floors(points, scale, f, com, weight, &floors)
+    }
 
     const W: f64 = 34825.5;
     /// Six feet on a 2.4 x 1.8 m rectangle.

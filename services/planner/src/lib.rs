@@ -969,6 +969,37 @@ mod tests {
             });
             assert_eq!(n, 0);
         }
+        // the friction cones' path: a terrain estimate and measured forces every cycle
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let c = PlannerConfig {
+            friction: Some(hexmesh_config::FrictionConfig {
+                mu_min: 0.5,
+                margin: 0.6,
+            }),
+            ..cfg()
+        };
+        let mut p = Planner::new(&c, &robot);
+        let mut est = sloped(0.05);
+        for (l, b) in est.foot_b.iter_mut().enumerate() {
+            *b = ipc_types::Vec3 {
+                x: [1.2, 0.0, -1.2][l % 3],
+                y: if l < 3 { 0.9 } else { -0.9 },
+                z: -0.4,
+            };
+        }
+        let (n, ()) = alloc_count::count(|| {
+            for c in 0..20_000 {
+                std::hint::black_box(p.step(&PlannerInputs {
+                    cycle: c,
+                    terrain: Some(&est),
+                    foot_force_xyz: Some([[900.0, -400.0, 5800.0]; LEGS]),
+                    rpy: Some([0.0, 0.05, 0.0]),
+                    ..Default::default()
+                }));
+            }
+        });
+        assert_eq!(n, 0);
+        assert!(p.cones.raised > 0, "the cones' path ran: {:?}", p.cones);
     }
 
     fn reacting() -> Planner {
