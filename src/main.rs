@@ -57,6 +57,9 @@ enum Cmd {
         /// iceoryx2 domain ("" = iceoryx2's default).
         #[arg(long, default_value = "")]
         domain: String,
+        /// List the domain's services instead, with the number of nodes attached to each.
+        #[arg(long)]
+        services: bool,
     },
 }
 
@@ -68,7 +71,7 @@ fn main() {
         .unwrap_or_else(|| Cmd::Launch(launch::LaunchArgs::parse_default()));
     let code = match cmd {
         Cmd::Launch(a) => launch::run(a),
-        Cmd::Nodes { domain } => nodes::run(&domain),
+        Cmd::Nodes { domain, services } => nodes::run(&domain, services),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),
         Cmd::Experiment(a) => experiment::run(a),

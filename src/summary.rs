@@ -71,6 +71,9 @@ pub struct Summary {
     /// The robot link from sensor-io's side (docs/protocol.md): frames answered, answer time
     /// (state in to command out, us), gaps, sessions, the robot's own missed commands.
     pub robot_link: RobotLink,
+    /// The Zenoh tunnel's relay, when it ran (`hexmesh-tunnel`'s `tunnel.json`: per offered
+    /// service the samples taken, offered and missed).
+    pub tunnel: Option<serde_json::Value>,
 }
 
 #[derive(Debug, Default, Serialize, Deserialize)]
@@ -176,6 +179,7 @@ impl Summary {
             s.steady_allocations.insert("estimator".into(), steady(&v));
         }
         s.planner = read_stats(dir, "planner.json");
+        s.tunnel = read_stats(dir, "tunnel.json");
         if let Some(io) = read_stats::<sensor_io::RunStats>(dir, "sensor-io.json") {
             s.steady_allocations
                 .insert("sensor-io".into(), steady(&io.steady));

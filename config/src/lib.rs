@@ -13,6 +13,7 @@ mod planner;
 mod plant;
 mod process;
 mod sensor_io;
+mod tunnel;
 
 pub use can::*;
 pub use estimator::*;
@@ -22,6 +23,7 @@ pub use planner::*;
 pub use plant::*;
 pub use process::*;
 pub use sensor_io::*;
+pub use tunnel::*;
 
 use hexmesh_robot::tomlfile::{self, ConfigError};
 use serde::Deserialize;
@@ -81,6 +83,8 @@ pub struct LaunchFile {
     pub process: Vec<ProcessConfig>,
     /// The robot's CAN buses, if some of its devices are on CAN.
     pub can: Option<CanConfig>,
+    /// What the Zenoh tunnel offers to other hosts (`hexmesh-tunnel`).
+    pub tunnel: Option<TunnelConfig>,
 }
 
 impl LaunchFile {
@@ -94,6 +98,21 @@ impl LaunchFile {
         self.leg_ctrl.cycle = cycle;
         self.estimator.cycle = cycle;
         self.planner.cycle = cycle;
+    }
+}
+
+/// `*` matches any run of characters, everything else itself.
+pub fn glob_match(glob: &str, s: &str) -> bool {
+    match glob.split_once('*') {
+        None => glob == s,
+        Some((head, rest)) => {
+            let Some(tail) = s.strip_prefix(head) else {
+                return false;
+            };
+            (0..=tail.len())
+                .filter(|i| tail.is_char_boundary(*i))
+                .any(|i| glob_match(rest, &tail[i..]))
+        }
     }
 }
 
@@ -204,6 +223,9 @@ impl Launch {
         f.planner.validate(&c)?;
         if let Some(can) = &f.can {
             can.validate(&c)?;
+        }
+        if let Some(t) = &f.tunnel {
+            t.validate(&c)?;
         }
         let cycle = f.mesh.cycle();
         if f.sensor_io.deadline_us >= cycle.us() as u64 {

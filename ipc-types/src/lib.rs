@@ -541,6 +541,13 @@ pub mod names {
         "hexmesh/ctrl/leg/4/command",
         "hexmesh/ctrl/leg/5/command",
     ];
+    /// Every sample service of the mesh, robot/state first.
+    pub fn samples() -> impl Iterator<Item = &'static str> {
+        [ROBOT_STATE, IO_STATS, EST_TERRAIN, TRUTH, OBSTACLES, LOG]
+            .into_iter()
+            .chain(PLAN_LEG)
+            .chain(LEG_COMMAND)
+    }
     /// Event: sensor-io published a new robot state (wakes the cycle).
     pub const EV_STATE: &str = "hexmesh/robot/state/event";
     /// Event: the estimator published a terrain estimate.

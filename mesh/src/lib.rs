@@ -80,8 +80,19 @@ pub fn init_tracing() {
 }
 
 /// The iceoryx2 configuration of a domain: "" is iceoryx2's default, else prefix `iox2_<d>_`.
+/// `HEXMESH_IOX2_ROOT` moves iceoryx2's root directory (default `/tmp/iceoryx2/`), as a
+/// second host has its own.
 pub fn domain_config(domain: &str) -> Result<Config> {
     let mut cfg = Config::default();
+    if let Ok(root) = std::env::var("HEXMESH_IOX2_ROOT") {
+        let mut root = root;
+        if !root.ends_with('/') {
+            root.push('/');
+        }
+        let path = iceoryx2::prelude::Path::new(root.as_bytes())
+            .map_err(|e| anyhow::anyhow!("HEXMESH_IOX2_ROOT `{root}`: {e:?}"))?;
+        cfg.global.set_root_path(&path);
+    }
     if !domain.is_empty() {
         let prefix = format!("iox2_{domain}_");
         cfg.global.prefix = FileName::new(prefix.as_bytes())

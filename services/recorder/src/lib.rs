@@ -56,20 +56,7 @@ impl GapCounter {
     }
 }
 
-/// `*` matches any run of characters, everything else itself.
-pub fn glob_match(glob: &str, s: &str) -> bool {
-    match glob.split_once('*') {
-        None => glob == s,
-        Some((head, rest)) => {
-            let Some(tail) = s.strip_prefix(head) else {
-                return false;
-            };
-            (0..=tail.len())
-                .filter(|i| tail.is_char_boundary(*i))
-                .any(|i| glob_match(rest, &tail[i..]))
-        }
-    }
-}
+pub use hexmesh_config::glob_match;
 
 /// The recorder's counters: on `/hexmesh/recorder/stats` every second, and in its statistics
 /// file at the end.

@@ -192,12 +192,7 @@ pub fn spec_for(service: &str) -> Option<TopicSpec> {
 /// (whatever sensor-io published before a state, the obstacle report of its cycle, is then
 /// seen in the same pass, so the 3D view is drawn from the same samples in every run).
 pub fn mesh_services() -> Vec<&'static str> {
-    [names::ROBOT_STATE, names::IO_STATS, names::EST_TERRAIN]
-        .into_iter()
-        .chain([names::TRUTH, names::OBSTACLES, names::LOG])
-        .chain(names::PLAN_LEG)
-        .chain(names::LEG_COMMAND)
-        .collect()
+    names::samples().collect()
 }
 
 /// One open file: its writer, channels and where it started.

@@ -1,0 +1,371 @@
+//! The mesh seen from a base station over iceoryx2's Zenoh tunnel (`hexmesh-tunnel`): the
+//! control host's mesh in one network namespace, the base station's tunnel and recorder in
+//! another, joined by a veth pair with addresses of 198.18.0.0/15 (reserved for network
+//! tests), two iceoryx2 domains with their own root directories. Where namespaces cannot be
+//! made (not root, no `ip`), the test says so and runs both "hosts" on loopback.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tunnel_bin() -> PathBuf {
+    let b = hexmesh().parent().unwrap().join("hexmesh-tunnel");
+    assert!(
+        b.is_file(),
+        "{} is missing: build it (cargo build --release --workspace, or -p hexmesh-tunnel)",
+        b.display()
+    );
+    b
+}
+
+/// Two hosts: namespaces joined by a veth pair, or (fallback) this host twice.
+struct Hosts {
+    ns: Option<[String; 2]>,
+    veth: String,
+    /// The control host's address as the base station reaches it.
+    control_addr: String,
+}
+
+#[derive(Clone, Copy)]
+enum Host {
+    Control,
+    Base,
+}
+
+impl Hosts {
+    fn new() -> Hosts {
+        let pid = std::process::id();
+        let (a, b) = ((pid >> 6) & 0xff, (pid & 0x3f) * 4);
+        let ns = [format!("hx-ctl-{pid}"), format!("hx-base-{pid}")];
+        let veth = format!("hxc{pid}");
+        let peer = format!("hxb{pid}");
+        let (ctl, base) = (
+            format!("198.18.{a}.{}", b + 1),
+            format!("198.18.{a}.{}", b + 2),
+        );
+        let steps: Vec<Vec<String>> = vec![
+            vec!["netns", "add", &ns[0]],
+            vec!["netns", "add", &ns[1]],
+            vec![
+                "link", "add", &veth, "netns", &ns[0], "type", "veth", "peer", "name", &peer,
+                "netns", &ns[1],
+            ],
+            vec![
+                "-n",
+                &ns[0],
+                "addr",
+                "add",
+                &format!("{ctl}/30"),
+                "dev",
+                &veth,
+            ],
+            vec![
+                "-n",
+                &ns[1],
+                "addr",
+                "add",
+                &format!("{base}/30"),
+                "dev",
+                &peer,
+            ],
+            vec!["-n", &ns[0], "link", "set", &veth, "up"],
+            vec!["-n", &ns[1], "link", "set", &peer, "up"],
+            vec!["-n", &ns[0], "link", "set", "lo", "up"],
+            vec!["-n", &ns[1], "link", "set", "lo", "up"],
+        ]
+        .into_iter()
+        .map(|v| v.into_iter().map(String::from).collect())
+        .collect();
+        let hosts = Hosts {
+            ns: Some(ns.clone()),
+            veth: veth.clone(),
+            control_addr: ctl,
+        };
+        for s in &steps {
+            let out = Command::new("ip").args(s).output();
+            let why = match out {
+                Ok(o) if o.status.success() => continue,
+                Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
+                Err(e) => e.to_string(),
+            };
+            eprintln!(
+                "network namespaces cannot be made here (`ip {}`: {why}): both hosts on loopback, \
+                 the link fault a stopped base-station tunnel",
+                s.join(" ")
+            );
+            drop(hosts);
+            return Hosts {
+                ns: None,
+                veth,
+                control_addr: "127.0.0.1".into(),
+            };
+        }
+        eprintln!(
+            "hosts: namespaces {ns:?}, control host at {}",
+            hosts.control_addr
+        );
+        hosts
+    }
+
+    fn command(&self, host: Host, program: &Path) -> Command {
+        match &self.ns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", &ns[host as usize]]).arg(program);
+                c
+            }
+            None => Command::new(program),
+        }
+    }
+
+    /// Takes the control host's end of the link down (or up).
+    fn link(&self, up: bool, base_tunnel: &Child) {
+        match &self.ns {
+            Some(ns) => {
+                let st = Command::new("ip")
+                    .args(["-n", &ns[0], "link", "set", &self.veth])
+                    .arg(if up { "up" } else { "down" })
+                    .status()
+                    .unwrap();
+                assert!(st.success(), "ip link set {}", self.veth);
+            }
+            None => unsafe {
+                libc::kill(
+                    base_tunnel.id() as i32,
+                    if up { libc::SIGCONT } else { libc::SIGSTOP },
+                );
+            },
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        if let Some(ns) = &self.ns {
+            for n in ns {
+                let _ = Command::new("ip").args(["netns", "del", n]).status();
+            }
+        }
+    }
+}
+
+/// launch.toml's tunnel block, commented out as shipped, switched on and listening on `listen`.
+fn with_tunnel(text: String, listen: &str) -> String {
+    let mut out = Vec::new();
+    let mut on = false;
+    for l in text.lines() {
+        if l == "# [[process]]" {
+            on = true;
+        }
+        if on && (l.starts_with("# ") || l == "#") {
+            let l = l.strip_prefix("# ").unwrap_or("");
+            out.push(if l.starts_with("listen = ") {
+                format!("listen = [\"tcp/{listen}\"]")
+            } else {
+                l.to_string()
+            });
+            if l == "]" {
+                on = false;
+            }
+            continue;
+        }
+        on = false;
+        out.push(l.to_string());
+    }
+    let text = out.join("\n");
+    assert!(text.contains("[tunnel]") && text.contains("binary = \"hexmesh-tunnel\""));
+    text
+}
+
+fn read_json(p: &Path) -> Option<Value> {
+    serde_json::from_slice(&std::fs::read(p).ok()?).ok()
+}
+
+fn topic(v: &Value, t: &str, k: &str) -> u64 {
+    v["topics"][t][k].as_u64().unwrap_or(0)
+}
+
+/// Waits for the first line `hexmesh:ready` of a child's stdout.
+fn wait_ready(c: &mut Child) {
+    let out = c.stdout.take().unwrap();
+    let mut lines = BufReader::new(out).lines();
+    let ready = lines.any(|l| l.map(|l| l.contains("hexmesh:ready")).unwrap_or(false));
+    assert!(ready, "the base station's tunnel came up");
+    // keep draining its stdout so that it never blocks on a full pipe
+    std::thread::spawn(move || for _ in lines {});
+}
+
+/// Children killed when the test ends, passed or not: a base station's tunnel left running
+/// would hold the test's output open.
+struct Reap(Vec<u32>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        for &pid in &self.0 {
+            unsafe {
+                libc::kill(pid as i32, libc::SIGCONT);
+                libc::kill(pid as i32, libc::SIGKILL);
+            }
+        }
+    }
+}
+
+const STATE: &str = "hexmesh/robot/state";
+const TERRAIN: &str = "hexmesh/est/terrain";
+
+/// A realtime run of the mesh with the tunnel on the control host, mirrored into the base
+/// station's domain and recorded there: zero loss in a clean 10 s, a counted gap across a 2 s
+/// link fault, and the base station's recorder resuming without a restart.
+#[test]
+fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
+    let _one = exclusive();
+    let tunnel = tunnel_bin();
+    let hosts = Hosts::new();
+    let zport = 47600 + (std::process::id() % 200) as u16;
+    let listen = format!("{}:{zport}", hosts.control_addr);
+    let mesh = TestMesh::new("tunnel", 47480, |t| with_tunnel(t, &listen));
+    let base_domain = format!("{}_base", mesh.domain);
+    let base_root = mesh.dir.join("base-root");
+    std::fs::create_dir_all(&base_root).unwrap();
+    let base_stats = mesh.dir.join("base.json");
+    let base_rec = mesh.dir.join("base.mcap");
+
+    let mut control = hosts
+        .command(Host::Control, &hexmesh())
+        .arg("launch")
+        .arg(&mesh.launch)
+        .args(["--clock", "realtime", "--duration", "40", "--summary-json"])
+        .arg(mesh.summary_path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut reap = Reap(vec![control.id()]);
+    let mut base = hosts
+        .command(Host::Base, &tunnel)
+        .args(["--base", "--domain", &base_domain])
+        .arg("--connect")
+        .arg(format!("tcp/{listen}"))
+        .arg("--stats")
+        .arg(&base_stats)
+        .env("HEXMESH_IOX2_ROOT", &base_root)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    reap.0.push(base.id());
+    wait_ready(&mut base);
+
+    // the mesh's state arrives at the base station
+    let t0 = Instant::now();
+    let flowing = |v: &Option<Value>| v.as_ref().is_some_and(|v| topic(v, STATE, "received") > 50);
+    while !flowing(&read_json(&base_stats)) && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let a = read_json(&base_stats).expect("the base station's figures");
+    assert!(
+        flowing(&Some(a.clone())),
+        "the mesh's state reached the base station: {a:#}"
+    );
+
+    // the base station records the mirrored services as it would locally
+    let mut rec = hosts
+        .command(Host::Base, &hexmesh())
+        .args([
+            "record",
+            "--domain",
+            &base_domain,
+            "--quiet-s",
+            "0",
+            "--duration",
+            "24",
+        ])
+        .arg("--output")
+        .arg(&base_rec)
+        .env("HEXMESH_IOX2_ROOT", &base_root)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    reap.0.push(rec.id());
+    std::thread::sleep(Duration::from_secs(2));
+
+    // a clean 10 s
+    let a = read_json(&base_stats).unwrap();
+    std::thread::sleep(Duration::from_secs(10));
+    let b = read_json(&base_stats).unwrap();
+    eprintln!("clean 10 s: from {a:#}\nto {b:#}");
+    for t in [STATE, TERRAIN] {
+        let got = topic(&b, t, "received") - topic(&a, t, "received");
+        let lost = topic(&b, t, "lost") - topic(&a, t, "lost");
+        assert_eq!(lost, 0, "{t}: nothing lost in a clean 10 s");
+        assert!(got > 0, "{t}: samples arrived in the clean 10 s");
+    }
+    // every sample of the terrain (1 kHz), 50 Hz of the state (every 20th)
+    let got = topic(&b, TERRAIN, "received") - topic(&a, TERRAIN, "received");
+    assert!(
+        (9000..=11000).contains(&got),
+        "est/terrain at 1 kHz over 10 s: {got}"
+    );
+    let got = topic(&b, STATE, "received") - topic(&a, STATE, "received");
+    assert!(
+        (450..=550).contains(&got),
+        "robot/state at 50 Hz over 10 s: {got}"
+    );
+
+    // the link down for 2 s, then up
+    hosts.link(false, &base);
+    std::thread::sleep(Duration::from_secs(2));
+    hosts.link(true, &base);
+    std::thread::sleep(Duration::from_secs(6));
+    let c = read_json(&base_stats).unwrap();
+    eprintln!("after the link fault: {c:#}");
+    let lost = topic(&c, TERRAIN, "lost") - topic(&b, TERRAIN, "lost");
+    let silence = c["topics"][TERRAIN]["longest_silence_ms"].as_f64().unwrap();
+    assert!(lost > 0, "the fault's samples are counted lost: {lost}");
+    assert!(
+        silence >= 1500.0,
+        "the base station saw the fault: {silence} ms"
+    );
+    let resumed = topic(&c, STATE, "received") - topic(&b, STATE, "received");
+    assert!(
+        resumed > 100,
+        "the state flows again after the fault: {resumed}"
+    );
+
+    // the recorder ran through the fault without a restart, and counted the gap
+    let st = wait_exit(&mut rec, Duration::from_secs(30)).expect("the base recorder ends");
+    assert!(
+        st.success(),
+        "the base station's recording ended cleanly: {st}"
+    );
+    let rv = Command::new(hexmesh())
+        .arg("review")
+        .arg(&base_rec)
+        .output()
+        .unwrap();
+    let review = String::from_utf8_lossy(&rv.stdout);
+    eprintln!("--- review of the base station's recording\n{review}");
+    assert!(
+        rv.status.success(),
+        "hexmesh review reads the base station's recording"
+    );
+    let checked = check_mcap(&base_rec);
+    eprintln!("check_mcap: {checked}");
+
+    let st = wait_exit(&mut control, Duration::from_secs(60)).expect("the mesh ends");
+    assert!(st.success(), "the control host's run: {st}");
+    unsafe { libc::kill(base.id() as i32, libc::SIGTERM) };
+    wait_exit(&mut base, Duration::from_secs(10)).expect("the base tunnel stops on SIGTERM");
+    let s = mesh.summary();
+    eprintln!(
+        "control host: {} cycles, {} deadline misses",
+        s["cycles"], s["deadline_misses"]
+    );
+    drop(hosts);
+}
