@@ -220,7 +220,8 @@ const TERRAIN: &str = "hexmesh/est/terrain";
 
 /// A realtime run of the mesh with the tunnel on the control host, mirrored into the base
 /// station's domain and recorded there: zero loss in a clean 10 s, a counted gap across a 2 s
-/// link fault, and the base station's recorder resuming without a restart.
+/// link fault and across a stopped tunnel, the base station's recorder resuming without a
+/// restart, the mesh running through both.
 #[test]
 fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
     let _one = exclusive();
@@ -239,7 +240,7 @@ fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
         .command(Host::Control, &hexmesh())
         .arg("launch")
         .arg(&mesh.launch)
-        .args(["--clock", "realtime", "--duration", "40", "--summary-json"])
+        .args(["--clock", "realtime", "--duration", "45", "--summary-json"])
         .arg(mesh.summary_path())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
@@ -338,7 +339,44 @@ fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
         "the state flows again after the fault: {resumed}"
     );
 
-    // the recorder ran through the fault without a restart, and counted the gap
+    // the mirrored services, listed on the base station as on the control host
+    let out = Command::new(hexmesh())
+        .args(["nodes", "--services", "--domain", &base_domain])
+        .env("HEXMESH_IOX2_ROOT", &base_root)
+        .output()
+        .unwrap();
+    let listed = String::from_utf8_lossy(&out.stdout);
+    eprintln!("--- hexmesh nodes --services on the base station\n{listed}");
+    for t in [STATE, TERRAIN] {
+        assert!(
+            listed.lines().any(|l| l.starts_with(&format!("{t}\t"))),
+            "{t} is listed"
+        );
+    }
+
+    // the control host's tunnel stopped for 2 s: its relay overflows, the mesh goes on
+    let tunnel_pid = mesh
+        .nodes()
+        .into_iter()
+        .find(|n| n.0 == "tunnel" && n.2 == "alive")
+        .expect("the tunnel's node in the mesh's domain")
+        .1;
+    unsafe { libc::kill(tunnel_pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(2));
+    unsafe { libc::kill(tunnel_pid, libc::SIGCONT) };
+    std::thread::sleep(Duration::from_secs(3));
+    let d = read_json(&base_stats).unwrap();
+    let lost = topic(&d, TERRAIN, "lost") - topic(&c, TERRAIN, "lost");
+    assert!(
+        lost > 0,
+        "a stopped tunnel's samples are counted lost at the base station: {lost}"
+    );
+    assert!(
+        topic(&d, TERRAIN, "received") > topic(&c, TERRAIN, "received") + 1000,
+        "and the terrain flows again"
+    );
+
+    // the recorder ran through the faults without a restart, and counted the gaps
     let st = wait_exit(&mut rec, Duration::from_secs(30)).expect("the base recorder ends");
     assert!(
         st.success(),
@@ -364,8 +402,112 @@ fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
     wait_exit(&mut base, Duration::from_secs(10)).expect("the base tunnel stops on SIGTERM");
     let s = mesh.summary();
     eprintln!(
-        "control host: {} cycles, {} deadline misses",
-        s["cycles"], s["deadline_misses"]
+        "control host: {} cycles, {} deadline misses; the tunnel: {:#}",
+        s["cycles"], s["deadline_misses"], s["tunnel"]
+    );
+    // the relay never held a publisher back: it missed what overflowed while it was stopped
+    let missed = s["tunnel"]["topics"][TERRAIN]["missed"].as_u64().unwrap();
+    assert!(
+        missed > 0,
+        "the stopped relay's subscriber overflowed: {missed}"
+    );
+    let cycles = s["cycles"].as_u64().unwrap();
+    assert_eq!(
+        cycles, 45_000,
+        "the mesh ran its whole duration through the tunnel's faults"
     );
     drop(hosts);
+}
+
+/// Who may connect: the control host's Zenoh asks for a user and password (`zenoh_config`
+/// with `transport.auth.usrpwd`); a base station with the password mirrors the mesh, one with
+/// a wrong password or none gets nothing. On loopback: the refusal is Zenoh's, not the network's.
+#[test]
+fn a_base_station_without_the_password_is_refused() {
+    let _one = exclusive();
+    let tunnel = tunnel_bin();
+    let zport = 47800 + (std::process::id() % 100) as u16;
+    let dir = std::env::temp_dir().join(format!("hexmesh-e2e-tunnel-auth-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let dict = dir.join("credentials.txt");
+    std::fs::write(&dict, "base:field-secret\n").unwrap();
+    let control_cfg = dir.join("control.json5");
+    std::fs::write(
+        &control_cfg,
+        format!(
+            r#"{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
+  transport: {{ auth: {{ usrpwd: {{ user: "robot", password: "robot-secret",
+    dictionary_file: "{}" }} }} }} }}"#,
+            dict.display()
+        ),
+    )
+    .unwrap();
+    let mesh = TestMesh::new("tunnel-auth", 47490, |t| {
+        with_tunnel(t, "127.0.0.1:1").replace(
+            "listen = [\"tcp/127.0.0.1:1\"]",
+            &format!("zenoh_config = \"{}\"", control_cfg.display()),
+        )
+    });
+    let mut control = mesh.spawn(&["--clock", "realtime", "--duration", "14", "--no-record"]);
+    let mut reap = Reap(vec![control.id()]);
+    let mut bases = Vec::new();
+    for (who, password) in [
+        ("good", Some("field-secret")),
+        ("wrong", Some("guess")),
+        ("none", None),
+    ] {
+        let auth = password.map_or(String::new(), |p| {
+            format!(r#"transport: {{ auth: {{ usrpwd: {{ user: "base", password: "{p}" }} }} }},"#)
+        });
+        let cfg = dir.join(format!("base-{who}.json5"));
+        std::fs::write(
+            &cfg,
+            format!(
+                r#"{{ mode: "peer", connect: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }}, {auth} }}"#
+            ),
+        )
+        .unwrap();
+        let stats = dir.join(format!("base-{who}.json"));
+        let mut c = Command::new(&tunnel)
+            .args(["--base", "--domain", &format!("{}_{who}", mesh.domain)])
+            .arg("--zenoh-config")
+            .arg(&cfg)
+            .arg("--stats")
+            .arg(&stats)
+            .env("HEXMESH_IOX2_ROOT", dir.join(format!("root-{who}")))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        reap.0.push(c.id());
+        wait_ready(&mut c);
+        bases.push((who, c, stats));
+    }
+    std::thread::sleep(Duration::from_secs(10));
+    let mut received = Vec::new();
+    for (who, mut c, stats) in bases {
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        wait_exit(&mut c, Duration::from_secs(10)).expect("a base tunnel stops on SIGTERM");
+        let v = read_json(&stats).expect("the base station's figures");
+        let got: u64 = v["topics"].as_object().map_or(0, |t| {
+            t.values()
+                .map(|x| x["received"].as_u64().unwrap_or(0))
+                .sum()
+        });
+        eprintln!("{who}: {got} samples");
+        received.push((who, got));
+    }
+    assert!(
+        received[0].1 > 1000,
+        "the base station with the password mirrors the mesh: {received:?}"
+    );
+    assert_eq!(
+        received[1].1, 0,
+        "a wrong password gets nothing: {received:?}"
+    );
+    assert_eq!(received[2].1, 0, "no password gets nothing: {received:?}");
+    let st = wait_exit(&mut control, Duration::from_secs(30)).expect("the mesh ends");
+    assert!(st.success(), "the control host's run: {st}");
 }
