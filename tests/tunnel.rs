@@ -427,7 +427,10 @@ fn a_base_station_without_the_password_is_refused() {
     let _one = exclusive();
     let tunnel = tunnel_bin();
     let zport = 47800 + (std::process::id() % 100) as u16;
-    let dir = std::env::temp_dir().join(format!("hexmesh-e2e-tunnel-auth-files-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!(
+        "hexmesh-e2e-tunnel-auth-files-{}",
+        std::process::id()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let dict = dir.join("credentials.txt");
     std::fs::write(&dict, "base:field-secret\n").unwrap();

@@ -135,6 +135,44 @@ mod tests {
     }
 
     #[test]
+    fn a_tunnel_that_cannot_work_is_refused() {
+        let c = Check {
+            file: "launch.toml",
+            text: "",
+        };
+        let parse = |t: &str| -> TunnelConfig { toml::from_str(t).unwrap() };
+        let rule = "[[topic]]\nservices = \"hexmesh/*\"\n";
+        let ok = parse(&format!("listen = [\"tcp/0.0.0.0:7447\"]\n{rule}"));
+        assert!(ok.validate(&c).is_ok());
+        for (bad, key) in [
+            (rule.to_string(), "tunnel.listen"),
+            (
+                format!("listen = [\"0.0.0.0:7447\"]\n{rule}"),
+                "tunnel.listen",
+            ),
+            (
+                format!("connect = [\"tcp/host\"]\n{rule}"),
+                "tunnel.connect",
+            ),
+            (
+                format!("listen = [\"tcp/h:1\"]\npoll_ms = 0\n{rule}"),
+                "tunnel.poll_ms",
+            ),
+            (
+                format!("listen = [\"tcp/h:1\"]\n{rule}every = 0\n"),
+                "every",
+            ),
+            (
+                "listen = [\"tcp/h:1\"]\ntopic = []\n".into(),
+                "tunnel.topic",
+            ),
+        ] {
+            let e = parse(&bad).validate(&c).expect_err(&bad).to_string();
+            assert!(e.contains(key), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn first_matching_rule_wins() {
         let t: TunnelConfig = toml::from_str(
             r#"
