@@ -4,6 +4,7 @@
 # (198.18.250.0/30). Paired realtime runs of launch.toml with the tunnel off and on (the shipped
 # block of launch.toml switched on), then one run with the link down for 2 s.
 #   tools/tunnel-bench.sh [PAIRS] [SECONDS]
+# TUNNEL_CPUS=0 pins the tunnel to those CPUs (`cpus = [0]` in its [[process]]).
 # Prints one line per run: deadline misses, the tunnel's CPU, what the base station received.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,6 +45,8 @@ for l in s.split("\n"):
         l = l[2:]
         if l.startswith("listen = "):
             l = 'listen = ["tcp/198.18.250.1:7447"]'
+        if l.startswith('binary = "hexmesh-tunnel"') and os.environ.get("TUNNEL_CPUS"):
+            l += f'\ncpus = [{os.environ["TUNNEL_CPUS"]}]'
         out.append(l)
         on = l != "]"
         continue
@@ -97,7 +100,7 @@ run() { # off|on tag [fault]
     fi
 }
 
-echo "# $(git rev-parse --short HEAD), ${secs} s per run, files in $dir"
+echo "# $(git rev-parse --short HEAD), ${secs} s per run, tunnel on CPUs ${TUNNEL_CPUS:-any}, files in $dir"
 for i in $(seq "$pairs"); do
     run off off-$i
     run on on-$i
