@@ -290,7 +290,7 @@ fn base_station_run(attempt: u16) {
             "--quiet-s",
             "0",
             "--duration",
-            "24",
+            "28",
         ])
         .arg("--output")
         .arg(&base_rec)

@@ -2,7 +2,7 @@
 # The Zenoh tunnel's cost and figures (docs/tunnel.md), as root: the control host's mesh in one
 # network namespace, the base station's tunnel in another, a veth pair between them
 # (198.18.250.0/30). Paired realtime runs of launch.toml with the tunnel off and on (the shipped
-# block of launch.toml switched on), then one run with the link down for 2 s.
+# block of launch.toml switched on), then the link down for 2 s mid-run, tunnel off and on.
 #   tools/tunnel-bench.sh [PAIRS] [SECONDS]
 # TUNNEL_CPUS=0 pins the tunnel to those CPUs (`cpus = [0]` in its [[process]]).
 # Prints one line per run: deadline misses, the tunnel's CPU, what the base station received.
@@ -105,4 +105,5 @@ for i in $(seq "$pairs"); do
     run off off-$i
     run on on-$i
 done
-run on fault fault
+run off fault-off fault
+run on fault-on fault
