@@ -322,6 +322,27 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + 'static>(
         .map_err(|e| anyhow::anyhow!("service {name}: {e:?}"))
 }
 
+/// A subscriber on an existing service (the launcher, or whoever started the mesh, created
+/// it), with the service's largest buffer: the recorder's and the tunnel's taps.
+pub fn existing_subscriber<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &str,
+) -> Result<Sub<T>> {
+    let sn = ServiceName::new(service).map_err(|e| anyhow::anyhow!("{service}: {e:?}"))?;
+    let factory = node
+        .service_builder(&sn)
+        .publish_subscribe::<T>()
+        .user_header::<SampleCount>()
+        .open()
+        .map_err(|e| anyhow::anyhow!("opening service {service}: {e:?}"))?;
+    let buffer = factory.static_config().subscriber_max_buffer_size();
+    factory
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))
+}
+
 /// A publisher on `name`; in lockstep a full subscriber buffer (a recorder behind) is waited
 /// for, bounded.
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(

@@ -22,7 +22,7 @@ use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::{
     names, GroundTruth, IoStats, LegCommand, LegSetpoint, LogLine, Obstacles, RobotState,
-    SampleCount, TerrainEstimate,
+    TerrainEstimate,
 };
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -162,25 +162,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> RelayPort for Relay<T> {
     }
 }
 
-/// A subscriber on an existing service of the mesh, with the service's largest buffer.
-fn open_sub<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    name: &str,
-) -> Result<Sub<T>> {
-    let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("{name}: {e:?}"))?;
-    let factory = node
-        .service_builder(&sn)
-        .publish_subscribe::<T>()
-        .user_header::<SampleCount>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("{name}: {e:?}"))?;
-    let buffer = factory.static_config().subscriber_max_buffer_size();
-    factory
-        .subscriber_builder()
-        .buffer_size(buffer)
-        .create()
-        .map_err(|e| anyhow::anyhow!("subscriber on {name}: {e:?}"))
-}
+use hexmesh_mesh::existing_subscriber as open_sub;
 
 fn relay<T: Debug + ZeroCopySend + Copy + 'static>(
     mesh: &Node<ipc::Service>,

@@ -11,7 +11,6 @@ use clap::Parser;
 use hexmesh_mesh::{create_node, domain_config, Shell, ShellArgs, Sub};
 use hexmesh_robot::RobotModel;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::PortFactory;
 use ipc_types::{
     names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
 };
@@ -159,26 +158,7 @@ fn receive_all<T: Debug + ZeroCopySend + Copy>(
     Ok(n)
 }
 
-/// A subscriber on an existing service (the launcher, or whoever started the mesh, created
-/// it), with the service's largest buffer.
-fn open_sub<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    service: &str,
-) -> Result<Sub<T>> {
-    let sn = ServiceName::new(service).map_err(|e| anyhow::anyhow!("{service}: {e:?}"))?;
-    let factory = node
-        .service_builder(&sn)
-        .publish_subscribe::<T>()
-        .user_header::<ipc_types::SampleCount>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("opening service {service}: {e:?}"))?;
-    let buffer = factory.static_config().subscriber_max_buffer_size();
-    factory
-        .subscriber_builder()
-        .buffer_size(buffer)
-        .create()
-        .map_err(|e| anyhow::anyhow!("subscriber on {service}: {e:?}"))
-}
+use hexmesh_mesh::existing_subscriber as open_sub;
 
 fn topic_tap<T>(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>>
 where
