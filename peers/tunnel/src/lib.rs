@@ -90,14 +90,32 @@ impl Receipt {
     }
 }
 
-/// Latency from publication on the control host to receipt here, us (the two hosts share
-/// CLOCK_MONOTONIC only when they are one machine: the tests' namespaces).
-#[derive(Debug, Clone, Default)]
-pub struct Latencies(Vec<u32>);
+/// Latency from publication on the control host to receipt here, in 100 us bins up to 5 s
+/// (fixed memory however long the base station runs; the two hosts share CLOCK_MONOTONIC
+/// only when they are one machine: the tests' namespaces).
+#[derive(Debug, Clone)]
+pub struct Latencies {
+    bins: Box<[u32]>,
+    count: u64,
+    max_us: u64,
+}
+
+const BIN_US: u64 = 100;
+const BINS: usize = 50_001;
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Latencies {
+            bins: vec![0; BINS].into_boxed_slice(),
+            count: 0,
+            max_us: 0,
+        }
+    }
+}
 
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct LatencySummary {
-    pub count: usize,
+    pub count: u64,
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
@@ -106,24 +124,33 @@ pub struct LatencySummary {
 impl Latencies {
     pub fn add(&mut self, published_ns: u64, now_ns: u64) {
         let us = now_ns.saturating_sub(published_ns) / 1000;
-        self.0.push(us.min(u32::MAX as u64) as u32);
+        let b = ((us / BIN_US) as usize).min(BINS - 1);
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.count += 1;
+        self.max_us = self.max_us.max(us);
     }
 
+    /// Quantiles as the upper edge of their bin (at most the maximum).
     pub fn summary(&self) -> LatencySummary {
-        let mut v = self.0.clone();
-        v.sort_unstable();
         let q = |q: f64| -> f64 {
-            if v.is_empty() {
+            if self.count == 0 {
                 return 0.0;
             }
-            let i = ((v.len() as f64 * q).ceil() as usize).clamp(1, v.len()) - 1;
-            v[i] as f64
+            let want = ((self.count as f64 * q).ceil() as u64).max(1);
+            let mut seen = 0u64;
+            for (i, &c) in self.bins.iter().enumerate() {
+                seen += c as u64;
+                if seen >= want {
+                    return (((i as u64 + 1) * BIN_US).min(self.max_us)) as f64;
+                }
+            }
+            self.max_us as f64
         };
         LatencySummary {
-            count: v.len(),
+            count: self.count,
             p50_us: q(0.5),
             p99_us: q(0.99),
-            max_us: q(1.0),
+            max_us: self.max_us as f64,
         }
     }
 }
@@ -176,15 +203,19 @@ mod tests {
 
     #[test]
     fn latency_quantiles() {
+        // 1.05, 2.05, ..., 100.05 ms: quantiles to their bin's upper edge (100 us)
         let mut l = Latencies::default();
-        for us in 1..=100u64 {
-            l.add(1_000_000, 1_000_000 + us * 1000);
+        for ms in 1..=100u64 {
+            l.add(1_000_000, 1_000_000 + ms * 1_000_000 + 50_000);
         }
         let s = l.summary();
         assert_eq!(
             (s.count, s.p50_us, s.p99_us, s.max_us),
-            (100, 50.0, 99.0, 100.0)
+            (100, 50_100.0, 99_100.0, 100_050.0)
         );
+        // past 5 s: in the last bin, the maximum still exact
+        l.add(0, 7_000_000_000);
+        assert_eq!(l.summary().max_us, 7_000_000.0);
     }
 
     #[test]

@@ -133,6 +133,49 @@ fn spin(link: &mut ZenohLink, discover: bool, t: &mut SpinTimes) {
     t.longest_propagate_us = t.longest_propagate_us.max(t0.elapsed().as_micros() as u64);
 }
 
+/// `$f::<T>($args)` with the sample type `T` of mesh service `$name`.
+macro_rules! by_type {
+    ($name:expr, $f:ident($($a:expr),*)) => {{
+        let n: &str = $name;
+        match n {
+            _ if n == names::ROBOT_STATE => $f::<RobotState>($($a),*),
+            _ if n == names::IO_STATS => $f::<IoStats>($($a),*),
+            _ if n == names::EST_TERRAIN => $f::<TerrainEstimate>($($a),*),
+            _ if n == names::TRUTH => $f::<GroundTruth>($($a),*),
+            _ if n == names::OBSTACLES => $f::<Obstacles>($($a),*),
+            _ if n == names::LOG => $f::<LogLine>($($a),*),
+            _ if names::PLAN_LEG.contains(&n) => $f::<LegSetpoint>($($a),*),
+            _ if names::LEG_COMMAND.contains(&n) => $f::<LegCommand>($($a),*),
+            _ => bail!("{n} is not a sample service of the mesh"),
+        }
+    }};
+}
+
+/// A sample's host time of publication (its header's), ns.
+trait Stamped: Debug + ZeroCopySend + Copy + 'static {
+    fn published_ns(&self) -> u64;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {$(
+        impl Stamped for $t {
+            fn published_ns(&self) -> u64 {
+                self.header.publish_time_ns
+            }
+        }
+    )*};
+}
+stamped!(
+    RobotState,
+    IoStats,
+    TerrainEstimate,
+    GroundTruth,
+    Obstacles,
+    LogLine,
+    LegSetpoint,
+    LegCommand
+);
+
 // ---- control host -------------------------------------------------------------------------
 
 /// One offered service: the mesh's samples in, every n-th out into the export domain.
@@ -188,18 +231,7 @@ fn relay_for(
     name: &str,
     every: u64,
 ) -> Result<Box<dyn RelayPort>> {
-    let (m, e, n) = (mesh, export, name);
-    match name {
-        _ if n == names::ROBOT_STATE => relay::<RobotState>(m, e, s, n, every),
-        _ if n == names::IO_STATS => relay::<IoStats>(m, e, s, n, every),
-        _ if n == names::EST_TERRAIN => relay::<TerrainEstimate>(m, e, s, n, every),
-        _ if n == names::TRUTH => relay::<GroundTruth>(m, e, s, n, every),
-        _ if n == names::OBSTACLES => relay::<Obstacles>(m, e, s, n, every),
-        _ if n == names::LOG => relay::<LogLine>(m, e, s, n, every),
-        _ if names::PLAN_LEG.contains(&n) => relay::<LegSetpoint>(m, e, s, n, every),
-        _ if names::LEG_COMMAND.contains(&n) => relay::<LegCommand>(m, e, s, n, every),
-        _ => bail!("{name} is not a sample service of the mesh"),
-    }
+    by_type!(name, relay(mesh, export, s, name, every))
 }
 
 #[derive(serde::Serialize)]
@@ -345,18 +377,17 @@ trait Tap {
     fn latencies(&self) -> &Latencies;
 }
 
-struct TapOf<T: Debug + ZeroCopySend + Copy + 'static> {
+struct TapOf<T: Stamped> {
     sub: Sub<T>,
-    stamp: fn(&T) -> u64,
     r: Receipt,
     l: Latencies,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Tap for TapOf<T> {
+impl<T: Stamped> Tap for TapOf<T> {
     fn take(&mut self, now_ns: u64) {
         while let Ok(Some(s)) = self.sub.receive() {
             self.r.observe(s.user_header().count, now_ns);
-            self.l.add((self.stamp)(s.payload()), now_ns);
+            self.l.add(s.payload().published_ns(), now_ns);
         }
     }
     fn receipt(&self) -> &Receipt {
@@ -367,37 +398,16 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tap for TapOf<T> {
     }
 }
 
-fn tap<T: Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<ipc::Service>,
-    name: &str,
-    stamp: fn(&T) -> u64,
-) -> Result<Box<dyn Tap>> {
+fn tap<T: Stamped>(node: &Node<ipc::Service>, name: &str) -> Result<Box<dyn Tap>> {
     Ok(Box::new(TapOf {
         sub: open_sub::<T>(node, name)?,
-        stamp,
         r: Receipt::default(),
         l: Latencies::default(),
     }))
 }
 
-fn tap_for(node: &Node<ipc::Service>, n: &str) -> Result<Box<dyn Tap>> {
-    match n {
-        _ if n == names::ROBOT_STATE => tap::<RobotState>(node, n, |v| v.header.publish_time_ns),
-        _ if n == names::IO_STATS => tap::<IoStats>(node, n, |v| v.header.publish_time_ns),
-        _ if n == names::EST_TERRAIN => {
-            tap::<TerrainEstimate>(node, n, |v| v.header.publish_time_ns)
-        }
-        _ if n == names::TRUTH => tap::<GroundTruth>(node, n, |v| v.header.publish_time_ns),
-        _ if n == names::OBSTACLES => tap::<Obstacles>(node, n, |v| v.header.publish_time_ns),
-        _ if n == names::LOG => tap::<LogLine>(node, n, |v| v.header.publish_time_ns),
-        _ if names::PLAN_LEG.contains(&n) => {
-            tap::<LegSetpoint>(node, n, |v| v.header.publish_time_ns)
-        }
-        _ if names::LEG_COMMAND.contains(&n) => {
-            tap::<LegCommand>(node, n, |v| v.header.publish_time_ns)
-        }
-        _ => bail!("{n} is not a sample service of the mesh"),
-    }
+fn tap_for(node: &Node<ipc::Service>, name: &str) -> Result<Box<dyn Tap>> {
+    by_type!(name, tap(node, name))
 }
 
 #[derive(serde::Serialize)]
