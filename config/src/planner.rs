@@ -103,6 +103,17 @@ pub struct TouchdownConfig {
     /// The last part of the six-leg co-support over which the group that swings next hands
     /// its load to the others (its share of the distribution ramps to zero), s.
     pub unload_time_s: f64,
+    /// A foot that still carries more than `lift_force_n` at its planned lift-off stays in
+    /// support, planned no force, while the step waits, at most this long, s; then it swings
+    /// (0: never waits).
+    #[serde(default)]
+    pub lift_wait_s: f64,
+    #[serde(default = "default_lift_force")]
+    pub lift_force_n: f64,
+}
+
+fn default_lift_force() -> f64 {
+    500.0
 }
 
 /// `[planner.posture]`: limits of the posture search and the network that replaces it online.
@@ -250,6 +261,13 @@ impl PlannerConfig {
             c.above(&[
                 ("planner.touchdown.force_n", t.force_n, 0.0, 1e5, "N"),
                 (
+                    "planner.touchdown.lift_force_n",
+                    t.lift_force_n,
+                    0.0,
+                    1e5,
+                    "N",
+                ),
+                (
                     "planner.touchdown.search_speed_m_s",
                     t.search_speed_m_s,
                     0.0,
@@ -257,13 +275,22 @@ impl PlannerConfig {
                     "m/s",
                 ),
             ])?;
-            c.within(&[(
-                "planner.touchdown.search_depth_m",
-                t.search_depth_m,
-                0.0,
-                1.0,
-                "m",
-            )])?;
+            c.within(&[
+                (
+                    "planner.touchdown.search_depth_m",
+                    t.search_depth_m,
+                    0.0,
+                    1.0,
+                    "m",
+                ),
+                (
+                    "planner.touchdown.lift_wait_s",
+                    t.lift_wait_s,
+                    0.0,
+                    10.0,
+                    "s",
+                ),
+            ])?;
             if !(t.unload_time_s >= 0.0 && t.unload_time_s <= self.transition_time_s) {
                 return Err(c.key(
                     "planner.touchdown.unload_time_s",

@@ -23,6 +23,10 @@ pub const SWING_RELAX_S: f64 = 0.1;
 /// A foot that lifted off is off the ground once it carries less than this, N (above the
 /// foot force sensor's noise); until then it is not let down.
 pub const SWING_LOADED_N: f64 = 500.0;
+/// A swing foot carrying less than this is in free motion, N (ten times the foot force
+/// sensor's noise): the inner loop acts only then. Faded in at lift-off while the foot still
+/// touched, the network's learned swing correction pressed it back into the ground.
+pub const SWING_FREE_N: f64 = 200.0;
 
 /// Length of a bin of the inner loop's history, s.
 pub const BIN_S: f64 = 5.0;
@@ -224,8 +228,8 @@ impl LegController {
         if let Some(inner) = &mut self.inner {
             // the inner loop acts in free motion; in contact the joint error is the ground's,
             // which the force loop answers (learning there would wind up against it), so its
-            // correction fades out after touch-down and back in after lift-off
-            let free = sp.phase == phase::SWING;
+            // correction fades out after touch-down and back in once the foot is off the ground
+            let free = sp.phase == phase::SWING && measured < SWING_FREE_N;
             let goal = if free { 1.0 } else { 0.0 };
             self.inner_gain += (goal - self.inner_gain) * (self.dt / INNER_FADE_S);
             let learn = free && self.inner_gain > 0.9;
@@ -407,6 +411,38 @@ mod tests {
         }
         let c = ctrl.imp.correction();
         assert!(c.abs() < 1e-4, "{c} left of {c0}");
+    }
+
+    /// The inner loop's correction fades in only once the lifted foot is off the ground:
+    /// while it still carries load in swing the joints get the force loop's targets alone.
+    #[test]
+    fn the_inner_loop_waits_for_the_foot_to_leave_the_ground() {
+        let (_, mut state, mut sp) = setup();
+        let mut c = cfg();
+        c.inner.enabled = true;
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut ctrl = LegController::new(&c, robot.legs[2], 2, 1);
+        sp.phase = phase::SWING;
+        sp.force_desired = 0.0;
+        // the joints lag their targets: a joint error the PD answers in free motion
+        state.legs[2].q[1] += 0.05;
+        let mut run = |ctrl: &mut LegController, force: f64, n: u64| {
+            state.legs[2].foot_force = force;
+            let mut cmd = LegCommand::default();
+            for k in 0..n {
+                state.header.seq = k;
+                cmd = ctrl.step(&LegInputs {
+                    state: &state,
+                    setpoint: Some(&sp),
+                    stale: false,
+                });
+            }
+            cmd
+        };
+        let on = run(&mut ctrl, 400.0, 200);
+        assert_eq!((on.u_pd, on.u_nn), ([0.0; 3], [0.0; 3]));
+        let off = run(&mut ctrl, 0.0, 200);
+        assert!(off.u_pd[1].abs() > 1e-3, "{:?}", off.u_pd);
     }
 
     /// A support foot pushed sideways past the cone's margin yields along the ground's force,

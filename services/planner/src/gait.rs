@@ -52,6 +52,16 @@ impl Planner {
                 self.touchdowns.early += 1;
             }
         }
+        // a stepping foot still loaded as it lifts (the torso settling onto soft ground)
+        // stands, planned nothing, until it has unloaded; then it swings on
+        let waits = td.lift_wait_s > 0.0 && !descending;
+        for (unloading, &f) in self.unloading.iter_mut().zip(f) {
+            let loaded = waits && f > td.lift_force_n;
+            if loaded && !*unloading {
+                self.touchdowns.lift_waits += 1;
+            }
+            *unloading = loaded;
+        }
     }
 
     pub(crate) fn reposition_end(&self) -> f64 {
@@ -105,13 +115,13 @@ impl Planner {
                     pos: [st[0] + x0 * c, st[1], -rest + lift * l],
                     vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
                     // a foot that met the ground already stands (the touch-down reaction)
-                    phase: if self.rested[leg] {
+                    phase: if self.rested[leg] || self.unloading[leg] {
                         phase::STAND
                     } else {
                         phase::SWING
                     },
                     fixed: None,
-                    share: 1.0,
+                    share: if self.unloading[leg] { 0.0 } else { 1.0 },
                 }
             }
             Stage::Walk if self.rig == Some(leg) => self.rig_step(st, time - self.walk_start()),

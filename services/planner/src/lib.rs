@@ -134,6 +134,8 @@ pub struct Planner {
     held: u64,
     /// Feet that met the ground while repositioning.
     rested: [bool; LEGS],
+    /// Stepping feet still loaded as they lift while repositioning.
+    unloading: [bool; LEGS],
     /// The friction cones' counts.
     pub cones: ConeStats,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
@@ -212,6 +214,7 @@ impl Planner {
             touchdowns: Touchdowns::default(),
             held: 0,
             rested: [false; LEGS],
+            unloading: [false; LEGS],
             cones: ConeStats::default(),
             pose: [0.0; 3],
         }
@@ -327,12 +330,12 @@ impl Planner {
             let tau = inp.cycle.saturating_sub(start + self.held);
             let mut w = self.walk_at(tau / step, inp.yaw);
             let mut s = self.cfg.cycle.time_s(tau % step);
-            let waiting = match inp.foot_force {
-                Some(f) => self.touch_down(&mut w, tau % step, &f),
-                None => false,
-            };
-            if waiting {
-                s = self.swing_time;
+            let held = inp
+                .foot_force
+                .and_then(|f| self.touch_down(&mut w, tau % step, &f));
+            let waiting = held.is_some();
+            if let Some(h) = held {
+                s = h;
             }
             self.walk = Some(w);
             self.pose = Self::pose_at(&w, s, inp.yaw);
@@ -1010,10 +1013,81 @@ mod tests {
                 search_speed_m_s: 0.05,
                 search_depth_m: 0.1,
                 unload_time_s: 0.25,
+                lift_wait_s: 1.0,
+                lift_force_n: 500.0,
             }),
             ..cfg()
         };
         Planner::new(&c, &robot)
+    }
+
+    /// The first group's feet measure their asked force through a first-order lag `tau` s
+    /// (slow soft ground; infinite: they never unload), the others what they were asked: at
+    /// the walk's first lift-off the group stays in support, planned nothing, and every foot
+    /// holds still while the step waits; it lifts off once both carry less than 500 N, or
+    /// after the 1 s limit. Returns the cycle of lift-off past the planned one, the counts.
+    fn lift_off_over(tau: f64) -> (u64, Touchdowns) {
+        let mut p = reacting();
+        let start = p.cfg.cycle.cycles(p.walk_start());
+        let g = PAIRS[0];
+        let mut f = [0.0; LEGS];
+        let mut last: Option<[LegSetpoint; LEGS]> = None;
+        let mut lifted = None;
+        for k in 0..start + 2000 {
+            let sp = p.step(&PlannerInputs {
+                cycle: k,
+                foot_force: Some(f),
+                ..Default::default()
+            });
+            let loaded = g.iter().any(|&l| f[l] > 500.0);
+            if k >= start && lifted.is_none() {
+                if g.iter().all(|&l| sp[l].phase == phase::SWING) {
+                    lifted = Some(k - start);
+                } else {
+                    assert!(loaded, "{k}: waits only for a loaded foot");
+                    for l in g {
+                        assert_eq!(sp[l].phase, phase::SUPPORT, "{k}");
+                        assert_eq!(sp[l].force_desired, 0.0, "{k}");
+                    }
+                    let l = last.unwrap();
+                    for j in 0..LEGS {
+                        assert_eq!(sp[j].foot_pos, l[j].foot_pos, "{k} leg {j}");
+                    }
+                }
+            }
+            for l in 0..LEGS {
+                let asked = sp[l].force_desired;
+                f[l] = if sp[l].phase == phase::SWING {
+                    0.0
+                } else if !g.contains(&l) {
+                    asked
+                } else if k < start - 250 {
+                    3000.0
+                } else {
+                    // the handover and after: the force follows the asked one, lagging
+                    f[l] + (asked - f[l]) * (1e-3 / tau)
+                };
+            }
+            last = Some(sp);
+        }
+        (lifted.expect("lifted off"), p.touchdowns)
+    }
+
+    #[test]
+    fn a_foot_still_loaded_at_lift_off_stays_in_support_while_the_step_waits() {
+        // 3 kN from the handover's start, lagging 0.5 s: below 500 N after about 0.5 ln 6
+        // = 0.9 s, 0.65 s past the planned lift-off, within the 1 s limit
+        let (waited, n) = lift_off_over(0.5);
+        assert!((600..1000).contains(&waited), "waited {waited}");
+        assert_eq!((n.lift_waits, n.lift_exhausted), (2, 0));
+        // never unloading: the step goes on after the limit
+        let (waited, n) = lift_off_over(f64::INFINITY);
+        assert!(waited.abs_diff(1000) <= 2, "waited {waited}");
+        assert_eq!((n.lift_waits, n.lift_exhausted), (2, 2));
+        // unloaded in time: no wait
+        let (waited, n) = lift_off_over(0.005);
+        assert!(waited <= 1, "waited {waited}");
+        assert_eq!((n.lift_waits, n.lift_exhausted), (0, 0));
     }
 
     /// The walk's first `n` cycles over ground of 1e6 N/m: a swinging LF meets it at torso z
@@ -1150,6 +1224,37 @@ mod tests {
                 (1, exhausted)
             );
         }
+    }
+
+    /// Repositioning on soft ground: a stepping foot loaded by the torso settling onto it as
+    /// it lifts stands, planned nothing, until it carries under 500 N; then it steps on.
+    #[test]
+    fn a_stepping_foot_loaded_while_repositioning_stands_until_unloaded() {
+        let mut p = reacting();
+        let (stepping, unloads) = (0, 300);
+        let mut phases = Vec::new();
+        for k in 0..600u64 {
+            let mut f = [0.0; LEGS];
+            f[stepping] = if (20..unloads).contains(&k) {
+                3000.0
+            } else {
+                0.0
+            };
+            let sp = p.step(&PlannerInputs {
+                cycle: k,
+                foot_force: Some(f),
+                ..Default::default()
+            });
+            phases.push((sp[stepping].phase, sp[stepping].force_desired));
+        }
+        assert!(phases[..20].iter().all(|&(ph, _)| ph == phase::SWING));
+        assert!(phases[20..unloads as usize]
+            .iter()
+            .all(|&(ph, f)| ph == phase::STAND && f == 0.0));
+        assert!(phases[unloads as usize..]
+            .iter()
+            .all(|&(ph, _)| ph == phase::SWING));
+        assert_eq!(p.touchdowns.lift_waits, 1);
     }
 
     /// The last quarter second of the co-support hands the next group's load to the other

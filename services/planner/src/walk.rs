@@ -73,6 +73,12 @@ pub(crate) struct Walk {
     pub(crate) height: [f64; LEGS],
     /// Time the step has waited at its planned touch-down for a foot searching down, s.
     pub(crate) searched: f64,
+    /// Time the step has waited at its planned lift-off for the swing group to unload, s.
+    pub(crate) lift_waited: f64,
+    /// The step waits now for its swing group to unload (they stay in support).
+    pub(crate) unloading: bool,
+    /// The swing group has lifted off: the step went on from its lift-off.
+    pub(crate) lifted: bool,
 }
 
 /// A swinging foot that met the ground.
@@ -95,6 +101,12 @@ pub struct Touchdowns {
     pub searched: u64,
     /// Searches that reached the depth limit without ground (the step then went on).
     pub exhausted: u64,
+    /// Feet still loaded at their planned lift-off, for which the step waited.
+    #[serde(default)]
+    pub lift_waits: u64,
+    /// Waits that reached `lift_wait_s` with the foot still loaded (it then swung).
+    #[serde(default)]
+    pub lift_exhausted: u64,
 }
 
 impl Planner {
@@ -157,6 +169,9 @@ impl Planner {
             landed: [None; LEGS],
             height: [0.0; LEGS],
             searched: 0.0,
+            lift_waited: 0.0,
+            unloading: false,
+            lifted: false,
         };
         match w.swing {
             Some(g) => {
@@ -222,6 +237,17 @@ impl Planner {
         // the end of the co-support: the group that swings next hands its load over and the
         // feet that landed share it (no fixed force)
         let handover = w.swing.and(self.handover(t - s));
+        if w.swing == Some(self.pair_of[leg]) && w.unloading {
+            // still loaded at its lift-off: in support, planned no force, the step waiting
+            let (p, _) = tw.flow(w.anchor[leg], s);
+            return FootPlan {
+                pos: [p[0], p[1], st_z],
+                vel: [0.0; 3],
+                phase: phase::SUPPORT,
+                fixed: None,
+                share: 0.0,
+            };
+        }
         if w.swing == Some(self.pair_of[leg]) {
             let landed = w.landed[leg].filter(|d| s >= d.s);
             if landed.is_none() && s < self.swing_time {
@@ -296,14 +322,36 @@ impl Planner {
     }
 
     /// The touch-down reaction `sc` cycles into the walk's step, on the measured foot forces
-    /// `f`: a descending swing foot carrying more than the threshold lands where it is planned
-    /// now; past the planned touch-down a foot without it searches downward while the step
-    /// waits, down to the depth limit. True while the step waits (its time held at touch-down).
-    pub(crate) fn touch_down(&mut self, w: &mut Walk, sc: u64, f: &[f64; LEGS]) -> bool {
+    /// `f`: at the step's start, a foot of the swing group still carrying more than the
+    /// threshold stays in support while the step waits, up to `lift_wait_s`; a descending
+    /// swing foot carrying more than it lands where it is planned now; past the planned
+    /// touch-down a foot without it searches downward while the step waits, down to the depth
+    /// limit. While the step waits, the time it is held at (lift-off or touch-down), s.
+    pub(crate) fn touch_down(&mut self, w: &mut Walk, sc: u64, f: &[f64; LEGS]) -> Option<f64> {
         let (Some(td), Some(g)) = (self.cfg.touchdown.as_ref(), w.swing) else {
-            return false;
+            return None;
         };
         let (force_n, depth) = (td.force_n, td.search_depth_m);
+        if !w.lifted {
+            let loaded = (0..LEGS).filter(|&l| self.pair_of[l] == g && f[l] > td.lift_force_n);
+            let n = loaded.count() as u64;
+            let waited_out = w.lift_waited >= td.lift_wait_s;
+            if n > 0 && !waited_out {
+                if !w.unloading {
+                    self.touchdowns.lift_waits += n;
+                }
+                w.unloading = true;
+                self.held += sc;
+                w.lift_waited += self.cfg.cycle.time_s(sc);
+                return Some(0.0);
+            }
+            if n > 0 && w.unloading {
+                self.touchdowns.lift_exhausted += n;
+            }
+            w.unloading = false;
+            w.lifted = true;
+            return None;
+        }
         let at = self.cfg.cycle.cycles(self.swing_time);
         let swinging = |w: &Walk, l: usize| self.pair_of[l] == g && w.landed[l].is_none();
         let pending = (0..LEGS).filter(|&l| swinging(w, l)).count() as u64;
@@ -342,7 +390,7 @@ impl Planner {
             };
             w.landed[l] = Some(Landed { s, xy, dz });
         }
-        waiting
+        waiting.then_some(self.swing_time)
     }
 
     /// The share a leg handing its load over keeps `to_end` s before the end of the handover
