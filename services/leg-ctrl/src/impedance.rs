@@ -128,15 +128,18 @@ impl Impedance {
 
     /// Swing: no force tracking; the correction returns to zero with time constant `tau`,
     /// the adaptation is frozen. A foot the force loop left above its plan (c < 0) is let down
-    /// no faster than the plan lifts it (`rise`, m this cycle): lift-off never presses the
-    /// ground again. A foot still on the ground after lift-off (`loaded`) is not let down at
-    /// all, whichever way the plan moves (in the torso frame a pitched torso's plan can dip).
+    /// at half the rate the plan lifts it (`rise`, m this cycle): lift-off never presses the
+    /// ground again. A foot still on the ground after lift-off (`loaded`) keeps its
+    /// correction and rises with the plan; it is never let down, whichever way the plan moves
+    /// (in the torso frame a pitched torso's plan can dip).
     pub fn relax(&mut self, tau: f64, dt: f64, rise: f64, loaded: bool) -> f64 {
         let relaxed = self.c * (1.0 - (dt / tau).min(1.0));
         self.c = if loaded {
-            relaxed.min(self.c + rise)
+            self.c.min(relaxed) + rise.min(0.0)
         } else if self.c < 0.0 {
-            relaxed.min(self.c + rise.max(0.0))
+            // half the plan's rise goes to the correction: the foot still rises, clear of
+            // a ground the torso's own motion may press it back onto
+            relaxed.min(self.c + 0.5 * rise.max(0.0))
         } else {
             relaxed
         }

@@ -20,12 +20,10 @@ use nalgebra::Vector3;
 
 /// Time constant of the correction's return to zero in swing, s.
 pub const SWING_RELAX_S: f64 = 0.1;
-/// A foot that lifted off is off the ground once it carries less than this, N (above the
-/// foot force sensor's noise); until then it is not let down.
-pub const SWING_LOADED_N: f64 = 500.0;
-/// A swing foot carrying less than this is in free motion, N (ten times the foot force
-/// sensor's noise): the inner loop acts only then. Faded in at lift-off while the foot still
-/// touched, the network's learned swing correction pressed it back into the ground.
+/// A swing foot carrying less than this is off the ground, N (ten times the foot force
+/// sensor's noise). Until a lifted foot first gets there it keeps its correction and rises
+/// with the plan. The inner loop acts only below it: faded in at lift-off while the foot
+/// still touched, the network's learned swing correction pressed it back into the ground.
 pub const SWING_FREE_N: f64 = 200.0;
 
 /// Length of a bin of the inner loop's history, s.
@@ -191,7 +189,7 @@ impl LegController {
         if sp.phase == phase::SWING && self.last_phase != phase::SWING {
             self.lifting = true;
         }
-        if sp.phase != phase::SWING || measured < SWING_LOADED_N {
+        if sp.phase != phase::SWING || measured < SWING_FREE_N {
             self.lifting = false;
         }
         self.last_phase = sp.phase;
@@ -373,8 +371,9 @@ mod tests {
     }
 
     /// The force loop lifted the foot to unload it before lift-off (too much force measured):
-    /// in swing the correction goes no faster than the plan rises, so the commanded foot never
-    /// moves down; once the plan rises fast it is gone.
+    /// in swing, while the foot still carries load, the correction is kept and the foot rises
+    /// with the plan; once unloaded the correction goes no faster than the plan rises, so the
+    /// commanded foot never moves down; by the top of the lift it is gone.
     #[test]
     fn lift_off_never_presses_the_foot_back_down() {
         let (mut ctrl, mut state, mut sp) = setup();
@@ -392,7 +391,12 @@ mod tests {
         let z0 = sp.foot_pos[2];
         let mut last = ctrl.leg.fk(&ctrl.last_q.unwrap()).z;
         sp.phase = phase::SWING;
-        for n in 0..1000u64 {
+        for n in 0..1250u64 {
+            if n == 300 {
+                // loaded so far: the correction kept, the foot risen with the plan
+                assert_eq!(ctrl.imp.correction(), c0);
+                state.legs[2].foot_force = 0.0;
+            }
             // the swing's lift: slow at first (a cycloid), 0.3 m over 1.25 s
             let u = n as f64 / 1250.0;
             let (l, dl) = crate::tests::cycloid(u);

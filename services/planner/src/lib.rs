@@ -1049,10 +1049,24 @@ mod tests {
                         assert_eq!(sp[l].phase, phase::SUPPORT, "{k}");
                         assert_eq!(sp[l].force_desired, 0.0, "{k}");
                     }
+                    // the others hold still, the group rises at the search speed
                     let l = last.unwrap();
                     for j in 0..LEGS {
-                        assert_eq!(sp[j].foot_pos, l[j].foot_pos, "{k} leg {j}");
+                        let mut want = l[j].foot_pos;
+                        if g.contains(&j) && k > start {
+                            want[2] += 0.05e-3;
+                        }
+                        for i in 0..3 {
+                            assert!((sp[j].foot_pos[i] - want[i]).abs() < 1e-9, "{k} leg {j}");
+                        }
                     }
+                }
+            }
+            if lifted == Some(k - start) {
+                // the swing starts from where the wait left the foot
+                let l = last.unwrap();
+                for j in g {
+                    assert!((sp[j].foot_pos[2] - l[j].foot_pos[2]).abs() < 1e-4, "{k}");
                 }
             }
             for l in 0..LEGS {

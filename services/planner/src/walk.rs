@@ -237,12 +237,20 @@ impl Planner {
         // the end of the co-support: the group that swings next hands its load over and the
         // feet that landed share it (no fixed force)
         let handover = w.swing.and(self.handover(t - s));
+        let search = self
+            .cfg
+            .touchdown
+            .as_ref()
+            .map_or(0.0, |t| t.search_speed_m_s);
+        // how far the swing group rose while the step waited for it to unload
+        let risen = search * w.lift_waited;
         if w.swing == Some(self.pair_of[leg]) && w.unloading {
-            // still loaded at its lift-off: in support, planned no force, the step waiting
+            // still loaded at its lift-off: in support, planned no force, rising at the search
+            // speed while the step waits
             let (p, _) = tw.flow(w.anchor[leg], s);
             return FootPlan {
-                pos: [p[0], p[1], st_z],
-                vel: [0.0; 3],
+                pos: [p[0], p[1], st_z + risen],
+                vel: [0.0, 0.0, search],
                 phase: phase::SUPPORT,
                 fixed: None,
                 share: 0.0,
@@ -260,11 +268,16 @@ impl Planner {
                 let rel = tw.turn(d, s);
                 let k = dc / self.swing_time;
                 return FootPlan {
-                    pos: [p[0], p[1], st_z + self.cfg.lift_height * l],
+                    // from where the lift-off wait left it, down to the planned touch-down
+                    pos: [
+                        p[0],
+                        p[1],
+                        st_z + self.cfg.lift_height * l + risen * (1.0 - c),
+                    ],
                     vel: [
                         gv[0] + rel[0] * k,
                         gv[1] + rel[1] * k,
-                        self.cfg.lift_height * dl / self.swing_time,
+                        (self.cfg.lift_height * dl - risen * dc) / self.swing_time,
                     ],
                     phase: phase::SWING,
                     fixed: None,
@@ -381,7 +394,11 @@ impl Planner {
                 let (q0, q1) = (w.anchor[l], w.target[l]);
                 let c = trajectory::cycloid(u).0;
                 let xy = [q0[0] + (q1[0] - q0[0]) * c, q0[1] + (q1[1] - q0[1]) * c];
-                (xy, self.cfg.lift_height * trajectory::lift(u).0)
+                let risen = td.search_speed_m_s * w.lift_waited;
+                (
+                    xy,
+                    self.cfg.lift_height * trajectory::lift(u).0 + risen * (1.0 - c),
+                )
             } else {
                 if !found {
                     self.touchdowns.exhausted += 1;
