@@ -503,18 +503,16 @@ fn hard_ground_shows_no_phantom_sinkage() {
             serde_json::from_slice(&std::fs::read(&review).unwrap()).unwrap();
         let feet = &r["feet"];
         println!("{terrain}: feet {feet}");
-        // issue 20's swing target on every ground (the lift-off wait), its drag target on
-        // the hard ones (foam's patch edge still drags: docs/results/2026-12-22-lift-off.md)
+        // issue 20's swing and drag targets: at most 50 swing foot-cycles over 2 kN, no
+        // stance dragged over 2 cm (docs/results/2026-12-22-lift-off.md)
         assert!(
             feet["swing_loaded"].as_u64().unwrap() <= 50,
             "{terrain}: {feet}"
         );
-        if terrain != "foam-patch" {
-            assert!(
-                feet["max_travel_m"].as_f64().unwrap() <= 0.02,
-                "{terrain}: {feet}"
-            );
-        }
+        assert!(
+            feet["max_travel_m"].as_f64().unwrap() <= 0.02,
+            "{terrain}: {feet}"
+        );
         // loaded support feet off the friction limit (issue 20's 0.5 %, met on these three:
         // docs/results/2026-12-21-friction.md)
         let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;

@@ -1056,8 +1056,8 @@ mod tests {
                         if g.contains(&j) && k > start {
                             want[2] += 0.05e-3;
                         }
-                        for i in 0..3 {
-                            assert!((sp[j].foot_pos[i] - want[i]).abs() < 1e-9, "{k} leg {j}");
+                        for (got, want) in sp[j].foot_pos.iter().zip(want) {
+                            assert!((got - want).abs() < 1e-9, "{k} leg {j}");
                         }
                     }
                 }
