@@ -305,6 +305,26 @@ impl Planner {
         floors
     }
 
+    /// The mean estimated sinkage of the feet that stay down in step `w`, m (0 without an
+    /// estimate; at most 0.1 m).
+    fn support_sinkage(&self, w: &Walk, terrain: Option<&TerrainEstimate>) -> f64 {
+        let Some(t) = terrain.filter(|t| t.plane_valid == 1) else {
+            return 0.0;
+        };
+        let (mut sum, mut n) = (0.0, 0.0);
+        for l in (0..LEGS).filter(|&l| w.swing != Some(self.pair_of[l])) {
+            if t.sinkage[l].is_finite() {
+                sum += t.sinkage[l];
+                n += 1.0;
+            }
+        }
+        if n > 0.0 {
+            (sum / n).clamp(0.0, 0.1)
+        } else {
+            0.0
+        }
+    }
+
     /// Support time of each foot per gait cycle, s.
     fn support_time(&self) -> f64 {
         self.groups as f64 * self.cfg.step_time_s - self.swing_time
@@ -329,6 +349,9 @@ impl Planner {
             let step = self.cfg.cycle.cycles(self.cfg.step_time_s).max(1);
             let tau = inp.cycle.saturating_sub(start + self.held);
             let mut w = self.walk_at(tau / step, inp.yaw);
+            if tau % step == 0 {
+                w.sink = self.support_sinkage(&w, inp.terrain);
+            }
             let mut s = self.cfg.cycle.time_s(tau % step);
             let held = inp
                 .foot_force
@@ -1238,6 +1261,37 @@ mod tests {
                 (1, exhausted)
             );
         }
+    }
+
+    /// The swing lands on the ground before it sinks: with the support feet estimated 3 cm
+    /// sunk, the first group's planned touch-down is 3 cm above the plane they stand on, and
+    /// its plan stays continuous.
+    #[test]
+    fn the_swing_lands_above_the_sunk_support_feet() {
+        let touchdown_z = |sink: f64| {
+            let mut p = reacting();
+            let mut est = sloped(0.0);
+            est.sinkage = [sink; LEGS];
+            let start = p.cfg.cycle.cycles(p.walk_start());
+            let planned = start + p.cfg.cycle.cycles(p.swing_time);
+            let (mut last, mut z) = (None::<[f64; 3]>, 0.0);
+            for k in 0..planned {
+                let sp = p.step(&PlannerInputs {
+                    cycle: k,
+                    terrain: Some(&est),
+                    ..Default::default()
+                });
+                let lf = sp[PAIRS[0][0]].foot_pos;
+                if let Some(q) = last.filter(|_| k > start) {
+                    let d = Vector3::from(lf) - Vector3::from(q);
+                    assert!(d.norm() < 2e-3, "{k}: jumps {d:?}");
+                }
+                (last, z) = (Some(lf), lf[2]);
+            }
+            z
+        };
+        let dz = touchdown_z(0.03) - touchdown_z(0.0);
+        assert!((dz - 0.03).abs() < 1e-4, "{dz}");
     }
 
     /// Repositioning on soft ground: a stepping foot loaded by the torso settling onto it as

@@ -79,6 +79,9 @@ pub(crate) struct Walk {
     pub(crate) unloading: bool,
     /// The swing group has lifted off: the step went on from its lift-off.
     pub(crate) lifted: bool,
+    /// How far the support feet had sunk at the step's start, m: the swing lands on the ground
+    /// before it sinks, this much above the plane the feet stand on.
+    pub(crate) sink: f64,
 }
 
 /// A swinging foot that met the ground.
@@ -172,6 +175,7 @@ impl Planner {
             lift_waited: 0.0,
             unloading: false,
             lifted: false,
+            sink: 0.0,
         };
         match w.swing {
             Some(g) => {
@@ -269,15 +273,16 @@ impl Planner {
                 let k = dc / self.swing_time;
                 return FootPlan {
                     // from where the lift-off wait left it, down to the planned touch-down
+                    // down to the ground before it sinks
                     pos: [
                         p[0],
                         p[1],
-                        st_z + self.cfg.lift_height * l + risen * (1.0 - c),
+                        st_z + self.cfg.lift_height * l + risen * (1.0 - c) + w.sink * c,
                     ],
                     vel: [
                         gv[0] + rel[0] * k,
                         gv[1] + rel[1] * k,
-                        (self.cfg.lift_height * dl - risen * dc) / self.swing_time,
+                        (self.cfg.lift_height * dl + (w.sink - risen) * dc) / self.swing_time,
                     ],
                     phase: phase::SWING,
                     fixed: None,
@@ -288,7 +293,7 @@ impl Planner {
             // below it while the step waits)
             let (xy, dz) = match landed {
                 Some(d) => (d.xy, d.dz),
-                None => (w.target[leg], -self.search_depth(w.searched)),
+                None => (w.target[leg], w.sink - self.search_depth(w.searched)),
             };
             let (p, v) = tw.flow(xy, s);
             // still in the air: searching, position-controlled, carrying nothing, while the
@@ -397,13 +402,13 @@ impl Planner {
                 let risen = td.search_speed_m_s * w.lift_waited;
                 (
                     xy,
-                    self.cfg.lift_height * trajectory::lift(u).0 + risen * (1.0 - c),
+                    self.cfg.lift_height * trajectory::lift(u).0 + risen * (1.0 - c) + w.sink * c,
                 )
             } else {
                 if !found {
                     self.touchdowns.exhausted += 1;
                 }
-                (w.target[l], -self.search_depth(w.searched))
+                (w.target[l], w.sink - self.search_depth(w.searched))
             };
             w.landed[l] = Some(Landed { s, xy, dz });
         }
