@@ -349,7 +349,7 @@ impl Planner {
             let step = self.cfg.cycle.cycles(self.cfg.step_time_s).max(1);
             let tau = inp.cycle.saturating_sub(start + self.held);
             let mut w = self.walk_at(tau / step, inp.yaw);
-            if tau % step == 0 {
+            if tau.is_multiple_of(step) {
                 w.sink = self.support_sinkage(&w, inp.terrain);
             }
             let mut s = self.cfg.cycle.time_s(tau % step);
