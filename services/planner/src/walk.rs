@@ -246,8 +246,7 @@ impl Planner {
             .touchdown
             .as_ref()
             .map_or(0.0, |t| t.search_speed_m_s);
-        // how far the swing group rose while the step waited for it to unload
-        let risen = search * w.lift_waited;
+        let risen = self.risen(w);
         if w.swing == Some(self.pair_of[leg]) && w.unloading {
             // still loaded at its lift-off: in support, planned no force, rising at the search
             // speed while the step waits
@@ -399,10 +398,11 @@ impl Planner {
                 let (q0, q1) = (w.anchor[l], w.target[l]);
                 let c = trajectory::cycloid(u).0;
                 let xy = [q0[0] + (q1[0] - q0[0]) * c, q0[1] + (q1[1] - q0[1]) * c];
-                let risen = td.search_speed_m_s * w.lift_waited;
                 (
                     xy,
-                    self.cfg.lift_height * trajectory::lift(u).0 + risen * (1.0 - c) + w.sink * c,
+                    self.cfg.lift_height * trajectory::lift(u).0
+                        + self.risen(w) * (1.0 - c)
+                        + w.sink * c,
                 )
             } else {
                 if !found {
@@ -420,6 +420,14 @@ impl Planner {
     pub(crate) fn handover(&self, to_end: f64) -> Option<f64> {
         let unload = self.cfg.touchdown.as_ref().map_or(0.0, |t| t.unload_time_s);
         (unload > 0.0 && to_end <= unload).then(|| (to_end / unload).clamp(0.0, 1.0))
+    }
+
+    /// How far the swing group rose while the step waited for it to unload, m.
+    pub(crate) fn risen(&self, w: &Walk) -> f64 {
+        self.cfg
+            .touchdown
+            .as_ref()
+            .map_or(0.0, |td| td.search_speed_m_s * w.lift_waited)
     }
 
     /// How far a foot searching for the ground has gone below its planned touch-down after
