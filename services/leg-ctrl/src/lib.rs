@@ -209,7 +209,7 @@ impl LegController {
             self.stats.force_err_sq_sum += e * e;
             self.stats.max_abs_force_err = self.stats.max_abs_force_err.max(e.abs());
         }
-        self.yield_at_the_cone(sp.phase, &me.foot_force_xyz);
+        self.yield_at_the_cone(sp.phase, &me.foot_force_xyz, sp.foot_vel[2] * self.dt);
         let [yx, yy] = self.yield_xy;
         let foot = Vector3::from(sp.foot_pos) + Vector3::new(yx, yy, -c);
         let q = match self.leg.ik(&foot) {
@@ -276,13 +276,20 @@ impl LegController {
 
     /// The foot's yield at the friction cone: in contact, a tangential force past the margin
     /// moves the target along it (the ground pushes the foot that way; the leg stops pushing
-    /// back), bounded per stance; in swing the yield fades like the correction.
-    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3]) {
+    /// back), bounded per stance. In swing the yield is kept while the foot still touches,
+    /// then fades like the correction, by at most half the plan's `rise` (m this cycle): a
+    /// foot just off a slope is not swept back along it.
+    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64) {
         let Some(sl) = &self.slip else {
             return;
         };
         if ph == phase::SWING {
-            let k = 1.0 - (self.dt / SWING_RELAX_S).min(1.0);
+            let n = self.yield_xy[0].hypot(self.yield_xy[1]);
+            if self.lifting || n == 0.0 {
+                return;
+            }
+            let back = (n * (self.dt / SWING_RELAX_S).min(1.0)).min(0.5 * rise.max(0.0));
+            let k = (n - back) / n;
             self.yield_xy = self.yield_xy.map(|v| v * k);
             return;
         }
@@ -493,10 +500,20 @@ mod tests {
         run(&mut ctrl, &sp, [0.0, -3000.0, 5000.0], 5000);
         assert!((foot(&ctrl).y - (sp.foot_pos[1] - 0.01)).abs() < 1e-6);
         assert_eq!(ctrl.stats().slip_cycles, 5100);
-        // swing: it fades
+        // swing, the foot still on the ground: kept
         sp.phase = phase::SWING;
+        let y = |ctrl: &LegController| foot(ctrl).y - sp.foot_pos[1];
+        run(&mut ctrl, &sp, [0.0, -300.0, 1000.0], 200);
+        assert!((y(&ctrl) + 0.01).abs() < 1e-6, "{}", y(&ctrl));
+        // off the ground, the plan not rising: kept (never swept along the ground)
+        run(&mut ctrl, &sp, [0.0; 3], 200);
+        assert!((y(&ctrl) + 0.01).abs() < 1e-6, "{}", y(&ctrl));
+        // the plan rising at 0.1 m/s: back at half that, 1 cm in 0.2 s
+        sp.foot_vel[2] = 0.1;
+        run(&mut ctrl, &sp, [0.0; 3], 100);
+        assert!((y(&ctrl) + 0.005).abs() < 1e-6, "{}", y(&ctrl));
         run(&mut ctrl, &sp, [0.0; 3], 1000);
-        assert!((foot(&ctrl).y - sp.foot_pos[1]).abs() < 1e-6);
+        assert!(y(&ctrl).abs() < 1e-6, "{}", y(&ctrl));
     }
 
     fn cycloid(u: f64) -> (f64, f64) {
