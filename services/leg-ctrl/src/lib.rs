@@ -293,9 +293,11 @@ impl LegController {
             self.yield_xy = self.yield_xy.map(|v| v * k);
             return;
         }
+        // a foot under SWING_FREE_N carries nothing to yield for: its reading is the
+        // sensor's noise, which would walk the target along the ground
         let f_t = f[0].hypot(f[1]);
         let excess = f_t - sl.margin * sl.mu_min * f[2].max(0.0);
-        if excess <= 0.0 || !excess.is_finite() {
+        if f[2] < SWING_FREE_N || excess <= 0.0 || !excess.is_finite() {
             return;
         }
         let step = excess / sl.damping * self.dt / f_t;
@@ -491,6 +493,9 @@ mod tests {
         run(&mut ctrl, &sp, [1500.0, 0.0, 5000.0], 100);
         let x0 = foot(&ctrl).x;
         assert!((x0 - sp.foot_pos[0]).abs() < 1e-9);
+        // a foot touching with the sensor's noise (under 200 N) is past the cone, and held
+        run(&mut ctrl, &sp, [80.0, -60.0, 50.0], 1000);
+        assert!((foot(&ctrl).x - x0).abs() < 1e-9 && ctrl.stats().slip_cycles == 0);
         // 1 kN past the margin along -y: 1000 / 1e5 = 0.01 m/s, 1 mm in 0.1 s
         run(&mut ctrl, &sp, [0.0, -3000.0, 5000.0], 100);
         let p = foot(&ctrl);
