@@ -31,12 +31,34 @@ fn sim_run(m: &TestMesh, secs: u32, terrain: Option<&str>, record: bool) -> serd
     serde_json::from_slice(&std::fs::read(&summary).unwrap()).unwrap()
 }
 
-/// 12 s of the shipped launch file on `terrain`, in lockstep: its summary.
+/// `hexmesh review` of a recording: its JSON report.
+fn review(rec: &std::path::Path) -> serde_json::Value {
+    let json = rec.with_extension("review.json");
+    let o = std::process::Command::new(hexmesh())
+        .args(["review", rec.to_str().unwrap(), "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap()
+}
+
+/// 12 s of the shipped launch file on `terrain`, in lockstep, recorded: its summary. The
+/// recording's review says that loaded support feet sit at the friction limit in under 0.5 %
+/// of their foot-cycles (issue 20, docs/results/2026-12-22-friction-yield.md).
 fn walk_12_s(terrain: &str, port: u16) -> (serde_json::Value, Terrain) {
     let name = terrain.trim_end_matches(".toml");
     let t = Terrain::load(&repo().join("terrain").join(terrain)).unwrap();
     let m = TestMesh::new(&format!("terrain-{name}"), port, |t| t);
-    (sim_run(&m, 12, Some(terrain), false), t)
+    let s = sim_run(&m, 12, Some(terrain), true);
+    let feet = &review(&m.dir.join("run.mcap"))["feet"];
+    let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
+    let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
+    assert!(
+        loaded > 30_000.0 && at_limit < 0.005 * loaded,
+        "{terrain}: {feet}"
+    );
+    (s, t)
 }
 
 /// Stands up and starts walking on `terrain`: no missed cycle, the torso off the ground by the
@@ -492,15 +514,7 @@ fn hard_ground_shows_no_phantom_sinkage() {
         let td = &s["planner"]["touchdowns"];
         assert!(td["early"].as_u64().unwrap() > 0, "{terrain}: {td}");
         assert_eq!(td["exhausted"], 0, "{terrain}: {td}");
-        let review = m.dir.join("review.json");
-        let o = std::process::Command::new(hexmesh())
-            .args(["review", rec.to_str().unwrap(), "--json"])
-            .arg(&review)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let r: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&review).unwrap()).unwrap();
+        let r = review(&rec);
         let feet = &r["feet"];
         println!("{terrain}: feet {feet}");
         // issue 20's swing and drag targets: at most 50 swing foot-cycles over 2 kN, no
@@ -513,8 +527,8 @@ fn hard_ground_shows_no_phantom_sinkage() {
             feet["max_travel_m"].as_f64().unwrap() <= 0.02,
             "{terrain}: {feet}"
         );
-        // loaded support feet off the friction limit (issue 20's 0.5 %, met on these three:
-        // docs/results/2026-12-21-friction.md)
+        // loaded support feet off the friction limit (issue 20's 0.5 %, on every shipped
+        // terrain: docs/results/2026-12-22-friction-yield.md)
         let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
         let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
         assert!(
