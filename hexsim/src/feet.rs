@@ -12,6 +12,9 @@ pub const LOADED_N: f64 = 2000.0;
 pub const DRAGGED_M: f64 = 0.02;
 /// A foot whose tangential force is this share of mu F_n or more is at the friction limit.
 pub const AT_LIMIT: f64 = 0.98;
+/// A contact broken for fewer cycles than this is the same stance (20 ms at 1 kHz): a foot
+/// resting at the ground's surface flickers on and off without leaving its place.
+pub const BREAK_CYCLES: u32 = 20;
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FootStats {
@@ -23,8 +26,9 @@ pub struct FootStats {
     pub support_loaded: u64,
     /// Of those, at the friction limit (`AT_LIMIT` of mu F_n, mu of the ground under the foot).
     pub at_friction_limit: u64,
-    /// Contacts (touch-down to lift-off, from the truth) ended, and the largest horizontal
-    /// travel of a foot from where it touched down within one, m.
+    /// Contacts (touch-down to lift-off, from the truth; a break of under `BREAK_CYCLES`
+    /// does not end one) ended, and the largest horizontal travel of a foot from where it
+    /// touched down within one, m.
     pub stances: u64,
     pub max_travel_m: f64,
     /// Stances whose foot travelled more than `DRAGGED_M`.
@@ -33,6 +37,9 @@ pub struct FootStats {
     touchdown: [Option<[f64; 2]>; LEGS],
     #[serde(skip)]
     travel: [f64; LEGS],
+    /// Cycles since the contact broke, in an open stance.
+    #[serde(skip)]
+    off: [u32; LEGS],
 }
 
 impl FootStats {
@@ -43,11 +50,16 @@ impl FootStats {
             let f = Vector3::new(t.foot_force[l].x, t.foot_force[l].y, t.foot_force[l].z);
             let on = t.contact_mask & (1 << l) != 0;
             if on {
+                self.off[l] = 0;
                 let at = *self.touchdown[l].get_or_insert([p.x, p.y]);
                 let d = ((p.x - at[0]).powi(2) + (p.y - at[1]).powi(2)).sqrt();
                 self.travel[l] = self.travel[l].max(d);
-            } else if self.touchdown[l].take().is_some() {
-                self.end_stance(l);
+            } else if self.touchdown[l].is_some() {
+                self.off[l] += 1;
+                if self.off[l] >= BREAK_CYCLES {
+                    self.touchdown[l] = None;
+                    self.end_stance(l);
+                }
             }
             let Some(ph) = phases[l] else { continue };
             self.foot_cycles += 1;
@@ -166,11 +178,13 @@ mod tests {
             );
         }
         // lift-off ends the stance, a second one stays put
-        s.observe(
-            &truth([0.03, 0.0, 0.1], [0.0; 3], false),
-            &support,
-            &terrain,
-        );
+        for _ in 0..BREAK_CYCLES {
+            s.observe(
+                &truth([0.03, 0.0, 0.1], [0.0; 3], false),
+                &support,
+                &terrain,
+            );
+        }
         s.observe(
             &truth([0.5, 0.0, below], [0.0, 0.0, fz], true),
             &support,
@@ -182,7 +196,34 @@ mod tests {
         assert_eq!(s.at_friction_limit, 2);
         assert_eq!((s.stances, s.dragged), (2, 1));
         assert!((s.max_travel_m - 0.03).abs() < 1e-12, "{}", s.max_travel_m);
-        // feet other than LF never had a phase-less cycle counted; LF's 7 plus 5 x 7 in the air
-        assert_eq!(s.foot_cycles, 7 * LEGS as u64);
+        // every foot's cycles: 6 on the ground or in swing, BREAK_CYCLES in the air
+        assert_eq!(s.foot_cycles, (6 + BREAK_CYCLES as u64) * LEGS as u64);
+    }
+
+    /// A foot resting at the surface that loses contact for a few cycles is one stance; one
+    /// off the ground for `BREAK_CYCLES` has ended its stance.
+    #[test]
+    fn a_flickering_contact_is_one_stance() {
+        let terrain = Terrain::from_str("flat.toml", FLAT).unwrap();
+        let mut s = FootStats::default();
+        let stand = [Some(phase::STAND); LEGS];
+        let mut step = |on: bool, n: u32| {
+            for _ in 0..n {
+                s.observe(
+                    &truth([0.0, 0.0, 0.0], [0.0, 0.0, 300.0], on),
+                    &stand,
+                    &terrain,
+                );
+            }
+        };
+        for _ in 0..10 {
+            step(true, 3);
+            step(false, BREAK_CYCLES - 1);
+        }
+        step(true, 1);
+        step(false, BREAK_CYCLES);
+        step(true, 1);
+        s.finish();
+        assert_eq!(s.stances, 2);
     }
 }

@@ -3,8 +3,8 @@
 
   drag.py FILE.mcap
 
-A stance is one contact of a foot (touch-down to lift-off, from the truth's contact mask), as
-in `hexmesh review`'s "dragged" count. For each stance whose foot travelled more than 2 cm
+A stance is one contact of a foot (touch-down to lift-off, from the truth's contact mask; a
+break of under 20 cycles does not end it), as in `hexmesh review`'s "dragged" count. For each stance whose foot travelled more than 2 cm
 from its touch-down point, prints the leg, the cycle it began, its travel, and the horizontal
 path length the foot covered in each planned phase of the leg command (the phase in which the
 foot moved), with the largest true vertical force in that phase. Then the totals by phase over
@@ -21,6 +21,7 @@ from mcap_decode import Decoder  # noqa: E402
 
 PHASES = {0: "swing", 1: "transition", 2: "support", 3: "hold", 4: "stand", None: "none"}
 DRAGGED_M = 0.02
+BREAK_CYCLES = 20  # a shorter break is the same stance (hexsim/src/feet.rs)
 
 
 def main():
@@ -38,7 +39,7 @@ def main():
     totals = collections.Counter()
     dragged = 0
     for leg in range(6):
-        start, at, prev, travel = None, None, None, 0.0
+        start, at, prev, travel, off = None, None, None, 0.0, 0
         path, fmax = collections.Counter(), collections.Counter()
 
         def end(n):
@@ -57,6 +58,7 @@ def main():
             mask, pos, force = truth[n]
             p = pos[leg]
             if mask & (1 << leg):
+                off = 0
                 if start is None:
                     start, at, prev, travel = n, (p["x"], p["y"]), (p["x"], p["y"]), 0.0
                     path, fmax = collections.Counter(), collections.Counter()
@@ -66,8 +68,10 @@ def main():
                 prev = (p["x"], p["y"])
                 travel = max(travel, math.hypot(p["x"] - at[0], p["y"] - at[1]))
             elif start is not None:
-                end(n)
-                start = None
+                off += 1
+                if off >= BREAK_CYCLES:
+                    end(n)
+                    start = None
         if start is not None:
             end(max(truth))
     print(f"{dragged} dragged stances; path by phase:",
