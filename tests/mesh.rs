@@ -421,9 +421,10 @@ fn a_dead_plant_ends_the_run_as_a_failure() {
     assert_eq!(status.code(), Some(1));
     let s = m.summary();
     assert_eq!(s["reason"], "run ended by a failed process");
-    // what happened up to the end, from sensor-io's side: 500 ms of lockstep walking
+    // what happened up to the end, from sensor-io's side: 500 ms of lockstep walking (how many
+    // cycles that is depends on the machine's load: 75 were seen beside other tests)
     let cycles = s["cycles"].as_u64().unwrap();
-    assert!(cycles > 100, "{s}");
+    assert!(cycles > 10, "{s}");
     let robot_s = s["robot_s"].as_f64().unwrap();
     assert!((robot_s - cycles as f64 * 1e-3).abs() < 0.01, "{s}");
     for (name, pid, _) in &nodes {
