@@ -43,21 +43,26 @@ fn review(rec: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap()
 }
 
+/// Issue 20's friction target on a review's `feet`: at least `min_loaded` loaded support
+/// foot-cycles, under 0.5 % of them at the friction limit
+/// (docs/results/2026-12-22-friction-yield.md).
+fn off_the_friction_limit(terrain: &str, feet: &serde_json::Value, min_loaded: f64) {
+    let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
+    let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
+    assert!(
+        loaded > min_loaded && at_limit < 0.005 * loaded,
+        "{terrain}: {feet}"
+    );
+}
+
 /// 12 s of the shipped launch file on `terrain`, in lockstep, recorded: its summary. The
-/// recording's review says that loaded support feet sit at the friction limit in under 0.5 %
-/// of their foot-cycles (issue 20, docs/results/2026-12-22-friction-yield.md).
+/// recording's review keeps the feet off the friction limit.
 fn walk_12_s(terrain: &str, port: u16) -> (serde_json::Value, Terrain) {
     let name = terrain.trim_end_matches(".toml");
     let t = Terrain::load(&repo().join("terrain").join(terrain)).unwrap();
     let m = TestMesh::new(&format!("terrain-{name}"), port, |t| t);
     let s = sim_run(&m, 12, Some(terrain), true);
-    let feet = &review(&m.dir.join("run.mcap"))["feet"];
-    let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
-    let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
-    assert!(
-        loaded > 30_000.0 && at_limit < 0.005 * loaded,
-        "{terrain}: {feet}"
-    );
+    off_the_friction_limit(terrain, &review(&m.dir.join("run.mcap"))["feet"], 30_000.0);
     (s, t)
 }
 
@@ -527,14 +532,7 @@ fn hard_ground_shows_no_phantom_sinkage() {
             feet["max_travel_m"].as_f64().unwrap() <= 0.02,
             "{terrain}: {feet}"
         );
-        // loaded support feet off the friction limit (issue 20's 0.5 %, on every shipped
-        // terrain: docs/results/2026-12-22-friction-yield.md)
-        let at_limit = feet["at_friction_limit"].as_u64().unwrap() as f64;
-        let loaded = feet["support_loaded"].as_u64().unwrap() as f64;
-        assert!(
-            loaded > 50_000.0 && at_limit < 0.005 * loaded,
-            "{terrain}: {feet}"
-        );
+        off_the_friction_limit(terrain, feet, 50_000.0);
         // the estimated margin against the truth's support set: where the feet leave and meet
         // the ground in their planned phases (asphalt), within the issue's 30 mm at p99; on
         // every ground it errs to the safe side (under the truth) but in under 1 % of cycles
