@@ -71,6 +71,12 @@ pub struct Summary {
     /// The robot link from sensor-io's side (docs/protocol.md): frames answered, answer time
     /// (state in to command out, us), gaps, sessions, the robot's own missed commands.
     pub robot_link: RobotLink,
+    /// How each process's input waits ended, by "process input" (every instance added):
+    /// in lockstep both counts must stay 0 (docs/architecture.md, "Lockstep waits").
+    pub waits: BTreeMap<String, hexmesh_mesh::WaitStats>,
+    /// Sums of `waits`.
+    pub wait_timeouts: u64,
+    pub lost_wakeups: u64,
     /// The Zenoh tunnel's relay, when it ran (`hexmesh-tunnel`'s `tunnel.json`: per offered
     /// service the samples taken, offered and missed).
     pub tunnel: Option<serde_json::Value>,
@@ -231,6 +237,28 @@ impl Summary {
                 .map(|e| e.file_name().to_string_lossy().to_string())
                 .collect();
             names.sort();
+            for name in &names {
+                let Some(rest) = name
+                    .strip_prefix(hexmesh_mesh::WAITS_PREFIX)
+                    .and_then(|r| r.strip_suffix(".json"))
+                else {
+                    continue;
+                };
+                // the node's name, without the instance's pid
+                let node = rest.rsplit_once('-').map_or(rest, |(n, _)| n);
+                let Some(m) = read_stats::<BTreeMap<String, hexmesh_mesh::WaitStats>>(dir, name)
+                else {
+                    continue;
+                };
+                for (input, w) in m {
+                    s.waits
+                        .entry(format!("{node} {input}"))
+                        .or_default()
+                        .add(&w);
+                    s.wait_timeouts += w.timed_out;
+                    s.lost_wakeups += w.lost_wakeups;
+                }
+            }
             for name in names {
                 let Some(rest) = name.strip_prefix("leg-ctrl-") else {
                     continue;
@@ -363,6 +391,20 @@ impl Summary {
             line(format!(
                 "robot held:       {} cycles in a robot stop, {} cycles standing after a restart or stop (the mesh does not walk on)",
                 rl.robot_stop_cycles, rl.session_hold_cycles
+            ));
+        }
+        if self.wait_timeouts > 0 || self.lost_wakeups > 0 {
+            let w: Vec<String> = self
+                .waits
+                .iter()
+                .filter(|(_, v)| v.timed_out > 0 || v.lost_wakeups > 0)
+                .map(|(k, v)| format!("{k} {}/{}", v.timed_out, v.lost_wakeups))
+                .collect();
+            line(format!(
+                "input waits:      {} ran to their limit, {} of them with the input there (a lost wake-up): {}",
+                self.wait_timeouts,
+                self.lost_wakeups,
+                w.join(", ")
             ));
         }
         let late = &self.gather_late_us;

@@ -29,6 +29,7 @@ fn lockstep_walk_is_complete_and_reproducible() {
             assert_eq!(s["cycles"], 12000);
             assert_eq!(s["deadline_misses"], 0, "lockstep misses no cycle");
             assert_eq!(s["held_leg_cycles"], 0);
+            assert_no_timed_out_wait(&s);
             assert_eq!(s["stood_up"], true);
             // it stands up and settles for the first 9 s or so, then walks
             assert!(
@@ -124,6 +125,64 @@ fn sigint_stops_every_process_and_leaves_no_shared_memory() {
     let s = m.summary();
     assert_eq!(s["reason"], "interrupted");
     check_mcap(&recording(&s));
+}
+
+/// A lagging estimator, stopped for 30 ms twenty times, falls four states behind the plant.
+/// It then estimated them in one batch and told the planner only at the batch's end, while the
+/// batch's last state waited for setpoints that the planner could only make from the first
+/// estimate: the planner's wait ran its 1 s to the end, twenty times. Every estimate is now
+/// told at once: no wait of the mesh runs to its limit.
+#[test]
+fn a_lagging_estimator_stalls_no_lockstep_wait() {
+    let _one = exclusive();
+    let m = TestMesh::new("lag-est", 41810, |t| t);
+    let t0 = Instant::now();
+    let mut child = m.spawn(&["--clock", "lockstep", "--duration", "8", "--no-record"]);
+    let nodes = m.wait_mesh(Mesh::NoRecorder);
+    let est = nodes
+        .iter()
+        .find(|n| n.0 == "estimator")
+        .expect("estimator")
+        .1;
+    std::thread::sleep(Duration::from_millis(500));
+    for _ in 0..20 {
+        // SAFETY: signals to a process of our own test mesh.
+        unsafe { libc::kill(est, libc::SIGSTOP) };
+        std::thread::sleep(Duration::from_millis(30));
+        unsafe { libc::kill(est, libc::SIGCONT) };
+        std::thread::sleep(Duration::from_millis(70));
+    }
+    let status = wait_exit(&mut child, Duration::from_secs(120)).expect("run ends");
+    assert_eq!(status.code(), Some(0));
+    let s = m.summary();
+    eprintln!(
+        "8 s lockstep with 20 estimator stops: {:.1} s wall, waits {}",
+        t0.elapsed().as_secs_f64(),
+        s["waits"]
+    );
+    assert_eq!(s["cycles"], 8000);
+    assert_eq!(s["deadline_misses"], 0);
+    assert_no_timed_out_wait(&s);
+}
+
+/// Every lockstep input wait ended on its input, none on its limit, and every process of the
+/// mesh reported its waits.
+fn assert_no_timed_out_wait(s: &serde_json::Value) {
+    let waits = s["waits"].as_object().expect("waits in the summary");
+    for p in [
+        "sensor-io",
+        "estimator",
+        "planner",
+        "leg-ctrl-0",
+        "leg-ctrl-5",
+    ] {
+        assert!(
+            waits.keys().any(|k| k.starts_with(&format!("{p} "))),
+            "{p} reported its waits: {waits:?}"
+        );
+    }
+    assert_eq!(s["wait_timeouts"], 0, "no lockstep wait ran out: {waits:?}");
+    assert_eq!(s["lost_wakeups"], 0, "no wake-up lost: {waits:?}");
 }
 
 #[test]

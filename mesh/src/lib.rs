@@ -66,6 +66,8 @@ pub struct Shell {
     pub domain: String,
     pub node: Node<ipc::Service>,
     pub run_dir: Option<PathBuf>,
+    /// The node's name (`planner`, `leg-ctrl-3`, ...).
+    pub name: String,
     stop: Arc<AtomicBool>,
 }
 
@@ -121,6 +123,34 @@ pub struct CycleInputs<T: Debug + ZeroCopySend + Copy + 'static, const N: usize,
     event: Listen,
     rings: [SeqRing<T, N>; K],
     seq_of: fn(&T) -> u64,
+    waits: WaitStats,
+}
+
+/// How a process's waits for its inputs ended, in its statistics file. In lockstep every
+/// input is owed, so both counts are bugs: a wait that runs to its limit costs the run that
+/// limit (1 s or more), and one whose input was there all along lost its wake-up.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WaitStats {
+    /// Waits for a cycle's input that ran to their limit.
+    pub timed_out: u64,
+    /// Waits that ended on their timeout although what they waited for had arrived (its
+    /// notification never woke the wait).
+    pub lost_wakeups: u64,
+}
+
+impl WaitStats {
+    /// Books a wait for new samples that returned `notified` and after which `found` samples
+    /// were taken: samples without a notification are a lost wake-up.
+    pub fn idle_wait(&mut self, notified: bool, found: usize) {
+        if !notified && found > 0 {
+            self.lost_wakeups += 1;
+        }
+    }
+
+    pub fn add(&mut self, o: &WaitStats) {
+        self.timed_out += o.timed_out;
+        self.lost_wakeups += o.lost_wakeups;
+    }
 }
 
 /// One input of its own event: [`CycleInputs`] of one service.
@@ -143,14 +173,26 @@ impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
             event,
             rings: core::array::from_fn(|_| SeqRing::default()),
             seq_of,
+            waits: WaitStats::default(),
         }
     }
 
-    fn take(&mut self) {
+    /// How the waits of [`CycleInputs::get_all`] ended so far.
+    pub fn waits(&self) -> WaitStats {
+        self.waits
+    }
+
+    fn take(&mut self) -> usize {
         let seq_of = self.seq_of;
+        let mut n = 0;
         for (sub, ring) in self.subs.iter().zip(self.rings.iter_mut()) {
-            drain(sub, |v| ring.insert(seq_of(v), *v));
+            n += drain(sub, |v| ring.insert(seq_of(v), *v));
         }
+        n
+    }
+
+    fn complete(&self, seq: u64) -> bool {
+        self.rings.iter().all(|r| r.exact(seq).is_some())
     }
 
     /// The samples of cycle `seq`, waiting for all at most `max_wait` while `!stopping()`.
@@ -162,12 +204,25 @@ impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
     ) -> [Input<T>; K] {
         self.take();
         let start = std::time::Instant::now();
-        while self.rings.iter().any(|r| r.exact(seq).is_none())
-            && start.elapsed() < max_wait
-            && !stopping()
-        {
-            wait(&self.event, max_wait.saturating_sub(start.elapsed()));
+        while !self.complete(seq) && !stopping() {
+            let left = max_wait.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                // realtime asks with no wait: taking what is there is not a timeout
+                if !max_wait.is_zero() {
+                    self.waits.timed_out += 1;
+                }
+                break;
+            }
+            let notified = wait(&self.event, left);
             self.take();
+            if !notified && start.elapsed() >= max_wait {
+                // ended at its limit: lost its wake-up if what it waited for is there now
+                self.waits.timed_out += 1;
+                if self.complete(seq) {
+                    self.waits.lost_wakeups += 1;
+                }
+                break;
+            }
         }
         core::array::from_fn(|k| {
             let ring = &self.rings[k];
@@ -212,6 +267,7 @@ impl Shell {
             domain: domain.clone(),
             node,
             run_dir: args.run_dir.clone(),
+            name: name.into(),
             stop,
         })
     }
@@ -278,6 +334,17 @@ impl Shell {
         Ok(())
     }
 
+    /// Writes how this process's waits ended, per input (`waits-<name>-<pid>.json`: one file
+    /// per process instance, so a restarted one adds its own); the summary adds them up.
+    pub fn write_waits(&self, waits: &[(&str, WaitStats)]) -> Result<()> {
+        let map: std::collections::BTreeMap<String, WaitStats> =
+            waits.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        self.write_stats(
+            &format!("{WAITS_PREFIX}{}-{}", self.name, std::process::id()),
+            &map,
+        )
+    }
+
     /// Lockstep waits this long for an input it must have; realtime never waits.
     pub fn input_wait(&self, lockstep_ms: u64) -> Duration {
         match self.clock {
@@ -286,6 +353,9 @@ impl Shell {
         }
     }
 }
+
+/// Statistics files of [`Shell::write_waits`] start with this.
+pub const WAITS_PREFIX: &str = "waits-";
 
 pub fn write_json<S: serde::Serialize>(dir: &Path, file: &str, stats: &S) -> Result<()> {
     std::fs::create_dir_all(dir)?;
@@ -443,10 +513,11 @@ pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
     Ok(n)
 }
 
-/// Waits on a listener for at most `timeout`, consuming its notifications.
-pub fn wait(l: &Listen, timeout: Duration) {
+/// Waits on a listener for at most `timeout`, consuming its notifications; true when it was
+/// notified.
+pub fn wait(l: &Listen, timeout: Duration) -> bool {
     let ns = timeout.as_nanos().min(u64::MAX as u128) as u64;
-    wait_until(l, now_ns().saturating_add(ns));
+    wait_until(l, now_ns().saturating_add(ns))
 }
 
 /// Waits on a listener until it is notified or the absolute `CLOCK_MONOTONIC` time

@@ -5,7 +5,9 @@
 use anyhow::Result;
 use clap::Parser;
 use estimator::Estimator;
-use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInputs, Input, Shell, ShellArgs};
+use hexmesh_mesh::{
+    now_ns, publish, try_drain, wait, CycleInputs, Input, Shell, ShellArgs, WaitStats,
+};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, LegSetpoint, RobotState, TerrainEstimate, LEGS, PLAN_LEAD};
 use std::time::Duration;
@@ -53,10 +55,11 @@ fn main() -> Result<()> {
     let mut est = Estimator::new(&shell.launch.file.estimator, &robot);
     let mut steady = alloc_count::SteadyState::new(100);
     let mut last = 0;
+    let mut state_waits = WaitStats::default();
     shell.ready();
     // every state in order: contact hysteresis and the planner's lockstep input depend on it
     while !shell.stopping() {
-        wait(&state_ev, Duration::from_millis(100));
+        let notified = wait(&state_ev, Duration::from_millis(100));
         let n = try_drain(&state_sub, |state| {
             last = state.header.seq;
             // before PLAN_LEAD no setpoint is owed yet: do not wait for one
@@ -80,16 +83,24 @@ fn main() -> Result<()> {
             };
             let mut out = est.step(state, &planned);
             out.header.publish_time_ns = now_ns();
-            publish(&est_pub, out)
-        })?;
-        if n > 0 {
+            publish(&est_pub, out)?;
+            // each estimate is told at once: the next state's plans may wait on it (a batch
+            // told at its end stalled lockstep until the planner's wait ran out)
             est_ev
                 .notify()
                 .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+            Ok(())
+        })?;
+        state_waits.idle_wait(notified, n);
+        if n > 0 {
             steady.cycle(last);
         }
     }
     let stats = hexmesh_mesh::SteadyStats::from(steady.result());
     shell.write_stats("estimator", &stats)?;
+    shell.write_waits(&[
+        (names::ROBOT_STATE, state_waits),
+        ("hexmesh/plan/leg/*", plans.waits()),
+    ])?;
     Ok(())
 }

@@ -52,12 +52,14 @@ fn main() -> Result<()> {
     // may complete its first cycle long after the warm-up, so it connects on its first state
     // (sensor-io, started after the workers, is up by then)
     let mut connected = false;
+    let mut state_waits = hexmesh_mesh::WaitStats::default();
     shell.ready();
 
     while !shell.stopping() {
-        wait(&state_ev, Duration::from_millis(100));
+        let notified = wait(&state_ev, Duration::from_millis(100));
         let mut state = None;
-        drain(&state_sub, |s| state = Some(*s));
+        let found = drain(&state_sub, |s| state = Some(*s));
+        state_waits.idle_wait(notified, found);
         let Some(state) = state else { continue };
         if !connected {
             cmd_ev
@@ -99,5 +101,9 @@ fn main() -> Result<()> {
         &format!("leg-ctrl-{}-{}", args.leg, std::process::id()),
         &stats,
     )?;
+    shell.write_waits(&[
+        (names::ROBOT_STATE, state_waits),
+        (names::PLAN_LEG[args.leg], plans.waits()),
+    ])?;
     Ok(())
 }

@@ -4,7 +4,9 @@
 
 use anyhow::Result;
 use clap::Parser;
-use hexmesh_mesh::{drain, now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs};
+use hexmesh_mesh::{
+    drain, now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs, WaitStats,
+};
 use hexmesh_robot::RobotModel;
 use ipc_types::{
     names, LegSetpoint, Obstacles, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY,
@@ -48,12 +50,13 @@ fn main() -> Result<()> {
     }
     let mut stats = RunStats::default();
     let mut held_by_io = false;
+    let mut state_waits = WaitStats::default();
     shell.ready();
 
     // every state in order: each one owes the leg workers the setpoints for n + PLAN_LEAD
     while !shell.stopping() {
-        wait(&state_ev, Duration::from_millis(100));
-        try_drain(&state_sub, |state| {
+        let notified = wait(&state_ev, Duration::from_millis(100));
+        let found = try_drain(&state_sub, |state| {
             let n = state.header.seq;
             if (state.session_hold != 0) != held_by_io {
                 held_by_io = !held_by_io;
@@ -108,6 +111,7 @@ fn main() -> Result<()> {
             stats.cycles += 1;
             Ok(())
         })?;
+        state_waits.idle_wait(notified, found);
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.touchdowns = planner.touchdowns;
@@ -115,5 +119,9 @@ fn main() -> Result<()> {
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());
     stats.posture = planner.posture_report().map(PostureStats::from);
     shell.write_stats("planner", &stats)?;
+    shell.write_waits(&[
+        (names::ROBOT_STATE, state_waits),
+        (names::EST_TERRAIN, terrain.waits()),
+    ])?;
     Ok(())
 }

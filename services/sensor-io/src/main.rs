@@ -169,6 +169,9 @@ fn main() -> Result<()> {
     let mut last_reopen = [0u64; 16];
     let mut reopens = 0u64;
     let mut silent = false;
+    // lockstep's gather always completes: one that runs out is a bug (realtime's are misses)
+    let lockstep = shell.clock == ClockMode::Lockstep;
+    let mut command_waits = hexmesh_mesh::WaitStats::default();
     shell.ready();
     tracing::info!(bind = %cfg.bind, %robot, deadline_us = deadline_ns / 1000, "sensor-io running");
 
@@ -287,19 +290,28 @@ fn main() -> Result<()> {
         state_ev
             .notify()
             .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+        let mut ran_out = false;
         loop {
             for s in &commands {
                 drain(s, |c| io.on_command(c));
             }
             let now = now_ns();
             if io.complete() || shell.stopping() {
+                // complete only once the wait had run out: its wake-up was lost
+                if ran_out && lockstep {
+                    command_waits.timed_out += 1;
+                    command_waits.lost_wakeups += 1;
+                }
                 break;
             }
             if now >= deadline {
                 late.add(now - deadline);
+                if lockstep {
+                    command_waits.timed_out += 1;
+                }
                 break;
             }
-            wait_until(&command_ev, deadline);
+            ran_out = !wait_until(&command_ev, deadline) && now_ns() >= deadline;
         }
         if let Some(c) = io.finish_cycle(now_ns() - arrived, now_ns()) {
             if let Some(cl) = &mut can {
@@ -357,6 +369,7 @@ fn main() -> Result<()> {
     json.robot_missed_commands = io.robot_missed_commands();
     json.steady = steady.result().into();
     shell.write_stats("sensor-io", &json)?;
+    shell.write_waits(&[("hexmesh/ctrl/leg/*/command", command_waits)])?;
     Ok(())
 }
 
