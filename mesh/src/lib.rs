@@ -698,3 +698,126 @@ pub fn read_stats<T: serde::de::DeserializeOwned>(dir: &Path, file: &str) -> Opt
         })
         .ok()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::LegSetpoint;
+
+    /// One setpoint service and its event in a domain of this test's own.
+    fn input(
+        domain: &str,
+    ) -> (
+        Node<ipc::Service>,
+        Pub<LegSetpoint>,
+        Notify,
+        Sub<LegSetpoint>,
+        Listen,
+    ) {
+        let cfg = domain_config(domain).unwrap();
+        let node = create_node("cycle-inputs-test", &cfg).unwrap();
+        let s = services();
+        let p = publisher::<LegSetpoint>(&node, "test/plan", &s, ClockMode::Lockstep).unwrap();
+        let sub = open_pubsub::<LegSetpoint>(&node, "test/plan", &s, ClockMode::Lockstep)
+            .unwrap()
+            .subscriber_builder()
+            .buffer_size(16)
+            .create()
+            .unwrap();
+        let ev = open_event(&node, "test/plan/event", &s).unwrap();
+        let n = ev.notifier_builder().create().unwrap();
+        let l = ev.listener_builder().create().unwrap();
+        (node, p, n, sub, l)
+    }
+
+    fn services() -> ServicesSection {
+        ServicesSection {
+            max_subscribers: 4,
+            max_publishers: 2,
+            max_nodes: 4,
+            subscriber_max_buffer_size: 16,
+            max_listeners: 4,
+            max_notifiers: 4,
+        }
+    }
+
+    fn setpoint(seq: u64) -> LegSetpoint {
+        let mut sp = LegSetpoint::default();
+        sp.header.seq = seq;
+        sp
+    }
+
+    #[test]
+    fn cycle_inputs_take_the_exact_cycle_and_count_how_their_waits_ended() {
+        let domain = format!("unit_cycle_inputs_{}", std::process::id());
+        let (_node, p, n, sub, l) = input(&domain);
+        let mut inputs: CycleInput<LegSetpoint, 8> = CycleInput::new(sub, l, |s| s.header.seq);
+        let wait = Duration::from_millis(30);
+
+        // published and told: exact, no wait ran out
+        publish(&p, setpoint(1)).unwrap();
+        publish(&p, setpoint(2)).unwrap();
+        n.notify().unwrap();
+        assert_eq!(inputs.get(2, wait, || false), Input::Exact(setpoint(2)));
+        assert_eq!(inputs.get(1, wait, || false), Input::Exact(setpoint(1)));
+        assert_eq!(inputs.waits(), WaitStats::default());
+
+        // never published: the wait runs out, the newest before it is taken as stale
+        let t0 = std::time::Instant::now();
+        assert_eq!(inputs.get(3, wait, || false), Input::Stale(setpoint(2)));
+        assert!(t0.elapsed() >= wait);
+        assert_eq!(
+            inputs.waits(),
+            WaitStats {
+                timed_out: 1,
+                lost_wakeups: 0
+            }
+        );
+
+        // published while the wait sleeps (by another node, as a producer process would),
+        // never told: found only once the wait ran out
+        let (ready, set_up) = std::sync::mpsc::channel();
+        let domain = &domain;
+        std::thread::scope(|s| {
+            s.spawn(move || {
+                let node =
+                    create_node("cycle-inputs-producer", &domain_config(domain).unwrap()).unwrap();
+                let other =
+                    publisher::<LegSetpoint>(&node, "test/plan", &services(), ClockMode::Lockstep)
+                        .unwrap();
+                ready.send(()).unwrap();
+                std::thread::sleep(Duration::from_millis(5));
+                publish(&other, setpoint(3)).unwrap();
+            });
+            set_up.recv().unwrap();
+            // long enough for the producer's 5 ms on a loaded host
+            let long = Duration::from_millis(300);
+            assert_eq!(inputs.get(3, long, || false), Input::Exact(setpoint(3)));
+        });
+        assert_eq!(
+            inputs.waits(),
+            WaitStats {
+                timed_out: 2,
+                lost_wakeups: 1
+            }
+        );
+
+        // realtime asks without waiting: what is there, nothing counted
+        assert_eq!(
+            inputs.get(9, Duration::ZERO, || false),
+            Input::Stale(setpoint(3))
+        );
+        assert_eq!(inputs.waits().timed_out, 2);
+    }
+
+    #[test]
+    fn an_idle_wait_that_finds_samples_it_was_not_told_of_lost_its_wake_up() {
+        let mut w = WaitStats::default();
+        w.idle_wait(true, 3);
+        w.idle_wait(false, 0);
+        assert_eq!(w, WaitStats::default());
+        w.idle_wait(false, 1);
+        assert_eq!(w.lost_wakeups, 1);
+        assert_eq!(w.timed_out, 0);
+    }
+}
