@@ -193,15 +193,18 @@ def window(path, t0, t1):
             body = decode(schema, channel, message)
             t = body["header"]["publish_time_ns"]
             if channel.topic == "/hexmesh/io/stats":
-                stats.append((t, body["held"]))
+                stats.append((t, body["held"], body["collect_ns"]))
             elif channel.topic == "/hexmesh/est/terrain":
                 if t0 <= t <= t1:
                     est.append(body)
             elif t0 <= t <= t1:
                 truth.append(body)
     stats.sort(key=lambda x: x[0])
-    before = [h for t, h in stats if t < t0]
-    inside = [h for t, h in stats if t0 <= t <= t1]
+    before = [h for t, h, _ in stats if t < t0]
+    inside = [h for t, h, _ in stats if t0 <= t <= t1]
+    # state frame's arrival to its command frame, us (nearest rank)
+    collect = sorted(c / 1e3 for t, _, c in stats if t0 <= t <= t1)
+    rank = lambda q: collect[min(len(collect) - 1, max(0, math.ceil(q * len(collect)) - 1))] if collect else 0.0
     if not before or not inside:
         print(json.dumps({"error": "no io/stats around the window"}))
         return 1
@@ -212,6 +215,7 @@ def window(path, t0, t1):
         "wall_ms": (t1 - t0) / 1e6,
         "plant_cycles": len(truth),
         "io_cycles": len(inside),
+        "collect_us": {"p50": rank(0.5), "p99": rank(0.99), "max": collect[-1] if collect else 0.0},
         "held_rise": rise,
         "min_clearance_m": clearance,
         "max_tilt_deg": tilt,

@@ -125,6 +125,15 @@ fn stalled_or_killed_leg_worker_does_not_stretch_the_cycle() {
         let stall = window(&rec, t0, t1);
         eprintln!("SIGSTOP of leg-ctrl-2: {stall}");
         assert_cycle_kept(&stall, 2, "leg-ctrl-2 stopped");
+        // the deadline counts from the state frame's arrival in the kernel: the command frame
+        // leaves within 100 us of it even while the recorder runs and a worker is stopped
+        let launch = hexmesh_config::Launch::load(&m.launch).unwrap();
+        let deadline_us = launch.file.sensor_io.deadline_us as f64;
+        let p99 = stall["collect_us"]["p99"].as_f64().unwrap();
+        assert!(
+            p99 <= deadline_us + 100.0,
+            "arrival to command p99 {p99} us, deadline {deadline_us} us: {stall}"
+        );
         let kill = window(&rec, t2, t3);
         eprintln!("kill -9 of leg-ctrl-4 until its replacement: {kill}");
         assert_cycle_kept(&kill, 4, "leg-ctrl-4 restarting");

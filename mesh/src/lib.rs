@@ -585,6 +585,119 @@ pub fn poll_until(fds: &[std::os::fd::RawFd], deadline_ns: u64) -> std::io::Resu
     Ok(mask)
 }
 
+/// Asks the kernel to stamp every datagram `sock` receives with its arrival time
+/// (`SO_TIMESTAMPNS`), read back by [`recv_stamped`].
+pub fn enable_rx_stamps(sock: &std::net::UdpSocket) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let on: libc::c_int = 1;
+    // SAFETY: a socket the caller owns; an int option and its size.
+    let r = unsafe {
+        libc::setsockopt(
+            sock.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Receives one datagram like `recv_from`, with the time the kernel received it on
+/// `CLOCK_MONOTONIC`, ns: the socket's `SO_TIMESTAMPNS` stamp (wall clock) moved onto the
+/// monotonic clock by the two clocks' offset read now; the time of this call when the datagram
+/// carries no stamp ([`enable_rx_stamps`] not called) or the wall clock stepped in between.
+/// No allocation.
+pub fn recv_stamped(
+    sock: &std::net::UdpSocket,
+    buf: &mut [u8],
+) -> std::io::Result<(usize, std::net::SocketAddr, u64)> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: all-zero is a valid sockaddr_storage, iovec, msghdr.
+    let mut addr: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // room for one cmsg with a timespec, aligned for cmsghdr
+    let mut control = [0u64; 8];
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_name = (&mut addr as *mut libc::sockaddr_storage).cast();
+    msg.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: msg points at live buffers of the sizes it states.
+    let n = unsafe { libc::recvmsg(sock.as_raw_fd(), &mut msg, 0) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let (mono, real) = (now_ns(), clock_ns(libc::CLOCK_REALTIME));
+    let mut arrived = mono;
+    // SAFETY: the kernel filled msg_control with msg_controllen bytes of cmsgs.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
+                let stamp = ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
+                // a stamp from the future or over a second old: the wall clock stepped
+                let age = real.wrapping_sub(stamp);
+                if stamp <= real && age < 1_000_000_000 {
+                    arrived = mono.saturating_sub(age);
+                }
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    let peer = sockaddr_to_std(&addr).ok_or_else(|| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "datagram from no IP address",
+        )
+    })?;
+    Ok((n as usize, peer, arrived))
+}
+
+fn sockaddr_to_std(a: &libc::sockaddr_storage) -> Option<std::net::SocketAddr> {
+    use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
+    match a.ss_family as libc::c_int {
+        libc::AF_INET => {
+            // SAFETY: the family says the storage holds a sockaddr_in.
+            let v = unsafe { &*(a as *const libc::sockaddr_storage as *const libc::sockaddr_in) };
+            Some(SocketAddr::V4(SocketAddrV4::new(
+                Ipv4Addr::from(u32::from_be(v.sin_addr.s_addr)),
+                u16::from_be(v.sin_port),
+            )))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: the family says the storage holds a sockaddr_in6.
+            let v = unsafe { &*(a as *const libc::sockaddr_storage as *const libc::sockaddr_in6) };
+            Some(SocketAddr::V6(SocketAddrV6::new(
+                Ipv6Addr::from(v.sin6_addr.s6_addr),
+                u16::from_be(v.sin6_port),
+                v.sin6_flowinfo,
+                v.sin6_scope_id,
+            )))
+        }
+        _ => None,
+    }
+}
+
+fn clock_ns(clock: libc::clockid_t) -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid clock id and timespec.
+    unsafe { libc::clock_gettime(clock, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
 /// Sets this thread's timer slack to 1 ns (the default 50 us is added to every timed wait).
 pub fn precise_timers() {
     // SAFETY: prctl with integer arguments.
@@ -808,6 +921,40 @@ mod tests {
             Input::Stale(setpoint(3))
         );
         assert_eq!(inputs.waits().timed_out, 2);
+    }
+
+    #[test]
+    fn a_stamped_datagram_carries_its_arrival_before_it_was_read() {
+        let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        enable_rx_stamps(&rx).unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        // the kernel turns receive stamping on a moment after the first socket asks (a
+        // deferred static key): until then datagrams are stamped when read
+        std::thread::sleep(Duration::from_millis(100));
+        let sent = now_ns();
+        tx.send_to(b"frame", rx.local_addr().unwrap()).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        let mut buf = [0u8; 16];
+        let (n, peer, arrived) = recv_stamped(&rx, &mut buf).unwrap();
+        let read = now_ns();
+        assert_eq!(&buf[..n], b"frame");
+        assert_eq!(peer, tx.local_addr().unwrap());
+        // stamped on arrival, not when read 20 ms later
+        assert!(
+            arrived >= sent.saturating_sub(1_000_000),
+            "{arrived} {sent}"
+        );
+        assert!(
+            read - arrived >= 19_000_000,
+            "read {read}, arrived {arrived}"
+        );
+        // without stamps: the time of the read
+        let plain = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        tx.send_to(b"y", plain.local_addr().unwrap()).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+        let before = now_ns();
+        let (_, _, t) = recv_stamped(&plain, &mut buf).unwrap();
+        assert!(t >= before);
     }
 
     #[test]

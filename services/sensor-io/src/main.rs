@@ -12,7 +12,10 @@ use hexmesh_can::port::{CanPort, Role};
 use hexmesh_can::reject;
 use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
-use hexmesh_mesh::{drain, now_ns, poll_until, publish, wait_until, Histogram, Shell, ShellArgs};
+use hexmesh_mesh::{
+    drain, enable_rx_stamps, now_ns, poll_until, publish, recv_stamped, wait_until, Histogram,
+    Shell, ShellArgs,
+};
 use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState, LEGS};
@@ -90,6 +93,7 @@ fn main() -> Result<()> {
     let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
     let rcvbuf = set_recv_buffer(&sock, RECV_BUFFER_BYTES).context("SO_RCVBUF")?;
+    enable_rx_stamps(&sock).context("SO_TIMESTAMPNS")?;
     if rcvbuf < RECV_BUFFER_BYTES {
         tracing::warn!(rcvbuf, "the kernel caps the robot link's receive buffer (net.core.rmem_max): a burst of datagrams may be dropped uncounted");
     }
@@ -191,7 +195,8 @@ fn main() -> Result<()> {
                 continue;
             }
         }
-        let (len, peer) = match sock.recv_from(&mut buf) {
+        // the cycle counts from the frame's arrival in the kernel, not from this read
+        let (len, peer, arrived) = match recv_stamped(&sock, &mut buf) {
             Ok(r) => r,
             Err(e)
                 if matches!(
@@ -205,7 +210,6 @@ fn main() -> Result<()> {
             }
             Err(e) => return Err(e.into()),
         };
-        let arrived = now_ns();
         let (sessions, stopped) = (io.stats().sessions, io.robot_stopped());
         let cycle = io.on_datagram(&buf[..len], peer);
         if let Some(o) = io.take_obstacle_report(now_ns()) {
