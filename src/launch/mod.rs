@@ -150,12 +150,13 @@ fn record_path(args: &LaunchArgs, launch: &Launch) -> Option<PathBuf> {
     }
 }
 
-/// Under `cargo run`, only `hexmesh` itself is built: build the workspace's other binaries with
-/// the same profile before looking for them, so that `cargo run --release` is the whole job.
-/// Cargo builds only the run package's binaries and has no way to ask for the others, so the
-/// launcher does it, only under cargo and only for binaries that are missing; an installed
-/// `hexmesh` never runs cargo.
-fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
+/// Under `cargo run`, only `hexmesh` itself is built: build the workspace binaries the launch
+/// file names (and only those: never the Zenoh peers unless a process names them) with the same
+/// profile before looking for them, so that `cargo run --release` is the whole job and a
+/// changed service is rebuilt, not run stale. `hexmesh` is in the same build, so the packages
+/// resolve the features `cargo run` built them with and nothing compiles twice. Only under
+/// cargo; an installed `hexmesh` never runs cargo.
+fn build_named_binaries(launch: &Launch) -> Result<()> {
     let (Some(cargo), Some(manifest)) = (
         std::env::var_os("CARGO"),
         std::env::var_os("CARGO_MANIFEST_DIR"),
@@ -165,14 +166,24 @@ fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
     if Path::new(&manifest) != Path::new(env!("CARGO_MANIFEST_DIR")) {
         return Ok(());
     }
-    let missing: Vec<&str> = launch
+    let manifest = Path::new(&manifest).join("Cargo.toml");
+    let named: Vec<&str> = launch
         .file
         .process
         .iter()
         .map(|p| p.binary.get_ref().as_str())
-        .filter(|b| !b.contains('/') && resolve(b, launch_dir).is_none())
+        .filter(|b| !b.contains('/'))
         .collect();
-    if missing.is_empty() {
+    let packages = workspace_binaries(Path::new(&cargo), &manifest)?;
+    let mut build: Vec<(&str, &str)> = Vec::new();
+    for b in named {
+        if let Some(pkg) = packages.get(b) {
+            if !build.iter().any(|(x, _)| *x == b) {
+                build.push((b, pkg));
+            }
+        }
+    }
+    if build.is_empty() {
         return Ok(());
     }
     let exe = std::env::current_exe()?;
@@ -182,26 +193,67 @@ fn build_missing_binaries(launch: &Launch, launch_dir: &Path) -> Result<()> {
         .and_then(|n| n.to_str())
         .unwrap_or("debug");
     let profile = if profile == "debug" { "dev" } else { profile };
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "--profile", profile, "--manifest-path"])
+        .arg(&manifest)
+        .args([
+            "-p",
+            env!("CARGO_PKG_NAME"),
+            "--bin",
+            env!("CARGO_PKG_NAME"),
+        ]);
+    for (b, pkg) in &build {
+        cmd.args(["-p", pkg, "--bin", b]);
+    }
+    let names: Vec<&str> = build.iter().map(|(b, _)| *b).collect();
     eprintln!(
         "hexmesh: building the mesh's binaries ({}) with cargo --profile {profile}",
-        missing.join(", ")
+        names.join(", ")
     );
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "--workspace",
-            "--bins",
-            "--profile",
-            profile,
-            "--manifest-path",
-        ])
-        .arg(Path::new(&manifest).join("Cargo.toml"))
-        .status()
-        .context("running cargo build")?;
+    let status = cmd.status().context("running cargo build")?;
     if !status.success() {
         bail!("cargo build of the mesh's binaries failed ({status})");
     }
     Ok(())
+}
+
+/// Every binary of the workspace and its package, from `cargo metadata`.
+fn workspace_binaries(
+    cargo: &Path,
+    manifest: &Path,
+) -> Result<std::collections::BTreeMap<String, String>> {
+    let out = Command::new(cargo)
+        .args([
+            "metadata",
+            "--no-deps",
+            "--format-version",
+            "1",
+            "--manifest-path",
+        ])
+        .arg(manifest)
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .context("running cargo metadata")?;
+    if !out.status.success() {
+        bail!("cargo metadata failed ({})", out.status);
+    }
+    let meta: serde_json::Value =
+        serde_json::from_slice(&out.stdout).context("reading cargo metadata")?;
+    let mut bins = std::collections::BTreeMap::new();
+    for p in meta["packages"].as_array().into_iter().flatten() {
+        let Some(pkg) = p["name"].as_str() else {
+            continue;
+        };
+        for t in p["targets"].as_array().into_iter().flatten() {
+            let is_bin = t["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "bin"));
+            if let (true, Some(name)) = (is_bin, t["name"].as_str()) {
+                bins.insert(name.to_string(), pkg.to_string());
+            }
+        }
+    }
+    Ok(bins)
 }
 
 /// The live view of `--foxglove ADDR:PORT`: the recorder binary serving instead of recording,
@@ -259,7 +311,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     } else {
         launch_dir
     };
-    build_missing_binaries(&launch, &launch_dir)?;
+    build_named_binaries(&launch)?;
     let mut procs = Vec::new();
     for p in &launch.file.process {
         let Some(exe) = resolve(p.binary.get_ref(), &launch_dir) else {
