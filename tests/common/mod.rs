@@ -44,8 +44,47 @@ pub fn hexmesh() -> PathBuf {
 /// machine are enough; several at once would test the scheduler, not the mesh.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+/// Held by an end-to-end test while it runs its mesh; on drop it appends the test's name and
+/// its seconds (after the wait for its turn) to [`times_file`], which `.ci/run` prints sorted.
+pub struct Exclusive {
+    _turn: std::sync::MutexGuard<'static, ()>,
+    t0: Instant,
+}
+
+pub fn exclusive() -> Exclusive {
+    Exclusive {
+        _turn: ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner()),
+        t0: Instant::now(),
+    }
+}
+
+/// `target/tmp/e2e-times.tsv`: one line per end-to-end test run, `binary::test<TAB>seconds`.
+pub fn times_file() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("e2e-times.tsv")
+}
+
+impl Drop for Exclusive {
+    fn drop(&mut self) {
+        use std::io::Write;
+        let name = std::thread::current().name().unwrap_or("?").to_string();
+        let line = format!(
+            "{}::{name}\t{:.1}{}\n",
+            env!("CARGO_CRATE_NAME"),
+            self.t0.elapsed().as_secs_f64(),
+            if std::thread::panicking() {
+                "\tfailed"
+            } else {
+                ""
+            }
+        );
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(times_file())
+        {
+            let _ = f.write_all(line.as_bytes());
+        }
+    }
 }
 
 /// Runs a realtime test, and once more if it fails: these 2-core hosts are shared, and a
