@@ -27,6 +27,10 @@ static ALLOC: alloc_count::Counting = alloc_count::Counting;
     about = "Real-time control mesh for a heavy hydraulic hexapod"
 )]
 struct Cli {
+    /// Log lines as text or as JSON objects (one per line: timestamp, level, fields), for
+    /// hexmesh and every process it starts (`HEXMESH_LOG_FORMAT`).
+    #[arg(long, global = true, value_enum, env = "HEXMESH_LOG_FORMAT")]
+    log_format: Option<hexmesh_mesh::LogFormat>,
     #[command(subcommand)]
     cmd: Option<Cmd>,
 }
@@ -64,8 +68,12 @@ enum Cmd {
 }
 
 fn main() {
-    hexmesh_mesh::init_tracing();
     let cli = Cli::parse();
+    if let Some(f) = cli.log_format {
+        // the mesh's processes inherit it
+        std::env::set_var("HEXMESH_LOG_FORMAT", f.as_str());
+    }
+    hexmesh_mesh::init_tracing();
     let cmd = cli
         .cmd
         .unwrap_or_else(|| Cmd::Launch(launch::LaunchArgs::parse_default()));

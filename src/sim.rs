@@ -25,10 +25,14 @@ pub struct SimArgs {
     /// Write the summary as JSON here.
     #[arg(long)]
     pub summary_json: Option<PathBuf>,
+    /// Override a launch-file key, checked as the file is (repeatable), as `hexmesh launch --set`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<hexmesh_config::overrides::Set>,
 }
 
 pub fn run(a: SimArgs) -> Result<i32> {
-    let launch = hexmesh_config::Launch::load(&a.file).map_err(|e| BadConfig(e.to_string()))?;
+    let launch =
+        hexmesh_config::Launch::load_with(&a.file, &a.set).map_err(|e| BadConfig(e.to_string()))?;
     let opt = hexmesh_sim::SimOptions {
         duration_s: a.duration,
         seed: a.seed,

@@ -491,3 +491,58 @@ fn a_dead_plant_ends_the_run_as_a_failure() {
     }
     assert_eq!(m.shm_files(), Vec::<String>::new());
 }
+
+/// `--set KEY=VALUE` is checked as the file's own value is (a bad key, a value out of range or
+/// not finite: exit 2 naming the override), and reaches every process of the mesh; with
+/// `--log-format json` every log line of hexmesh and of its processes is a JSON object.
+#[test]
+fn set_overrides_are_checked_like_the_file_and_reach_every_process() {
+    let _one = exclusive();
+    let m = TestMesh::new("set", 41590, |t| t);
+    for (set, names) in [
+        ("planner.step_tme_s=2.5", "step_tme_s"),
+        ("planner.step_time_s=nan", "step_time_s"),
+        ("planner.step_time_s=1e300", "step_time_s"),
+        ("mesh.cycle_us=-1", "cycle_us"),
+        ("process.99.nice=1", "process.99.nice"),
+        ("planner.step_time_s", "KEY=VALUE"),
+    ] {
+        let out = m.run(&["--clock", "lockstep", "--set", set]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--set {set}: {err}");
+        assert!(err.contains(names), "--set {set} is named: {err}");
+        assert!(m.nodes().is_empty(), "--set {set}: nothing may start");
+    }
+    let out = m.run(&[
+        "--clock",
+        "lockstep",
+        "--duration",
+        "1",
+        "--no-record",
+        "--set",
+        "leg_ctrl.method=af",
+        "--set",
+        "planner.step_time_s=2.5",
+        "--log-format",
+        "json",
+    ]);
+    assert_eq!(out.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let logs: Vec<serde_json::Value> = err
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not a JSON line ({e}): {l}")))
+        .collect();
+    let workers: Vec<&serde_json::Value> = logs
+        .iter()
+        .filter(|l| l["fields"]["message"] == "leg worker running")
+        .collect();
+    assert_eq!(workers.len(), 6, "six leg workers logged: {err}");
+    for w in workers {
+        assert_eq!(
+            w["fields"]["method"], "Af",
+            "the override reached the worker: {w}"
+        );
+        assert!(w["level"].is_string() && w["timestamp"].is_string());
+    }
+}

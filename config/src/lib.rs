@@ -9,6 +9,7 @@ mod can;
 mod estimator;
 mod leg_ctrl;
 mod mesh;
+pub mod overrides;
 mod planner;
 mod plant;
 mod process;
@@ -150,9 +151,43 @@ impl Launch {
         )
     }
 
+    /// Loads and checks a launch file, with the overrides of `HEXMESH_SET` (the launcher's
+    /// `--set`) applied.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let (file, text) = tomlfile::load::<LaunchFile>(path)?;
-        let name = path.display().to_string();
+        let sets = overrides::from_env().map_err(|message| ConfigError::Invalid {
+            file: path.display().to_string(),
+            line: 0,
+            key: overrides::ENV.into(),
+            message,
+        })?;
+        Self::load_with(path, &sets)
+    }
+
+    /// Loads and checks a launch file with `sets` applied one by one; an override that makes
+    /// the file invalid is named in the error, which is located in the edited text.
+    pub fn load_with(path: &Path, sets: &[overrides::Set]) -> Result<Self, ConfigError> {
+        let mut text = tomlfile::read(path)?;
+        let mut name = path.display().to_string();
+        for (i, set) in sets.iter().enumerate() {
+            let bad = |message: String| ConfigError::Invalid {
+                file: path.display().to_string(),
+                line: 0,
+                key: set.key.clone(),
+                message: format!("--set {set}: {message}"),
+            };
+            text = overrides::apply(&text, set).map_err(bad)?;
+            name = format!("{} (with --set {set})", path.display());
+            // each override checked as it comes, so the one that breaks the file is named
+            if i + 1 < sets.len() {
+                Self::from_text(path, &name, text.clone())?;
+            }
+        }
+        Self::from_text(path, &name, text)
+    }
+
+    fn from_text(path: &Path, name: &str, text: String) -> Result<Self, ConfigError> {
+        let (file, text) = tomlfile::load_text::<LaunchFile>(name, text)?;
+        let name = name.to_string();
         let dir = path.parent().unwrap_or(Path::new("."));
         let launch = Launch {
             robot_path: dir.join(&file.mesh.robot),

@@ -71,14 +71,37 @@ pub struct Shell {
     stop: Arc<AtomicBool>,
 }
 
+/// How log lines are written (`HEXMESH_LOG_FORMAT`, `hexmesh --log-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    Text,
+    /// One JSON object per line: `timestamp`, `level`, `fields` (`message` and the rest).
+    Json,
+}
+
+impl LogFormat {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LogFormat::Text => "text",
+            LogFormat::Json => "json",
+        }
+    }
+}
+
+/// Logs to stderr at `RUST_LOG`'s level (default info), as text or, with
+/// `HEXMESH_LOG_FORMAT=json`, as JSON lines.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
+        .with_target(false);
+    let _ = if std::env::var("HEXMESH_LOG_FORMAT").is_ok_and(|v| v == "json") {
+        fmt.json().try_init()
+    } else {
+        fmt.try_init()
+    };
 }
 
 /// The iceoryx2 configuration of a domain: "" is iceoryx2's default, else prefix `iox2_<d>_`.

@@ -260,12 +260,18 @@ fn first_long_array<T: serde::Serialize>(
 pub fn load<T: DeserializeOwned + serde::Serialize>(
     path: &Path,
 ) -> Result<(T, String), ConfigError> {
+    let text = read(path)?;
+    load_text(&path.display().to_string(), text)
+}
+
+/// A file's text, which must be UTF-8.
+pub fn read(path: &Path) -> Result<String, ConfigError> {
     let file = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
         file: file.clone(),
         source,
     })?;
-    let text = String::from_utf8(bytes).map_err(|e| {
+    String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         ConfigError::Io {
             file: file.clone(),
@@ -274,7 +280,15 @@ pub fn load<T: DeserializeOwned + serde::Serialize>(
                 format!("not UTF-8 text: invalid byte at offset {at}"),
             ),
         }
-    })?;
+    })
+}
+
+/// [`load`] of a text already read (`file` names it in errors).
+pub fn load_text<T: DeserializeOwned + serde::Serialize>(
+    file: &str,
+    text: String,
+) -> Result<(T, String), ConfigError> {
+    let file = file.to_string();
     let t: T = parse(&file, &text)?;
     if let Some((key, offset, n, want)) = first_long_array(&text, &t) {
         return Err(ConfigError::at(

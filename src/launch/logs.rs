@@ -19,6 +19,19 @@ pub(crate) struct LogForwarder {
 /// Foxglove's level of a `tracing` line (the level follows the timestamp); a line without
 /// one (a panic, a backtrace) is an error if it says "panicked", otherwise info.
 pub fn log_level(line: &str) -> u32 {
+    // `--log-format json`: the object's "level"
+    if line.starts_with('{') {
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(line) {
+            if let Some(l) = v["level"].as_str() {
+                return match l {
+                    "TRACE" | "DEBUG" => 1,
+                    "WARN" => 3,
+                    "ERROR" => 4,
+                    _ => 2,
+                };
+            }
+        }
+    }
     for (word, level) in [
         ("TRACE", 1),
         ("DEBUG", 1),
@@ -137,5 +150,16 @@ mod log_tests {
         assert_eq!(log_level("2026-12-13T15:07:01Z ERROR boom"), 4);
         assert_eq!(log_level("thread 'main' panicked at src/x.rs:1:1:"), 4);
         assert_eq!(log_level("   0: backtrace frame"), 2);
+    }
+
+    #[test]
+    fn json_log_lines_keep_their_level() {
+        let warn = r#"{"timestamp":"2026-12-23T21:00:00Z","level":"WARN","fields":{"message":"robot silent"}}"#;
+        assert_eq!(log_level(warn), 3);
+        assert_eq!(log_level(&warn.replace("WARN", "ERROR")), 4);
+        assert_eq!(log_level(&warn.replace("WARN", "INFO")), 2);
+        // a brace that is not a JSON log line: by its words
+        assert_eq!(log_level("{ ERROR: not json"), 2);
+        assert_eq!(log_level("{ x ERROR"), 4);
     }
 }

@@ -66,6 +66,10 @@ pub struct LaunchArgs {
     /// mesh, supervised like its other processes).
     #[arg(long, value_name = "ADDR:PORT")]
     pub foxglove: Option<String>,
+    /// Override a launch-file key, checked as the file is (repeatable):
+    /// `--set planner.step_time_s=2.5`, `--set process.3.nice=5` (an entry of a list).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<hexmesh_config::overrides::Set>,
 }
 
 impl LaunchArgs {
@@ -281,7 +285,7 @@ fn view_process(bind: &str, launch_dir: &Path, mesh_cpus: &[usize]) -> Result<Pr
 }
 
 pub fn run(args: LaunchArgs) -> Result<i32> {
-    let launch = Launch::load(&args.file).map_err(bad)?;
+    let launch = Launch::load_with(&args.file, &args.set).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
     if let Some(d) = &launch.dbc_path {
         hexmesh_can::robot::RobotCan::load(d).map_err(|e| BadConfig(e.to_string()))?;
@@ -424,6 +428,10 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         ("HEXMESH_DOMAIN", domain.clone()),
         ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
         ("HEXMESH_DURATION_S", duration.to_string()),
+        (
+            hexmesh_config::overrides::ENV,
+            hexmesh_config::overrides::to_env(&args.set),
+        ),
     ];
     let mut env = env;
     if let Some((plant, io)) = sim_ports {

@@ -28,6 +28,9 @@ pub fn safety_zone() -> f64 {
 }
 
 pub fn hexmesh() -> PathBuf {
+    // cargo test's CARGO variables would make every hexmesh the tests start build the mesh's
+    // binaries first, as under `cargo run`: the tests run the ones built
+    std::env::remove_var("CARGO");
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_hexmesh"));
     let dir = exe.parent().unwrap();
     for b in MESH_BINARIES {
