@@ -592,13 +592,24 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         }
         return Ok(0);
     }
+    // stages: steps, plant alone x2, ping-pongs x2, realtime, lockstep, sim x2, stalled,
+    // the peers, each rate
+    let stages = if a.plant_only {
+        3
+    } else {
+        10 + usize::from(a.peers) + a.rates.len()
+    };
+    let progress = crate::progress::Progress::new("bench", stages);
     let steps = crate::stepbench::run(&a.file)?;
+    progress.tick();
     println!(
         "plant alone in lockstep, {} s of robot time per terrain ...",
         a.duration
     );
     let plant = plant_alone(&a, false)?;
+    progress.tick();
     let pinned = plant_alone(&a, true)?;
+    progress.tick();
     if a.plant_only {
         print_steps(&steps);
         print_plant(&steps, &plant, &pinned);
@@ -609,21 +620,30 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         a.rounds
     );
     let udp = udp_pingpong(a.rounds)?;
+    progress.tick();
     let iox = iox2_pingpong(a.rounds)?;
+    progress.tick();
     println!("mesh in realtime for {} s ...", a.duration);
     let (rt, rt_bytes) = mesh_run(&a, "realtime")?;
+    progress.tick();
     println!("mesh in lockstep for {} s of robot time ...", a.duration);
     let (ls, _) = mesh_run(&a, "lockstep")?;
+    progress.tick();
     println!("the same in one process (hexmesh sim), with and without the recording ...");
     let sim = sim_run(&a, true)?;
+    progress.tick();
     let sim_bare = sim_run(&a, false)?;
+    progress.tick();
     println!(
         "mesh in realtime for {} s, leg worker 2 stopped for 40 % of it ...",
         a.duration
     );
     let stalled = mesh_run_stalled(&a)?;
+    progress.tick();
     let peers = if a.peers {
-        peers_run(a.duration)?
+        let p = peers_run(a.duration)?;
+        progress.tick();
+        p
     } else {
         Vec::new()
     };
@@ -634,6 +654,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             a.duration
         );
         rates.push((hz, rate_run(&a, hz)?));
+        progress.tick();
     }
 
     let row = |name: &str, v: &Value| {

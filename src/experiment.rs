@@ -434,6 +434,11 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             .find(|(s, _)| *s == slope)
             .map_or(Vec::new(), |(_, g)| g.clone())
     };
+    let runs: usize = all_grids
+        .iter()
+        .flat_map(|(_, g)| g.iter().map(|(_, hs)| hs.len() * pitches.len()))
+        .sum();
+    let progress = crate::progress::Progress::new("experiment posture", runs);
     for (slope, terrain) in [
         (10, "terrain/hillside-soil-10.toml"),
         (14, "terrain/hillside-soil-14.toml"),
@@ -458,6 +463,7 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
                         "experiment: {slope} deg, height {h} m, pitch {p} deg, roll {roll} deg ..."
                     );
                     let (ok, s) = run(&slug, &text, terrain)?;
+                    progress.tick();
                     let pl = &s["plant"];
                     let end = &pl["end_truth"];
                     let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
@@ -629,7 +635,9 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
     let mut scores = Vec::new();
-    for case in cases(&a.which)? {
+    let cases = cases(&a.which)?;
+    let progress = crate::progress::Progress::new("experiment", cases.len() * a.methods.len());
+    for case in cases {
         let mut runs: Vec<(String, Vec<Value>, Attitude)> = Vec::new();
         for method in &a.methods {
             let text = std::fs::read_to_string(repo.join(case.launch))
@@ -675,6 +683,7 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 tilt_deg: tilt,
             });
             runs.push((method.clone(), cmds, att));
+            progress.tick();
         }
         let png = a.out.join(format!("{}.png", case.name.replace(' ', "-")));
         plot_case(&png, &case, &runs)?;

@@ -7,6 +7,7 @@ mod launch;
 mod nodes;
 mod plot;
 mod posture_train;
+mod progress;
 mod recbench;
 mod record;
 mod review;
@@ -53,6 +54,15 @@ enum Cmd {
     View(record::ViewArgs),
     /// Review a recording: summary, `--plot DIR` PNGs, `--recover` a truncated file.
     Review(review::ReviewArgs),
+    /// The robot as URDF (RViz, MoveIt, Gazebo, Foxglove's URDF layer), from the robot file.
+    Urdf {
+        /// Robot file.
+        #[arg(long, default_value = "robot.toml")]
+        robot: std::path::PathBuf,
+        /// Write here instead of to stdout.
+        #[arg(long)]
+        output: Option<std::path::PathBuf>,
+    },
     /// (internal) The echo side of the benchmark's ping-pong.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -89,6 +99,7 @@ fn main() {
         Cmd::Record(a) => record::run(a),
         Cmd::View(a) => record::view(a),
         Cmd::BenchPeer(a) => bench::peer(a),
+        Cmd::Urdf { robot, output } => urdf(&robot, output.as_deref()),
     };
     match code {
         Ok(c) => std::process::exit(c),
@@ -99,4 +110,15 @@ fn main() {
             std::process::exit(if bad_config { 2 } else { 1 });
         }
     }
+}
+
+/// `hexmesh urdf`: the robot file as URDF; a bad robot file exits 2.
+fn urdf(robot: &std::path::Path, output: Option<&std::path::Path>) -> anyhow::Result<i32> {
+    let m = hexmesh_robot::RobotModel::load(robot).map_err(|e| launch::BadConfig(e.to_string()))?;
+    let text = hexmesh_robot::urdf::urdf(&m, "hexmesh");
+    match output {
+        Some(p) => std::fs::write(p, text)?,
+        None => print!("{text}"),
+    }
+    Ok(0)
 }

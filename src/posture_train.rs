@@ -62,8 +62,15 @@ pub fn run(a: TrainArgs) -> Result<i32> {
     let t0 = Instant::now();
     let half = slopes.len() / 2;
     let (lo, hi) = slopes.split_at(half);
+    let progress = crate::progress::Progress::new("posture-train: optimising", slopes.len());
     let solve = |part: &[Slope]| -> Vec<(Slope, Option<Posture>)> {
-        part.iter().map(|s| (*s, optimise(&model, *s))).collect()
+        part.iter()
+            .map(|s| {
+                let p = optimise(&model, *s);
+                progress.tick();
+                (*s, p)
+            })
+            .collect()
     };
     let solved: Vec<(Slope, Option<Posture>)> = std::thread::scope(|sc| {
         let h = sc.spawn(|| solve(hi));

@@ -7,7 +7,7 @@ use serde::Deserialize;
 
 /// `[can]`: the DBC file and the buses; each bus names the legs whose cylinder sensors, foot
 /// force amplifier and valve drivers are on it (the IMU, pump and vision stay on UDP).
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CanConfig {
     /// The DBC file, relative to the launch file: the one source of the frame layout.
@@ -42,7 +42,7 @@ fn status_poll_cycles() -> u32 {
     100
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CanBusConfig {
     pub name: String,

@@ -6,7 +6,7 @@ use crate::Check;
 use hexmesh_robot::tomlfile::ConfigError;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).

@@ -8,7 +8,7 @@ use hexmesh_robot::tomlfile::ConfigError;
 use hexmesh_robot::LEG_NAMES;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LegCtrlConfig {
     /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
@@ -43,7 +43,7 @@ pub struct LegCtrlConfig {
 }
 
 /// `[leg_ctrl.slip]`: the support foot's horizontal yield at the friction cone.
-#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SlipConfig {
     /// Lowest friction coefficient of the ground walked on.
@@ -56,7 +56,9 @@ pub struct SlipConfig {
     pub max_m: f64,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ForceMethod {
     Position,
@@ -71,7 +73,7 @@ fn default_zeta() -> f64 {
 }
 
 /// The fuzzy damping adjustment (eq. 38-39); defaults are the paper's ranges.
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FuzzyConfig {
     /// Ranges [min, max] of the force error E_f (N), its rate Ec_f (N/s) and the damping
@@ -101,7 +103,7 @@ impl Default for FuzzyConfig {
 }
 
 /// The inner position loop: PD plus a feedback-error-learning network per joint (eq. 19-23).
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct InnerLoopConfig {
     /// Off: the joint targets go to the robot's own valve loop unchanged.

@@ -70,7 +70,7 @@ impl Check<'_> {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LaunchFile {
     pub mesh: MeshSection,
@@ -89,6 +89,12 @@ pub struct LaunchFile {
 }
 
 impl LaunchFile {
+    /// The launch file's JSON Schema (draft 2020-12), generated from these types: every
+    /// section, key, type, default and doc comment (editors complete and check with it).
+    pub fn json_schema() -> serde_json::Value {
+        serde_json::to_value(schemars::schema_for!(LaunchFile)).unwrap_or_default()
+    }
+
     /// Gives every section the control cycle (its sections step once per cycle).
     pub fn set_cycle(&mut self, cycle: hexmesh_robot::Cycle) {
         self.mesh.cycle_us = cycle.us();

@@ -7,7 +7,9 @@ use crate::Check;
 use hexmesh_robot::tomlfile::ConfigError;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ClockMode {
     /// The plant steps every 1 ms on the wall clock; a late command is a counted miss.
@@ -30,7 +32,7 @@ impl std::str::FromStr for ClockMode {
 /// Longest run a launch file or `--duration` may ask for, s (about 116 days).
 pub const MAX_DURATION_S: f64 = 1e7;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MeshSection {
     pub clock: ClockMode,
@@ -87,7 +89,7 @@ fn default_stop_timeout() -> f64 {
 }
 
 /// Capacities every mesh service is created with (a later opener cannot raise them).
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ServicesSection {
     pub max_subscribers: usize,

@@ -8,7 +8,7 @@ use hexmesh_robot::tomlfile::ConfigError;
 use hexmesh_robot::LEG_NAMES;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerConfig {
     /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
@@ -79,7 +79,7 @@ pub struct PlannerConfig {
 
 /// `[planner.friction]`: every support foot is planned enough normal force to carry its
 /// measured tangential force inside `margin` of its friction cone.
-#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FrictionConfig {
     /// Lowest friction coefficient of the ground walked on.
@@ -89,7 +89,7 @@ pub struct FrictionConfig {
 }
 
 /// `[planner.touchdown]`: how the walk answers the feet's measured forces.
-#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TouchdownConfig {
     /// A foot descending in swing that carries more than this has landed: it stops where it
@@ -117,7 +117,7 @@ fn default_lift_force() -> f64 {
 }
 
 /// `[planner.posture]`: limits of the posture search and the network that replaces it online.
-#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PostureConfig {
     /// Weights file of the posture network (`hexmesh posture-train` writes it), relative to the
@@ -146,7 +146,7 @@ pub struct PostureConfig {
 
 /// `[planner.avoid]`: walk a world heading, steer around reported obstacles (eq. 11), stop
 /// when no safe heading is left.
-#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, PartialEq, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AvoidConfig {
     /// Goal heading, world yaw, deg.
@@ -167,7 +167,9 @@ pub struct AvoidConfig {
     pub step_height_m: f64,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum RigProfile {
     #[default]
@@ -188,7 +190,9 @@ fn default_rig_accel() -> f64 {
     8000.0
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum GaitKind {
     /// The paper's: three steps a cycle, two legs (LF+RM, LR+RF, LM+RR) swing in each.

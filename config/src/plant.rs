@@ -7,7 +7,7 @@ use crate::Check;
 use hexmesh_robot::tomlfile::ConfigError;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {
     /// IMU attitude noise and the standard deviation of its constant bias, rad.
@@ -27,7 +27,7 @@ pub struct NoiseConfig {
 }
 
 /// The obstacle detector standing in for the paper's vision module.
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     /// Obstacles closer than this and inside the field of view ahead are reported, m.
@@ -47,7 +47,7 @@ impl VisionConfig {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlantConfig {
     /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).

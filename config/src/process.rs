@@ -7,7 +7,9 @@ use hexmesh_robot::tomlfile::ConfigError;
 use serde::Deserialize;
 use toml::Spanned;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
     Never,
@@ -15,16 +17,19 @@ pub enum RestartPolicy {
     Always,
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessConfig {
+    #[schemars(with = "String")]
     pub name: Spanned<String>,
     /// Executable; a bare name is looked up beside the `hexmesh` binary, then on PATH.
+    #[schemars(with = "String")]
     pub binary: Spanned<String>,
     #[serde(default)]
     pub args: Vec<String>,
     /// Number of instances; instance i gets `--instance i` (leg workers: `--leg i`).
     #[serde(default = "one")]
+    #[schemars(with = "usize")]
     pub instances: Spanned<usize>,
     #[serde(default = "never")]
     pub restart: RestartPolicy,

@@ -7,7 +7,7 @@ use crate::Check;
 use hexmesh_robot::tomlfile::ConfigError;
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TunnelConfig {
     /// Zenoh endpoints the tunnel listens on (`tcp/ADDR:PORT`); a base station connects here.
@@ -28,7 +28,7 @@ pub struct TunnelConfig {
     pub topic: Vec<TopicRule>,
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TopicRule {
     /// A glob over service names (`*` matches any run of characters).

@@ -10,6 +10,7 @@ pub mod hydraulics;
 pub mod kinematics;
 pub mod structure;
 pub mod tomlfile;
+pub mod urdf;
 
 pub use hydraulics::{CylinderModel, HydraulicsModel};
 pub use kinematics::{IkError, Leg};

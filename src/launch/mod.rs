@@ -66,6 +66,9 @@ pub struct LaunchArgs {
     /// mesh, supervised like its other processes).
     #[arg(long, value_name = "ADDR:PORT")]
     pub foxglove: Option<String>,
+    /// Print the launch file's JSON Schema (generated from the configuration types) and exit.
+    #[arg(long)]
+    pub schema: bool,
     /// Override a launch-file key, checked as the file is (repeatable):
     /// `--set planner.step_time_s=2.5`, `--set process.3.nice=5` (an entry of a list).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -285,6 +288,11 @@ fn view_process(bind: &str, launch_dir: &Path, mesh_cpus: &[usize]) -> Result<Pr
 }
 
 pub fn run(args: LaunchArgs) -> Result<i32> {
+    if args.schema {
+        let schema = hexmesh_config::LaunchFile::json_schema();
+        println!("{}", serde_json::to_string_pretty(&schema)?);
+        return Ok(0);
+    }
     let launch = Launch::load_with(&args.file, &args.set).map_err(bad)?;
     RobotModel::load(&launch.robot_path).map_err(bad)?;
     if let Some(d) = &launch.dbc_path {
