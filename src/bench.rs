@@ -26,7 +26,7 @@ pub struct BenchArgs {
     #[arg(default_value = "launch.toml")]
     pub file: PathBuf,
     /// Robot time of each mesh run, s.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::duration_s)]
     pub duration: f64,
     /// Ping-pong round trips per transport.
     #[arg(long, default_value_t = 5000)]

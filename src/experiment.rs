@@ -43,7 +43,7 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub in_process: bool,
     /// Robot time of every run, s (default: each experiment's own).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::duration_s)]
     pub duration: Option<f64>,
 }
 

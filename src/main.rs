@@ -1,6 +1,7 @@
 //! `hexmesh`: launches, checks and benchmarks the mesh. With no arguments it runs
 //! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
 
+mod args;
 mod bench;
 mod experiment;
 mod launch;

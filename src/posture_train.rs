@@ -17,12 +17,12 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Trained slope range, +- deg of pitch and of roll.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::range_deg)]
     pub pitch_range: f64,
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = 12.0, value_parser = crate::args::range_deg)]
     pub roll_range: f64,
     /// Grid step of the sampled slopes, deg.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = crate::args::step_deg)]
     pub step: f64,
     #[arg(long, default_value_t = 24)]
     pub hidden: usize,

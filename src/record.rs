@@ -18,16 +18,16 @@ pub struct RecordArgs {
     #[arg(long, default_value = "")]
     pub domain: String,
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::duration_s)]
     pub duration: Option<f64>,
     /// Start a new file every this many seconds / MB (0: never).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::args::zero_or_positive)]
     pub rotate_s: f64,
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::args::zero_or_positive)]
     pub rotate_mb: f64,
     /// When the mesh has published nothing for this long (it ended), finalise and exit 0;
     /// 0 waits for it to come back (default 5 s).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::zero_or_positive)]
     pub quiet_s: Option<f64>,
 }
 
@@ -74,17 +74,17 @@ pub struct ViewArgs {
     #[arg(long, num_args = 1..)]
     pub topics: Vec<String>,
     /// Per-cycle topics at this rate of robot time, Hz (the 3D view is always 50 Hz).
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = 50.0, value_parser = crate::args::rate_hz)]
     pub rate_hz: f64,
     /// The robot file the 3D view is drawn with.
     #[arg(long, default_value = "robot.toml")]
     pub robot: PathBuf,
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::duration_s)]
     pub duration: Option<f64>,
     /// When the mesh has published nothing for this long (it ended), stop; 0 waits for it to
     /// come back (default 5 s).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::zero_or_positive)]
     pub quiet_s: Option<f64>,
 }
 

@@ -12,7 +12,7 @@ pub struct SimArgs {
     #[arg(default_value = "launch.toml")]
     pub file: PathBuf,
     /// Run length in s of robot time (overrides the file's; it must be finite).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::duration_s)]
     pub duration: Option<f64>,
     #[arg(long)]
     pub seed: Option<u64>,

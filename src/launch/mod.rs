@@ -41,7 +41,7 @@ pub struct LaunchArgs {
     #[arg(long)]
     pub check: bool,
     /// Run length in s of robot time (overrides the file; 0 runs until stopped).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::duration_or_zero_s)]
     pub duration: Option<f64>,
     #[arg(long)]
     pub clock: Option<ClockMode>,
