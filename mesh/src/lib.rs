@@ -488,13 +488,7 @@ pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) ->
 
 /// Host CLOCK_MONOTONIC, ns (a vDSO call, no syscall).
 pub fn now_ns() -> u64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+    clock_ns(libc::CLOCK_MONOTONIC)
 }
 
 /// Publishes a copy of `value` into a loaned sample. iceoryx2 0.10 allocates one small block
@@ -611,22 +605,54 @@ pub fn poll_until(fds: &[std::os::fd::RawFd], deadline_ns: u64) -> std::io::Resu
 /// Asks the kernel to stamp every datagram `sock` receives with its arrival time
 /// (`SO_TIMESTAMPNS`), read back by [`recv_stamped`].
 pub fn enable_rx_stamps(sock: &std::net::UdpSocket) -> std::io::Result<()> {
+    socket_option(sock, libc::SO_TIMESTAMPNS, 1).map(|_| ())
+}
+
+/// Asks for `bytes` of receive buffer (`SO_RCVBUF`); what the kernel granted (it books twice
+/// the request, capped by `net.core.rmem_max`), halved to compare with the request.
+pub fn set_recv_buffer(
+    sock: &std::net::UdpSocket,
+    bytes: libc::c_int,
+) -> std::io::Result<libc::c_int> {
+    socket_option(sock, libc::SO_RCVBUF, bytes).map(|got| got / 2)
+}
+
+/// Sets the `SOL_SOCKET` int option `name` of `sock` to `value`; the value it then reads back.
+fn socket_option(
+    sock: &std::net::UdpSocket,
+    name: libc::c_int,
+    value: libc::c_int,
+) -> std::io::Result<libc::c_int> {
     use std::os::fd::AsRawFd;
-    let on: libc::c_int = 1;
+    let mut size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
     // SAFETY: a socket the caller owns; an int option and its size.
     let r = unsafe {
         libc::setsockopt(
             sock.as_raw_fd(),
             libc::SOL_SOCKET,
-            libc::SO_TIMESTAMPNS,
-            (&on as *const libc::c_int).cast(),
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            name,
+            (&value as *const libc::c_int).cast(),
+            size,
         )
     };
     if r != 0 {
         return Err(std::io::Error::last_os_error());
     }
-    Ok(())
+    let mut got: libc::c_int = 0;
+    // SAFETY: as above, with room for the int the kernel writes.
+    let r = unsafe {
+        libc::getsockopt(
+            sock.as_raw_fd(),
+            libc::SOL_SOCKET,
+            name,
+            (&mut got as *mut libc::c_int).cast(),
+            &mut size,
+        )
+    };
+    if r != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(got)
 }
 
 /// Receives one datagram like `recv_from`, with the time the kernel received it on

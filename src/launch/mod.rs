@@ -380,15 +380,6 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         println!("{name}: ok ({} processes)", procs.len());
         return Ok(0);
     }
-    if let Some(d) = args.duration {
-        if !(0.0..=hexmesh_config::MAX_DURATION_S).contains(&d) {
-            return Err(BadConfig(format!(
-                "--duration {d}: must be a number in 0..={} s (0 runs until stopped)",
-                hexmesh_config::MAX_DURATION_S
-            ))
-            .into());
-        }
-    }
     let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
     let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
     // one mesh per domain, refused before anything of it is created

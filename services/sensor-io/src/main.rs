@@ -13,8 +13,8 @@ use hexmesh_can::reject;
 use hexmesh_can::robot::RobotCan;
 use hexmesh_config::ClockMode;
 use hexmesh_mesh::{
-    drain, enable_rx_stamps, now_ns, poll_until, publish, recv_stamped, wait_until, Histogram,
-    Shell, ShellArgs,
+    drain, enable_rx_stamps, now_ns, poll_until, publish, recv_stamped, set_recv_buffer,
+    wait_until, Histogram, Shell, ShellArgs,
 };
 use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
 use hexmesh_robot::RobotModel;
@@ -49,41 +49,6 @@ struct Args {
 /// about 1 KiB for each) waits while the loop is elsewhere, to be read and counted, instead of
 /// being dropped by the kernel, which the default 208 KiB does after about 180.
 const RECV_BUFFER_BYTES: libc::c_int = 1 << 20;
-
-/// Asks for `bytes` of receive buffer; what the kernel granted (it books twice the request,
-/// capped by `net.core.rmem_max`), halved to compare with the request.
-fn set_recv_buffer(sock: &UdpSocket, bytes: libc::c_int) -> std::io::Result<libc::c_int> {
-    use std::os::fd::AsRawFd;
-    let size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
-    // SAFETY: a socket this process owns; an int option and its size.
-    let r = unsafe {
-        libc::setsockopt(
-            sock.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_RCVBUF,
-            (&bytes as *const libc::c_int).cast(),
-            size,
-        )
-    };
-    if r != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    let (mut got, mut len) = (0 as libc::c_int, size);
-    // SAFETY: as above, with room for the int the kernel writes.
-    let r = unsafe {
-        libc::getsockopt(
-            sock.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_RCVBUF,
-            (&mut got as *mut libc::c_int).cast(),
-            &mut len,
-        )
-    };
-    if r != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(got / 2)
-}
 
 fn main() -> Result<()> {
     let args = Args::parse();
