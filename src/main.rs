@@ -3,6 +3,7 @@
 
 mod args;
 mod bench;
+mod doctor;
 mod experiment;
 mod launch;
 mod nodes;
@@ -64,6 +65,8 @@ enum Cmd {
         #[arg(long)]
         output: Option<std::path::PathBuf>,
     },
+    /// Can this host run the launch file's cycle? Timer wake-ups, kernel, limits, NIC: a verdict.
+    Doctor(doctor::DoctorArgs),
     /// (internal) The echo side of the benchmark's ping-pong.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
@@ -100,6 +103,7 @@ fn main() {
         Cmd::Record(a) => record::run(a),
         Cmd::View(a) => record::view(a),
         Cmd::BenchPeer(a) => bench::peer(a),
+        Cmd::Doctor(a) => doctor::run(a),
         Cmd::Urdf { robot, output } => urdf(&robot, output.as_deref()),
     };
     match code {

@@ -246,6 +246,9 @@ pub fn sound_prefix(data: &[u8]) -> usize {
     let u32_at = |b: &[u8], at: usize| -> Option<u32> {
         Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?))
     };
+    if data.len() < 8 {
+        return 0;
+    }
     let mut at = 8;
     while at < data.len() {
         if data.len() - at == 8 && data[at..] == *mcap::MAGIC {
@@ -793,4 +796,99 @@ pub fn run(a: ReviewArgs) -> Result<i32> {
         std::fs::write(j, serde_json::to_vec_pretty(&r)?)?;
     }
     Ok(0)
+}
+
+/// Property tests of `review`, `--recover`'s scan and the message reader on damaged copies of
+/// a small recording made here by the recorder's library (`hexmesh_testkit::config`: a fixed
+/// seed): read or refused, never a panic, and never more messages than the file holds.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+    use recorder::recording::{spec_for, Clock, Recording};
+
+    /// A lockstep recording of 50 cycles of robot/state and est/terrain, as bytes.
+    fn recording() -> &'static [u8] {
+        static BYTES: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        BYTES.get_or_init(|| {
+            let dir =
+                std::env::temp_dir().join(format!("hexmesh-review-fuzz-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let p = dir.join("small.mcap");
+            let _ = std::fs::remove_file(&p);
+            let names = [ipc_types::names::ROBOT_STATE, ipc_types::names::EST_TERRAIN];
+            let specs = names.iter().map(|n| spec_for(n).unwrap()).collect();
+            let robot = hexmesh_robot::RobotModel::load(Path::new(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/robot.toml"
+            )))
+            .ok();
+            let mut r = Recording::create(
+                &p,
+                vec![],
+                specs,
+                Clock::new(true),
+                robot,
+                recorder::Rotation::new(0.0, 0.0),
+            )
+            .unwrap();
+            for k in 0..50u64 {
+                let mut s = ipc_types::RobotState::default();
+                s.header.seq = k;
+                s.header.robot_time_ns = k * 1_000_000;
+                r.sample(0, k + 1, &s).unwrap();
+                let e = ipc_types::TerrainEstimate {
+                    header: s.header,
+                    ..Default::default()
+                };
+                r.sample(1, k + 1, &e).unwrap();
+                r.end_pass(false).unwrap();
+            }
+            let files = r.finish().unwrap();
+            std::fs::read(&files[0]).unwrap()
+        })
+    }
+
+    /// One damage: flip a byte, zero a range, cut the file, or insert bytes.
+    fn damaged(b: &[u8], op: u8, at: prop::sample::Index, len: usize, byte: u8) -> Vec<u8> {
+        let mut v = b.to_vec();
+        if v.is_empty() {
+            return v;
+        }
+        let i = at.index(v.len());
+        match op % 4 {
+            0 => v[i] ^= byte.max(1),
+            1 => v[i..(i + len).min(b.len())].fill(0),
+            2 => v.truncate(i),
+            _ => {
+                v.splice(i..i, std::iter::repeat_n(byte, len));
+            }
+        }
+        v
+    }
+
+    proptest! {
+        #![proptest_config(hexmesh_testkit::config(300, 5))]
+        #[test]
+        fn a_damaged_recording_is_read_or_refused(
+            damage in prop::collection::vec((any::<u8>(), any::<prop::sample::Index>(), 1usize..64, any::<u8>()), 1..4),
+        ) {
+            let good = recording();
+            let whole = messages(good).filter(|m| m.is_ok()).count();
+            prop_assert!(whole > 100, "50 states and 50 estimates, and the derived: {whole}");
+            let mut b = good.to_vec();
+            for (op, at, len, byte) in &damage {
+                b = damaged(&b, *op, *at, *len, *byte);
+            }
+            let read = messages(&b).take_while(|m| m.is_ok()).count();
+            prop_assert!(read <= whole + 64, "{read} messages from a file of {whole}");
+            prop_assert!(sound_prefix(&b) <= b.len());
+            static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+            let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let p = std::env::temp_dir().join(format!("hexmesh-review-fuzz-{}/d{n}.mcap", std::process::id()));
+            std::fs::write(&p, &b).unwrap();
+            let _ = review(&p, None);
+            let _ = std::fs::remove_file(&p);
+        }
+    }
 }

@@ -74,6 +74,13 @@ fn opens_in_the_app(clock: &str, port: u16) {
         channels,
         "{clock}: every channel listed:\n{listed}"
     );
+    // the robot's URDF, for the layout's 3D panel, once per file
+    assert!(
+        listed
+            .lines()
+            .any(|l| l.starts_with("/robot_description\tstd_msgs/String\t1\t")),
+        "{clock}: the URDF listed:\n{listed}"
+    );
     if clock == "lockstep" {
         // robot time on the timeline: the 1 kHz topics read 1000 Hz
         let state = listed
@@ -190,7 +197,7 @@ fn the_live_view_of_a_walking_mesh_opens_in_the_foxglove_app() {
     assert_eq!(code, Some(0), "the app reports:\n{problems}");
     assert_eq!(
         listed.lines().count(),
-        21,
+        22,
         "every channel listed:\n{listed}"
     );
     for (topic, t) in stats["topics"].as_object().unwrap() {
@@ -212,7 +219,8 @@ fn a_stalled_client_does_not_hold_up_the_live_view() {
     let bind = "127.0.0.1:42732";
     let view = start_view(&m, bind);
     let said = stalled_client(42732, 12.0);
-    assert_eq!(said["subscribed"], 21, "{said}");
+    // the mesh's 17 services, the recorder's counters, /tf, /scene and /robot_description
+    assert_eq!(said["subscribed"], 22, "{said}");
     let stats = stop_view(view, bind);
     let topics = stats["topics"].as_object().unwrap();
     let state = &topics["/hexmesh/robot/state"];
@@ -248,7 +256,7 @@ fn launch_with_foxglove_serves_the_mesh_while_it_runs() {
     let up = m.wait_named(&names, std::time::Duration::from_secs(30));
     assert!(up.iter().any(|n| n.0 == "view"), "{up:?}");
     let said = stalled_client(42742, 0.5);
-    assert_eq!(said["channels"], 21, "{said}");
+    assert_eq!(said["channels"], 22, "{said}");
     let status = wait_exit(&mut child, std::time::Duration::from_secs(120)).expect("run ends");
     assert!(status.success(), "{status:?}");
     let s = m.summary();

@@ -62,6 +62,8 @@ fn lockstep_walk_is_complete_and_reproducible() {
                     assert_eq!(n.as_u64(), Some(601), "the 3D view's 50 Hz: {topic}");
                 } else if topic == "/log" {
                     assert!(n.as_u64().unwrap() >= 10, "every process says it runs");
+                } else if topic == "/robot_description" {
+                    assert_eq!(n.as_u64(), Some(1), "the URDF, once per file");
                 } else if topic != "/hexmesh/recorder/stats" {
                     // the state frame of cycle 0 and one per cycle after it
                     assert_eq!(n.as_u64(), Some(12001), "{topic}");
@@ -439,6 +441,8 @@ fn default_launch_walks_in_realtime() {
                 n <= cycles / 20 + 1 && n + 20 >= cycles / 20,
                 "{topic}: {n}"
             );
+        } else if topic == "/robot_description" {
+            assert_eq!(n, 1, "the URDF, once per file");
         } else if topic != "/hexmesh/recorder/stats" && topic != "/log" {
             // a worker that wakes late skips to the newest state; each skip is a held leg-cycle
             // (how many is a figure of the machine's load, for the benchmarks: here a worker

@@ -254,12 +254,13 @@ fn review_agrees_with_the_run_and_refuses_broken_files() {
 /// `hexmesh record` stops when a signal is sent to its own pid (a script, a service manager):
 /// SIGTERM and SIGINT reach its recorder, which finalises a valid file; and when the mesh it
 /// records ends, it finalises after its quiet period and exits 0.
+/// `hexmesh record` started before the mesh (a base station before its tunnel mirrors
+/// anything) waits for the services and takes each as it appears; one whose domain never gets
+/// a service exits 1 after its quiet period, saying so.
 #[test]
 fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
     let _one = exclusive();
     let m = TestMesh::new("tap-signals", 42400, |t| t);
-    let mut mesh = m.spawn(&["--duration", "12", "--no-record"]);
-    m.wait_mesh(Mesh::NoRecorder);
     let record = |name: &str, extra: &[&str]| {
         Command::new(hexmesh())
             .args(["record", "--domain", &m.domain, "--output"])
@@ -270,6 +271,26 @@ fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
             .spawn()
             .unwrap()
     };
+    let nothing = Command::new(hexmesh())
+        .args([
+            "record",
+            "--domain",
+            &format!("{}_empty", m.domain),
+            "--quiet-s",
+            "1",
+        ])
+        .arg("--output")
+        .arg(m.dir.join("nothing.mcap"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&nothing.stderr);
+    assert_eq!(nothing.status.code(), Some(1), "{err}");
+    assert!(err.contains("no mesh service to record after 1 s"), "{err}");
+    assert!(!m.dir.join("nothing.mcap").exists(), "no empty file left");
+    let mut early = record("early.mcap", &["--quiet-s", "30"]);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut mesh = m.spawn(&["--duration", "12", "--no-record"]);
+    m.wait_mesh(Mesh::NoRecorder);
     for (name, sig) in [("term.mcap", libc::SIGTERM), ("int.mcap", libc::SIGINT)] {
         let mut tap = record(name, &[]);
         std::thread::sleep(Duration::from_millis(1500));
@@ -283,6 +304,19 @@ fn hexmesh_record_stops_on_signals_and_when_the_mesh_ends() {
         assert!(
             report["topics"]["/hexmesh/robot/state"].as_u64().unwrap() > 500,
             "{report}"
+        );
+    }
+    // SAFETY: our own child.
+    unsafe { libc::kill(early.id() as i32, libc::SIGTERM) };
+    let status = wait_exit(&mut early, Duration::from_secs(5)).expect("the early tap stops");
+    assert_eq!(status.code(), Some(0));
+    let late = check_mcap(&m.dir.join("term.mcap"));
+    let early = check_mcap(&m.dir.join("early.mcap"));
+    for (t, n) in late["topics"].as_object().unwrap() {
+        let got = early["topics"][t].as_u64().unwrap_or(0);
+        assert!(
+            got >= n.as_u64().unwrap(),
+            "{t}: the tap started before the mesh has it ({got} against {n}): {early}"
         );
     }
     // attached until the mesh ends: finalised after its quiet period

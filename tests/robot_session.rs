@@ -7,7 +7,6 @@ mod common;
 use common::*;
 use serde_json::Value;
 use std::process::Command;
-use std::time::Duration;
 
 /// The launch file of a real robot, on loopback ports `port` (robot) and `port + 1` (host).
 fn robot_mesh(name: &str, port: u16) -> TestMesh {
@@ -35,9 +34,7 @@ fn session(m: &TestMesh, args: &[&str]) -> (Value, Value) {
     );
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("stand-in {args:?}: {report}");
-    // SAFETY: our own launcher.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let status = wait_exit(&mut child, Duration::from_secs(30)).expect("the mesh stops");
+    let status = interrupt(&mut child);
     assert_eq!(
         status.code(),
         Some(0),
@@ -173,4 +170,52 @@ fn a_forward_jump_of_1000_frames_starts_a_new_session() {
         );
         assert!(mostly(n(&r, &["held_all", "after"]), 1500), "{r}");
     });
+}
+
+/// `after_link_gap = "resume"`: the same 1000-frame jump of a robot that kept running and
+/// stands as it stood is a new session whose commands go on (not held); one whose thigh joints
+/// moved 0.05 rad during the gap is held where it stands, as the default rule holds every gap.
+#[test]
+fn after_a_link_gap_a_robot_as_it_stood_walks_on_and_a_moved_one_is_held() {
+    let _one = exclusive();
+    for (moves, resumed) in [("0", true), ("0.05", false)] {
+        realtime_retry(|| {
+            let m = TestMesh::from_file("robot-resume", "launch-robot.toml", 41870, |t| {
+                t.replace("192.168.10.2", "127.0.0.1")
+                    .replace("192.168.10.10", "127.0.0.1")
+                    .replacen(
+                        "[sensor_io]\n",
+                        "[sensor_io]\nafter_link_gap = \"resume\"\n",
+                        1,
+                    )
+            });
+            assert!(std::fs::read_to_string(&m.launch)
+                .unwrap()
+                .contains("after_link_gap = \"resume\""));
+            let (r, s) = session(
+                &m,
+                &[
+                    "--frames",
+                    "2500",
+                    "--jump-at",
+                    "1000",
+                    "--jump",
+                    "1000",
+                    "--jump-moves",
+                    moves,
+                ],
+            );
+            assert_eq!(n(&s, &["robot_link", "sessions"]), 2, "moves {moves}");
+            let held_after = n(&r, &["held_all", "after"]);
+            if resumed {
+                // the walk goes on: at most the confirming frames' cycles held by lateness
+                assert!(held_after <= 15, "moves {moves}: {r}");
+                assert!(mostly(n(&r, &["answered", "after"]), 1500), "{r}");
+                assert_eq!(n(&s, &["robot_link", "session_hold_cycles"]), 0, "{s}");
+            } else {
+                assert!(mostly(held_after, 1500), "moves {moves}: {r}");
+                assert!(n(&s, &["robot_link", "session_hold_cycles"]) > 1000, "{s}");
+            }
+        });
+    }
 }

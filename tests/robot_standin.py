@@ -11,6 +11,8 @@ frames that answer them, and prints a JSON report. Scenarios (one per run):
   --restart-at K  after K frames: silent for --pause-ms, then seq and robot time from 0 again
   --forge-at K    after K frames, one extra frame with seq 2^64-1 and a valid CRC
   --jump-at K     after K frames, seq and robot time jump J frames ahead and go on from there
+  --jump-moves R  ... and from the jump on every leg's thigh joint reads R rad more (it moved)
+  --mark-at K     the "after" phase starts at frame K (else at the first event)
 
 The report counts, per phase ("before" the event, "after" it), the frames sent, the commands
 received that answer them (same seq), and the commands with every leg held; and says after how
@@ -72,6 +74,8 @@ def main():
     ap.add_argument("--forge-at", type=int)
     ap.add_argument("--jump-at", type=int)
     ap.add_argument("--jump", type=int, default=1000)
+    ap.add_argument("--jump-moves", type=float, default=0.0)
+    ap.add_argument("--mark-at", type=int)
     a = ap.parse_args()
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -86,6 +90,7 @@ def main():
     held_all = {"before": 0, "after": 0}
     frames = {"before": 0, "after": 0}
     first_answer_after = None  # frames of the new sequence sent before its first answer
+    first_unheld_after = None  # ... before its first answer that holds no leg
     new_sent = 0
     held_targets_match = True
     stray = 0
@@ -94,7 +99,7 @@ def main():
     tick = 0
 
     def drain():
-        nonlocal first_answer_after, held_targets_match, stray
+        nonlocal first_answer_after, first_unheld_after, held_targets_match, stray
         while True:
             try:
                 b, _ = sock.recvfrom(2048)
@@ -116,8 +121,12 @@ def main():
                     )
             if ph == "after" and first_answer_after is None:
                 first_answer_after = new_sent
+            if ph == "after" and held == 0 and first_unheld_after is None:
+                first_unheld_after = new_sent
 
     for k in range(a.frames):
+        if a.mark_at is not None and k == a.mark_at:
+            phase = "after"
         if a.restart_at is not None and k == a.restart_at:
             time.sleep(a.pause_ms / 1000.0)
             drain()
@@ -129,6 +138,7 @@ def main():
             seq += a.jump
             t_ns += a.jump * 1_000_000
             phase = "after"
+            q = [(q0, q1 + a.jump_moves, q2) for (q0, q1, q2) in q]
         if a.forge_at is not None and k == a.forge_at:
             sock.sendto(state_frame(2**64 - 1, t_ns, q), host)
             phase = "after"
@@ -156,6 +166,7 @@ def main():
         "answered": answered,
         "held_all": held_all,
         "first_answer_after": first_answer_after,
+        "first_unheld_after": first_unheld_after,
         "held_targets_match": held_targets_match,
         "stray_datagrams": stray,
         "wall_s": time.perf_counter() - begin,

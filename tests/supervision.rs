@@ -129,7 +129,9 @@ fn a_second_mesh_on_a_running_domain_is_refused_and_the_first_loses_nothing() {
 
 /// Two processes that fail: `crashy` every 0.2 s (its window is 60 s: it backs off and gives
 /// up after `max_restarts`), `flaky` after 0.3 s each time (its window is 0.25 s: each run
-/// counts as healthy, so it is restarted at the first delay, forever).
+/// counts as healthy, so it is restarted at the first delay, forever). Under systemd (its
+/// notification socket stood in for) the launcher pets the watchdog while every process runs
+/// and stops once crashy has given up, so that systemd restarts the service.
 #[test]
 fn restarts_back_off_and_stop_within_their_window() {
     let _one = exclusive();
@@ -156,10 +158,53 @@ restart_backoff_s = 0.05
 restart_window_s = 0.25
 "#
     });
-    let out = m.run(&["--clock", "realtime", "--duration", "6", "--no-record"]);
+    // systemd's notification socket, stood in for by the test
+    let notify = m.dir.join("notify");
+    let _ = std::fs::remove_file(&notify);
+    let systemd = std::os::unix::net::UnixDatagram::bind(&notify).unwrap();
+    systemd
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let heard = std::thread::spawn(move || {
+        let (mut got, mut buf, t0) = (Vec::new(), [0u8; 512], Instant::now());
+        while t0.elapsed() < Duration::from_secs(60) {
+            if let Ok(n) = systemd.recv(&mut buf) {
+                let msg = String::from_utf8_lossy(&buf[..n]).into_owned();
+                let last = msg.starts_with("STOPPING=1");
+                got.push((t0.elapsed().as_secs_f64(), msg));
+                if last {
+                    break;
+                }
+            }
+        }
+        got
+    });
+    let out = m
+        .command(&["--clock", "realtime", "--duration", "6", "--no-record"])
+        .env("NOTIFY_SOCKET", &notify)
+        .env("WATCHDOG_USEC", "200000")
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(0));
+    let heard = heard.join().unwrap();
     let s = m.summary();
     let log: Vec<&Value> = s["restart_log"].as_array().unwrap().iter().collect();
+    // READY once every process is ready, pets every 100 ms while all run, none once crashy
+    // has given up (about 2.2 s in: the mesh is broken for good), STOPPING at the end
+    assert!(heard[0].1.starts_with("READY=1\n"), "{heard:?}");
+    let stopping = heard.last().unwrap();
+    assert!(stopping.1.starts_with("STOPPING=1\n"), "{heard:?}");
+    let pets: Vec<f64> = heard
+        .iter()
+        .filter(|h| h.1 == "WATCHDOG=1")
+        .map(|h| h.0)
+        .collect();
+    eprintln!("pets at {pets:?}, stopping at {:.2} s", stopping.0);
+    assert!(pets.len() >= 3, "petted while healthy: {heard:?}");
+    assert!(
+        stopping.0 - pets.last().unwrap() > 2.0,
+        "no pet after crashy gave up: {heard:?}"
+    );
     let of =
         |p: &str| -> Vec<&Value> { log.iter().copied().filter(|r| r["process"] == p).collect() };
     let crashy = of("crashy");
@@ -260,9 +305,11 @@ fn numbers_a_run_would_choke_on_are_refused_before_anything_starts() {
     }
 }
 
-/// Two simulated meshes from one launch file on two domains at once: the second finds the
-/// plant's and sensor-io's ports taken and runs on two free ones; both complete, nothing lost.
-/// A real robot's address is never moved: sensor-io's port in use is refused with exit code 2.
+/// Two simulated meshes from one launch file on two domains, started at the same instant:
+/// the launcher takes the robot link's ports by binding them (not by a probe), so one runs on
+/// the configured ports and the other finds them taken and runs on two free ones; both
+/// complete, nothing lost. A real robot's address is never moved: sensor-io's port in use is
+/// refused with exit code 2.
 #[test]
 fn two_meshes_on_two_domains_run_at_once_and_a_taken_robot_port_is_refused() {
     let _one = exclusive();
@@ -283,14 +330,15 @@ fn two_meshes_on_two_domains_run_at_once_and_a_taken_robot_port_is_refused() {
     };
     let domain_a = format!("{}_a", m.domain);
     let domain_b = format!("{}_b", m.domain);
-    let mut a = run(&domain_a);
-    // the second one starts once the first holds its ports
-    std::thread::sleep(Duration::from_millis(1500));
-    let mut b = run(&domain_b);
-    for (name, c) in [("a", &mut a), ("b", &mut b)] {
-        let st = wait_exit(c, Duration::from_secs(120)).expect("both end");
-        assert_eq!(st.code(), Some(0), "mesh {name}");
+    let (a, b) = (run(&domain_a), run(&domain_b));
+    let mut moved = 0;
+    for (name, c) in [("a", a), ("b", b)] {
+        let out = c.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "mesh {name}: {err}");
+        moved += err.contains("this run uses others") as u32;
     }
+    assert_eq!(moved, 1, "one of the two ran on other ports");
     for d in [&domain_a, &domain_b] {
         let s: Value =
             serde_json::from_slice(&std::fs::read(m.dir.join(format!("{d}.json"))).unwrap())

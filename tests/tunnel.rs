@@ -425,34 +425,18 @@ fn base_station_run(attempt: u16) {
     drop(hosts);
 }
 
-/// Who may connect: the control host's Zenoh asks for a user and password (`zenoh_config`
-/// with `transport.auth.usrpwd`); a base station with the password mirrors the mesh, one with
-/// a wrong password or none gets nothing. On loopback: the refusal is Zenoh's, not the network's.
-#[test]
-fn a_base_station_without_the_password_is_refused() {
-    let _one = exclusive();
+/// The samples each base station mirrored in 10 s of a realtime mesh whose tunnel runs with
+/// the Zenoh configuration `control_cfg`; each base station runs with its own file. On loopback:
+/// a refusal is Zenoh's, not the network's.
+fn mirrored_per_base(
+    name: &str,
+    port: u16,
+    dir: &Path,
+    control_cfg: &Path,
+    bases: &[(&str, PathBuf)],
+) -> Vec<(String, u64)> {
     let tunnel = tunnel_bin();
-    let zport = 47800 + (std::process::id() % 100) as u16;
-    let dir = std::env::temp_dir().join(format!(
-        "hexmesh-e2e-tunnel-auth-files-{}",
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    let dict = dir.join("credentials.txt");
-    std::fs::write(&dict, "base:field-secret\n").unwrap();
-    let control_cfg = dir.join("control.json5");
-    std::fs::write(
-        &control_cfg,
-        format!(
-            r#"{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
-  transport: {{ auth: {{ usrpwd: {{ user: "robot", password: "robot-secret",
-    dictionary_file: "{}" }} }} }} }}"#,
-            dict.display()
-        ),
-    )
-    .unwrap();
-    let mesh = TestMesh::new("tunnel-auth", 47490, |t| {
+    let mesh = TestMesh::new(name, port, |t| {
         with_tunnel(t, "127.0.0.1:1").replace(
             "listen = [\"tcp/127.0.0.1:1\"]",
             &format!("zenoh_config = \"{}\"", control_cfg.display()),
@@ -460,6 +444,74 @@ fn a_base_station_without_the_password_is_refused() {
     });
     let mut control = mesh.spawn(&["--clock", "realtime", "--duration", "14", "--no-record"]);
     let mut reap = Reap(vec![control.id()]);
+    let mut running = Vec::new();
+    for (who, cfg) in bases {
+        let stats = dir.join(format!("base-{who}.json"));
+        let mut c = Command::new(&tunnel)
+            .args(["--base", "--domain", &format!("{}_{who}", mesh.domain)])
+            .arg("--zenoh-config")
+            .arg(cfg)
+            .arg("--stats")
+            .arg(&stats)
+            .env("HEXMESH_IOX2_ROOT", dir.join(format!("root-{who}")))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        reap.0.push(c.id());
+        wait_ready(&mut c);
+        running.push((who.to_string(), c, stats));
+    }
+    std::thread::sleep(Duration::from_secs(10));
+    let mut received = Vec::new();
+    for (who, mut c, stats) in running {
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        wait_exit(&mut c, Duration::from_secs(10)).expect("a base tunnel stops on SIGTERM");
+        let v = read_json(&stats).expect("the base station's figures");
+        let got: u64 = v["topics"].as_object().map_or(0, |t| {
+            t.values()
+                .map(|x| x["received"].as_u64().unwrap_or(0))
+                .sum()
+        });
+        eprintln!("{who}: {got} samples");
+        received.push((who, got));
+    }
+    let st = wait_exit(&mut control, Duration::from_secs(30)).expect("the mesh ends");
+    assert!(st.success(), "the control host's run: {st}");
+    drop(reap);
+    received
+}
+
+const NO_SCOUTING: &str = "scouting: { multicast: { enabled: false }, gossip: { enabled: false } }";
+
+fn test_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hexmesh-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Who may connect: the control host's Zenoh asks for a user and password (`zenoh_config`
+/// with `transport.auth.usrpwd`); a base station with the password mirrors the mesh, one with
+/// a wrong password or none gets nothing.
+#[test]
+fn a_base_station_without_the_password_is_refused() {
+    let _one = exclusive();
+    let zport = 47800 + (std::process::id() % 100) as u16;
+    let dir = test_dir("tunnel-auth-files");
+    let dict = dir.join("credentials.txt");
+    std::fs::write(&dict, "base:field-secret\n").unwrap();
+    let control_cfg = dir.join("control.json5");
+    std::fs::write(
+        &control_cfg,
+        format!(
+            r#"{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }}, {NO_SCOUTING},
+  transport: {{ auth: {{ usrpwd: {{ user: "robot", password: "robot-secret",
+    dictionary_file: "{}" }} }} }} }}"#,
+            dict.display()
+        ),
+    )
+    .unwrap();
     let mut bases = Vec::new();
     for (who, password) in [
         ("good", Some("field-secret")),
@@ -474,40 +526,13 @@ fn a_base_station_without_the_password_is_refused() {
             &cfg,
             format!(
                 r#"{{ mode: "peer", connect: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},
-  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }}, {auth} }}"#
+  {NO_SCOUTING}, {auth} }}"#
             ),
         )
         .unwrap();
-        let stats = dir.join(format!("base-{who}.json"));
-        let mut c = Command::new(&tunnel)
-            .args(["--base", "--domain", &format!("{}_{who}", mesh.domain)])
-            .arg("--zenoh-config")
-            .arg(&cfg)
-            .arg("--stats")
-            .arg(&stats)
-            .env("HEXMESH_IOX2_ROOT", dir.join(format!("root-{who}")))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        reap.0.push(c.id());
-        wait_ready(&mut c);
-        bases.push((who, c, stats));
+        bases.push((who, cfg));
     }
-    std::thread::sleep(Duration::from_secs(10));
-    let mut received = Vec::new();
-    for (who, mut c, stats) in bases {
-        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-        wait_exit(&mut c, Duration::from_secs(10)).expect("a base tunnel stops on SIGTERM");
-        let v = read_json(&stats).expect("the base station's figures");
-        let got: u64 = v["topics"].as_object().map_or(0, |t| {
-            t.values()
-                .map(|x| x["received"].as_u64().unwrap_or(0))
-                .sum()
-        });
-        eprintln!("{who}: {got} samples");
-        received.push((who, got));
-    }
+    let received = mirrored_per_base("tunnel-auth", 47490, &dir, &control_cfg, &bases);
     assert!(
         received[0].1 > 1000,
         "the base station with the password mirrors the mesh: {received:?}"
@@ -517,6 +542,167 @@ fn a_base_station_without_the_password_is_refused() {
         "a wrong password gets nothing: {received:?}"
     );
     assert_eq!(received[2].1, 0, "no password gets nothing: {received:?}");
-    let st = wait_exit(&mut control, Duration::from_secs(30)).expect("the mesh ends");
-    assert!(st.success(), "the control host's run: {st}");
+}
+
+/// `openssl` with arguments, in `dir`; panics with its stderr when it fails.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out = Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl runs (apt-get install openssl)");
+    assert!(
+        out.status.success(),
+        "openssl {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A certificate authority `ca` (self-signed) and, signed by it, `name`'s certificate for
+/// `localhost`: P-256 keys, PEM files `ca.pem`, `name.pem`, `name.key` in `dir`.
+fn issue_certificate(dir: &Path, ca: &str, name: &str) {
+    if !dir.join(format!("{ca}.pem")).is_file() {
+        openssl(
+            dir,
+            &[
+                "req",
+                "-x509",
+                "-newkey",
+                "ec",
+                "-pkeyopt",
+                "ec_paramgen_curve:prime256v1",
+                "-nodes",
+                "-days",
+                "2",
+                "-subj",
+                &format!("/CN={ca}"),
+                "-keyout",
+                &format!("{ca}.key"),
+                "-out",
+                &format!("{ca}.pem"),
+            ],
+        );
+    }
+    openssl(
+        dir,
+        &[
+            "req",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-subj",
+            &format!("/CN={name}"),
+            "-keyout",
+            &format!("{name}.key"),
+            "-out",
+            &format!("{name}.csr"),
+        ],
+    );
+    std::fs::write(
+        dir.join(format!("{name}.ext")),
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n",
+    )
+    .unwrap();
+    openssl(
+        dir,
+        &[
+            "x509",
+            "-req",
+            "-in",
+            &format!("{name}.csr"),
+            "-CA",
+            &format!("{ca}.pem"),
+            "-CAkey",
+            &format!("{ca}.key"),
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-extfile",
+            &format!("{name}.ext"),
+            "-out",
+            &format!("{name}.pem"),
+        ],
+    );
+}
+
+/// TLS with client certificates (`transport.link.tls`, `enable_mtls`), every certificate made
+/// by the test: a base station with a certificate of the robot's authority mirrors the mesh;
+/// one whose certificate another authority signed, one without a certificate and one speaking
+/// plain TCP to the TLS port get nothing.
+#[test]
+fn a_base_station_without_the_robots_client_certificate_is_refused() {
+    let _one = exclusive();
+    let zport = 47700 + (std::process::id() % 100) as u16;
+    let dir = test_dir("tunnel-tls-files");
+    issue_certificate(&dir, "robot-ca", "control");
+    issue_certificate(&dir, "robot-ca", "base");
+    issue_certificate(&dir, "rogue-ca", "rogue");
+    let f = |n: &str| dir.join(n).display().to_string();
+    let control_cfg = dir.join("control.json5");
+    std::fs::write(
+        &control_cfg,
+        format!(
+            r#"{{ mode: "peer", listen: {{ endpoints: ["tls/localhost:{zport}"] }}, {NO_SCOUTING},
+  transport: {{ link: {{ tls: {{ root_ca_certificate: "{}", listen_certificate: "{}",
+    listen_private_key: "{}", enable_mtls: true }} }} }} }}"#,
+            f("robot-ca.pem"),
+            f("control.pem"),
+            f("control.key")
+        ),
+    )
+    .unwrap();
+    let mut bases = Vec::new();
+    for (who, endpoint, tls) in [
+        (
+            "good",
+            "tls",
+            format!(
+                r#"root_ca_certificate: "{}", connect_certificate: "{}", connect_private_key: "{}", enable_mtls: true"#,
+                f("robot-ca.pem"),
+                f("base.pem"),
+                f("base.key")
+            ),
+        ),
+        (
+            "rogue",
+            "tls",
+            format!(
+                r#"root_ca_certificate: "{}", connect_certificate: "{}", connect_private_key: "{}", enable_mtls: true"#,
+                f("robot-ca.pem"),
+                f("rogue.pem"),
+                f("rogue.key")
+            ),
+        ),
+        (
+            "nocert",
+            "tls",
+            format!(
+                r#"root_ca_certificate: "{}", enable_mtls: false"#,
+                f("robot-ca.pem")
+            ),
+        ),
+        ("plain", "tcp", String::new()),
+    ] {
+        let cfg = dir.join(format!("base-{who}.json5"));
+        std::fs::write(
+            &cfg,
+            format!(
+                r#"{{ mode: "peer", connect: {{ endpoints: ["{endpoint}/localhost:{zport}"] }},
+  {NO_SCOUTING}, transport: {{ link: {{ tls: {{ {tls} }} }} }} }}"#
+            ),
+        )
+        .unwrap();
+        bases.push((who, cfg));
+    }
+    let received = mirrored_per_base("tunnel-tls", 47460, &dir, &control_cfg, &bases);
+    assert!(
+        received[0].1 > 1000,
+        "the base station with the robot's certificate mirrors the mesh: {received:?}"
+    );
+    for r in &received[1..] {
+        assert_eq!(r.1, 0, "{} gets nothing: {received:?}", r.0);
+    }
 }

@@ -36,7 +36,7 @@ for m in r["mount"]:
     near(links[f"{n}_foot"].inertial.mass, r["structure"]["foot_mass"], f"{n} foot mass")
 mass = sum(l.inertial.mass for l in robot.links if l.inertial is not None)
 near(mass, r["body"]["mass"], "total mass")
-base = links["base_link"].inertial.inertia
+base = links["torso"].inertial.inertia
 for a, b in zip((base.ixx, base.iyy, base.izz), r["body"]["inertia"]):
     near(a, b, "torso inertia")
 print(json.dumps({"links": len(links), "joints": len(joints), "mass": mass, "problems": problems}))
@@ -72,7 +72,7 @@ fn the_urdf_has_the_robot_files_joints_limits_lengths_and_masses() {
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{r}");
     assert_eq!(r["problems"], serde_json::json!([]), "{r}");
-    // torso, and hip, thigh, shin, foot of six legs
+    // torso, and hip, thigh, shank, foot of six legs
     assert_eq!(r["links"], 25);
     assert_eq!(r["joints"], 24);
     // a robot file that is not valid is refused, not turned into a URDF

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # What the end-to-end tests need beside cargo, on a Debian or Ubuntu host: socat (the CAN tests'
-# pty links) and DejaVu Sans (the plots' text) from the distribution, and the Python readers of
+# pty links), openssl (the tunnel's TLS test makes its certificates) and DejaVu Sans (the plots' text) from the distribution, and the Python readers of
 # tests/requirements.txt in a virtual environment, .venv-tests/, that the tests find first on
 # PATH (the README's test command puts it there). Safe to run again: it installs what is missing.
 set -euo pipefail
@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 
 missing=()
 command -v socat >/dev/null || missing+=(socat)
+command -v openssl >/dev/null || missing+=(openssl)
 [ -e /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || [ -e /usr/share/fonts/dejavu/DejaVuSans.ttf ] \
     || missing+=(fonts-dejavu-core)
 python3 -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)

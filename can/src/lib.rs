@@ -13,6 +13,9 @@ pub mod port;
 pub mod robot;
 pub mod slcan;
 
+#[cfg(test)]
+mod fuzz;
+
 /// One CAN frame; classic frames use the first 8 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CanFrame {

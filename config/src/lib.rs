@@ -666,3 +666,58 @@ mod tests {
         );
     }
 }
+
+/// Property tests of the loaders on edited copies of the shipped files
+/// (`hexmesh_testkit::config`: a fixed seed): a launch or robot file is taken or refused with
+/// a located error, never a panic, and what is taken passes its own checks again.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use hexmesh_testkit::{config, edits, mutated};
+    use proptest::prelude::*;
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("hexmesh-config-fuzz-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(format!("{n}-{name}"));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    const LAUNCH_FILES: [&str; 4] = [
+        include_str!("../../launch.toml"),
+        include_str!("../../launch-robot.toml"),
+        include_str!("../../launch-can.toml"),
+        include_str!("../../launch-single-leg.toml"),
+    ];
+    const ROBOT: &str = include_str!("../../robot.toml");
+
+    proptest! {
+        #![proptest_config(config(400, 4))]
+        #[test]
+        fn an_edited_launch_file_is_taken_or_refused_with_its_place(
+            which in 0..LAUNCH_FILES.len(),
+            edits in edits(4),
+        ) {
+            let p = write("launch.toml", &mutated(LAUNCH_FILES[which], &edits));
+            match Launch::load_with(&p, &[]) {
+                Ok(l) => {
+                    // taken: a cycle and a deadline it can run
+                    prop_assert!(l.file.sensor_io.deadline_us < l.file.mesh.cycle().us() as u64);
+                }
+                Err(e) => prop_assert!(e.to_string().contains("launch.toml"), "{e}"),
+            }
+        }
+
+        #[test]
+        fn an_edited_robot_file_is_taken_or_refused_with_its_place(edits in edits(4)) {
+            let p = write("robot.toml", &mutated(ROBOT, &edits));
+            match hexmesh_robot::RobotModel::load(&p) {
+                Ok(m) => prop_assert!(m.mass > 0.0 && m.mass.is_finite()),
+                Err(e) => prop_assert!(e.to_string().contains("robot.toml"), "{e}"),
+            }
+        }
+    }
+}

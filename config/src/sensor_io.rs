@@ -27,6 +27,32 @@ pub struct SensorIoConfig {
     /// Consecutive frames of a new sequence that start a new session (a robot restart).
     #[serde(default = "default_session_confirm_frames")]
     pub session_confirm_frames: u32,
+    /// After a new session of a robot that kept running through a link gap: `hold` every leg
+    /// where it stands until a new launch, or `resume` the walk when the new state is the old
+    /// one's (docs/protocol.md, "After a link gap").
+    #[serde(default)]
+    pub after_link_gap: AfterLinkGap,
+    /// `resume`: every joint within this of its angle before the gap, deg.
+    #[serde(default = "default_resume_max_joint_deg")]
+    pub resume_max_joint_deg: f64,
+    /// `resume`: the torso's roll and pitch within this of theirs before the gap, deg.
+    #[serde(default = "default_resume_max_tilt_deg")]
+    pub resume_max_tilt_deg: f64,
+    /// `resume`: a gap longer than this (robot time) is held, ms.
+    #[serde(default = "default_resume_max_gap_ms")]
+    pub resume_max_gap_ms: u64,
+}
+
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum AfterLinkGap {
+    /// Hold every leg where it stands until a new `hexmesh launch` (the safe side).
+    #[default]
+    Hold,
+    /// Walk on when feet and torso are where they were before the gap.
+    Resume,
 }
 
 fn default_session_max_gap_frames() -> u64 {
@@ -37,6 +63,18 @@ fn default_session_max_gap_ms() -> u64 {
 }
 fn default_session_confirm_frames() -> u32 {
     8
+}
+// 0.5 deg at a joint moves the foot about 1.3 cm at the leg's 1.5 m reach (eq. 1): a foot
+// where it was, well above the joint readings' noise (launch.toml's 20 um cylinder sensors:
+// about 1e-4 rad); the IMU's attitude noise is 0.03 deg
+fn default_resume_max_joint_deg() -> f64 {
+    0.5
+}
+fn default_resume_max_tilt_deg() -> f64 {
+    1.0
+}
+fn default_resume_max_gap_ms() -> u64 {
+    5000
 }
 
 impl SensorIoConfig {
@@ -61,13 +99,38 @@ impl SensorIoConfig {
                 "must be in 2..=50 (a restart is taken within 50 frames)",
             ));
         }
-        c.within(&[(
-            "sensor_io.lockstep_deadline_ms",
-            self.lockstep_deadline_ms as f64,
-            1.0,
-            60_000.0,
-            "ms",
-        )])?;
+        c.within(&[
+            (
+                "sensor_io.lockstep_deadline_ms",
+                self.lockstep_deadline_ms as f64,
+                1.0,
+                60_000.0,
+                "ms",
+            ),
+            (
+                "sensor_io.resume_max_gap_ms",
+                self.resume_max_gap_ms as f64,
+                1.0,
+                600_000.0,
+                "ms",
+            ),
+        ])?;
+        c.above(&[
+            (
+                "sensor_io.resume_max_joint_deg",
+                self.resume_max_joint_deg,
+                0.0,
+                10.0,
+                "deg",
+            ),
+            (
+                "sensor_io.resume_max_tilt_deg",
+                self.resume_max_tilt_deg,
+                0.0,
+                10.0,
+                "deg",
+            ),
+        ])?;
         if !(100..=100_000).contains(&self.deadline_us) {
             return Err(c.key("sensor_io.deadline_us", "must be in 100..=100000 us"));
         }

@@ -19,7 +19,6 @@ use hexsim::stats::{process_cpu_s, process_wakeups, Meter};
 use hexsim::terrain::Terrain;
 use hexsim::Plant;
 use ipc_types::{names, GroundTruth};
-use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -113,7 +112,11 @@ fn main() -> Result<()> {
         u64::MAX
     };
 
-    let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+    let (sock, stale) =
+        hexmesh_mesh::udp_socket(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+    if stale > 0 {
+        tracing::info!(stale, "dropped the commands queued before this start");
+    }
     sock.connect(&cfg.host)
         .with_context(|| format!("connecting to {}", cfg.host))?;
     let truth_pub = shell.publisher::<GroundTruth>(names::TRUTH)?;

@@ -602,6 +602,67 @@ pub fn poll_until(fds: &[std::os::fd::RawFd], deadline_ns: u64) -> std::io::Resu
     Ok(mask)
 }
 
+/// The environment variable by which the launcher hands a process the robot link's UDP
+/// socket it bound (the descriptor's number, inherited across exec).
+pub const UDP_FD_ENV: &str = "HEXMESH_UDP_FD";
+
+/// The robot link's UDP socket on `bind`: the one the launcher bound for this run and handed
+/// down ([`UDP_FD_ENV`]; checked to be a datagram socket bound to `bind`), or, started on its
+/// own, bound here. An inherited socket may hold datagrams queued before this process started
+/// (a restart): they are stale and dropped; how many is returned with the socket.
+pub fn udp_socket(bind: &str) -> std::io::Result<(std::net::UdpSocket, usize)> {
+    match std::env::var_os(UDP_FD_ENV) {
+        Some(v) => inherited_udp_socket(&v, bind),
+        None => std::net::UdpSocket::bind(bind).map(|s| (s, 0)),
+    }
+}
+
+/// The socket of descriptor `v` (a number, as [`UDP_FD_ENV`] gives it), owned from here on.
+fn inherited_udp_socket(
+    v: &std::ffi::OsStr,
+    bind: &str,
+) -> std::io::Result<(std::net::UdpSocket, usize)> {
+    use std::io::{Error, ErrorKind};
+    use std::os::fd::FromRawFd;
+    let bad = |why: String| Error::new(ErrorKind::InvalidInput, format!("{UDP_FD_ENV}: {why}"));
+    let fd: std::os::fd::RawFd = v
+        .to_str()
+        .and_then(|v| v.parse().ok())
+        .filter(|fd| *fd > 2)
+        .ok_or_else(|| bad(format!("{v:?} is not a descriptor number")))?;
+    let mut kind: libc::c_int = 0;
+    let mut size = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: an int option and its size; a descriptor that is not a socket fails (ENOTSOCK).
+    let r = unsafe {
+        libc::getsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_TYPE,
+            (&mut kind as *mut libc::c_int).cast(),
+            &mut size,
+        )
+    };
+    if r != 0 || kind != libc::SOCK_DGRAM {
+        return Err(bad(format!("descriptor {fd} is not a UDP socket")));
+    }
+    // SAFETY: a datagram socket (checked) that the launcher handed to this process alone.
+    let sock = unsafe { std::net::UdpSocket::from_raw_fd(fd) };
+    let at = sock.local_addr()?;
+    let wanted: Vec<std::net::SocketAddr> =
+        std::net::ToSocketAddrs::to_socket_addrs(bind)?.collect();
+    if !wanted.contains(&at) {
+        return Err(bad(format!("descriptor {fd} is bound to {at}, not {bind}")));
+    }
+    sock.set_nonblocking(true)?;
+    let mut buf = [0u8; 2048];
+    let mut stale = 0;
+    while sock.recv(&mut buf).is_ok() {
+        stale += 1;
+    }
+    sock.set_nonblocking(false)?;
+    Ok((sock, stale))
+}
+
 /// Asks the kernel to stamp every datagram `sock` receives with its arrival time
 /// (`SO_TIMESTAMPNS`), read back by [`recv_stamped`].
 pub fn enable_rx_stamps(sock: &std::net::UdpSocket) -> std::io::Result<()> {
@@ -865,6 +926,42 @@ pub fn read_stats<T: serde::de::DeserializeOwned>(dir: &Path, file: &str) -> Opt
 mod tests {
     use super::*;
     use ipc_types::LegSetpoint;
+
+    /// A handed-down socket is taken as it is, its queued datagrams dropped and counted; one
+    /// bound elsewhere, a descriptor that is not a socket, and a bad number are refused.
+    #[test]
+    fn an_inherited_udp_socket_is_checked_and_drained() {
+        use std::os::fd::IntoRawFd;
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let at = s.local_addr().unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        for _ in 0..3 {
+            tx.send_to(b"stale", at).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let fd = s.into_raw_fd().to_string();
+        let (got, stale) = inherited_udp_socket(fd.as_ref(), &at.to_string()).unwrap();
+        assert_eq!((got.local_addr().unwrap(), stale), (at, 3));
+        tx.send_to(b"fresh", at).unwrap();
+        let mut buf = [0u8; 16];
+        let n = got.recv(&mut buf).unwrap();
+        assert_eq!(&buf[..n], b"fresh", "blocking again");
+
+        let other = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let fd = other.into_raw_fd().to_string();
+        let e = inherited_udp_socket(fd.as_ref(), &at.to_string()).unwrap_err();
+        assert!(e.to_string().contains("not 127.0.0.1"), "{e}");
+        let file = std::fs::File::open("/proc/self/stat").unwrap();
+        let fd = file.into_raw_fd().to_string();
+        let e = inherited_udp_socket(fd.as_ref(), &at.to_string()).unwrap_err();
+        assert!(e.to_string().contains("not a UDP socket"), "{e}");
+        for v in ["x", "1", "-4"] {
+            assert!(
+                inherited_udp_socket(v.as_ref(), "127.0.0.1:1").is_err(),
+                "{v}"
+            );
+        }
+    }
 
     /// One setpoint service and its event in a domain of this test's own.
     fn input(

@@ -461,3 +461,86 @@ mod tests {
         }
     }
 }
+
+/// Property tests of the decoder on datagrams from anywhere (`hexmesh_testkit::config`: a
+/// fixed seed); inputs worth keeping by hand are in `fuzz-corpus.txt`.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A datagram past the header and CRC checks, its payload whatever it is.
+    fn framed(kind: u16, seq: u64, t: u64, payload: &[u8]) -> Vec<u8> {
+        let mut b = Vec::with_capacity(HEADER_LEN + payload.len() + CRC_LEN);
+        b.extend_from_slice(&MAGIC);
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        b.extend_from_slice(&kind.to_le_bytes());
+        b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        b.extend_from_slice(&seq.to_le_bytes());
+        b.extend_from_slice(&t.to_le_bytes());
+        b.extend_from_slice(payload);
+        let crc = crc32fast::hash(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        b
+    }
+
+    /// What the decoder must do with `b`: refuse it, or decode it to values that are finite
+    /// and, for a state, encode back to the same bytes.
+    fn check(b: &[u8]) -> Result<(), TestCaseError> {
+        match decode(b) {
+            Ok(Frame::State(f)) => {
+                let mut out = [0u8; STATE_FRAME_LEN];
+                encode_state(&f, &mut out);
+                prop_assert_eq!(&out[..], b);
+            }
+            Ok(Frame::Obstacles(f)) => prop_assert!(f.count as usize <= MAX_OBSTACLES),
+            Ok(Frame::Command(f)) => prop_assert!(f.legs.iter().flatten().all(|v| v.is_finite())),
+            Err(_) => {}
+        }
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(hexmesh_testkit::config(4000, 1))]
+        #[test]
+        fn any_datagram_is_decoded_or_refused(b in prop::collection::vec(any::<u8>(), 0..=320)) {
+            check(&b)?;
+        }
+
+        #[test]
+        fn a_framed_payload_is_decoded_or_refused(
+            kind in 0u16..5,
+            seq in any::<u64>(),
+            t in any::<u64>(),
+            payload in prop::collection::vec(any::<u8>(), 0..=272),
+        ) {
+            check(&framed(kind, seq, t, &payload))?;
+        }
+
+        #[test]
+        fn a_state_of_any_bits_of_the_right_length_is_decoded_or_refused(
+            payload in prop::collection::vec(any::<u8>(), STATE_PAYLOAD_LEN),
+        ) {
+            check(&framed(KIND_STATE, 1, 1, &payload))?;
+        }
+    }
+
+    #[test]
+    fn the_kept_corpus_is_decoded_or_refused() {
+        let mut n = 0;
+        for line in include_str!("../fuzz-corpus.txt").lines() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let (want, hex) = line.split_once(' ').unwrap_or((line, ""));
+            let b: Vec<u8> = (0..hex.len() / 2)
+                .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).unwrap())
+                .collect();
+            check(&b).unwrap();
+            assert_eq!(decode(&b).is_ok(), want == "ok", "{line}");
+            n += 1;
+        }
+        assert!(n >= 5, "{n} inputs");
+    }
+}

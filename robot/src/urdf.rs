@@ -4,12 +4,15 @@
 //! Frames: each hip joint sits at its mount, turned by the mount's yaw, and turns about z
 //! (theta1); the thigh joint is l1 out along the hip's x and the knee l2 along the thigh's, both
 //! turning about y, so that a positive angle turns the link down (theta2, theta3 as in
-//! `kinematics::Leg::fk`); the foot is l3 along the shin. Masses: the foot's moving mass
+//! `kinematics::Leg::fk`); the foot is l3 along the shank. The links are named as the
+//! recordings' `/tf` frames (`torso`, `LF_hip`, `LF_thigh`, `LF_shank`, `LF_foot`, ...), so
+//! that Foxglove draws the URDF on the recorded joint angles. Masses: the foot's moving mass
 //! (`structure.foot_mass`) at each foot, the rest of `body.mass` in the torso with its
 //! inertia, as the plant has it; the links themselves carry none (the plant's rigid body holds
 //! them). Each joint's effort is its cylinder's largest torque over the range (supply pressure
 //! on the piston side, times the largest lever arm), its velocity the rate the valve's rated
-//! flow drives at the smallest lever arm.
+//! flow drives at the smallest lever arm. Visuals: each link the round tube of
+//! `[structure]` (its radius from the section's area and second moment), each foot its plate.
 
 use crate::{RobotModel, JOINT_NAMES, LEG_NAMES};
 use std::fmt::Write;
@@ -28,6 +31,16 @@ pub fn joint_limits(m: &RobotModel, k: usize) -> (f64, f64) {
     let velocity = m.hydraulics.valve_rated_flow / c.area_a / min_arm.max(1e-3);
     (effort, velocity)
 }
+
+/// The outer radius of a round hollow section of area `a` and second moment `i`:
+/// A = pi (ro^2 - ri^2), I = pi/4 (ro^4 - ri^4), so ro^2 + ri^2 = 4 I / A.
+fn tube_radius(a: f64, i: f64) -> f64 {
+    (2.0 * i / a + a / (2.0 * std::f64::consts::PI)).sqrt()
+}
+
+/// The foot plate (robot.toml's `structure.foot_mass`: r 0.15 m, 20 mm steel), drawn
+/// perpendicular to the shank.
+const FOOT_PLATE: (f64, f64) = (0.15, 0.02);
 
 /// The URDF document of `m`, named `name`.
 pub fn urdf(m: &RobotModel, name: &str) -> String {
@@ -49,7 +62,7 @@ pub fn urdf(m: &RobotModel, name: &str) -> String {
         o,
         r#"  <material name="leg"><color rgba="0.9 0.55 0.1 1"/></material>"#
     );
-    let _ = writeln!(o, r#"  <link name="base_link">"#);
+    let _ = writeln!(o, r#"  <link name="torso">"#);
     let _ = writeln!(
         o,
         r#"    <visual><geometry><box size="{} {} {}"/></geometry><material name="torso"/></visual>"#,
@@ -71,9 +84,9 @@ pub fn urdf(m: &RobotModel, name: &str) -> String {
         let links = [
             (JOINT_NAMES[0], "hip", l.l1),
             (JOINT_NAMES[1], "thigh", l.l2),
-            (JOINT_NAMES[2], "shin", l.l3),
+            (JOINT_NAMES[2], "shank", l.l3),
         ];
-        let mut parent = "base_link".to_string();
+        let mut parent = "torso".to_string();
         for (k, (joint, link, len)) in links.iter().enumerate() {
             let child = format!("{leg}_{link}");
             let (xyz, rpy, axis) = if k == 0 {
@@ -93,8 +106,9 @@ pub fn urdf(m: &RobotModel, name: &str) -> String {
             );
             let _ = writeln!(
                 o,
-                r#"  <link name="{child}"><visual><origin xyz="{} 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.084" length="{len}"/></geometry><material name="leg"/></visual></link>"#,
-                len / 2.0
+                r#"  <link name="{child}"><visual><origin xyz="{} 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="{:.4}" length="{len}"/></geometry><material name="leg"/></visual></link>"#,
+                len / 2.0,
+                tube_radius(m.structure.area[k], m.structure.second_moment[k])
             );
             parent = child;
         }
@@ -105,7 +119,8 @@ pub fn urdf(m: &RobotModel, name: &str) -> String {
         );
         let _ = writeln!(
             o,
-            r#"  <link name="{leg}_foot"><visual><geometry><sphere radius="0.15"/></geometry><material name="leg"/></visual><inertial><mass value="{foot}"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>"#
+            r#"  <link name="{leg}_foot"><visual><origin rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="{}" length="{}"/></geometry><material name="leg"/></visual><inertial><mass value="{foot}"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>"#,
+            FOOT_PLATE.0, FOOT_PLATE.1
         );
     }
     let _ = writeln!(o, "</robot>");
@@ -141,5 +156,12 @@ mod tests {
         assert_eq!(u.matches(r#"type="revolute""#).count(), 18);
         assert_eq!(u.matches(r#"type="fixed""#).count(), 6);
         assert!(u.contains(r#"<joint name="LF_hip" type="revolute">"#));
+    }
+
+    #[test]
+    fn the_links_are_the_robot_files_tubes() {
+        // EN 10210-2 168.3 x 8.0: A 40.3 cm^2, I 1297 cm^4
+        let r = tube_radius(4.03e-3, 1.297e-5);
+        assert!((r - 0.08415).abs() < 2e-4, "{r}");
     }
 }

@@ -206,14 +206,7 @@ impl Sim {
             .robot
             .parse()
             .with_context(|| format!("sensor_io.robot `{}`", io_cfg.robot))?;
-        let io = SensorIo::with_rules(
-            robot_addr,
-            SessionRules {
-                max_gap_frames: io_cfg.session_max_gap_frames,
-                max_gap_ns: io_cfg.session_max_gap_ms * 1_000_000,
-                confirm_frames: io_cfg.session_confirm_frames,
-            },
-        );
+        let io = SensorIo::with_rules(robot_addr, SessionRules::of(io_cfg));
         let mut planner = Planner::new(&launch.file.planner, &robot);
         if let Some(path) = &launch.posture_net_path {
             if let Err(e) = planner.set_posture_net(planner::posture::Net::load(path)?) {

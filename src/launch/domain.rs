@@ -3,6 +3,7 @@
 //! memory a run leaves behind.
 
 use super::*;
+use std::net::UdpSocket;
 
 /// The launcher's claim on a domain: an exclusive `flock` on a file holding its pid, released
 /// by the kernel whenever the launcher ends, even by SIGKILL.
@@ -162,43 +163,56 @@ pub fn is_default_domain_file(name: &str) -> bool {
     b.len() > 40 && b[..40].iter().all(u8::is_ascii_hexdigit) && b[40] == b'_'
 }
 
-/// True when a UDP socket can bind `addr` now.
-pub(crate) fn udp_free(addr: &str) -> bool {
-    std::net::UdpSocket::bind(addr).is_ok()
+/// The robot link's UDP sockets, bound by the launcher before any process starts and handed
+/// to sensor-io and the plant (`HEXMESH_UDP_FD`): a port is taken by binding it, not by a
+/// probe, so two meshes started at the same instant never both choose it. Held for the run,
+/// so a restarted process gets the same socket.
+pub(crate) struct UdpSockets {
+    pub(crate) sensor_io: UdpSocket,
+    pub(crate) plant: Option<UdpSocket>,
+    /// The simulated robot's ports when its configured ones were taken: `(plant, sensor_io)`.
+    pub(crate) moved: Option<(u16, u16)>,
 }
 
-/// The UDP ports of the run. A real robot's address stays as configured: sensor-io's in use
-/// is refused (exit code 2). The simulated robot's two ports are the run's own: when another
-/// mesh holds them, the run takes two free ones (`Some((plant, sensor_io))`) and says so.
-pub(crate) fn udp_ports(launch: &Launch) -> Result<Option<(u16, u16)>> {
+/// Binds the run's robot link. A real robot's address stays as configured: sensor-io's in
+/// use is refused (exit code 2). The simulated robot's two ports are the run's own: when
+/// another mesh holds them, the run takes two free ones and says so.
+pub(crate) fn udp_sockets(launch: &Launch) -> Result<UdpSockets> {
     let f = &launch.file;
     let name = launch.path.display();
     let Some(p) = &f.plant else {
-        if !udp_free(&f.sensor_io.bind) {
-            return Err(BadConfig(format!(
-                "{name}: sensor_io.bind: {} is in use (another mesh, or another program on it)",
+        let sensor_io = UdpSocket::bind(&f.sensor_io.bind).map_err(|e| {
+            BadConfig(format!(
+                "{name}: sensor_io.bind: {}: {e} (another mesh, or another program on it)",
                 f.sensor_io.bind
             ))
-            .into());
-        }
-        return Ok(None);
+        })?;
+        return Ok(UdpSockets {
+            sensor_io,
+            plant: None,
+            moved: None,
+        });
     };
-    if udp_free(&p.bind) && udp_free(&f.sensor_io.bind) {
-        return Ok(None);
+    if let (Ok(plant), Ok(sensor_io)) =
+        (UdpSocket::bind(&p.bind), UdpSocket::bind(&f.sensor_io.bind))
+    {
+        return Ok(UdpSockets {
+            sensor_io,
+            plant: Some(plant),
+            moved: None,
+        });
     }
-    let free_port = |addr: &str| -> Result<(std::net::UdpSocket, u16)> {
+    let any_port = |addr: &str| -> Result<(UdpSocket, u16)> {
         let mut a: std::net::SocketAddr = addr.parse()?;
         a.set_port(0);
-        let s = std::net::UdpSocket::bind(a)?;
+        let s = UdpSocket::bind(a)?;
         let port = s.local_addr()?.port();
         Ok((s, port))
     };
-    // both held while the second is chosen, so that they differ
-    let (a, plant) = free_port(&p.bind)?;
-    let (b, io) = free_port(&f.sensor_io.bind)?;
-    drop((a, b));
+    let (plant, plant_port) = any_port(&p.bind)?;
+    let (sensor_io, io_port) = any_port(&f.sensor_io.bind)?;
     let mut probe = launch.clone();
-    if !probe.set_sim_ports(plant, io) {
+    if !probe.set_sim_ports(plant_port, io_port) {
         return Err(BadConfig(format!(
             "{name}: plant.bind {} or sensor_io.bind {} is in use, and the plant and sensor-io do not point at each other, so no other ports can be chosen",
             p.bind, f.sensor_io.bind
@@ -207,11 +221,15 @@ pub(crate) fn udp_ports(launch: &Launch) -> Result<Option<(u16, u16)>> {
     }
     tracing::warn!(
         configured = format!("{} / {}", p.bind, f.sensor_io.bind),
-        plant,
-        sensor_io = io,
+        plant = plant_port,
+        sensor_io = io_port,
         "the simulated robot's ports are in use (another mesh?): this run uses others"
     );
-    Ok(Some((plant, io)))
+    Ok(UdpSockets {
+        sensor_io,
+        plant: Some(plant),
+        moved: Some((plant_port, io_port)),
+    })
 }
 
 /// Asks Linux PM QoS for CPU wake-ups within `us` while the returned file stays open (an idle

@@ -6,13 +6,16 @@ mod accounting;
 mod domain;
 mod logs;
 mod supervise;
+mod systemd;
 
 pub use accounting::cpu_seconds;
 use accounting::{cpu_times, self_cpu, wakeups};
-use domain::{cpu_wakeup_latency, lock_global_mgmt, udp_ports};
+pub(crate) use domain::cpu_wakeup_latency;
 pub use domain::{create_services, leftover_shm, DomainLock};
+use domain::{lock_global_mgmt, udp_sockets};
 use logs::{LogForwarder, LOG_TX};
-pub use supervise::{die_with_parent, resolve, Restart};
+use std::os::fd::AsRawFd;
+pub use supervise::{allowed_cpus, die_with_parent, resolve, Restart};
 use supervise::{spawn, stop_all, supervise, wait_ready, Proc};
 
 use crate::summary::Summary;
@@ -384,7 +387,15 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
     // one mesh per domain, refused before anything of it is created
     let _domain_lock = DomainLock::acquire(&domain)?;
-    let sim_ports = udp_ports(&launch)?;
+    let link = udp_sockets(&launch)?;
+    for p in procs.iter_mut() {
+        // by binary: sensor-io takes `sensor_io.bind`, the plant `plant.bind`
+        p.udp_fd = match p.cfg.binary.get_ref().as_str() {
+            "sensor-io" => Some(link.sensor_io.as_raw_fd()),
+            "hexsim" => link.plant.as_ref().map(|s| s.as_raw_fd()),
+            _ => None,
+        };
+    }
     let record = record_path(&args, &launch);
     if record.is_none() {
         procs.retain(|p| !p.cfg.records);
@@ -433,7 +444,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         ),
     ];
     let mut env = env;
-    if let Some((plant, io)) = sim_ports {
+    if let Some((plant, io)) = link.moved {
         env.push(("HEXMESH_SIM_PORTS", format!("{plant},{io}")));
     }
     if let Some(t) = &terrain {
@@ -466,7 +477,9 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     let has_end = procs.iter().any(|p| p.cfg.ends_run);
     let mut reason = "stopped";
     let mut restart_log = Vec::new();
+    let mut notify = systemd::Notify::from_env();
     if outcome.is_ok() {
+        notify.ready(procs.len());
         reason = supervise(
             &mut procs,
             &env,
@@ -477,8 +490,10 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             wall_cap,
             started,
             &mut restart_log,
+            &mut notify,
         );
     }
+    notify.stopping(reason);
     let mut cpu = cpu_times(&procs);
     let woken = wakeups(&procs);
     stop_all(

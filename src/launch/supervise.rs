@@ -21,6 +21,8 @@ pub(crate) struct Proc {
     pub(crate) started: Instant,
     pub(crate) in_a_row: u32,
     pub(crate) restart_at: Option<Instant>,
+    /// The robot link's socket the launcher bound for it (sensor-io, the plant).
+    pub(crate) udp_fd: Option<std::os::fd::RawFd>,
 }
 
 impl Proc {
@@ -45,6 +47,7 @@ impl Proc {
             started: Instant::now(),
             in_a_row: 0,
             restart_at: None,
+            udp_fd: None,
         }
     }
 }
@@ -87,6 +90,21 @@ fn pin(cmd: &mut Command, cpus: &[usize]) {
     unsafe {
         cmd.pre_exec(move || {
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// The child inherits the descriptor `fd` (the launcher's copy stays close-on-exec) and learns
+/// its number from `HEXMESH_UDP_FD`.
+fn inherit(cmd: &mut Command, fd: std::os::fd::RawFd) {
+    cmd.env(hexmesh_mesh::UDP_FD_ENV, fd.to_string());
+    // SAFETY: fcntl is async-signal-safe; it changes the child's descriptor table only.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
             Ok(())
@@ -195,6 +213,9 @@ pub(crate) fn spawn(p: &mut Proc, env: &[(&str, String)], record: Option<&Path>)
     if !p.cpus.is_empty() {
         pin(&mut cmd, &p.cpus);
     }
+    if let Some(fd) = p.udp_fd {
+        inherit(&mut cmd, fd);
+    }
     let mut child = cmd
         .spawn()
         .with_context(|| format!("starting {} ({})", p.name, p.exe.display()))?;
@@ -282,8 +303,11 @@ pub(crate) fn supervise(
     wall_cap: Option<Duration>,
     started: Instant,
     log: &mut Vec<Restart>,
+    notify: &mut super::systemd::Notify,
 ) -> &'static str {
     loop {
+        // healthy: every process running (none ended, none waiting out a restart's backoff)
+        notify.pass(procs.iter().all(|p| p.child.is_some()));
         if stop.load(Ordering::Relaxed) {
             return "interrupted";
         }

@@ -310,6 +310,13 @@ pub fn alive(pid: i32) -> bool {
     unsafe { libc::kill(pid, 0) == 0 }
 }
 
+/// Ctrl-C to a launcher (SIGINT), and its exit status once it stopped its mesh (30 s at most).
+pub fn interrupt(launcher: &mut Child) -> std::process::ExitStatus {
+    // SAFETY: our own child, not reaped yet.
+    unsafe { libc::kill(launcher.id() as i32, libc::SIGINT) };
+    wait_exit(launcher, Duration::from_secs(30)).expect("the mesh stops on Ctrl-C")
+}
+
 pub fn wait_exit(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
     let t0 = Instant::now();
     while t0.elapsed() < timeout {
@@ -335,6 +342,8 @@ pub enum Mesh {
     NoRecorder,
     /// a robot (or its stand-in) outside the mesh: the recorder, no plant
     NoPlant,
+    /// a robot outside the mesh and `--no-record`
+    Bare,
 }
 
 /// The node names of the standard mesh's processes.
@@ -344,10 +353,10 @@ pub fn mesh_nodes(with: Mesh) -> Vec<String> {
         .map(|s| s.to_string())
         .chain((0..6).map(|i| format!("leg-ctrl-{i}")))
         .collect();
-    if with != Mesh::NoRecorder {
+    if with != Mesh::NoRecorder && with != Mesh::Bare {
         n.push("recorder".into());
     }
-    if with != Mesh::NoPlant {
+    if with != Mesh::NoPlant && with != Mesh::Bare {
         n.push("hexsim".into());
     }
     n

@@ -7,6 +7,17 @@ use prost_reflect::{DescriptorPool, DynamicMessage, MessageDescriptor, Serialize
 use serde_json::Value;
 use std::collections::HashMap;
 
+/// `f`, a third-party parser on bytes from a file, with a panic of its own turned into `None`
+/// (prost-reflect 0.16 indexes out of bounds on some damaged schemas: found by
+/// `src/review.rs`'s fuzz test). The panic message is not printed.
+fn contained<T>(f: impl FnOnce() -> T) -> Option<T> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).ok();
+    std::panic::set_hook(hook);
+    r
+}
+
 #[derive(Default)]
 pub struct Decoder {
     /// Per schema id: its message type (`None`: JSON, or a schema that could not be read).
@@ -33,16 +44,21 @@ impl Decoder {
                     .protobuf
                     .entry(schema.id)
                     .or_insert_with(|| {
-                        DescriptorPool::decode(schema.data.as_ref())
-                            .ok()?
+                        contained(|| DescriptorPool::decode(schema.data.as_ref()).ok())
+                            .flatten()?
                             .get_message_by_name(&schema.name)
                     })
                     .clone()
                     .ok_or_else(|| {
                         anyhow!("{}: unreadable schema {}", m.channel.topic, schema.name)
                     })?;
-                let msg = DynamicMessage::decode(desc, m.data.as_ref())?;
-                Ok(msg.serialize_with_options(serde_json::value::Serializer, &OPTIONS)?)
+                contained(|| -> Result<Value> {
+                    let msg = DynamicMessage::decode(desc, m.data.as_ref())?;
+                    Ok(msg.serialize_with_options(serde_json::value::Serializer, &OPTIONS)?)
+                })
+                .ok_or_else(|| {
+                    anyhow!("{}: message the protobuf reader failed on", m.channel.topic)
+                })?
             }
             e => Err(anyhow!("{}: unknown message encoding {e}", m.channel.topic)),
         }

@@ -110,6 +110,21 @@ impl From<&RecorderStats> for RecorderStatsMessage {
     }
 }
 
+/// The robot's URDF (`hexmesh urdf`) on `/robot_description`, as ROS's `std_msgs/String`:
+/// Foxglove's 3D panel draws a URDF it finds on that topic, on the recorded `/tf` frames.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, JsonSchema)]
+pub struct RobotDescription {
+    pub data: String,
+}
+
+impl RobotDescription {
+    pub fn of(robot: &hexmesh_robot::RobotModel) -> Self {
+        RobotDescription {
+            data: hexmesh_robot::urdf::urdf(robot, "hexmesh"),
+        }
+    }
+}
+
 /// The recorder's statistics file (`recorder.json`; attached: its stdout).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunStats {

@@ -8,8 +8,10 @@
 //! the oldest dropped for a slow client) on its own threads.
 
 use crate::join::{Every, Sample, SceneJoin, Snapshot};
-use crate::recording::{derived_specs, encode, log_message, topic_stats, Clock, TopicSpec};
-use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage};
+use crate::recording::{
+    derived_specs, description_spec, encode, log_message, topic_stats, Clock, TopicSpec,
+};
+use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage, RobotDescription};
 use anyhow::{Context as _, Result};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use hexmesh_robot::RobotModel;
@@ -31,6 +33,9 @@ pub struct LiveView {
     stats_channel: Arc<RawChannel>,
     tf_channel: Arc<RawChannel>,
     scene_channel: Arc<RawChannel>,
+    /// `/robot_description` and its message (JSON), when there is a robot model: sent every
+    /// second, since a client that subscribes later never gets an older message.
+    description: Option<(Arc<RawChannel>, Vec<u8>)>,
     topics: Vec<TopicSpec>,
     gaps: Vec<GapCounter>,
     clock: Clock,
@@ -38,12 +43,27 @@ pub struct LiveView {
     robot: Option<RobotModel>,
     /// Per topic, which per-cycle samples are served.
     served: Vec<Every>,
+    /// The period of robot time between two served per-cycle samples.
+    period_ns: u64,
     last_stats: Instant,
     /// Clients connected at the last pass.
     clients: usize,
     /// Messages handed to the server.
     sent: u64,
     buf: Vec<u8>,
+}
+
+fn raw_channel(ctx: &Arc<Context>, t: &TopicSpec) -> Result<Arc<RawChannel>> {
+    ChannelBuilder::new(&t.topic)
+        .context(ctx)
+        .message_encoding(t.message_encoding.clone())
+        .schema(Schema::new(
+            t.type_name.clone(),
+            t.schema_encoding.clone(),
+            t.schema.clone(),
+        ))
+        .build_raw()
+        .with_context(|| format!("channel {}", t.topic))
 }
 
 /// One of the view's channels.
@@ -73,18 +93,7 @@ impl LiveView {
             .and_then(|(h, p)| Some((h.trim_matches(['[', ']']), p.parse::<u16>().ok()?)))
             .with_context(|| format!("--view {bind}: expected HOST:PORT"))?;
         let ctx = Context::new();
-        let channel = |t: &TopicSpec| -> Result<Arc<RawChannel>> {
-            ChannelBuilder::new(&t.topic)
-                .context(&ctx)
-                .message_encoding(t.message_encoding.clone())
-                .schema(Schema::new(
-                    t.type_name.clone(),
-                    t.schema_encoding.clone(),
-                    t.schema.clone(),
-                ))
-                .build_raw()
-                .with_context(|| format!("channel {}", t.topic))
-        };
+        let channel = |t: &TopicSpec| raw_channel(&ctx, t);
         let channels = topics.iter().map(channel).collect::<Result<Vec<_>>>()?;
         let [stats, tf, scene] = derived_specs();
         let server = WebSocketServer::new()
@@ -97,7 +106,15 @@ impl LiveView {
         let has_truth = topics
             .iter()
             .any(|t| t.topic == format!("/{}", names::TRUTH));
+        let description = match &robot {
+            Some(r) => Some((
+                channel(&description_spec())?,
+                serde_json::to_vec(&RobotDescription::of(r))?,
+            )),
+            None => None,
+        };
         Ok(LiveView {
+            description,
             stats_channel: channel(&stats)?,
             tf_channel: channel(&tf)?,
             scene_channel: channel(&scene)?,
@@ -107,6 +124,7 @@ impl LiveView {
             channels,
             gaps: vec![GapCounter::default(); topics.len()],
             served: vec![Every::new((1e9 / rate_hz).round() as u64); topics.len()],
+            period_ns: (1e9 / rate_hz).round() as u64,
             topics,
             clock,
             join: SceneJoin::new(has_truth),
@@ -116,6 +134,16 @@ impl LiveView {
             sent: 0,
             buf: Vec::with_capacity(16384),
         })
+    }
+
+    /// A topic whose service appeared after the view started: advertised to the clients;
+    /// its index for [`LiveView::sample`].
+    pub fn add_topic(&mut self, spec: TopicSpec) -> Result<usize> {
+        self.channels.push(raw_channel(&self.ctx, &spec)?);
+        self.topics.push(spec);
+        self.gaps.push(GapCounter::default());
+        self.served.push(Every::new(self.period_ns));
+        Ok(self.topics.len() - 1)
     }
 
     /// The port the server listens on.
@@ -206,6 +234,10 @@ impl LiveView {
             let stats = RecorderStatsMessage::from(&self.stats());
             serde_json::to_writer(&mut self.buf, &stats)?;
             self.send_buf(Channel::Stats, at);
+            if let Some((ch, d)) = &self.description {
+                ch.log_with_meta(d, PartialMetadata { log_time: Some(at) });
+                self.sent += 1;
+            }
         }
         Ok(())
     }

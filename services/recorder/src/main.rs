@@ -106,6 +106,18 @@ impl Sink {
             Sink::Live(l) => l.end_pass(),
         }
     }
+    fn topic_count(&self) -> usize {
+        match self {
+            Sink::File(r) => r.topics().len(),
+            Sink::Live(l) => l.topics().len(),
+        }
+    }
+    fn add_topic(&mut self, spec: recording::TopicSpec) -> Result<usize> {
+        match self {
+            Sink::File(r) => r.add_topic(spec),
+            Sink::Live(l) => l.add_topic(spec),
+        }
+    }
 }
 
 /// One subscriber of the recording: samples into the recording's topic `topic`.
@@ -225,6 +237,67 @@ fn services(attach_domain: Option<&str>) -> Result<Vec<&'static str>> {
     Ok(known)
 }
 
+/// The services `--topics` selects that the recorder knows how to record: those of `domain`
+/// when attached, all otherwise.
+fn selected(args: &Args, domain: Option<&str>) -> Result<Vec<&'static str>> {
+    Ok(services(domain)?
+        .into_iter()
+        .filter(|s| {
+            args.topics.is_empty()
+                || args
+                    .topics
+                    .iter()
+                    .any(|g| glob_match(g.trim_start_matches('/'), s))
+        })
+        .filter(|s| recording::spec_for(s).is_some())
+        .collect())
+}
+
+/// Attached: how often the domain's services are listed again for ones that appeared.
+const SCAN: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Attached: a topic and a tap for every selected service of `domain` that appeared since
+/// the last look (a base station's tunnel mirrors the services as it learns of them). A
+/// failure is logged and tried again at the next look; it never ends the recording.
+fn add_new_services(
+    args: &Args,
+    domain: &str,
+    node: &Node<ipc::Service>,
+    rec: &mut Sink,
+    wanted: &mut Vec<&'static str>,
+    taps: &mut Vec<Box<dyn Tap>>,
+) {
+    let present = match selected(args, Some(domain)) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::warn!("listing the domain's services: {e:#}");
+            return;
+        }
+    };
+    for s in present {
+        if wanted.contains(&s) {
+            continue;
+        }
+        let Some(spec) = recording::spec_for(s) else {
+            continue;
+        };
+        // the tap first: a service gone again leaves no topic behind
+        let added = tap_for(node, s, rec.topic_count()).and_then(|tap| {
+            let i = rec.add_topic(spec)?;
+            debug_assert_eq!(i, taps.len());
+            taps.push(tap);
+            Ok(())
+        });
+        match added {
+            Ok(()) => {
+                tracing::info!(service = s, "recording a service that appeared");
+                wanted.push(s);
+            }
+            Err(e) => tracing::warn!(service = s, "opening a service that appeared: {e:#}"),
+        }
+    }
+}
+
 fn main() -> Result<std::process::ExitCode> {
     let args = Args::parse();
     if args.view.is_some() && std::env::var_os("RUST_LOG").is_none() {
@@ -290,25 +363,28 @@ fn main() -> Result<std::process::ExitCode> {
         stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
             || shell.as_ref().is_some_and(|s| s.stopping())
     };
-    let mut specs = Vec::new();
-    let mut wanted = Vec::new();
-    for s in services(domain.as_deref())? {
-        if !args.topics.is_empty()
-            && !args
-                .topics
-                .iter()
-                .any(|g| glob_match(g.trim_start_matches('/'), s))
+    let mut wanted = selected(&args, domain.as_deref())?;
+    if wanted.is_empty() && args.attach {
+        // a base station's recorder may start before the tunnel mirrors the mesh
+        tracing::info!(
+            domain = domain.as_deref().unwrap_or(""),
+            "waiting for the mesh's services"
+        );
+        let t = Instant::now();
+        while wanted.is_empty()
+            && !stopping()
+            && (args.quiet_s == 0.0 || t.elapsed().as_secs_f64() < args.quiet_s)
+            && args
+                .duration_s
+                .is_none_or(|d| t.elapsed().as_secs_f64() < d)
         {
-            continue;
-        }
-        if let Some(spec) = recording::spec_for(s) {
-            specs.push(spec);
-            wanted.push(s);
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            wanted = selected(&args, domain.as_deref())?;
         }
     }
-    if specs.is_empty() {
+    if wanted.is_empty() {
         anyhow::bail!(
-            "no mesh service to {}{} (is the mesh running in this domain?)",
+            "no mesh service to {}{}{} (is the mesh running in this domain?)",
             if args.view.is_some() {
                 "serve"
             } else {
@@ -318,9 +394,18 @@ fn main() -> Result<std::process::ExitCode> {
                 ""
             } else {
                 " matches --topics"
+            },
+            if args.attach && args.quiet_s > 0.0 {
+                format!(" after {} s", args.quiet_s)
+            } else {
+                String::new()
             }
         );
     }
+    let specs = wanted
+        .iter()
+        .filter_map(|s| recording::spec_for(s))
+        .collect();
     let mut taps = wanted
         .iter()
         .enumerate()
@@ -365,12 +450,13 @@ fn main() -> Result<std::process::ExitCode> {
         attach = args.attach,
         "recorder running"
     );
-    let wake = wake_listener(node);
+    let mut wake = wake_listener(node);
     if wake.is_none() {
         tracing::info!("no estimator event in the domain: passes every 10 ms");
     }
     let t0 = Instant::now();
     let mut last_sample = Instant::now();
+    let mut last_scan = Instant::now();
     // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
     // the failure is logged with its cause and reported (exit code 3: not restarted)
     let mut run = |rec: &mut Sink| -> Result<()> {
@@ -406,6 +492,15 @@ fn main() -> Result<std::process::ExitCode> {
                 break;
             }
             rec.end_pass()?;
+            if let Some(d) = domain.as_deref() {
+                if last_scan.elapsed() >= SCAN {
+                    last_scan = Instant::now();
+                    add_new_services(&args, d, node, rec, &mut wanted, &mut taps);
+                    if wake.is_none() {
+                        wake = wake_listener(node);
+                    }
+                }
+            }
             if got > 0 {
                 hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
             }

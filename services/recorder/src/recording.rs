@@ -7,7 +7,7 @@ use crate::join::{Sample, SceneJoin, Snapshot};
 use crate::view3d;
 use crate::{
     mcap_writer, next_free_path, run_metadata, schema_of, GapCounter, RecorderStats,
-    RecorderStatsMessage, Rotation, TopicStats,
+    RecorderStatsMessage, RobotDescription, Rotation, TopicStats,
 };
 use anyhow::{Context, Result};
 use foxglove::Encode;
@@ -132,6 +132,11 @@ pub fn derived_specs() -> [TopicSpec; 3] {
     ]
 }
 
+/// The robot's URDF, once at the start of every file (Foxglove reads it back when seeking).
+pub fn description_spec() -> TopicSpec {
+    TopicSpec::json::<RobotDescription>("/robot_description", "std_msgs/String")
+}
+
 /// Each topic's counters, by topic name.
 pub fn topic_stats(topics: &[TopicSpec], gaps: &[GapCounter]) -> BTreeMap<String, TopicStats> {
     topics
@@ -216,6 +221,8 @@ pub struct Recording {
     clock: Clock,
     join: SceneJoin,
     robot: Option<RobotModel>,
+    /// `/robot_description`'s message (JSON), when there is a robot model.
+    description: Option<Vec<u8>>,
     rotation: Rotation,
     files: Vec<PathBuf>,
     stats_seq: u32,
@@ -238,7 +245,13 @@ impl Recording {
         let has_truth = topics
             .iter()
             .any(|t| t.topic == format!("/{}", names::TRUTH));
-        let out = open_out(path, &meta, &topics)?;
+        let mut clock = clock;
+        let description = robot
+            .as_ref()
+            .map(|r| serde_json::to_vec(&RobotDescription::of(r)))
+            .transpose()?;
+        let at = clock.log_time(None);
+        let out = open_out(path, &meta, &topics, description.as_deref(), at)?;
         Ok(Recording {
             out,
             base: path.to_path_buf(),
@@ -248,6 +261,7 @@ impl Recording {
             clock,
             join: SceneJoin::new(has_truth),
             robot,
+            description,
             rotation,
             files: Vec::new(),
             stats_seq: 0,
@@ -259,6 +273,15 @@ impl Recording {
 
     pub fn topics(&self) -> &[TopicSpec] {
         &self.topics
+    }
+
+    /// A topic whose service appeared after the recording started (an attached recorder):
+    /// its channel in the current file and every later one; its index for [`Recording::sample`].
+    pub fn add_topic(&mut self, spec: TopicSpec) -> Result<usize> {
+        self.out.channels.push(add_channel(&mut self.out.w, &spec)?);
+        self.topics.push(spec);
+        self.gaps.push(GapCounter::default());
+        Ok(self.topics.len() - 1)
     }
 
     pub fn clock(&self) -> &Clock {
@@ -302,7 +325,14 @@ impl Recording {
             let size = std::fs::metadata(&self.out.path).map_or(0, |m| m.len());
             let open_s = now.duration_since(self.out.opened).as_secs_f64();
             if self.rotation.due(open_s, size) {
-                let mut next = open_out(&self.base, &self.meta, &self.topics)?;
+                let at = self.clock.log_time(None);
+                let mut next = open_out(
+                    &self.base,
+                    &self.meta,
+                    &self.topics,
+                    self.description.as_deref(),
+                    at,
+                )?;
                 next.opened = now;
                 let done = std::mem::replace(&mut self.out, next);
                 self.files.push(finish(done)?);
@@ -386,7 +416,15 @@ impl Recording {
     }
 }
 
-fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Result<Out> {
+/// A new file with the run's metadata and channels; `description`, the robot's URDF message,
+/// written first at log time `at`.
+fn open_out(
+    path: &Path,
+    meta: &[(String, String)],
+    topics: &[TopicSpec],
+    description: Option<&[u8]>,
+    at: u64,
+) -> Result<Out> {
     let path = next_free_path(path);
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -395,13 +433,25 @@ fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Res
     let mut w = mcap_writer(BufWriter::with_capacity(1 << 20, file))?;
     let pairs: Vec<(&str, String)> = meta.iter().map(|(k, v)| (k.as_str(), v.clone())).collect();
     w.write_metadata(&run_metadata(&pairs))?;
-    let mut add = |t: &TopicSpec| -> Result<u16> {
-        let schema = w.add_schema(&t.type_name, &t.schema_encoding, &t.schema)?;
-        Ok(w.add_channel(schema, &t.topic, &t.message_encoding, &BTreeMap::new())?)
-    };
-    let channels = topics.iter().map(&mut add).collect::<Result<Vec<_>>>()?;
+    let channels = topics
+        .iter()
+        .map(|t| add_channel(&mut w, t))
+        .collect::<Result<Vec<_>>>()?;
     let [stats, tf, scene] = derived_specs();
-    let (stats_channel, tf_channel, scene_channel) = (add(&stats)?, add(&tf)?, add(&scene)?);
+    let (stats_channel, tf_channel, scene_channel) = (
+        add_channel(&mut w, &stats)?,
+        add_channel(&mut w, &tf)?,
+        add_channel(&mut w, &scene)?,
+    );
+    if let Some(d) = description {
+        let h = MessageHeader {
+            channel_id: add_channel(&mut w, &description_spec())?,
+            sequence: 1,
+            log_time: at,
+            publish_time: at,
+        };
+        w.write_to_known_channel(&h, d)?;
+    }
     tracing::info!(output = %path.display(), "recording");
     Ok(Out {
         w,
@@ -412,6 +462,11 @@ fn open_out(path: &Path, meta: &[(String, String)], topics: &[TopicSpec]) -> Res
         path,
         opened: Instant::now(),
     })
+}
+
+fn add_channel(w: &mut Writer, t: &TopicSpec) -> Result<u16> {
+    let schema = w.add_schema(&t.type_name, &t.schema_encoding, &t.schema)?;
+    Ok(w.add_channel(schema, &t.topic, &t.message_encoding, &BTreeMap::new())?)
 }
 
 fn finish(mut out: Out) -> Result<PathBuf> {

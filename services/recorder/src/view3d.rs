@@ -1,8 +1,10 @@
 //! Channels for Foxglove's 3D panel, derived from the recorded samples: the frame tree
 //! (`foxglove.FrameTransforms`: world, B, torso, each leg's hip, thigh, shank and foot) and a
-//! scene (`foxglove.SceneUpdate`: the robot's bodies and foot forces, the fitted terrain plane,
+//! scene (`foxglove.SceneUpdate`: the foot forces, the fitted terrain plane,
 //! the support polygon, the centre of mass and its projection, the NESM, the obstacles). The
 //! messages are the `foxglove` crate's own well-known schemas (protobuf), as is `foxglove.Log`.
+//! The robot's body is its URDF on `/robot_description` (`hexmesh urdf`, links named as these
+//! frames), drawn by Foxglove on them: one description of the robot's geometry, not two.
 //!
 //! Frames: `B` is the estimator's frame (torso origin, world-aligned axes, eq. 3); `world -> B`
 //! is the plant's true torso position when there is ground truth (a real robot has none, and B
@@ -175,38 +177,10 @@ pub fn view(
 /// Foot force arrows: 0.08 m per kN.
 const ARROW_M_PER_N: f64 = 0.08e-3;
 
-/// The robot as bodies on the frames of [`transforms`]: the torso box of robot.toml, each
-/// leg's three links as boxes along their frames' +x (eq. 1), and each foot's measured force
-/// as an arrow at the foot. Scene primitives rather than a URDF: they follow the same frames
-/// as the rest of the scene, need no file beside the recording, and Foxglove 1.48 reads them
-/// from the MCAP alone.
-fn robot_bodies(robot: &RobotModel, s: &RobotState, t: Timestamp) -> Vec<SceneEntity> {
-    let cube = |centre: V3<f64>, size: V3<f64>, color: Option<Color>| CubePrimitive {
-        pose: at(centre),
-        size: Some(vec3(size)),
-        color,
-    };
-    let mut torso = entity(t, "torso", "torso_body");
-    torso
-        .cubes
-        .push(cube(V3::zeros(), robot.size, rgba(0.55, 0.58, 0.62, 0.85)));
-    let mut out = vec![torso];
+/// Each foot's measured force as an arrow at the foot, in the torso frame.
+fn foot_forces(robot: &RobotModel, s: &RobotState, t: Timestamp) -> SceneEntity {
     let mut forces = entity(t, "torso", "foot_forces");
     for (l, leg) in robot.legs.iter().enumerate() {
-        let n = LEG_NAMES[l];
-        for (link, len, w) in [
-            ("hip", leg.l1, 0.16),
-            ("thigh", leg.l2, 0.14),
-            ("shank", leg.l3, 0.1),
-        ] {
-            let mut e = entity(t, &format!("{n}_{link}"), &format!("{n}_{link}_body"));
-            e.cubes.push(cube(
-                V3::new(len / 2.0, 0.0, 0.0),
-                V3::new(len, w, w),
-                rgba(0.95, 0.75, 0.15, 1.0),
-            ));
-            out.push(e);
-        }
         let f = V3::from(s.legs[l].foot_force_xyz);
         if f.norm() > 50.0 {
             let dir = UnitQuaternion::rotation_between(&V3::x(), &f).unwrap_or_else(|| {
@@ -216,15 +190,15 @@ fn robot_bodies(robot: &RobotModel, s: &RobotState, t: Timestamp) -> Vec<SceneEn
             forces.arrows.push(ArrowPrimitive {
                 pose: pose(leg.fk(&s.legs[l].q), dir),
                 shaft_length: length,
-                shaft_diameter: 0.05,
-                head_length: 0.1,
-                head_diameter: 0.13,
+                // wider than the leg's tube (168 mm), which it runs along
+                shaft_diameter: 0.2,
+                head_length: 0.12,
+                head_diameter: 0.3,
                 color: rgba(0.9, 0.2, 0.6, 1.0),
             });
         }
     }
-    out.push(forces);
-    out
+    forces
 }
 
 /// Convex hull of points in the xy-plane (gift wrapping), counter-clockwise.
@@ -332,7 +306,7 @@ pub fn scene(
         });
         entities.push(poly);
     }
-    entities.extend(robot_bodies(robot, s, t));
+    entities.push(foot_forces(robot, s, t));
     if let Some(o) = obstacles {
         let mut ent = entity(t, "torso", "obstacles");
         for ob in o.obstacles.iter().take(o.count as usize) {
@@ -386,6 +360,62 @@ mod tests {
         assert!((foot - fk).norm() < 1e-12, "{foot} vs {fk}");
     }
 
+    /// Foxglove draws the URDF on the recorded frames: its links are exactly the frames below
+    /// `B`, each with the same parent as its joint has, and the joints at zero angle sit where
+    /// the frames at zero angle do.
+    #[test]
+    fn the_urdf_links_are_the_recorded_frames() {
+        let robot = robot();
+        let u = hexmesh_robot::urdf::urdf(&robot, "hexmesh");
+        let attr = |l: &str, key: &str| -> String {
+            let k = format!("{key}=\"");
+            let i = l.find(&k).unwrap() + k.len();
+            l[i..i + l[i..].find('"').unwrap()].to_string()
+        };
+        let mut links: Vec<String> = u
+            .lines()
+            .filter(|l| l.contains("<link name="))
+            .map(|l| attr(l, "name"))
+            .collect();
+        let mut joints: Vec<(String, String, String)> = u
+            .lines()
+            .filter(|l| l.contains("<joint name="))
+            .map(|l| {
+                (
+                    attr(l, "parent link"),
+                    attr(l, "child link"),
+                    attr(l, "xyz"),
+                )
+            })
+            .collect();
+        let tfs = transforms(&robot, &RobotState::default(), None, 0);
+        let mut frames: Vec<String> = tfs
+            .transforms
+            .iter()
+            .map(|t| t.child_frame_id.clone())
+            .collect();
+        let mut edges: Vec<(String, String, String)> = tfs
+            .transforms
+            .iter()
+            .filter(|t| t.parent_frame_id != "B")
+            .map(|t| {
+                let p = t.translation.unwrap();
+                (
+                    t.parent_frame_id.clone(),
+                    t.child_frame_id.clone(),
+                    format!("{} {} {}", p.x, p.y, p.z),
+                )
+            })
+            .collect();
+        for v in [&mut links, &mut frames] {
+            v.sort();
+        }
+        joints.sort();
+        edges.sort();
+        assert_eq!(links, frames);
+        assert_eq!(joints, edges);
+    }
+
     #[test]
     fn the_support_polygon_is_the_hull_of_the_support_feet() {
         let p = [
@@ -413,13 +443,8 @@ mod tests {
         (e.plane_valid, e.nesm_valid, e.nesm) = (1, 1, 0.3);
         let u = scene(&robot, &s, Some(&e), None, s.header.robot_time_ns);
         let ids: Vec<&str> = u.entities.iter().map(|e| e.id.as_str()).collect();
-        assert_eq!(ids[..3], ["terrain_plane", "support", "torso_body"]);
-        // the torso, three links per leg on their frames, the foot forces
-        assert_eq!(ids.len(), 3 + 3 * LEGS + 1, "{ids:?}");
-        assert!(u
-            .entities
-            .iter()
-            .any(|e| e.frame_id == "RR_shank" && e.cubes.len() == 1));
+        // the robot's body is its URDF: the plane, the support polygon, the foot forces
+        assert_eq!(ids, ["terrain_plane", "support", "foot_forces"]);
         let sup = &u.entities[1];
         assert_eq!(sup.lines[0].points.len(), 6);
         assert_eq!(

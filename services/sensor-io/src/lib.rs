@@ -30,6 +30,8 @@ pub struct SessionRules {
     pub max_gap_ns: u64,
     /// Consecutive frames of a new sequence that start a new session.
     pub confirm_frames: u32,
+    /// After a link gap: walk on when the new state is the old one's (`None`: hold).
+    pub resume: Option<ResumeRule>,
 }
 
 impl Default for SessionRules {
@@ -38,11 +40,78 @@ impl Default for SessionRules {
             max_gap_frames: 50,
             max_gap_ns: 100_000_000,
             confirm_frames: 8,
+            resume: None,
         }
     }
 }
 
+/// When a new session may walk on (`[sensor_io] after_link_gap = "resume"`): the robot kept
+/// running (its `seq` and time went on), for at most `max_gap_ns`, and stands as it stood.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResumeRule {
+    pub max_joint_rad: f32,
+    pub max_tilt_rad: f32,
+    pub max_gap_ns: u64,
+}
+
+/// Why a new session holds every leg instead of walking on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// `after_link_gap = "hold"`.
+    Rule,
+    /// `seq` or robot time went back: the robot controller restarted.
+    Restarted,
+    /// The gap was longer than `resume_max_gap_ms`.
+    LongGap,
+    /// A joint moved more than `resume_max_joint_deg`.
+    Moved,
+    /// The torso tilted more than `resume_max_tilt_deg`.
+    Tilted,
+    /// Every leg was held already, or the robot reports a stop.
+    Standing,
+}
+
+impl ResumeRule {
+    /// Whether the session of `new` may walk on from the last accepted frame `last`.
+    pub fn check(&self, last: &StateFrame, new: &StateFrame) -> Result<(), Hold> {
+        if new.seq <= last.seq || new.robot_time_ns <= last.robot_time_ns {
+            return Err(Hold::Restarted);
+        }
+        if new.robot_time_ns - last.robot_time_ns > self.max_gap_ns {
+            return Err(Hold::LongGap);
+        }
+        let moved = last
+            .legs
+            .iter()
+            .zip(&new.legs)
+            .any(|(a, b)| (0..3).any(|i| (a.q[i] - b.q[i]).abs() > self.max_joint_rad));
+        if moved {
+            return Err(Hold::Moved);
+        }
+        // imu[0..2]: roll, pitch (docs/protocol.md)
+        if (0..2).any(|i| (last.imu[i] - new.imu[i]).abs() > self.max_tilt_rad) {
+            return Err(Hold::Tilted);
+        }
+        Ok(())
+    }
+}
+
 impl SessionRules {
+    /// The rules of `[sensor_io]`.
+    pub fn of(cfg: &hexmesh_config::SensorIoConfig) -> Self {
+        let resume = cfg.after_link_gap == hexmesh_config::AfterLinkGap::Resume;
+        SessionRules {
+            max_gap_frames: cfg.session_max_gap_frames,
+            max_gap_ns: cfg.session_max_gap_ms * 1_000_000,
+            confirm_frames: cfg.session_confirm_frames,
+            resume: resume.then(|| ResumeRule {
+                max_joint_rad: cfg.resume_max_joint_deg.to_radians() as f32,
+                max_tilt_rad: cfg.resume_max_tilt_deg.to_radians() as f32,
+                max_gap_ns: cfg.resume_max_gap_ms * 1_000_000,
+            }),
+        }
+    }
+
     /// `(seq, t)` continues a sequence whose last frame was `(last_seq, last_t)`.
     fn continues(&self, last_seq: u64, last_t: u64, seq: u64, t: u64) -> bool {
         seq > last_seq
@@ -64,6 +133,9 @@ pub struct Cycle {
     pub session: u32,
     /// The first frame of a session after the first (a restart taken).
     pub new_session: bool,
+    /// A new session's rule: `None` when it walks on (`after_link_gap = "resume"` and the
+    /// robot stands as before the gap), else why every leg is held.
+    pub hold: Option<Hold>,
 }
 
 /// One run of cycles in which a leg that had been commanded was held.
@@ -87,6 +159,8 @@ pub struct SensorIo {
     stats: IoStats,
     /// The last accepted frame's robot seq and time, and its mesh cycle.
     last: Option<(u64, u64, u64)>,
+    /// The last accepted frame itself (what a resumed session is compared with).
+    last_frame: StateFrame,
     session: u32,
     /// A possible new sequence: its last frame's seq and time, and how many in a row.
     candidate: Option<(u64, u64, u32)>,
@@ -195,6 +269,7 @@ impl SensorIo {
             rules,
             stats: IoStats::default(),
             last: None,
+            last_frame: StateFrame::default(),
             session: 0,
             candidate: None,
             standing: false,
@@ -281,12 +356,23 @@ impl SensorIo {
             self.session += 1;
             self.stats.sessions += 1;
         }
+        let mut hold = None;
         if new_session {
-            // hold every leg where it stands: the plan was made for the old session
-            self.standing = true;
-            self.known = 0;
+            // hold every leg where it stands (the plan was made for the old session), unless
+            // the rule lets a robot that stands as it stood walk on
+            let stop = f.robot_flags & robot_flags::STOP != 0;
+            hold = match self.rules.resume {
+                None => Some(Hold::Rule),
+                Some(_) if self.standing || stop => Some(Hold::Standing),
+                Some(r) => r.check(&self.last_frame, &f).err(),
+            };
+            if hold.is_some() {
+                self.standing = true;
+                self.known = 0;
+            }
         }
         self.last = Some((seq, t, cycle));
+        self.last_frame = f;
         let stop = f.robot_flags & robot_flags::STOP != 0;
         if self.stopped && !stop {
             // a robot stop cleared: stand where it is, do not walk on
@@ -301,6 +387,7 @@ impl SensorIo {
             cycle,
             session: self.session,
             new_session,
+            hold,
         };
         self.cycle = Some(c);
         self.received = [false; LEGS];
@@ -812,6 +899,61 @@ mod tests {
         );
         let out = io.finish_cycle(0, 0).unwrap();
         assert_eq!(out.held_mask, 0b111111);
+    }
+
+    /// A state frame of `seq` whose joints are `frame`'s plus `dq` and whose pitch is `pitch`.
+    fn moved(seq: u64, dq: f32, pitch: f32) -> [u8; STATE_FRAME_LEN] {
+        let mut f = match decode(&frame(seq)).unwrap() {
+            Frame::State(f) => f,
+            _ => unreachable!(),
+        };
+        f.legs[4].q[1] += dq;
+        f.imu[1] = pitch;
+        let mut b = [0u8; STATE_FRAME_LEN];
+        encode_state(&f, &mut b);
+        b
+    }
+
+    /// After a 1000-frame gap of a robot that kept running: with `resume`, the walk goes on
+    /// when feet and torso are as they were; a moved joint, a tilted torso, a gap over the
+    /// limit and a controller restart hold every leg; without `resume` the gap holds.
+    #[test]
+    fn after_a_link_gap_the_walk_resumes_only_for_a_robot_as_it_stood() {
+        let rule = ResumeRule {
+            max_joint_rad: 0.5f32.to_radians(),
+            max_tilt_rad: 1f32.to_radians(),
+            max_gap_ns: 5_000_000_000,
+        };
+        let resume = SessionRules {
+            resume: Some(rule),
+            ..SessionRules::default()
+        };
+        let cases: [(SessionRules, u64, f32, f32, Option<Hold>); 6] = [
+            (resume, 1099, 0.0, 0.0, None),
+            (resume, 1099, 0.02, 0.0, Some(Hold::Moved)),
+            (resume, 1099, 0.0, 0.03, Some(Hold::Tilted)),
+            (resume, 10_099, 0.0, 0.0, Some(Hold::LongGap)),
+            (resume, 0, 0.0, 0.0, Some(Hold::Restarted)),
+            (SessionRules::default(), 1099, 0.0, 0.0, Some(Hold::Rule)),
+        ];
+        for (rules, from, dq, pitch, want) in cases {
+            let mut io = SensorIo::with_rules(robot(), rules);
+            for seq in 100..200 {
+                cycle(&mut io, seq).unwrap();
+            }
+            let c = (from..from + 20)
+                .find_map(|seq| io.on_datagram(&moved(seq, dq, pitch), robot()))
+                .unwrap();
+            assert!(c.new_session && c.session == 2);
+            assert_eq!(c.hold, want, "from {from}, dq {dq}, pitch {pitch}");
+            for l in 0..LEGS {
+                io.on_command(&cmd(c.cycle, l, 0.7));
+            }
+            let out = io.finish_cycle(0, 0).unwrap();
+            let held = if want.is_none() { 0 } else { 0b111111 };
+            assert_eq!(out.held_mask, held, "{want:?}");
+            assert_eq!(io.standing(), want.is_some());
+        }
     }
 
     #[test]

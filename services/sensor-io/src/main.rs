@@ -21,7 +21,7 @@ use hexmesh_robot::RobotModel;
 use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState, LEGS};
 use sensor_io::can::CanLegs;
 use sensor_io::{SensorIo, SessionRules};
-use std::net::{SocketAddr, UdpSocket};
+use std::net::SocketAddr;
 use std::os::fd::AsRawFd;
 use std::time::Duration;
 
@@ -55,7 +55,11 @@ fn main() -> Result<()> {
     let shell = Shell::open(&args.shell, "sensor-io")?;
     let cfg = shell.launch.file.sensor_io.clone();
     let robot: SocketAddr = cfg.robot.parse()?;
-    let sock = UdpSocket::bind(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+    let (sock, stale) =
+        hexmesh_mesh::udp_socket(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+    if stale > 0 {
+        tracing::info!(stale, "dropped the robot's frames queued before this start");
+    }
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
     let rcvbuf = set_recv_buffer(&sock, RECV_BUFFER_BYTES).context("SO_RCVBUF")?;
     enable_rx_stamps(&sock).context("SO_TIMESTAMPNS")?;
@@ -78,14 +82,7 @@ fn main() -> Result<()> {
         ClockMode::Realtime => cfg.deadline_us * 1_000,
         ClockMode::Lockstep => cfg.lockstep_deadline_ms * 1_000_000,
     };
-    let mut io = SensorIo::with_rules(
-        robot,
-        SessionRules {
-            max_gap_frames: cfg.session_max_gap_frames,
-            max_gap_ns: cfg.session_max_gap_ms * 1_000_000,
-            confirm_frames: cfg.session_confirm_frames,
-        },
-    );
+    let mut io = SensorIo::with_rules(robot, SessionRules::of(&cfg));
     let can_cfg = shell.launch.file.can.clone();
     let mut ports: Vec<CanPort> = Vec::new();
     let mut can = None;
@@ -190,12 +187,21 @@ fn main() -> Result<()> {
             }
         }
         if io.stats().sessions != sessions && cycle.new_session {
-            tracing::warn!(
-                session = cycle.session,
-                robot_seq = cycle.frame.seq,
-                cycle = cycle.cycle,
-                "robot restarted (a new session): every leg held where it stands"
-            );
+            match cycle.hold {
+                Some(why) => tracing::warn!(
+                    session = cycle.session,
+                    robot_seq = cycle.frame.seq,
+                    cycle = cycle.cycle,
+                    ?why,
+                    "a new session: every leg held where it stands"
+                ),
+                None => tracing::warn!(
+                    session = cycle.session,
+                    robot_seq = cycle.frame.seq,
+                    cycle = cycle.cycle,
+                    "a new session after a link gap, the robot as it stood: the walk resumes"
+                ),
+            }
         }
         if io.robot_stopped() != stopped {
             if io.robot_stopped() {
