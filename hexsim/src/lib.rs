@@ -26,6 +26,7 @@ use hexmesh_protocol::{
     CommandFrame, LegFrame, Obstacle, ObstacleFrame, StateFrame, LEGS, MAX_OBSTACLES,
     TARGET_JOINT_ANGLES, TARGET_VALVES,
 };
+use hexmesh_robot::kinematics::{self, Trig};
 use hexmesh_robot::{geometry, RobotModel, GRAVITY};
 use hydraulics::{Cylinder, Pump};
 use ipc_types::{budget, GroundTruth, Header};
@@ -82,6 +83,10 @@ pub struct Plant {
     leg_force: [Vector3<f64>; LEGS],
     /// The torso's rigid body: the robot less its six feet, kg.
     body_mass: f64,
+    /// sin and cos of each leg's mount yaw and of each cylinder's phi0: the sub-steps take
+    /// the joints' sums by the addition theorem.
+    yaw_trig: [(f64, f64); LEGS],
+    phi0_trig: [(f64, f64); 3],
     contact_sum: Vector3<f64>,
     corner_force_z: f64,
     /// IMU biases drawn from the seed: attitude (3), gyro (3).
@@ -186,6 +191,37 @@ fn corner(half: &Vector3<f64>, c: usize) -> Vector3<f64> {
     )
 }
 
+/// The square root of a symmetric positive semi-definite 3x3 matrix (negative eigenvalues
+/// taken as 0): the eigenvalues in closed form (Smith, "Eigenvalues of a symmetric 3 x 3
+/// matrix", CACM 4(4), 1961), then U = (-C^2 + (I^2 - II) C + I III 1) / (I II - III) with
+/// I, II, III the invariants of U (Hoger and Carlson, "Determination of the stretch and
+/// rotation in the polar decomposition of the deformation gradient", Q. Appl. Math. 42, 1984).
+/// Below rank two the formula's divisor vanishes: an eigen-decomposition then.
+fn spd_sqrt(c: &Matrix3<f64>) -> Matrix3<f64> {
+    let p1 = c[(0, 1)].powi(2) + c[(0, 2)].powi(2) + c[(1, 2)].powi(2);
+    let q = c.trace() / 3.0;
+    let p2 = (c[(0, 0)] - q).powi(2) + (c[(1, 1)] - q).powi(2) + (c[(2, 2)] - q).powi(2) + 2.0 * p1;
+    let lambda = if p2 <= 0.0 {
+        [q; 3]
+    } else {
+        let p = (p2 / 6.0).sqrt();
+        let r = ((c - Matrix3::identity() * q) / p).determinant() / 2.0;
+        let phi = r.clamp(-1.0, 1.0).acos() / 3.0;
+        let l1 = q + 2.0 * p * phi.cos();
+        let l3 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+        [l1, 3.0 * q - l1 - l3, l3]
+    };
+    let [a, b, d] = lambda.map(|l| l.max(0.0).sqrt());
+    let den = (a + b) * (a + d) * (b + d);
+    if den <= 1e-6 * a.max(b).max(d).powi(3) {
+        let eig = c.symmetric_eigen();
+        let s = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
+        return eig.eigenvectors * Matrix3::from_diagonal(&s) * eig.eigenvectors.transpose();
+    }
+    let (i1, i2, i3) = (a + b + d, a * b + a * d + b * d, a * b * d);
+    (-(c * c) + c * (i1 * i1 - i2) + Matrix3::identity() * (i1 * i3)) / den
+}
+
 impl Plant {
     /// The robot lying on its torso at the origin, aligned with the ground there, feet on the
     /// ground at the stance positions.
@@ -224,6 +260,8 @@ impl Plant {
         });
         let body_mass = robot.mass - LEGS as f64 * robot.structure.foot_mass;
         Plant {
+            yaw_trig: robot.legs.map(|leg| leg.yaw.sin_cos()),
+            phi0_trig: robot.cylinders.map(|c| c.phi0.sin_cos()),
             foot,
             leg_spring: [(Matrix3::zeros(), Matrix3::zeros()); LEGS],
             // the feet hang on their springs (the load cells are tared so)
@@ -314,11 +352,8 @@ impl Plant {
         let s = self.robot.structure;
         for l in 0..LEGS {
             let k = s.foot_stiffness(&self.robot.legs[l], &self.q[l]);
-            let eig = k.symmetric_eigen();
-            let c = eig
-                .eigenvalues
-                .map(|k_i| 2.0 * s.damping_ratio * (s.foot_mass * k_i.max(0.0)).sqrt());
-            let d = eig.eigenvectors * Matrix3::from_diagonal(&c) * eig.eigenvectors.transpose();
+            // c_i = 2 zeta sqrt(m_f) sqrt(k_i): D = 2 zeta sqrt(m_f) K^(1/2)
+            let d = spd_sqrt(&k) * (2.0 * s.damping_ratio * s.foot_mass.sqrt());
             self.leg_spring[l] = (k, d);
         }
     }
@@ -370,7 +405,8 @@ impl Plant {
             let leg = self.robot.legs[l];
             let q = self.q[l];
             let qd = Vector3::from(self.qd[l]);
-            let (tip, jac) = leg.fk_jacobian(&q);
+            let joint_trig = q.map(f64::sin_cos);
+            let (tip, jac) = leg.fk_jacobian_trig(&Trig::of_joints(self.yaw_trig[l], &joint_trig));
             let arm = r * (tip - self.robot.com);
             let p_tip = self.p + arm;
             let v_tip = self.v + w_world.cross(&arm) + r * (jac * qd);
@@ -392,7 +428,7 @@ impl Plant {
             let in_air = f_ground == Vector3::zeros();
             for k in 0..3 {
                 let c = &self.robot.cylinders[k];
-                let (len, lever) = c.length(q[k]);
+                let (len, lever) = c.length_trig(kinematics::sum(self.phi0_trig[k], joint_trig[k]));
                 let x = len - c.length_min;
                 let xd = lever * qd[k];
                 let cyl = &mut self.cyl[l][k];

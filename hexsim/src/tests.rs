@@ -561,3 +561,51 @@ fn the_feet_deflect_the_legs_by_their_compliance() {
         );
     }
 }
+
+/// The closed-form square root squares back to its matrix and equals the eigen-decomposition's,
+/// on every leg's structure stiffness over its joint ranges (axial and bending stiffness
+/// differ by about 1e3), on repeated and zero eigenvalues, and on random SPD matrices.
+#[test]
+fn spd_sqrt_matches_the_eigen_decomposition() {
+    let by_eigen = |c: &Matrix3<f64>| {
+        let eig = c.symmetric_eigen();
+        let s = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
+        eig.eigenvectors * Matrix3::from_diagonal(&s) * eig.eigenvectors.transpose()
+    };
+    let r = robot();
+    let mut cases = Vec::new();
+    for (l, leg) in r.legs.iter().enumerate() {
+        for i in 0..=10 {
+            let f = i as f64 / 10.0;
+            let q: [f64; 3] =
+                core::array::from_fn(|k| leg.q_min[k] + f * (leg.q_max[k] - leg.q_min[k]));
+            let q = if l % 2 == 0 {
+                q
+            } else {
+                [q[0], q[2].min(leg.q_max[1]), q[1].max(leg.q_min[2])]
+            };
+            cases.push(r.structure.foot_stiffness(leg, &q));
+        }
+    }
+    cases.push(Matrix3::identity() * 4.0e8);
+    cases.push(Matrix3::from_diagonal(&Vector3::new(1.0e9, 2.0e7, 2.0e7)));
+    cases.push(Matrix3::zeros());
+    let v = Vector3::new(1.0, 2.0, -0.5);
+    cases.push(v * v.transpose() * 1e8);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..200 {
+        let m = Matrix3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+        cases.push(m * m.transpose() * 1e8);
+    }
+    for c in &cases {
+        let u = spd_sqrt(c);
+        let scale = c.abs().max().max(1.0);
+        let back = (u * u - c).abs().max() / scale;
+        assert!(back < 1e-9, "U^2 - C off by {back} of {c}");
+        let diff = (u - by_eigen(c)).abs().max() / scale.sqrt();
+        assert!(
+            diff < 1e-6,
+            "U off the eigen-decomposition's by {diff} for {c}"
+        );
+    }
+}

@@ -101,7 +101,11 @@ impl CylinderModel {
 
     /// Pin-to-pin length L and lever arm dL/dtheta at joint angle theta (law of cosines).
     pub fn length(&self, theta: f64) -> (f64, f64) {
-        let (s, c) = (self.phi0 + theta).sin_cos();
+        self.length_trig((self.phi0 + theta).sin_cos())
+    }
+
+    /// [`Self::length`] from sin and cos of phi0 + theta.
+    pub fn length_trig(&self, (s, c): (f64, f64)) -> (f64, f64) {
         let l =
             (self.base * self.base + self.eye * self.eye - 2.0 * self.base * self.eye * c).sqrt();
         (l, self.base * self.eye * s / l)

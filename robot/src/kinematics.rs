@@ -24,6 +24,32 @@ pub struct Leg {
     pub q_max: [f64; 3],
 }
 
+/// Sines and cosines of a leg's yaw + theta1, theta2 and theta2 + theta3, the angles of
+/// [`Leg::fk_jacobian`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trig(pub [(f64, f64); 3]);
+
+impl Trig {
+    pub fn of_leg(leg: &Leg, q: &[f64; 3]) -> Self {
+        Trig([
+            (leg.yaw + q[0]).sin_cos(),
+            q[1].sin_cos(),
+            (q[1] + q[2]).sin_cos(),
+        ])
+    }
+
+    /// From the joints' own sines and cosines and the yaw's: the sums by the addition
+    /// theorem, with no further call of the sine (the plant's sub-steps).
+    pub fn of_joints(yaw: (f64, f64), q: &[(f64, f64); 3]) -> Self {
+        Trig([sum(yaw, q[0]), q[1], sum(q[1], q[2])])
+    }
+}
+
+/// sin and cos of a + b from those of a and b.
+pub fn sum((sa, ca): (f64, f64), (sb, cb): (f64, f64)) -> (f64, f64) {
+    (sa * cb + ca * sb, ca * cb - sa * sb)
+}
+
 impl Leg {
     /// Foot position in the torso frame (eq. 1, leg plane turned by the mount yaw).
     pub fn fk(&self, q: &[f64; 3]) -> Vector3<f64> {
@@ -54,9 +80,12 @@ impl Leg {
 
     /// [`Self::fk`] and [`Self::jacobian`] together, sharing their trigonometry.
     pub fn fk_jacobian(&self, q: &[f64; 3]) -> (Vector3<f64>, Matrix3<f64>) {
-        let (s1, c1) = (self.yaw + q[0]).sin_cos();
-        let (s2, c2) = q[1].sin_cos();
-        let (s23, c23) = (q[1] + q[2]).sin_cos();
+        self.fk_jacobian_trig(&Trig::of_leg(self, q))
+    }
+
+    /// [`Self::fk_jacobian`] from the angles' sines and cosines (see [`Trig`]).
+    pub fn fk_jacobian_trig(&self, t: &Trig) -> (Vector3<f64>, Matrix3<f64>) {
+        let [(s1, c1), (s2, c2), (s23, c23)] = t.0;
         let reach = self.l1 + self.l2 * c2 + self.l3 * c23;
         let dreach2 = -self.l2 * s2 - self.l3 * s23;
         let dreach3 = -self.l3 * s23;

@@ -50,15 +50,23 @@ impl StructureModel {
         }
         let e = d / len;
         let eet = e * e.transpose();
-        let w = (Matrix3::identity() - eet) / (self.youngs_modulus * self.second_moment[k])
-            + eet / (self.shear_modulus * self.torsion_constant[k]);
-        // M(s) = (B0 + s B1) F with x(s) = a + s e
-        let b0 = skew(&(p - a));
-        let b1 = -skew(&e);
-        let c = b0.transpose() * w * b0 * len
-            + (b0.transpose() * w * b1 + b1.transpose() * w * b0) * (len * len / 2.0)
-            + b1.transpose() * w * b1 * (len * len * len / 3.0);
-        c + eet * (len / (self.youngs_modulus * self.area[k]))
+        let id = Matrix3::identity();
+        // w = alpha (1 - e e') + beta e e'; M(s) = (B0 + s B1) F, B0 = [r]x, B1 = -[e]x,
+        // r = p - a; the products of C = int B' w B ds in closed form (w [e]x = alpha [e]x)
+        let (alpha, beta) = (
+            1.0 / (self.youngs_modulus * self.second_moment[k]),
+            1.0 / (self.shear_modulus * self.torsion_constant[k]),
+        );
+        let r = p - a;
+        let u = e.cross(&r);
+        let b0wb0 = (id * r.norm_squared() - r * r.transpose()) * alpha
+            + u * u.transpose() * (beta - alpha);
+        let b0wb1 = (e * r.transpose() + r * e.transpose() - id * (2.0 * r.dot(&e))) * alpha;
+        let b1wb1 = (id - eet) * alpha;
+        b0wb0 * len
+            + b0wb1 * (len * len / 2.0)
+            + b1wb1 * (len * len * len / 3.0)
+            + eet * (len / (self.youngs_modulus * self.area[k]))
     }
 
     /// The leg's compliance at the foot with the joints held, torso frame, m/N: the links'
@@ -114,6 +122,41 @@ mod tests {
         let c = s.link_compliance(0, &a, &b, &p);
         let by_hand = across + 0.25 * l / (79.3e9 * 2.594e-5);
         assert!((c[(2, 2)] / by_hand - 1.0).abs() < 1e-12);
+    }
+
+    /// The closed form against the strain energy integrated numerically (Simpson, 2000
+    /// panels) for a skew link and a load point off its axis.
+    #[test]
+    fn link_compliance_equals_the_integrated_strain_energy() {
+        let s = steel_tube();
+        let a = Vector3::new(0.1, -0.2, 0.3);
+        let b = Vector3::new(0.9, 0.4, -0.5);
+        let p = Vector3::new(1.7, 0.1, -1.2);
+        let c = s.link_compliance(1, &a, &b, &p);
+        let d = b - a;
+        let len = d.norm();
+        let e = d / len;
+        let eet = e * e.transpose();
+        let w = (Matrix3::identity() - eet) / (s.youngs_modulus * s.second_moment[1])
+            + eet / (s.shear_modulus * s.torsion_constant[1]);
+        let n = 2000;
+        let h = len / n as f64;
+        let mut num = Matrix3::zeros();
+        for i in 0..=n {
+            let x = a + e * (i as f64 * h);
+            let m = skew(&(p - x));
+            let wt = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            num += m.transpose() * w * m * (wt * h / 3.0);
+        }
+        num += eet * (len / (s.youngs_modulus * s.area[1]));
+        let err = (c - num).abs().max() / num.abs().max();
+        assert!(err < 1e-12, "relative error {err}");
     }
 
     /// A standing leg under a vertical foot load: the deflection from the compliance equals
