@@ -211,7 +211,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         let terrain = hexsim::terrain::Terrain::load(tp)?;
         let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), terrain, 1);
         out.push(measure(
-            "plant (1 ms of physics, 10 sub-steps)",
+            "plant (one cycle of physics, the file's sub-steps)",
             100,
             200,
             |_| {

@@ -69,9 +69,9 @@ fn a_long_walk_keeps_the_learning_inner_loop_bounded() {
     );
 }
 
-/// The same walk at 2 kHz as at 1 kHz (`mesh.cycle_us = 500`, the physics step kept at
-/// 0.1 ms): every controller's discretisation follows the cycle, so the robot does what it did,
-/// within what a finer sampling changes.
+/// The same walk at 2 kHz as at 1 kHz (`mesh.cycle_us = 500`, the physics step 0.1 ms in
+/// both: 10 sub-steps at 1 kHz, the file's 5 at 2 kHz): every controller's discretisation
+/// follows the cycle, so the robot does what it did, within what a finer sampling changes.
 #[test]
 fn the_walk_at_2_khz_is_the_walk_at_1_khz() {
     let run = |name: &str, port: u16, edit: fn(String) -> String| {
@@ -81,11 +81,17 @@ fn the_walk_at_2_khz_is_the_walk_at_1_khz() {
         assert_eq!(out.status.code(), Some(0), "{name}");
         m.summary()
     };
-    let a = run("rate-1k", 41920, |t| t);
+    let a = run("rate-1k", 41920, |t| {
+        edited(t, &[("substeps = 5 ", "substeps = 10 ")])
+    });
     let b = run("rate-2k", 41930, |t| {
-        t.replacen("cycle_us = 1000 ", "cycle_us = 500 ", 1)
-            .replacen("deadline_us = 800", "deadline_us = 400", 1)
-            .replacen("substeps = 10 ", "substeps = 5 ", 1)
+        edited(
+            t,
+            &[
+                ("cycle_us = 1000 ", "cycle_us = 500 "),
+                ("deadline_us = 800", "deadline_us = 400"),
+            ],
+        )
     });
     assert_eq!(
         (a["cycles"].as_u64(), b["cycles"].as_u64()),

@@ -327,7 +327,7 @@ fn broken_launch_files_are_refused_with_line_and_key() {
         ),
         (
             "wrong-type",
-            |t| t.replacen("substeps = 10", "substeps = \"ten\"", 1),
+            |t| edited(t, &[("substeps = 5", "substeps = \"ten\"")]),
             "substeps",
         ),
         (

@@ -62,7 +62,7 @@ fn every_shipped_launch_file_passes_the_schema_and_broken_ones_do_not() {
         ),
         (
             "wrong-type",
-            base.replacen("substeps = 10", "substeps = \"ten\"", 1),
+            base.replacen("substeps = 5", "substeps = \"ten\"", 1),
         ),
         (
             "bad-enum",

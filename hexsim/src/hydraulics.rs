@@ -11,7 +11,7 @@
 use hexmesh_robot::{CylinderModel, HydraulicsModel};
 
 /// Linearised below this pressure drop so the orifice law stays smooth at zero, Pa.
-const ORIFICE_LINEAR_PA: f64 = 2.0e5;
+pub(crate) const ORIFICE_LINEAR_PA: f64 = 2.0e5;
 /// Chambers cavitate at zero gauge pressure and are relieved above this, Pa.
 const RELIEF_PA: f64 = 35.0e6;
 

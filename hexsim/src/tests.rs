@@ -8,7 +8,7 @@ pub fn config() -> PlantConfig {
         bind: "127.0.0.1:0".into(),
         host: "127.0.0.1:0".into(),
         lockstep_timeout_ms: 100,
-        substeps: 10,
+        substeps: 5,
         terrain: String::new(),
         noise: NoiseConfig {
             imu_angle: 5e-4,
@@ -607,5 +607,63 @@ fn spd_sqrt_matches_the_eigen_decomposition() {
             diff < 1e-6,
             "U off the eigen-decomposition's by {diff} for {c}"
         );
+    }
+}
+
+/// The shipped launch files' sub-step resolves the plant's stiffest modes with margin for
+/// semi-implicit Euler (an undamped oscillator is stable below omega dt = 2, a decay below
+/// lambda dt = 2): the foot mass between the structure's spring and hard ground over every
+/// leg's joint ranges, and a chamber at its dead volume through a fully open valve's linear
+/// orifice core. docs/results/2026-12-24-plant-step.md has the convergence runs.
+#[test]
+fn the_shipped_sub_step_resolves_the_stiffest_modes() {
+    let r = robot();
+    let m_f = r.structure.foot_mass;
+    let k_ground = Terrain::default().materials.hard.stiffness;
+    let mut omega = 0f64;
+    let n = 8;
+    for leg in &r.legs {
+        for i in 0..=n {
+            for j in 0..=n {
+                for k in 0..=n {
+                    let f = [i, j, k].map(|v| v as f64 / n as f64);
+                    let q = core::array::from_fn(|a| {
+                        leg.q_min[a] + f[a] * (leg.q_max[a] - leg.q_min[a])
+                    });
+                    let k_max = r
+                        .structure
+                        .foot_stiffness(leg, &q)
+                        .symmetric_eigen()
+                        .eigenvalues
+                        .max();
+                    omega = omega.max(((k_max + k_ground) / m_f).sqrt());
+                }
+            }
+        }
+    }
+    let h = r.hydraulics;
+    let v_min = r
+        .cylinders
+        .iter()
+        .flat_map(|c| c.dead_volume)
+        .fold(f64::INFINITY, f64::min);
+    let lambda =
+        h.bulk_modulus / v_min * h.valve_coefficient() / hydraulics::ORIFICE_LINEAR_PA.sqrt();
+    for file in ["launch.toml", "launch-can.toml", "launch-single-leg.toml"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join(file);
+        let launch = hexmesh_config::Launch::load_with(&path, &[]).unwrap();
+        let plant = launch.file.plant.expect("a plant section");
+        let dt = plant.cycle.s() / plant.substeps as f64;
+        println!(
+            "{file}: dt {:.0} us, stiffest foot mode {:.0} Hz (omega dt {:.2}), chamber lambda dt {:.2}",
+            dt * 1e6,
+            omega / std::f64::consts::TAU,
+            omega * dt,
+            lambda * dt
+        );
+        assert!(omega * dt <= 1.0, "{file}: omega dt {}", omega * dt);
+        assert!(lambda * dt <= 1.0, "{file}: lambda dt {}", lambda * dt);
     }
 }

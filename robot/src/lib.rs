@@ -98,8 +98,8 @@ impl Cycle {
 
 pub const GRAVITY: f64 = 9.81;
 
-/// The fastest foot mode on the leg structure the plant integrates, Hz: at its 10 kHz
-/// sub-steps, omega dt = 0.31 (semi-implicit Euler is stable below 2).
+/// The fastest foot mode on the leg structure the plant integrates, Hz: at the shipped 0.2 ms
+/// physics step (5 sub-steps at 1 kHz), omega dt = 0.63 (semi-implicit Euler is stable below 2).
 pub const MAX_FOOT_MODE_HZ: f64 = 500.0;
 
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]

@@ -27,7 +27,8 @@ pub struct StructureModel {
     pub damping_ratio: f64,
 }
 
-/// Skew matrix: `skew(r) * f == r.cross(&f)`.
+/// Skew matrix: `skew(r) * f == r.cross(&f)` (the tests' reference integration).
+#[cfg(test)]
 fn skew(r: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -r.z, r.y, r.z, 0.0, -r.x, -r.y, r.x, 0.0)
 }

@@ -361,3 +361,12 @@ pub fn mesh_nodes(with: Mesh) -> Vec<String> {
     }
     n
 }
+
+/// `text` with each `(from, to)` replaced once; a `from` that is not in the text fails the
+/// test (an edit that finds nothing would silently test the unedited file).
+pub fn edited(text: String, edits: &[(&str, &str)]) -> String {
+    edits.iter().fold(text, |t, (from, to)| {
+        assert!(t.contains(from), "the launch text has no {from:?}");
+        t.replacen(from, to, 1)
+    })
+}
