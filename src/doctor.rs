@@ -273,19 +273,7 @@ pub fn measure(cpus: &[usize], period_ns: u64, seconds: f64, fifo: Option<i32>) 
                 let mut late = Vec::with_capacity(n);
                 let mut next = hexmesh_mesh::now_ns() + period_ns;
                 for _ in 0..n {
-                    let ts = libc::timespec {
-                        tv_sec: (next / 1_000_000_000) as libc::time_t,
-                        tv_nsec: (next % 1_000_000_000) as libc::c_long,
-                    };
-                    // SAFETY: a valid timespec; an interrupted sleep only ends early.
-                    unsafe {
-                        libc::clock_nanosleep(
-                            libc::CLOCK_MONOTONIC,
-                            libc::TIMER_ABSTIME,
-                            &ts,
-                            std::ptr::null_mut(),
-                        )
-                    };
+                    hexmesh_mesh::sleep_until(next);
                     late.push(hexmesh_mesh::now_ns().saturating_sub(next));
                     next += period_ns;
                 }

@@ -33,23 +33,6 @@ struct Args {
     terrain: Option<std::path::PathBuf>,
 }
 
-fn sleep_until(ns: u64) {
-    let t = libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as _,
-    };
-    // SAFETY: plain syscall on a valid timespec; EINTR is retried.
-    while unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &t,
-            std::ptr::null_mut(),
-        )
-    } == libc::EINTR
-    {}
-}
-
 /// `SIOCGSTAMPNS` of linux/sockios.h (the libc crate does not name it for Linux): the
 /// arrival time of the last datagram read. Its first call turns the stamping on (and finds
 /// no datagram yet); `SO_TIMESTAMPNS` would instead move the stamp into a control message.
@@ -189,7 +172,7 @@ fn main() -> Result<()> {
         if clock == ClockMode::Realtime {
             // the command is due by the tick: sleep until then and take what arrived (one
             // wake-up a cycle, not two); its arrival time is the kernel's receive stamp
-            sleep_until(due);
+            hexmesh_mesh::sleep_until(due);
         }
         let mut answered = false;
         loop {
@@ -244,7 +227,7 @@ fn main() -> Result<()> {
                 meter.stats_mut().overruns += 1;
                 tick = now;
             } else {
-                sleep_until(due);
+                hexmesh_mesh::sleep_until(due);
                 tick = due;
             }
         }

@@ -491,6 +491,25 @@ pub fn now_ns() -> u64 {
     clock_ns(libc::CLOCK_MONOTONIC)
 }
 
+/// Sleeps until `ns` on [`now_ns`]'s clock (an absolute deadline, so a sleep that a signal
+/// interrupts is simply taken up again).
+pub fn sleep_until(ns: u64) {
+    let t = libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as _,
+    };
+    // SAFETY: plain syscall on a valid timespec; it returns the error number itself.
+    while unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &t,
+            std::ptr::null_mut(),
+        )
+    } == libc::EINTR
+    {}
+}
+
 /// Publishes a copy of `value` into a loaned sample. iceoryx2 0.10 allocates one small block
 /// per loan (the sample's shared state, iceoryx2 issue #101); it is booked apart so that the
 /// processes' statistics show their own allocations, which are none.

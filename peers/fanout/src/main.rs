@@ -174,7 +174,7 @@ fn hub(t: Transport, target: &str, seconds: f64, period: u64, deadline: u64) -> 
         if seq == WARM_UP {
             before = Some(usage(me, &pids));
         }
-        sleep_until(tick);
+        hexmesh_mesh::sleep_until(tick);
         ports.send(seq)?;
         let t0 = now_ns();
         let got = ports.gather(seq, t0 + deadline);
@@ -286,22 +286,6 @@ fn switches(pid: i32) -> u64 {
                 .and_then(|v| v.trim().parse::<u64>().ok())
         })
         .sum()
-}
-
-fn sleep_until(ns: u64) {
-    let t = libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as _,
-    };
-    // SAFETY: valid timespec; EINTR only shortens the sleep.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &t,
-            std::ptr::null_mut(),
-        )
-    };
 }
 
 fn ready() {
