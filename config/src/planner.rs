@@ -33,6 +33,18 @@ pub struct PlannerConfig {
     /// Least force the distribution gives a support leg, N (it keeps every foot pressing).
     #[serde(default = "default_force_floor")]
     pub force_floor_n: f64,
+    /// The support's rigid-body spring, N/m per foot: the part of the feet's measured offsets
+    /// from their plan that a plane through them takes up (the torso's height, pitch and roll
+    /// against the plan, which no foot force can change) asks the support that much less force
+    /// per metre; 0: off (the force loops' common mode drifts). 1e4: IC's k_d (the project's
+    /// choice; the paper has no such loop), so AD and AF hold the common mode as IC holds a foot.
+    #[serde(default = "default_pose_stiffness")]
+    pub pose_stiffness_n_m: f64,
+    /// Its damper, N s/m per foot, on the rate of that plane. The adaptive laws' integral Z =
+    /// zeta / dt makes the common mode (b_d + b) c'' + (k + Z b) c' + Z k c = 0: the spring alone
+    /// rings (damping ratio 0.09 at b_d 3e4, zeta 0.01); 1e4 gives 0.87.
+    #[serde(default = "default_pose_damping")]
+    pub pose_damping_n_s_m: f64,
     /// Lockstep: longest wait for the terrain estimate, ms.
     pub lockstep_input_timeout_ms: u64,
     /// `four-leg`: the paper's walking gait; `tripod`: three legs swing at a time, twice as fast
@@ -178,6 +190,14 @@ pub enum RigProfile {
     Accelerating,
 }
 
+fn default_pose_stiffness() -> f64 {
+    1e4
+}
+
+fn default_pose_damping() -> f64 {
+    1e4
+}
+
 fn default_force_floor() -> f64 {
     500.0
 }
@@ -243,6 +263,12 @@ impl PlannerConfig {
         }
         if !(self.force_floor_n >= 0.0 && self.force_floor_n < 1e5) {
             return Err(c.key("planner.force_floor_n", "within 0 to 100000 N"));
+        }
+        if !(self.pose_stiffness_n_m >= 0.0 && self.pose_stiffness_n_m <= 1e6) {
+            return Err(c.key("planner.pose_stiffness_n_m", "within 0 to 1e6 N/m"));
+        }
+        if !(self.pose_damping_n_s_m >= 0.0 && self.pose_damping_n_s_m <= 1e6) {
+            return Err(c.key("planner.pose_damping_n_s_m", "within 0 to 1e6 N s/m"));
         }
         if let Some(p) = &self.posture {
             for (key, set) in [

@@ -64,7 +64,7 @@ use avoid::Avoidance;
 use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
 use hexmesh_robot::RobotModel;
 use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 #[derive(Default)]
 pub struct PlannerInputs<'a> {
@@ -140,7 +140,12 @@ pub struct Planner {
     pub cones: ConeStats,
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
     pub pose: [f64; 3],
+    /// The support feet's plane against their plan and its filtered rate ([`Self::pose_wrench`]).
+    pose_plane: Option<(Vector3<f64>, Vector3<f64>)>,
 }
+
+/// Time constant of the filter on the support plane's rate, s.
+pub const POSE_RATE_FILTER_S: f64 = 0.05;
 
 /// One leg's plan at one instant, before forces.
 #[derive(Debug, Clone, Copy)]
@@ -217,6 +222,7 @@ impl Planner {
             unloading: [false; LEGS],
             cones: ConeStats::default(),
             pose: [0.0; 3],
+            pose_plane: None,
         }
     }
 
@@ -272,6 +278,57 @@ impl Planner {
     /// Each leg's least planned force, N: the floor times its share and, for a leg at its
     /// full share with `[planner.friction]`, what keeps its measured tangential force inside
     /// the cone (divided by `carried`, the load share the distribution is scaled by).
+    /// The support's rigid-body spring and damper (`pose_stiffness_n_m`,
+    /// `pose_damping_n_s_m`): the plane theta = (a, b_x, b_y), d = a + b_x x + b_y y, fitted
+    /// to the support feet's measured heights in the torso frame above their plan (least
+    /// squares over the feet in contact), gives the force and moments A^T A (k theta + b
+    /// theta'), A's rows (1, x_l, y_l). Only the rigid-body part of the offsets enters, and
+    /// equilibrium spreads the change over the support as it spreads the weight: the force
+    /// loops see the torso's height, pitch and roll against the plan, no foot's own unevenness.
+    fn pose_wrench(
+        &mut self,
+        inp: &PlannerInputs,
+        plans: &[FootPlan; LEGS],
+        share: &[f64; LEGS],
+        points: &[[f64; 2]; LEGS],
+    ) -> [f64; 3] {
+        let (k, b) = (self.cfg.pose_stiffness_n_m, self.cfg.pose_damping_n_s_m);
+        let (Some(t), Some(rpy)) = (inp.terrain, &inp.rpy) else {
+            return [0.0; 3];
+        };
+        if (k == 0.0 && b == 0.0) || t.plane_valid == 0 {
+            return [0.0; 3];
+        }
+        let to_torso = hexmesh_robot::geometry::attitude_rpy(rpy).inverse();
+        let (mut ata, mut atd) = (Matrix3::zeros(), Vector3::zeros());
+        for l in 0..LEGS {
+            if share[l] <= 0.0 || t.contact_mask & (1 << l) == 0 {
+                continue;
+            }
+            let f = t.foot_b[l];
+            let d = (to_torso * Vector3::new(f.x, f.y, f.z)).z - plans[l].pos[2];
+            let row = Vector3::new(1.0, points[l][0], points[l][1]);
+            ata += row * row.transpose();
+            atd += row * d;
+        }
+        let Some(theta) = ata.try_inverse().map(|inv| inv * atd) else {
+            return [0.0; 3];
+        };
+        let dt = self.cfg.cycle.s();
+        let rate = match self.pose_plane {
+            Some((prev, rate)) => {
+                let raw = (theta - prev) / dt;
+                rate + (raw - rate) * (dt / POSE_RATE_FILTER_S).min(1.0)
+            }
+            None => Vector3::zeros(),
+        };
+        self.pose_plane = Some((theta, rate));
+        let w = ata * (theta * k + rate * b);
+        // never more than half the weight either way
+        let s = (0.5 * self.weight / w[0].abs()).min(1.0);
+        [w[0], w[1], w[2]].map(|v| if (v * s).is_finite() { v * s } else { 0.0 })
+    }
+
     fn floors(&mut self, inp: &PlannerInputs, share: &[f64; LEGS], carried: f64) -> [f64; LEGS] {
         let mut floors = share.map(|s| self.cfg.force_floor_n * s);
         let (Some(fc), Some(t), Some(xyz), Some(rpy)) = (
@@ -418,15 +475,23 @@ impl Planner {
         };
         if down >= 3 && carried > 0.0 {
             let floors = self.floors(inp, &share, carried);
+            // the support asked less (more) force where it stands low (high) as a whole
+            let [dw, dmx, dmy] = self.pose_wrench(inp, &plans, &share, &points);
+            // the feet measure along the torso's z axis: the weight's part along it
+            let along = inp
+                .rpy
+                .map_or(1.0, |[r, p, _]| r.cos() * p.cos())
+                .clamp(0.5, 1.0);
+            let w0 = self.weight * along;
+            let weight = w0 + dw;
+            let com = [
+                (w0 * self.com.x + dmx) / weight,
+                (w0 * self.com.y + dmy) / weight,
+            ];
             // the floors cannot be kept (centre of mass at the support's edge): least-norm,
             // clamped below at zero; no solution at all (collinear feet): nothing asked
             match distribution::distribute_with_floors(
-                &points,
-                &share,
-                &mut force,
-                [self.com.x, self.com.y],
-                self.weight,
-                &floors,
+                &points, &share, &mut force, com, weight, &floors,
             ) {
                 distribution::Floor::NoSolution => force = [0.0; LEGS],
                 distribution::Floor::Plain if self.cfg.friction.is_some() => self.cones.unkept += 1,
@@ -482,6 +547,8 @@ mod tests {
             avoid: None,
             posture: None,
             force_floor_n: 500.0,
+            pose_stiffness_n_m: 0.0,
+            pose_damping_n_s_m: 0.0,
             touchdown: None,
             friction: None,
         }
@@ -1402,5 +1469,95 @@ mod tests {
         let total: f64 = coned.iter().sum();
         assert!((total - robot.weight()).abs() < 1e-6, "{total}");
         assert!(coned.iter().all(|f| *f >= 500.0 - 1e-9), "{coned:?}");
+    }
+
+    /// The support's rigid-body spring: six feet standing 1 cm below their plan (the torso
+    /// 1 cm high) ask k n d less force and no moment; a pattern no plane explains (a saddle,
+    /// d ~ x y) asks nothing; a foot off the ground does not count; the damper answers the
+    /// plane's rate; fewer than three feet, nothing.
+    #[test]
+    fn the_pose_spring_sees_the_support_plane_only() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let k = 1e4;
+        let mut p = Planner::new(
+            &PlannerConfig {
+                pose_stiffness_n_m: k,
+                ..cfg()
+            },
+            &robot,
+        );
+        let xy = [
+            [1.6, 1.2],
+            [0.0, 1.4],
+            [-1.6, 1.2],
+            [1.6, -1.2],
+            [0.0, -1.4],
+            [-1.6, -1.2],
+        ];
+        let plans: [FootPlan; LEGS] = core::array::from_fn(|l| FootPlan {
+            pos: [xy[l][0], xy[l][1], -0.4],
+            vel: [0.0; 3],
+            phase: phase::SUPPORT,
+            fixed: None,
+            share: 1.0,
+        });
+        let share = [1.0; LEGS];
+        let wrench = |p: &mut Planner, d: &dyn Fn(usize) -> f64, mask: u32| {
+            let t = TerrainEstimate {
+                foot_b: core::array::from_fn(|l| ipc_types::Vec3 {
+                    x: xy[l][0],
+                    y: xy[l][1],
+                    z: -0.4 + d(l),
+                }),
+                contact_mask: mask,
+                plane_valid: 1,
+                ..Default::default()
+            };
+            let inp = PlannerInputs {
+                cycle: 0,
+                terrain: Some(&t),
+                yaw: None,
+                obstacles: None,
+                foot_force: None,
+                foot_force_xyz: None,
+                rpy: Some([0.0; 3]),
+            };
+            p.pose_wrench(&inp, &plans, &share, &xy)
+        };
+        let w = wrench(&mut p, &|_| -0.01, 0b111111);
+        assert!((w[0] + k * 6.0 * 0.01).abs() < 1e-9, "{w:?}");
+        assert!(w[1].abs() < 1e-9 && w[2].abs() < 1e-9, "{w:?}");
+        // a saddle: every foot off its plan, no plane through them
+        let w = wrench(&mut p, &|l| 0.01 * xy[l][0] * xy[l][1], 0b111111);
+        assert!(w.iter().all(|v| v.abs() < 1e-9), "{w:?}");
+        // pitched 0.01 rad nose down in the support plane: the front feet high, a moment only
+        let w = wrench(&mut p, &|l| 0.01 * xy[l][0], 0b111111);
+        let sxx: f64 = xy.iter().map(|q| q[0] * q[0]).sum();
+        assert!(
+            w[0].abs() < 1e-9 && (w[1] - k * 0.01 * sxx).abs() < 1e-9,
+            "{w:?}"
+        );
+        // LF in the air and 5 cm below its plan: only the five feet down count
+        let w = wrench(&mut p, &|l| if l == 0 { -0.05 } else { 0.0 }, 0b111110);
+        assert!(w.iter().all(|v| v.abs() < 1e-9), "{w:?}");
+        // two feet down: no plane, nothing asked
+        let w = wrench(&mut p, &|_| -0.01, 0b000011);
+        assert_eq!(w, [0.0; 3]);
+
+        // the damper alone: the plane rising by 1 mm per cycle (1 m/s) asks b n 1 m/s, filtered
+        let b = 1e3;
+        let mut p = Planner::new(
+            &PlannerConfig {
+                pose_stiffness_n_m: 0.0,
+                pose_damping_n_s_m: b,
+                ..cfg()
+            },
+            &robot,
+        );
+        let mut w = [0.0; 3];
+        for n in 0..1000 {
+            w = wrench(&mut p, &|_| 1e-3 * n as f64, 0b111111);
+        }
+        assert!((w[0] - b * 6.0).abs() < 1e-3, "{w:?}");
     }
 }
