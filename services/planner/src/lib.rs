@@ -141,7 +141,8 @@ pub struct Planner {
     /// Odometry (x, y, yaw; world axes from the walk's start) at the last planned cycle.
     pub pose: [f64; 3],
     /// The support feet's plane against their plan and its filtered rate ([`Self::pose_wrench`]).
-    pose_plane: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// And the feet it was fitted to (bit per leg).
+    pose_plane: Option<(Vector3<f64>, Vector3<f64>, u32)>,
 }
 
 /// Time constant of the filter on the support plane's rate, s.
@@ -301,10 +302,12 @@ impl Planner {
         }
         let to_torso = hexmesh_robot::geometry::attitude_rpy(rpy).inverse();
         let (mut ata, mut atd) = (Matrix3::zeros(), Vector3::zeros());
+        let mut feet = 0u32;
         for l in 0..LEGS {
             if share[l] <= 0.0 || t.contact_mask & (1 << l) == 0 {
                 continue;
             }
+            feet |= 1 << l;
             let f = t.foot_b[l];
             let d = (to_torso * Vector3::new(f.x, f.y, f.z)).z - plans[l].pos[2];
             let row = Vector3::new(1.0, points[l][0], points[l][1]);
@@ -316,13 +319,16 @@ impl Planner {
         };
         let dt = self.cfg.cycle.s();
         let rate = match self.pose_plane {
-            Some((prev, rate)) => {
+            // the same feet: the plane's rate; a foot come or gone moves the fitted plane at
+            // once, which is no motion: the rate is kept
+            Some((prev, rate, was)) if was == feet => {
                 let raw = (theta - prev) / dt;
                 rate + (raw - rate) * (dt / POSE_RATE_FILTER_S).min(1.0)
             }
+            Some((_, rate, _)) => rate,
             None => Vector3::zeros(),
         };
-        self.pose_plane = Some((theta, rate));
+        self.pose_plane = Some((theta, rate, feet));
         let w = ata * (theta * k + rate * b);
         // never more than half the weight either way
         let s = (0.5 * self.weight / w[0].abs()).min(1.0);
@@ -1559,5 +1565,10 @@ mod tests {
             w = wrench(&mut p, &|_| 1e-3 * n as f64, 0b111111);
         }
         assert!((w[0] - b * 6.0).abs() < 1e-3, "{w:?}");
+        // LF lands 2 cm off the others' plane: the fitted plane jumps, its rate does not
+        let before = wrench(&mut p, &|_| 1e-3 * 1000.0, 0b111110);
+        let after = wrench(&mut p, &|l| 1.0 + if l == 0 { 0.02 } else { 0.0 }, 0b111111);
+        assert!((before[0] - b * 5.0).abs() < 1e-3, "{before:?}");
+        assert!((after[0] - b * 6.0).abs() < 1.0, "{after:?}");
     }
 }
