@@ -147,6 +147,10 @@ pub struct Planner {
 
 /// Time constant of the filter on the support plane's rate, s.
 pub const POSE_RATE_FILTER_S: f64 = 0.05;
+/// A support foot further than this from the plane through all of them is left out of it, m
+/// (on flat hard ground the estimator's support plane fits the feet within 0.6 mm RMS; the
+/// foam patch puts one foot 6-8 cm off it).
+pub const POSE_OUTLIER_M: f64 = 0.02;
 
 /// One leg's plan at one instant, before forces.
 #[derive(Debug, Clone, Copy)]
@@ -301,7 +305,7 @@ impl Planner {
             return [0.0; 3];
         }
         let to_torso = hexmesh_robot::geometry::attitude_rpy(rpy).inverse();
-        let (mut ata, mut atd) = (Matrix3::zeros(), Vector3::zeros());
+        let mut rows = [(Vector3::zeros(), 0.0); LEGS];
         let mut feet = 0u32;
         for l in 0..LEGS {
             if share[l] <= 0.0 || t.contact_mask & (1 << l) == 0 {
@@ -310,13 +314,35 @@ impl Planner {
             feet |= 1 << l;
             let f = t.foot_b[l];
             let d = (to_torso * Vector3::new(f.x, f.y, f.z)).z - plans[l].pos[2];
-            let row = Vector3::new(1.0, points[l][0], points[l][1]);
-            ata += row * row.transpose();
-            atd += row * d;
+            rows[l] = (Vector3::new(1.0, points[l][0], points[l][1]), d);
         }
-        let Some(theta) = ata.try_inverse().map(|inv| inv * atd) else {
+        let fit = |feet: u32| {
+            let (mut ata, mut atd) = (Matrix3::zeros(), Vector3::zeros());
+            for (l, (row, d)) in rows.iter().enumerate() {
+                if feet & (1 << l) != 0 {
+                    ata += row * row.transpose();
+                    atd += row * *d;
+                }
+            }
+            ata.try_inverse().map(|inv| (ata, inv * atd))
+        };
+        let Some((mut ata, mut theta)) = fit(feet) else {
             return [0.0; 3];
         };
+        // a foot far off the others' plane is that foot's own ground (foam under one foot,
+        // a stone), not the torso's: the plane is fitted again without it
+        let worst = (0..LEGS)
+            .filter(|l| feet & (1 << l) != 0)
+            .map(|l| (l, (rows[l].1 - rows[l].0.dot(&theta)).abs()))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((l, r)) = worst {
+            if r > POSE_OUTLIER_M && feet.count_ones() > 3 {
+                if let Some(again) = fit(feet & !(1 << l)) {
+                    feet &= !(1 << l);
+                    (ata, theta) = again;
+                }
+            }
+        }
         let dt = self.cfg.cycle.s();
         let rate = match self.pose_plane {
             // the same feet: the plane's rate; a foot come or gone moves the fitted plane at
@@ -1546,6 +1572,9 @@ mod tests {
         // LF in the air and 5 cm below its plan: only the five feet down count
         let w = wrench(&mut p, &|l| if l == 0 { -0.05 } else { 0.0 }, 0b111110);
         assert!(w.iter().all(|v| v.abs() < 1e-9), "{w:?}");
+        // LF 10 cm below the others' plane (its own soft ground): left out of the plane
+        let w = wrench(&mut p, &|l| if l == 0 { -0.1 } else { -0.01 }, 0b111111);
+        assert!((w[0] + k * 5.0 * 0.01).abs() < 1e-6, "{w:?}");
         // two feet down: no plane, nothing asked
         let w = wrench(&mut p, &|_| -0.01, 0b000011);
         assert_eq!(w, [0.0; 3]);
