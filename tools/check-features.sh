@@ -2,6 +2,9 @@
 # Every crate that `hexmesh` (the README's `cargo run`), the launcher's build of the mesh's
 # binaries and the workspace (the test command) share must resolve the same features, or one of
 # them compiles it a second time (issue 38). Reads the lock file only: nothing is built.
+#   tools/check-features.sh             compare the features (before a build)
+#   tools/check-features.sh --no-build  after the test command: fail if `hexmesh` or the
+#                                       launcher's build of the mesh's binaries compiles anything
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tree() {
@@ -10,6 +13,17 @@ tree() {
 }
 mesh=(-p hexmesh -p hexmesh-sensor-io -p hexmesh-estimator -p hexmesh-planner
     -p hexmesh-leg-ctrl -p hexmesh-recorder -p hexmesh-hexsim)
+if [ "${1:-}" = --no-build ]; then
+    rebuilt=$( (cargo build --release -p hexmesh && cargo build --release "${mesh[@]}") 2>&1 |
+        grep -E '^ *Compiling' || true)
+    if [ -n "$rebuilt" ]; then
+        echo "check-features: after the test command, cargo run --release compiles again:" >&2
+        echo "$rebuilt" >&2
+        exit 1
+    fi
+    echo "check-features: after the test command, cargo run --release compiles nothing"
+    exit 0
+fi
 workspace=$(tree --workspace -e dev)
 bad=0
 for set in "-p hexmesh" "${mesh[*]}"; do

@@ -17,12 +17,6 @@ struct Run {
     clamped: u64,
 }
 
-/// The torso's z axis in frame B, R = Rz Ry Rx's third column: p_torso.z = it . p_b.
-fn torso_z([r, p, y]: [f64; 3]) -> [f64; 3] {
-    let (sr, cr, sp, cp, sy, cy) = (r.sin(), r.cos(), p.sin(), p.cos(), y.sin(), y.cos());
-    [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]
-}
-
 fn run(method: &str, terrain: &str, spring: bool) -> Run {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut sets = vec![Set {
@@ -67,12 +61,12 @@ fn run(method: &str, terrain: &str, spring: bool) -> Run {
             if t.header.seq < from {
                 return;
             }
-            let axis = torso_z(rpy);
+            let to_torso = hexmesh_robot::geometry::attitude_rpy(&rpy).inverse();
             let d: Vec<f64> = (0..LEGS)
                 .filter(|l| t.contact_mask & (1 << l) != 0)
                 .filter_map(|l| {
                     let f = t.foot_b[l];
-                    let z = axis[0] * f.x + axis[1] * f.y + axis[2] * f.z;
+                    let z = (to_torso * nalgebra::Vector3::new(f.x, f.y, f.z)).z;
                     planned[l].map(|p| z - p)
                 })
                 .collect();
