@@ -314,6 +314,80 @@ mod tests {
         assert!(back.q_target[1].is_sign_negative(), "-0.0 kept");
     }
 
+    /// The vendored mcap feeds zstd in 128 KiB batches (third_party/README.md): every message
+    /// reads back byte for byte and by its index, across batch edges, messages larger than a
+    /// batch, chunk closes (`flush`) and empty chunks, and the chunks' CRCs check.
+    #[test]
+    fn batched_chunks_read_back_whole() {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let mut sent = Vec::new();
+        {
+            let mut w = mcap_writer(&mut buf).unwrap();
+            let sid = w.add_schema("x", "", &[]).unwrap();
+            let cid = w.add_channel(sid, "/x", "raw", &BTreeMap::new()).unwrap();
+            let mut x = 0x9e37_79b9_u32;
+            for i in 0..3000u32 {
+                // sizes 0 to ~4 KiB, and a message over a batch every 500
+                let len = if i % 500 == 7 {
+                    300_000
+                } else {
+                    (i * 37 % 4100) as usize
+                };
+                let data: Vec<u8> = (0..len)
+                    .map(|_| {
+                        x ^= x << 13;
+                        x ^= x >> 17;
+                        x ^= x << 5;
+                        (x % 7) as u8 // compressible, not constant
+                    })
+                    .collect();
+                let h = mcap::records::MessageHeader {
+                    channel_id: cid,
+                    sequence: i,
+                    log_time: u64::from(i),
+                    publish_time: u64::from(i),
+                };
+                w.write_to_known_channel(&h, &data).unwrap();
+                if i % 1000 == 999 {
+                    w.flush().unwrap();
+                    w.flush().unwrap();
+                }
+                sent.push(data);
+            }
+            w.finish().unwrap();
+        }
+        let bytes = buf.into_inner();
+        let crcs = mcap::read::Options::ValidateChunkCrcs.into();
+        let back: Vec<_> = mcap::MessageStream::new_with_options(&bytes, crcs)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .collect();
+        assert_eq!(back.len(), sent.len());
+        for (i, (m, d)) in back.iter().zip(&sent).enumerate() {
+            assert_eq!(m.sequence as usize, i);
+            assert_eq!(&m.data[..], &d[..], "message {i}");
+        }
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(
+            summary.chunk_indexes.len() >= 3,
+            "one chunk per flush at least"
+        );
+        let mut indexed = 0;
+        for c in &summary.chunk_indexes {
+            for (_, entries) in summary.read_message_indexes(&bytes, c).unwrap() {
+                for (k, e) in entries.iter().enumerate() {
+                    // each seek decompresses its chunk: a sample of them
+                    if k % 50 == 0 {
+                        let m = summary.seek_message(&bytes, c, e).unwrap();
+                        assert_eq!(&m.data[..], &sent[m.sequence as usize][..]);
+                    }
+                    indexed += 1;
+                }
+            }
+        }
+        assert_eq!(indexed, sent.len());
+    }
+
     #[test]
     fn rotation_by_time_or_size_and_never_by_default() {
         let never = Rotation::new(0.0, 0.0);
