@@ -6,9 +6,6 @@ use anyhow::{Context, Result};
 use hexmesh_config::{ClockMode, Launch};
 use hexmesh_mesh::{create_node, domain_config, publish, publisher, Pub};
 use iceoryx2::prelude::*;
-use ipc_types::{
-    names, GroundTruth, IoStats, LegCommand, LegSetpoint, RobotState, TerrainEstimate,
-};
 use serde::{de::DeserializeOwned, Serialize};
 use serde_json::Value;
 use std::fmt::Debug;
@@ -67,6 +64,41 @@ fn variants<T: Default + Serialize + DeserializeOwned>(seed: u64) -> Result<Vec<
         .collect()
 }
 
+/// Payload variants of a sample type (every [`ipc_types::SampleKind`] has them: the dispatch
+/// over [`ipc_types::TOPICS`] does not compile otherwise).
+trait Payloads: Sized {
+    fn variants(seed: u64) -> Result<Vec<Self>>;
+}
+
+macro_rules! random_floats {
+    ($($t:ty),*) => {$(
+        impl Payloads for $t {
+            fn variants(seed: u64) -> Result<Vec<Self>> {
+                variants::<$t>(seed)
+            }
+        }
+    )*};
+}
+random_floats!(
+    ipc_types::RobotState,
+    ipc_types::IoStats,
+    ipc_types::TerrainEstimate,
+    ipc_types::GroundTruth,
+    ipc_types::Obstacles,
+    ipc_types::LegSetpoint,
+    ipc_types::LegCommand
+);
+
+/// Log lines of random numbers (the log is not per cycle: not offered by this bench).
+impl Payloads for ipc_types::LogLine {
+    fn variants(seed: u64) -> Result<Vec<Self>> {
+        let mut r = Lcg(seed);
+        Ok((0..VARIANTS)
+            .map(|_| ipc_types::LogLine::new(0, 0, 2, "recbench", &format!("{}", r.next())))
+            .collect())
+    }
+}
+
 trait Topic {
     fn send(&mut self, seq: u64) -> Result<()>;
 }
@@ -89,7 +121,7 @@ macro_rules! source {
     ($node:expr, $s:expr, $name:expr, $t:ty, $seed:expr) => {
         Box::new(Source::<$t> {
             publisher: publisher(&$node, $name, $s, ClockMode::Realtime)?,
-            samples: variants::<$t>($seed)?,
+            samples: <$t as Payloads>::variants($seed)?,
             set_seq: |v, seq| {
                 v.header.seq = seq;
                 v.header.robot_time_ns = seq * 1_000_000;
@@ -111,18 +143,16 @@ pub fn run(launch_file: &Path, seconds: f64, multipliers: &[u32]) -> Result<Vec<
         let node = create_node("recbench", &cfg)?;
         let _services = crate::launch::create_services(&node, &launch, ClockMode::Realtime)?;
         let s = &launch.file.services;
-        let mut topics: Vec<Box<dyn Topic>> = vec![
-            source!(node, s, names::ROBOT_STATE, RobotState, 1),
-            source!(node, s, names::IO_STATS, IoStats, 2),
-            source!(node, s, names::EST_TERRAIN, TerrainEstimate, 3),
-            source!(node, s, names::TRUTH, GroundTruth, 4),
-        ];
-        for (i, n) in names::PLAN_LEG.iter().enumerate() {
-            topics.push(source!(node, s, n, LegSetpoint, 10 + i as u64));
-        }
-        for (i, n) in names::LEG_COMMAND.iter().enumerate() {
-            topics.push(source!(node, s, n, LegCommand, 20 + i as u64));
-        }
+        // every per-cycle service, each with its own payload variants
+        let mut topics = ipc_types::TOPICS
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.per_cycle)
+            .map(|(i, t)| {
+                let seed = 1 + i as u64;
+                Ok(ipc_types::with_sample_type!(t.kind, T => source!(node, s, t.name, T, seed)))
+            })
+            .collect::<Result<Vec<Box<dyn Topic>>>>()?;
         let out =
             std::env::temp_dir().join(format!("hexmesh-recbench-{}-{k}.mcap", std::process::id()));
         let _ = std::fs::remove_file(&out);

@@ -805,7 +805,7 @@ pub fn run(a: ReviewArgs) -> Result<i32> {
 mod fuzz {
     use super::*;
     use proptest::prelude::*;
-    use recorder::recording::{spec_for, Clock, Recording};
+    use recorder::recording::{spec_for, Clock, Recording, SampleSink};
 
     /// A lockstep recording of 50 cycles of robot/state and est/terrain, as bytes.
     fn recording() -> &'static [u8] {

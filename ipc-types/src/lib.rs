@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 
 pub use hexmesh_robot::{Cycle, LEGS, LEG_NAMES};
 
+pub mod topics;
+pub use topics::{MeshSample, SampleKind, SampleRef, Topic, TOPICS};
+
 /// A point or force in 3-D, m or N. A struct rather than `[f64; 3]` where a sample holds one
 /// per leg: protobuf (and so the `foxglove` derive the recorder uses) has no arrays of arrays.
 #[cfg_attr(feature = "foxglove", derive(foxglove::Encode))]
@@ -541,13 +544,6 @@ pub mod names {
         "hexmesh/ctrl/leg/4/command",
         "hexmesh/ctrl/leg/5/command",
     ];
-    /// Every sample service of the mesh, robot/state first.
-    pub fn samples() -> impl Iterator<Item = &'static str> {
-        [ROBOT_STATE, IO_STATS, EST_TERRAIN, TRUTH, OBSTACLES, LOG]
-            .into_iter()
-            .chain(PLAN_LEG)
-            .chain(LEG_COMMAND)
-    }
     /// Event: sensor-io published a new robot state (wakes the cycle).
     pub const EV_STATE: &str = "hexmesh/robot/state/event";
     /// Event: the estimator published a terrain estimate.

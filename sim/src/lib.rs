@@ -27,12 +27,13 @@ use hexmesh_robot::RobotModel;
 use hexsim::stats::Meter;
 use hexsim::terrain::Terrain;
 use hexsim::Plant;
+use ipc_types::topics::at;
 use ipc_types::{
-    GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate, LEGS,
-    PLAN_LEAD, TERRAIN_DELAY,
+    LegSetpoint, MeshSample, SampleRef, TerrainEstimate, LEGS, PLAN_LEAD, TERRAIN_DELAY, TOPICS,
 };
 use leg_ctrl::{LegController, LegInputs};
 use planner::{ObstacleReports, Planner, PlannerInputs};
+use recorder::recording::Recorded;
 use sensor_io::{SensorIo, SessionRules};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -50,45 +51,32 @@ pub struct SimOptions {
     pub terrain: Option<PathBuf>,
 }
 
-/// One sample as a shell would publish it on the service of the same name.
+/// One sample as a shell would publish it: on the service `topic` (its index in
+/// [`ipc_types::TOPICS`], which is also its place in a recording).
 #[derive(Debug, Clone, Copy)]
-pub enum Published<'a> {
-    State(&'a RobotState),
-    IoStats(&'a IoStats),
-    Estimate(&'a TerrainEstimate),
-    Truth(&'a GroundTruth),
-    Obstacles(&'a Obstacles),
-    Setpoint(usize, &'a LegSetpoint),
-    Command(usize, &'a LegCommand),
+pub struct Published<'a> {
+    pub topic: usize,
+    pub sample: SampleRef<'a>,
 }
 
-impl Published<'_> {
-    /// Its place in [`recorder::recording::mesh_services`]: state, stats, estimate, truth,
-    /// obstacles, the log, six setpoints, six commands.
-    fn ordinal(&self) -> usize {
-        match self {
-            Published::State(_) => 0,
-            Published::IoStats(_) => 1,
-            Published::Estimate(_) => 2,
-            Published::Truth(_) => 3,
-            Published::Obstacles(_) => 4,
-            Published::Setpoint(l, _) => 6 + l,
-            Published::Command(l, _) => 6 + LEGS + l,
+impl<'a> Published<'a> {
+    /// `v` on topic `topic` (of `v`'s type: asserted).
+    pub fn on<T: MeshSample>(topic: usize, v: &'a T) -> Self {
+        assert_eq!(
+            TOPICS[topic].kind,
+            T::KIND,
+            "{} is not of this type",
+            TOPICS[topic].name
+        );
+        Published {
+            topic,
+            sample: v.sample_ref(),
         }
     }
 
     /// The iceoryx2 service the mesh publishes this sample on.
     pub fn service(&self) -> &'static str {
-        use ipc_types::names;
-        match self {
-            Published::State(_) => names::ROBOT_STATE,
-            Published::IoStats(_) => names::IO_STATS,
-            Published::Estimate(_) => names::EST_TERRAIN,
-            Published::Truth(_) => names::TRUTH,
-            Published::Obstacles(_) => names::OBSTACLES,
-            Published::Setpoint(l, _) => names::PLAN_LEG[*l],
-            Published::Command(l, _) => names::LEG_COMMAND[*l],
-        }
+        TOPICS[self.topic].name
     }
 }
 
@@ -283,7 +271,7 @@ impl Sim {
         if let Some(report) = self.io.take_obstacle_report(hexmesh_mesh::now_ns()) {
             self.reports.push(report);
             self.planner_stats.obstacle_reports += 1;
-            emit(out, Published::Obstacles(&report));
+            emit(out, Published::on(at::OBSTACLES, &report));
         }
         let Some(_) = self.io.on_datagram(&self.state_buf, self.robot_addr) else {
             bail!("cycle {n}: sensor-io refused the plant's state frame");
@@ -292,7 +280,7 @@ impl Sim {
             .io
             .state(hexmesh_mesh::now_ns())
             .context("sensor-io has no state")?;
-        emit(out, Published::State(&state));
+        emit(out, Published::on(at::ROBOT_STATE, &state));
         // 2. estimator, with the phases planned for n (none before PLAN_LEAD)
         let slot = (n % PLAN_RING as u64) as usize;
         let planned = match self.plans[slot].as_ref() {
@@ -303,7 +291,7 @@ impl Sim {
         };
         let mut est = self.estimator.step(&state, &planned);
         est.header.publish_time_ns = hexmesh_mesh::now_ns();
-        emit(out, Published::Estimate(&est));
+        emit(out, Published::on(at::EST_TERRAIN, &est));
         // 3. planner: the estimate of n - TERRAIN_DELAY, none before
         let terrain = if n >= TERRAIN_DELAY {
             self.last_estimate
@@ -324,7 +312,7 @@ impl Sim {
         let now = hexmesh_mesh::now_ns();
         for (l, sp) in plan.iter_mut().enumerate() {
             sp.header.publish_time_ns = now;
-            emit(out, Published::Setpoint(l, sp));
+            emit(out, Published::on(at::PLAN_LEG[l], sp));
         }
         self.last_estimate = Some(est);
         // 4. legs: the setpoint planned for n, none before PLAN_LEAD
@@ -341,7 +329,7 @@ impl Sim {
                 stale: false,
             });
             cmd.header.publish_time_ns = hexmesh_mesh::now_ns();
-            emit(out, Published::Command(l, &cmd));
+            emit(out, Published::on(at::LEG_COMMAND[l], &cmd));
             self.io.on_command(&cmd);
         }
         // 5. sensor-io's command frame
@@ -355,7 +343,7 @@ impl Sim {
         }
         let mut stats = *self.io.stats();
         stats.header.publish_time_ns = hexmesh_mesh::now_ns();
-        emit(out, Published::IoStats(&stats));
+        emit(out, Published::on(at::IO_STATS, &stats));
         self.steady.cycle(n);
         self.n += 1;
         if n == self.cycles {
@@ -388,7 +376,7 @@ impl Sim {
         if let Some(m) = &mut self.meter {
             m.observe(&t);
         }
-        emit(out, Published::Truth(&t));
+        emit(out, Published::on(at::TRUTH, &t));
         Ok(())
     }
 
@@ -399,7 +387,7 @@ impl Sim {
         self.plant.apply(c);
         if n == 0 {
             // the truth of cycle 0, once the mesh has answered its first frame
-            emit(out, Published::Truth(&self.plant.truth()));
+            emit(out, Published::on(at::TRUTH, &self.plant.truth()));
         }
     }
 
@@ -466,7 +454,7 @@ fn emit(out: &mut impl FnMut(Published), p: Published) {
 /// time on the timeline.
 pub struct RecordingTap {
     rec: recorder::recording::Recording,
-    /// Each topic's publisher's sample count, by [`Published::ordinal`] (the topic's index).
+    /// Each topic's publisher's sample count, by [`Published::topic`].
     counts: Vec<u64>,
     samples: u64,
 }
@@ -510,18 +498,10 @@ impl RecordingTap {
 
     /// One sample; every 20 samples a pass ends (the 3D view, the counters once a second).
     pub fn record(&mut self, p: Published) -> Result<()> {
-        let i = p.ordinal();
+        let i = p.topic;
         self.counts[i] += 1;
         let count = self.counts[i];
-        match p {
-            Published::State(v) => self.rec.sample(i, count, v)?,
-            Published::IoStats(v) => self.rec.sample(i, count, v)?,
-            Published::Estimate(v) => self.rec.sample(i, count, v)?,
-            Published::Truth(v) => self.rec.sample(i, count, v)?,
-            Published::Obstacles(v) => self.rec.sample(i, count, v)?,
-            Published::Setpoint(_, v) => self.rec.sample(i, count, v)?,
-            Published::Command(_, v) => self.rec.sample(i, count, v)?,
-        }
+        ipc_types::with_sample!(p.sample, v => Recorded::write_to(v, &mut self.rec, i, count))?;
         self.samples += 1;
         if self.samples.is_multiple_of(20) {
             self.rec.end_pass(false)?;
@@ -593,30 +573,26 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_types::{LegCommand, RobotState};
 
     /// A sample's topic index is the place of its service in the recording's topic list.
     #[test]
-    fn ordinals_are_the_recordings_topic_order() {
+    fn a_samples_topic_is_its_place_in_the_recording() {
         let services = recorder::recording::mesh_services();
-        let (s, t, e, g, o) = (
-            RobotState::default(),
-            IoStats::default(),
-            TerrainEstimate::default(),
-            GroundTruth::default(),
-            Obstacles::default(),
-        );
-        let (sp, c) = (LegSetpoint::default(), LegCommand::default());
-        let mut all = vec![
-            Published::State(&s),
-            Published::IoStats(&t),
-            Published::Estimate(&e),
-            Published::Truth(&g),
-            Published::Obstacles(&o),
-        ];
-        all.extend((0..LEGS).map(|l| Published::Setpoint(l, &sp)));
-        all.extend((0..LEGS).map(|l| Published::Command(l, &c)));
-        for p in all {
-            assert_eq!(services[p.ordinal()], p.service());
+        let c = LegCommand::default();
+        for l in 0..LEGS {
+            let p = Published::on(at::LEG_COMMAND[l], &c);
+            assert_eq!(services[p.topic], p.service());
+            assert_eq!(p.service(), ipc_types::names::LEG_COMMAND[l]);
         }
+        let s = RobotState::default();
+        assert_eq!(Published::on(at::ROBOT_STATE, &s).service(), services[0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "is not of this type")]
+    fn a_sample_on_another_types_topic_is_refused() {
+        let c = LegCommand::default();
+        Published::on(at::PLAN_LEG[0], &c);
     }
 }

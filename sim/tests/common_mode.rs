@@ -4,8 +4,8 @@
 //! at its planned height; without it the torso rides high and the corrections reach the clamp.
 
 use hexmesh_config::{overrides::Set, Launch};
-use hexmesh_sim::{Published, Sim, SimOptions};
-use ipc_types::{phase, LEGS};
+use hexmesh_sim::{Sim, SimOptions};
+use ipc_types::{phase, SampleRef, LEGS, TOPICS};
 use std::collections::HashMap;
 use std::path::PathBuf;
 
@@ -45,16 +45,17 @@ fn run(method: &str, terrain: &str, spring: bool) -> Run {
     let mut heights = Vec::new();
     let mut clamped = 0;
     let from = 10_000_000 / launch.file.mesh.cycle_us as u64; // the cycle at 10 s
-    sim.run(&mut |p| match p {
-        Published::State(s) => rpy = s.imu.rpy,
-        Published::Setpoint(l, sp) => {
+    sim.run(&mut |p| match p.sample {
+        SampleRef::RobotState(s) => rpy = s.imu.rpy,
+        SampleRef::LegSetpoint(sp) => {
+            let l = TOPICS[p.topic].leg.expect("a leg's topic");
             let z = matches!(sp.phase, phase::SUPPORT | phase::STAND).then_some(sp.foot_pos[2]);
             plan.entry(sp.header.seq).or_default()[l] = z;
         }
-        Published::Command(_, c) if c.header.seq >= from => {
+        SampleRef::LegCommand(c) if c.header.seq >= from => {
             clamped += u64::from(c.correction_z.abs() >= clamp - 1e-9);
         }
-        Published::Estimate(t) => {
+        SampleRef::TerrainEstimate(t) => {
             let Some(planned) = plan.remove(&t.header.seq) else {
                 return;
             };

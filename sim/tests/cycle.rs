@@ -3,7 +3,9 @@
 //! cycle before).
 
 use hexmesh_config::Launch;
-use hexmesh_sim::{Published, Sim, SimOptions};
+use hexmesh_sim::{Sim, SimOptions};
+use ipc_types::topics::at;
+use ipc_types::SampleRef;
 use ipc_types::PLAN_LEAD;
 use std::path::PathBuf;
 
@@ -48,10 +50,14 @@ fn each_leg_steps_on_the_setpoint_planned_for_its_cycle() {
     let mut planned: Vec<(u64, u64)> = Vec::new(); // (planned at state, for cycle)
     let mut used: Vec<(u64, u64)> = Vec::new(); // (command of cycle, setpoint cycle)
     let mut state_seq = 0;
-    s.run(&mut |p| match p {
-        Published::State(st) => state_seq = st.header.seq,
-        Published::Setpoint(0, sp) => planned.push((state_seq, sp.header.seq)),
-        Published::Command(0, c) => used.push((c.header.seq, c.setpoint_seq)),
+    s.run(&mut |p| match p.sample {
+        SampleRef::RobotState(st) => state_seq = st.header.seq,
+        SampleRef::LegSetpoint(sp) if p.topic == at::PLAN_LEG[0] => {
+            planned.push((state_seq, sp.header.seq))
+        }
+        SampleRef::LegCommand(c) if p.topic == at::LEG_COMMAND[0] => {
+            used.push((c.header.seq, c.setpoint_seq))
+        }
         _ => {}
     })
     .unwrap();

@@ -50,16 +50,10 @@ impl DomainLock {
     }
 }
 
-/// Services the launcher creates (and so owns) before any process starts.
+/// Services the launcher creates (and so owns) before any process starts: every sample
+/// service of [`ipc_types::TOPICS`] and the four events.
 pub struct Services {
-    _pubsub_state: PubSub<RobotState>,
-    _pubsub_stats: PubSub<IoStats>,
-    _pubsub_terrain: PubSub<TerrainEstimate>,
-    _pubsub_obstacles: PubSub<Obstacles>,
-    _pubsub_truth: PubSub<GroundTruth>,
-    _pubsub_log: PubSub<ipc_types::LogLine>,
-    _plans: Vec<PubSub<LegSetpoint>>,
-    _commands: Vec<PubSub<LegCommand>>,
+    _pubsubs: Vec<Box<dyn std::any::Any>>,
     _events: Vec<Event>,
 }
 
@@ -70,19 +64,12 @@ pub fn create_services(
 ) -> Result<Services> {
     let s = &launch.file.services;
     Ok(Services {
-        _pubsub_state: open_pubsub(node, names::ROBOT_STATE, s, clock)?,
-        _pubsub_stats: open_pubsub(node, names::IO_STATS, s, clock)?,
-        _pubsub_terrain: open_pubsub(node, names::EST_TERRAIN, s, clock)?,
-        _pubsub_obstacles: open_pubsub(node, names::OBSTACLES, s, clock)?,
-        _pubsub_truth: open_pubsub(node, names::TRUTH, s, clock)?,
-        _pubsub_log: open_pubsub(node, names::LOG, s, clock)?,
-        _plans: names::PLAN_LEG
+        _pubsubs: ipc_types::TOPICS
             .iter()
-            .map(|n| open_pubsub(node, n, s, clock))
-            .collect::<Result<_>>()?,
-        _commands: names::LEG_COMMAND
-            .iter()
-            .map(|n| open_pubsub(node, n, s, clock))
+            .map(|t| {
+                ipc_types::with_sample_type!(t.kind, T => open_pubsub::<T>(node, t.name, s, clock)
+                    .map(|p| Box::new(p) as Box<dyn std::any::Any>))
+            })
             .collect::<Result<_>>()?,
         _events: [
             names::EV_STATE,

@@ -21,12 +21,10 @@ use supervise::{spawn, stop_all, supervise, wait_ready, Proc};
 use crate::summary::Summary;
 use anyhow::{bail, Context, Result};
 use hexmesh_config::{ClockMode, Launch, ProcessConfig, RestartPolicy};
-use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event, PubSub};
+use hexmesh_mesh::{domain_config, open_event, open_pubsub, Event};
 use hexmesh_robot::{ConfigError, RobotModel};
 use iceoryx2::prelude::*;
-use ipc_types::{
-    names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
-};
+use ipc_types::names;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};

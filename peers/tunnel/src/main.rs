@@ -20,10 +20,7 @@ use iceoryx2::prelude::*;
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
-use ipc_types::{
-    names, GroundTruth, IoStats, LegCommand, LegSetpoint, LogLine, Obstacles, RobotState,
-    TerrainEstimate,
-};
+use ipc_types::MeshSample;
 use std::collections::BTreeMap;
 use std::fmt::Debug;
 use std::path::{Path, PathBuf};
@@ -137,44 +134,12 @@ fn spin(link: &mut ZenohLink, discover: bool, t: &mut SpinTimes) {
 macro_rules! by_type {
     ($name:expr, $f:ident($($a:expr),*)) => {{
         let n: &str = $name;
-        match n {
-            _ if n == names::ROBOT_STATE => $f::<RobotState>($($a),*),
-            _ if n == names::IO_STATS => $f::<IoStats>($($a),*),
-            _ if n == names::EST_TERRAIN => $f::<TerrainEstimate>($($a),*),
-            _ if n == names::TRUTH => $f::<GroundTruth>($($a),*),
-            _ if n == names::OBSTACLES => $f::<Obstacles>($($a),*),
-            _ if n == names::LOG => $f::<LogLine>($($a),*),
-            _ if names::PLAN_LEG.contains(&n) => $f::<LegSetpoint>($($a),*),
-            _ if names::LEG_COMMAND.contains(&n) => $f::<LegCommand>($($a),*),
-            _ => bail!("{n} is not a sample service of the mesh"),
-        }
+        let Some(t) = ipc_types::topics::topic(n) else {
+            bail!("{n} is not a sample service of the mesh");
+        };
+        ipc_types::with_sample_type!(t.kind, T => $f::<T>($($a),*))
     }};
 }
-
-/// A sample's host time of publication (its header's), ns.
-trait Stamped: Debug + ZeroCopySend + Copy + 'static {
-    fn published_ns(&self) -> u64;
-}
-
-macro_rules! stamped {
-    ($($t:ty),*) => {$(
-        impl Stamped for $t {
-            fn published_ns(&self) -> u64 {
-                self.header.publish_time_ns
-            }
-        }
-    )*};
-}
-stamped!(
-    RobotState,
-    IoStats,
-    TerrainEstimate,
-    GroundTruth,
-    Obstacles,
-    LogLine,
-    LegSetpoint,
-    LegCommand
-);
 
 // ---- control host -------------------------------------------------------------------------
 
@@ -270,13 +235,13 @@ fn control(args: &Args) -> Result<()> {
     let export_cfg = domain_config(&export)?;
     let relay_node = create_node("tunnel-relay", &export_cfg)?;
     let link_node = create_node("tunnel", &export_cfg)?;
-    let offered: Vec<(&'static str, u64)> = names::samples()
+    let offered: Vec<(&'static str, u64)> = ipc_types::topics::names()
         .filter_map(|n| cfg.every_of(n).map(|e| (n, e)))
         .collect();
     if offered.is_empty() {
         bail!(
             "[tunnel]: no rule matches a service of the mesh ({})",
-            names::samples().collect::<Vec<_>>().join(", ")
+            ipc_types::topics::names().collect::<Vec<_>>().join(", ")
         );
     }
     let zfile = cfg
@@ -377,17 +342,17 @@ trait Tap {
     fn latencies(&self) -> &Latencies;
 }
 
-struct TapOf<T: Stamped> {
+struct TapOf<T: MeshSample> {
     sub: Sub<T>,
     r: Receipt,
     l: Latencies,
 }
 
-impl<T: Stamped> Tap for TapOf<T> {
+impl<T: MeshSample> Tap for TapOf<T> {
     fn take(&mut self, now_ns: u64) {
         while let Ok(Some(s)) = self.sub.receive() {
             self.r.observe(s.user_header().count, now_ns);
-            self.l.add(s.payload().published_ns(), now_ns);
+            self.l.add(s.payload().header().publish_time_ns, now_ns);
         }
     }
     fn receipt(&self) -> &Receipt {
@@ -398,7 +363,7 @@ impl<T: Stamped> Tap for TapOf<T> {
     }
 }
 
-fn tap<T: Stamped>(node: &Node<ipc::Service>, name: &str) -> Result<Box<dyn Tap>> {
+fn tap<T: MeshSample>(node: &Node<ipc::Service>, name: &str) -> Result<Box<dyn Tap>> {
     Ok(Box::new(TapOf {
         sub: open_sub::<T>(node, name)?,
         r: Receipt::default(),
@@ -467,7 +432,7 @@ fn base(args: &Args) -> Result<()> {
         Some(_) => Some(create_node("tunnel-stats", &cfg)?),
         None => None,
     };
-    let all: Vec<&'static str> = names::samples().collect();
+    let all: Vec<&'static str> = ipc_types::topics::names().collect();
     let mut taps: Vec<Option<Box<dyn Tap>>> = all.iter().map(|_| None).collect();
     let mut times = SpinTimes::default();
     println!("hexmesh:ready");

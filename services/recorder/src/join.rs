@@ -4,7 +4,7 @@
 //! view is then the same in every run with the same seed, whatever the arrival order.
 
 use ipc_types::TerrainEstimate;
-use ipc_types::{GroundTruth, Header, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState};
+use ipc_types::{GroundTruth, IoStats, LegCommand, LegSetpoint, MeshSample, Obstacles, RobotState};
 use std::collections::VecDeque;
 
 /// Robot time between two frames of the 3D view, ns (50 Hz).
@@ -42,22 +42,19 @@ pub const RING: usize = 4096;
 /// Obstacle reports kept at most (a mesh whose estimator never publishes).
 const OBSTACLES: usize = RING;
 
-/// A recorded sample: its header, and what it gives the join.
-pub trait Sample {
-    fn header(&self) -> &Header;
+/// A sample the recorder writes as itself (its own protobuf schema), and what it gives the
+/// join. Every mesh type but the log line has one.
+pub trait Sample: MeshSample + foxglove::Encode {
     /// Hands the sample to the 3D view's join; most topics give it nothing.
     fn join(&self, _: &mut SceneJoin) {}
 }
 
 macro_rules! not_joined {
-    ($($t:ty),*) => { $(impl Sample for $t { fn header(&self) -> &Header { &self.header } })* };
+    ($($t:ty),*) => { $(impl Sample for $t {})* };
 }
 not_joined!(IoStats, LegSetpoint, LegCommand);
 
 impl Sample for RobotState {
-    fn header(&self) -> &Header {
-        &self.header
-    }
     fn join(&self, j: &mut SceneJoin) {
         j.states[slot(self.header.seq)] = Some(*self);
         j.newest_state = j.newest_state.max(self.header.seq);
@@ -65,9 +62,6 @@ impl Sample for RobotState {
 }
 
 impl Sample for TerrainEstimate {
-    fn header(&self) -> &Header {
-        &self.header
-    }
     fn join(&self, j: &mut SceneJoin) {
         j.newest_estimate = Some(self.header.seq);
         if j.frames.take(self.header.robot_time_ns) {
@@ -77,18 +71,12 @@ impl Sample for TerrainEstimate {
 }
 
 impl Sample for GroundTruth {
-    fn header(&self) -> &Header {
-        &self.header
-    }
     fn join(&self, j: &mut SceneJoin) {
         j.truths[slot(self.header.seq)] = Some(*self);
     }
 }
 
 impl Sample for Obstacles {
-    fn header(&self) -> &Header {
-        &self.header
-    }
     fn join(&self, j: &mut SceneJoin) {
         if j.obstacles.len() == OBSTACLES {
             j.obstacles.pop_front();
@@ -191,7 +179,7 @@ impl SceneJoin {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_types::Cycle;
+    use ipc_types::{Cycle, Header};
 
     fn at<T: Default>(seq: u64, set: impl Fn(&mut T, Header)) -> T {
         let mut v = T::default();

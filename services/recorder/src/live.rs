@@ -9,7 +9,7 @@
 
 use crate::join::{Every, Sample, SceneJoin, Snapshot};
 use crate::recording::{
-    derived_specs, description_spec, encode, log_message, topic_stats, Clock, TopicSpec,
+    derived_specs, description_spec, encode, log_message, topic_stats, Clock, SampleSink, TopicSpec,
 };
 use crate::{view3d, GapCounter, RecorderStats, RecorderStatsMessage, RobotDescription};
 use anyhow::{Context as _, Result};
@@ -187,36 +187,6 @@ impl LiveView {
         self.sent += 1;
     }
 
-    /// The sample `v` of topic `topic`, `count` its publisher's count: joined for the 3D view
-    /// and counted always, served when its cycle is one of the decimated ones.
-    pub fn sample<T: foxglove::Encode + Sample>(
-        &mut self,
-        topic: usize,
-        count: u64,
-        v: &T,
-    ) -> Result<()> {
-        v.join(&mut self.join);
-        let per_cycle = self.topics[topic].per_cycle;
-        let seq = v.header().seq;
-        self.gaps[topic].observe(count, per_cycle.then_some(seq));
-        if per_cycle && !self.served[topic].take(v.header().robot_time_ns) {
-            return Ok(());
-        }
-        encode(&mut self.buf, v)?;
-        let at = self.clock.log_time(Some(v.header().robot_time_ns));
-        self.send_buf(Channel::Topic(topic), at);
-        Ok(())
-    }
-
-    /// A process's log line on `/log`.
-    pub fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
-        self.gaps[topic].observe(count, None);
-        let at = self.clock.log_time(None);
-        encode(&mut self.buf, &log_message(l, at))?;
-        self.send_buf(Channel::Topic(topic), at);
-        Ok(())
-    }
-
     /// Ends a pass: the 3D view's frames now complete, and every second the counters.
     pub fn end_pass(&mut self) -> Result<()> {
         for p in self.join.ready(false) {
@@ -269,6 +239,37 @@ impl LiveView {
             s.stop().wait_blocking();
         }
         drop(self.ctx);
+        Ok(())
+    }
+}
+
+impl SampleSink for LiveView {
+    /// Joined for the 3D view and counted always, served when its cycle is one of the
+    /// decimated ones.
+    fn sample<T: foxglove::Encode + Sample>(
+        &mut self,
+        topic: usize,
+        count: u64,
+        v: &T,
+    ) -> Result<()> {
+        v.join(&mut self.join);
+        let per_cycle = self.topics[topic].per_cycle;
+        let seq = v.header().seq;
+        self.gaps[topic].observe(count, per_cycle.then_some(seq));
+        if per_cycle && !self.served[topic].take(v.header().robot_time_ns) {
+            return Ok(());
+        }
+        encode(&mut self.buf, v)?;
+        let at = self.clock.log_time(Some(v.header().robot_time_ns));
+        self.send_buf(Channel::Topic(topic), at);
+        Ok(())
+    }
+
+    fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
+        self.gaps[topic].observe(count, None);
+        let at = self.clock.log_time(None);
+        encode(&mut self.buf, &log_message(l, at))?;
+        self.send_buf(Channel::Topic(topic), at);
         Ok(())
     }
 }

@@ -6,17 +6,15 @@
 //! or duration, finalises on SIGTERM. With `--view HOST:PORT` it serves the same channels live
 //! to the Foxglove app instead (what `hexmesh view` runs).
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Parser;
 use hexmesh_mesh::{create_node, domain_config, Shell, ShellArgs, Sub};
 use hexmesh_robot::RobotModel;
 use iceoryx2::prelude::*;
-use ipc_types::{
-    names, GroundTruth, IoStats, LegCommand, LegSetpoint, Obstacles, RobotState, TerrainEstimate,
-};
+use ipc_types::names;
 use recorder::join::Sample;
 use recorder::live::LiveView;
-use recorder::recording::{self, mesh_services, Clock, Recording};
+use recorder::recording::{self, mesh_services, Clock, Recorded, Recording, SampleSink};
 use recorder::{glob_match, Rotation, RunStats};
 use std::fmt::Debug;
 use std::path::PathBuf;
@@ -82,7 +80,7 @@ enum Sink {
     Live(Box<LiveView>),
 }
 
-impl Sink {
+impl SampleSink for Sink {
     fn sample<T: foxglove::Encode + Sample>(
         &mut self,
         topic: usize,
@@ -100,6 +98,9 @@ impl Sink {
             Sink::Live(v) => v.log(topic, count, l),
         }
     }
+}
+
+impl Sink {
     fn end_pass(&mut self) -> Result<()> {
         match self {
             Sink::File(r) => r.end_pass(false),
@@ -130,24 +131,9 @@ struct TopicTap<T: Debug + ZeroCopySend + 'static> {
     topic: usize,
 }
 
-impl<T> Tap for TopicTap<T>
-where
-    T: Debug + ZeroCopySend + Copy + foxglove::Encode + Sample + 'static,
-{
+impl<T: Recorded> Tap for TopicTap<T> {
     fn poll(&mut self, rec: &mut Sink) -> Result<usize> {
-        receive_all(&self.sub, |count, v| rec.sample(self.topic, count, &v))
-    }
-}
-
-/// `hexmesh/log` to `foxglove.Log` on `/log`.
-struct LogTap {
-    sub: Sub<ipc_types::LogLine>,
-    topic: usize,
-}
-
-impl Tap for LogTap {
-    fn poll(&mut self, rec: &mut Sink) -> Result<usize> {
-        receive_all(&self.sub, |count, l| rec.log(self.topic, count, &l))
+        receive_all(&self.sub, |count, v| v.write_to(rec, self.topic, count))
     }
 }
 
@@ -172,32 +158,15 @@ fn receive_all<T: Debug + ZeroCopySend + Copy>(
 
 use hexmesh_mesh::existing_subscriber as open_sub;
 
-fn topic_tap<T>(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>>
-where
-    T: Debug + ZeroCopySend + Copy + foxglove::Encode + Sample + 'static,
-{
-    Ok(Box::new(TopicTap {
-        sub: open_sub::<T>(node, service)?,
-        topic,
-    }))
-}
-
 /// The tap for one of the mesh's services, by name, into topic `topic`.
 fn tap_for(node: &Node<ipc::Service>, service: &str, topic: usize) -> Result<Box<dyn Tap>> {
-    let s = service;
-    match s {
-        _ if s == names::ROBOT_STATE => topic_tap::<RobotState>(node, s, topic),
-        _ if s == names::IO_STATS => topic_tap::<IoStats>(node, s, topic),
-        _ if s == names::EST_TERRAIN => topic_tap::<TerrainEstimate>(node, s, topic),
-        _ if s == names::TRUTH => topic_tap::<GroundTruth>(node, s, topic),
-        _ if s == names::OBSTACLES => topic_tap::<Obstacles>(node, s, topic),
-        _ if names::PLAN_LEG.contains(&s) => topic_tap::<LegSetpoint>(node, s, topic),
-        _ if names::LEG_COMMAND.contains(&s) => topic_tap::<LegCommand>(node, s, topic),
-        _ => Ok(Box::new(LogTap {
-            sub: open_sub::<ipc_types::LogLine>(node, names::LOG)?,
-            topic,
-        })),
-    }
+    let Some(t) = ipc_types::topics::topic(service) else {
+        bail!("{service} is not a sample service of the mesh");
+    };
+    ipc_types::with_sample_type!(t.kind, T => Ok(Box::new(TopicTap {
+        sub: open_sub::<T>(node, t.name)?,
+        topic,
+    }) as Box<dyn Tap>))
 }
 
 /// How long the recorder waits between two passes while samples flow: a pass takes every

@@ -12,7 +12,8 @@ use crate::{
 use anyhow::{Context, Result};
 use foxglove::Encode;
 use hexmesh_robot::RobotModel;
-use ipc_types::{names, LogLine, RobotState};
+use iceoryx2::prelude::ZeroCopySend;
+use ipc_types::{names, LogLine, MeshSample, RobotState, Topic};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -178,26 +179,52 @@ pub fn log_message(l: &LogLine, at: u64) -> foxglove::schemas::Log {
 
 /// The topic of one of the mesh's sample services, by name (`None`: not a sample service).
 pub fn spec_for(service: &str) -> Option<TopicSpec> {
-    use ipc_types::*;
-    let s = service;
-    Some(match s {
-        _ if s == names::ROBOT_STATE => TopicSpec::of::<RobotState>(s, true),
-        _ if s == names::IO_STATS => TopicSpec::of::<IoStats>(s, true),
-        _ if s == names::EST_TERRAIN => TopicSpec::of::<TerrainEstimate>(s, true),
-        _ if s == names::TRUTH => TopicSpec::of::<GroundTruth>(s, true),
-        _ if s == names::OBSTACLES => TopicSpec::of::<Obstacles>(s, false),
-        _ if names::PLAN_LEG.contains(&s) => TopicSpec::of::<LegSetpoint>(s, true),
-        _ if names::LEG_COMMAND.contains(&s) => TopicSpec::of::<LegCommand>(s, true),
-        _ if s == names::LOG => TopicSpec::log(),
-        _ => return None,
-    })
+    let t = ipc_types::topics::topic(service)?;
+    Some(ipc_types::with_sample_type!(t.kind, T => T::spec(t)))
 }
 
-/// Every sample service of the mesh, in the order a recording polls them: robot/state first
-/// (whatever sensor-io published before a state, the obstacle report of its cycle, is then
-/// seen in the same pass, so the 3D view is drawn from the same samples in every run).
+/// Every sample service of the mesh, in the order a recording polls them
+/// ([`ipc_types::TOPICS`]).
 pub fn mesh_services() -> Vec<&'static str> {
-    names::samples().collect()
+    ipc_types::topics::names().collect()
+}
+
+/// Where the recorder writes samples: a recording or the live view.
+pub trait SampleSink {
+    /// The sample `v` of topic `topic`, `count` its publisher's sample count (from 1).
+    fn sample<T: Encode + Sample>(&mut self, topic: usize, count: u64, v: &T) -> Result<()>;
+    /// A process's log line on `/log`.
+    fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()>;
+}
+
+/// A mesh sample type as the recorder writes it: its channel, and a sample into a sink.
+/// Every [`ipc_types::SampleKind`] has one (the dispatch in [`spec_for`] does not compile
+/// otherwise).
+pub trait Recorded: MeshSample + ZeroCopySend {
+    /// The channel of topic `t`.
+    fn spec(t: &Topic) -> TopicSpec;
+    /// `self` into `sink`'s topic `topic`.
+    fn write_to(&self, sink: &mut impl SampleSink, topic: usize, count: u64) -> Result<()>;
+}
+
+/// A sample type with its own schema is written as itself.
+impl<T: Sample> Recorded for T {
+    fn spec(t: &Topic) -> TopicSpec {
+        TopicSpec::of::<T>(t.name, t.per_cycle)
+    }
+    fn write_to(&self, sink: &mut impl SampleSink, topic: usize, count: u64) -> Result<()> {
+        sink.sample(topic, count, self)
+    }
+}
+
+/// A log line is written as `foxglove.Log` on `/log`.
+impl Recorded for LogLine {
+    fn spec(_: &Topic) -> TopicSpec {
+        TopicSpec::log()
+    }
+    fn write_to(&self, sink: &mut impl SampleSink, topic: usize, count: u64) -> Result<()> {
+        sink.log(topic, count, self)
+    }
 }
 
 /// One open file: its writer, channels and where it started.
@@ -286,28 +313,6 @@ impl Recording {
 
     pub fn clock(&self) -> &Clock {
         &self.clock
-    }
-
-    /// The sample `v` of topic `topic` (an index into [`Recording::topics`]), `count` its
-    /// publisher's sample count (from 1).
-    pub fn sample<T: Encode + Sample>(&mut self, topic: usize, count: u64, v: &T) -> Result<()> {
-        v.join(&mut self.join);
-        let seq = self.topics[topic].per_cycle.then_some(v.header().seq);
-        self.gaps[topic].observe(count, seq);
-        encode(&mut self.buf, v)?;
-        let at = self.clock.log_time(Some(v.header().robot_time_ns));
-        let t = self.clock.wall(v.header().publish_time_ns);
-        // the publisher's count as the sequence: a reader sees losses as sequence jumps
-        self.write_buf(self.out.channels[topic], count as u32, at, t)
-    }
-
-    /// A process's log line on `/log` (topic index `topic`).
-    pub fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
-        self.gaps[topic].observe(count, None);
-        let t = self.clock.wall(l.header.publish_time_ns);
-        let at = self.clock.log_time(None);
-        encode(&mut self.buf, &log_message(l, at))?;
-        self.write_buf(self.out.channels[topic], count as u32, at, t)
     }
 
     /// Ends a pass over the samples: writes the 3D view's frames now complete (`last`: nothing
@@ -413,6 +418,27 @@ impl Recording {
         self.write_stats()?;
         self.files.push(finish(self.out)?);
         Ok(self.files)
+    }
+}
+
+impl SampleSink for Recording {
+    fn sample<T: Encode + Sample>(&mut self, topic: usize, count: u64, v: &T) -> Result<()> {
+        v.join(&mut self.join);
+        let seq = self.topics[topic].per_cycle.then_some(v.header().seq);
+        self.gaps[topic].observe(count, seq);
+        encode(&mut self.buf, v)?;
+        let at = self.clock.log_time(Some(v.header().robot_time_ns));
+        let t = self.clock.wall(v.header().publish_time_ns);
+        // the publisher's count as the sequence: a reader sees losses as sequence jumps
+        self.write_buf(self.out.channels[topic], count as u32, at, t)
+    }
+
+    fn log(&mut self, topic: usize, count: u64, l: &LogLine) -> Result<()> {
+        self.gaps[topic].observe(count, None);
+        let t = self.clock.wall(l.header.publish_time_ns);
+        let at = self.clock.log_time(None);
+        encode(&mut self.buf, &log_message(l, at))?;
+        self.write_buf(self.out.channels[topic], count as u32, at, t)
     }
 }
 
