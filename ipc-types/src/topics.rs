@@ -151,8 +151,8 @@ pub enum Publisher {
     LegCtrl(usize),
     /// The plant (hardware-in-the-loop), in lockstep only.
     Plant,
-    /// Every process of the mesh.
-    Every,
+    /// The launcher (the processes' stderr, line by line).
+    Launcher,
 }
 
 /// One sample service of the mesh.
@@ -199,7 +199,7 @@ const TABLE: [Topic; TOPIC_COUNT] = {
     t[2] = row(names::EST_TERRAIN, K::TerrainEstimate, true, P::Estimator);
     t[3] = row(names::TRUTH, K::GroundTruth, true, P::Plant);
     t[4] = row(names::OBSTACLES, K::Obstacles, false, P::SensorIo);
-    t[5] = row(names::LOG, K::LogLine, false, P::Every);
+    t[5] = row(names::LOG, K::LogLine, false, P::Launcher);
     let mut l = 0;
     while l < LEGS {
         t[6 + l] = of_leg(row(names::PLAN_LEG[l], K::LegSetpoint, true, P::Planner), l);
