@@ -18,6 +18,7 @@
 //!   at touch-down, within 1 s after it, degrees.
 
 use anyhow::{bail, Context, Result};
+use hexmesh_config::overrides::LaunchEdit;
 use ipc_types::{names, Cycle};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -47,17 +48,17 @@ pub struct ExperimentArgs {
     pub duration: Option<f64>,
 }
 
-/// A shipped launch text with its robot and posture-network paths made absolute: the runs'
-/// launch files go into `--out`, away from the repository `repo`.
-fn absolute_paths(text: &str, repo: &Path) -> String {
-    text.replace(
-        "robot = \"robot.toml\"",
-        &format!("robot = \"{}\"", repo.join("robot.toml").display()),
-    )
-    .replace(
-        "net = \"posture-net.toml\"",
-        &format!("net = \"{}\"", repo.join("posture-net.toml").display()),
-    )
+/// A shipped launch text, to be edited as TOML, with its robot and posture-network paths
+/// made absolute: the runs' launch files go into `--out`, away from the repository `repo`.
+fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
+    let mut e = LaunchEdit::parse(text).map_err(anyhow::Error::msg)?;
+    for key in ["mesh.robot", "planner.posture.net"] {
+        if let Some(rel) = e.get(key).and_then(|v| v.as_str()).map(str::to_string) {
+            let abs = repo.join(rel).display().to_string();
+            e.set(key, abs).map_err(anyhow::Error::msg)?;
+        }
+    }
+    Ok(e)
 }
 
 /// A lockstep run of `launch`: the mesh (`hexmesh launch --clock lockstep`) or the same work
@@ -82,7 +83,8 @@ struct Case {
     /// Only this leg runs the compared method.
     only: Option<&'static str>,
     duration: f64,
-    edits: Vec<(String, String)>,
+    /// Launch-file keys set for this case (`planner.rig_profile`).
+    edits: Vec<(&'static str, String)>,
 }
 
 #[derive(Debug, Default, Clone, serde::Serialize)]
@@ -243,10 +245,7 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                         leg: 1,
                         only: Some("LM"),
                         duration: 16.0,
-                        edits: vec![(
-                            "rig_leg = \"LM\"".into(),
-                            format!("rig_leg = \"LM\"\nrig_profile = \"{profile}\""),
-                        )],
+                        edits: vec![("planner.rig_profile", profile.to_string())],
                     });
                 }
             }
@@ -381,7 +380,8 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     let heights = [0.3, 0.35, 0.4, 0.45, 0.5];
     let pitches: [f64; 7] = [0.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0];
     let mut rows = Vec::new();
-    let base = absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo);
+    let base =
+        absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo)?.to_string();
     let run = |slug: &str, text: &str, terrain: &str| -> Result<(bool, Value)> {
         let launch = a.out.join(format!("{slug}.toml"));
         std::fs::write(&launch, text)?;
@@ -446,18 +446,16 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         for (roll, hs) in grids(slope) {
             for &h in hs {
                 for p in pitches {
-                    let mut text = without_posture(&base)
-                        .replace("body_height = 0.4", &format!("body_height = {h}"))
-                        .replace(
-                            "[planner]\n",
-                            &format!("[planner]\ntorso_pitch_deg = {p:.1}\n"),
-                        );
+                    let mut e = LaunchEdit::parse(&base).map_err(anyhow::Error::msg)?;
+                    e.remove("planner.posture")
+                        .and_then(|e| e.replace("planner.body_height", h))
+                        .and_then(|e| e.set("planner.torso_pitch_deg", (p * 10.0).round() / 10.0))
+                        .map_err(anyhow::Error::msg)?;
                     if roll != 0.0 {
-                        text = text.replace(
-                            "[planner]\n",
-                            &format!("[planner]\ntorso_roll_deg = {roll:.1}\n"),
-                        );
+                        e.set("planner.torso_roll_deg", (roll * 10.0).round() / 10.0)
+                            .map_err(anyhow::Error::msg)?;
                     }
+                    let text = e.to_string();
                     let slug = format!("posture-{slope}-{h}-{p}-r{roll}");
                     eprintln!(
                         "experiment: {slope} deg, height {h} m, pitch {p} deg, roll {roll} deg ..."
@@ -612,21 +610,6 @@ fn print_table(
 }
 
 /// The launch text without its `[planner.posture]` section (the grid sets height and pitch).
-fn without_posture(text: &str) -> String {
-    let mut out = String::new();
-    let mut skip = false;
-    for line in text.lines() {
-        if line.starts_with('[') {
-            skip = line.starts_with("[planner.posture]");
-        }
-        if !skip {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    out
-}
-
 pub fn run(a: ExperimentArgs) -> Result<i32> {
     if a.which == "posture" {
         return posture(&a);
@@ -644,14 +627,21 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 .with_context(|| format!("reading {}", case.launch))?;
             // the rig compares the stepping leg's method, the other five stand under IC; the
             // robot runs every leg with the method
-            let method_line = match case.only {
-                Some(name) => format!("method = \"ic\"\nmethods = {{ {name} = \"{method}\" }}"),
-                None => format!("method = \"{method}\""),
+            let mut e = absolute_paths(&text, &repo)?;
+            let all = match case.only {
+                Some(name) => {
+                    e.set(&format!("leg_ctrl.methods.{name}"), method.as_str())
+                        .map_err(anyhow::Error::msg)?;
+                    "ic"
+                }
+                None => method.as_str(),
             };
-            let mut text = absolute_paths(&text, &repo).replace("method = \"ic\"", &method_line);
-            for (from, to) in &case.edits {
-                text = text.replace(from, to);
+            e.replace("leg_ctrl.method", all)
+                .map_err(anyhow::Error::msg)?;
+            for (key, value) in &case.edits {
+                e.set(key, value.as_str()).map_err(anyhow::Error::msg)?;
             }
+            let text = e.to_string();
             let slug = format!("{}-{method}", case.name.replace(' ', "-"));
             let launch = a.out.join(format!("{slug}.toml"));
             std::fs::write(&launch, text)?;

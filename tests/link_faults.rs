@@ -135,13 +135,8 @@ fn run(
     mark: u32,
 ) -> (Value, Value) {
     let m = TestMesh::from_file(name, "launch-robot.toml", port, |t| {
-        t.replace("192.168.10.2", robot.host_addr())
-            .replace("192.168.10.10", robot.robot_addr())
-            .replacen(
-                "[sensor_io]\n",
-                &format!("[sensor_io]\nafter_link_gap = \"{rule}\"\n"),
-                1,
-            )
+        let t = robot_hosts(t, robot.host_addr(), robot.robot_addr());
+        set(t, &[("sensor_io.after_link_gap", &format!("\"{rule}\""))])
     });
     let mut mesh = Launched(m.spawn(&["--no-record"]));
     m.wait_mesh(Mesh::Bare);

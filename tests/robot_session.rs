@@ -11,8 +11,7 @@ use std::process::Command;
 /// The launch file of a real robot, on loopback ports `port` (robot) and `port + 1` (host).
 fn robot_mesh(name: &str, port: u16) -> TestMesh {
     TestMesh::from_file(name, "launch-robot.toml", port, |t| {
-        t.replace("192.168.10.2", "127.0.0.1")
-            .replace("192.168.10.10", "127.0.0.1")
+        robot_hosts(t, "127.0.0.1", "127.0.0.1")
     })
 }
 
@@ -181,13 +180,8 @@ fn after_a_link_gap_a_robot_as_it_stood_walks_on_and_a_moved_one_is_held() {
     for (moves, resumed) in [("0", true), ("0.05", false)] {
         realtime_retry(|| {
             let m = TestMesh::from_file("robot-resume", "launch-robot.toml", 41870, |t| {
-                t.replace("192.168.10.2", "127.0.0.1")
-                    .replace("192.168.10.10", "127.0.0.1")
-                    .replacen(
-                        "[sensor_io]\n",
-                        "[sensor_io]\nafter_link_gap = \"resume\"\n",
-                        1,
-                    )
+                let t = robot_hosts(t, "127.0.0.1", "127.0.0.1");
+                set(t, &[("sensor_io.after_link_gap", "\"resume\"")])
             });
             assert!(std::fs::read_to_string(&m.launch)
                 .unwrap()

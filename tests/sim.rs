@@ -109,8 +109,10 @@ fn one_process_walk_equals_the_lockstep_mesh() {
 #[test]
 fn at_2_khz_the_one_process_walk_equals_the_lockstep_mesh() {
     let m = same_payloads_of("sim-2khz", "launch.toml", 42760, None, "4", |t| {
-        t.replacen("cycle_us = 1000 ", "cycle_us = 500 ", 1)
-            .replacen("deadline_us = 800", "deadline_us = 400", 1)
+        set(
+            t,
+            &[("mesh.cycle_us", "500"), ("sensor_io.deadline_us", "400")],
+        )
     });
     let s = m.summary();
     assert_eq!(s["cycles"], 8000, "4 s at 2 kHz");

@@ -349,8 +349,7 @@ fn two_meshes_on_two_domains_run_at_once_and_a_taken_robot_port_is_refused() {
     }
     // a real robot's configuration: sensor-io's address taken
     let robot = TestMesh::from_file("taken-port", "launch-robot.toml", 42450, |t| {
-        t.replace("192.168.10.2", "127.0.0.1")
-            .replace("192.168.10.10", "127.0.0.1")
+        robot_hosts(t, "127.0.0.1", "127.0.0.1")
     });
     let _holder = std::net::UdpSocket::bind("127.0.0.1:42451").unwrap();
     let out = robot.run(&["--no-record"]);

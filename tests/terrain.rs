@@ -330,7 +330,7 @@ fn a_broken_terrain_file_is_refused_with_file_line_and_key() {
 #[test]
 fn the_tripod_gait_walks() {
     let m = TestMesh::new("tripod", 42160, |t| {
-        t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+        set(t, &[("planner.gait", "\"tripod\"")])
     });
     let s = sim_run(&m, 20, None, true);
     assert_eq!(s["deadline_misses"], 0);
@@ -373,7 +373,7 @@ fn walk_among_obstacles(
 ) -> (serde_json::Value, serde_json::Value) {
     let m = TestMesh::new(name, port, |t| {
         if tripod {
-            t.replace("[planner]\n", "[planner]\ngait = \"tripod\"\n")
+            set(t, &[("planner.gait", "\"tripod\"")])
         } else {
             t
         }

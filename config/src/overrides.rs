@@ -120,12 +120,148 @@ fn set_in(t: &mut Table, parts: &[&str], v: Value) -> Result<(), String> {
     }
 }
 
+/// A launch text edited as TOML (comments and layout kept), for the commands and tests that
+/// derive launch files from the shipped ones. Every edit names a key; one that finds nothing
+/// to edit is an error, never a silent no-op.
+pub struct LaunchEdit {
+    doc: DocumentMut,
+}
+
+impl LaunchEdit {
+    pub fn parse(text: &str) -> Result<Self, String> {
+        Ok(LaunchEdit {
+            doc: text.parse().map_err(|e| format!("{e}"))?,
+        })
+    }
+
+    /// The value at dotted `key` (`planner.body_height`, `process.3.nice`), if the file has it.
+    pub fn get(&self, key: &str) -> Option<&Value> {
+        let parts: Vec<&str> = key.split('.').collect();
+        let (last, tables) = parts.split_last()?;
+        let mut t: &dyn toml_edit::TableLike = self.doc.as_table();
+        let mut rest = tables;
+        while let Some((head, tail)) = rest.split_first() {
+            t = match t.get(head)? {
+                Item::Table(sub) => sub,
+                Item::ArrayOfTables(a) => {
+                    let (idx, tail2) = tail.split_first()?;
+                    rest = tail2;
+                    t = a.get(idx.parse().ok()?)?;
+                    continue;
+                }
+                Item::Value(Value::InlineTable(it)) => it,
+                _ => return None,
+            };
+            rest = tail;
+        }
+        t.get(last)?.as_value()
+    }
+
+    /// `key` set to `value`: replaced (its comment kept) or added with its tables. Whether
+    /// the key belongs to the schema is the loader's check (an unknown key is refused there).
+    pub fn set(&mut self, key: &str, value: impl Into<Value>) -> Result<&mut Self, String> {
+        let parts: Vec<&str> = key.split('.').collect();
+        set_in(self.doc.as_table_mut(), &parts, value.into())?;
+        Ok(self)
+    }
+
+    /// `key` set to the TOML value `literal` (`500`, `"tripod"`, `[0, 1]`), as [`Self::set`];
+    /// an error when `literal` is not a TOML value.
+    pub fn set_literal(&mut self, key: &str, literal: &str) -> Result<&mut Self, String> {
+        let v: Value = literal
+            .parse()
+            .map_err(|e| format!("`{literal}` is not a TOML value: {e}"))?;
+        self.set(key, v)
+    }
+
+    /// `key`'s value replaced; an error when the file does not have the key.
+    pub fn replace(&mut self, key: &str, value: impl Into<Value>) -> Result<&mut Self, String> {
+        if self.get(key).is_none() {
+            return Err(format!("the launch file has no `{key}` to replace"));
+        }
+        self.set(key, value)
+    }
+
+    /// The table or key at dotted `key` removed; an error when there is none.
+    pub fn remove(&mut self, key: &str) -> Result<&mut Self, String> {
+        let parts: Vec<&str> = key.split('.').collect();
+        let (last, tables) = parts.split_last().ok_or("an empty key")?;
+        let missing = || format!("the launch file has no `{key}` to remove");
+        let mut t = self.doc.as_table_mut();
+        let mut rest = tables;
+        while let Some((head, tail)) = rest.split_first() {
+            t = match t.get_mut(head).ok_or_else(missing)? {
+                Item::Table(sub) => {
+                    rest = tail;
+                    sub
+                }
+                Item::ArrayOfTables(a) => {
+                    let (idx, tail) = tail.split_first().ok_or_else(missing)?;
+                    rest = tail;
+                    let i: usize = idx.parse().map_err(|_| missing())?;
+                    a.get_mut(i).ok_or_else(missing)?
+                }
+                _ => return Err(missing()),
+            };
+        }
+        t.remove(last)
+            .map(|_| ())
+            .ok_or_else(|| format!("the launch file has no `{key}` to remove"))?;
+        Ok(self)
+    }
+}
+
+impl std::fmt::Display for LaunchEdit {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}", self.doc)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn set(s: &str) -> Set {
         s.parse().unwrap()
+    }
+
+    #[test]
+    fn a_launch_edit_that_finds_nothing_fails() {
+        let text = "[mesh]\nrobot = \"robot.toml\"  # the robot\n[planner]\nbody_height = 0.4\n\n[planner.posture]\nnet = \"n.toml\"\n\n[[process]]\nname = \"a\"\n";
+        let mut e = LaunchEdit::parse(text).unwrap();
+        assert_eq!(
+            e.get("mesh.robot").and_then(Value::as_str),
+            Some("robot.toml")
+        );
+        assert_eq!(e.get("process.0.name").and_then(Value::as_str), Some("a"));
+        assert!(e.get("planner.body_heigt").is_none());
+        e.replace("planner.body_height", 0.5).unwrap();
+        e.set("planner.torso_pitch_deg", 3.0).unwrap();
+        e.set_literal("planner.gait", "\"tripod\"").unwrap();
+        assert!(
+            e.set_literal("planner.gait", "tripod").is_err(),
+            "not a TOML value"
+        );
+        e.replace("mesh.robot", "/abs/robot.toml").unwrap();
+        e.remove("planner.posture").unwrap();
+        let err = e.replace("planner.body_heigt", 0.5).err().unwrap();
+        assert!(err.contains("no `planner.body_heigt`"), "{err}");
+        assert!(e.remove("planner.posture").is_err(), "removed twice");
+        assert!(e.remove("nothing.here").is_err());
+        e.remove("process.0.name").unwrap();
+        assert!(e.get("process.0.name").is_none());
+        assert!(e.remove("process.1.name").is_err());
+        let out = e.to_string();
+        assert!(
+            out.contains("robot = \"/abs/robot.toml\"  # the robot"),
+            "{out}"
+        );
+        assert!(out.contains("body_height = 0.5") && out.contains("torso_pitch_deg = 3.0"));
+        assert!(out.contains("gait = \"tripod\""), "{out}");
+        assert!(
+            !out.contains("[planner.posture]") && !out.contains("n.toml"),
+            "{out}"
+        );
     }
 
     #[test]

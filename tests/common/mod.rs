@@ -3,6 +3,7 @@
 //! runs the real binaries from the same target directory as `hexmesh`.
 #![allow(dead_code)]
 
+use hexmesh_config::overrides::LaunchEdit;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -136,32 +137,7 @@ impl TestMesh {
         std::fs::create_dir_all(&dir).unwrap();
         let domain = format!("e2e_{}_{}", name.replace('-', "_"), std::process::id());
         let text = std::fs::read_to_string(repo().join(file)).unwrap();
-        let robot = repo().join("robot.toml");
-        let text = text
-            .replace("47100", &port.to_string())
-            .replace("47101", &(port + 1).to_string())
-            .replace(
-                "robot = \"robot.toml\"",
-                &format!("robot = \"{}\"", robot.display()),
-            )
-            .replace(
-                "net = \"posture-net.toml\"",
-                &format!("net = \"{}\"", repo().join("posture-net.toml").display()),
-            )
-            .replace(
-                "terrain = \"terrain/",
-                &format!("terrain = \"{}/", repo().join("terrain").display()),
-            )
-            .replace("domain = \"\"", &format!("domain = \"{domain}\""))
-            .replace(
-                "record = \"recordings/\"",
-                &format!("record = \"{}/\"", dir.join("rec").display()),
-            )
-            .lines()
-            // parallel test meshes must not run SCHED_FIFO against each other on two cores
-            .filter(|l| priorities || !l.trim_start().starts_with("rt_priority"))
-            .collect::<Vec<_>>()
-            .join("\n");
+        let text = for_test(&text, port, &domain, &dir, priorities);
         let text = edit(text);
         let launch = dir.join("launch.toml");
         std::fs::write(&launch, text).unwrap();
@@ -360,6 +336,71 @@ pub fn mesh_nodes(with: Mesh) -> Vec<String> {
         n.push("hexsim".into());
     }
     n
+}
+
+/// A shipped launch text made a test's, edited as TOML: its robot ports `port` and `port + 1`
+/// (for 47100 and 47101), its domain, its recordings under `dir`, the repository's paths
+/// absolute, and (without `priorities`) no process at SCHED_FIFO: parallel test meshes must
+/// not run real-time against each other on two cores. Keys a file does not have are left out.
+pub fn for_test(text: &str, port: u16, domain: &str, dir: &Path, priorities: bool) -> String {
+    let mut e = LaunchEdit::parse(text).unwrap();
+    let s = |e: &LaunchEdit, k: &str| e.get(k).and_then(|v| v.as_str()).map(str::to_string);
+    for key in [
+        "plant.bind",
+        "plant.host",
+        "sensor_io.bind",
+        "sensor_io.robot",
+    ] {
+        if let Some(v) = s(&e, key) {
+            let v = v
+                .replace(":47100", &format!(":{port}"))
+                .replace(":47101", &format!(":{}", port + 1));
+            e.set(key, v).unwrap();
+        }
+    }
+    for key in ["mesh.robot", "planner.posture.net", "plant.terrain"] {
+        if let Some(rel) = s(&e, key) {
+            e.set(key, repo().join(rel).display().to_string()).unwrap();
+        }
+    }
+    if s(&e, "mesh.domain").is_some() {
+        e.set("mesh.domain", domain).unwrap();
+    }
+    if s(&e, "mesh.record").is_some() {
+        e.set("mesh.record", format!("{}/", dir.join("rec").display()))
+            .unwrap();
+    }
+    let mut i = 0;
+    while e.get(&format!("process.{i}.name")).is_some() {
+        let key = format!("process.{i}.rt_priority");
+        if !priorities && e.get(&key).is_some() {
+            e.remove(&key).unwrap();
+        }
+        i += 1;
+    }
+    e.to_string()
+}
+
+/// `text` with each `(key, TOML literal)` set, as TOML: replaced, or added with its tables
+/// (the loader refuses a key outside the schema, so a mistyped key fails the test).
+pub fn set(text: String, edits: &[(&str, &str)]) -> String {
+    let mut e = LaunchEdit::parse(&text).unwrap();
+    for (key, literal) in edits {
+        e.set_literal(key, literal).unwrap();
+    }
+    e.to_string()
+}
+
+/// `text` with sensor-io bound to `host` and sending to the robot at `robot` (ports kept):
+/// a real robot's launch file on test addresses.
+pub fn robot_hosts(text: String, host: &str, robot: &str) -> String {
+    let mut e = LaunchEdit::parse(&text).unwrap();
+    for (key, ip) in [("sensor_io.bind", host), ("sensor_io.robot", robot)] {
+        let v = e.get(key).and_then(|v| v.as_str()).expect(key).to_string();
+        let (_, port) = v.rsplit_once(':').expect("host:port");
+        e.replace(key, format!("{ip}:{port}")).unwrap();
+    }
+    e.to_string()
 }
 
 /// `text` with each `(from, to)` replaced once; a `from` that is not in the text fails the
