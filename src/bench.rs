@@ -214,7 +214,7 @@ pub struct PeerArgs {
 
 fn pct(v: &mut [u64]) -> Value {
     v.sort_unstable();
-    let at = |q: f64| v[((v.len() as f64 - 1.0) * q).round() as usize] as f64 / 1000.0;
+    let at = |q: f64| hexmesh_stats::quantile(v, q).unwrap_or(0) as f64 / 1000.0;
     serde_json::json!({ "p50": at(0.5), "p99": at(0.99), "p999": at(0.999), "max": at(1.0) })
 }
 

@@ -235,10 +235,7 @@ pub struct Lateness {
 impl Lateness {
     fn of(cpu: usize, mut ns: Vec<u64>) -> Self {
         ns.sort_unstable();
-        let at = |q: f64| {
-            ns.get(((ns.len().max(1) - 1) as f64 * q).round() as usize)
-                .map_or(0.0, |v| *v as f64 / 1000.0)
-        };
+        let at = |q: f64| hexmesh_stats::quantile(&ns, q).map_or(0.0, |v| v as f64 / 1000.0);
         Lateness {
             cpu,
             samples: ns.len(),

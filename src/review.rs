@@ -283,11 +283,8 @@ pub fn sound_prefix(data: &[u8]) -> usize {
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
     v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    hexmesh_stats::quantile(v, q).unwrap_or(0.0)
 }
 
 /// Reads every message it can; stops at the first damaged or missing part.

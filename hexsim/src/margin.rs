@@ -97,10 +97,7 @@ impl MarginStats {
     pub fn finish(&mut self) {
         let e = &mut self.errors;
         e.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            e.get(((e.len() as f64 - 1.0) * q).round() as usize)
-                .copied()
-        };
+        let at = |q: f64| hexmesh_stats::quantile(e, q);
         self.abs_error_p50_m = at(0.5).unwrap_or(0.0);
         self.abs_error_p99_m = at(0.99).unwrap_or(0.0);
         self.abs_error_max_m = e.last().copied().unwrap_or(0.0);

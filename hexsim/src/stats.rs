@@ -83,11 +83,7 @@ pub struct Percentiles {
 
 pub fn percentiles(v: &mut [u64]) -> Percentiles {
     v.sort_unstable();
-    let at = |q: f64| {
-        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or(0)
-    };
+    let at = |q: f64| hexmesh_stats::quantile(v, q).unwrap_or(0);
     Percentiles {
         count: v.len(),
         p50: at(0.5),

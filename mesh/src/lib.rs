@@ -833,77 +833,7 @@ pub fn precise_timers() {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
 }
 
-/// Durations in 1 us bins up to 10 ms (the last bin holds the rest; the maximum is kept
-/// exactly): fixed size, so recording one in a 1 kHz loop allocates nothing.
-#[derive(Debug, Clone)]
-pub struct Histogram {
-    bins: [u32; LATE_BINS],
-    count: u64,
-    max_ns: u64,
-}
-
-const LATE_BINS: usize = 10_001;
-
-impl Default for Histogram {
-    fn default() -> Self {
-        Histogram {
-            bins: [0; LATE_BINS],
-            count: 0,
-            max_ns: 0,
-        }
-    }
-}
-
-impl Histogram {
-    pub fn add(&mut self, ns: u64) {
-        let b = ((ns / 1000) as usize).min(LATE_BINS - 1);
-        self.bins[b] = self.bins[b].saturating_add(1);
-        self.count += 1;
-        self.max_ns = self.max_ns.max(ns);
-    }
-
-    pub fn count(&self) -> u64 {
-        self.count
-    }
-
-    /// The `q` quantile, us (the upper edge of its bin; the maximum for `q` = 1).
-    pub fn quantile_us(&self, q: f64) -> f64 {
-        if self.count == 0 {
-            return 0.0;
-        }
-        if q >= 1.0 {
-            return self.max_ns as f64 / 1000.0;
-        }
-        let want = ((self.count as f64 * q).ceil() as u64).max(1);
-        let mut seen = 0u64;
-        for (i, &c) in self.bins.iter().enumerate() {
-            seen += c as u64;
-            if seen >= want {
-                return ((i + 1) as f64).min(self.max_ns as f64 / 1000.0);
-            }
-        }
-        self.max_ns as f64 / 1000.0
-    }
-
-    /// count, p50, p99, max (us) for a statistics file.
-    pub fn summary(&self) -> HistogramSummary {
-        HistogramSummary {
-            count: self.count,
-            p50_us: self.quantile_us(0.5),
-            p99_us: self.quantile_us(0.99),
-            max_us: self.quantile_us(1.0),
-        }
-    }
-}
-
-/// A [`Histogram`] in a statistics file.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct HistogramSummary {
-    pub count: u64,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    pub max_us: f64,
-}
+pub use hexmesh_stats::{Histogram, HistogramSummary};
 
 /// A 1 kHz loop's heap allocations after its warm-up (the proof of no allocation), in a
 /// statistics file.

@@ -2,6 +2,7 @@
 //! (every n-th by its publisher's count), what it counts, and the base station's receipt
 //! figures. `main.rs` wires it to iceoryx2's link and Zenoh.
 
+use hexmesh_stats::Histogram;
 use serde::Serialize;
 
 /// One mesh service's share through the relay: every `every`-th sample by the publisher's
@@ -94,22 +95,11 @@ impl Receipt {
 /// (fixed memory however long the base station runs; the two hosts share CLOCK_MONOTONIC
 /// only when they are one machine: the tests' namespaces).
 #[derive(Debug, Clone)]
-pub struct Latencies {
-    bins: Box<[u32]>,
-    count: u64,
-    max_us: u64,
-}
-
-const BIN_US: u64 = 100;
-const BINS: usize = 50_001;
+pub struct Latencies(Histogram);
 
 impl Default for Latencies {
     fn default() -> Self {
-        Latencies {
-            bins: vec![0; BINS].into_boxed_slice(),
-            count: 0,
-            max_us: 0,
-        }
+        Latencies(Histogram::new(100_000, 50_001))
     }
 }
 
@@ -123,34 +113,17 @@ pub struct LatencySummary {
 
 impl Latencies {
     pub fn add(&mut self, published_ns: u64, now_ns: u64) {
-        let us = now_ns.saturating_sub(published_ns) / 1000;
-        let b = ((us / BIN_US) as usize).min(BINS - 1);
-        self.bins[b] = self.bins[b].saturating_add(1);
-        self.count += 1;
-        self.max_us = self.max_us.max(us);
+        self.0.add(now_ns.saturating_sub(published_ns));
     }
 
-    /// Quantiles as the upper edge of their bin (at most the maximum).
+    /// Quantiles as the upper edge of their bin (at most the maximum), whole us.
     pub fn summary(&self) -> LatencySummary {
-        let q = |q: f64| -> f64 {
-            if self.count == 0 {
-                return 0.0;
-            }
-            let want = ((self.count as f64 * q).ceil() as u64).max(1);
-            let mut seen = 0u64;
-            for (i, &c) in self.bins.iter().enumerate() {
-                seen += c as u64;
-                if seen >= want {
-                    return (((i as u64 + 1) * BIN_US).min(self.max_us)) as f64;
-                }
-            }
-            self.max_us as f64
-        };
+        let q = |q: f64| (self.0.quantile_ns(q) / 1000) as f64;
         LatencySummary {
-            count: self.count,
+            count: self.0.count(),
             p50_us: q(0.5),
             p99_us: q(0.99),
-            max_us: self.max_us as f64,
+            max_us: q(1.0),
         }
     }
 }
