@@ -97,12 +97,10 @@ pub struct Score {
     pub tilt_deg: f64,
 }
 
+/// The median by the one quantile rule (nearest rank: the lower middle of an even count).
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    hexmesh_stats::quantile(v, 0.5).unwrap_or(f64::NAN)
 }
 
 /// Torso roll and pitch from the ground truth, by cycle.

@@ -42,7 +42,7 @@ fn measure(
     times.sort_by(f64::total_cmp);
     StepCost {
         name,
-        median_ns: times[times.len() / 2],
+        median_ns: hexmesh_stats::quantile(&times, 0.5).unwrap_or(0.0),
         worst_batch_ns: *times.last().unwrap(),
         allocs_per_step: allocs as f64 / (batches * per_batch) as f64,
     }
