@@ -38,10 +38,11 @@ fn machine_cpus() -> Vec<usize> {
 
 /// Puts `cpus = LIST` (and `pin_instances`) into the `[[process]]` table named `name`.
 fn place(text: &str, name: &str, line: &str) -> String {
-    text.replace(
-        &format!("name = \"{name}\"\n"),
-        &format!("name = \"{name}\"\n{line}\n"),
-    )
+    let edits: Vec<(&str, &str)> = line
+        .lines()
+        .map(|l| l.split_once(" = ").expect("KEY = VALUE"))
+        .collect();
+    set_process(text.to_string(), name, &edits)
 }
 
 #[test]

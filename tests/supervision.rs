@@ -12,18 +12,11 @@ use std::time::{Duration, Instant};
 
 /// A test's launch file pointed at its own robot and terrain files (`rp`, `tp`).
 fn own_files(launch: &str, rp: &std::path::Path, tp: &std::path::Path) -> String {
-    launch
-        .replace(
-            &format!("robot = \"{}\"", repo().join("robot.toml").display()),
-            &format!("robot = \"{}\"", rp.display()),
-        )
-        .replace(
-            &format!(
-                "terrain = \"{}/flat-hard.toml\"",
-                repo().join("terrain").display()
-            ),
-            &format!("terrain = \"{}\"", tp.display()),
-        )
+    let mut e = hexmesh_config::overrides::LaunchEdit::parse(launch).unwrap();
+    e.replace("mesh.robot", rp.display().to_string()).unwrap();
+    e.replace("plant.terrain", tp.display().to_string())
+        .unwrap();
+    e.to_string()
 }
 
 /// Running: not gone and not a zombie (an orphan's exit is reaped by init, whenever it does).

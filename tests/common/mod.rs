@@ -391,6 +391,21 @@ pub fn set(text: String, edits: &[(&str, &str)]) -> String {
     e.to_string()
 }
 
+/// `text` with each `(key, TOML literal)` set in the `[[process]]` table named `name` (which
+/// must be there).
+pub fn set_process(text: String, name: &str, edits: &[(&str, &str)]) -> String {
+    let mut e = LaunchEdit::parse(&text).unwrap();
+    let i = (0..)
+        .take_while(|i| e.get(&format!("process.{i}.name")).is_some())
+        .find(|i| e.get(&format!("process.{i}.name")).and_then(|v| v.as_str()) == Some(name))
+        .unwrap_or_else(|| panic!("the launch file has no process {name}"));
+    for (key, literal) in edits {
+        e.set_literal(&format!("process.{i}.{key}"), literal)
+            .unwrap();
+    }
+    e.to_string()
+}
+
 /// `text` with sensor-io bound to `host` and sending to the robot at `robot` (ports kept):
 /// a real robot's launch file on test addresses.
 pub fn robot_hosts(text: String, host: &str, robot: &str) -> String {
