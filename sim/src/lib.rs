@@ -105,7 +105,7 @@ pub struct Sim {
     terrain_path: PathBuf,
     steady: alloc_count::SteadyState,
     /// State frame in to command frame out, in this thread.
-    answer: Box<hexmesh_mesh::Histogram>,
+    answer: hexmesh_mesh::Histogram,
     state_buf: [u8; STATE_FRAME_LEN],
     obstacles_buf: [u8; OBSTACLES_FRAME_LEN],
     command_buf: [u8; COMMAND_FRAME_LEN],
@@ -230,7 +230,7 @@ impl Sim {
             frame_sent_ns: hexmesh_mesh::now_ns(),
             terrain_path,
             steady: alloc_count::SteadyState::new(100),
-            answer: Box::default(),
+            answer: hexmesh_mesh::Histogram::default(),
             state_buf: [0; STATE_FRAME_LEN],
             obstacles_buf: [0; OBSTACLES_FRAME_LEN],
             command_buf: [0; COMMAND_FRAME_LEN],

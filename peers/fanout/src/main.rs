@@ -166,7 +166,7 @@ fn hub(t: Transport, target: &str, seconds: f64, period: u64, deadline: u64) -> 
     let me = std::process::id() as i32;
 
     let measured = (seconds * 1e9 / period as f64).round() as u64;
-    let mut hist = Box::<Histogram>::default();
+    let mut hist = Histogram::default();
     let (mut misses, mut short) = (0u64, 0u64);
     let mut tick = now_ns() + period;
     let mut before = None;

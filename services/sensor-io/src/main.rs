@@ -129,8 +129,8 @@ fn main() -> Result<()> {
     let mut steady = alloc_count::SteadyState::new(WARM_UP_CYCLES);
     // how late the gather wait ended past its deadline (cycles that ran into it), and how long
     // each cycle took from the state frame's arrival to its command frame leaving
-    let mut late = Box::<Histogram>::default();
-    let mut answer = Box::<Histogram>::default();
+    let mut late = Histogram::default();
+    let mut answer = Histogram::default();
     let mut last_frame_ns: Option<u64> = None;
     let mut last_reopen = [0u64; 16];
     let mut reopens = 0u64;
