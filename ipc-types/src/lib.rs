@@ -4,7 +4,10 @@
 //! other languages (iceoryx2's Python bindings) can subscribe. Sizes and alignments are pinned
 //! by the test at the bottom of this file.
 
-use iceoryx2::prelude::ZeroCopySend;
+/// The zero-copy contract of iceoryx2 0.10 (the trait and its derive), from its own crates:
+/// the sample types need no iceoryx2 runtime.
+pub use iceoryx2_bb_derive_macros::ZeroCopySend;
+pub use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 pub use hexmesh_robot::{Cycle, LEGS, LEG_NAMES};
@@ -556,6 +559,12 @@ pub mod names {
 
 /// Cycles between the state a planner setpoint is computed from and the cycle it is for.
 pub const PLAN_LEAD: u64 = 2;
+
+/// Whether a setpoint is owed for cycle `n`: none is before [`PLAN_LEAD`], so a consumer
+/// neither waits for one nor counts its absence.
+pub const fn plan_owed(n: u64) -> bool {
+    n >= PLAN_LEAD
+}
 /// The planner at cycle n reads the terrain estimate of cycle n - TERRAIN_DELAY.
 pub const TERRAIN_DELAY: u64 = 1;
 
@@ -563,7 +572,6 @@ pub const TERRAIN_DELAY: u64 = 1;
 mod tests {
     use super::*;
     use core::mem::{align_of, size_of};
-    use iceoryx2::prelude::ZeroCopySend;
 
     /// Size and alignment are part of the wire contract with other languages: pin them.
     #[test]

@@ -7,11 +7,11 @@
 //! with their arms in the two macros and a [`MeshSample`] impl (below), its row in [`TOPICS`],
 //! then its publisher and its readers (docs/development.md walks through an example).
 
+use crate::ZeroCopySend;
 use crate::{
     names, GroundTruth, Header, IoStats, LegCommand, LegSetpoint, LogLine, Obstacles, RobotState,
     TerrainEstimate, LEGS,
 };
-use iceoryx2::prelude::ZeroCopySend;
 
 /// A sample type of the mesh, one variant per type, named as the type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

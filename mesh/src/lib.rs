@@ -3,11 +3,13 @@
 //! termination flag. No control logic lives here.
 
 pub mod gather;
-pub mod ring;
 
 pub use gather::Gather;
 
-pub use ring::SeqRing;
+// the cycle's types, clock and statistics live below the shells (the libraries use them)
+pub use hexmesh_cycle::{
+    clock_ns, now_ns, read_stats, sleep_until, Input, SeqRing, SteadyStats, WaitStats,
+};
 
 use anyhow::{Context, Result};
 use hexmesh_config::{ClockMode, Launch, ServicesSection};
@@ -149,43 +151,8 @@ pub struct CycleInputs<T: Debug + ZeroCopySend + Copy + 'static, const N: usize,
     waits: WaitStats,
 }
 
-/// How a process's waits for its inputs ended, in its statistics file. In lockstep every
-/// input is owed, so both counts are bugs: a wait that runs to its limit costs the run that
-/// limit (1 s or more), and one whose input was there all along lost its wake-up.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct WaitStats {
-    /// Waits for a cycle's input that ran to their limit.
-    pub timed_out: u64,
-    /// Waits that ended on their timeout although what they waited for had arrived (its
-    /// notification never woke the wait).
-    pub lost_wakeups: u64,
-}
-
-impl WaitStats {
-    /// Books a wait for new samples that returned `notified` and after which `found` samples
-    /// were taken: samples without a notification are a lost wake-up.
-    pub fn idle_wait(&mut self, notified: bool, found: usize) {
-        if !notified && found > 0 {
-            self.lost_wakeups += 1;
-        }
-    }
-
-    pub fn add(&mut self, o: &WaitStats) {
-        self.timed_out += o.timed_out;
-        self.lost_wakeups += o.lost_wakeups;
-    }
-}
-
 /// One input of its own event: [`CycleInputs`] of one service.
 pub type CycleInput<T, const N: usize> = CycleInputs<T, N, 1>;
-
-/// What [`CycleInput::get`] found.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Input<T> {
-    Exact(T),
-    Stale(T),
-    Missing,
-}
 
 impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
     CycleInputs<T, N, K>
@@ -247,14 +214,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
                 break;
             }
         }
-        core::array::from_fn(|k| {
-            let ring = &self.rings[k];
-            match (ring.exact(seq), ring.newest_not_after(seq)) {
-                (Some(v), _) => Input::Exact(v),
-                (None, Some((_, v))) => Input::Stale(v),
-                (None, None) => Input::Missing,
-            }
-        })
+        core::array::from_fn(|k| self.rings[k].input(seq))
     }
 }
 
@@ -380,12 +340,10 @@ impl Shell {
 /// Statistics files of [`Shell::write_waits`] start with this.
 pub const WAITS_PREFIX: &str = "waits-";
 
+/// Writes a statistics file `FILE.json` into `dir` whole ([`hexmesh_cycle::write_json`]).
 pub fn write_json<S: serde::Serialize>(dir: &Path, file: &str, stats: &S) -> Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let tmp = dir.join(format!(".{file}.json.tmp"));
-    std::fs::write(&tmp, serde_json::to_vec_pretty(stats)?)?;
-    std::fs::rename(&tmp, dir.join(format!("{file}.json")))?;
-    Ok(())
+    hexmesh_cycle::write_json(dir, file, stats)
+        .with_context(|| format!("writing {}/{file}.json", dir.display()))
 }
 
 /// Retries of 100 us a lockstep publisher makes for a full subscriber before it discards.
@@ -484,30 +442,6 @@ pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) ->
         .max_nodes(s.max_nodes)
         .open_or_create()
         .map_err(|e| anyhow::anyhow!("event service {name}: {e:?}"))
-}
-
-/// Host CLOCK_MONOTONIC, ns (a vDSO call, no syscall).
-pub fn now_ns() -> u64 {
-    clock_ns(libc::CLOCK_MONOTONIC)
-}
-
-/// Sleeps until `ns` on [`now_ns`]'s clock (an absolute deadline, so a sleep that a signal
-/// interrupts is simply taken up again).
-pub fn sleep_until(ns: u64) {
-    let t = libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as _,
-    };
-    // SAFETY: plain syscall on a valid timespec; it returns the error number itself.
-    while unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &t,
-            std::ptr::null_mut(),
-        )
-    } == libc::EINTR
-    {}
 }
 
 /// Publishes a copy of `value` into a loaned sample. iceoryx2 0.10 allocates one small block
@@ -817,16 +751,6 @@ fn sockaddr_to_std(a: &libc::sockaddr_storage) -> Option<std::net::SocketAddr> {
     }
 }
 
-fn clock_ns(clock: libc::clockid_t) -> u64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid clock id and timespec.
-    unsafe { libc::clock_gettime(clock, &mut t) };
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
-
 /// Sets this thread's timer slack to 1 ns (the default 50 us is added to every timed wait).
 pub fn precise_timers() {
     // SAFETY: prctl with integer arguments.
@@ -834,42 +758,6 @@ pub fn precise_timers() {
 }
 
 pub use hexmesh_stats::{Histogram, HistogramSummary};
-
-/// A 1 kHz loop's heap allocations after its warm-up (the proof of no allocation), in a
-/// statistics file.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct SteadyStats {
-    pub steady_cycles: u64,
-    pub steady_allocations: usize,
-    /// Inside iceoryx2 0.10's loan (one per published sample), booked apart.
-    pub steady_iceoryx2_loan_allocations: usize,
-}
-
-impl From<alloc_count::Steady> for SteadyStats {
-    fn from(r: alloc_count::Steady) -> Self {
-        SteadyStats {
-            steady_cycles: r.cycles,
-            steady_allocations: r.own,
-            steady_iceoryx2_loan_allocations: r.excluded,
-        }
-    }
-}
-
-/// A statistics file `FILE.json` of a run directory, read back as the type that wrote it;
-/// `None` when it is missing, or (with a warning) when it is not that type: JSON has no NaN,
-/// so a non-finite figure a process wrote as `null` makes its file unreadable, and says so.
-pub fn read_stats<T: serde::de::DeserializeOwned>(dir: &Path, file: &str) -> Option<T> {
-    let path = dir.join(file);
-    let bytes = std::fs::read(&path).ok()?;
-    serde_json::from_slice(&bytes)
-        .map_err(|e| {
-            tracing::warn!(
-                "{}: not a statistics file of this build: {e}",
-                path.display()
-            )
-        })
-        .ok()
-}
 
 #[cfg(test)]
 mod tests {
@@ -1050,16 +938,5 @@ mod tests {
         let before = now_ns();
         let (_, _, t) = recv_stamped(&plain, &mut buf).unwrap();
         assert!(t >= before);
-    }
-
-    #[test]
-    fn an_idle_wait_that_finds_samples_it_was_not_told_of_lost_its_wake_up() {
-        let mut w = WaitStats::default();
-        w.idle_wait(true, 3);
-        w.idle_wait(false, 0);
-        assert_eq!(w, WaitStats::default());
-        w.idle_wait(false, 1);
-        assert_eq!(w.lost_wakeups, 1);
-        assert_eq!(w.timed_out, 0);
     }
 }

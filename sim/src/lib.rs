@@ -19,6 +19,7 @@
 use anyhow::{bail, Context, Result};
 use estimator::Estimator;
 use hexmesh_config::{ClockMode, Launch};
+use hexmesh_cycle::{now_ns, Input};
 use hexmesh_protocol::{
     decode, encode_command, encode_obstacles, encode_state, CommandFrame, Frame, COMMAND_FRAME_LEN,
     OBSTACLES_FRAME_LEN, STATE_FRAME_LEN,
@@ -105,7 +106,7 @@ pub struct Sim {
     terrain_path: PathBuf,
     steady: alloc_count::SteadyState,
     /// State frame in to command frame out, in this thread.
-    answer: hexmesh_mesh::Histogram,
+    answer: hexmesh_stats::Histogram,
     state_buf: [u8; STATE_FRAME_LEN],
     obstacles_buf: [u8; OBSTACLES_FRAME_LEN],
     command_buf: [u8; COMMAND_FRAME_LEN],
@@ -227,10 +228,10 @@ impl Sim {
             plans: [None; PLAN_RING],
             reports: ObstacleReports::default(),
             planner_stats: planner::RunStats::default(),
-            frame_sent_ns: hexmesh_mesh::now_ns(),
+            frame_sent_ns: now_ns(),
             terrain_path,
             steady: alloc_count::SteadyState::new(100),
-            answer: hexmesh_mesh::Histogram::default(),
+            answer: hexmesh_stats::Histogram::default(),
             state_buf: [0; STATE_FRAME_LEN],
             obstacles_buf: [0; OBSTACLES_FRAME_LEN],
             command_buf: [0; COMMAND_FRAME_LEN],
@@ -268,7 +269,7 @@ impl Sim {
             encode_state(&self.frame, &mut self.state_buf);
         }
         // 1. sensor-io: the report sent before the frame, then the frame
-        if let Some(report) = self.io.take_obstacle_report(hexmesh_mesh::now_ns()) {
+        if let Some(report) = self.io.take_obstacle_report(now_ns()) {
             self.reports.push(report);
             self.planner_stats.obstacle_reports += 1;
             emit(out, Published::on(at::OBSTACLES, &report));
@@ -276,73 +277,57 @@ impl Sim {
         let Some(_) = self.io.on_datagram(&self.state_buf, self.robot_addr) else {
             bail!("cycle {n}: sensor-io refused the plant's state frame");
         };
-        let state = self
-            .io
-            .state(hexmesh_mesh::now_ns())
-            .context("sensor-io has no state")?;
+        let state = self.io.state(now_ns()).context("sensor-io has no state")?;
         emit(out, Published::on(at::ROBOT_STATE, &state));
         // 2. estimator, with the phases planned for n (none before PLAN_LEAD)
         let slot = (n % PLAN_RING as u64) as usize;
-        let planned = match self.plans[slot].as_ref() {
-            Some(p) if n >= PLAN_LEAD && p[0].header.seq == n => {
-                core::array::from_fn(|l| Some(p[l].phase))
-            }
-            _ => [None; LEGS],
-        };
-        let mut est = self.estimator.step(&state, &planned);
-        est.header.publish_time_ns = hexmesh_mesh::now_ns();
+        let planned_n = self.plans[slot].filter(|p| p[0].header.seq == n);
+        let found: [Input<LegSetpoint>; LEGS] =
+            core::array::from_fn(|l| Input::exact_or_missing(planned_n.map(|p| p[l])));
+        let mut est = self
+            .estimator
+            .step(&state, &estimator::planned_phases(n, &found));
+        est.header.publish_time_ns = now_ns();
         emit(out, Published::on(at::EST_TERRAIN, &est));
         // 3. planner: the estimate of n - TERRAIN_DELAY, none before
-        let terrain = if n >= TERRAIN_DELAY {
-            self.last_estimate
-        } else {
-            None
-        };
         const { assert!(TERRAIN_DELAY == 1, "one estimate is kept") };
-        let mut plan = self.planner.step(&PlannerInputs {
-            cycle: n + PLAN_LEAD,
-            terrain: terrain.as_ref(),
-            yaw: Some(state.imu.rpy[2]),
-            foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
-            foot_force_xyz: Some(core::array::from_fn(|l| state.legs[l].foot_force_xyz)),
-            rpy: Some(state.imu.rpy),
-            obstacles: self.reports.up_to(n),
+        let terrain = planner::terrain_cycle(n).and_then(|_| {
+            let found = Input::exact_or_missing(self.last_estimate);
+            planner::take_terrain(found, &mut self.planner_stats.stale_terrain)
         });
+        let mut plan = self.planner.step(&PlannerInputs::on_state(
+            &state,
+            terrain.as_ref(),
+            self.reports.up_to(n),
+        ));
         self.planner_stats.cycles += 1;
-        let now = hexmesh_mesh::now_ns();
+        let now = now_ns();
         for (l, sp) in plan.iter_mut().enumerate() {
             sp.header.publish_time_ns = now;
             emit(out, Published::on(at::PLAN_LEG[l], sp));
         }
         self.last_estimate = Some(est);
         // 4. legs: the setpoint planned for n, none before PLAN_LEAD
-        let mine = if n >= PLAN_LEAD {
-            self.plans[slot].take()
-        } else {
-            None
-        };
         self.plans[((n + PLAN_LEAD) % PLAN_RING as u64) as usize] = Some(plan);
         for (l, ctrl) in self.legs.iter_mut().enumerate() {
+            let (setpoint, stale) = leg_ctrl::take_setpoint(n, found[l]);
             let mut cmd = ctrl.step(&LegInputs {
                 state: &state,
-                setpoint: mine.as_ref().map(|p| &p[l]),
-                stale: false,
+                setpoint: setpoint.as_ref(),
+                stale,
             });
-            cmd.header.publish_time_ns = hexmesh_mesh::now_ns();
+            cmd.header.publish_time_ns = now_ns();
             emit(out, Published::on(at::LEG_COMMAND[l], &cmd));
             self.io.on_command(&cmd);
         }
         // 5. sensor-io's command frame
         let arrived = self.frame_sent_ns;
-        if let Some(c) = self
-            .io
-            .finish_cycle(hexmesh_mesh::now_ns() - arrived, hexmesh_mesh::now_ns())
-        {
+        if let Some(c) = self.io.finish_cycle(now_ns() - arrived, now_ns()) {
             encode_command(&c, &mut self.command_buf);
-            self.answer.add(hexmesh_mesh::now_ns() - arrived);
+            self.answer.add(now_ns() - arrived);
         }
         let mut stats = *self.io.stats();
-        stats.header.publish_time_ns = hexmesh_mesh::now_ns();
+        stats.header.publish_time_ns = now_ns();
         emit(out, Published::on(at::IO_STATS, &stats));
         self.steady.cycle(n);
         self.n += 1;
@@ -371,7 +356,7 @@ impl Sim {
             let _ = self.io.on_datagram(&self.obstacles_buf, self.robot_addr);
         }
         encode_state(&self.frame, &mut self.state_buf);
-        self.frame_sent_ns = hexmesh_mesh::now_ns();
+        self.frame_sent_ns = now_ns();
         let t = self.plant.truth();
         if let Some(m) = &mut self.meter {
             m.observe(&t);
@@ -382,7 +367,7 @@ impl Sim {
 
     fn apply(&mut self, c: &CommandFrame, out: &mut impl FnMut(Published), n: u64) {
         if let Some(m) = &mut self.meter {
-            m.answered(hexmesh_mesh::now_ns() - self.frame_sent_ns);
+            m.answered(now_ns() - self.frame_sent_ns);
         }
         self.plant.apply(c);
         if n == 0 {
@@ -403,7 +388,7 @@ impl Sim {
     /// `hexmesh launch`'s summary reads): plant, sensor-io, estimator, planner, the legs.
     /// `wall_s` and `cpu_s`: the run's, all of it counted as the plant's.
     pub fn write_stats(&mut self, dir: &Path, wall_s: f64, cpu_s: f64) -> Result<()> {
-        use hexmesh_mesh::{write_json, SteadyStats};
+        use hexmesh_cycle::{write_json, SteadyStats};
         let meter = self.meter.take().context("statistics already written")?;
         let mut plant = meter.finish(&self.plant, self.n.min(self.cycles));
         plant.wall_s = wall_s;
@@ -560,7 +545,7 @@ pub fn run(
             failed_at_s: failure.as_ref().map(|_| wall0.elapsed().as_secs_f64()),
             failed: failure,
         };
-        hexmesh_mesh::write_json(stats_dir, "recorder", &r)?;
+        hexmesh_cycle::write_json(stats_dir, "recorder", &r)?;
     }
     sim.write_stats(
         stats_dir,

@@ -8,10 +8,25 @@
 pub mod sinkage;
 
 use hexmesh_config::EstimatorConfig;
+use hexmesh_cycle::Input;
 use hexmesh_robot::geometry::{self, nesm, plane};
 use hexmesh_robot::RobotModel;
-use ipc_types::{phase, Header, RobotState, TerrainEstimate, LEGS};
+use ipc_types::{phase, Header, LegSetpoint, RobotState, TerrainEstimate, LEGS};
 use nalgebra::{Rotation3, Vector3};
+
+/// A setpoint this many cycles old still gives its leg's phase; an older one (the planner
+/// stopped or gone) does not, and contact goes by force alone.
+pub const STALE_PLAN_CYCLES: u64 = 10;
+
+/// The phases planned for cycle `n`, from each leg's setpoint found for it: exact, or stale by
+/// at most [`STALE_PLAN_CYCLES`]; none otherwise.
+pub fn planned_phases(n: u64, found: &[Input<LegSetpoint>; LEGS]) -> [Option<u32>; LEGS] {
+    found.map(|p| match p {
+        Input::Exact(p) => Some(p.phase),
+        Input::Stale(p) if n.saturating_sub(p.header.seq) <= STALE_PLAN_CYCLES => Some(p.phase),
+        _ => None,
+    })
+}
 
 pub struct Estimator {
     cfg: EstimatorConfig,
@@ -127,6 +142,39 @@ mod tests {
 
     #[global_allocator]
     static A: alloc_count::Counting = alloc_count::Counting;
+
+    fn setpoint(seq: u64, phase: u32) -> LegSetpoint {
+        let mut p = LegSetpoint::default();
+        p.header.seq = seq;
+        p.phase = phase;
+        p
+    }
+
+    /// Exact phases are taken; a stale one while it is at most STALE_PLAN_CYCLES old; a
+    /// missing one, or an older one, is none (contact by force alone).
+    #[test]
+    fn planned_phases_take_exact_and_recent_stale_setpoints_only() {
+        let n = 100;
+        let found = [
+            Input::Exact(setpoint(n, phase::SWING)),
+            Input::Stale(setpoint(n - STALE_PLAN_CYCLES, phase::SUPPORT)),
+            Input::Stale(setpoint(n - STALE_PLAN_CYCLES - 1, phase::SWING)),
+            Input::Missing,
+            Input::Exact(setpoint(n, phase::SUPPORT)),
+            Input::Stale(setpoint(n - 1, phase::SWING)),
+        ];
+        assert_eq!(
+            planned_phases(n, &found),
+            [
+                Some(phase::SWING),
+                Some(phase::SUPPORT),
+                None,
+                None,
+                Some(phase::SUPPORT),
+                Some(phase::SWING)
+            ]
+        );
+    }
 
     const NO_PLAN: [Option<u32>; LEGS] = [None; LEGS];
 

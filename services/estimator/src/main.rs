@@ -5,19 +5,13 @@
 use anyhow::Result;
 use clap::Parser;
 use estimator::Estimator;
-use hexmesh_mesh::{
-    now_ns, publish, try_drain, wait, CycleInputs, Input, Shell, ShellArgs, WaitStats,
-};
+use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInputs, Shell, ShellArgs, WaitStats};
 use hexmesh_robot::RobotModel;
-use ipc_types::{names, LegSetpoint, RobotState, TerrainEstimate, LEGS, PLAN_LEAD};
+use ipc_types::{names, plan_owed, LegSetpoint, RobotState, TerrainEstimate, LEGS};
 use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
-
-/// A setpoint this many cycles old still gives its leg's phase; an older one (the planner
-/// stopped or gone) does not, and contact goes by force alone.
-const STALE_PLAN_CYCLES: u64 = 10;
 
 #[derive(Parser)]
 #[command(about = "hexmesh estimator: support plane and contacts from the feet")]
@@ -63,7 +57,7 @@ fn main() -> Result<()> {
         let n = try_drain(&state_sub, |state| {
             last = state.header.seq;
             // before PLAN_LEAD no setpoint is owed yet: do not wait for one
-            let wait_for = if last >= PLAN_LEAD {
+            let wait_for = if plan_owed(last) {
                 plan_wait
             } else {
                 Duration::ZERO
@@ -71,15 +65,7 @@ fn main() -> Result<()> {
             let planned = if !planned_mesh {
                 [None; LEGS]
             } else {
-                plans
-                    .get_all(last, wait_for, || shell.stopping())
-                    .map(|p| match p {
-                        Input::Exact(p) => Some(p.phase),
-                        Input::Stale(p) if last - p.header.seq <= STALE_PLAN_CYCLES => {
-                            Some(p.phase)
-                        }
-                        _ => None,
-                    })
+                estimator::planned_phases(last, &plans.get_all(last, wait_for, || shell.stopping()))
             };
             let mut out = est.step(state, &planned);
             out.header.publish_time_ns = now_ns();

@@ -14,8 +14,9 @@ pub use fel::Fel;
 pub use impedance::Impedance;
 
 use hexmesh_config::{ForceMethod, LegCtrlConfig};
+use hexmesh_cycle::Input;
 use hexmesh_robot::{Leg, LEG_NAMES};
-use ipc_types::{phase, Header, LegCommand, LegSetpoint, RobotState};
+use ipc_types::{phase, plan_owed, Header, LegCommand, LegSetpoint, RobotState};
 use nalgebra::Vector3;
 
 /// Time constant of the correction's return to zero in swing, s.
@@ -83,7 +84,7 @@ pub struct RunStats {
     #[serde(flatten)]
     pub leg: LegStats,
     #[serde(flatten)]
-    pub steady: hexmesh_mesh::SteadyStats,
+    pub steady: hexmesh_cycle::SteadyStats,
 }
 
 pub struct LegController {
@@ -117,6 +118,16 @@ pub struct LegInputs<'a> {
     pub setpoint: Option<&'a LegSetpoint>,
     /// The setpoint is older than the cycle it is used for.
     pub stale: bool,
+}
+
+/// The setpoint a worker at cycle `n` steps on, from what it found for `n`, and whether it is
+/// stale: an older one is flagged stale once one is owed ([`plan_owed`]); none, none.
+pub fn take_setpoint(n: u64, found: Input<LegSetpoint>) -> (Option<LegSetpoint>, bool) {
+    match found {
+        Input::Exact(s) => (Some(s), false),
+        Input::Stale(s) => (Some(s), plan_owed(n)),
+        Input::Missing => (None, false),
+    }
 }
 
 impl LegController {
@@ -326,6 +337,20 @@ mod tests {
 
     #[global_allocator]
     static A: alloc_count::Counting = alloc_count::Counting;
+
+    /// Exact is on time; an older setpoint is stale once one is owed (from PLAN_LEAD on), not
+    /// before; none is none.
+    #[test]
+    fn a_setpoint_is_stale_only_once_one_is_owed() {
+        let mut sp = LegSetpoint::default();
+        sp.header.seq = 7;
+        let lead = ipc_types::PLAN_LEAD;
+        assert_eq!(take_setpoint(9, Input::Exact(sp)), (Some(sp), false));
+        assert_eq!(take_setpoint(9, Input::Stale(sp)), (Some(sp), true));
+        assert_eq!(take_setpoint(lead, Input::Stale(sp)), (Some(sp), true));
+        assert_eq!(take_setpoint(lead - 1, Input::Stale(sp)), (Some(sp), false));
+        assert_eq!(take_setpoint(9, Input::Missing), (None, false));
+    }
 
     fn cfg() -> LegCtrlConfig {
         LegCtrlConfig {

@@ -4,12 +4,12 @@
 
 use anyhow::{bail, Result};
 use clap::Parser;
-use hexmesh_mesh::{drain, now_ns, publish, wait, CycleInput, Input, Shell, ShellArgs};
+use hexmesh_mesh::{drain, now_ns, publish, wait, CycleInput, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::EventId;
-use ipc_types::{names, LegCommand, LegSetpoint, RobotState, LEGS, PLAN_LEAD};
-use leg_ctrl::{LegController, LegInputs};
+use ipc_types::{names, plan_owed, LegCommand, LegSetpoint, RobotState, LEGS};
+use leg_ctrl::{take_setpoint, LegController, LegInputs};
 use std::time::Duration;
 
 #[global_allocator]
@@ -69,16 +69,12 @@ fn main() -> Result<()> {
         }
         let n = state.header.seq;
         // before PLAN_LEAD no setpoint is owed yet: do not wait for one
-        let wait_for = if n >= PLAN_LEAD {
+        let wait_for = if plan_owed(n) {
             plan_wait
         } else {
             Duration::ZERO
         };
-        let (setpoint, stale) = match plans.get(n, wait_for, || shell.stopping()) {
-            Input::Exact(s) => (Some(s), false),
-            Input::Stale(s) => (Some(s), n >= PLAN_LEAD),
-            Input::Missing => (None, false),
-        };
+        let (setpoint, stale) = take_setpoint(n, plans.get(n, wait_for, || shell.stopping()));
         let mut cmd = ctrl.step(&LegInputs {
             state: &state,
             setpoint: setpoint.as_ref(),

@@ -62,8 +62,12 @@ pub use walk::{Touchdowns, Twist, WalkStatus};
 
 use avoid::Avoidance;
 use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
+use hexmesh_cycle::Input;
 use hexmesh_robot::RobotModel;
-use ipc_types::{phase, Header, LegSetpoint, Obstacles, TerrainEstimate, LEGS};
+use ipc_types::{
+    phase, Header, LegSetpoint, Obstacles, RobotState, TerrainEstimate, LEGS, PLAN_LEAD,
+    TERRAIN_DELAY,
+};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 #[derive(Default)]
@@ -82,6 +86,42 @@ pub struct PlannerInputs<'a> {
     /// measured roll, pitch and yaw (IMU): the friction cones' input; none, no cones.
     pub foot_force_xyz: Option<[[f64; 3]; LEGS]>,
     pub rpy: Option<[f64; 3]>,
+}
+
+impl<'a> PlannerInputs<'a> {
+    /// What the planner plans on at `state` (cycle n): setpoints for n + [`PLAN_LEAD`], the
+    /// terrain estimate taken by [`take_terrain`], the obstacle report, and the state's yaw,
+    /// attitude and foot forces.
+    pub fn on_state(
+        state: &RobotState,
+        terrain: Option<&'a TerrainEstimate>,
+        obstacles: Option<&'a Obstacles>,
+    ) -> Self {
+        PlannerInputs {
+            cycle: state.header.seq + PLAN_LEAD,
+            terrain,
+            yaw: Some(state.imu.rpy[2]),
+            foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
+            foot_force_xyz: Some(core::array::from_fn(|l| state.legs[l].foot_force_xyz)),
+            rpy: Some(state.imu.rpy),
+            obstacles,
+        }
+    }
+}
+
+/// The cycle whose terrain estimate the planner takes at state `n` (n - [`TERRAIN_DELAY`]);
+/// none is owed before.
+pub fn terrain_cycle(n: u64) -> Option<u64> {
+    n.checked_sub(TERRAIN_DELAY)
+}
+
+/// The estimate the planner plans on from what it found: exact, or stale (counted in
+/// `stale`); none when missing.
+pub fn take_terrain(found: Input<TerrainEstimate>, stale: &mut u64) -> Option<TerrainEstimate> {
+    if let Input::Stale(_) = found {
+        *stale += 1;
+    }
+    found.value()
 }
 
 /// The friction cones' counts (`[planner.friction]`).
@@ -584,6 +624,34 @@ mod tests {
             touchdown: None,
             friction: None,
         }
+    }
+
+    /// The estimate of n - TERRAIN_DELAY, none owed before; a stale one is used and counted;
+    /// the rest of the inputs is the state's, for n + PLAN_LEAD.
+    #[test]
+    fn the_planner_takes_the_delayed_estimate_and_plans_ahead_on_the_state() {
+        assert_eq!(terrain_cycle(TERRAIN_DELAY - 1), None);
+        assert_eq!(terrain_cycle(10), Some(10 - TERRAIN_DELAY));
+        let e = sloped(0.1);
+        let mut stale = 0;
+        assert_eq!(take_terrain(Input::Exact(e), &mut stale), Some(e));
+        assert_eq!(take_terrain(Input::Missing, &mut stale), None);
+        assert_eq!(stale, 0);
+        assert_eq!(take_terrain(Input::Stale(e), &mut stale), Some(e));
+        assert_eq!(stale, 1);
+
+        let mut state = RobotState::default();
+        state.header.seq = 40;
+        state.imu.rpy = [0.01, -0.02, 0.3];
+        state.legs[2].foot_force = 5000.0;
+        state.legs[4].foot_force_xyz = [1.0, 2.0, 3.0];
+        let i = PlannerInputs::on_state(&state, Some(&e), None);
+        assert_eq!(i.cycle, 40 + PLAN_LEAD);
+        assert_eq!(i.yaw, Some(0.3));
+        assert_eq!(i.rpy, Some(state.imu.rpy));
+        assert_eq!(i.foot_force.unwrap()[2], 5000.0);
+        assert_eq!(i.foot_force_xyz.unwrap()[4], [1.0, 2.0, 3.0]);
+        assert!(i.terrain.is_some() && i.obstacles.is_none());
     }
 
     /// An estimate of feet and ground on a slope of `pitch` (eq. 2 convention, negative uphill).

@@ -5,12 +5,10 @@
 use anyhow::Result;
 use clap::Parser;
 use hexmesh_mesh::{
-    drain, now_ns, publish, try_drain, wait, CycleInput, Input, Shell, ShellArgs, WaitStats,
+    drain, now_ns, publish, try_drain, wait, CycleInput, Shell, ShellArgs, WaitStats,
 };
 use hexmesh_robot::RobotModel;
-use ipc_types::{
-    names, LegSetpoint, Obstacles, RobotState, TerrainEstimate, PLAN_LEAD, TERRAIN_DELAY,
-};
+use ipc_types::{names, LegSetpoint, Obstacles, RobotState, TerrainEstimate};
 use planner::{ObstacleReports, Planner, PlannerInputs, PostureStats, RunStats, WalkStatus};
 use std::time::Duration;
 
@@ -70,28 +68,16 @@ fn main() -> Result<()> {
             }
             // before TERRAIN_DELAY no estimate is owed yet: none is taken (not a race with
             // the estimator's first one)
-            let t = match n.checked_sub(TERRAIN_DELAY) {
-                None => None,
-                Some(k) => match terrain.get(k, input_wait, || shell.stopping()) {
-                    Input::Exact(t) => Some(t),
-                    Input::Stale(t) => {
-                        stats.stale_terrain += 1;
-                        Some(t)
-                    }
-                    Input::Missing => None,
-                },
-            };
-            stats.obstacle_reports += drain(&obstacle_sub, |o| reports.push(*o)) as u64;
-            let obstacles = reports.up_to(n);
-            let setpoints = planner.step(&PlannerInputs {
-                cycle: n + PLAN_LEAD,
-                terrain: t.as_ref(),
-                yaw: Some(state.imu.rpy[2]),
-                foot_force: Some(core::array::from_fn(|l| state.legs[l].foot_force)),
-                foot_force_xyz: Some(core::array::from_fn(|l| state.legs[l].foot_force_xyz)),
-                rpy: Some(state.imu.rpy),
-                obstacles,
+            let t = planner::terrain_cycle(n).and_then(|k| {
+                let found = terrain.get(k, input_wait, || shell.stopping());
+                planner::take_terrain(found, &mut stats.stale_terrain)
             });
+            stats.obstacle_reports += drain(&obstacle_sub, |o| reports.push(*o)) as u64;
+            let setpoints = planner.step(&PlannerInputs::on_state(
+                state,
+                t.as_ref(),
+                reports.up_to(n),
+            ));
             if planner.status() != status {
                 status = planner.status();
                 if status == WalkStatus::Stopped {

@@ -12,7 +12,7 @@ use crate::{
 use anyhow::{Context, Result};
 use foxglove::Encode;
 use hexmesh_robot::RobotModel;
-use iceoryx2::prelude::ZeroCopySend;
+use ipc_types::ZeroCopySend;
 use ipc_types::{names, LogLine, MeshSample, RobotState, Topic};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -43,7 +43,7 @@ impl Clock {
             .unwrap_or_default()
             .as_nanos() as i128;
         Clock {
-            offset: wall - hexmesh_mesh::now_ns() as i128,
+            offset: wall - hexmesh_cycle::now_ns() as i128,
             robot_base: robot_time.then_some(wall.max(0) as u64),
             latest_robot: 0,
         }
@@ -60,7 +60,7 @@ impl Clock {
                 self.latest_robot = self.latest_robot.max(r);
                 base + r
             }
-            None => self.wall(hexmesh_mesh::now_ns()),
+            None => self.wall(hexmesh_cycle::now_ns()),
         }
     }
     /// The stamp of a derived message (the 3D view) of the state `s`.

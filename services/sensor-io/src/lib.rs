@@ -11,10 +11,11 @@
 
 pub mod can;
 
-use hexmesh_mesh::{HistogramSummary, SteadyStats};
+use hexmesh_cycle::SteadyStats;
 use hexmesh_protocol::{
     decode, CommandFrame, Frame, ObstacleFrame, StateFrame, WireError, TARGET_JOINT_ANGLES,
 };
+use hexmesh_stats::HistogramSummary;
 use ipc_types::{
     reject, robot_flags, Header, Imu, IoStats, LegCommand, LegState, ObstacleReport, Obstacles,
     RobotState, LEGS,

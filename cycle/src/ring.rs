@@ -1,6 +1,8 @@
 //! A fixed ring of samples keyed by cycle: a consumer at cycle n asks for exactly the input
 //! for cycle n - d (lockstep determinism), or the newest not after it (realtime).
 
+use crate::Input;
+
 /// Holds the last `N` samples by sequence number; never allocates.
 pub struct SeqRing<T: Copy, const N: usize> {
     slots: [Option<(u64, T)>; N],
@@ -22,6 +24,15 @@ impl<T: Copy, const N: usize> SeqRing<T, N> {
         match self.slots[(seq % N as u64) as usize] {
             Some((s, v)) if s == seq => Some(v),
             _ => None,
+        }
+    }
+
+    /// What a consumer at cycle `seq` finds: the sample of `seq`, else the newest before it.
+    pub fn input(&self, seq: u64) -> Input<T> {
+        match (self.exact(seq), self.newest_not_after(seq)) {
+            (Some(v), _) => Input::Exact(v),
+            (None, Some((_, v))) => Input::Stale(v),
+            (None, None) => Input::Missing,
         }
     }
 
@@ -51,5 +62,13 @@ mod tests {
         assert_eq!(r.newest_not_after(14), Some((14, 28)));
         assert_eq!(r.newest_not_after(100), Some((15, 30)));
         assert_eq!(r.newest_not_after(5), None);
+        assert_eq!(r.input(15), Input::Exact(30));
+        assert_eq!(r.input(17), Input::Stale(30));
+        assert_eq!(
+            r.input(11),
+            Input::Missing,
+            "overwritten, and nothing older is held"
+        );
+        assert_eq!(r.input(5), Input::Missing);
     }
 }
