@@ -6,7 +6,7 @@
 pub mod clock;
 pub mod ring;
 
-pub use clock::{clock_ns, now_ns, sleep_until};
+pub use clock::{clock_ns, now_ns, poll_until, sleep_until};
 pub use ring::SeqRing;
 
 use std::path::Path;

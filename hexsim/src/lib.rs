@@ -18,6 +18,7 @@ pub mod can;
 pub mod feet;
 pub mod hydraulics;
 pub mod margin;
+pub mod setup;
 pub mod stats;
 pub mod terrain;
 

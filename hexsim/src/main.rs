@@ -13,11 +13,9 @@ use hexmesh_protocol::{
     decode, encode_obstacles, encode_state, Frame, MAX_FRAME_LEN, OBSTACLES_FRAME_LEN,
     STATE_FRAME_LEN,
 };
-use hexmesh_robot::RobotModel;
 use hexsim::can::PlantCan;
-use hexsim::stats::{process_cpu_s, process_wakeups, Meter};
-use hexsim::terrain::Terrain;
-use hexsim::Plant;
+use hexsim::setup::Setup;
+use hexsim::stats::{process_cpu_s, process_wakeups};
 use ipc_types::{names, GroundTruth};
 use std::time::{Duration, Instant};
 
@@ -75,25 +73,20 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let shell = Shell::open(&args.shell, "hexsim")?;
     let launch = &shell.launch;
-    let cfg = launch
-        .file
-        .plant
-        .clone()
-        .context("the launch file has no [plant] section")?;
-    let robot = RobotModel::load(&launch.robot_path)?;
-    let terrain_path = args
-        .terrain
-        .clone()
-        .or(launch.terrain_path.clone())
-        .context("no terrain file")?;
-    let terrain = Terrain::load(&terrain_path)?;
     let (clock, seed) = (shell.clock, shell.seed);
     let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
-    let cycles = if duration > 0.0 {
-        cfg.cycle.cycles(duration)
-    } else {
-        u64::MAX
+    let cycles = match &launch.file.plant {
+        Some(p) if duration > 0.0 => p.cycle.cycles(duration),
+        _ => u64::MAX,
     };
+    let Setup {
+        cfg,
+        mut plant,
+        mut meter,
+        terrain_path,
+        vision_period,
+        ..
+    } = Setup::of(launch, args.terrain.as_deref(), seed, clock, cycles)?;
 
     let (sock, stale) =
         hexmesh_mesh::udp_socket(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
@@ -122,19 +115,10 @@ fn main() -> Result<()> {
     // SAFETY: prctl with an integer argument.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
 
-    let terrain_name = terrain.name.clone();
-    let mut plant = Plant::new(cfg.clone(), robot, terrain, seed);
-    let mut meter = Meter::new(
-        &format!("{clock:?}").to_lowercase(),
-        &terrain_name,
-        &plant.truth(),
-        cycles,
-    );
     let mut out = [0u8; STATE_FRAME_LEN];
     let mut inb = [0u8; MAX_FRAME_LEN + 1];
     let mut obstacles_out = [0u8; OBSTACLES_FRAME_LEN];
     let lockstep_timeout_ns = cfg.lockstep_timeout_ms * 1_000_000;
-    let vision_period = cfg.vision.period_cycles(cfg.cycle);
     // lateness of its own tick after which the plant re-anchors its schedule
     let overrun_ns = 2 * cfg.cycle.ns();
     shell.ready();

@@ -8,7 +8,7 @@ pub use gather::Gather;
 
 // the cycle's types, clock and statistics live below the shells (the libraries use them)
 pub use hexmesh_cycle::{
-    clock_ns, now_ns, read_stats, sleep_until, Input, SeqRing, SteadyStats, WaitStats,
+    clock_ns, now_ns, poll_until, read_stats, sleep_until, Input, SeqRing, SteadyStats, WaitStats,
 };
 
 use anyhow::{Context, Result};
@@ -511,48 +511,6 @@ pub fn wait_until(l: &Listen, deadline_ns: u64) -> bool {
         let _ = l.try_wait(|_| got = true);
     }
     got
-}
-
-/// Waits until one of `fds` (at most 16) is readable or the absolute `CLOCK_MONOTONIC` time
-/// `deadline_ns` passes; returns the readable ones as a bit mask (0: the deadline). `ppoll`
-/// sleeps on an hrtimer, so the wait ends at the deadline to within the timer slack, unlike
-/// a socket timeout. A deadline already past only checks. EINTR ends the wait early (0).
-pub fn poll_until(fds: &[std::os::fd::RawFd], deadline_ns: u64) -> std::io::Result<u32> {
-    let mut p = [libc::pollfd {
-        fd: -1,
-        events: 0,
-        revents: 0,
-    }; 16];
-    let n = fds.len().min(16);
-    for (q, fd) in p.iter_mut().zip(fds) {
-        *q = libc::pollfd {
-            fd: *fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-    }
-    let rel = deadline_ns.saturating_sub(now_ns());
-    let ts = libc::timespec {
-        tv_sec: (rel / 1_000_000_000) as libc::time_t,
-        tv_nsec: (rel % 1_000_000_000) as _,
-    };
-    // SAFETY: p holds n initialised pollfds; ts is a valid timespec; no signal mask change.
-    let r = unsafe { libc::ppoll(p.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null()) };
-    if r < 0 {
-        let e = std::io::Error::last_os_error();
-        return if e.kind() == std::io::ErrorKind::Interrupted {
-            Ok(0)
-        } else {
-            Err(e)
-        };
-    }
-    let mut mask = 0;
-    for (i, q) in p.iter().take(n).enumerate() {
-        if q.revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
-            mask |= 1 << i;
-        }
-    }
-    Ok(mask)
 }
 
 /// The environment variable by which the launcher hands a process the robot link's UDP

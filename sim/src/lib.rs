@@ -25,8 +25,8 @@ use hexmesh_protocol::{
     OBSTACLES_FRAME_LEN, STATE_FRAME_LEN,
 };
 use hexmesh_robot::RobotModel;
+use hexsim::setup::Setup;
 use hexsim::stats::Meter;
-use hexsim::terrain::Terrain;
 use hexsim::Plant;
 use ipc_types::topics::at;
 use ipc_types::{
@@ -182,14 +182,20 @@ impl Sim {
             bail!(SimError::Endless(launch.path.display().to_string()));
         }
         let cycles = launch.file.mesh.cycle().cycles(duration);
-        let cfg = launch.file.plant.clone().expect("checked");
-        let robot = RobotModel::load(&launch.robot_path)?;
-        let terrain_path = opt
-            .terrain
-            .clone()
-            .or(launch.terrain_path.clone())
-            .context("no terrain file")?;
-        let terrain = Terrain::load(&terrain_path)?;
+        let Setup {
+            robot,
+            mut plant,
+            meter,
+            terrain_path,
+            vision_period,
+            ..
+        } = Setup::of(
+            launch,
+            opt.terrain.as_deref(),
+            seed,
+            ClockMode::Lockstep,
+            cycles,
+        )?;
         let io_cfg = &launch.file.sensor_io;
         let robot_addr: SocketAddr = io_cfg
             .robot
@@ -206,10 +212,6 @@ impl Sim {
             .map(|l| LegController::new(&launch.file.leg_ctrl, robot.legs[l], l as u32, seed))
             .collect();
         let estimator = Estimator::new(&launch.file.estimator, &robot);
-        let vision_period = cfg.vision.period_cycles(cfg.cycle);
-        let terrain_name = terrain.name.clone();
-        let mut plant = Plant::new(cfg, robot, terrain, seed);
-        let meter = Meter::new("lockstep", &terrain_name, &plant.truth(), cycles);
         let frame = plant.sense();
         Ok(Sim {
             seed,

@@ -4,12 +4,17 @@
 //! fault, or whose bus reports errors, is flagged in the state and held like a missing worker.
 //! Nothing here allocates after `new`.
 
-use hexmesh_can::port::RxEvent;
+use hexmesh_can::port::{CanPort, Role, RxEvent};
 use hexmesh_can::robot::{node_state, Decoded, RobotCan, LEGS};
 use hexmesh_can::slcan::status;
-use hexmesh_can::{reject, CanFrame};
+use hexmesh_can::{reject, CanError, CanFrame};
+use hexmesh_config::{CanConfig, ClockMode};
+use hexmesh_cycle::{now_ns, poll_until};
 use hexmesh_protocol::{CommandFrame, StateFrame};
 use hexmesh_robot::hydraulics::CylinderModel;
+use ipc_types::{IoStats, RobotState};
+use std::os::fd::RawFd;
+use std::time::Duration;
 
 /// Most buses.
 pub const MAX_BUSES: usize = 8;
@@ -273,6 +278,159 @@ impl CanLegs {
     }
 }
 
+/// sensor-io's CAN link: one port per bus and the gatherer of the legs' frames. It gathers a
+/// cycle's frames until all are in or its gather time passes, opens again an adapter that
+/// refused (at most every [`REOPEN_CYCLES`] per bus), asks the adapters for their status every
+/// `status_poll_cycles`, and sends the legs' valve commands on their bus.
+pub struct CanLink {
+    ports: Vec<CanPort>,
+    legs: CanLegs,
+    fds: Vec<RawFd>,
+    /// Legs on CAN, a bit each.
+    mask: u32,
+    gather_ns: u64,
+    status_poll: u32,
+    last_reopen: [u64; MAX_BUSES],
+    reopens: u64,
+}
+
+/// Cycles between two attempts to open one bus's adapter again.
+pub const REOPEN_CYCLES: u64 = 100;
+
+impl CanLink {
+    /// Opens the host end of every bus of `cfg` (waiting up to `open_wait` for each tty) with
+    /// the map `map` and the robot's cylinders; gathers for `gather_us` (realtime) or
+    /// `lockstep_gather_ms`.
+    pub fn open(
+        cfg: &CanConfig,
+        map: RobotCan,
+        cylinders: [CylinderModel; 3],
+        clock: ClockMode,
+        open_wait: Duration,
+    ) -> Result<Self, CanError> {
+        let ports = cfg
+            .bus
+            .iter()
+            .map(|b| CanPort::open(&b.host, Role::Host, open_wait))
+            .collect::<Result<Vec<_>, _>>()?;
+        let buses = cfg.leg_buses();
+        let mask = (0..LEGS)
+            .filter(|l| buses[*l].is_some())
+            .fold(0, |m, l| m | 1 << l);
+        Ok(CanLink {
+            fds: ports.iter().map(|p| p.fd()).collect(),
+            ports,
+            legs: CanLegs::new(map, cylinders, buses, cfg.silent_after_cycles),
+            mask,
+            gather_ns: match clock {
+                ClockMode::Realtime => cfg.gather_us * 1_000,
+                ClockMode::Lockstep => cfg.lockstep_gather_ms * 1_000_000,
+            },
+            status_poll: cfg.status_poll_cycles,
+            last_reopen: [0; MAX_BUSES],
+            reopens: 0,
+        })
+    }
+
+    /// The legs on CAN, a bit each.
+    pub fn mask(&self) -> u32 {
+        self.mask
+    }
+
+    /// The ports' descriptors, by bus.
+    pub fn fds(&self) -> &[RawFd] {
+        &self.fds
+    }
+
+    /// Reads every port without blocking into the gatherer; a port that fails counts as a bus
+    /// error (the legs on it then miss their frames and are held).
+    pub fn read(&mut self) {
+        for (b, p) in self.ports.iter_mut().enumerate() {
+            if p.read(&mut |e| self.legs.on_event(b, e)).is_err() {
+                self.legs.count(reject::BUS_ERROR);
+            }
+        }
+    }
+
+    /// Gathers the frames of state frame `frame` (arrived at `arrived_ns`) until all are in,
+    /// its gather time passes or `stopping()`; then fills them into `frame` and returns the
+    /// legs in fault, a bit each.
+    pub fn gather(
+        &mut self,
+        cycle: u64,
+        frame: &mut StateFrame,
+        arrived_ns: u64,
+        stopping: impl Fn() -> bool,
+    ) -> std::io::Result<u32> {
+        let end = arrived_ns + self.gather_ns;
+        loop {
+            self.read();
+            if !self.legs.waiting(frame.seq) || now_ns() >= end || stopping() {
+                break;
+            }
+            poll_until(&self.fds, end)?;
+        }
+        self.reopen_refused(cycle);
+        let faults = self.legs.fill(frame);
+        if self.status_poll > 0 && frame.seq.is_multiple_of(self.status_poll as u64) {
+            for p in &mut self.ports {
+                let _ = p.request_status();
+            }
+        }
+        Ok(faults)
+    }
+
+    /// Opens again an adapter that refused to open or refused a frame (closed, reset).
+    fn reopen_refused(&mut self, cycle: u64) {
+        let reopen = self.legs.take_reopen();
+        for (b, p) in self.ports.iter_mut().enumerate() {
+            if reopen & (1 << b) != 0 && cycle >= self.last_reopen[b] + REOPEN_CYCLES {
+                self.last_reopen[b] = cycle;
+                if self.reopens == 0 {
+                    tracing::warn!(
+                        bus = b,
+                        "the CAN adapter refused to open or refused a frame: opening it again"
+                    );
+                }
+                self.reopens += 1;
+                let _ = p.reopen();
+            }
+        }
+    }
+
+    /// Sends the valve commands of the CAN legs in `cmd` (`known`: the legs whose command is
+    /// in) on their buses; a frame a port refuses counts as a bus error.
+    pub fn send(&mut self, cmd: &CommandFrame, known: u32) {
+        let mut failed = 0;
+        let ports = &mut self.ports;
+        self.legs.commands(cmd, known, |bus, f| {
+            if ports[bus].send(f).is_err() {
+                failed += 1;
+            }
+        });
+        for _ in 0..failed {
+            self.legs.count(reject::BUS_ERROR);
+        }
+    }
+
+    /// Puts the link's counts into the state (`can_errors`) it is about to publish.
+    pub fn mark_state(&self, state: &mut RobotState, faults: u32) {
+        state.can_faults = faults;
+        state.can_errors = self.legs.errors().min(u32::MAX as u64) as u32;
+    }
+
+    /// Puts the link's frame and rejection counts into `stats`.
+    pub fn mark_stats(&self, stats: &mut IoStats) {
+        stats.can_frames = self.legs.frames();
+        stats.can_rejected = *self.legs.rejected();
+    }
+
+    /// Adapters opened again so far.
+    pub fn reopens(&self) -> u64 {
+        self.reopens
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,5 +603,111 @@ mod tests {
             ),
             (1, 2, 1, 1)
         );
+    }
+
+    /// The adapter's side of a pty by hand: what the host wrote to it so far.
+    fn adapter_reads(m: &std::os::fd::OwnedFd) -> String {
+        use std::io::Read;
+        std::thread::sleep(Duration::from_millis(20));
+        let mut f = std::fs::File::from(m.try_clone().unwrap());
+        let mut buf = [0u8; 4096];
+        let mut got = String::new();
+        while let Ok(n) = f.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            got.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+        got
+    }
+
+    fn adapter_writes(m: &std::os::fd::OwnedFd, bytes: &[u8]) {
+        use std::io::Write;
+        std::fs::File::from(m.try_clone().unwrap())
+            .write_all(bytes)
+            .unwrap();
+    }
+
+    /// An adapter that refuses a frame (BEL) is opened again (C, S8, O) on the next gather,
+    /// then not again within REOPEN_CYCLES, and again after them; each counted.
+    #[test]
+    fn a_refusing_adapter_is_opened_again_at_most_every_reopen_cycles() {
+        use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+        let (mut m, mut sl) = (0, 0);
+        // SAFETY: out-pointers to two ints; no name, termios or window size.
+        let r = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut sl,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(r, 0, "openpty");
+        // SAFETY: fresh descriptors this test owns.
+        let (m, sl) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(sl)) };
+        // SAFETY: fcntl on a valid descriptor; ttyname of a valid tty.
+        let name = unsafe {
+            let fl = libc::fcntl(m.as_raw_fd(), libc::F_GETFL);
+            libc::fcntl(m.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK);
+            std::ffi::CStr::from_ptr(libc::ttyname(sl.as_raw_fd()))
+                .to_string_lossy()
+                .into_owned()
+        };
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let cfg = CanConfig {
+            dbc: "robot.dbc".into(),
+            gather_us: 500,
+            lockstep_gather_ms: 1,
+            silent_after_cycles: 3,
+            status_poll_cycles: 0,
+            bus: vec![hexmesh_config::CanBusConfig {
+                name: "front".into(),
+                host: format!("slcan:{name}"),
+                robot: None,
+                legs: vec!["LF".into()],
+            }],
+        };
+        let map = RobotCan::load(&root.join("robot.dbc")).unwrap();
+        let robot = RobotModel::load(&root.join("robot.toml")).unwrap();
+        let mut link = CanLink::open(
+            &cfg,
+            map,
+            robot.cylinders,
+            ClockMode::Realtime,
+            Duration::from_secs(1),
+        )
+        .unwrap();
+        assert_eq!(link.mask(), 0b1);
+        let opening = "C\rS8\rO\r";
+        assert_eq!(adapter_reads(&m), opening);
+        adapter_writes(&m, b"\r\r\r");
+
+        // a command frame for LF; the adapter refuses it
+        let refuse_and_gather = |link: &mut CanLink, cycle: u64| {
+            link.send(&CommandFrame::default(), 0b1);
+            let sent = adapter_reads(&m);
+            assert!(sent.starts_with('t'), "a frame line: {sent:?}");
+            adapter_writes(&m, b"\x07");
+            link.gather(cycle, &mut state(cycle), now_ns(), || false)
+                .unwrap();
+            adapter_reads(&m)
+        };
+        assert_eq!(refuse_and_gather(&mut link, 200), opening);
+        assert_eq!(link.reopens(), 1);
+        adapter_writes(&m, b"\r\r\r");
+        assert_eq!(refuse_and_gather(&mut link, 200 + REOPEN_CYCLES - 1), "");
+        assert_eq!(link.reopens(), 1, "not again within REOPEN_CYCLES");
+        assert_eq!(refuse_and_gather(&mut link, 200 + REOPEN_CYCLES), opening);
+        assert_eq!(link.reopens(), 2);
+        let mut stats = IoStats::default();
+        link.mark_stats(&mut stats);
+        assert_eq!(
+            stats.can_rejected[reject::BUS_ERROR],
+            3,
+            "each refusal a bus error"
+        );
+        drop(sl);
     }
 }

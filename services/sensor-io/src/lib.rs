@@ -676,6 +676,61 @@ pub struct RunStats {
     pub steady: SteadyStats,
 }
 
+impl SensorIo {
+    /// The statistics file of the run so far, from its last counts `s` (with the CAN link's).
+    pub fn run_stats(&self, s: &IoStats) -> RunStats {
+        RunStats {
+            outages: self
+                .outages()
+                .iter()
+                .map(|o| OutageStats {
+                    leg: o.leg,
+                    first_cycle: o.first_cycle,
+                    cycles: o.cycles,
+                    wall_ms: o.wall_ns as f64 / 1e6,
+                })
+                .collect(),
+            outages_dropped: self.outages_dropped(),
+            robot_time_s: self.robot_time_span_ns() as f64 * 1e-9,
+            last_robot_seq: self.last_robot_seq(),
+            robot_missed_commands: self.robot_missed_commands(),
+            ..RunStats::from(s)
+        }
+    }
+
+    /// Logs what the frame of `cycle` changed in the link: a new session (held or resumed),
+    /// a robot stop reported or cleared. `sessions` and `stopped` are from before the frame.
+    pub fn log_link_changes(&self, cycle: &Cycle, sessions: u64, stopped: bool) {
+        if self.stats().sessions != sessions && cycle.new_session {
+            match cycle.hold {
+                Some(why) => tracing::warn!(
+                    session = cycle.session,
+                    robot_seq = cycle.frame.seq,
+                    cycle = cycle.cycle,
+                    ?why,
+                    "a new session: every leg held where it stands"
+                ),
+                None => tracing::warn!(
+                    session = cycle.session,
+                    robot_seq = cycle.frame.seq,
+                    cycle = cycle.cycle,
+                    "a new session after a link gap, the robot as it stood: the walk resumes"
+                ),
+            }
+        }
+        if self.robot_stopped() != stopped {
+            if self.robot_stopped() {
+                tracing::warn!(
+                    flags = cycle.frame.robot_flags,
+                    "robot reports a stop: every leg held"
+                );
+            } else {
+                tracing::warn!("robot stop cleared: every leg held where it stands");
+            }
+        }
+    }
+}
+
 impl From<&IoStats> for RunStats {
     fn from(s: &IoStats) -> Self {
         RunStats {
