@@ -267,15 +267,25 @@ fn add_new_services(
     }
 }
 
-fn main() -> Result<std::process::ExitCode> {
-    let args = Args::parse();
-    if args.view.is_some() && std::env::var_os("RUST_LOG").is_none() {
-        // the WebSocket server logs every message it could not send to a client that went
-        // away (hundreds of lines); the live view says itself when clients come and go
-        std::env::set_var("RUST_LOG", "info,foxglove=off");
-    }
-    // launched: the launch file names the run; attached: only the domain is known
-    let (node, shell, stop, meta, domain) = if args.attach {
+/// Where the recorder runs: started by the launcher (its shell: the launch file names the
+/// run), or attached to a domain (only the domain is known; SIGINT/SIGTERM stop it).
+enum Session {
+    Launched(Box<Shell>),
+    Attached {
+        node: Node<ipc::Service>,
+        stop: Arc<AtomicBool>,
+        domain: String,
+    },
+}
+
+impl Session {
+    fn open(args: &Args) -> Result<Self> {
+        if !args.attach {
+            return Ok(Session::Launched(Box::new(Shell::open(
+                &args.shell,
+                args.role(),
+            )?)));
+        }
         hexmesh_mesh::init_tracing();
         set_log_level(LogLevel::Error);
         let domain = args.shell.domain.clone().unwrap_or_default();
@@ -292,63 +302,124 @@ fn main() -> Result<std::process::ExitCode> {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("signal handler")?;
-        let meta = vec![
-            ("attached", "true".to_string()),
-            ("domain", domain.clone()),
-            ("version", env!("CARGO_PKG_VERSION").to_string()),
-        ];
-        (Some(node), None, Some(stop), meta, Some(domain))
-    } else {
-        let shell = Shell::open(&args.shell, args.role())?;
-        let l = &shell.launch;
-        let robot_text = std::fs::read_to_string(&l.robot_path).unwrap_or_default();
-        let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
-            .map(PathBuf::from)
-            .or(l.terrain_path.clone());
-        let terrain_text = terrain_path
-            .as_ref()
-            .and_then(|p| std::fs::read_to_string(p).ok())
-            .unwrap_or_default();
-        let meta = vec![
-            ("launch_file", l.path.display().to_string()),
-            ("launch", l.text.clone()),
-            ("robot", robot_text),
-            (
-                "terrain_file",
-                terrain_path.map_or(String::new(), |p| p.display().to_string()),
-            ),
-            ("terrain", terrain_text),
-            ("seed", shell.seed.to_string()),
-            ("clock", format!("{:?}", shell.clock).to_lowercase()),
-            ("version", env!("CARGO_PKG_VERSION").to_string()),
-        ];
-        (None, Some(shell), None, meta, None)
-    };
-    let node = node
-        .as_ref()
-        .or(shell.as_ref().map(|s| &s.node))
-        .expect("one of them");
-    let stopping = || {
-        stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
-            || shell.as_ref().is_some_and(|s| s.stopping())
-    };
-    let mut wanted = selected(&args, domain.as_deref())?;
+        Ok(Session::Attached { node, stop, domain })
+    }
+
+    fn node(&self) -> &Node<ipc::Service> {
+        match self {
+            Session::Launched(s) => &s.node,
+            Session::Attached { node, .. } => node,
+        }
+    }
+
+    fn stopping(&self) -> bool {
+        match self {
+            Session::Launched(s) => s.stopping(),
+            Session::Attached { stop, .. } => stop.load(Ordering::Relaxed),
+        }
+    }
+
+    /// The domain whose services are discovered (attached only).
+    fn domain(&self) -> Option<&str> {
+        match self {
+            Session::Launched(_) => None,
+            Session::Attached { domain, .. } => Some(domain),
+        }
+    }
+
+    /// The recording's metadata: the launch file, robot, terrain, seed and clock when
+    /// launched; the domain when attached.
+    fn meta(&self) -> Vec<(String, String)> {
+        let version = ("version", env!("CARGO_PKG_VERSION").to_string());
+        let meta = match self {
+            Session::Attached { domain, .. } => vec![
+                ("attached", "true".to_string()),
+                ("domain", domain.clone()),
+                version,
+            ],
+            Session::Launched(shell) => {
+                let l = &shell.launch;
+                let robot_text = std::fs::read_to_string(&l.robot_path).unwrap_or_default();
+                let terrain_path = std::env::var_os("HEXMESH_TERRAIN")
+                    .map(PathBuf::from)
+                    .or(l.terrain_path.clone());
+                let terrain_text = terrain_path
+                    .as_ref()
+                    .and_then(|p| std::fs::read_to_string(p).ok())
+                    .unwrap_or_default();
+                vec![
+                    ("launch_file", l.path.display().to_string()),
+                    ("launch", l.text.clone()),
+                    ("robot", robot_text),
+                    (
+                        "terrain_file",
+                        terrain_path.map_or(String::new(), |p| p.display().to_string()),
+                    ),
+                    ("terrain", terrain_text),
+                    ("seed", shell.seed.to_string()),
+                    ("clock", format!("{:?}", shell.clock).to_lowercase()),
+                    version,
+                ]
+            }
+        };
+        meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
+    }
+
+    /// The robot file of the 3D view's frames: the launch file's, else `--robot`.
+    fn robot(&self, args: &Args) -> Option<RobotModel> {
+        let path = match self {
+            Session::Launched(s) => s.launch.robot_path.clone(),
+            Session::Attached { .. } => args.robot.clone(),
+        };
+        RobotModel::load(&path)
+            .map_err(|e| tracing::warn!("no 3D frames and scene: {e}"))
+            .ok()
+    }
+
+    /// Lockstep puts robot time on the timeline (a launched recorder knows the clock).
+    fn clock(&self) -> Clock {
+        Clock::new(
+            matches!(self, Session::Launched(s) if s.clock == hexmesh_config::ClockMode::Lockstep),
+        )
+    }
+
+    fn ready(&self) {
+        if let Session::Launched(s) = self {
+            s.ready();
+        }
+    }
+
+    /// The run's counters: the launcher's statistics file, or stdout when attached.
+    fn report(&self, args: &Args, json: &RunStats) -> Result<()> {
+        match self {
+            Session::Launched(s) => s.write_stats(args.role(), json),
+            Session::Attached { .. } => {
+                println!("{}", serde_json::to_string(json)?);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The services to record or serve; attached, waits for them (a base station's recorder may
+/// start before the tunnel mirrors the mesh) up to the quiet period or the duration.
+fn wanted_services(args: &Args, session: &Session) -> Result<Vec<&'static str>> {
+    let mut wanted = selected(args, session.domain())?;
     if wanted.is_empty() && args.attach {
-        // a base station's recorder may start before the tunnel mirrors the mesh
         tracing::info!(
-            domain = domain.as_deref().unwrap_or(""),
+            domain = session.domain().unwrap_or(""),
             "waiting for the mesh's services"
         );
         let t = Instant::now();
         while wanted.is_empty()
-            && !stopping()
+            && !session.stopping()
             && (args.quiet_s == 0.0 || t.elapsed().as_secs_f64() < args.quiet_s)
             && args
                 .duration_s
                 .is_none_or(|d| t.elapsed().as_secs_f64() < d)
         {
             std::thread::sleep(std::time::Duration::from_millis(200));
-            wanted = selected(&args, domain.as_deref())?;
+            wanted = selected(args, session.domain())?;
         }
     }
     if wanted.is_empty() {
@@ -371,34 +442,13 @@ fn main() -> Result<std::process::ExitCode> {
             }
         );
     }
-    let specs = wanted
-        .iter()
-        .filter_map(|s| recording::spec_for(s))
-        .collect();
-    let mut taps = wanted
-        .iter()
-        .enumerate()
-        .map(|(i, s)| tap_for(node, s, i))
-        .collect::<Result<Vec<_>>>()?;
-    let robot_path = shell
-        .as_ref()
-        .map_or(args.robot.clone(), |s| s.launch.robot_path.clone());
-    let robot = match RobotModel::load(&robot_path) {
-        Ok(r) => Some(r),
-        Err(e) => {
-            tracing::warn!("no 3D frames and scene: {e}");
-            None
-        }
-    };
-    // lockstep: robot time on the timeline (a launched recorder knows the clock)
-    let clock = Clock::new(
-        shell
-            .as_ref()
-            .is_some_and(|s| s.clock == hexmesh_config::ClockMode::Lockstep),
-    );
-    let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
-    let meta = meta.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
-    let mut rec = match (&args.view, &args.output) {
+    Ok(wanted)
+}
+
+/// The live view on `--view`, else the recording `--output`.
+fn open_sink(args: &Args, session: &Session, specs: Vec<recording::TopicSpec>) -> Result<Sink> {
+    let (clock, robot) = (session.clock(), session.robot(args));
+    Ok(match (&args.view, &args.output) {
         (Some(bind), _) => {
             let v = LiveView::start(bind, specs, clock, robot, args.rate_hz)?;
             // the address a client connects to, on stdout for whoever started the view
@@ -406,82 +456,121 @@ fn main() -> Result<std::process::ExitCode> {
             tracing::info!(port = v.port(), rate_hz = args.rate_hz, "live view serving");
             Sink::Live(Box::new(v))
         }
-        (None, Some(out)) => Sink::File(Box::new(Recording::create(
-            out, meta, specs, clock, robot, rotation,
-        )?)),
+        (None, Some(out)) => {
+            let rotation = Rotation::new(args.rotate_s, args.rotate_mb);
+            Sink::File(Box::new(Recording::create(
+                out,
+                session.meta(),
+                specs,
+                clock,
+                robot,
+                rotation,
+            )?))
+        }
         (None, None) => unreachable!("clap requires one"),
-    };
-    if let Some(s) = &shell {
-        s.ready();
+    })
+}
+
+/// Passes until stopped, the duration or (attached) the quiet period; attached, services
+/// that appear are added every [`SCAN`].
+fn record(
+    args: &Args,
+    session: &Session,
+    rec: &mut Sink,
+    wanted: &mut Vec<&'static str>,
+    taps: &mut Vec<Box<dyn Tap>>,
+    t0: Instant,
+) -> Result<()> {
+    let node = session.node();
+    let mut wake = wake_listener(node);
+    if wake.is_none() {
+        tracing::info!("no estimator event in the domain: passes every 10 ms");
     }
+    let mut last_sample = Instant::now();
+    let mut last_scan = Instant::now();
+    while !session.stopping()
+        && args
+            .duration_s
+            .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
+    {
+        let pass = hexmesh_mesh::now_ns();
+        match &wake {
+            Some(l) => {
+                hexmesh_mesh::wait_until(l, pass + IDLE_NS);
+            }
+            None => {
+                hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
+            }
+        }
+        let pass = hexmesh_mesh::now_ns();
+        let mut got = 0;
+        for t in taps.iter_mut() {
+            got += t.poll(rec)?;
+        }
+        if got > 0 {
+            last_sample = Instant::now();
+        } else if args.attach
+            && args.quiet_s > 0.0
+            && last_sample.elapsed().as_secs_f64() >= args.quiet_s
+        {
+            tracing::info!(
+                quiet_s = args.quiet_s,
+                "the mesh published nothing for the quiet period (it ended): finalising"
+            );
+            break;
+        }
+        rec.end_pass()?;
+        if let Some(d) = session.domain() {
+            if last_scan.elapsed() >= SCAN {
+                last_scan = Instant::now();
+                add_new_services(args, d, node, rec, wanted, taps);
+                if wake.is_none() {
+                    wake = wake_listener(node);
+                }
+            }
+        }
+        if got > 0 {
+            hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
+        }
+    }
+    for t in taps.iter_mut() {
+        t.poll(rec)?;
+    }
+    Ok(())
+}
+
+fn main() -> Result<std::process::ExitCode> {
+    let args = Args::parse();
+    if args.view.is_some() && std::env::var_os("RUST_LOG").is_none() {
+        // the WebSocket server logs every message it could not send to a client that went
+        // away (hundreds of lines); the live view says itself when clients come and go
+        std::env::set_var("RUST_LOG", "info,foxglove=off");
+    }
+    let session = Session::open(&args)?;
+    let mut wanted = wanted_services(&args, &session)?;
+    let specs = wanted
+        .iter()
+        .filter_map(|s| recording::spec_for(s))
+        .collect();
+    let mut taps = wanted
+        .iter()
+        .enumerate()
+        .map(|(i, s)| tap_for(session.node(), s, i))
+        .collect::<Result<Vec<_>>>()?;
+    let mut rec = open_sink(&args, &session, specs)?;
+    session.ready();
     tracing::info!(
         topics = taps.len(),
         attach = args.attach,
         "recorder running"
     );
-    let mut wake = wake_listener(node);
-    if wake.is_none() {
-        tracing::info!("no estimator event in the domain: passes every 10 ms");
-    }
-    let t0 = Instant::now();
-    let mut last_sample = Instant::now();
-    let mut last_scan = Instant::now();
     // a write that fails (a full disk, a removed directory) ends the recording, not the mesh:
     // the failure is logged with its cause and reported (exit code 3: not restarted)
-    let mut run = |rec: &mut Sink| -> Result<()> {
-        while !stopping()
-            && args
-                .duration_s
-                .is_none_or(|d| t0.elapsed().as_secs_f64() < d)
-        {
-            let pass = hexmesh_mesh::now_ns();
-            match &wake {
-                Some(l) => {
-                    hexmesh_mesh::wait_until(l, pass + IDLE_NS);
-                }
-                None => {
-                    hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
-                }
-            }
-            let pass = hexmesh_mesh::now_ns();
-            let mut got = 0;
-            for t in taps.iter_mut() {
-                got += t.poll(rec)?;
-            }
-            if got > 0 {
-                last_sample = Instant::now();
-            } else if args.attach
-                && args.quiet_s > 0.0
-                && last_sample.elapsed().as_secs_f64() >= args.quiet_s
-            {
-                tracing::info!(
-                    quiet_s = args.quiet_s,
-                    "the mesh published nothing for the quiet period (it ended): finalising"
-                );
-                break;
-            }
-            rec.end_pass()?;
-            if let Some(d) = domain.as_deref() {
-                if last_scan.elapsed() >= SCAN {
-                    last_scan = Instant::now();
-                    add_new_services(&args, d, node, rec, &mut wanted, &mut taps);
-                    if wake.is_none() {
-                        wake = wake_listener(node);
-                    }
-                }
-            }
-            if got > 0 {
-                hexmesh_mesh::poll_until(&[], pass + BATCH_NS)?;
-            }
-        }
-        for t in taps.iter_mut() {
-            t.poll(rec)?;
-        }
-        Ok(())
-    };
-    let failure = run(&mut rec)
+    let t0 = Instant::now();
+    let failed = |e: anyhow::Error| (format!("{e:#}"), t0.elapsed().as_secs_f64());
+    let mut failure = record(&args, &session, &mut rec, &mut wanted, &mut taps, t0)
         .err()
-        .map(|e| (format!("{e:#}"), t0.elapsed().as_secs_f64()));
+        .map(failed);
     if let Some((cause, at_s)) = &failure {
         tracing::error!(at_s, "recording failed: {cause}; the mesh is not affected");
     }
@@ -492,11 +581,8 @@ fn main() -> Result<std::process::ExitCode> {
             (v.stats(), v.finish())
         }
     };
-    let mut failure = failure;
     if failure.is_none() {
-        if let Err(e) = done {
-            failure = Some((format!("{e:#}"), t0.elapsed().as_secs_f64()));
-        }
+        failure = done.err().map(failed);
     }
     // a failed file holds what its closed chunks hold: up to about 1 s before `failed_at_s`
     let json = RunStats {
@@ -504,12 +590,7 @@ fn main() -> Result<std::process::ExitCode> {
         failed: failure.as_ref().map(|f| f.0.clone()),
         failed_at_s: failure.as_ref().map(|f| f.1),
     };
-    if let Some(s) = &shell {
-        s.write_stats(args.role(), &json)?;
-    } else {
-        // attached: the counters on stdout, for whoever attached it
-        println!("{}", serde_json::to_string(&json)?);
-    }
+    session.report(&args, &json)?;
     // returned, not exited: the subscribers and the node are dropped on the way out, so that
     // no publisher of a lockstep mesh waits for this recorder's buffers any more
     Ok(if failure.is_some() {
