@@ -6,6 +6,15 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Written by `hexmesh launch --summary-json`; `hexmesh bench` reads it back.
+/// One restart: s after the launch, the process, why it ended, the delay before it started.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Restart {
+    pub at_s: f64,
+    pub process: String,
+    pub cause: String,
+    pub delay_s: f64,
+}
+
 #[derive(Debug, Default, Serialize, Deserialize)]
 #[serde(default)]
 pub struct Summary {
@@ -25,7 +34,7 @@ pub struct Summary {
     pub restarts: BTreeMap<String, u32>,
     pub total_restarts: u32,
     /// Every restart: s after the launch, process, cause (exit code or signal), delay.
-    pub restart_log: Vec<crate::launch::Restart>,
+    pub restart_log: Vec<Restart>,
     pub distance_m: f64,
     pub stood_up: bool,
     pub mean_height_m: f64,
@@ -126,6 +135,15 @@ impl InnerLoop {
     }
 }
 
+/// A loop's steady-state counts: cycles, own allocations, those inside iceoryx2's loan.
+fn steady(v: &SteadyStats) -> (u64, u64, u64) {
+    (
+        v.steady_cycles,
+        v.steady_allocations as u64,
+        v.steady_iceoryx2_loan_allocations as u64,
+    )
+}
+
 impl Summary {
     pub fn collect(
         dir: &Path,
@@ -151,71 +169,126 @@ impl Summary {
             s.total_restarts += r;
         }
         if let Some(p) = read_stats::<hexsim::stats::RunStats>(dir, "plant.json") {
-            s.clock = p.clock.clone();
-            s.cycles = p.cycles;
-            s.robot_s = p.robot_s;
-            s.deadline_misses = p.missed_commands;
-            s.plant_overruns = p.overruns;
-            s.distance_m = p.distance_m;
-            s.stood_up = p.stood_up;
-            s.mean_height_m = p.mean_height_m;
-            s.min_clearance_m = p.min_clearance_m;
-            s.max_tilt_deg = p.max_tilt_deg;
-            s.cpu_s.insert("plant".into(), p.cpu_s);
-            s.wakeups.insert("plant".into(), p.wakeups);
-            let l = &p.latency_ns;
-            for (k, v) in [
-                ("p50", l.p50),
-                ("p99", l.p99),
-                ("p999", l.p999),
-                ("max", l.max),
-            ] {
-                s.latency_us.insert(k.into(), v as f64 / 1000.0);
-            }
-            s.plant = Some(p);
+            s.add_plant(p);
         }
-        let steady = |v: &SteadyStats| {
-            (
-                v.steady_cycles,
-                v.steady_allocations as u64,
-                v.steady_iceoryx2_loan_allocations as u64,
-            )
-        };
         if let Some(v) = read_stats::<SteadyStats>(dir, "estimator.json") {
             s.steady_allocations.insert("estimator".into(), steady(&v));
         }
         s.planner = read_stats(dir, "planner.json");
         s.tunnel = read_stats(dir, "tunnel.json");
         if let Some(io) = read_stats::<sensor_io::RunStats>(dir, "sensor-io.json") {
-            s.steady_allocations
-                .insert("sensor-io".into(), steady(&io.steady));
-            s.held_per_leg = io.held.to_vec();
-            s.held_leg_cycles = s.held_per_leg.iter().sum();
-            s.gather_late_us = io.gather_late;
-            s.robot_link = RobotLink {
-                frames_answered: io.commands_sent,
-                answer_us: io.answer,
-                deadline_overruns: io.deadline_overruns,
-                seq_gaps: io.seq_gaps,
-                sessions: io.sessions,
-                robot_stop_cycles: io.robot_stop_cycles,
-                session_hold_cycles: io.session_hold_cycles,
-                robot_missed_commands: io.robot_missed_commands as u64,
-                last_robot_seq: io.last_robot_seq,
-            };
-            if s.plant.is_none() {
-                // a real robot, or a plant that died: cycles are the frames answered, misses
-                // the robot's own count, robot time from its frames
-                s.cycles = s.robot_link.frames_answered;
-                s.deadline_misses = s.robot_link.robot_missed_commands;
-                s.robot_s = io.robot_time_s;
-            }
-            s.can_frames = io.can_frames;
-            s.can_rejected = io.can_rejected;
-            s.rejected_datagrams = io.rejected;
-            s.outages = io.outages;
+            s.add_sensor_io(io);
         }
-        // leg workers: one file per process instance (a restarted worker writes its own)
+        // in name order: the sums over legs are then the same in every run
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .map(|rd| {
+                rd.flatten()
+                    .map(|e| e.file_name().to_string_lossy().to_string())
+                    .collect()
+            })
+            .unwrap_or_default();
+        names.sort();
+        s.add_waits(dir, &names);
+        s.add_leg_workers(dir, &names);
+        if let Some(r) = read_stats::<recorder::RunStats>(dir, "recorder.json") {
+            s.recording_failed = r.failed;
+            s.recording_failed_at_s = r.failed_at_s;
+            for (k, v) in r.stats.topics {
+                s.messages.insert(k, v.messages);
+                s.recorder_gaps += v.missing;
+            }
+        }
+        s
+    }
+
+    /// The plant's statistics: the run's clock, cycles, robot time and walk, its latency.
+    fn add_plant(&mut self, p: hexsim::stats::RunStats) {
+        let s = self;
+        s.clock = p.clock.clone();
+        s.cycles = p.cycles;
+        s.robot_s = p.robot_s;
+        s.deadline_misses = p.missed_commands;
+        s.plant_overruns = p.overruns;
+        s.distance_m = p.distance_m;
+        s.stood_up = p.stood_up;
+        s.mean_height_m = p.mean_height_m;
+        s.min_clearance_m = p.min_clearance_m;
+        s.max_tilt_deg = p.max_tilt_deg;
+        s.cpu_s.insert("plant".into(), p.cpu_s);
+        s.wakeups.insert("plant".into(), p.wakeups);
+        let l = &p.latency_ns;
+        for (k, v) in [
+            ("p50", l.p50),
+            ("p99", l.p99),
+            ("p999", l.p999),
+            ("max", l.max),
+        ] {
+            s.latency_us.insert(k.into(), v as f64 / 1000.0);
+        }
+        s.plant = Some(p);
+    }
+
+    /// sensor-io's statistics: the robot link, held legs, CAN and rejected frames; without a
+    /// plant, the run's cycles and robot time too.
+    fn add_sensor_io(&mut self, io: sensor_io::RunStats) {
+        let s = self;
+        s.steady_allocations
+            .insert("sensor-io".into(), steady(&io.steady));
+        s.held_per_leg = io.held.to_vec();
+        s.held_leg_cycles = s.held_per_leg.iter().sum();
+        s.gather_late_us = io.gather_late;
+        s.robot_link = RobotLink {
+            frames_answered: io.commands_sent,
+            answer_us: io.answer,
+            deadline_overruns: io.deadline_overruns,
+            seq_gaps: io.seq_gaps,
+            sessions: io.sessions,
+            robot_stop_cycles: io.robot_stop_cycles,
+            session_hold_cycles: io.session_hold_cycles,
+            robot_missed_commands: io.robot_missed_commands as u64,
+            last_robot_seq: io.last_robot_seq,
+        };
+        if s.plant.is_none() {
+            // a real robot, or a plant that died: cycles are the frames answered, misses
+            // the robot's own count, robot time from its frames
+            s.cycles = s.robot_link.frames_answered;
+            s.deadline_misses = s.robot_link.robot_missed_commands;
+            s.robot_s = io.robot_time_s;
+        }
+        s.can_frames = io.can_frames;
+        s.can_rejected = io.can_rejected;
+        s.rejected_datagrams = io.rejected;
+        s.outages = io.outages;
+    }
+
+    /// Every process's input waits (`waits-NODE-PID.json`), summed by node and input.
+    fn add_waits(&mut self, dir: &Path, names: &[String]) {
+        for name in names {
+            let Some(rest) = name
+                .strip_prefix(hexmesh_mesh::WAITS_PREFIX)
+                .and_then(|r| r.strip_suffix(".json"))
+            else {
+                continue;
+            };
+            // the node's name, without the instance's pid
+            let node = rest.rsplit_once('-').map_or(rest, |(n, _)| n);
+            let Some(m) = read_stats::<BTreeMap<String, hexmesh_mesh::WaitStats>>(dir, name) else {
+                continue;
+            };
+            for (input, w) in m {
+                self.waits
+                    .entry(format!("{node} {input}"))
+                    .or_default()
+                    .add(&w);
+                self.wait_timeouts += w.timed_out;
+                self.lost_wakeups += w.lost_wakeups;
+            }
+        }
+    }
+
+    /// The leg workers' statistics, one file per process instance (a restarted worker writes
+    /// its own): allocations, force tracking and the inner loop.
+    fn add_leg_workers(&mut self, dir: &Path, names: &[String]) {
         let mut sums = [(0.0f64, 0u64); 6];
         let mut inner = InnerLoop {
             bin_s: 5.0,
@@ -230,75 +303,36 @@ impl Summary {
                 *t += x / 6.0;
             }
         };
-        if let Ok(rd) = std::fs::read_dir(dir) {
-            // in name order: the sums over legs are then the same in every run
-            let mut names: Vec<String> = rd
-                .flatten()
-                .map(|e| e.file_name().to_string_lossy().to_string())
-                .collect();
-            names.sort();
-            for name in &names {
-                let Some(rest) = name
-                    .strip_prefix(hexmesh_mesh::WAITS_PREFIX)
-                    .and_then(|r| r.strip_suffix(".json"))
-                else {
-                    continue;
-                };
-                // the node's name, without the instance's pid
-                let node = rest.rsplit_once('-').map_or(rest, |(n, _)| n);
-                let Some(m) = read_stats::<BTreeMap<String, hexmesh_mesh::WaitStats>>(dir, name)
-                else {
-                    continue;
-                };
-                for (input, w) in m {
-                    s.waits
-                        .entry(format!("{node} {input}"))
-                        .or_default()
-                        .add(&w);
-                    s.wait_timeouts += w.timed_out;
-                    s.lost_wakeups += w.lost_wakeups;
-                }
-            }
-            for name in names {
-                let Some(rest) = name.strip_prefix("leg-ctrl-") else {
-                    continue;
-                };
-                let Some(leg) = rest.split('-').next().and_then(|l| l.parse::<usize>().ok()) else {
-                    continue;
-                };
-                if let (Some(v), true) = (read_stats::<leg_ctrl::RunStats>(dir, &name), leg < 6) {
-                    let e = s
-                        .steady_allocations
-                        .entry(format!("leg-ctrl-{leg}"))
-                        .or_default();
-                    let (c, a, x) = steady(&v.steady);
-                    *e = (e.0 + c, e.1 + a, e.2 + x);
-                    sums[leg].0 += v.leg.force_err_sq_sum;
-                    sums[leg].1 += v.leg.support_cycles;
-                    add(&mut inner.pd_mean, &v.leg.pd_mean);
-                    add(&mut inner.nn_mean, &v.leg.nn_mean);
-                    add(&mut inner.joint_err_rms, &v.leg.joint_err_rms);
-                }
+        for name in names {
+            let Some(rest) = name.strip_prefix("leg-ctrl-") else {
+                continue;
+            };
+            let Some(leg) = rest.split('-').next().and_then(|l| l.parse::<usize>().ok()) else {
+                continue;
+            };
+            if let (Some(v), true) = (read_stats::<leg_ctrl::RunStats>(dir, name), leg < 6) {
+                let e = self
+                    .steady_allocations
+                    .entry(format!("leg-ctrl-{leg}"))
+                    .or_default();
+                let (c, a, x) = steady(&v.steady);
+                *e = (e.0 + c, e.1 + a, e.2 + x);
+                sums[leg].0 += v.leg.force_err_sq_sum;
+                sums[leg].1 += v.leg.support_cycles;
+                add(&mut inner.pd_mean, &v.leg.pd_mean);
+                add(&mut inner.nn_mean, &v.leg.nn_mean);
+                add(&mut inner.joint_err_rms, &v.leg.joint_err_rms);
             }
         }
-        s.force_rms_per_leg = sums
+        self.force_rms_per_leg = sums
             .iter()
             .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
             .collect();
         let (e, n) = sums.iter().fold((0.0, 0u64), |a, b| (a.0 + b.0, a.1 + b.1));
-        s.force_rms = if n > 0 { (e / n as f64).sqrt() } else { 0.0 };
+        self.force_rms = if n > 0 { (e / n as f64).sqrt() } else { 0.0 };
         if inner.span().is_some() {
-            s.inner_loop = Some(inner);
+            self.inner_loop = Some(inner);
         }
-        if let Some(r) = read_stats::<recorder::RunStats>(dir, "recorder.json") {
-            s.recording_failed = r.failed;
-            s.recording_failed_at_s = r.failed_at_s;
-            for (k, v) in r.stats.topics {
-                s.messages.insert(k, v.messages);
-                s.recorder_gaps += v.missing;
-            }
-        }
-        s
     }
 
     /// The energy per step and cost of transport of the plant's last stride, for the robot and
@@ -329,6 +363,15 @@ impl Summary {
             o.push_str(&l);
             o.push('\n');
         };
+        self.human_link(&mut line);
+        self.human_robot(&mut line);
+        self.human_control(&mut line);
+        self.human_run(&mut line);
+        o
+    }
+
+    /// The summary's first lines: how the run ended, the cycles, the robot link and its faults.
+    fn human_link(&self, line: &mut impl FnMut(String)) {
         line("── hexmesh run summary ──".into());
         line(format!(
             "ended:            {} after {:.1} s wall, {:.1} s robot time ({})",
@@ -440,6 +483,10 @@ impl Summary {
                 }
             ));
         }
+    }
+
+    /// Restarts, the robot's walk and the plant's figures.
+    fn human_robot(&self, line: &mut impl FnMut(String)) {
         let r: Vec<String> = self
             .restarts
             .iter()
@@ -513,6 +560,10 @@ impl Summary {
                 ));
             }
         }
+    }
+
+    /// The planner, the force tracking, the inner loop, latency and wake-ups.
+    fn human_control(&self, line: &mut impl FnMut(String)) {
         let per: Vec<String> = self
             .force_rms_per_leg
             .iter()
@@ -572,6 +623,10 @@ impl Summary {
                 top.join(", ")
             ));
         }
+    }
+
+    /// The recording and the control loops' allocations.
+    fn human_run(&self, line: &mut impl FnMut(String)) {
         match &self.recording {
             Some(p) => {
                 let total: u64 = self.messages.values().sum();
@@ -607,6 +662,5 @@ impl Summary {
                 self.leftover_shm.join(" ")
             ));
         }
-        o
     }
 }

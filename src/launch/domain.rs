@@ -161,6 +161,20 @@ pub(crate) struct UdpSockets {
     pub(crate) moved: Option<(u16, u16)>,
 }
 
+impl UdpSockets {
+    /// Hands each socket to its process, by binary: sensor-io takes `sensor_io.bind`, the
+    /// plant `plant.bind`.
+    pub(crate) fn hand_to(&self, procs: &mut [Proc]) {
+        for p in procs {
+            p.udp_fd = match p.cfg.binary.get_ref().as_str() {
+                "sensor-io" => Some(self.sensor_io.as_raw_fd()),
+                "hexsim" => self.plant.as_ref().map(|s| s.as_raw_fd()),
+                _ => None,
+            };
+        }
+    }
+}
+
 /// Binds the run's robot link. A real robot's address stays as configured: sensor-io's in
 /// use is refused (exit code 2). The simulated robot's two ports are the run's own: when
 /// another mesh holds them, the run takes two free ones and says so.

@@ -15,7 +15,7 @@ pub use domain::{create_services, leftover_shm, DomainLock};
 use domain::{lock_global_mgmt, udp_sockets};
 use logs::{LogForwarder, LOG_TX};
 use std::os::fd::AsRawFd;
-pub use supervise::{allowed_cpus, die_with_parent, resolve, Restart};
+pub use supervise::{allowed_cpus, die_with_parent, resolve};
 use supervise::{spawn, stop_all, supervise, wait_ready, Proc};
 
 use crate::summary::Summary;
@@ -295,6 +295,117 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         return Ok(0);
     }
     let launch = Launch::load_with(&args.file, &args.set).map_err(bad)?;
+    let terrain = check_files(&args, &launch)?;
+    let name = args.file.display().to_string();
+    let launch_dir = launch_dir(&args.file);
+    build_named_binaries(&launch)?;
+    let mut procs = processes(&launch, &name, &launch_dir)?;
+    if let Some(bind) = &args.foxglove {
+        procs.insert(0, view_process(bind, &launch_dir, &launch.file.mesh.cpus)?);
+    }
+    if args.check {
+        println!("{name}: ok ({} processes)", procs.len());
+        return Ok(0);
+    }
+    let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
+    let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
+    // one mesh per domain, refused before anything of it is created
+    let _domain_lock = DomainLock::acquire(&domain)?;
+    let link = udp_sockets(&launch)?;
+    link.hand_to(&mut procs);
+    let record = record_path(&args, &launch);
+    if record.is_none() {
+        procs.retain(|p| !p.cfg.records);
+    }
+    let run_dir = std::env::temp_dir().join(format!(
+        "hexmesh-run-{}-{}",
+        std::process::id(),
+        utc_stamp()
+    ));
+    std::fs::create_dir_all(&run_dir)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+
+    let (node, services) = open_domain(&domain, &launch, clock)?;
+
+    let log_forwarder = LogForwarder::start(&domain, &launch.file.services, clock)?;
+    let env = child_env(
+        &args,
+        clock,
+        seed,
+        &domain,
+        &run_dir,
+        duration,
+        link.moved,
+        terrain.as_deref(),
+    )?;
+    // held for the run: the kernel drops the latency request when the file is closed
+    let _wakeup_latency = precise_wakeups(&launch, clock);
+    let started = Instant::now();
+    tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
+
+    let outcome = procs
+        .iter_mut()
+        .try_for_each(|p| spawn(p, &env, record.as_deref()).and_then(|()| wait_ready(p, &stop)));
+    // a run that cannot end by itself is cut at five times its duration and a minute
+    let wall_cap = (duration > 0.0).then(|| Duration::from_secs_f64(duration * 5.0 + 60.0));
+    let has_end = procs.iter().any(|p| p.cfg.ends_run);
+    let mut reason = "stopped";
+    let mut restart_log = Vec::new();
+    let mut notify = systemd::Notify::from_env();
+    if outcome.is_ok() {
+        notify.ready(procs.len());
+        reason = supervise(
+            &mut procs,
+            &env,
+            record.as_deref(),
+            &stop,
+            duration,
+            has_end,
+            wall_cap,
+            started,
+            &mut restart_log,
+            &mut notify,
+        );
+    }
+    notify.stopping(reason);
+    let stopped = stop_mesh(&mut procs, &launch, log_forwarder, node, services, &domain);
+    let wall_s = started.elapsed().as_secs_f64();
+    let mut summary = Summary::collect(
+        &run_dir,
+        record.as_deref(),
+        &stopped.restarts,
+        wall_s,
+        reason,
+        stopped.cleaned,
+        stopped.leftover,
+    );
+    summary.add_stride_energy(&launch);
+    summary.add_cpu(stopped.cpu);
+    summary.wakeups.extend(stopped.woken);
+    summary.restart_log = restart_log;
+    // a closed stdout (the caller went away) must not turn a clean stop into a panic
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.human().as_bytes());
+    if let Some(p) = &args.summary_json {
+        std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    outcome?;
+    // a run cut short by a failure is not a success, even though everything stopped cleanly
+    Ok(if matches!(reason, RUN_FAILED | WALL_CAP) {
+        1
+    } else if summary.recording_failed.is_some() {
+        PERMANENT_FAILURE
+    } else {
+        0
+    })
+}
+
+/// The files a launch file names, each parsed before anything starts (a bad one is refused
+/// with its own error, exit code 2); the plant's terrain, `--terrain` or the file's.
+fn check_files(args: &LaunchArgs, launch: &Launch) -> Result<Option<PathBuf>> {
     RobotModel::load(&launch.robot_path).map_err(bad)?;
     if let Some(d) = &launch.dbc_path {
         hexmesh_can::robot::RobotCan::load(d).map_err(|e| BadConfig(e.to_string()))?;
@@ -313,23 +424,28 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
         }
         hexsim::terrain::Terrain::load(t).map_err(bad)?;
     }
-    let name = args.file.display().to_string();
-    let launch_dir = args
-        .file
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
+    Ok(terrain)
+}
+
+/// The launch file's directory, where its binaries are looked for first.
+fn launch_dir(file: &Path) -> PathBuf {
+    let launch_dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
     let launch_dir = if launch_dir.as_os_str().is_empty() {
         PathBuf::from(".")
     } else {
         launch_dir
     };
-    build_named_binaries(&launch)?;
+    launch_dir
+}
+
+/// Every instance of every `[[process]]`, its binary found and its cpus checked against the
+/// ones this machine allows.
+fn processes(launch: &Launch, name: &str, launch_dir: &Path) -> Result<Vec<Proc>> {
     let mut procs = Vec::new();
     for p in &launch.file.process {
-        let Some(exe) = resolve(p.binary.get_ref(), &launch_dir) else {
+        let Some(exe) = resolve(p.binary.get_ref(), launch_dir) else {
             let e = ConfigError::at(
-                &name,
+                name,
                 &launch.text,
                 p.binary.span().start,
                 "process.binary",
@@ -346,7 +462,7 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             let cpus = p.cpus_of(i, &launch.file.mesh.cpus);
             if let Some(c) = cpus.iter().find(|c| !allowed.contains(c)) {
                 let e = ConfigError::at(
-                    &name,
+                    name,
                     &launch.text,
                     p.name.span().start,
                     if p.cpus.is_empty() {
@@ -374,46 +490,60 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
             ));
         }
     }
-    if let Some(bind) = &args.foxglove {
-        procs.insert(0, view_process(bind, &launch_dir, &launch.file.mesh.cpus)?);
-    }
-    if args.check {
-        println!("{name}: ok ({} processes)", procs.len());
-        return Ok(0);
-    }
-    let (clock, seed, domain) = launch.resolve(args.clock, args.seed, args.domain.as_deref());
-    let duration = args.duration.unwrap_or(launch.file.mesh.duration_s);
-    // one mesh per domain, refused before anything of it is created
-    let _domain_lock = DomainLock::acquire(&domain)?;
-    let link = udp_sockets(&launch)?;
-    for p in procs.iter_mut() {
-        // by binary: sensor-io takes `sensor_io.bind`, the plant `plant.bind`
-        p.udp_fd = match p.cfg.binary.get_ref().as_str() {
-            "sensor-io" => Some(link.sensor_io.as_raw_fd()),
-            "hexsim" => link.plant.as_ref().map(|s| s.as_raw_fd()),
-            _ => None,
-        };
-    }
-    let record = record_path(&args, &launch);
-    if record.is_none() {
-        procs.retain(|p| !p.cfg.records);
-    }
-    let run_dir = std::env::temp_dir().join(format!(
-        "hexmesh-run-{}-{}",
-        std::process::id(),
-        utc_stamp()
-    ));
-    std::fs::create_dir_all(&run_dir)?;
+    Ok(procs)
+}
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))?;
+/// The environment every process of the run gets: the launch file, clock, seed, domain, run
+/// directory, duration and overrides; the plant's moved ports and the terrain when set.
+#[allow(clippy::too_many_arguments)]
+fn child_env(
+    args: &LaunchArgs,
+    clock: ClockMode,
+    seed: u64,
+    domain: &str,
+    run_dir: &Path,
+    duration: f64,
+    moved: Option<(u16, u16)>,
+    terrain: Option<&Path>,
+) -> Result<Vec<(&'static str, String)>> {
+    let abs_launch = std::fs::canonicalize(&args.file)?;
+    let env: Vec<(&str, String)> = vec![
+        ("HEXMESH_LAUNCH", abs_launch.display().to_string()),
+        ("HEXMESH_CLOCK", format!("{clock:?}").to_lowercase()),
+        ("HEXMESH_SEED", seed.to_string()),
+        ("HEXMESH_DOMAIN", domain.to_string()),
+        ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
+        ("HEXMESH_DURATION_S", duration.to_string()),
+        (
+            hexmesh_config::overrides::ENV,
+            hexmesh_config::overrides::to_env(&args.set),
+        ),
+    ];
+    let mut env = env;
+    if let Some((plant, io)) = moved {
+        env.push(("HEXMESH_SIM_PORTS", format!("{plant},{io}")));
+    }
+    if let Some(t) = terrain {
+        env.push((
+            "HEXMESH_TERRAIN",
+            std::fs::canonicalize(t)?.display().to_string(),
+        ));
+    }
+    Ok(env)
+}
 
+/// The launcher's node in `domain` (dead nodes of an earlier run cleaned) and the mesh's
+/// services, created with the launch file's capacities before any process starts.
+fn open_domain(
+    domain: &str,
+    launch: &Launch,
+    clock: ClockMode,
+) -> Result<(Node<ipc::Service>, domain::Services)> {
     set_log_level(LogLevel::Error);
-    let iox = domain_config(&domain)?;
+    let iox = domain_config(domain)?;
     let node = hexmesh_mesh::create_node("hexmesh-launcher", &iox)
         .context("creating the launcher's iceoryx2 node")?;
-    let locked = lock_global_mgmt(&domain);
+    let locked = lock_global_mgmt(domain);
     if locked > 0 {
         tracing::debug!(
             files = locked,
@@ -424,116 +554,62 @@ pub fn run(args: LaunchArgs) -> Result<i32> {
     if cleaned.cleanups > 0 {
         tracing::info!(nodes = cleaned.cleanups, "cleaned dead iceoryx2 nodes");
     }
-    let services =
-        create_services(&node, &launch, clock).context("creating the mesh's services")?;
+    let services = create_services(&node, launch, clock).context("creating the mesh's services")?;
 
-    let log_forwarder = LogForwarder::start(&domain, &launch.file.services, clock)?;
-    let abs_launch = std::fs::canonicalize(&args.file)?;
-    let env: Vec<(&str, String)> = vec![
-        ("HEXMESH_LAUNCH", abs_launch.display().to_string()),
-        ("HEXMESH_CLOCK", format!("{clock:?}").to_lowercase()),
-        ("HEXMESH_SEED", seed.to_string()),
-        ("HEXMESH_DOMAIN", domain.clone()),
-        ("HEXMESH_RUN_DIR", run_dir.display().to_string()),
-        ("HEXMESH_DURATION_S", duration.to_string()),
-        (
-            hexmesh_config::overrides::ENV,
-            hexmesh_config::overrides::to_env(&args.set),
-        ),
-    ];
-    let mut env = env;
-    if let Some((plant, io)) = link.moved {
-        env.push(("HEXMESH_SIM_PORTS", format!("{plant},{io}")));
-    }
-    if let Some(t) = &terrain {
-        env.push((
-            "HEXMESH_TERRAIN",
-            std::fs::canonicalize(t)?.display().to_string(),
-        ));
-    }
-    // children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time
-    // SAFETY: prctl with integer arguments.
-    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
-    // held for the run: the kernel drops the request when the file is closed
-    let _wakeup_latency = launch
-        .file
-        .mesh
-        .cpu_wakeup_latency_us
-        .filter(|_| clock == ClockMode::Realtime)
-        .and_then(cpu_wakeup_latency);
-    let started = Instant::now();
-    tracing::info!(file = %name, ?clock, seed, duration, processes = procs.len(), "launching");
+    Ok((node, services))
+}
 
-    let outcome = procs
-        .iter_mut()
-        .try_for_each(|p| spawn(p, &env, record.as_deref()).and_then(|()| wait_ready(p, &stop)));
-    let wall_cap = if duration > 0.0 {
-        Some(Duration::from_secs_f64(duration * 5.0 + 60.0))
-    } else {
-        None
-    };
-    let has_end = procs.iter().any(|p| p.cfg.ends_run);
-    let mut reason = "stopped";
-    let mut restart_log = Vec::new();
-    let mut notify = systemd::Notify::from_env();
-    if outcome.is_ok() {
-        notify.ready(procs.len());
-        reason = supervise(
-            &mut procs,
-            &env,
-            record.as_deref(),
-            &stop,
-            duration,
-            has_end,
-            wall_cap,
-            started,
-            &mut restart_log,
-            &mut notify,
-        );
-    }
-    notify.stopping(reason);
-    let mut cpu = cpu_times(&procs);
-    let woken = wakeups(&procs);
+/// What the summary needs of a stopped mesh.
+struct Stopped {
+    cpu: std::collections::BTreeMap<String, f64>,
+    woken: std::collections::BTreeMap<String, u64>,
+    restarts: Vec<(String, u32)>,
+    cleaned: u64,
+    leftover: Vec<String>,
+}
+
+/// Stops every process (their CPU time and wake-ups taken first), the log forwarder and the
+/// launcher's node, and removes the mesh's shared memory.
+fn stop_mesh(
+    procs: &mut [Proc],
+    launch: &Launch,
+    log_forwarder: LogForwarder,
+    node: Node<ipc::Service>,
+    services: domain::Services,
+    domain: &str,
+) -> Stopped {
+    let mut cpu = cpu_times(procs);
+    let woken = wakeups(procs);
     stop_all(
-        &mut procs,
+        procs,
         Duration::from_secs_f64(launch.file.mesh.stop_timeout_s),
     );
     cpu.insert("hexmesh launcher".into(), self_cpu());
-    let restarts: Vec<(String, u32)> = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
+    let restarts = procs.iter().map(|p| (p.name.clone(), p.restarts)).collect();
     log_forwarder.stop();
     let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(500));
     drop(services);
     drop(node);
     // the leg workers' command counter (hexmesh_mesh::gather) goes with the mesh
-    hexmesh_mesh::Gather::remove(&domain);
-    let leftover = leftover_shm(&domain);
-    let wall_s = started.elapsed().as_secs_f64();
-    let mut summary = Summary::collect(
-        &run_dir,
-        record.as_deref(),
-        &restarts,
-        wall_s,
-        reason,
-        cleaned.cleanups,
-        leftover,
-    );
-    summary.add_stride_energy(&launch);
-    summary.add_cpu(cpu);
-    summary.wakeups.extend(woken);
-    summary.restart_log = restart_log;
-    // a closed stdout (the caller went away) must not turn a clean stop into a panic
-    let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.human().as_bytes());
-    if let Some(p) = &args.summary_json {
-        std::fs::write(p, serde_json::to_vec_pretty(&summary)?)?;
+    hexmesh_mesh::Gather::remove(domain);
+    Stopped {
+        cpu,
+        woken,
+        restarts,
+        cleaned: cleaned.cleanups,
+        leftover: leftover_shm(domain),
     }
-    let _ = std::fs::remove_dir_all(&run_dir);
-    outcome?;
-    // a run cut short by a failure is not a success, even though everything stopped cleanly
-    Ok(if matches!(reason, RUN_FAILED | WALL_CAP) {
-        1
-    } else if summary.recording_failed.is_some() {
-        PERMANENT_FAILURE
-    } else {
-        0
-    })
+}
+
+/// Children inherit the timer slack: 1 ns instead of 50 us keeps wake-ups on time. Realtime,
+/// `mesh.cpu_wakeup_latency_us` is asked of the kernel too, for as long as the file is held.
+fn precise_wakeups(launch: &Launch, clock: ClockMode) -> Option<std::fs::File> {
+    // SAFETY: prctl with integer arguments.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
+    launch
+        .file
+        .mesh
+        .cpu_wakeup_latency_us
+        .filter(|_| clock == ClockMode::Realtime)
+        .and_then(cpu_wakeup_latency)
 }

@@ -3,6 +3,7 @@
 //! a window (systemd's RestartSec, RestartSteps, StartLimitBurst), and the staged stop.
 
 use super::*;
+use crate::summary::Restart;
 
 /// One process to run (an instance of a `[[process]]`).
 pub(crate) struct Proc {
@@ -50,15 +51,6 @@ impl Proc {
             udp_fd: None,
         }
     }
-}
-
-/// One restart: s after the launch, the process, why it ended, the delay before it started.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct Restart {
-    pub at_s: f64,
-    pub process: String,
-    pub cause: String,
-    pub delay_s: f64,
 }
 
 /// The child gets SIGTERM when this process dies, even by SIGKILL; one whose parent died
