@@ -615,6 +615,62 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         print_plant(&steps, &plant, &pinned);
         return Ok(0);
     }
+    let m = measure_mesh(&a, &progress)?;
+    print_latencies(&m);
+    print_cpu(&m);
+    let ratios = ratios(&m);
+    let rate_rows = rate_rows(&m.rates);
+    let MeshRuns {
+        udp,
+        iox,
+        rt,
+        rt_bytes,
+        ls,
+        sim,
+        sim_bare,
+        stalled,
+        peers,
+        ..
+    } = m;
+    if !peers.is_empty() {
+        print_peers(&peers);
+    }
+    print_steps(&steps);
+    print_plant(&steps, &plant, &pinned);
+    println!(
+        "\nrecording: {:.2} MB per s of robot time (zstd MCAP, protobuf messages)",
+        rt_bytes as f64 / rt.robot_s / 1e6
+    );
+    if let Some(p) = &a.json {
+        let steps: Vec<Value> = steps
+            .iter()
+            .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
+            .collect();
+        let plant: BTreeMap<String, PlantStats> = plant.into_iter().collect();
+        let pinned: BTreeMap<String, PlantStats> = pinned.into_iter().collect();
+        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned, "in_process": sim, "in_process_unrecorded": sim_bare, "by_rate": rate_rows, "peers": peers, "ratios": ratios });
+        std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
+    }
+    Ok(0)
+}
+
+/// The mesh's runs of `hexmesh bench`, each a stage of `progress`.
+struct MeshRuns {
+    udp: Value,
+    iox: Value,
+    rt: Summary,
+    rt_bytes: u64,
+    ls: Summary,
+    sim: Summary,
+    sim_bare: Summary,
+    stalled: Summary,
+    peers: Vec<Value>,
+    rates: Vec<(u32, Summary)>,
+}
+
+/// The ping-pong floors, the mesh in realtime, lockstep and one process, with a stalled
+/// worker, the peers and each rate.
+fn measure_mesh(a: &BenchArgs, progress: &crate::progress::Progress) -> Result<MeshRuns> {
     println!(
         "ping-pong floor, {} round trips each at 1 kHz ...",
         a.rounds
@@ -624,21 +680,21 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     let iox = iox2_pingpong(a.rounds)?;
     progress.tick();
     println!("mesh in realtime for {} s ...", a.duration);
-    let (rt, rt_bytes) = mesh_run(&a, "realtime")?;
+    let (rt, rt_bytes) = mesh_run(a, "realtime")?;
     progress.tick();
     println!("mesh in lockstep for {} s of robot time ...", a.duration);
-    let (ls, _) = mesh_run(&a, "lockstep")?;
+    let (ls, _) = mesh_run(a, "lockstep")?;
     progress.tick();
     println!("the same in one process (hexmesh sim), with and without the recording ...");
-    let sim = sim_run(&a, true)?;
+    let sim = sim_run(a, true)?;
     progress.tick();
-    let sim_bare = sim_run(&a, false)?;
+    let sim_bare = sim_run(a, false)?;
     progress.tick();
     println!(
         "mesh in realtime for {} s, leg worker 2 stopped for 40 % of it ...",
         a.duration
     );
-    let stalled = mesh_run_stalled(&a)?;
+    let stalled = mesh_run_stalled(a)?;
     progress.tick();
     let peers = if a.peers {
         let p = peers_run(a.duration)?;
@@ -653,10 +709,37 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             "mesh in realtime at {hz} Hz for {} s, no recorder ...",
             a.duration
         );
-        rates.push((hz, rate_run(&a, hz)?));
+        rates.push((hz, rate_run(a, hz)?));
         progress.tick();
     }
 
+    Ok(MeshRuns {
+        udp,
+        iox,
+        rt,
+        rt_bytes,
+        ls,
+        sim,
+        sim_bare,
+        stalled,
+        peers,
+        rates,
+    })
+}
+
+/// Round trips against the floors; realtime's misses; the stalled worker; lockstep and the
+/// one process against real time.
+fn print_latencies(m: &MeshRuns) {
+    let MeshRuns {
+        udp,
+        iox,
+        rt,
+        ls,
+        sim,
+        sim_bare,
+        stalled,
+        ..
+    } = m;
     let row = |name: &str, v: &Value| {
         let g = |k: &str| v[k].as_f64().unwrap_or(0.0);
         println!(
@@ -668,11 +751,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         );
     };
     println!("\nround trip, us                         p50      p99    p99.9      max");
-    row("UDP ping-pong, 2 processes", &udp);
-    row("iceoryx2 event ping-pong, 2 proc.", &iox);
+    row("UDP ping-pong, 2 processes", udp);
+    row("iceoryx2 event ping-pong, 2 proc.", iox);
     row(
         "mesh loop, realtime (plant->plant)",
-        &serde_json::to_value(&rt.latency_us)?,
+        &serde_json::to_value(&rt.latency_us).unwrap_or_default(),
     );
     let cycles = rt.cycles;
     println!(
@@ -699,15 +782,21 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         ls.cycles,
         ls.wall_s,
         ls_rate,
-        x(&ls),
+        x(ls),
         ls.deadline_misses
     );
     let isolation = ls.wall_s / sim.wall_s;
     println!(
         "one process: {:.1}x real time recorded, {:.1}x without the recording; the mesh in lockstep takes {isolation:.1}x the one process's wall time (isolation overhead)",
-        x(&sim),
-        x(&sim_bare)
+        x(sim),
+        x(sim_bare)
     );
+}
+
+/// The processes' CPU time per second of robot time, realtime and lockstep, and their
+/// wake-ups per cycle.
+fn print_cpu(m: &MeshRuns) {
+    let MeshRuns { rt, ls, sim, .. } = m;
     println!("\nCPU time per second of robot time (ms/s):      realtime   lockstep   realtime wake-ups per cycle");
     let per =
         |v: &Summary, n: &str| v.cpu_s.get(n).copied().unwrap_or(f64::NAN) / v.robot_s * 1000.0;
@@ -719,8 +808,8 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     for n in rt.cpu_s.keys() {
         println!(
             "  {n:<44} {:>8.1} {:>10.1} {:>10.2}",
-            per(&rt, n),
-            per(&ls, n),
+            per(rt, n),
+            per(ls, n),
             woken(n)
         );
     }
@@ -735,16 +824,45 @@ pub fn run(a: BenchArgs) -> Result<i32> {
     println!(
         "  {:<44} {:>8.1} {:>10.1} {:>10.2}",
         "all",
-        total(&rt),
-        total(&ls),
+        total(rt),
+        total(ls),
         mesh_wakeups
     );
     println!(
         "  {:<44} {:>8} {:>10.1}",
         "one process (hexmesh sim), recorded",
         "",
-        total(&sim)
+        total(sim)
     );
+}
+
+fn cpu_ms_per_robot_s(v: &Summary) -> f64 {
+    v.cpu_s.values().sum::<f64>() / v.robot_s * 1000.0
+}
+
+fn realtime_wakeups_per_cycle(rt: &Summary) -> f64 {
+    rt.wakeups
+        .iter()
+        .filter(|(n, _)| !n.contains("launcher"))
+        .map(|(_, w)| *w)
+        .sum::<u64>() as f64
+        / rt.cycles.max(1) as f64
+}
+
+/// The figures against their floors (the JSON's `ratios`), the first ones printed.
+fn ratios(m: &MeshRuns) -> Value {
+    let MeshRuns {
+        udp,
+        rt,
+        ls,
+        sim,
+        sim_bare,
+        ..
+    } = m;
+    let x = |v: &Summary| v.robot_s / v.wall_s;
+    let total = cpu_ms_per_robot_s;
+    let isolation = ls.wall_s / sim.wall_s;
+    let mesh_wakeups = realtime_wakeups_per_cycle(rt);
     let no_rec = |v: &Summary| {
         v.cpu_s
             .iter()
@@ -760,11 +878,11 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         "loop_p50_over_udp_p50": loop_us("p50") / udp_p50,
         "loop_p99_over_udp_p50": loop_us("p99") / udp_p50,
         "loop_p99_over_udp_p99": loop_us("p99") / udp["p99"].as_f64().unwrap_or(f64::NAN),
-        "realtime_cpu_ms_per_robot_s": total(&rt),
-        "realtime_cpu_ms_per_robot_s_without_recorder": no_rec(&rt),
-        "lockstep_x_realtime": x(&ls),
-        "in_process_x_realtime_recorded": x(&sim),
-        "in_process_x_realtime": x(&sim_bare),
+        "realtime_cpu_ms_per_robot_s": total(rt),
+        "realtime_cpu_ms_per_robot_s_without_recorder": no_rec(rt),
+        "lockstep_x_realtime": x(ls),
+        "in_process_x_realtime_recorded": x(sim),
+        "in_process_x_realtime": x(sim_bare),
         "isolation_overhead": isolation,
         "realtime_wakeups_per_cycle": mesh_wakeups,
         "realtime_wakeups_per_cycle_by_process": rt.wakeups.iter().map(|(n, w)| (n.clone(), *w as f64 / rt.cycles.max(1) as f64)).collect::<BTreeMap<_, _>>(),
@@ -773,8 +891,13 @@ pub fn run(a: BenchArgs) -> Result<i32> {
         "\nratios: loop p50 {:.1}x and p99 {:.1}x the UDP ping-pong's p50; realtime CPU without the recorder {:.0} ms per robot-s",
         ratios["loop_p50_over_udp_p50"].as_f64().unwrap_or(f64::NAN),
         ratios["loop_p99_over_udp_p50"].as_f64().unwrap_or(f64::NAN),
-        no_rec(&rt)
+        no_rec(rt)
     );
+    ratios
+}
+
+/// The runs by rate, printed and as the JSON's `by_rate`.
+fn rate_rows(rates: &[(u32, Summary)]) -> Vec<Value> {
     let rate_rows: Vec<Value> = rates
         .iter()
         .map(|(hz, v)| {
@@ -812,26 +935,7 @@ pub fn run(a: BenchArgs) -> Result<i32> {
             );
         }
     }
-    if !peers.is_empty() {
-        print_peers(&peers);
-    }
-    print_steps(&steps);
-    print_plant(&steps, &plant, &pinned);
-    println!(
-        "\nrecording: {:.2} MB per s of robot time (zstd MCAP, protobuf messages)",
-        rt_bytes as f64 / rt.robot_s / 1e6
-    );
-    if let Some(p) = &a.json {
-        let steps: Vec<Value> = steps
-            .iter()
-            .map(|c| serde_json::json!({"name": c.name, "median_ns": c.median_ns, "worst_batch_ns": c.worst_batch_ns, "allocs_per_step": c.allocs_per_step}))
-            .collect();
-        let plant: BTreeMap<String, PlantStats> = plant.into_iter().collect();
-        let pinned: BTreeMap<String, PlantStats> = pinned.into_iter().collect();
-        let out = serde_json::json!({ "udp_pingpong_us": udp, "iox2_pingpong_us": iox, "realtime": rt, "lockstep": ls, "realtime_stalled_worker": stalled, "step_cost": steps, "plant_alone": plant, "plant_alone_one_core": pinned, "in_process": sim, "in_process_unrecorded": sim_bare, "by_rate": rate_rows, "peers": peers, "ratios": ratios });
-        std::fs::write(p, serde_json::to_vec_pretty(&out)?)?;
-    }
-    Ok(0)
+    rate_rows
 }
 
 fn print_steps(steps: &[crate::stepbench::StepCost]) {
