@@ -288,7 +288,7 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 }
 
 /// Reads every message it can; stops at the first damaged or missing part.
-pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
+pub fn review(file: &Path, traces: Option<&mut Traces>) -> Result<Review> {
     let data = read_file(file)?;
     let complete = matches!(mcap::Summary::read(&data), Ok(Some(_)));
     let mut r = Review {
@@ -296,51 +296,8 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
         complete,
         ..Default::default()
     };
-    let (mut launch_text, mut robot_text) = (None::<String>, None::<String>);
-    let mut terrain = None;
-    let opts = enumset::enum_set!(
-        mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs
-    );
-    for rec in mcap::read::LinearReader::new_with_options(&data, opts).map_err(|e| bad(file, e))? {
-        match rec {
-            Ok(mcap::records::Record::Metadata(m)) if m.name == "hexmesh.run" => {
-                for (k, v) in m.metadata {
-                    match k.as_str() {
-                        "launch" => launch_text = Some(v.clone()),
-                        "robot" => robot_text = Some(v.clone()),
-                        "terrain" => {
-                            terrain = hexsim::terrain::Terrain::from_str("terrain.toml", &v).ok()
-                        }
-                        _ => {}
-                    }
-                    if matches!(
-                        k.as_str(),
-                        "seed" | "clock" | "version" | "launch_file" | "terrain_file"
-                    ) {
-                        r.metadata.insert(k, v);
-                    }
-                }
-            }
-            Ok(_) => {}
-            Err(_) => break,
-        }
-    }
-    let mut first_log = u64::MAX;
-    let mut last_log = 0;
-    let mut robot_t = (u64::MAX, 0u64);
-    let mut collect = Vec::new();
-    let mut force = [(0.0f64, 0u64); LEGS];
-    let mut last_cmd = [None::<u64>; LEGS];
-    let mut last_stride = (0.0, 0.0, 0.0);
-    // plotted points: estimates, truths, each leg's commands
-    let mut plot = [recorder::join::Every::new(PLOT_EVERY_NS); 2 + LEGS];
-    let mut start_x = None;
-    let mut stood = false;
-    let mut est_stood = false;
-    let mut max_tilt: Option<f64> = None;
-    let mut phases = [None::<u32>; LEGS];
-    let mut feet = terrain.as_ref().map(|_| hexsim::feet::FootStats::default());
-    let mut margin = hexsim::margin::MarginStats::default();
+    let run = run_files(&data, file, &mut r)?;
+    let mut pass = Pass::new(traces, run.terrain.as_ref());
     let mut decoder = recorder::decode::Decoder::default();
     for m in messages(&data) {
         let m = match m {
@@ -351,8 +308,8 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
             }
         };
         r.messages += 1;
-        first_log = first_log.min(m.log_time);
-        last_log = last_log.max(m.log_time);
+        pass.first_log = pass.first_log.min(m.log_time);
+        pass.last_log = pass.last_log.max(m.log_time);
         let topic = m.channel.topic.clone();
         let t = r.topics.entry(topic.clone()).or_default();
         // the mesh's samples (the 3D view and the logs are Foxglove's, not read here)
@@ -381,149 +338,257 @@ pub fn review(file: &Path, mut traces: Option<&mut Traces>) -> Result<Review> {
             };
         }
         match topic.strip_prefix('/').unwrap_or("") {
-            names::ROBOT_STATE => {
-                let s = decode!(RobotState);
-                r.cycles += 1;
-                r.deadline_misses = s.robot_missed_commands as u64;
-                robot_t = (
-                    robot_t.0.min(s.header.robot_time_ns),
-                    robot_t.1.max(s.header.robot_time_ns),
-                );
-            }
-            names::IO_STATS => {
-                let s = decode!(IoStats);
-                r.held_leg_cycles = s.held.iter().sum();
-                r.rejected_datagrams = s.rejected.iter().sum();
-                r.can_errors = s.can_rejected.iter().sum();
-                collect.push(s.collect_ns as f64 / 1e3);
-            }
-            names::EST_TERRAIN => {
-                let s = decode!(TerrainEstimate);
-                // standing: all six feet down and the torso clear of the ground (eq. 7-10)
-                if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
-                    est_stood = true;
-                }
-                margin.estimate(s.header.seq, (s.nesm_valid == 1).then_some(s.nesm));
-                if s.nesm_valid == 1 && est_stood {
-                    r.min_nesm_m = Some(r.min_nesm_m.map_or(s.nesm, |v| v.min(s.nesm)));
-                }
-                if let Some(tr) = traces.as_deref_mut() {
-                    if plot[0].take(s.header.robot_time_ns) {
-                        let x = s.header.robot_time_ns as f64 * 1e-9;
-                        if s.nesm_valid == 1 {
-                            tr.nesm.push((x, s.nesm));
-                        }
-                        if s.plane_valid == 1 {
-                            tr.clearance.push((x, s.clearance));
-                        }
-                    }
-                }
-            }
-            names::TRUTH => {
-                let s = decode!(GroundTruth);
-                let x0 = *start_x.get_or_insert(s.position[0]);
-                r.distance_m = Some(s.position[0] - x0);
-                r.energy_j = Some(s.energy);
-                r.last_stride_energy_j = Some(s.stride_energy);
-                r.energy_budget_j = Some(s.energy_budget);
-                last_stride = (s.stride_energy, s.stride_time, s.stride_distance);
-                r.strides = Some(s.strides);
-                stood |= s.standing();
-                margin.truth(s.header.seq, &s, stood);
-                if let (Some(f), Some(t)) = (feet.as_mut(), terrain.as_ref()) {
-                    f.observe(&s, &phases, t);
-                }
-                if stood {
-                    let tilt = s.tilt_deg();
-                    max_tilt = Some(max_tilt.map_or(tilt, |m| m.max(tilt)));
-                }
-                if let Some(tr) = traces.as_deref_mut() {
-                    if plot[1].take(s.header.robot_time_ns) {
-                        let x = s.header.robot_time_ns as f64 * 1e-9;
-                        for k in 0..2 {
-                            tr.rpy[k].push((x, s.rpy[k].to_degrees()));
-                        }
-                        tr.slope[0].push((x, s.slope_roll.to_degrees()));
-                        tr.slope[1].push((x, s.slope_pitch.to_degrees()));
-                        tr.energy.push((x, s.energy / 1e3));
-                        tr.pressure.push((x, s.supply_pressure / 1e6));
-                    }
-                }
-            }
-            t if names::LEG_COMMAND.contains(&t) => {
-                let c = decode!(LegCommand);
-                let l = c.leg as usize;
-                if l < LEGS {
-                    if let Some(prev) = last_cmd[l] {
-                        if c.header.robot_time_ns >= prev + OUTAGE_NS {
-                            r.leg_outages.push(l as u64);
-                        }
-                    }
-                    last_cmd[l] = Some(c.header.robot_time_ns);
-                    phases[l] = Some(c.phase);
-                    if c.phase == phase::SUPPORT {
-                        let e = c.force_desired - c.force_measured;
-                        force[l].0 += e * e;
-                        force[l].1 += 1;
-                    }
-                    if let Some(tr) = traces.as_deref_mut() {
-                        if plot[2 + l].take(c.header.robot_time_ns) {
-                            let x = c.header.robot_time_ns as f64 * 1e-9;
-                            tr.force[l].0.push((x, c.force_desired / 1e3));
-                            tr.force[l].1.push((x, c.force_measured / 1e3));
-                        }
-                    }
-                }
-            }
+            names::ROBOT_STATE => pass.robot_state(&mut r, &decode!(RobotState)),
+            names::IO_STATS => pass.io_stats(&mut r, &decode!(IoStats)),
+            names::EST_TERRAIN => pass.estimate(&mut r, &decode!(TerrainEstimate)),
+            names::TRUTH => pass.truth(&mut r, &decode!(GroundTruth)),
+            t if names::LEG_COMMAND.contains(&t) => pass.command(&mut r, &decode!(LegCommand)),
             _ => {}
         }
     }
-    if r.messages > 0 {
-        r.duration_s = (last_log - first_log) as f64 * 1e-9;
-        (r.first_log_ns, r.last_log_ns) = (first_log, last_log);
-    }
-    if robot_t.1 >= robot_t.0 && r.cycles > 0 {
-        r.robot_s = (robot_t.1 - robot_t.0) as f64 * 1e-9;
-    }
-    // rates per second of robot time (lockstep runs faster or slower than the wall clock)
-    let per = if r.robot_s > 0.0 {
-        r.robot_s
-    } else {
-        r.duration_s
-    };
-    for t in r.topics.values_mut() {
-        if per > 0.0 {
-            t.rate_hz = t.counts.messages as f64 / per;
-        }
-    }
-    r.collect_us_p50 = percentile(&mut collect, 0.5);
-    r.collect_us_p99 = percentile(&mut collect, 0.99);
-    r.collect_us_max = collect.last().copied().unwrap_or(0.0);
-    r.force_rms_per_leg = force
-        .iter()
-        .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
-        .collect();
-    r.max_tilt_deg = max_tilt;
-    if margin.cycles + margin.undefined_one_side > 0 {
-        margin.finish();
-        r.margin = Some(margin);
-    }
-    r.feet = feet.map(|mut f| {
-        f.finish();
-        f
-    });
+    pass.finish(&mut r);
     // the step time and the weight of the recorded run
-    let step_time = launch_text
+    let step_time = run
+        .launch
         .and_then(|t| t.parse::<toml::Table>().ok())
         .and_then(|t| t.get("planner")?.get("step_time_s")?.as_float());
-    let weight = robot_text
+    let weight = run
+        .robot
         .and_then(|t| hexmesh_robot::RobotModel::from_str("robot.toml", &t).ok())
         .map(|m| m.weight());
     if let (Some(step), Some(weight)) = (step_time, weight) {
-        let (j, s, d) = last_stride;
+        let (j, s, d) = pass.last_stride;
         r.stride_energy = hexsim::stats::StrideEnergy::new(j, s, d, weight, step);
     }
     Ok(r)
+}
+
+/// The run's files as its metadata holds them (`hexmesh.run`).
+struct RunFiles {
+    launch: Option<String>,
+    robot: Option<String>,
+    terrain: Option<hexsim::terrain::Terrain>,
+}
+
+/// Reads the run's metadata: its files, and the keys the review shows into `r`.
+fn run_files(data: &[u8], file: &Path, r: &mut Review) -> Result<RunFiles> {
+    let mut run = RunFiles {
+        launch: None,
+        robot: None,
+        terrain: None,
+    };
+    let opts = enumset::enum_set!(
+        mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs
+    );
+    for rec in mcap::read::LinearReader::new_with_options(data, opts).map_err(|e| bad(file, e))? {
+        match rec {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "hexmesh.run" => {
+                for (k, v) in m.metadata {
+                    match k.as_str() {
+                        "launch" => run.launch = Some(v.clone()),
+                        "robot" => run.robot = Some(v.clone()),
+                        "terrain" => {
+                            run.terrain =
+                                hexsim::terrain::Terrain::from_str("terrain.toml", &v).ok()
+                        }
+                        _ => {}
+                    }
+                    if matches!(
+                        k.as_str(),
+                        "seed" | "clock" | "version" | "launch_file" | "terrain_file"
+                    ) {
+                        r.metadata.insert(k, v);
+                    }
+                }
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    Ok(run)
+}
+
+/// What one pass over a recording's messages gathers, sample type by sample type.
+struct Pass<'a> {
+    traces: Option<&'a mut Traces>,
+    terrain: Option<&'a hexsim::terrain::Terrain>,
+    first_log: u64,
+    last_log: u64,
+    robot_t: (u64, u64),
+    collect: Vec<f64>,
+    force: [(f64, u64); LEGS],
+    last_cmd: [Option<u64>; LEGS],
+    last_stride: (f64, f64, f64),
+    // plotted points: estimates, truths, each leg's commands
+    plot: [recorder::join::Every; 2 + LEGS],
+    start_x: Option<f64>,
+    stood: bool,
+    est_stood: bool,
+    max_tilt: Option<f64>,
+    phases: [Option<u32>; LEGS],
+    feet: Option<hexsim::feet::FootStats>,
+    margin: hexsim::margin::MarginStats,
+}
+
+impl<'a> Pass<'a> {
+    fn new(traces: Option<&'a mut Traces>, terrain: Option<&'a hexsim::terrain::Terrain>) -> Self {
+        Pass {
+            traces,
+            terrain,
+            first_log: u64::MAX,
+            last_log: 0,
+            robot_t: (u64::MAX, 0),
+            collect: Vec::new(),
+            force: [(0.0, 0); LEGS],
+            last_cmd: [None; LEGS],
+            last_stride: (0.0, 0.0, 0.0),
+            plot: [recorder::join::Every::new(PLOT_EVERY_NS); 2 + LEGS],
+            start_x: None,
+            stood: false,
+            est_stood: false,
+            max_tilt: None,
+            phases: [None; LEGS],
+            feet: terrain.map(|_| hexsim::feet::FootStats::default()),
+            margin: hexsim::margin::MarginStats::default(),
+        }
+    }
+
+    fn robot_state(&mut self, r: &mut Review, s: &RobotState) {
+        r.cycles += 1;
+        r.deadline_misses = s.robot_missed_commands as u64;
+        self.robot_t = (
+            self.robot_t.0.min(s.header.robot_time_ns),
+            self.robot_t.1.max(s.header.robot_time_ns),
+        );
+    }
+
+    fn io_stats(&mut self, r: &mut Review, s: &IoStats) {
+        r.held_leg_cycles = s.held.iter().sum();
+        r.rejected_datagrams = s.rejected.iter().sum();
+        r.can_errors = s.can_rejected.iter().sum();
+        self.collect.push(s.collect_ns as f64 / 1e3);
+    }
+
+    fn estimate(&mut self, r: &mut Review, s: &TerrainEstimate) {
+        // standing: all six feet down and the torso clear of the ground (eq. 7-10)
+        if s.contact_mask == 0b11_1111 && s.plane_valid == 1 && s.clearance > 0.15 {
+            self.est_stood = true;
+        }
+        self.margin
+            .estimate(s.header.seq, (s.nesm_valid == 1).then_some(s.nesm));
+        if s.nesm_valid == 1 && self.est_stood {
+            r.min_nesm_m = Some(r.min_nesm_m.map_or(s.nesm, |v| v.min(s.nesm)));
+        }
+        if let Some(tr) = self.traces.as_deref_mut() {
+            if self.plot[0].take(s.header.robot_time_ns) {
+                let x = s.header.robot_time_ns as f64 * 1e-9;
+                if s.nesm_valid == 1 {
+                    tr.nesm.push((x, s.nesm));
+                }
+                if s.plane_valid == 1 {
+                    tr.clearance.push((x, s.clearance));
+                }
+            }
+        }
+    }
+
+    fn truth(&mut self, r: &mut Review, s: &GroundTruth) {
+        let x0 = *self.start_x.get_or_insert(s.position[0]);
+        r.distance_m = Some(s.position[0] - x0);
+        r.energy_j = Some(s.energy);
+        r.last_stride_energy_j = Some(s.stride_energy);
+        r.energy_budget_j = Some(s.energy_budget);
+        self.last_stride = (s.stride_energy, s.stride_time, s.stride_distance);
+        r.strides = Some(s.strides);
+        self.stood |= s.standing();
+        self.margin.truth(s.header.seq, s, self.stood);
+        if let (Some(f), Some(t)) = (self.feet.as_mut(), self.terrain) {
+            f.observe(s, &self.phases, t);
+        }
+        if self.stood {
+            let tilt = s.tilt_deg();
+            self.max_tilt = Some(self.max_tilt.map_or(tilt, |m| m.max(tilt)));
+        }
+        if let Some(tr) = self.traces.as_deref_mut() {
+            if self.plot[1].take(s.header.robot_time_ns) {
+                let x = s.header.robot_time_ns as f64 * 1e-9;
+                for k in 0..2 {
+                    tr.rpy[k].push((x, s.rpy[k].to_degrees()));
+                }
+                tr.slope[0].push((x, s.slope_roll.to_degrees()));
+                tr.slope[1].push((x, s.slope_pitch.to_degrees()));
+                tr.energy.push((x, s.energy / 1e3));
+                tr.pressure.push((x, s.supply_pressure / 1e6));
+            }
+        }
+    }
+
+    fn command(&mut self, r: &mut Review, c: &LegCommand) {
+        let l = c.leg as usize;
+        if l >= LEGS {
+            return;
+        }
+        if let Some(prev) = self.last_cmd[l] {
+            if c.header.robot_time_ns >= prev + OUTAGE_NS {
+                r.leg_outages.push(l as u64);
+            }
+        }
+        self.last_cmd[l] = Some(c.header.robot_time_ns);
+        self.phases[l] = Some(c.phase);
+        if c.phase == phase::SUPPORT {
+            let e = c.force_desired - c.force_measured;
+            self.force[l].0 += e * e;
+            self.force[l].1 += 1;
+        }
+        if let Some(tr) = self.traces.as_deref_mut() {
+            if self.plot[2 + l].take(c.header.robot_time_ns) {
+                let x = c.header.robot_time_ns as f64 * 1e-9;
+                tr.force[l].0.push((x, c.force_desired / 1e3));
+                tr.force[l].1.push((x, c.force_measured / 1e3));
+            }
+        }
+    }
+
+    /// The pass's figures into `r`: durations, rates, collect times, force tracking, tilt,
+    /// margins and feet.
+    fn finish(&mut self, r: &mut Review) {
+        if r.messages > 0 {
+            r.duration_s = (self.last_log - self.first_log) as f64 * 1e-9;
+            (r.first_log_ns, r.last_log_ns) = (self.first_log, self.last_log);
+        }
+        if self.robot_t.1 >= self.robot_t.0 && r.cycles > 0 {
+            r.robot_s = (self.robot_t.1 - self.robot_t.0) as f64 * 1e-9;
+        }
+        // rates per second of robot time (lockstep runs faster or slower than the wall clock)
+        let per = if r.robot_s > 0.0 {
+            r.robot_s
+        } else {
+            r.duration_s
+        };
+        for t in r.topics.values_mut() {
+            if per > 0.0 {
+                t.rate_hz = t.counts.messages as f64 / per;
+            }
+        }
+        r.collect_us_p50 = percentile(&mut self.collect, 0.5);
+        r.collect_us_p99 = percentile(&mut self.collect, 0.99);
+        r.collect_us_max = self.collect.last().copied().unwrap_or(0.0);
+        r.force_rms_per_leg = self
+            .force
+            .iter()
+            .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
+            .collect();
+        r.max_tilt_deg = self.max_tilt;
+        let margin = &mut self.margin;
+        if margin.cycles + margin.undefined_one_side > 0 {
+            margin.finish();
+            r.margin = Some(margin.clone());
+        }
+        r.feet = self.feet.take().map(|mut f| {
+            f.finish();
+            f
+        });
+    }
 }
 
 impl Review {
