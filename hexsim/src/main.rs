@@ -69,6 +69,142 @@ fn stamped(mut t: GroundTruth) -> GroundTruth {
     t
 }
 
+/// The plant's end of the robot link: its UDP socket and, with legs on CAN, the adapter's
+/// end of each bus.
+struct Link {
+    sock: std::net::UdpSocket,
+    fd: i32,
+    can: Option<PlantCan>,
+    can_fds: Vec<i32>,
+    clock: ClockMode,
+    out: [u8; STATE_FRAME_LEN],
+    inb: [u8; MAX_FRAME_LEN + 1],
+    obstacles_out: [u8; OBSTACLES_FRAME_LEN],
+}
+
+impl Link {
+    /// Binds `plant.bind` (or takes the launcher's socket), connects to `plant.host`, opens
+    /// the robot's end of every CAN bus.
+    fn open(shell: &Shell, cfg: &hexmesh_config::PlantConfig) -> Result<Self> {
+        let launch = &shell.launch;
+        let (sock, stale) =
+            hexmesh_mesh::udp_socket(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
+        if stale > 0 {
+            tracing::info!(stale, "dropped the commands queued before this start");
+        }
+        sock.connect(&cfg.host)
+            .with_context(|| format!("connecting to {}", cfg.host))?;
+        let can = match &launch.file.can {
+            Some(c) => {
+                let dbc = launch.dbc_path.clone().context("[can] without a dbc")?;
+                let map = RobotCan::load(&dbc)?;
+                let mut ports = Vec::new();
+                for b in &c.bus {
+                    let spec = b.robot.as_deref().with_context(|| {
+                        format!("[[can.bus]] {}: no `robot` end for the plant", b.name)
+                    })?;
+                    ports.push(CanPort::open(spec, Role::Device, Duration::from_secs(5))?);
+                }
+                Some(PlantCan::new(map, ports, c.leg_buses()))
+            }
+            None => None,
+        };
+        let fd = std::os::fd::AsRawFd::as_raw_fd(&sock);
+        Ok(Link {
+            can_fds: can.as_ref().map(|c| c.fds()).unwrap_or_default(),
+            sock,
+            fd,
+            can,
+            clock: shell.clock,
+            out: [0; STATE_FRAME_LEN],
+            inb: [0; MAX_FRAME_LEN + 1],
+            obstacles_out: [0; OBSTACLES_FRAME_LEN],
+        })
+    }
+
+    /// Waits up to 5 s for sensor-io to open each CAN adapter's channel (it opened its end
+    /// first).
+    fn wait_for_can(&mut self, stopping: impl Fn() -> bool) -> Result<()> {
+        if let Some(c) = &mut self.can {
+            let t0 = Instant::now();
+            while !c.all_open() && t0.elapsed() < Duration::from_secs(5) && !stopping() {
+                c.read();
+                poll_until(&self.can_fds, now_ns() + 10_000_000)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Sends state frame `frame`, the CAN legs' sensors on their buses first.
+    fn send_state(&mut self, frame: &hexmesh_protocol::StateFrame) {
+        let mut udp_frame = *frame;
+        if let Some(c) = &mut self.can {
+            c.read();
+            c.send_sensors(&mut udp_frame);
+        }
+        encode_state(&udp_frame, &mut self.out);
+        let _ = self.sock.send(&self.out);
+    }
+
+    fn send_obstacles(&mut self, o: &hexmesh_protocol::ObstacleFrame) {
+        encode_obstacles(o, &mut self.obstacles_out);
+        let _ = self.sock.send(&self.obstacles_out);
+    }
+
+    /// The command answering state frame `seq` (sent at `sent`), taken until `deadline`
+    /// (past it, only what was queued) and applied with the CAN legs' valve commands; false
+    /// when none came.
+    fn take_command(
+        &mut self,
+        seq: u64,
+        sent: u64,
+        deadline: u64,
+        plant: &mut hexsim::Plant,
+        meter: &mut hexsim::stats::Meter,
+        stopping: impl Fn() -> bool,
+    ) -> Result<bool> {
+        loop {
+            match self.sock.recv(&mut self.inb) {
+                Ok(len) => match decode(&self.inb[..len]) {
+                    Ok(Frame::Command(mut c)) if c.seq == seq => {
+                        if let Some(pc) = &mut self.can {
+                            // the CAN legs' valve commands were sent before the UDP frame
+                            loop {
+                                pc.read();
+                                let now = now_ns();
+                                if !pc.waiting(c.seq) || now >= deadline {
+                                    break;
+                                }
+                                poll_until(&self.can_fds, deadline)?;
+                            }
+                            pc.apply(&mut c);
+                        }
+                        let arrived = match self.clock {
+                            ClockMode::Realtime => rx_stamp(self.fd).unwrap_or_else(now_ns),
+                            ClockMode::Lockstep => now_ns(),
+                        };
+                        meter.answered(arrived.saturating_sub(sent));
+                        plant.apply(&c);
+                        return Ok(true);
+                    }
+                    Ok(Frame::Command(c)) if c.seq < seq => meter.stats_mut().late_commands += 1,
+                    _ => {}
+                },
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    // past the deadline, take only what was already queued
+                    if now_ns() >= deadline || stopping() {
+                        return Ok(false);
+                    }
+                    poll_until(&[self.fd], deadline)?;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
     let shell = Shell::open(&args.shell, "hexsim")?;
@@ -87,37 +223,10 @@ fn main() -> Result<()> {
         vision_period,
         ..
     } = Setup::of(launch, args.terrain.as_deref(), seed, clock, cycles)?;
-
-    let (sock, stale) =
-        hexmesh_mesh::udp_socket(&cfg.bind).with_context(|| format!("binding {}", cfg.bind))?;
-    if stale > 0 {
-        tracing::info!(stale, "dropped the commands queued before this start");
-    }
-    sock.connect(&cfg.host)
-        .with_context(|| format!("connecting to {}", cfg.host))?;
+    let mut link = Link::open(&shell, &cfg)?;
     let truth_pub = shell.publisher::<GroundTruth>(names::TRUTH)?;
-    let mut can = match &launch.file.can {
-        Some(c) => {
-            let dbc = launch.dbc_path.clone().context("[can] without a dbc")?;
-            let map = RobotCan::load(&dbc)?;
-            let mut ports = Vec::new();
-            for b in &c.bus {
-                let spec = b.robot.as_deref().with_context(|| {
-                    format!("[[can.bus]] {}: no `robot` end for the plant", b.name)
-                })?;
-                ports.push(CanPort::open(spec, Role::Device, Duration::from_secs(5))?);
-            }
-            Some(PlantCan::new(map, ports, c.leg_buses()))
-        }
-        None => None,
-    };
-    let can_fds = can.as_ref().map(|c| c.fds()).unwrap_or_default();
     // SAFETY: prctl with an integer argument.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
-
-    let mut out = [0u8; STATE_FRAME_LEN];
-    let mut inb = [0u8; MAX_FRAME_LEN + 1];
-    let mut obstacles_out = [0u8; OBSTACLES_FRAME_LEN];
     let lockstep_timeout_ns = cfg.lockstep_timeout_ms * 1_000_000;
     // lateness of its own tick after which the plant re-anchors its schedule
     let overrun_ns = 2 * cfg.cycle.ns();
@@ -126,27 +235,16 @@ fn main() -> Result<()> {
 
     let wall0 = Instant::now();
     let mut frame = plant.sense();
-    let mut udp_frame = frame;
-    if let Some(c) = &mut can {
-        // the adapter's channel opens when sensor-io says so (it opened its end first)
-        let t0 = Instant::now();
-        while !c.all_open() && t0.elapsed() < Duration::from_secs(5) && !shell.stopping() {
-            c.read();
-            poll_until(&can_fds, now_ns() + 10_000_000)?;
-        }
-        c.send_sensors(&mut udp_frame);
-    }
-    encode_state(&udp_frame, &mut out);
-    let _ = sock.send(&out);
+    link.wait_for_can(|| shell.stopping())?;
+    link.send_state(&frame);
     let mut sent = now_ns();
     // realtime schedule: state frame n goes out at `tick`; its command is due a cycle later
     let mut tick = sent;
     let mut n: u64 = 0;
     // every wait ends at an absolute deadline with ppoll (an hrtimer): a socket timeout would
     // be rounded up to the kernel tick (a 700 us SO_RCVTIMEO blocked 8-12 ms here)
-    sock.set_nonblocking(true)?;
-    let fd = std::os::fd::AsRawFd::as_raw_fd(&sock);
-    stamp_arrivals(fd);
+    link.sock.set_nonblocking(true)?;
+    stamp_arrivals(link.fd);
     while n < cycles && !shell.stopping() {
         let due = tick + cfg.cycle.ns();
         let deadline = match clock {
@@ -158,49 +256,10 @@ fn main() -> Result<()> {
             // wake-up a cycle, not two); its arrival time is the kernel's receive stamp
             hexmesh_mesh::sleep_until(due);
         }
-        let mut answered = false;
-        loop {
-            match sock.recv(&mut inb) {
-                Ok(len) => match decode(&inb[..len]) {
-                    Ok(Frame::Command(mut c)) if c.seq == frame.seq => {
-                        if let Some(pc) = &mut can {
-                            // the CAN legs' valve commands were sent before the UDP frame
-                            loop {
-                                pc.read();
-                                let now = now_ns();
-                                if !pc.waiting(c.seq) || now >= deadline {
-                                    break;
-                                }
-                                poll_until(&can_fds, deadline)?;
-                            }
-                            pc.apply(&mut c);
-                        }
-                        let arrived = match clock {
-                            ClockMode::Realtime => rx_stamp(fd).unwrap_or_else(now_ns),
-                            ClockMode::Lockstep => now_ns(),
-                        };
-                        meter.answered(arrived.saturating_sub(sent));
-                        plant.apply(&c);
-                        answered = true;
-                        break;
-                    }
-                    Ok(Frame::Command(c)) if c.seq < frame.seq => {
-                        meter.stats_mut().late_commands += 1
-                    }
-                    _ => {}
-                },
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {} // host not up yet
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                    // past the deadline, take only what was already queued
-                    if now_ns() >= deadline || shell.stopping() {
-                        break;
-                    }
-                    poll_until(&[fd], deadline)?;
-                }
-                Err(e) => return Err(e.into()),
-            }
-        }
+        let answered =
+            link.take_command(frame.seq, sent, deadline, &mut plant, &mut meter, || {
+                shell.stopping()
+            })?;
         if !answered {
             meter.missed(n);
         }
@@ -222,17 +281,10 @@ fn main() -> Result<()> {
         frame = plant.step();
         frame.missed_commands = meter.stats_mut().missed_commands as u32;
         if frame.seq % vision_period == 0 {
-            encode_obstacles(&plant.detect(), &mut obstacles_out);
-            let _ = sock.send(&obstacles_out);
+            link.send_obstacles(&plant.detect());
             meter.stats_mut().obstacle_frames += 1;
         }
-        let mut udp_frame = frame;
-        if let Some(c) = &mut can {
-            c.read();
-            c.send_sensors(&mut udp_frame);
-        }
-        encode_state(&udp_frame, &mut out);
-        let _ = sock.send(&out);
+        link.send_state(&frame);
         sent = now_ns();
         n += 1;
 
@@ -241,7 +293,7 @@ fn main() -> Result<()> {
         meter.observe(&t);
     }
     let mut stats = meter.finish(&plant, n);
-    stats.can = can.map(|c| c.stats);
+    stats.can = link.can.map(|c| c.stats);
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.cpu_s = process_cpu_s();
     stats.wakeups = process_wakeups();
