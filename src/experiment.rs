@@ -380,26 +380,8 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     let mut rows = Vec::new();
     let base =
         absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo)?.to_string();
-    let run = |slug: &str, text: &str, terrain: &str| -> Result<(bool, Value)> {
-        let launch = a.out.join(format!("{slug}.toml"));
-        std::fs::write(&launch, text)?;
-        let summary = a.out.join(format!("{slug}.json"));
-        let mut c = lockstep(a, &exe, &launch);
-        if !a.in_process {
-            c.arg("--no-record"); // one process records only when asked
-        }
-        let status = c
-            .args(["--duration", &a.duration.unwrap_or(30.0).to_string()])
-            .arg("--terrain")
-            .arg(repo.join(terrain))
-            .arg("--summary-json")
-            .arg(&summary)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()?;
-        let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
-        Ok((status.success(), s))
-    };
+    let run =
+        |slug: &str, text: &str, terrain: &str| posture_run(a, &exe, &repo, slug, text, terrain);
     // the planner's model first: its optimum roll on each slope gets a grid of its own
     let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
     let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
@@ -460,49 +442,12 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
                     );
                     let (ok, s) = run(&slug, &text, terrain)?;
                     progress.tick();
-                    let pl = &s["plant"];
-                    let end = &pl["end_truth"];
-                    let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
-                    let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
-                    let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
-                    let ok = ok && !touched && clear > 0.02 && energy > 0.0;
-                    let step = s["stride_energy"]["step_j"].as_f64().unwrap_or(f64::NAN);
-                    rows.push(serde_json::json!({
-                        "slope_deg": slope, "height_m": h, "pitch_deg": p, "roll_deg": roll,
-                        "stride_energy_kj": energy / 1e3, "step_energy_kj": step / 1e3,
-                        "cost_of_transport": s["stride_energy"]["cost_of_transport"],
-                        "end_clearance_m": clear,
-                        "end_pitch_deg": end["rpy_deg"][1], "valid": ok,
-                    }));
+                    rows.push(posture_row(slope, h, p, roll, ok, &s));
                 }
             }
         }
     }
-    for (key, title) in [
-        (
-            "stride_energy_kj",
-            "energy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)",
-        ),
-        (
-            "step_energy_kj",
-            "energy of one step, kJ (paper Table 3: energy in each step; the last stride's mean power times the step time)",
-        ),
-    ] {
-        println!("\n{title}");
-        for slope in [10, 14] {
-            for (roll, hs) in grids(slope) {
-                print_table(slope, roll, hs, &pitches, |h, p| {
-                    let r = rows.iter().find(|r| {
-                        r["slope_deg"] == slope
-                            && r["height_m"] == h
-                            && r["pitch_deg"] == p
-                            && r["roll_deg"] == roll
-                    })?;
-                    (r["valid"] == true).then(|| r[key].as_f64().unwrap_or(f64::NAN))
-                });
-            }
-        }
-    }
+    print_measured_tables(&rows, &grids, &pitches);
     // the model's view of the same grids, and the planner's own choice on each slope
     println!(
         "\nthe planner's energy model on the same grid, kJ (a dash: infeasible for the planner)"
@@ -526,36 +471,138 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         let terrain = format!("terrain/hillside-soil-{slope}.toml");
         eprintln!("experiment: {slope} deg, the planner's own posture ...");
         let (ok, s) = run(&format!("posture-{slope}-planner"), &base, &terrain)?;
-        let cur = &s["planner"]["posture"]["current"];
-        let (h, p) = (
-            cur["height_m"].as_f64().unwrap_or(f64::NAN),
-            cur["pitch_up_deg"].as_f64().unwrap_or(f64::NAN),
-        );
-        let energy = s["plant"]["stride_energy_j"].as_f64().unwrap_or(0.0) / 1e3;
-        // the optimum among the runs that kept the planner's safety zone (eq. 7-10)
-        let best = rows
-            .iter()
-            .filter(|r| r["slope_deg"] == slope && r["valid"] == true)
-            .filter(|r| r["end_clearance_m"].as_f64().unwrap_or(0.0) >= pc.min_clearance_m)
-            .min_by(|x, y| {
-                let e = |r: &Value| r["stride_energy_kj"].as_f64().unwrap_or(f64::INFINITY);
-                e(x).total_cmp(&e(y))
-            })
-            .cloned()
-            .unwrap_or(Value::Null);
-        let (bh, bp) = (
-            best["height_m"].as_f64().unwrap_or(f64::NAN),
-            best["pitch_deg"].as_f64().unwrap_or(f64::NAN),
-        );
-        choices.push(serde_json::json!({
-            "slope_deg": slope, "ran": ok, "height_m": h, "pitch_deg": p,
-            "stride_energy_kj": energy, "roll_deg": cur["roll_deg"],
-            "measured_optimum": best,
-            "height_off_mm": (h - bh) * 1e3, "pitch_off_deg": p - bp,
-        }));
+        let best = measured_optimum(&rows, slope, pc.min_clearance_m);
+        choices.push(planner_choice(slope, ok, &s, best));
     }
+    print_choices(&choices);
+    std::fs::write(
+        a.out.join("posture.json"),
+        serde_json::to_vec_pretty(&serde_json::json!({ "grid": rows, "planner": choices }))?,
+    )?;
+    Ok(0)
+}
+
+/// One lockstep walk of `posture`: the launch text `text` on `terrain`; whether it ran, and
+/// its summary.
+fn posture_run(
+    a: &ExperimentArgs,
+    exe: &Path,
+    repo: &Path,
+    slug: &str,
+    text: &str,
+    terrain: &str,
+) -> Result<(bool, Value)> {
+    let launch = a.out.join(format!("{slug}.toml"));
+    std::fs::write(&launch, text)?;
+    let summary = a.out.join(format!("{slug}.json"));
+    let mut c = lockstep(a, exe, &launch);
+    if !a.in_process {
+        c.arg("--no-record"); // one process records only when asked
+    }
+    let status = c
+        .args(["--duration", &a.duration.unwrap_or(30.0).to_string()])
+        .arg("--terrain")
+        .arg(repo.join(terrain))
+        .arg("--summary-json")
+        .arg(&summary)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()?;
+    let s: Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    Ok((status.success(), s))
+}
+
+/// One cell of the `posture` grid: valid when it ran, the torso kept 2 cm clear of the
+/// ground without touching it, and a stride's energy was metered.
+fn posture_row(slope: i32, h: f64, p: f64, roll: f64, ran: bool, s: &Value) -> Value {
+    let pl = &s["plant"];
+    let end = &pl["end_truth"];
+    let clear = end["torso_clearance_m"].as_f64().unwrap_or(0.0);
+    let touched = end["torso_ground_force_n"].as_f64().unwrap_or(1.0) > 0.0;
+    let energy = pl["stride_energy_j"].as_f64().unwrap_or(0.0);
+    let ok = ran && !touched && clear > 0.02 && energy > 0.0;
+    let step = s["stride_energy"]["step_j"].as_f64().unwrap_or(f64::NAN);
+    serde_json::json!({
+        "slope_deg": slope, "height_m": h, "pitch_deg": p, "roll_deg": roll,
+        "stride_energy_kj": energy / 1e3, "step_energy_kj": step / 1e3,
+        "cost_of_transport": s["stride_energy"]["cost_of_transport"],
+        "end_clearance_m": clear,
+        "end_pitch_deg": end["rpy_deg"][1], "valid": ok,
+    })
+}
+
+/// The measured grids of `posture`: the stride's and the step's energy, a table per slope
+/// and roll.
+fn print_measured_tables<'g>(
+    rows: &[Value],
+    grids: &dyn Fn(i32) -> Vec<(f64, &'g [f64])>,
+    pitches: &[f64],
+) {
+    for (key, title) in [
+        (
+            "stride_energy_kj",
+            "energy of the last complete stride, kJ (a dash: torso on or within 2 cm of the ground)",
+        ),
+        (
+            "step_energy_kj",
+            "energy of one step, kJ (paper Table 3: energy in each step; the last stride's mean power times the step time)",
+        ),
+    ] {
+        println!("\n{title}");
+        for slope in [10, 14] {
+            for (roll, hs) in grids(slope) {
+                print_table(slope, roll, hs, pitches, |h, p| {
+                    let r = rows.iter().find(|r| {
+                        r["slope_deg"] == slope
+                            && r["height_m"] == h
+                            && r["pitch_deg"] == p
+                            && r["roll_deg"] == roll
+                    })?;
+                    (r["valid"] == true).then(|| r[key].as_f64().unwrap_or(f64::NAN))
+                });
+            }
+        }
+    }
+}
+
+/// The least stride energy among the valid runs on `slope` that kept the planner's safety
+/// zone (eq. 7-10), or null.
+fn measured_optimum(rows: &[Value], slope: i32, min_clearance_m: f64) -> Value {
+    rows.iter()
+        .filter(|r| r["slope_deg"] == slope && r["valid"] == true)
+        .filter(|r| r["end_clearance_m"].as_f64().unwrap_or(0.0) >= min_clearance_m)
+        .min_by(|x, y| {
+            let e = |r: &Value| r["stride_energy_kj"].as_f64().unwrap_or(f64::INFINITY);
+            e(x).total_cmp(&e(y))
+        })
+        .cloned()
+        .unwrap_or(Value::Null)
+}
+
+/// The planner's own posture on `slope` (its run `s`) beside the measured optimum `best`.
+fn planner_choice(slope: i32, ok: bool, s: &Value, best: Value) -> Value {
+    let cur = &s["planner"]["posture"]["current"];
+    let (h, p) = (
+        cur["height_m"].as_f64().unwrap_or(f64::NAN),
+        cur["pitch_up_deg"].as_f64().unwrap_or(f64::NAN),
+    );
+    let energy = s["plant"]["stride_energy_j"].as_f64().unwrap_or(0.0) / 1e3;
+    let (bh, bp) = (
+        best["height_m"].as_f64().unwrap_or(f64::NAN),
+        best["pitch_deg"].as_f64().unwrap_or(f64::NAN),
+    );
+    serde_json::json!({
+        "slope_deg": slope, "ran": ok, "height_m": h, "pitch_deg": p,
+        "stride_energy_kj": energy, "roll_deg": cur["roll_deg"],
+        "measured_optimum": best,
+        "height_off_mm": (h - bh) * 1e3, "pitch_off_deg": p - bp,
+    })
+}
+
+/// The planner's own posture on each slope against the measured optimum.
+fn print_choices(choices: &[Value]) {
     println!();
-    for c in &choices {
+    for c in choices {
         let f = |k: &str| c[k].as_f64().unwrap_or(f64::NAN);
         let m = &c["measured_optimum"];
         println!(
@@ -575,11 +622,6 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
             f("pitch_off_deg"),
         );
     }
-    std::fs::write(
-        a.out.join("posture.json"),
-        serde_json::to_vec_pretty(&serde_json::json!({ "grid": rows, "planner": choices }))?,
-    )?;
-    Ok(0)
 }
 
 /// One slope's table at one roll: a row per height, a column per pitch, kJ or a dash.
