@@ -353,9 +353,24 @@ const WAKEUPS_IN_SERIES: f64 = 2.0;
 const SHM_MIN_BYTES: u64 = 64 << 20;
 
 pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
-    use Level::*;
-    let mut items = Vec::new();
     let held = n.pm_qos_us.is_some() && l.pm_qos;
+    let (timer, margin_us) = timer_item(n, t, held);
+    let mut items = vec![timer];
+    kernel_items(h, held, &mut items);
+    process_items(n, h, l, &mut items);
+    resource_items(n, h, l, &mut items);
+    let fits = margin_us > 0.0 && items.iter().all(|i| i.level != Level::Fail);
+    Verdict {
+        items,
+        margin_us,
+        fits,
+    }
+}
+
+/// The timer wake-ups the mesh will run with (the PM QoS hold's when it is held) against the
+/// deadline: the item and the margin left, us.
+fn timer_item(n: &Needs, t: &Timing, held: bool) -> (Item, f64) {
+    use Level::*;
     let runs_in = match (&t.pm_qos, held) {
         (Some(q), true) => q,
         _ => &t.plain,
@@ -371,7 +386,7 @@ pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
     } else {
         "without a PM QoS hold".into()
     };
-    items.push(item(
+    let timer = item(
         "timer wake-ups",
         if margin_us > 0.0 { Ok } else { Fail },
         format!(
@@ -381,7 +396,13 @@ pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
         (margin_us <= 0.0).then_some(
             "a PREEMPT_RT kernel, `[mesh] cpu_wakeup_latency_us = 0` run as root, isolated CPUs for the 1 kHz path, or a longer sensor_io.deadline_us",
         ),
-    ));
+    );
+    (timer, margin_us)
+}
+
+/// Preemption, idle states and the clocksource.
+fn kernel_items(h: &HostFacts, held: bool, items: &mut Vec<Item>) {
+    use Level::*;
     items.push(match h.preempt.as_str() {
         "PREEMPT_RT" => item("preemption", Ok, h.preempt.clone(), None),
         "PREEMPT_DYNAMIC" if h.preempt_mode.as_deref().is_some_and(|m| m != "full") => item(
@@ -425,6 +446,11 @@ pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
         (!fast_clock)
             .then_some("tsc (a slow clocksource makes every clock read cost microseconds)"),
     ));
+}
+
+/// Real-time priority, isolated CPUs and swap.
+fn process_items(n: &Needs, h: &HostFacts, l: &Limits, items: &mut Vec<Item>) {
+    use Level::*;
     let fifo_ok = n.rt_priority == 0 || l.root || l.rtprio >= n.rt_priority as u64;
     items.push(item(
         "real-time priority",
@@ -462,6 +488,11 @@ pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
         ),
         swapping.then_some("swapoff, or vm.swappiness=1: the mesh does not lock its memory, and a page swapped out costs a cycle"),
     ));
+}
+
+/// Shared memory, iceoryx2's directory and the robot NIC's interrupts.
+fn resource_items(n: &Needs, h: &HostFacts, l: &Limits, items: &mut Vec<Item>) {
+    use Level::*;
     let shm_ok = l.shm_writable && l.shm_free.is_some_and(|b| b >= SHM_MIN_BYTES);
     items.push(item(
         "/dev/shm",
@@ -519,12 +550,6 @@ pub fn judge(n: &Needs, h: &HostFacts, l: &Limits, t: &Timing) -> Verdict {
             ),
         )
     });
-    let fits = margin_us > 0.0 && items.iter().all(|i| i.level != Fail);
-    Verdict {
-        items,
-        margin_us,
-        fits,
-    }
 }
 
 /// The interface holding `bind`'s address (`None`: loopback, a wildcard, or not found).
