@@ -48,25 +48,12 @@ fn measure(
     }
 }
 
-pub fn run(file: &Path) -> Result<Vec<StepCost>> {
-    let launch = Launch::load(file)?;
-    let robot = RobotModel::load(&launch.robot_path)?;
-    let f = &launch.file;
-    let mut state = RobotState::default();
-    for l in 0..LEGS {
-        let s = robot.stance[l];
-        state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
-        state.legs[l].foot_force = 5800.0;
-    }
-    let mut planner = planner::Planner::new(&f.planner, &robot);
-    let walk = f.planner.cycle.cycles(planner.walk_start());
-    let mut out = Vec::new();
-
-    // sensor-io: decode a frame, gather six commands, build the command frame
+/// sensor-io: decode a frame, gather six commands, build the command frame.
+fn sensor_io_cost() -> StepCost {
     let peer = "127.0.0.1:47100".parse().unwrap();
     let mut io = sensor_io::SensorIo::new(peer);
     let mut buf = [0u8; STATE_FRAME_LEN];
-    out.push(measure(
+    measure(
         "sensor-io (frame in, 6 commands, frame out)",
         200,
         1000,
@@ -94,7 +81,70 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
             }
             black_box(io.finish_cycle(0, 0));
         },
-    ));
+    )
+}
+
+/// The launch file's planner on a 10 deg slope estimate with a trunk reported ahead: the
+/// posture network, heading hold and the obstacle map every cycle.
+fn full_planner_cost(launch: &Launch, robot: &RobotModel, walk: u64) -> Result<StepCost> {
+    let f = &launch.file;
+    let a = 10f64.to_radians().tan();
+    let slope = ipc_types::TerrainEstimate {
+        plane_valid: 1,
+        plane: [-0.4, a, 0.0],
+        ground: [-0.4, a, 0.0],
+        slope_pitch: -10f64.to_radians(),
+        ..Default::default()
+    };
+    let mut trunk = ipc_types::Obstacles {
+        count: 1,
+        ..Default::default()
+    };
+    trunk.obstacles[0] = ipc_types::ObstacleReport {
+        class: 2,
+        reserved: 0,
+        position: [7.0, -0.4, 0.0],
+        size: [0.5, 0.5, 3.0],
+    };
+    let mut full = planner::Planner::new(&f.planner, robot);
+    if let Some(n) = &launch.posture_net_path {
+        full.set_posture_net(planner::posture::Net::load(n)?)
+            .map_err(anyhow::Error::msg)?;
+    }
+    Ok(measure(
+        "planner (+ posture network, heading, obstacle map, friction cones)",
+        200,
+        1000,
+        |n| {
+            trunk.header.seq = n;
+            black_box(full.step(&planner::PlannerInputs {
+                cycle: walk + n,
+                terrain: Some(&slope),
+                yaw: Some(0.01),
+                obstacles: Some(&trunk),
+                foot_force: Some([5800.0; ipc_types::LEGS]),
+                foot_force_xyz: Some([[300.0, -200.0, 5800.0]; ipc_types::LEGS]),
+                rpy: Some([0.0, 0.02, 0.01]),
+            }));
+        },
+    ))
+}
+
+pub fn run(file: &Path) -> Result<Vec<StepCost>> {
+    let launch = Launch::load(file)?;
+    let robot = RobotModel::load(&launch.robot_path)?;
+    let f = &launch.file;
+    let mut state = RobotState::default();
+    for l in 0..LEGS {
+        let s = robot.stance[l];
+        state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
+        state.legs[l].foot_force = 5800.0;
+    }
+    let mut planner = planner::Planner::new(&f.planner, &robot);
+    let walk = f.planner.cycle.cycles(planner.walk_start());
+    let mut out = Vec::new();
+
+    out.push(sensor_io_cost());
 
     // the costliest outer loop: adaptive fuzzy impedance, with the learning inner loop
     let mut af = f.leg_ctrl.clone();
@@ -144,48 +194,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
 
-    // the launch file's planner on a 10 deg slope estimate with a trunk reported ahead: the
-    // posture network, heading hold and the obstacle map every cycle
-    let a = 10f64.to_radians().tan();
-    let slope = ipc_types::TerrainEstimate {
-        plane_valid: 1,
-        plane: [-0.4, a, 0.0],
-        ground: [-0.4, a, 0.0],
-        slope_pitch: -10f64.to_radians(),
-        ..Default::default()
-    };
-    let mut trunk = ipc_types::Obstacles {
-        count: 1,
-        ..Default::default()
-    };
-    trunk.obstacles[0] = ipc_types::ObstacleReport {
-        class: 2,
-        reserved: 0,
-        position: [7.0, -0.4, 0.0],
-        size: [0.5, 0.5, 3.0],
-    };
-    let mut full = planner::Planner::new(&f.planner, &robot);
-    if let Some(n) = &launch.posture_net_path {
-        full.set_posture_net(planner::posture::Net::load(n)?)
-            .map_err(anyhow::Error::msg)?;
-    }
-    out.push(measure(
-        "planner (+ posture network, heading, obstacle map, friction cones)",
-        200,
-        1000,
-        |n| {
-            trunk.header.seq = n;
-            black_box(full.step(&planner::PlannerInputs {
-                cycle: walk + n,
-                terrain: Some(&slope),
-                yaw: Some(0.01),
-                obstacles: Some(&trunk),
-                foot_force: Some([5800.0; ipc_types::LEGS]),
-                foot_force_xyz: Some([[300.0, -200.0, 5800.0]; ipc_types::LEGS]),
-                rpy: Some([0.0, 0.02, 0.01]),
-            }));
-        },
-    ));
+    out.push(full_planner_cost(&launch, &robot, walk)?);
     if let Some(pc) = &f.planner.posture {
         let model = planner::energy_model(&f.planner, pc, &robot, planner::POSTURE_SEARCH_DT);
         let sl = planner::posture::Slope {
