@@ -187,153 +187,13 @@ impl RobotModel {
 
     fn from_file(name: &str, text: &str, f: RobotFile) -> Result<Self, ConfigError> {
         let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
-        // physical ranges: from a bench rig to a machine ten times this robot's size (3.55 t,
-        // 2.4 m torso, 1.3 m shins); beyond them a number is a typing error
-        if !(f.body.mass > 0.0 && f.body.mass <= 100_000.0) {
-            return Err(bad("body.mass", "must be in (0, 100000] kg"));
-        }
-        if f.body.inertia.iter().any(|&i| !(i > 0.0 && i <= 1e7)) {
-            return Err(bad("body.inertia", "moments must be in (0, 1e7] kg m^2"));
-        }
-        if f.body.size.iter().any(|&i| !(i > 0.0 && i <= 20.0)) {
-            return Err(bad("body.size", "dimensions must be in (0, 20] m"));
-        }
-        if f.body.com.iter().any(|c| !(c.abs() <= 10.0)) {
-            return Err(bad(
-                "body.com",
-                "must be within 10 m of the torso frame's origin",
-            ));
-        }
+        check_body(&f, &bad)?;
+        check_links(&f.links, &bad)?;
+        check_mounts(&f, name, text, &bad)?;
+        let cylinders = cylinders(&f, name, text, &bad)?;
+        check_hydraulics(&f.hydraulics, &bad)?;
+        check_structure(&f, &bad)?;
         let l = &f.links;
-        for (k, v) in [("links.l1", l.l1), ("links.l2", l.l2), ("links.l3", l.l3)] {
-            if !(v > 0.0 && v <= 10.0) {
-                return Err(bad(k, "link length must be in (0, 10] m"));
-            }
-        }
-        if (0..3).any(|i| {
-            !(l.q_min[i].abs() <= 2.0 * std::f64::consts::PI
-                && l.q_max[i].abs() <= 2.0 * std::f64::consts::PI)
-        }) {
-            return Err(bad(
-                "links.q_min",
-                "joint limits must be within one turn, rad",
-            ));
-        }
-        if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
-            return Err(bad("links.q_min", "each q_min must be below q_max"));
-        }
-        let bad_mount =
-            |i: usize, key: &str, msg: &str| ConfigError::key_in(name, text, "mount", i, key, msg);
-        for (i, m) in f.mount.iter().enumerate() {
-            let far = m.pos.iter().chain(&m.stance).any(|v| !(v.abs() <= 10.0));
-            if far {
-                return Err(bad_mount(
-                    i,
-                    "mount.pos",
-                    "mount and stance positions must be within 10 m of the torso frame",
-                ));
-            }
-            if !(m.yaw_deg.abs() <= 360.0) {
-                return Err(bad_mount(i, "mount.yaw_deg", "must be within +-360 deg"));
-            }
-        }
-        if f.mount.len() != LEGS {
-            return Err(bad("mount", "exactly six [[mount]] tables are required"));
-        }
-        for (m, want) in f.mount.iter().zip(LEG_NAMES) {
-            if m.name != want {
-                let msg = format!(
-                    "mount `{}` out of order: the six mounts are {LEG_NAMES:?} in this order",
-                    m.name
-                );
-                return Err(bad("mount.name", &msg));
-            }
-        }
-        if f.cylinder.len() != 3 {
-            return Err(bad(
-                "cylinder",
-                "exactly three [[cylinder]] tables (hip, thigh, knee)",
-            ));
-        }
-        let mut cylinders = [CylinderModel::new(1.0, 1.0, 1.0, [1.0; 2]); 3];
-        for (k, c) in f.cylinder.iter().enumerate() {
-            if c.name != JOINT_NAMES[k] {
-                let msg = format!("cylinder `{}` out of order: {JOINT_NAMES:?}", c.name);
-                return Err(bad("cylinder.name", &msg));
-            }
-            cylinders[k] = hydraulics::cylinder(c, l.q_min[k], l.q_max[k]).map_err(|m| {
-                let (key, msg) = m.split_once(": ").unwrap_or(("cylinder", &m));
-                ConfigError::key_in(name, text, "cylinder", k, &format!("cylinder.{key}"), msg)
-            })?;
-        }
-        let h = &f.hydraulics;
-        // up to beyond any mobile hydraulics: 100 MPa, 1 m^3/s valves, 10 kHz spools
-        let above = [
-            ("hydraulics.bulk_modulus", h.bulk_modulus, 1e11),
-            ("hydraulics.supply_max", h.supply_max, 1e8),
-            ("hydraulics.pump_time_constant", h.pump_time_constant, 10.0),
-            ("hydraulics.pump_max_flow", h.pump_max_flow, 1.0),
-            ("hydraulics.valve_rated_flow", h.valve_rated_flow, 1.0),
-            ("hydraulics.valve_rated_drop", h.valve_rated_drop, 1e8),
-            ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz, 1e4),
-            ("hydraulics.servo_gain", h.servo_gain, 1e6),
-            (
-                "hydraulics.pressure_feedback_tau",
-                h.pressure_feedback_tau,
-                10.0,
-            ),
-        ];
-        let from_zero = [
-            ("hydraulics.load_sensing_margin", h.load_sensing_margin, 1e8),
-            (
-                "hydraulics.load_sensing_deadband",
-                h.load_sensing_deadband,
-                0.5,
-            ),
-            ("hydraulics.tank_pressure", h.tank_pressure, 1e7),
-            ("hydraulics.leakage", h.leakage, 1e-6),
-            ("hydraulics.piston_friction", h.piston_friction, 1e8),
-            ("hydraulics.pressure_feedback", h.pressure_feedback, 1.0),
-        ];
-        tomlfile::ranges(&above, true, &bad)?;
-        tomlfile::ranges(&from_zero, false, &bad)?;
-        if !(h.standby_pressure > h.tank_pressure && h.standby_pressure <= h.supply_max) {
-            return Err(bad(
-                "hydraulics.standby_pressure",
-                "must lie between tank pressure and supply_max",
-            ));
-        }
-        let st = &f.structure;
-        let per_link = [
-            ("structure.area", st.area, 1.0),
-            ("structure.second_moment", st.second_moment, 1e-2),
-            ("structure.torsion_constant", st.torsion_constant, 1e-2),
-        ];
-        for (key, v, hi) in per_link {
-            if v.iter().any(|&x| !(x > 0.0 && x <= hi)) {
-                return Err(bad(
-                    key,
-                    &format!("each link's value must be in (0, {hi:e}]"),
-                ));
-            }
-        }
-        let structure = [
-            ("structure.youngs_modulus", st.youngs_modulus, 1e12),
-            ("structure.shear_modulus", st.shear_modulus, 1e12),
-            ("structure.foot_mass", st.foot_mass, 1e3),
-        ];
-        tomlfile::ranges(&structure, true, &bad)?;
-        tomlfile::ranges(
-            &[("structure.damping_ratio", st.damping_ratio, 1.0)],
-            false,
-            &bad,
-        )?;
-        if !(6.0 * st.foot_mass < f.body.mass) {
-            return Err(bad(
-                "structure.foot_mass",
-                "six feet must weigh less than the whole robot (body.mass)",
-            ));
-        }
         let legs = core::array::from_fn(|i| {
             let m = &f.mount[i];
             Leg {
@@ -346,46 +206,7 @@ impl RobotModel {
                 q_max: l.q_max,
             }
         });
-        // the structure as a whole: a leg that bends more than 5 cm under a sixth of the
-        // weight is no walking machine, and a foot mode above MAX_FOOT_MODE_HZ is faster than
-        // the plant's sub-steps integrate (checked at mid-range and the range's corners)
-        let leg: &Leg = &legs[0];
-        let mid: [f64; 3] = core::array::from_fn(|k| 0.5 * (l.q_min[k] + l.q_max[k]));
-        let sag = st.foot_compliance(leg, &mid)[(2, 2)] * f.body.mass * GRAVITY / 6.0;
-        if !(sag <= 0.05) {
-            return Err(bad(
-                "structure",
-                &format!(
-                    "the legs would bend {sag:.3e} m under a sixth of the weight (at most 0.05 m): \
-                     check youngs_modulus, shear_modulus, area, second_moment, torsion_constant"
-                ),
-            ));
-        }
-        let corners = (0..8).map(|c| {
-            core::array::from_fn(|k| {
-                if c >> k & 1 == 0 {
-                    l.q_min[k]
-                } else {
-                    l.q_max[k]
-                }
-            })
-        });
-        let mode_hz = corners
-            .chain([mid])
-            .map(|q: [f64; 3]| {
-                let k_max = st.foot_stiffness(leg, &q).symmetric_eigenvalues().max();
-                (k_max / st.foot_mass).sqrt() / std::f64::consts::TAU
-            })
-            .fold(0.0, f64::max);
-        if !(mode_hz <= MAX_FOOT_MODE_HZ) {
-            return Err(bad(
-                "structure.foot_mass",
-                &format!(
-                    "the foot on the leg structure would ring at {mode_hz:.0} Hz (at most \
-                     {MAX_FOOT_MODE_HZ} Hz): a lighter foot or stiffer links than the plant integrates"
-                ),
-            ));
-        }
+        check_whole_structure(&legs[0], &f, &bad)?;
         Ok(RobotModel {
             mass: f.body.mass,
             inertia: Matrix3::from_diagonal(&Vector3::from(f.body.inertia)),
@@ -407,6 +228,245 @@ impl RobotModel {
 
 /// The repository's robot file, for tests.
 pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../robot.toml");
+
+/// The torso's mass, inertia, size and centre of mass: from a bench rig to a machine ten times
+/// this robot's size (3.55 t, 2.4 m torso, 1.3 m shins); beyond them a number is a typing error.
+fn check_body(f: &RobotFile, bad: &dyn Fn(&str, &str) -> ConfigError) -> Result<(), ConfigError> {
+    if !(f.body.mass > 0.0 && f.body.mass <= 100_000.0) {
+        return Err(bad("body.mass", "must be in (0, 100000] kg"));
+    }
+    if f.body.inertia.iter().any(|&i| !(i > 0.0 && i <= 1e7)) {
+        return Err(bad("body.inertia", "moments must be in (0, 1e7] kg m^2"));
+    }
+    if f.body.size.iter().any(|&i| !(i > 0.0 && i <= 20.0)) {
+        return Err(bad("body.size", "dimensions must be in (0, 20] m"));
+    }
+    if f.body.com.iter().any(|c| !(c.abs() <= 10.0)) {
+        return Err(bad(
+            "body.com",
+            "must be within 10 m of the torso frame's origin",
+        ));
+    }
+    Ok(())
+}
+
+/// Link lengths and joint limits.
+fn check_links(l: &LinksFile, bad: &dyn Fn(&str, &str) -> ConfigError) -> Result<(), ConfigError> {
+    for (k, v) in [("links.l1", l.l1), ("links.l2", l.l2), ("links.l3", l.l3)] {
+        if !(v > 0.0 && v <= 10.0) {
+            return Err(bad(k, "link length must be in (0, 10] m"));
+        }
+    }
+    if (0..3).any(|i| {
+        !(l.q_min[i].abs() <= 2.0 * std::f64::consts::PI
+            && l.q_max[i].abs() <= 2.0 * std::f64::consts::PI)
+    }) {
+        return Err(bad(
+            "links.q_min",
+            "joint limits must be within one turn, rad",
+        ));
+    }
+    if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
+        return Err(bad("links.q_min", "each q_min must be below q_max"));
+    }
+    Ok(())
+}
+
+/// Six mounts, in order, near the torso.
+fn check_mounts(
+    f: &RobotFile,
+    name: &str,
+    text: &str,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let bad_mount =
+        |i: usize, key: &str, msg: &str| ConfigError::key_in(name, text, "mount", i, key, msg);
+    for (i, m) in f.mount.iter().enumerate() {
+        let far = m.pos.iter().chain(&m.stance).any(|v| !(v.abs() <= 10.0));
+        if far {
+            return Err(bad_mount(
+                i,
+                "mount.pos",
+                "mount and stance positions must be within 10 m of the torso frame",
+            ));
+        }
+        if !(m.yaw_deg.abs() <= 360.0) {
+            return Err(bad_mount(i, "mount.yaw_deg", "must be within +-360 deg"));
+        }
+    }
+    if f.mount.len() != LEGS {
+        return Err(bad("mount", "exactly six [[mount]] tables are required"));
+    }
+    for (m, want) in f.mount.iter().zip(LEG_NAMES) {
+        if m.name != want {
+            let msg = format!(
+                "mount `{}` out of order: the six mounts are {LEG_NAMES:?} in this order",
+                m.name
+            );
+            return Err(bad("mount.name", &msg));
+        }
+    }
+    Ok(())
+}
+
+/// The three cylinders (hip, thigh, knee), in order, each on its joint's range.
+fn cylinders(
+    f: &RobotFile,
+    name: &str,
+    text: &str,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<[CylinderModel; 3], ConfigError> {
+    let l = &f.links;
+    if f.cylinder.len() != 3 {
+        return Err(bad(
+            "cylinder",
+            "exactly three [[cylinder]] tables (hip, thigh, knee)",
+        ));
+    }
+    let mut cylinders = [CylinderModel::new(1.0, 1.0, 1.0, [1.0; 2]); 3];
+    for (k, c) in f.cylinder.iter().enumerate() {
+        if c.name != JOINT_NAMES[k] {
+            let msg = format!("cylinder `{}` out of order: {JOINT_NAMES:?}", c.name);
+            return Err(bad("cylinder.name", &msg));
+        }
+        cylinders[k] = hydraulics::cylinder(c, l.q_min[k], l.q_max[k]).map_err(|m| {
+            let (key, msg) = m.split_once(": ").unwrap_or(("cylinder", &m));
+            ConfigError::key_in(name, text, "cylinder", k, &format!("cylinder.{key}"), msg)
+        })?;
+    }
+    Ok(cylinders)
+}
+
+/// The hydraulics' ranges: up to beyond any mobile hydraulics (100 MPa, 1 m^3/s valves,
+/// 10 kHz spools).
+fn check_hydraulics(
+    h: &HydraulicsModel,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let above = [
+        ("hydraulics.bulk_modulus", h.bulk_modulus, 1e11),
+        ("hydraulics.supply_max", h.supply_max, 1e8),
+        ("hydraulics.pump_time_constant", h.pump_time_constant, 10.0),
+        ("hydraulics.pump_max_flow", h.pump_max_flow, 1.0),
+        ("hydraulics.valve_rated_flow", h.valve_rated_flow, 1.0),
+        ("hydraulics.valve_rated_drop", h.valve_rated_drop, 1e8),
+        ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz, 1e4),
+        ("hydraulics.servo_gain", h.servo_gain, 1e6),
+        (
+            "hydraulics.pressure_feedback_tau",
+            h.pressure_feedback_tau,
+            10.0,
+        ),
+    ];
+    let from_zero = [
+        ("hydraulics.load_sensing_margin", h.load_sensing_margin, 1e8),
+        (
+            "hydraulics.load_sensing_deadband",
+            h.load_sensing_deadband,
+            0.5,
+        ),
+        ("hydraulics.tank_pressure", h.tank_pressure, 1e7),
+        ("hydraulics.leakage", h.leakage, 1e-6),
+        ("hydraulics.piston_friction", h.piston_friction, 1e8),
+        ("hydraulics.pressure_feedback", h.pressure_feedback, 1.0),
+    ];
+    tomlfile::ranges(&above, true, bad)?;
+    tomlfile::ranges(&from_zero, false, bad)?;
+    if !(h.standby_pressure > h.tank_pressure && h.standby_pressure <= h.supply_max) {
+        return Err(bad(
+            "hydraulics.standby_pressure",
+            "must lie between tank pressure and supply_max",
+        ));
+    }
+    Ok(())
+}
+
+/// The leg structure's section values, materials and the feet's mass.
+fn check_structure(
+    f: &RobotFile,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let st = &f.structure;
+    let per_link = [
+        ("structure.area", st.area, 1.0),
+        ("structure.second_moment", st.second_moment, 1e-2),
+        ("structure.torsion_constant", st.torsion_constant, 1e-2),
+    ];
+    for (key, v, hi) in per_link {
+        if v.iter().any(|&x| !(x > 0.0 && x <= hi)) {
+            return Err(bad(
+                key,
+                &format!("each link's value must be in (0, {hi:e}]"),
+            ));
+        }
+    }
+    let structure = [
+        ("structure.youngs_modulus", st.youngs_modulus, 1e12),
+        ("structure.shear_modulus", st.shear_modulus, 1e12),
+        ("structure.foot_mass", st.foot_mass, 1e3),
+    ];
+    tomlfile::ranges(&structure, true, bad)?;
+    tomlfile::ranges(
+        &[("structure.damping_ratio", st.damping_ratio, 1.0)],
+        false,
+        bad,
+    )?;
+    if !(6.0 * st.foot_mass < f.body.mass) {
+        return Err(bad(
+            "structure.foot_mass",
+            "six feet must weigh less than the whole robot (body.mass)",
+        ));
+    }
+    Ok(())
+}
+
+/// The structure as a whole: a leg that bends more than 5 cm under a sixth of the weight is
+/// no walking machine, and a foot mode above MAX_FOOT_MODE_HZ is faster than the plant's
+/// sub-steps integrate (checked at mid-range and the range's corners).
+fn check_whole_structure(
+    leg: &Leg,
+    f: &RobotFile,
+    bad: &dyn Fn(&str, &str) -> ConfigError,
+) -> Result<(), ConfigError> {
+    let (l, st) = (&f.links, &f.structure);
+    let mid: [f64; 3] = core::array::from_fn(|k| 0.5 * (l.q_min[k] + l.q_max[k]));
+    let sag = st.foot_compliance(leg, &mid)[(2, 2)] * f.body.mass * GRAVITY / 6.0;
+    if !(sag <= 0.05) {
+        return Err(bad(
+            "structure",
+            &format!(
+                "the legs would bend {sag:.3e} m under a sixth of the weight (at most 0.05 m): \
+                 check youngs_modulus, shear_modulus, area, second_moment, torsion_constant"
+            ),
+        ));
+    }
+    let corners = (0..8).map(|c| {
+        core::array::from_fn(|k| {
+            if c >> k & 1 == 0 {
+                l.q_min[k]
+            } else {
+                l.q_max[k]
+            }
+        })
+    });
+    let mode_hz = corners
+        .chain([mid])
+        .map(|q: [f64; 3]| {
+            let k_max = st.foot_stiffness(leg, &q).symmetric_eigenvalues().max();
+            (k_max / st.foot_mass).sqrt() / std::f64::consts::TAU
+        })
+        .fold(0.0, f64::max);
+    if !(mode_hz <= MAX_FOOT_MODE_HZ) {
+        return Err(bad(
+            "structure.foot_mass",
+            &format!(
+                "the foot on the leg structure would ring at {mode_hz:.0} Hz (at most \
+                 {MAX_FOOT_MODE_HZ} Hz): a lighter foot or stiffer links than the plant integrates"
+            ),
+        ));
+    }
+    Ok(())
+}
 
 #[cfg(test)]
 mod tests {
