@@ -382,6 +382,63 @@ impl Plant {
         }
     }
 
+    /// Joint `k` of leg `l` over one sub-step: its cylinder on the supply `p_s`, the energy
+    /// booked by where the oil went, the joint driven by the cylinder and `tau_ext` (the
+    /// structure's force reflected through the leg), stopped at its end of stroke. Returns
+    /// the cylinder's load pressure and supply flow.
+    #[allow(clippy::too_many_arguments)]
+    fn joint(
+        &mut self,
+        l: usize,
+        k: usize,
+        joint_trig: &[(f64, f64); 3],
+        tau_ext: f64,
+        in_air: bool,
+        p_s: f64,
+        dt: f64,
+    ) -> (f64, f64) {
+        let h = self.robot.hydraulics;
+        let leg = self.robot.legs[l];
+        let (q, qd) = (self.q[l][k], self.qd[l][k]);
+        let c = &self.robot.cylinders[k];
+        let (len, lever) = c.length_trig(kinematics::sum(self.phi0_trig[k], joint_trig[k]));
+        let x = len - c.length_min;
+        let xd = lever * qd;
+        let cyl = &mut self.cyl[l][k];
+        let spool = cyl.spool; // the one its supply flow is metered with
+        cyl.advance(c, &h, self.spool_cmd[l][k], p_s, (x, xd), dt);
+        // the supplied oil that went into piston travel; the rest leaked or compressed
+        let displaced = if spool >= 0.0 {
+            c.area_a * xd
+        } else {
+            -c.area_b * xd
+        };
+        let moved = displaced.clamp(0.0, cyl.supply_flow.max(0.0));
+        let e_moved = p_s * moved * dt;
+        self.budget[if in_air {
+            budget::SWING_MOTION
+        } else {
+            budget::STANCE_MOTION
+        }] += e_moved;
+        self.budget[budget::LEAKAGE_COMPRESSION] += p_s * cyl.supply_flow.max(0.0) * dt - e_moved;
+        let p_load = cyl.load_pressure(c, h.load_sensing_deadband);
+        self.pressure.p_a[k] += cyl.p_a / LEGS as f64;
+        self.pressure.p_b[k] += cyl.p_b / LEGS as f64;
+        let supply = cyl.supply_flow;
+        let f_cyl = cyl.force(c) - h.piston_friction * xd;
+        let qdd = (f_cyl * lever + tau_ext - c.joint_damping * qd) / c.joint_inertia;
+        let mut v = qd + qdd * dt;
+        let mut a = q + v * dt;
+        // end of stroke: the stop takes the load
+        if a < leg.q_min[k] || a > leg.q_max[k] {
+            a = a.clamp(leg.q_min[k], leg.q_max[k]);
+            v = 0.0;
+        }
+        self.q[l][k] = a;
+        self.qd[l][k] = v;
+        (p_load, supply)
+    }
+
     fn substep(&mut self, dt: f64) {
         let r = self.att.to_rotation_matrix();
         let w_world = r * self.w;
@@ -428,48 +485,13 @@ impl Plant {
             let tau_ext = jac.transpose() * (r.transpose() * f_leg);
             let in_air = f_ground == Vector3::zeros();
             for k in 0..3 {
-                let c = &self.robot.cylinders[k];
-                let (len, lever) = c.length_trig(kinematics::sum(self.phi0_trig[k], joint_trig[k]));
-                let x = len - c.length_min;
-                let xd = lever * qd[k];
-                let cyl = &mut self.cyl[l][k];
-                let spool = cyl.spool; // the one its supply flow is metered with
-                cyl.advance(c, &h, self.spool_cmd[l][k], p_s, (x, xd), dt);
-                // the supplied oil that went into piston travel; the rest leaked or compressed
-                let displaced = if spool >= 0.0 {
-                    c.area_a * xd
-                } else {
-                    -c.area_b * xd
-                };
-                let moved = displaced.clamp(0.0, cyl.supply_flow.max(0.0));
-                let e_moved = p_s * moved * dt;
-                self.budget[if in_air {
-                    budget::SWING_MOTION
-                } else {
-                    budget::STANCE_MOTION
-                }] += e_moved;
-                self.budget[budget::LEAKAGE_COMPRESSION] +=
-                    p_s * cyl.supply_flow.max(0.0) * dt - e_moved;
+                let (p_load, supply) = self.joint(l, k, &joint_trig, tau_ext[k], in_air, p_s, dt);
                 // the shuttle network passes on the highest load pressure of the open valves
-                let p_load = cyl.load_pressure(c, h.load_sensing_deadband);
                 if p_load > max_load {
                     max_load = p_load;
                     max_joint = Some(k);
                 }
-                self.pressure.p_a[k] += cyl.p_a / LEGS as f64;
-                self.pressure.p_b[k] += cyl.p_b / LEGS as f64;
-                flow += cyl.supply_flow;
-                let f_cyl = cyl.force(c) - h.piston_friction * xd;
-                let qdd = (f_cyl * lever + tau_ext[k] - c.joint_damping * qd[k]) / c.joint_inertia;
-                let mut v = qd[k] + qdd * dt;
-                let mut a = q[k] + v * dt;
-                // end of stroke: the stop takes the load
-                if a < leg.q_min[k] || a > leg.q_max[k] {
-                    a = a.clamp(leg.q_min[k], leg.q_max[k]);
-                    v = 0.0;
-                }
-                self.q[l][k] = a;
-                self.qd[l][k] = v;
+                flow += supply;
             }
         }
         // the same energy by what the pump pressure was made of: load, margin, the rest
