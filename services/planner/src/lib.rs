@@ -463,8 +463,27 @@ impl Planner {
     /// step restarts the walk).
     pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
         let time = self.cfg.cycle.time_s(inp.cycle);
+        let mut plans = self.foot_plans(inp, time);
+        self.plans_in_torso_frame(inp, time, &mut plans);
+        let force = self.foot_forces(inp, time, &plans);
+        core::array::from_fn(|l| LegSetpoint {
+            header: Header {
+                seq: inp.cycle,
+                robot_time_ns: self.cfg.cycle.time_ns(inp.cycle),
+                publish_time_ns: 0,
+            },
+            foot_pos: plans[l].pos,
+            foot_vel: plans[l].vel,
+            force_desired: force[l],
+            phase: plans[l].phase,
+            leg: l as u32,
+        })
+    }
+
+    /// Each foot's plan at `time`: standing (the rig, or before the walk starts) or walking.
+    fn foot_plans(&mut self, inp: &PlannerInputs, time: f64) -> [FootPlan; LEGS] {
         let start = self.cfg.cycle.cycles(self.walk_start());
-        let mut plans: [FootPlan; LEGS] = if self.rig.is_some() || inp.cycle < start {
+        if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
             self.pose = [0.0, 0.0, inp.yaw.unwrap_or(0.0)];
             if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
@@ -504,8 +523,17 @@ impl Planner {
                 }
             }
             plans
-        };
-        // the torso pitched by `rel` against the ground: feet in the torso frame, R_y(rel)^T p
+        }
+    }
+
+    /// The plans, made at body_height in the ground frame, moved into the torso frame: the
+    /// torso pitched by `rel` against the ground and at its height.
+    fn plans_in_torso_frame(
+        &mut self,
+        inp: &PlannerInputs,
+        time: f64,
+        plans: &mut [FootPlan; LEGS],
+    ) {
         self.filter_slope(inp.terrain);
         let (rel, height) = self.torso_pose(time);
         let lower = self.cfg.body_height - height;
@@ -521,6 +549,16 @@ impl Planner {
                 (p.pos, p.vel) = (pos.into(), vel.into());
             }
         }
+    }
+
+    /// The feet's desired forces: fixed ones, the transition force, and the support's share
+    /// of the weight by the distribution with its floors (eq. 11-16).
+    fn foot_forces(
+        &mut self,
+        inp: &PlannerInputs,
+        time: f64,
+        plans: &[FootPlan; LEGS],
+    ) -> [f64; LEGS] {
         // foot positions for the distribution: measured (frame B) when known, else planned
         let points: [[f64; 2]; LEGS] = core::array::from_fn(|l| match inp.terrain {
             Some(t) => [t.foot_b[l].x, t.foot_b[l].y],
@@ -548,7 +586,7 @@ impl Planner {
         if down >= 3 && carried > 0.0 {
             let floors = self.floors(inp, &share, carried);
             // the support asked less (more) force where it stands low (high) as a whole
-            let [dw, dmx, dmy] = self.pose_wrench(inp, &plans, &share, &points);
+            let [dw, dmx, dmy] = self.pose_wrench(inp, plans, &share, &points);
             // the feet measure along the torso's z axis: the weight's part along it
             let along = inp
                 .rpy
@@ -573,18 +611,7 @@ impl Planner {
                 *f = (*f * carried).max(0.0);
             }
         }
-        core::array::from_fn(|l| LegSetpoint {
-            header: Header {
-                seq: inp.cycle,
-                robot_time_ns: self.cfg.cycle.time_ns(inp.cycle),
-                publish_time_ns: 0,
-            },
-            foot_pos: plans[l].pos,
-            foot_vel: plans[l].vel,
-            force_desired: force[l],
-            phase: plans[l].phase,
-            leg: l as u32,
-        })
+        force
     }
 }
 
