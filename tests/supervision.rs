@@ -455,6 +455,7 @@ fn a_bad_key_is_located_in_its_own_table() {
 /// --check` never panics or hangs; it accepts (0) or refuses (2) with the file named and, for
 /// a refusal of a value, its `file:line`.
 #[test]
+#[allow(clippy::too_many_lines)] // a test's script, read top to bottom
 fn mutated_files_never_crash_the_check() {
     let _one = exclusive();
     let m = TestMesh::new("fuzz-files", 42500, |t| t);

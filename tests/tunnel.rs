@@ -230,6 +230,7 @@ fn a_base_station_records_the_mesh_over_the_tunnel_and_counts_a_link_fault() {
     realtime_retry(|| base_station_run(ATTEMPT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)));
 }
 
+#[allow(clippy::too_many_lines)] // a test's script, read top to bottom
 fn base_station_run(attempt: u16) {
     let tunnel = tunnel_bin();
     let hosts = Hosts::new();

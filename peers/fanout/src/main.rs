@@ -129,19 +129,15 @@ trait HubPorts {
     fn settle(&mut self, last: u64, ns: u64);
 }
 
-fn hub(t: Transport, target: &str, seconds: f64, period: u64, deadline: u64) -> Result<String> {
-    let mut ports: Box<dyn HubPorts> = match t {
-        Transport::Iox2 => Box::new(iox2::Hub::open(target)?),
-        Transport::Zenoh => Box::new(zen::Hub::open(target)?),
-    };
-    let exe = std::env::current_exe()?;
-    let name = match t {
-        Transport::Iox2 => "iox2",
-        Transport::Zenoh => "zenoh",
-    };
+/// The six workers and the consumers, each started and ready (its first line).
+fn start_peers(
+    exe: &std::path::Path,
+    name: &str,
+    target: &str,
+) -> Result<Vec<(&'static str, Child)>> {
     let mut children = Vec::new();
     let spawn = |role: &str, i: usize| -> Result<Child> {
-        Command::new(&exe)
+        Command::new(exe)
             .args([role, "--transport", name, "--target", target])
             .args(["--index", &i.to_string()])
             .stdout(Stdio::piped())
@@ -162,6 +158,20 @@ fn hub(t: Transport, target: &str, seconds: f64, period: u64, deadline: u64) -> 
             bail!("a {role} did not start: {line:?}");
         }
     }
+    Ok(children)
+}
+
+fn hub(t: Transport, target: &str, seconds: f64, period: u64, deadline: u64) -> Result<String> {
+    let mut ports: Box<dyn HubPorts> = match t {
+        Transport::Iox2 => Box::new(iox2::Hub::open(target)?),
+        Transport::Zenoh => Box::new(zen::Hub::open(target)?),
+    };
+    let exe = std::env::current_exe()?;
+    let name = match t {
+        Transport::Iox2 => "iox2",
+        Transport::Zenoh => "zenoh",
+    };
+    let children = start_peers(&exe, name, target)?;
     let pids: Vec<(&str, i32)> = children.iter().map(|(r, c)| (*r, c.id() as i32)).collect();
     let me = std::process::id() as i32;
 
