@@ -22,9 +22,10 @@ fn the_mesh_walks_with_its_legs_on_can() {
     let _one = exclusive();
     let prefix = format!("/tmp/hexmesh-e2e-{}-can", std::process::id());
     let m = TestMesh::from_file("can-walk", "launch-can.toml", 42000, |t| {
-        t.replace("/tmp/hexmesh-can", &prefix).replace(
-            "dbc = \"robot.dbc\"",
-            &format!("dbc = \"{}\"", repo().join("robot.dbc").display()),
+        let t = rewrite_strings(t, "/tmp/hexmesh-can", &prefix);
+        set(
+            t,
+            &[("can.dbc", &format!("{:?}", repo().join("robot.dbc")))],
         )
     });
     let out = m.run(&["--duration", "12", "--no-record"]);
@@ -98,8 +99,10 @@ ready_paths = ["{p}-ready"]
         dbc = dbc.display(),
         script = script.display(),
     );
+    // before the first [[process]]: the lines and the tool start before the plant and
+    // sensor-io, which open their ends
     let m = TestMesh::new("can-bridge", 42010, |t| {
-        t.replacen("[[process]]", &format!("{section}[[process]]"), 1)
+        edited(t, &[("[[process]]", &format!("{section}[[process]]"))])
     });
     let out = m.run(&["--clock", "lockstep", "--duration", "4"]);
     assert_eq!(out.status.code(), Some(0));

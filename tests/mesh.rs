@@ -322,7 +322,7 @@ fn broken_launch_files_are_refused_with_line_and_key() {
     let cases: [(&str, Edit, &str); 5] = [
         (
             "unknown-key",
-            |t| t.replacen("seed = 1", "seed = 1\nsede = 2", 1),
+            |t| edited(t, &[("seed = 1", "seed = 1\nsede = 2")]),
             "sede",
         ),
         (
@@ -332,7 +332,12 @@ fn broken_launch_files_are_refused_with_line_and_key() {
         ),
         (
             "missing-binary",
-            |t| t.replacen("binary = \"planner\"", "binary = \"no-such-planner\"", 1),
+            |t| {
+                edited(
+                    t,
+                    &[("binary = \"planner\"", "binary = \"no-such-planner\"")],
+                )
+            },
             "process.binary",
         ),
         (
@@ -342,7 +347,7 @@ fn broken_launch_files_are_refused_with_line_and_key() {
         ),
         (
             "capacity",
-            |t| t.replacen("max_subscribers = 12", "max_subscribers = 100000", 1),
+            |t| edited(t, &[("max_subscribers = 12", "max_subscribers = 100000")]),
             "max_subscribers",
         ),
     ];

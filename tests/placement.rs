@@ -51,10 +51,7 @@ fn every_process_runs_where_the_launch_file_places_it() {
     let cpus = machine_cpus();
     let (first, last) = (cpus[0], *cpus.last().unwrap());
     let m = TestMesh::new("placement", 42690, |t| {
-        let t = unplaced(&t).replace(
-            "cpu_wakeup_latency_us = 0",
-            &format!("cpu_wakeup_latency_us = 0\ncpus = [{first}]"),
-        );
+        let t = set(unplaced(&t), &[("mesh.cpus", &format!("[{first}]"))]);
         let t = place(&t, "plant", &format!("cpus = [{last}]"));
         place(
             &t,
@@ -108,12 +105,7 @@ fn placements_the_machine_cannot_take_are_refused() {
         ),
         (
             "cpus-huge",
-            Box::new(|t| {
-                t.replace(
-                    "cpu_wakeup_latency_us = 0",
-                    "cpu_wakeup_latency_us = 0\ncpus = [4096]",
-                )
-            }),
+            Box::new(|t| set(t, &[("mesh.cpus", "[4096]")])),
             "mesh.cpus".into(),
         ),
         (

@@ -191,7 +191,7 @@ fn launch_files_it_cannot_stand_in_for_are_refused() {
         (
             "sim-endless",
             "launch.toml",
-            |t| t.replace("duration_s = 30.0", "duration_s = 0.0"),
+            |t| set(t, &[("mesh.duration_s", "0.0")]),
             "finite duration",
         ),
         ("sim-robot", "launch-robot.toml", |t| t, "[plant]"),

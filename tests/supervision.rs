@@ -80,10 +80,11 @@ fn a_second_mesh_on_a_running_domain_is_refused_and_the_first_loses_nothing() {
     let mut first = m.spawn(&["--clock", "lockstep", "--duration", "20"]);
     m.wait_mesh(Mesh::Full);
     // the same launch file (so the same domain), other ports for its plant and sensor-io
-    let text = std::fs::read_to_string(&m.launch)
-        .unwrap()
-        .replace("42320", "42330")
-        .replace("42321", "42331");
+    let mut e =
+        hexmesh_config::overrides::LaunchEdit::parse(&std::fs::read_to_string(&m.launch).unwrap())
+            .unwrap();
+    move_ports(&mut e, 42320, 42330);
+    let text = e.to_string();
     let second = m.dir.join("second.toml");
     std::fs::write(&second, text).unwrap();
     let t0 = Instant::now();
@@ -237,37 +238,41 @@ fn numbers_a_run_would_choke_on_are_refused_before_anything_starts() {
     let files: [(&str, Edit, &str); 5] = [
         (
             "stop-inf",
-            |t| t.replacen("stop_timeout_s = 1.0", "stop_timeout_s = inf", 1),
+            |t| edited(t, &[("stop_timeout_s = 1.0", "stop_timeout_s = inf")]),
             "stop_timeout_s",
         ),
         (
             "stop-huge",
-            |t| t.replacen("stop_timeout_s = 1.0", "stop_timeout_s = 1e300", 1),
+            |t| edited(t, &[("stop_timeout_s = 1.0", "stop_timeout_s = 1e300")]),
             "stop_timeout_s",
         ),
         (
             "ready-negative",
             |t| {
-                t.replacen(
-                    "binary = \"planner\"",
-                    "binary = \"planner\"\nready_timeout_s = -1.0",
-                    1,
+                edited(
+                    t,
+                    &[(
+                        "binary = \"planner\"",
+                        "binary = \"planner\"\nready_timeout_s = -1.0",
+                    )],
                 )
             },
             "ready_timeout_s",
         ),
         (
             "duration-nan",
-            |t| t.replacen("duration_s = 30.0", "duration_s = nan", 1),
+            |t| edited(t, &[("duration_s = 30.0", "duration_s = nan")]),
             "duration_s",
         ),
         (
             "backoff-nan",
             |t| {
-                t.replacen(
-                    "binary = \"planner\"",
-                    "binary = \"planner\"\nrestart_backoff_s = nan",
-                    1,
+                edited(
+                    t,
+                    &[(
+                        "binary = \"planner\"",
+                        "binary = \"planner\"\nrestart_backoff_s = nan",
+                    )],
                 )
             },
             "restart_backoff_s",
@@ -365,37 +370,40 @@ fn robot_and_terrain_files_with_nan_inf_or_bad_bytes_are_refused() {
     let cases: [(&str, Vec<u8>, Vec<u8>, &str); 4] = [
         (
             "robot-nan",
-            robot.replacen("yaw_deg = 45.0", "yaw_deg = nan", 1).into(),
+            edited(robot.clone(), &[("yaw_deg = 45.0", "yaw_deg = nan")]).into(),
             terrain.clone().into(),
             "yaw_deg",
         ),
         (
             "robot-inf",
-            robot.replacen("yaw_deg = 90.0", "yaw_deg = -inf", 1).into(),
+            edited(robot.clone(), &[("yaw_deg = 90.0", "yaw_deg = -inf")]).into(),
             terrain.clone().into(),
             "yaw_deg",
         ),
         (
             "terrain-inf",
             robot.clone().into(),
-            terrain
-                .replacen(
+            edited(
+                terrain.clone(),
+                &[(
                     "material = \"hard\"",
                     "material = \"hard\"\nslope_deg = inf",
-                    1,
-                )
-                .into(),
+                )],
+            )
+            .into(),
             "slope_deg",
         ),
         (
             "robot-latin1",
-            robot
-                .replacen("yaw_deg = 45.0", "yaw_deg = 45.0 # \u{e9}", 1)
-                .replace('\u{e9}', "\u{1}")
-                .into_bytes()
-                .into_iter()
-                .map(|b| if b == 1 { 0xe9 } else { b })
-                .collect(),
+            edited(
+                robot.clone(),
+                &[("yaw_deg = 45.0", "yaw_deg = 45.0 # \u{e9}")],
+            )
+            .replace('\u{e9}', "\u{1}")
+            .into_bytes()
+            .into_iter()
+            .map(|b| if b == 1 { 0xe9 } else { b })
+            .collect(),
             terrain.clone().into(),
             "offset",
         ),
@@ -427,10 +435,12 @@ fn robot_and_terrain_files_with_nan_inf_or_bad_bytes_are_refused() {
 fn a_bad_key_is_located_in_its_own_table() {
     let _one = exclusive();
     let m = TestMesh::new("key-line", 42490, |t| {
-        t.replacen(
-            "[sensor_io]\nbind = \"127.0.0.1:42491\"",
-            "[sensor_io]\nbind = \"not-an-address\"",
-            1,
+        edited(
+            t,
+            &[(
+                "[sensor_io]\nbind = \"127.0.0.1:42491\"",
+                "[sensor_io]\nbind = \"not-an-address\"",
+            )],
         )
     });
     let text = std::fs::read_to_string(&m.launch).unwrap();

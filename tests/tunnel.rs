@@ -438,10 +438,12 @@ fn mirrored_per_base(
 ) -> Vec<(String, u64)> {
     let tunnel = tunnel_bin();
     let mesh = TestMesh::new(name, port, |t| {
-        with_tunnel(t, "127.0.0.1:1").replace(
-            "listen = [\"tcp/127.0.0.1:1\"]",
-            &format!("zenoh_config = \"{}\"", control_cfg.display()),
-        )
+        let mut e =
+            hexmesh_config::overrides::LaunchEdit::parse(&with_tunnel(t, "127.0.0.1:1")).unwrap();
+        e.remove("tunnel.listen")
+            .and_then(|e| e.set("tunnel.zenoh_config", control_cfg.display().to_string()))
+            .unwrap();
+        e.to_string()
     });
     let mut control = mesh.spawn(&["--clock", "realtime", "--duration", "14", "--no-record"]);
     let mut reap = Reap(vec![control.id()]);

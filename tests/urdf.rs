@@ -78,7 +78,7 @@ fn the_urdf_has_the_robot_files_joints_limits_lengths_and_masses() {
     // a robot file that is not valid is refused, not turned into a URDF
     let bad = dir.join("bad.toml");
     let text = std::fs::read_to_string(&robot).unwrap();
-    std::fs::write(&bad, text.replacen("mass = 3550.0", "mass = -1.0", 1)).unwrap();
+    std::fs::write(&bad, edited(text, &[("mass = 3550.0", "mass = -1.0")])).unwrap();
     let out = Command::new(hexmesh())
         .args(["urdf", "--robot"])
         .arg(&bad)

@@ -209,6 +209,42 @@ impl LaunchEdit {
             .ok_or_else(|| format!("the launch file has no `{key}` to remove"))?;
         Ok(self)
     }
+
+    /// `from` replaced by `to` in every string value of the file (in arrays and inline
+    /// tables too; comments, keys and layout untouched): a path prefix moved, say. The count
+    /// of values changed; an error when none holds `from`.
+    pub fn rewrite_strings(&mut self, from: &str, to: &str) -> Result<usize, String> {
+        struct Rewrite<'a> {
+            from: &'a str,
+            to: &'a str,
+            changed: usize,
+        }
+        impl toml_edit::visit_mut::VisitMut for Rewrite<'_> {
+            fn visit_value_mut(&mut self, v: &mut Value) {
+                if let Value::String(s) = v {
+                    if s.value().contains(self.from) {
+                        let decor = s.decor().clone();
+                        let mut new =
+                            toml_edit::Formatted::new(s.value().replace(self.from, self.to));
+                        *new.decor_mut() = decor;
+                        *s = new;
+                        self.changed += 1;
+                    }
+                }
+                toml_edit::visit_mut::visit_value_mut(self, v);
+            }
+        }
+        let mut r = Rewrite {
+            from,
+            to,
+            changed: 0,
+        };
+        toml_edit::visit_mut::VisitMut::visit_document_mut(&mut r, &mut self.doc);
+        if r.changed == 0 {
+            return Err(format!("no string value of the launch file holds `{from}`"));
+        }
+        Ok(r.changed)
+    }
 }
 
 impl std::fmt::Display for LaunchEdit {
@@ -223,6 +259,19 @@ mod tests {
 
     fn set(s: &str) -> Set {
         s.parse().unwrap()
+    }
+
+    #[test]
+    fn strings_are_rewritten_in_values_only_and_a_rewrite_that_finds_none_fails() {
+        let text = "# /tmp/p in a comment\n[can]\ndbc = \"/tmp/p.dbc\"  # kept\n[[can.bus]]\nhost = \"slcan:/tmp/p0\"\n\n[[process]]\nargs = [\"x\", \"link=/tmp/p0\"]\nenv = { A = \"/tmp/p1\" }\n";
+        let mut e = LaunchEdit::parse(text).unwrap();
+        assert_eq!(e.rewrite_strings("/tmp/p", "/run/q"), Ok(4));
+        let out = e.to_string();
+        assert!(out.starts_with("# /tmp/p in a comment\n"), "{out}");
+        assert!(out.contains("dbc = \"/run/q.dbc\"  # kept"), "{out}");
+        assert!(out.contains("args = [\"x\", \"link=/run/q0\"]"), "{out}");
+        assert!(out.contains("A = \"/run/q1\""), "{out}");
+        assert!(e.rewrite_strings("/tmp/p", "/x").is_err());
     }
 
     #[test]

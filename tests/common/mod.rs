@@ -345,19 +345,7 @@ pub fn mesh_nodes(with: Mesh) -> Vec<String> {
 pub fn for_test(text: &str, port: u16, domain: &str, dir: &Path, priorities: bool) -> String {
     let mut e = LaunchEdit::parse(text).unwrap();
     let s = |e: &LaunchEdit, k: &str| e.get(k).and_then(|v| v.as_str()).map(str::to_string);
-    for key in [
-        "plant.bind",
-        "plant.host",
-        "sensor_io.bind",
-        "sensor_io.robot",
-    ] {
-        if let Some(v) = s(&e, key) {
-            let v = v
-                .replace(":47100", &format!(":{port}"))
-                .replace(":47101", &format!(":{}", port + 1));
-            e.set(key, v).unwrap();
-        }
-    }
+    move_ports(&mut e, 47100, port);
     for key in ["mesh.robot", "planner.posture.net", "plant.terrain"] {
         if let Some(rel) = s(&e, key) {
             e.set(key, repo().join(rel).display().to_string()).unwrap();
@@ -403,6 +391,42 @@ pub fn set_process(text: String, name: &str, edits: &[(&str, &str)]) -> String {
         e.set_literal(&format!("process.{i}.{key}"), literal)
             .unwrap();
     }
+    e.to_string()
+}
+
+/// The robot link's ports `from` and `from + 1` moved to `to` and `to + 1` in the plant's
+/// and sensor-io's addresses; a file holding neither fails the test.
+pub fn move_ports(e: &mut LaunchEdit, from: u16, to: u16) {
+    let mut moved = 0;
+    for key in [
+        "plant.bind",
+        "plant.host",
+        "sensor_io.bind",
+        "sensor_io.robot",
+    ] {
+        let Some(v) = e.get(key).and_then(|v| v.as_str()).map(str::to_string) else {
+            continue;
+        };
+        let w = v
+            .replace(&format!(":{from}"), &format!(":{to}"))
+            .replace(&format!(":{}", from + 1), &format!(":{}", to + 1));
+        if w != v {
+            moved += 1;
+            e.set(key, w).unwrap();
+        }
+    }
+    assert!(
+        moved > 0,
+        "no address of the launch file is on port {from} or {}",
+        from + 1
+    );
+}
+
+/// `text` with `from` replaced by `to` in every string value (a path prefix moved); a text
+/// without `from` in any value fails the test.
+pub fn rewrite_strings(text: String, from: &str, to: &str) -> String {
+    let mut e = LaunchEdit::parse(&text).unwrap();
+    e.rewrite_strings(from, to).unwrap();
     e.to_string()
 }
 
