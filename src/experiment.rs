@@ -48,16 +48,11 @@ pub struct ExperimentArgs {
     pub duration: Option<f64>,
 }
 
-/// A shipped launch text, to be edited as TOML, with its robot and posture-network paths
+/// A shipped launch text, to be edited as TOML, with the files it names
 /// made absolute: the runs' launch files go into `--out`, away from the repository `repo`.
 fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
     let mut e = LaunchEdit::parse(text).map_err(anyhow::Error::msg)?;
-    for key in ["mesh.robot", "planner.posture.net"] {
-        if let Some(rel) = e.get(key).and_then(|v| v.as_str()).map(str::to_string) {
-            let abs = repo.join(rel).display().to_string();
-            e.set(key, abs).map_err(anyhow::Error::msg)?;
-        }
-    }
+    e.absolute_paths(repo).map_err(anyhow::Error::msg)?;
     Ok(e)
 }
 

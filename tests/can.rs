@@ -22,11 +22,8 @@ fn the_mesh_walks_with_its_legs_on_can() {
     let _one = exclusive();
     let prefix = format!("/tmp/hexmesh-e2e-{}-can", std::process::id());
     let m = TestMesh::from_file("can-walk", "launch-can.toml", 42000, |t| {
-        let t = rewrite_strings(t, "/tmp/hexmesh-can", &prefix);
-        set(
-            t,
-            &[("can.dbc", &format!("{:?}", repo().join("robot.dbc")))],
-        )
+        // the file's own dbc is made absolute with its other paths (common::for_test)
+        rewrite_strings(t, "/tmp/hexmesh-can", &prefix)
     });
     let out = m.run(&["--duration", "12", "--no-record"]);
     assert_eq!(out.status.code(), Some(0));

@@ -120,6 +120,15 @@ fn set_in(t: &mut Table, parts: &[&str], v: Value) -> Result<(), String> {
     }
 }
 
+/// The keys of a launch file that name files, read relative to the launch file's directory
+/// (`Launch`'s `robot_path`, `posture_net_path`, `terrain_path`, `dbc_path`).
+pub const PATH_KEYS: [&str; 4] = [
+    "mesh.robot",
+    "planner.posture.net",
+    "plant.terrain",
+    "can.dbc",
+];
+
 /// A launch text edited as TOML (comments and layout kept), for the commands and tests that
 /// derive launch files from the shipped ones. Every edit names a key; one that finds nothing
 /// to edit is an error, never a silent no-op.
@@ -210,6 +219,18 @@ impl LaunchEdit {
         Ok(self)
     }
 
+    /// Every file the launch file names (the keys of [`PATH_KEYS`] it has) made absolute
+    /// against `dir`, the directory the file was written for: the text then loads the same
+    /// from anywhere. A path already absolute stays.
+    pub fn absolute_paths(&mut self, dir: &std::path::Path) -> Result<&mut Self, String> {
+        for key in PATH_KEYS {
+            if let Some(rel) = self.get(key).and_then(Value::as_str).map(str::to_string) {
+                self.set(key, dir.join(rel).display().to_string())?;
+            }
+        }
+        Ok(self)
+    }
+
     /// `from` replaced by `to` in every string value of the file (in arrays and inline
     /// tables too; comments, keys and layout untouched): a path prefix moved, say. The count
     /// of values changed; an error when none holds `from`.
@@ -259,6 +280,25 @@ mod tests {
 
     fn set(s: &str) -> Set {
         s.parse().unwrap()
+    }
+
+    #[test]
+    fn the_files_a_launch_file_names_are_made_absolute() {
+        let text = "[mesh]\nrobot = \"robot.toml\"\n[plant]\nterrain = \"/abs/t.toml\"\n";
+        let mut e = LaunchEdit::parse(text).unwrap();
+        e.absolute_paths(std::path::Path::new("/repo")).unwrap();
+        assert_eq!(
+            e.get("mesh.robot").and_then(Value::as_str),
+            Some("/repo/robot.toml")
+        );
+        assert_eq!(
+            e.get("plant.terrain").and_then(Value::as_str),
+            Some("/abs/t.toml")
+        );
+        assert!(
+            e.get("can.dbc").is_none(),
+            "a key the file lacks is not added"
+        );
     }
 
     #[test]

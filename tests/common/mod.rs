@@ -346,11 +346,7 @@ pub fn for_test(text: &str, port: u16, domain: &str, dir: &Path, priorities: boo
     let mut e = LaunchEdit::parse(text).unwrap();
     let s = |e: &LaunchEdit, k: &str| e.get(k).and_then(|v| v.as_str()).map(str::to_string);
     move_ports(&mut e, 47100, port);
-    for key in ["mesh.robot", "planner.posture.net", "plant.terrain"] {
-        if let Some(rel) = s(&e, key) {
-            e.set(key, repo().join(rel).display().to_string()).unwrap();
-        }
-    }
+    e.absolute_paths(&repo()).unwrap();
     if s(&e, "mesh.domain").is_some() {
         e.set("mesh.domain", domain).unwrap();
     }
