@@ -46,7 +46,8 @@ fn main() -> Result<()> {
             _ => {}
         }
     }
-    let mut est = estimator::Estimator::new(&launch.file.estimator, &robot);
+    let mut est =
+        estimator::Estimator::new(&launch.file.estimator, launch.file.mesh.cycle(), &robot);
     let (mut compared, mut worst_slope, mut worst_nesm) = (0, 0.0f64, 0.0f64);
     for (seq, s) in &states {
         let mine = est.step(s, &planned.get(seq).copied().unwrap_or_default());

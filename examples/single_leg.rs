@@ -40,14 +40,15 @@ fn main() -> Result<()> {
         let peer = f.sensor_io.robot.parse()?;
         let mut plant = Plant::new(
             plant_cfg.clone(),
+            f.mesh.cycle(),
             robot.clone(),
             Terrain::load(terrain)?,
             f.mesh.seed,
         );
         let mut io = SensorIo::new(peer);
-        let mut planner = Planner::new(&f.planner, &robot);
+        let mut planner = Planner::new(&f.planner, f.mesh.cycle(), &robot);
         let mut legs: [LegController; LEGS] = core::array::from_fn(|l| {
-            LegController::new(&cfg, robot.legs[l], l as u32, f.mesh.seed)
+            LegController::new(&cfg, f.mesh.cycle(), robot.legs[l], l as u32, f.mesh.seed)
         });
         let mut buf = [0u8; STATE_FRAME_LEN];
         let (mut sq, mut n) = (0.0, 0u32);

@@ -386,7 +386,13 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
         .posture
         .clone()
         .context("launch.toml has no [planner.posture]")?;
-    let model = planner::energy_model(&launch.file.planner, &pc, &robot, 0.05);
+    let model = planner::energy_model(
+        &launch.file.planner,
+        launch.file.mesh.cycle(),
+        &pc,
+        &robot,
+        0.05,
+    );
     let slope_of = |slope: i32| planner::posture::Slope {
         pitch: -(slope as f64).to_radians(),
         roll: 0.0,

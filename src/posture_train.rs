@@ -137,7 +137,13 @@ pub fn run(a: TrainArgs) -> Result<i32> {
         .clone()
         .or(launch.posture_net_path.clone())
         .context("no --out and no [planner.posture] net")?;
-    let model = planner::energy_model(&launch.file.planner, &pc, &robot, 0.05);
+    let model = planner::energy_model(
+        &launch.file.planner,
+        launch.file.mesh.cycle(),
+        &pc,
+        &robot,
+        0.05,
+    );
     let (n, dt) = model.resolution();
     let grid = |range: f64| {
         let k = (range / a.step).round() as i64;

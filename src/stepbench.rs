@@ -106,7 +106,7 @@ fn full_planner_cost(launch: &Launch, robot: &RobotModel, walk: u64) -> Result<S
         position: [7.0, -0.4, 0.0],
         size: [0.5, 0.5, 3.0],
     };
-    let mut full = planner::Planner::new(&f.planner, robot);
+    let mut full = planner::Planner::new(&f.planner, f.mesh.cycle(), robot);
     if let Some(n) = &launch.posture_net_path {
         full.set_posture_net(planner::posture::Net::load(n)?)
             .map_err(anyhow::Error::msg)?;
@@ -140,8 +140,8 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
         state.legs[l].foot_force = 5800.0;
     }
-    let mut planner = planner::Planner::new(&f.planner, &robot);
-    let walk = f.planner.cycle.cycles(planner.walk_start());
+    let mut planner = planner::Planner::new(&f.planner, f.mesh.cycle(), &robot);
+    let walk = f.mesh.cycle().cycles(planner.walk_start());
     let mut out = Vec::new();
 
     out.push(sensor_io_cost());
@@ -150,7 +150,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
     let mut af = f.leg_ctrl.clone();
     af.method = hexmesh_config::ForceMethod::Af;
     af.inner.enabled = true;
-    let mut ctrl = leg_ctrl::LegController::new(&af, robot.legs[2], 2, 1);
+    let mut ctrl = leg_ctrl::LegController::new(&af, f.mesh.cycle(), robot.legs[2], 2, 1);
     out.push(measure(
         "leg-ctrl (AF impedance + IK + FEL inner loop, one leg)",
         200,
@@ -170,7 +170,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
         },
     ));
 
-    let mut est = estimator::Estimator::new(&f.estimator, &robot);
+    let mut est = estimator::Estimator::new(&f.estimator, f.mesh.cycle(), &robot);
     out.push(measure(
         "estimator (FK, contact, planes, sinkage)",
         200,
@@ -196,7 +196,13 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
 
     out.push(full_planner_cost(&launch, &robot, walk)?);
     if let Some(pc) = &f.planner.posture {
-        let model = planner::energy_model(&f.planner, pc, &robot, planner::POSTURE_SEARCH_DT);
+        let model = planner::energy_model(
+            &f.planner,
+            f.mesh.cycle(),
+            pc,
+            &robot,
+            planner::POSTURE_SEARCH_DT,
+        );
         let sl = planner::posture::Slope {
             pitch: -25f64.to_radians(),
             roll: 0.0,
@@ -218,7 +224,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
 
     if let (Some(pc), Some(tp)) = (&f.plant, &launch.terrain_path) {
         let terrain = hexsim::terrain::Terrain::load(tp)?;
-        let mut plant = hexsim::Plant::new(pc.clone(), robot.clone(), terrain, 1);
+        let mut plant = hexsim::Plant::new(pc.clone(), f.mesh.cycle(), robot.clone(), terrain, 1);
         out.push(measure(
             "plant (one cycle of physics, the file's sub-steps)",
             100,

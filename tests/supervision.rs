@@ -566,7 +566,7 @@ fn mutated_files_never_crash_the_check() {
             let terrain = hexsim::terrain::Terrain::load(&tp).unwrap();
             let cfg = launch.file.plant.clone().unwrap();
             let run = std::panic::catch_unwind(move || {
-                let mut p = hexsim::Plant::new(cfg, robot, terrain, 1);
+                let mut p = hexsim::Plant::new(cfg, launch.file.mesh.cycle(), robot, terrain, 1);
                 let mut f = p.sense();
                 for _ in 0..200 {
                     f = p.step();

@@ -9,9 +9,6 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
-    #[serde(skip)]
-    pub cycle: hexmesh_robot::Cycle,
     /// Contact on above this vertical foot force, off below the lower one, N.
     pub contact_on_n: f64,
     pub contact_off_n: f64,

@@ -11,9 +11,6 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LegCtrlConfig {
-    /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
-    #[serde(skip)]
-    pub cycle: hexmesh_robot::Cycle,
     /// Target inertia m_d, damping b_d and stiffness k_d of eq. 24.
     pub m_d: f64,
     pub b_d: f64,

@@ -94,18 +94,6 @@ impl LaunchFile {
     pub fn json_schema() -> serde_json::Value {
         serde_json::to_value(schemars::schema_for!(LaunchFile)).unwrap_or_default()
     }
-
-    /// Gives every section the control cycle (its sections step once per cycle).
-    pub fn set_cycle(&mut self, cycle: hexmesh_robot::Cycle) {
-        self.mesh.cycle_us = cycle.us();
-        if let Some(p) = &mut self.plant {
-            p.cycle = cycle;
-        }
-        self.sensor_io.cycle = cycle;
-        self.leg_ctrl.cycle = cycle;
-        self.estimator.cycle = cycle;
-        self.planner.cycle = cycle;
-    }
 }
 
 /// `*` matches any run of characters, everything else itself.
@@ -211,7 +199,6 @@ impl Launch {
         };
         launch.validate(&name)?;
         let mut launch = launch;
-        launch.file.set_cycle(launch.file.mesh.cycle());
         // the launcher's choice of the simulated robot's ports for this run (its configured
         // ones were taken by another mesh): `plant,sensor_io`
         if let Ok(v) = std::env::var("HEXMESH_SIM_PORTS") {
@@ -361,7 +348,7 @@ mod tests {
         assert!(l.file.process.iter().any(|p| *p.instances.get_ref() == 6));
     }
 
-    /// The cycle reaches every section; one that does not divide 10 ms, or a deadline that
+    /// The cycle is one setting; one that does not divide 10 ms, or a deadline that
     /// does not end inside the cycle, is refused.
     #[test]
     fn the_cycle_is_one_setting_and_is_checked() {
@@ -372,16 +359,8 @@ mod tests {
         };
         let l = Launch::load(&write(&at("500", "400"))).unwrap();
         let f = &l.file;
-        assert_eq!(f.mesh.cycle().us(), 500);
-        for c in [
-            f.plant.as_ref().unwrap().cycle,
-            f.sensor_io.cycle,
-            f.leg_ctrl.cycle,
-            f.estimator.cycle,
-            f.planner.cycle,
-        ] {
-            assert_eq!(c.s(), 5e-4);
-        }
+        // one setting, handed to each library's new() (no section holds a copy)
+        assert_eq!(f.mesh.cycle().s(), 5e-4);
         for us in ["300", "0", "20000", "-1"] {
             let e = Launch::load(&write(&at(us, "90"))).unwrap_err().to_string();
             assert!(e.contains("cycle_us"), "{us}: {e}");
@@ -395,7 +374,7 @@ mod tests {
         );
         // without the key: 1 kHz
         let l = Launch::load(&write(&SHIPPED.replacen("cycle_us = 1000 ", "# ", 1))).unwrap();
-        assert_eq!(l.file.leg_ctrl.cycle.s(), 1e-3);
+        assert_eq!(l.file.mesh.cycle().s(), 1e-3);
     }
 
     #[test]

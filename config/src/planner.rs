@@ -11,9 +11,6 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerConfig {
-    /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
-    #[serde(skip)]
-    pub cycle: hexmesh_robot::Cycle,
     /// Stand-up time from resting torso to `body_height`, s.
     pub stand_time_s: f64,
     /// Pause after standing before walking, s.

@@ -50,9 +50,6 @@ impl VisionConfig {
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlantConfig {
-    /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
-    #[serde(skip)]
-    pub cycle: hexmesh_robot::Cycle,
     /// The plant's UDP address (the robot control host's).
     pub bind: String,
     /// Where state frames go (sensor-io).

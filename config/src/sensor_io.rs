@@ -7,9 +7,6 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SensorIoConfig {
-    /// The control cycle, `[mesh] cycle_us` (set by [`crate::Launch::load`]).
-    #[serde(skip)]
-    pub cycle: hexmesh_robot::Cycle,
     pub bind: String,
     /// The robot's address; datagrams from any other peer are rejected.
     pub robot: String,

@@ -7,7 +7,13 @@ fn main() {
     let launch = Launch::load(std::path::Path::new("launch.toml")).unwrap();
     let robot = RobotModel::load(&launch.robot_path).unwrap();
     let terrain = Terrain::load(launch.terrain_path.as_ref().unwrap()).unwrap();
-    let mut p = Plant::new(launch.file.plant.clone().unwrap(), robot, terrain, 1);
+    let mut p = Plant::new(
+        launch.file.plant.clone().unwrap(),
+        launch.file.mesh.cycle(),
+        robot,
+        terrain,
+        1,
+    );
     let t = std::time::Instant::now();
     for _ in 0..20000 {
         std::hint::black_box(p.step());

@@ -11,6 +11,7 @@ fn main() {
     let terrain = Terrain::load(launch.terrain_path.as_ref().unwrap()).unwrap();
     let mut p = Plant::new(
         launch.file.plant.clone().unwrap(),
+        launch.file.mesh.cycle(),
         robot.clone(),
         terrain,
         1,

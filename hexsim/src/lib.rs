@@ -54,6 +54,8 @@ enum Target {
 
 pub struct Plant {
     cfg: PlantConfig,
+    /// The control cycle, `[mesh] cycle_us`.
+    cycle: Cycle,
     robot: RobotModel,
     terrain: Terrain,
     rng: ChaCha8Rng,
@@ -226,7 +228,14 @@ fn spd_sqrt(c: &Matrix3<f64>) -> Matrix3<f64> {
 impl Plant {
     /// The robot lying on its torso at the origin, aligned with the ground there, feet on the
     /// ground at the stance positions.
-    pub fn new(cfg: PlantConfig, robot: RobotModel, terrain: Terrain, seed: u64) -> Self {
+    /// The plant of `cfg`, stepping once a `cycle`, seeded with `seed`.
+    pub fn new(
+        cfg: PlantConfig,
+        cycle: Cycle,
+        robot: RobotModel,
+        terrain: Terrain,
+        seed: u64,
+    ) -> Self {
         let rest = robot.size.z / 2.0;
         let q = core::array::from_fn(|i| {
             let s = robot.stance[i];
@@ -261,6 +270,7 @@ impl Plant {
         });
         let body_mass = robot.mass - LEGS as f64 * robot.structure.foot_mass;
         Plant {
+            cycle,
             yaw_trig: robot.legs.map(|leg| leg.yaw.sin_cos()),
             phi0_trig: robot.cylinders.map(|c| c.phi0.sin_cos()),
             foot,
@@ -306,7 +316,7 @@ impl Plant {
 
     /// The control cycle the plant steps by.
     pub fn cycle(&self) -> Cycle {
-        self.cfg.cycle
+        self.cycle
     }
 
     pub fn robot(&self) -> &RobotModel {
@@ -365,7 +375,7 @@ impl Plant {
             Target::Valves(u) => self.spool_cmd = u,
             Target::Joints(t) => {
                 let h = self.robot.hydraulics;
-                let a = (self.cfg.cycle.s() / h.pressure_feedback_tau).min(1.0);
+                let a = (self.cycle.s() / h.pressure_feedback_tau).min(1.0);
                 for l in 0..LEGS {
                     for k in 0..3 {
                         let c = &self.robot.cylinders[k];
@@ -532,17 +542,17 @@ impl Plant {
         self.att *= UnitQuaternion::from_scaled_axis(self.w * dt);
     }
 
-    /// Advances one cycle (`cfg.cycle`) and returns the state frame that ends it.
+    /// Advances one cycle and returns the state frame that ends it.
     pub fn step(&mut self) -> StateFrame {
         self.valve_loop();
         self.leg_springs();
         let n = self.cfg.substeps.max(1);
-        let dt = self.cfg.cycle.s() / n as f64;
+        let dt = self.cycle.s() / n as f64;
         for _ in 0..n {
             self.substep(dt);
         }
         self.seq += 1;
-        let t = self.cfg.cycle.time_s(self.seq);
+        let t = self.cycle.time_s(self.seq);
         self.pressure
             .track(&self.robot.hydraulics, t, self.pump.pressure);
         self.meter();
@@ -552,12 +562,12 @@ impl Plant {
     fn meter(&mut self) {
         if self.foot_force[0].norm() > 0.0 {
             self.longest_air = self.longest_air.max(self.air_cycles);
-            let swung = self.air_cycles >= self.cfg.cycle.cycles(STRIDE_MIN_SWING_S)
+            let swung = self.air_cycles >= self.cycle.cycles(STRIDE_MIN_SWING_S)
                 && 2 * self.air_cycles >= self.longest_air;
             if swung {
                 if let Some((energy, seq, p)) = self.stride_start {
                     self.stride_energy = self.pump.energy - energy;
-                    self.stride_time = self.cfg.cycle.time_s(self.seq - seq);
+                    self.stride_time = self.cycle.time_s(self.seq - seq);
                     self.stride_distance = (self.p - p).xy().norm();
                     self.strides += 1;
                 }
@@ -577,7 +587,7 @@ impl Plant {
         let accel = r.transpose() * (self.contact_sum / self.body_mass);
         let mut f = StateFrame {
             seq: self.seq,
-            robot_time_ns: self.cfg.cycle.time_ns(self.seq),
+            robot_time_ns: self.cycle.time_ns(self.seq),
             ..Default::default()
         };
         let b = self.bias;
@@ -652,7 +662,7 @@ impl Plant {
         }
         let mut f = ObstacleFrame {
             seq: self.seq,
-            robot_time_ns: self.cfg.cycle.time_ns(self.seq),
+            robot_time_ns: self.cycle.time_ns(self.seq),
             count: count as u32,
             ..Default::default()
         };
@@ -692,7 +702,7 @@ impl Plant {
         let mut t = GroundTruth {
             header: Header {
                 seq: self.seq,
-                robot_time_ns: self.cfg.cycle.time_ns(self.seq),
+                robot_time_ns: self.cycle.time_ns(self.seq),
                 publish_time_ns: 0,
             },
             position: self.p.into(),

@@ -212,7 +212,7 @@ fn main() -> Result<()> {
     let (clock, seed) = (shell.clock, shell.seed);
     let duration = args.duration_s.unwrap_or(launch.file.mesh.duration_s);
     let cycles = match &launch.file.plant {
-        Some(p) if duration > 0.0 => p.cycle.cycles(duration),
+        Some(_) if duration > 0.0 => launch.file.mesh.cycle().cycles(duration),
         _ => u64::MAX,
     };
     let Setup {
@@ -229,7 +229,7 @@ fn main() -> Result<()> {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) };
     let lockstep_timeout_ns = cfg.lockstep_timeout_ms * 1_000_000;
     // lateness of its own tick after which the plant re-anchors its schedule
-    let overrun_ns = 2 * cfg.cycle.ns();
+    let overrun_ns = 2 * plant.cycle().ns();
     shell.ready();
     tracing::info!(?clock, seed, cycles, terrain = %terrain_path.display(), "plant running");
 
@@ -246,7 +246,7 @@ fn main() -> Result<()> {
     link.sock.set_nonblocking(true)?;
     stamp_arrivals(link.fd);
     while n < cycles && !shell.stopping() {
-        let due = tick + cfg.cycle.ns();
+        let due = tick + plant.cycle().ns();
         let deadline = match clock {
             ClockMode::Realtime => due,
             ClockMode::Lockstep => sent + lockstep_timeout_ns,

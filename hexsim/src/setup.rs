@@ -54,9 +54,10 @@ impl Setup {
             .or(launch.terrain_path.clone())
             .ok_or_else(|| SetupError::NoTerrain(at()))?;
         let terrain = Terrain::load(&terrain_path)?;
-        let vision_period = cfg.vision.period_cycles(cfg.cycle);
+        let cycle = launch.file.mesh.cycle();
+        let vision_period = cfg.vision.period_cycles(cycle);
         let terrain_name = terrain.name.clone();
-        let plant = Plant::new(cfg.clone(), robot.clone(), terrain, seed);
+        let plant = Plant::new(cfg.clone(), cycle, robot.clone(), terrain, seed);
         let clock = format!("{clock:?}").to_lowercase();
         let meter = Meter::new(&clock, &terrain_name, &plant.truth(), cycles);
         Ok(Setup {

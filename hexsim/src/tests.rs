@@ -4,7 +4,6 @@ use ipc_types::GroundTruth;
 
 pub fn config() -> PlantConfig {
     PlantConfig {
-        cycle: Default::default(),
         bind: "127.0.0.1:0".into(),
         host: "127.0.0.1:0".into(),
         lockstep_timeout_ms: 100,
@@ -57,7 +56,7 @@ fn stand_command(plant: &Plant, height: f64) -> CommandFrame {
 
 /// The robot stood up to 0.4 m on hard ground and settled (6 s).
 fn standing_on_hard_ground() -> Plant {
-    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("hard"), 1);
     let cmd = stand_command(&p, 0.4);
     p.apply(&cmd);
     run(&mut p, 6000);
@@ -76,7 +75,7 @@ fn vertical_sum(t: &GroundTruth) -> f64 {
 
 #[test]
 fn resting_torso_carries_the_weight() {
-    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("hard"), 1);
     run(&mut p, 2000);
     let t = p.truth();
     let total = t.torso_ground_force + vertical_sum(&t);
@@ -100,7 +99,7 @@ fn standing_on_hard_ground_carries_m_g_and_settles() {
 
 #[test]
 fn standing_on_soil_sinks_as_bekker_says() {
-    let mut p = Plant::new(config(), robot(), flat("soil"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("soil"), 1);
     // stand up slowly, as the planner does, so every foot is loaded monotonically
     let rest = p.robot.size.z / 2.0;
     let normal = p.terrain.normal;
@@ -149,7 +148,7 @@ fn standing_on_a_14_degree_asphalt_slope_does_not_slide() {
     let t = terrain(
         "name = \"r\"\n[ground]\nmaterial = \"hard\"\nslope_deg = 14.0\nuphill_deg = 90.0\n",
     );
-    let mut p = Plant::new(config(), robot(), t, 3);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), t, 3);
     let cmd = stand_command(&p, 0.4);
     p.apply(&cmd);
     run(&mut p, 5000);
@@ -174,7 +173,7 @@ fn standing_on_a_14_degree_asphalt_slope_does_not_slide() {
 
 #[test]
 fn raising_the_torso_costs_at_least_its_potential_energy() {
-    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("hard"), 1);
     let low = stand_command(&p, 0.3);
     p.apply(&low);
     let mut last = 0.0;
@@ -249,7 +248,7 @@ fn same_seed_same_frames() {
             "name = \"c\"\n[ground]\nmaterial = \"soil\"\n\
              [[obstacle]]\nclass = \"boulder\"\ncenter = [4.0, 0.0]\nsize = [0.8, 0.8, 0.5]\n",
         );
-        let mut p = Plant::new(config(), robot(), t, seed);
+        let mut p = Plant::new(config(), Cycle::default(), robot(), t, seed);
         let cmd = stand_command(&p, 0.3);
         p.apply(&cmd);
         (0..300).map(|_| (p.step(), p.detect())).collect::<Vec<_>>()
@@ -266,7 +265,7 @@ fn the_detector_reports_obstacles_ahead_within_millimetres() {
          [[obstacle]]\nclass = \"trunk\"\ncenter = [3.0, 0.0]\nsize = [0.5, 0.5, 2.0]\n\
          [[obstacle]]\nclass = \"car\"\ncenter = [-5.0, 0.0]\nsize = [4.0, 2.0, 1.5]\n",
     );
-    let mut p = Plant::new(config(), robot(), t, 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), t, 1);
     let f = p.detect();
     assert_eq!(f.count, 2, "the car behind is not seen");
     let o = f.obstacles;
@@ -280,7 +279,7 @@ fn the_detector_reports_obstacles_ahead_within_millimetres() {
 
 #[test]
 fn valve_commands_drive_the_cylinders() {
-    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("hard"), 1);
     let mut c = CommandFrame {
         target_kind: TARGET_VALVES,
         ..Default::default()
@@ -312,7 +311,7 @@ struct Step {
 }
 
 fn servo_step(lifted: bool, joint: usize, dq: f64) -> Step {
-    let mut p = Plant::new(config(), robot(), flat("hard"), 1);
+    let mut p = Plant::new(config(), Cycle::default(), robot(), flat("hard"), 1);
     let mut cmd = stand_command(&p, 0.4);
     p.apply(&cmd);
     run(&mut p, 6000);
@@ -502,7 +501,7 @@ fn the_margin_moves_the_pump_pressure_one_to_one() {
     let rise = |margin: f64| {
         let mut r = robot();
         r.hydraulics.load_sensing_margin = margin;
-        let mut p = Plant::new(config(), r, flat("hard"), 1);
+        let mut p = Plant::new(config(), Cycle::default(), r, flat("hard"), 1);
         let rest = p.robot.size.z / 2.0;
         let mut trace = Vec::new();
         // 0.25 m to 0.55 m over 6 s, after 1 s to get up to 0.25 m
@@ -655,7 +654,7 @@ fn the_shipped_sub_step_resolves_the_stiffest_modes() {
             .join(file);
         let launch = hexmesh_config::Launch::load_with(&path, &[]).unwrap();
         let plant = launch.file.plant.expect("a plant section");
-        let dt = plant.cycle.s() / plant.substeps as f64;
+        let dt = launch.file.mesh.cycle().s() / plant.substeps as f64;
         println!(
             "{file}: dt {:.0} us, stiffest foot mode {:.0} Hz (omega dt {:.2}), chamber lambda dt {:.2}",
             dt * 1e6,

@@ -181,7 +181,8 @@ impl Sim {
         if !(duration > 0.0 && duration.is_finite()) {
             bail!(SimError::Endless(launch.path.display().to_string()));
         }
-        let cycles = launch.file.mesh.cycle().cycles(duration);
+        let cycle = launch.file.mesh.cycle();
+        let cycles = cycle.cycles(duration);
         let Setup {
             robot,
             mut plant,
@@ -202,16 +203,18 @@ impl Sim {
             .parse()
             .with_context(|| format!("sensor_io.robot `{}`", io_cfg.robot))?;
         let io = SensorIo::with_rules(robot_addr, SessionRules::of(io_cfg));
-        let mut planner = Planner::new(&launch.file.planner, &robot);
+        let mut planner = Planner::new(&launch.file.planner, cycle, &robot);
         if let Some(path) = &launch.posture_net_path {
             if let Err(e) = planner.set_posture_net(planner::posture::Net::load(path)?) {
                 tracing::warn!("{}: {e}", path.display());
             }
         }
         let legs = (0..LEGS)
-            .map(|l| LegController::new(&launch.file.leg_ctrl, robot.legs[l], l as u32, seed))
+            .map(|l| {
+                LegController::new(&launch.file.leg_ctrl, cycle, robot.legs[l], l as u32, seed)
+            })
             .collect();
-        let estimator = Estimator::new(&launch.file.estimator, &robot);
+        let estimator = Estimator::new(&launch.file.estimator, cycle, &robot);
         let frame = plant.sense();
         Ok(Sim {
             seed,

@@ -10,7 +10,7 @@ pub mod sinkage;
 use hexmesh_config::EstimatorConfig;
 use hexmesh_cycle::Input;
 use hexmesh_robot::geometry::{self, nesm, plane};
-use hexmesh_robot::RobotModel;
+use hexmesh_robot::{Cycle, RobotModel};
 use ipc_types::{phase, Header, LegSetpoint, RobotState, TerrainEstimate, LEGS};
 use nalgebra::{Rotation3, Vector3};
 
@@ -36,12 +36,13 @@ pub struct Estimator {
 }
 
 impl Estimator {
-    pub fn new(cfg: &EstimatorConfig, robot: &RobotModel) -> Self {
+    /// The estimator stepping once a `cycle`.
+    pub fn new(cfg: &EstimatorConfig, cycle: Cycle, robot: &RobotModel) -> Self {
         Estimator {
             cfg: cfg.clone(),
             robot: robot.clone(),
             contact: [false; LEGS],
-            ground: sinkage::Ground::new(cfg.sinkage_memory_s, cfg.cycle.s()),
+            ground: sinkage::Ground::new(cfg.sinkage_memory_s, cycle.s()),
         }
     }
 
@@ -200,7 +201,6 @@ mod tests {
 
     fn cfg() -> EstimatorConfig {
         EstimatorConfig {
-            cycle: Default::default(),
             contact_on_n: 1500.0,
             contact_off_n: 800.0,
             contact_planned_n: Some(600.0),
@@ -213,7 +213,7 @@ mod tests {
         let robot = robot();
         // yaw must not change the slope; roll and pitch of the torso must be undone by eq. 2-3
         for rpy in [[0.05, -0.08, 0.0], [0.05, -0.08, 1.2]] {
-            let mut e = Estimator::new(&cfg(), &robot);
+            let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
             let t = e.step(&standing(&robot, rpy, 0.4), &NO_PLAN);
             assert_eq!(t.plane_valid, 1);
             assert!((t.plane[0] + 0.4).abs() < 1e-9, "{:?}", t.plane);
@@ -234,7 +234,7 @@ mod tests {
     #[test]
     fn clearance_follows_the_lowest_corner() {
         let robot = robot();
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         // level torso 0.4 m above level ground, box 0.3 m high: 0.25 m
         let t = e.step(&standing(&robot, [0.0; 3], 0.4), &NO_PLAN);
         assert!((t.clearance - 0.25).abs() < 1e-9, "{}", t.clearance);
@@ -253,7 +253,7 @@ mod tests {
     #[test]
     fn contact_has_hysteresis_and_two_feet_give_no_plane() {
         let robot = robot();
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         let mut s = standing(&robot, [0.0; 3], 0.4);
         e.step(&s, &NO_PLAN);
         for l in 0..LEGS {
@@ -272,9 +272,11 @@ mod tests {
     #[test]
     fn a_foot_planned_down_counts_from_a_lower_force() {
         let robot = robot();
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         let mut s = standing(&robot, [0.0; 3], 0.4);
-        let six = Estimator::new(&cfg(), &robot).step(&s, &NO_PLAN).nesm;
+        let six = Estimator::new(&cfg(), Cycle::default(), &robot)
+            .step(&s, &NO_PLAN)
+            .nesm;
         let mut plan = [Some(phase::SUPPORT); LEGS];
         plan[0] = Some(phase::SWING);
         // LF and LM touching with 1 kN, LF still swung by the plan: only LM counts
@@ -287,10 +289,10 @@ mod tests {
         assert_eq!(t.nesm_valid, 1);
         assert!(t.nesm < six && !t.nesm_edge.contains(&0), "{t:?}");
         // without the plan, neither counts until 1.5 kN
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         assert_eq!(e.step(&s, &NO_PLAN).contact_mask, 0b111100);
         // a foot planned down stays in contact down to half the threshold
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         e.step(&s, &plan);
         s.legs[1].foot_force = 350.0;
         assert_eq!(e.step(&s, &plan).contact_mask & 0b10, 0b10);
@@ -302,6 +304,7 @@ mod tests {
                 contact_planned_n: None,
                 ..cfg()
             },
+            Cycle::default(),
             &robot,
         );
         s.legs[1].foot_force = 1000.0;
@@ -311,7 +314,7 @@ mod tests {
     #[test]
     fn a_step_allocates_nothing() {
         let robot = robot();
-        let mut e = Estimator::new(&cfg(), &robot);
+        let mut e = Estimator::new(&cfg(), Cycle::default(), &robot);
         let s = standing(&robot, [0.01, 0.02, 0.3], 0.4);
         let (n, ()) = alloc_count::count(|| {
             for _ in 0..10_000 {

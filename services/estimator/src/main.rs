@@ -46,7 +46,11 @@ fn main() -> Result<()> {
     let plan_wait = shell.input_wait(shell.launch.file.leg_ctrl.lockstep_plan_timeout_ms);
     let est_pub = shell.publisher::<TerrainEstimate>(names::EST_TERRAIN)?;
     let est_ev = shell.notifier(names::EV_TERRAIN)?;
-    let mut est = Estimator::new(&shell.launch.file.estimator, &robot);
+    let mut est = Estimator::new(
+        &shell.launch.file.estimator,
+        shell.launch.file.mesh.cycle(),
+        &robot,
+    );
     let mut steady = alloc_count::SteadyState::new(100);
     let mut last = 0;
     let mut state_waits = WaitStats::default();

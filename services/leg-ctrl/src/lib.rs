@@ -15,7 +15,7 @@ pub use impedance::Impedance;
 
 use hexmesh_config::{ForceMethod, LegCtrlConfig};
 use hexmesh_cycle::Input;
-use hexmesh_robot::{Leg, LEG_NAMES};
+use hexmesh_robot::{Cycle, Leg, LEG_NAMES};
 use ipc_types::{phase, plan_owed, Header, LegCommand, LegSetpoint, RobotState};
 use nalgebra::Vector3;
 
@@ -131,16 +131,17 @@ pub fn take_setpoint(n: u64, found: Input<LegSetpoint>) -> (Option<LegSetpoint>,
 }
 
 impl LegController {
-    /// The controller of leg `index`; `seed` seeds the inner loop's networks.
-    pub fn new(cfg: &LegCtrlConfig, leg: Leg, index: u32, seed: u64) -> Self {
+    /// The controller of leg `index`, stepping once a `cycle`; `seed` seeds the inner loop's
+    /// networks.
+    pub fn new(cfg: &LegCtrlConfig, cycle: Cycle, leg: Leg, index: u32, seed: u64) -> Self {
         let method = cfg.method_of(LEG_NAMES[index as usize]);
         let i = &cfg.inner;
         let base = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (index as u64) << 8;
         LegController {
             leg,
             index,
-            dt: cfg.cycle.s(),
-            bin_cycles: cfg.cycle.cycles(BIN_S),
+            dt: cycle.s(),
+            bin_cycles: cycle.cycles(BIN_S),
             imp: Impedance::new(
                 method,
                 cfg.m_d,
@@ -354,7 +355,6 @@ mod tests {
 
     fn cfg() -> LegCtrlConfig {
         LegCtrlConfig {
-            cycle: Default::default(),
             m_d: 100.0,
             b_d: 3e4,
             k_d: 1e4,
@@ -382,7 +382,11 @@ mod tests {
             leg: 2,
             ..Default::default()
         };
-        (LegController::new(&cfg(), leg, 2, 1), state, sp)
+        (
+            LegController::new(&cfg(), Cycle::default(), leg, 2, 1),
+            state,
+            sp,
+        )
     }
 
     #[test]
@@ -459,7 +463,7 @@ mod tests {
         let mut c = cfg();
         c.inner.enabled = true;
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        let mut ctrl = LegController::new(&c, robot.legs[2], 2, 1);
+        let mut ctrl = LegController::new(&c, Cycle::default(), robot.legs[2], 2, 1);
         sp.phase = phase::SWING;
         sp.force_desired = 0.0;
         // the joints lag their targets: a joint error the PD answers in free motion
@@ -500,7 +504,7 @@ mod tests {
             ..cfg()
         };
         let (_, mut state, mut sp) = setup();
-        let mut ctrl = LegController::new(&c, robot.legs[2], 2, 1);
+        let mut ctrl = LegController::new(&c, Cycle::default(), robot.legs[2], 2, 1);
         let foot = |ctrl: &LegController| ctrl.leg.fk(&ctrl.last_q.unwrap());
         let mut run = |ctrl: &mut LegController, sp: &LegSetpoint, f: [f64; 3], n: u64| {
             state.legs[2].foot_force_xyz = f;

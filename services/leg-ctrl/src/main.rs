@@ -45,7 +45,13 @@ fn main() -> Result<()> {
     // sensor-io is woken once a cycle, by the worker whose command completes it
     let gather = hexmesh_mesh::Gather::open(&shell.domain)?;
     let plan_wait = shell.input_wait(cfg.lockstep_plan_timeout_ms);
-    let mut ctrl = LegController::new(&cfg, robot.legs[args.leg], args.leg as u32, shell.seed);
+    let mut ctrl = LegController::new(
+        &cfg,
+        shell.launch.file.mesh.cycle(),
+        robot.legs[args.leg],
+        args.leg as u32,
+        shell.seed,
+    );
     tracing::info!(leg = args.leg, method = ?ctrl.method(), inner = cfg.inner.enabled, "leg worker running");
     let mut steady = alloc_count::SteadyState::new(100);
     // the notifier connects to sensor-io's listener on its first notify (allocating); a worker

@@ -63,7 +63,7 @@ pub use walk::{Touchdowns, Twist, WalkStatus};
 use avoid::Avoidance;
 use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
 use hexmesh_cycle::Input;
-use hexmesh_robot::RobotModel;
+use hexmesh_robot::{Cycle, RobotModel};
 use ipc_types::{
     phase, Header, LegSetpoint, Obstacles, RobotState, TerrainEstimate, LEGS, PLAN_LEAD,
     TERRAIN_DELAY,
@@ -133,18 +133,26 @@ pub struct ConeStats {
     pub unkept: u64,
 }
 
-/// The posture model of the gait of `planner` (one stride sampled every `dt` s).
+/// The posture model of the gait of `planner` at `cycle` (one stride sampled every `dt` s).
 pub fn energy_model(
     planner: &PlannerConfig,
+    cycle: Cycle,
     cfg: &PostureConfig,
     robot: &RobotModel,
     dt: f64,
 ) -> posture::EnergyModel {
-    posture::EnergyModel::new(Planner::stride(planner, robot, dt), planner, cfg, robot)
+    posture::EnergyModel::new(
+        Planner::stride(planner, cycle, robot, dt),
+        planner,
+        cfg,
+        robot,
+    )
 }
 
 pub struct Planner {
     cfg: PlannerConfig,
+    /// The control cycle, `[mesh] cycle_us`.
+    cycle: Cycle,
     stance: [[f64; 2]; LEGS],
     rest_height: f64,
     weight: f64,
@@ -205,7 +213,8 @@ struct FootPlan {
 }
 
 impl Planner {
-    pub fn new(cfg: &PlannerConfig, robot: &RobotModel) -> Self {
+    /// The planner of `cfg` for `robot`, planning once a `cycle`.
+    pub fn new(cfg: &PlannerConfig, cycle: Cycle, robot: &RobotModel) -> Self {
         let t = cfg.step_time_s;
         let t_sw = t - cfg.transition_time_s;
         let mut pair_of = [0; LEGS];
@@ -225,6 +234,7 @@ impl Planner {
         let speed = cfg.step_length / (n * t - t_sw);
         Planner {
             cfg: cfg.clone(),
+            cycle,
             stance: robot.stance,
             rest_height: robot.size.z / 2.0,
             weight: robot.weight(),
@@ -244,14 +254,14 @@ impl Planner {
             slope: None,
             clearance: None,
             posture: cfg.posture.as_ref().map(|pc| PostureState {
-                model: energy_model(cfg, pc, robot, POSTURE_SEARCH_DT),
+                model: energy_model(cfg, cycle, pc, robot, POSTURE_SEARCH_DT),
                 net: None,
                 search: None,
                 target: None,
                 current: None,
                 rate: [
-                    pc.height_rate_m_s * cfg.cycle.s(),
-                    pc.tilt_rate_deg_s.to_radians() * cfg.cycle.s(),
+                    pc.height_rate_m_s * cycle.s(),
+                    pc.tilt_rate_deg_s.to_radians() * cycle.s(),
                 ],
                 net_cycles: 0,
                 searches: 0,
@@ -287,17 +297,22 @@ impl Planner {
 
     /// One stride (every group swings once) of `cfg`'s straight walk, sampled every `dt` s:
     /// what the posture model evaluates.
-    pub fn stride(cfg: &PlannerConfig, robot: &RobotModel, dt: f64) -> posture::Stride {
+    pub fn stride(
+        cfg: &PlannerConfig,
+        cycle: Cycle,
+        robot: &RobotModel,
+        dt: f64,
+    ) -> posture::Stride {
         let mut pc = cfg.clone();
         (pc.avoid, pc.posture) = (None, None);
         (pc.torso_pitch_deg, pc.torso_roll_deg) = (None, None);
-        let mut p = Planner::new(&pc, robot);
-        let start = pc.cycle.cycles(p.walk_start());
-        let step = pc.cycle.cycles(pc.step_time_s);
+        let mut p = Planner::new(&pc, cycle, robot);
+        let start = cycle.cycles(p.walk_start());
+        let step = cycle.cycles(pc.step_time_s);
         // one gait cycle after the first, when every group has swung
         let from = start + p.groups as u64 * step;
         let stride = p.groups as u64 * step;
-        let every = pc.cycle.cycles(dt).max(1);
+        let every = cycle.cycles(dt).max(1);
         let n = (stride / every).min(posture::MAX_SAMPLES as u64);
         let samples = (0..n)
             .map(|k| {
@@ -316,7 +331,7 @@ impl Planner {
             .collect();
         posture::Stride {
             samples,
-            dt: pc.cycle.time_s(every),
+            dt: cycle.time_s(every),
         }
     }
 
@@ -383,7 +398,7 @@ impl Planner {
                 }
             }
         }
-        let dt = self.cfg.cycle.s();
+        let dt = self.cycle.s();
         let rate = match self.pose_plane {
             // the same feet: the plane's rate; a foot come or gone moves the fitted plane at
             // once, which is no motion: the rate is kept
@@ -462,14 +477,14 @@ impl Planner {
     /// The six setpoints for `inp.cycle` (cycles come in order; a cycle before the current
     /// step restarts the walk).
     pub fn step(&mut self, inp: &PlannerInputs) -> [LegSetpoint; LEGS] {
-        let time = self.cfg.cycle.time_s(inp.cycle);
+        let time = self.cycle.time_s(inp.cycle);
         let mut plans = self.foot_plans(inp, time);
         self.plans_in_torso_frame(inp, time, &mut plans);
         let force = self.foot_forces(inp, time, &plans);
         core::array::from_fn(|l| LegSetpoint {
             header: Header {
                 seq: inp.cycle,
-                robot_time_ns: self.cfg.cycle.time_ns(inp.cycle),
+                robot_time_ns: self.cycle.time_ns(inp.cycle),
                 publish_time_ns: 0,
             },
             foot_pos: plans[l].pos,
@@ -482,7 +497,7 @@ impl Planner {
 
     /// Each foot's plan at `time`: standing (the rig, or before the walk starts) or walking.
     fn foot_plans(&mut self, inp: &PlannerInputs, time: f64) -> [FootPlan; LEGS] {
-        let start = self.cfg.cycle.cycles(self.walk_start());
+        let start = self.cycle.cycles(self.walk_start());
         if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
             self.pose = [0.0, 0.0, inp.yaw.unwrap_or(0.0)];
@@ -494,13 +509,13 @@ impl Planner {
             }
             core::array::from_fn(|l| self.foot_plan(l, time))
         } else {
-            let step = self.cfg.cycle.cycles(self.cfg.step_time_s).max(1);
+            let step = self.cycle.cycles(self.cfg.step_time_s).max(1);
             let tau = inp.cycle.saturating_sub(start + self.held);
             let mut w = self.walk_at(tau / step, inp.yaw);
             if tau.is_multiple_of(step) {
                 w.sink = self.support_sinkage(&w, inp.terrain);
             }
-            let mut s = self.cfg.cycle.time_s(tau % step);
+            let mut s = self.cycle.time_s(tau % step);
             let held = inp
                 .foot_force
                 .and_then(|f| self.touch_down(&mut w, tau % step, &f));
@@ -626,7 +641,6 @@ mod tests {
 
     fn cfg() -> PlannerConfig {
         PlannerConfig {
-            cycle: Default::default(),
             stand_time_s: 4.0,
             settle_time_s: 1.0,
             body_height: 0.4,
@@ -702,7 +716,7 @@ mod tests {
             posture: Some(posture_cfg()),
             ..cfg()
         };
-        let mut p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, Cycle::default(), &robot);
         let mut est = sloped(0.0);
         let start = (p.walk_start() * 1000.0) as u64;
         let run = |p: &mut Planner, est: &TerrainEstimate, from: u64, n: u64| {
@@ -733,7 +747,7 @@ mod tests {
     /// The setpoints when walking starts, the torso set by `cfg` against `est`.
     fn at_walk_start(cfg: PlannerConfig, est: &TerrainEstimate) -> [LegSetpoint; LEGS] {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        let mut p = Planner::new(&cfg, &robot);
+        let mut p = Planner::new(&cfg, Cycle::default(), &robot);
         let n = (p.walk_start() * 1000.0) as u64;
         let mut sp = None;
         for k in 0..=n {
@@ -795,6 +809,7 @@ mod tests {
                 }),
                 ..cfg()
             },
+            Cycle::default(),
             &robot,
         )
     }
@@ -923,7 +938,7 @@ mod tests {
         let net_path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../posture-net.toml");
         let net = posture::Net::load(std::path::Path::new(net_path)).unwrap();
         for with_net in [false, true] {
-            let mut p = Planner::new(&c, &robot);
+            let mut p = Planner::new(&c, Cycle::default(), &robot);
             if with_net {
                 p.set_posture_net(net).unwrap();
             }
@@ -955,7 +970,13 @@ mod tests {
                     roll: 0.0,
                 })
             } else {
-                let m = energy_model(&c, &posture_cfg(), &robot, POSTURE_SEARCH_DT);
+                let m = energy_model(
+                    &c,
+                    Cycle::default(),
+                    &posture_cfg(),
+                    &robot,
+                    POSTURE_SEARCH_DT,
+                );
                 posture::optimise(
                     &m,
                     posture::Slope {
@@ -978,7 +999,7 @@ mod tests {
 
     fn planner() -> Planner {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        Planner::new(&cfg(), &robot)
+        Planner::new(&cfg(), Cycle::default(), &robot)
     }
 
     fn tripod() -> Planner {
@@ -988,6 +1009,7 @@ mod tests {
                 gait: GaitKind::Tripod,
                 ..cfg()
             },
+            Cycle::default(),
             &robot,
         )
     }
@@ -1125,7 +1147,7 @@ mod tests {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let mut c = cfg();
         (c.gait, c.rig_leg, c.step_time_s) = (GaitKind::SingleLeg, "RM".into(), 2.0);
-        let mut p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, Cycle::default(), &robot);
         let t0 = p.walk_start();
         let mut phases = std::collections::BTreeSet::new();
         for k in 0..4000u64 {
@@ -1156,7 +1178,7 @@ mod tests {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let mut c = cfg();
         (c.gait, c.step_time_s, c.rig_profile) = (GaitKind::SingleLeg, 2.0, RigProfile::Ramp);
-        let mut p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, Cycle::default(), &robot);
         // support starts 0.75 + 0.5 s into the period; 0.5 s later: 6000 + 4000 x 0.5
         let t = p.walk_start() + 1.75;
         let sp = p.step(&PlannerInputs {
@@ -1198,7 +1220,7 @@ mod tests {
             }),
             ..cfg()
         };
-        let mut p = Planner::new(&c, &robot);
+        let mut p = Planner::new(&c, Cycle::default(), &robot);
         let mut est = sloped(0.05);
         for (l, b) in est.foot_b.iter_mut().enumerate() {
             *b = ipc_types::Vec3 {
@@ -1235,7 +1257,7 @@ mod tests {
             }),
             ..cfg()
         };
-        Planner::new(&c, &robot)
+        Planner::new(&c, Cycle::default(), &robot)
     }
 
     /// The first group's feet measure their asked force through a first-order lag `tau` s
@@ -1245,7 +1267,7 @@ mod tests {
     /// after the 1 s limit. Returns the cycle of lift-off past the planned one, the counts.
     fn lift_off_over(tau: f64) -> (u64, Touchdowns) {
         let mut p = reacting();
-        let start = p.cfg.cycle.cycles(p.walk_start());
+        let start = p.cycle.cycles(p.walk_start());
         let g = PAIRS[0];
         let mut f = [0.0; LEGS];
         let mut last: Option<[LegSetpoint; LEGS]> = None;
@@ -1346,7 +1368,7 @@ mod tests {
                 };
             }
             let total: f64 = sp.iter().map(|s| s.force_desired).sum();
-            if k > p.cfg.cycle.cycles(p.stand_end()) {
+            if k > p.cycle.cycles(p.stand_end()) {
                 assert!((total - p.weight).abs() < 1e-6, "{k}: {total}");
             }
             each(k, &sp);
@@ -1359,9 +1381,9 @@ mod tests {
     #[test]
     fn a_foot_meeting_the_ground_early_is_taken_into_support() {
         let mut p = reacting();
-        let start = p.cfg.cycle.cycles(p.walk_start());
-        let planned = start + p.cfg.cycle.cycles(p.swing_time);
-        let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+        let start = p.cycle.cycles(p.walk_start());
+        let planned = start + p.cycle.cycles(p.swing_time);
+        let step = p.cycle.cycles(p.cfg.step_time_s);
         let (mut landed, mut held, mut prev) = (None, None::<[f64; 3]>, None::<LegSetpoint>);
         walk_over(&mut p, -0.3, start + 2 * step, |k, sp| {
             let lf = sp[0];
@@ -1414,9 +1436,9 @@ mod tests {
     fn a_foot_finding_no_ground_searches_down_while_the_step_waits() {
         for (ground, depth, exhausted) in [(-0.45, 0.05, 0), (-0.7, 0.1, 1)] {
             let mut p = reacting();
-            let start = p.cfg.cycle.cycles(p.walk_start());
-            let planned = start + p.cfg.cycle.cycles(p.swing_time);
-            let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+            let start = p.cycle.cycles(p.walk_start());
+            let planned = start + p.cycle.cycles(p.swing_time);
+            let step = p.cycle.cycles(p.cfg.step_time_s);
             let (mut found, mut lr_lifts, mut last) = (None, None, None::<[LegSetpoint; LEGS]>);
             walk_over(&mut p, ground, start + 2 * step + 2500, |k, sp| {
                 if k > planned && found.is_none() {
@@ -1466,8 +1488,8 @@ mod tests {
             let mut p = reacting();
             let mut est = sloped(0.0);
             est.sinkage = [sink; LEGS];
-            let start = p.cfg.cycle.cycles(p.walk_start());
-            let planned = start + p.cfg.cycle.cycles(p.swing_time);
+            let start = p.cycle.cycles(p.walk_start());
+            let planned = start + p.cycle.cycles(p.swing_time);
             let (mut last, mut z) = (None::<[f64; 3]>, 0.0);
             for k in 0..planned {
                 let sp = p.step(&PlannerInputs {
@@ -1524,8 +1546,8 @@ mod tests {
     #[test]
     fn the_group_about_to_swing_hands_its_load_over() {
         let mut p = reacting();
-        let start = p.cfg.cycle.cycles(p.walk_start());
-        let step = p.cfg.cycle.cycles(p.cfg.step_time_s);
+        let start = p.cycle.cycles(p.walk_start());
+        let step = p.cycle.cycles(p.cfg.step_time_s);
         let window = start + step - 250..start + step;
         let mut last = [f64::INFINITY; 2];
         walk_over(&mut p, -0.398, start + step + 10, |k, sp| {
@@ -1563,8 +1585,8 @@ mod tests {
             }),
             ..cfg()
         };
-        let k = (Planner::new(&c, &robot).walk_start() * 1000.0) as u64 - 500;
-        let feet = Planner::new(&c, &robot).step(&PlannerInputs {
+        let k = (Planner::new(&c, Cycle::default(), &robot).walk_start() * 1000.0) as u64 - 500;
+        let feet = Planner::new(&c, Cycle::default(), &robot).step(&PlannerInputs {
             cycle: k,
             ..Default::default()
         });
@@ -1573,7 +1595,7 @@ mod tests {
             *b = sp.foot_pos.into();
         }
         let plan = |xyz: [[f64; 3]; LEGS]| {
-            let mut p = Planner::new(&c, &robot);
+            let mut p = Planner::new(&c, Cycle::default(), &robot);
             let sp = p.step(&PlannerInputs {
                 cycle: k,
                 terrain: Some(&est),
@@ -1611,6 +1633,7 @@ mod tests {
                 pose_stiffness_n_m: k,
                 ..cfg()
             },
+            Cycle::default(),
             &robot,
         );
         let xy = [
@@ -1682,6 +1705,7 @@ mod tests {
                 pose_damping_n_s_m: b,
                 ..cfg()
             },
+            Cycle::default(),
             &robot,
         );
         let mut w = [0.0; 3];

@@ -40,7 +40,7 @@ fn main() -> Result<()> {
     let mut reports = ObstacleReports::default();
     let mut status = WalkStatus::Preparing;
     let input_wait = shell.input_wait(cfg.lockstep_input_timeout_ms);
-    let mut planner = Planner::new(&cfg, &robot);
+    let mut planner = Planner::new(&cfg, shell.launch.file.mesh.cycle(), &robot);
     if let Some(path) = &shell.launch.posture_net_path {
         if let Err(e) = planner.set_posture_net(planner::posture::Net::load(path)?) {
             tracing::warn!("{}: {e}", path.display());

@@ -103,7 +103,7 @@ impl Planner {
     /// torso's attitude against its feet is what the legs set.
     pub(crate) fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
         if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
-            let k = self.cfg.cycle.s() / SLOPE_FILTER_S;
+            let k = self.cycle.s() / SLOPE_FILTER_S;
             let (pitch, roll) = hexmesh_robot::geometry::Plane {
                 a: t.plane,
                 residual: t.residual,
@@ -135,7 +135,7 @@ impl Planner {
                 roll: slope[1],
             };
             ps.choose(&s);
-            ps.guard(self.clearance, self.cfg.cycle.s());
+            ps.guard(self.clearance, self.cycle.s());
             let parallel = posture::Posture {
                 height: self.cfg.body_height,
                 pitch: s.pitch,

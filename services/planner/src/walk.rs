@@ -359,7 +359,7 @@ impl Planner {
                 }
                 w.unloading = true;
                 self.held += sc;
-                w.lift_waited += self.cfg.cycle.time_s(sc);
+                w.lift_waited += self.cycle.time_s(sc);
                 return Some(0.0);
             }
             if n > 0 && w.unloading {
@@ -369,7 +369,7 @@ impl Planner {
             w.lifted = true;
             return None;
         }
-        let at = self.cfg.cycle.cycles(self.swing_time);
+        let at = self.cycle.cycles(self.swing_time);
         let swinging = |w: &Walk, l: usize| self.pair_of[l] == g && w.landed[l].is_none();
         let pending = (0..LEGS).filter(|&l| swinging(w, l)).count() as u64;
         let waiting = sc > at && pending > 0;
@@ -378,10 +378,10 @@ impl Planner {
                 self.touchdowns.searched += pending;
             }
             self.held += sc - at;
-            w.searched += self.cfg.cycle.time_s(sc - at);
+            w.searched += self.cycle.time_s(sc - at);
             self.swing_time
         } else {
-            self.cfg.cycle.time_s(sc)
+            self.cycle.time_s(sc)
         };
         for (l, &f) in f.iter().enumerate() {
             if !swinging(w, l) || s <= self.swing_time / 2.0 {

@@ -86,7 +86,13 @@ pub(crate) mod tests {
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../launch.toml");
         let launch = hexmesh_config::Launch::load(std::path::Path::new(path)).unwrap();
-        crate::energy_model(&launch.file.planner, &cfg(), &robot, dt)
+        crate::energy_model(
+            &launch.file.planner,
+            launch.file.mesh.cycle(),
+            &cfg(),
+            &robot,
+            dt,
+        )
     }
 
     pub(crate) fn cfg() -> PostureConfig {
@@ -121,7 +127,13 @@ pub(crate) mod tests {
                 contact_ratio: ratio,
                 ..cfg()
             };
-            let m = crate::energy_model(&launch.file.planner, &c, &robot, 0.05);
+            let m = crate::energy_model(
+                &launch.file.planner,
+                launch.file.mesh.cycle(),
+                &c,
+                &robot,
+                0.05,
+            );
             let e = |h: f64| {
                 let p = Posture {
                     height: h,
