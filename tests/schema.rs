@@ -68,6 +68,10 @@ fn every_shipped_launch_file_passes_the_schema_and_broken_ones_do_not() {
             "bad-enum",
             base.replacen("method = \"ic\"", "method = \"pid\"", 1),
         ),
+        (
+            "out-of-range",
+            base.replacen("substeps = 5", "substeps = 5000", 1),
+        ),
     ];
     for (name, text) in &broken {
         assert_ne!(text, &base, "{name}: the edit found its text");

@@ -14,16 +14,20 @@ pub struct CanConfig {
     pub dbc: String,
     /// Realtime: how long sensor-io waits after the state frame for the cycle's CAN frames, us.
     #[serde(default = "gather_us")]
+    #[schemars(range(min = 1, max = 100000), extend("x-unit" = "us"))]
     pub gather_us: u64,
     /// Lockstep: the same wait, ms (only a dead link runs into it).
     #[serde(default = "lockstep_gather_ms")]
+    #[schemars(range(min = 1, max = 60000), extend("x-unit" = "ms"))]
     pub lockstep_gather_ms: u64,
     /// A node that misses this many cycles in a row is silent: held, and not waited for until
     /// it sends again.
     #[serde(default = "silent_after_cycles")]
+    #[schemars(range(min = 1, max = 1000000), extend("x-unit" = "cycles"))]
     pub silent_after_cycles: u32,
     /// Polls the SLCAN adapters' status flags every this many cycles (0: never).
     #[serde(default = "status_poll_cycles")]
+    #[schemars(range(min = 0, max = 1000000), extend("x-unit" = "cycles"))]
     pub status_poll_cycles: u32,
     #[serde(default)]
     pub bus: Vec<CanBusConfig>,
@@ -74,30 +78,6 @@ impl CanConfig {
         if self.bus.len() > 8 {
             return Err(c.key("can.bus", "at most 8 buses"));
         }
-        c.within(&[
-            ("can.gather_us", self.gather_us as f64, 1.0, 100_000.0, "us"),
-            (
-                "can.lockstep_gather_ms",
-                self.lockstep_gather_ms as f64,
-                1.0,
-                60_000.0,
-                "ms",
-            ),
-            (
-                "can.status_poll_cycles",
-                self.status_poll_cycles as f64,
-                0.0,
-                1e6,
-                "cycles",
-            ),
-            (
-                "can.silent_after_cycles",
-                self.silent_after_cycles as f64,
-                1.0,
-                1e6,
-                "cycles",
-            ),
-        ])?;
         if self.silent_after_cycles == 0 {
             return Err(c.key("can.silent_after_cycles", "must be at least 1"));
         }

@@ -10,15 +10,19 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// Contact on above this vertical foot force, off below the lower one, N.
+    #[schemars(range(min = 0.0, max = 1e6), extend("x-unit" = "N"))]
     pub contact_on_n: f64,
+    #[schemars(range(min = 0.0, max = 1e6), extend("x-unit" = "N"))]
     pub contact_off_n: f64,
     /// A foot the plan has on the ground (transition, support, stand) is in contact above
     /// this force, and out below half of it, N; absent: the force thresholds alone.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0.0, "x-unit" = "N"))]
     pub contact_planned_n: Option<f64>,
     /// How long the fit of slope and sinkage (s = c F_max^e, e of `EXPONENTS`) remembers the support feet, s;
     /// 0: the support plane as the feet stand (no sinkage correction).
     #[serde(default = "default_sinkage_memory")]
+    #[schemars(range(min = 0.0, max = 60.0), extend("x-unit" = "s"))]
     pub sinkage_memory_s: f64,
 }
 
@@ -28,10 +32,6 @@ fn default_sinkage_memory() -> f64 {
 
 impl EstimatorConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
-        c.within(&[
-            ("estimator.contact_on_n", self.contact_on_n, 0.0, 1e6, "N"),
-            ("estimator.contact_off_n", self.contact_off_n, 0.0, 1e6, "N"),
-        ])?;
         if let Some(v) = self.contact_planned_n {
             if !(v > 0.0 && v <= self.contact_on_n) {
                 return Err(c.key(
@@ -45,9 +45,6 @@ impl EstimatorConfig {
                 "estimator.contact_off_n",
                 "must be below contact_on_n (hysteresis)",
             ));
-        }
-        if !(0.0..=60.0).contains(&self.sinkage_memory_s) {
-            return Err(c.key("estimator.sinkage_memory_s", "within 0 to 60 s (0: off)"));
         }
         Ok(())
     }

@@ -12,12 +12,17 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields)]
 pub struct LegCtrlConfig {
     /// Target inertia m_d, damping b_d and stiffness k_d of eq. 24.
+    #[schemars(range(max = 100000.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "kg"))]
     pub m_d: f64,
+    #[schemars(range(max = 10000000.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "N s/m"))]
     pub b_d: f64,
+    #[schemars(range(min = 0.0, max = 100000000.0), extend("x-unit" = "N/m"))]
     pub k_d: f64,
     /// Largest impedance position correction, m.
+    #[schemars(range(max = 1.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "m"))]
     pub max_correction: f64,
     /// Lockstep: longest wait for the cycle's setpoint, ms.
+    #[schemars(range(min = 1, max = 60000), extend("x-unit" = "ms"))]
     pub lockstep_plan_timeout_ms: u64,
     /// Outer loop of every leg: `position`, `ic` (eq. 24), `ad` (eq. 32-33), `af` (ad with the
     /// fuzzy damping of eq. 38-39).
@@ -28,6 +33,7 @@ pub struct LegCtrlConfig {
     pub methods: std::collections::BTreeMap<String, ForceMethod>,
     /// Adaptive learning rate zeta of eq. 32; must satisfy eq. 37.
     #[serde(default = "default_zeta")]
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub zeta: f64,
     #[serde(default)]
     pub fuzzy: FuzzyConfig,
@@ -44,12 +50,16 @@ pub struct LegCtrlConfig {
 #[serde(deny_unknown_fields)]
 pub struct SlipConfig {
     /// Lowest friction coefficient of the ground walked on.
+    #[schemars(range(max = 2.0), extend("exclusiveMinimum" = 0.0))]
     pub mu_min: f64,
     /// Share of mu_min F_n past which the foot yields (the cone's margin).
+    #[schemars(range(max = 1.0), extend("exclusiveMinimum" = 0.0))]
     pub margin: f64,
     /// Admittance of the yield, N s/m: it moves at (|F_t| - margin mu_min F_n) / damping.
+    #[schemars(range(max = 100000000.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "N s/m"))]
     pub damping: f64,
     /// Largest yield per stance, m.
+    #[schemars(range(min = 0.0, max = 0.5), extend("x-unit" = "m"))]
     pub max_m: f64,
 }
 
@@ -75,14 +85,20 @@ fn default_zeta() -> f64 {
 pub struct FuzzyConfig {
     /// Ranges [min, max] of the force error E_f (N), its rate Ec_f (N/s) and the damping
     /// increment Delta b (N s/m) mapped onto [-1, 1].
+    #[schemars(inner(range(min = -1000000.0, max = 1000000.0)))]
     pub e_range: [f64; 2],
+    #[schemars(inner(range(min = -10000000.0, max = 10000000.0)))]
     pub ec_range: [f64; 2],
+    #[schemars(inner(range(min = -10000000.0, max = 10000000.0)))]
     pub db_range: [f64; 2],
     /// Scale of the error rate, eq. 38: Ec_f = dE_f/dt / kappa.
+    #[schemars(range(max = 1000.0), extend("exclusiveMinimum" = 0.0))]
     pub kappa: f64,
     /// Low-pass time constant of dE_f/dt (the foot force is noisy), s.
+    #[schemars(range(min = 0.0, max = 10.0), extend("x-unit" = "s"))]
     pub ec_filter_s: f64,
     /// The damping never goes below this, N s/m.
+    #[schemars(range(max = 10000000.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "N s/m"))]
     pub b_floor: f64,
 }
 
@@ -106,20 +122,29 @@ pub struct InnerLoopConfig {
     /// Off: the joint targets go to the robot's own valve loop unchanged.
     pub enabled: bool,
     /// PD on the joint error, rad per rad and rad per rad/s.
+    #[schemars(range(min = 0.0, max = 100.0), extend("x-unit" = "rad/rad"))]
     pub kp: f64,
+    #[schemars(range(min = 0.0, max = 100.0), extend("x-unit" = "rad/(rad/s)"))]
     pub kd: f64,
     /// Network: hidden units, initial weights uniform in [-w, w], learning rate.
+    #[schemars(range(min = 1, max = 64))]
     pub hidden: usize,
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub weight_range: f64,
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub learning_rate: f64,
     /// Largest network output, rad (the bipolar sigmoid's [-1, 1] scaled).
+    #[schemars(range(min = 0.0, max = 1.0), extend("x-unit" = "rad"))]
     pub u_max: f64,
     /// Learning pauses while |PD output| stays below this, rad.
+    #[schemars(range(min = 0.0, max = 1.0), extend("x-unit" = "rad"))]
     pub pause_threshold: f64,
     /// Joint error that maps to a network input of 1, rad.
+    #[schemars(range(max = 10.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "rad"))]
     pub error_scale: f64,
     /// Leakage (sigma-modification): while learning, the weights decay towards zero with this
     /// time constant, s of learning; 0 keeps eq. 21 as the paper writes it.
+    #[schemars(range(min = 0.0, max = 1000000.0), extend("x-unit" = "s"))]
     pub forget_s: f64,
 }
 
@@ -164,83 +189,6 @@ impl LegCtrlConfig {
 
 impl LegCtrlConfig {
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
-        if let Some(sl) = &self.slip {
-            c.above(&[
-                ("leg_ctrl.slip.mu_min", sl.mu_min, 0.0, 2.0, ""),
-                ("leg_ctrl.slip.margin", sl.margin, 0.0, 1.0, ""),
-                ("leg_ctrl.slip.damping", sl.damping, 0.0, 1e8, "N s/m"),
-            ])?;
-            c.within(&[("leg_ctrl.slip.max_m", sl.max_m, 0.0, 0.5, "m")])?;
-        }
-        // physical ranges: a tenth to a hundred times this robot's figures
-        c.above(&[
-            ("leg_ctrl.m_d", self.m_d, 0.0, 1e5, "kg"),
-            ("leg_ctrl.b_d", self.b_d, 0.0, 1e7, "N s/m"),
-            (
-                "leg_ctrl.max_correction",
-                self.max_correction,
-                0.0,
-                1.0,
-                "m",
-            ),
-        ])?;
-        c.within(&[
-            ("leg_ctrl.k_d", self.k_d, 0.0, 1e8, "N/m"),
-            (
-                "leg_ctrl.lockstep_plan_timeout_ms",
-                self.lockstep_plan_timeout_ms as f64,
-                1.0,
-                60_000.0,
-                "ms",
-            ),
-        ])?;
-        let (fz, inner) = (&self.fuzzy, &self.inner);
-        for (key, r, most) in [
-            ("leg_ctrl.fuzzy.e_range", fz.e_range, 1e6),
-            ("leg_ctrl.fuzzy.ec_range", fz.ec_range, 1e7),
-            ("leg_ctrl.fuzzy.db_range", fz.db_range, 1e7),
-        ] {
-            c.within(&[(key, r[0], -most, most, ""), (key, r[1], -most, most, "")])?;
-        }
-        c.above(&[
-            ("leg_ctrl.fuzzy.kappa", fz.kappa, 0.0, 1e3, ""),
-            ("leg_ctrl.fuzzy.b_floor", fz.b_floor, 0.0, 1e7, "N s/m"),
-            (
-                "leg_ctrl.inner.error_scale",
-                inner.error_scale,
-                0.0,
-                10.0,
-                "rad",
-            ),
-        ])?;
-        c.within(&[
-            ("leg_ctrl.fuzzy.ec_filter_s", fz.ec_filter_s, 0.0, 10.0, "s"),
-            ("leg_ctrl.inner.kp", inner.kp, 0.0, 100.0, "rad/rad"),
-            ("leg_ctrl.inner.kd", inner.kd, 0.0, 100.0, "rad s/rad"),
-            (
-                "leg_ctrl.inner.learning_rate",
-                inner.learning_rate,
-                0.0,
-                10.0,
-                "",
-            ),
-            (
-                "leg_ctrl.inner.weight_range",
-                inner.weight_range,
-                0.0,
-                10.0,
-                "",
-            ),
-            ("leg_ctrl.inner.u_max", inner.u_max, 0.0, 1.0, "rad"),
-            (
-                "leg_ctrl.inner.pause_threshold",
-                inner.pause_threshold,
-                0.0,
-                1.0,
-                "rad",
-            ),
-            ("leg_ctrl.inner.forget_s", inner.forget_s, 0.0, 1e6, "s"),
-        ])?;
         for name in self.methods.keys() {
             if !LEG_NAMES.contains(&name.as_str()) {
                 return Err(c.key(
@@ -258,9 +206,6 @@ impl LegCtrlConfig {
             if !(r[0] < r[1]) {
                 return Err(c.key(key, "a range is [min, max] with min < max"));
             }
-        }
-        if inner.hidden == 0 || inner.hidden > 64 {
-            return Err(c.key("leg_ctrl.inner.hidden", "1 to 64 hidden units"));
         }
         // eq. 37 for every leg that adapts
         for name in LEG_NAMES {

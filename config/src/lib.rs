@@ -6,6 +6,8 @@
 //! the file as a whole and the rules that join sections.
 
 mod can;
+#[cfg(test)]
+mod doc_tables;
 mod estimator;
 mod leg_ctrl;
 mod mesh;
@@ -13,6 +15,7 @@ pub mod overrides;
 mod planner;
 mod plant;
 mod process;
+mod ranges;
 mod sensor_io;
 mod tunnel;
 
@@ -48,25 +51,6 @@ impl Check<'_> {
 
     pub(crate) fn at(&self, span: std::ops::Range<usize>, key: &str, msg: &str) -> ConfigError {
         ConfigError::at(self.file, self.text, span.start, key, msg)
-    }
-
-    /// Each `(key, value, lo, hi, unit)` within `[lo, hi]`.
-    pub(crate) fn within(&self, keys: &[(&str, f64, f64, f64, &str)]) -> Result<(), ConfigError> {
-        self.ranges(keys, false)
-    }
-
-    /// Each `(key, value, lo, hi, unit)` within `(lo, hi]`.
-    pub(crate) fn above(&self, keys: &[(&str, f64, f64, f64, &str)]) -> Result<(), ConfigError> {
-        self.ranges(keys, true)
-    }
-
-    fn ranges(&self, keys: &[(&str, f64, f64, f64, &str)], open: bool) -> Result<(), ConfigError> {
-        for &(key, v, lo, hi, unit) in keys {
-            if let Some(msg) = tomlfile::out_of_range(v, lo, hi, open, unit) {
-                return Err(self.key(key, msg));
-            }
-        }
-        Ok(())
     }
 }
 
@@ -240,8 +224,8 @@ impl Launch {
             file: name,
             text: &self.text,
         };
+        ranges::check(f, &c)?;
         f.mesh.validate(&c)?;
-        f.services.validate(&c)?;
         if let Some(p) = &f.plant {
             p.validate(&c)?;
         }
@@ -362,7 +346,9 @@ mod tests {
         // one setting, handed to each library's new() (no section holds a copy)
         assert_eq!(f.mesh.cycle().s(), 5e-4);
         for us in ["300", "0", "20000", "-1"] {
-            let e = Launch::load(&write(&at(us, "90"))).unwrap_err().to_string();
+            let e = Launch::load(&write(&at(us, "100")))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("cycle_us"), "{us}: {e}");
         }
         let e = Launch::load(&write(&at("500", "500")))
@@ -450,7 +436,7 @@ mod tests {
         let e = Launch::load(&write(&fixed.replace("= 4.0", "= 45.0")))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("within +-30 deg"), "{e}");
+        assert!(e.contains("must be in [-30, 30] deg"), "{e}");
         let e = Launch::load(&write(
             &SHIPPED.replace("sinkage_memory_s = 1.0", "sinkage_memory_s = -1"),
         ))
@@ -509,7 +495,7 @@ mod tests {
         let text = SHIPPED.replacen("name = \"planner\"", "name = \"planner\"\nnice = 40", 1);
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(e.contains("process.nice"), "{e}");
-        line_of(&text, &e, "name = \"planner\"");
+        line_of(&text, &e, "nice = 40");
     }
 
     /// Every key the shipped files set, or could set with its default, is documented.
@@ -614,6 +600,67 @@ mod tests {
         }
     }
 
+    /// The shipped file with every optional section, so that every declared key is there.
+    fn every_section() -> String {
+        let text = format!(
+            "{SHIPPED}\n[planner.friction]\nmu_min = 0.5\nmargin = 0.8\n\n\
+             [can]\ndbc = \"hexapod.dbc\"\n[[can.bus]]\nname = \"a\"\nhost = \"slcan:/dev/ttyX\"\nlegs = [\"LF\"]\n\n\
+             [tunnel]\nlisten = [\"tcp/127.0.0.1:7447\"]\n[[tunnel.topic]]\nservices = \"hexmesh/*\"\n"
+        );
+        let l = Launch::load(&write(&text)).unwrap();
+        assert!(
+            l.file.can.is_some() && l.file.tunnel.is_some() && l.file.planner.friction.is_some()
+        );
+        text
+    }
+
+    /// Each range declared on a field (ranges.rs) is enforced: a value just outside it, set
+    /// in a file that has every section, is refused naming its key and the range.
+    #[test]
+    fn every_declared_range_is_enforced_by_the_loader() {
+        let base = every_section();
+        let root = ranges::schema();
+        let mut leaves = Vec::new();
+        ranges::declared_leaves(root, root, "", &mut leaves);
+        assert!(leaves.len() > 90, "{}", leaves.len());
+        for leaf in &leaves {
+            let b = &leaf.bounds;
+            let below = b.lo.map(|(l, open)| if open { l } else { l - 1.0 });
+            let above = b.hi.map(|(h, open)| if open { h } else { h + 1.0 });
+            let below = below.filter(|v| !(leaf.unsigned && *v < 0.0));
+            for bad in below.into_iter().chain(above) {
+                refused_outside(&base, leaf, bad);
+            }
+        }
+    }
+
+    fn refused_outside(base: &str, leaf: &ranges::Leaf, bad: f64) {
+        let b = &leaf.bounds;
+        {
+            let one = if leaf.integer {
+                format!("{}", bad as i64)
+            } else {
+                format!("{bad:?}")
+            };
+            let value = match leaf.items {
+                Some(n) => format!("[{}]", vec![one; n.max(1)].join(", ")),
+                None => one,
+            };
+            let set = overrides::Set {
+                key: leaf.set_key.clone(),
+                value: value.clone(),
+            };
+            let text = overrides::apply(base, &set).unwrap();
+            let e = Launch::load(&write(&text))
+                .expect_err(&format!("{set} is refused"))
+                .to_string();
+            assert!(
+                e.contains(&format!("`{}`", leaf.key)) && e.contains(&b.refusal()),
+                "{set}: {e}"
+            );
+        }
+    }
+
     #[test]
     fn duplicate_process_is_refused() {
         let text = format!("{SHIPPED}\n[[process]]\nname = \"plant\"\nbinary = \"hexsim\"\n");
@@ -640,7 +687,7 @@ mod tests {
         let text = SHIPPED.replacen("max_subscribers = 12", "max_subscribers = 2", 1);
         let e = Launch::load(&write(&text)).unwrap_err().to_string();
         assert!(
-            e.contains("services.max_subscribers") && e.contains("impossible"),
+            e.contains("services.max_subscribers") && e.contains("must be in [10, 4096]"),
             "{e}"
         );
     }

@@ -40,8 +40,10 @@ pub struct MeshSection {
     /// The control cycle, us: the robot protocol, the mesh and every controller step once per
     /// cycle (1000: 1 kHz, 500: 2 kHz, 250: 4 kHz); it divides 10 ms.
     #[serde(default = "default_cycle_us")]
+    #[schemars(range(min = 100, max = 10000), extend("x-unit" = "us"))]
     pub cycle_us: u32,
     /// Run length, s of robot time; 0 runs until stopped.
+    #[schemars(range(min = 0.0, max = MAX_DURATION_S), extend("x-unit" = "s"))]
     pub duration_s: f64,
     /// Robot file, relative to the launch file.
     pub robot: String,
@@ -53,15 +55,18 @@ pub struct MeshSection {
     pub record: String,
     /// Time each stop stage waits before SIGKILL, s.
     #[serde(default = "default_stop_timeout")]
+    #[schemars(range(max = 60.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "s"))]
     pub stop_timeout_s: f64,
     /// While the mesh runs, the launcher asks Linux PM QoS (`/dev/cpu_dma_latency`, root) for
     /// CPU wake-ups within this many us, keeping idle CPUs out of deep idle states, as
     /// `cyclictest` does; unset leaves the machine's setting.
     #[serde(default)]
+    #[schemars(range(min = 0, max = 10000), extend("x-unit" = "us"))]
     pub cpu_wakeup_latency_us: Option<u32>,
     /// CPUs every process may run on unless its `[[process]]` says otherwise (set with
     /// `sched_setaffinity` before exec); empty: wherever the launcher may run.
     #[serde(default)]
+    #[schemars(inner(range(min = 0, max = MAX_CPU)))]
     pub cpus: Vec<usize>,
 }
 
@@ -92,11 +97,17 @@ fn default_stop_timeout() -> f64 {
 #[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ServicesSection {
+    #[schemars(range(min = 10, max = MAX_CAPACITY))]
     pub max_subscribers: usize,
+    #[schemars(range(min = 1, max = MAX_CAPACITY))]
     pub max_publishers: usize,
+    #[schemars(range(min = 12, max = MAX_CAPACITY))]
     pub max_nodes: usize,
+    #[schemars(range(min = 4, max = MAX_CAPACITY))]
     pub subscriber_max_buffer_size: usize,
+    #[schemars(range(min = 10, max = MAX_CAPACITY))]
     pub max_listeners: usize,
+    #[schemars(range(min = 7, max = MAX_CAPACITY))]
     pub max_notifiers: usize,
 }
 
@@ -110,16 +121,7 @@ impl MeshSection {
     }
 
     pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
-        if !(0.0..=MAX_DURATION_S).contains(&self.duration_s) {
-            return Err(c.key(
-                "mesh.duration_s",
-                format!("must be in 0..={MAX_DURATION_S} s (0 runs until stopped)"),
-            ));
-        }
         hexmesh_robot::Cycle::from_us(self.cycle_us).map_err(|m| c.key("mesh.cycle_us", m))?;
-        if !(self.stop_timeout_s > 0.0 && self.stop_timeout_s <= 60.0) {
-            return Err(c.key("mesh.stop_timeout_s", "must be in (0, 60] s"));
-        }
         if !self
             .domain
             .chars()
@@ -127,35 +129,7 @@ impl MeshSection {
         {
             return Err(c.key("mesh.domain", "only letters, digits and _ are allowed"));
         }
-        if self.cpu_wakeup_latency_us.is_some_and(|v| v > 10_000) {
-            return Err(c.key("mesh.cpu_wakeup_latency_us", "must be in 0..=10000 us"));
-        }
         check_cpus(&self.cpus).map_err(|m| c.key("mesh.cpus", m))?;
-        Ok(())
-    }
-}
-
-impl ServicesSection {
-    pub(crate) fn validate(&self, c: &Check) -> Result<(), ConfigError> {
-        for (key, v, min) in [
-            ("services.max_subscribers", self.max_subscribers, 10),
-            ("services.max_publishers", self.max_publishers, 1),
-            ("services.max_nodes", self.max_nodes, 12),
-            (
-                "services.subscriber_max_buffer_size",
-                self.subscriber_max_buffer_size,
-                4,
-            ),
-            ("services.max_listeners", self.max_listeners, 10),
-            ("services.max_notifiers", self.max_notifiers, 7),
-        ] {
-            if v < min || v > MAX_CAPACITY {
-                return Err(c.key(
-                    key,
-                    format!("impossible capacity {v}: the mesh needs {min} to {MAX_CAPACITY}"),
-                ));
-            }
-        }
         Ok(())
     }
 }

@@ -11,18 +11,26 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {
     /// IMU attitude noise and the standard deviation of its constant bias, rad.
+    #[schemars(range(min = 0.0, max = 0.1), extend("x-unit" = "rad"))]
     pub imu_angle: f64,
+    #[schemars(range(min = 0.0, max = 0.1), extend("x-unit" = "rad"))]
     pub imu_angle_bias: f64,
     /// Gyro noise and bias, rad/s.
+    #[schemars(range(min = 0.0, max = 1.0), extend("x-unit" = "rad/s"))]
     pub gyro: f64,
+    #[schemars(range(min = 0.0, max = 1.0), extend("x-unit" = "rad/s"))]
     pub gyro_bias: f64,
     /// Accelerometer noise, m/s^2.
+    #[schemars(range(min = 0.0, max = 10.0), extend("x-unit" = "m/s^2"))]
     pub accel: f64,
     /// Cylinder displacement sensors, m.
+    #[schemars(range(min = 0.0, max = 0.01), extend("x-unit" = "m"))]
     pub cylinder: f64,
     /// Foot force sensors, per axis, N.
+    #[schemars(range(min = 0.0, max = 10000.0), extend("x-unit" = "N"))]
     pub foot_force: f64,
     /// Supply pressure sensor, Pa.
+    #[schemars(range(min = 0.0, max = 10000000.0), extend("x-unit" = "Pa"))]
     pub pressure: f64,
 }
 
@@ -31,12 +39,16 @@ pub struct NoiseConfig {
 #[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     /// Obstacles closer than this and inside the field of view ahead are reported, m.
+    #[schemars(range(max = 1000.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "m"))]
     pub range_m: f64,
     /// Full horizontal field of view, degrees.
+    #[schemars(range(max = 360.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "deg"))]
     pub fov_deg: f64,
     /// Position error, standard deviation per axis, m (paper: under 8 mm).
+    #[schemars(range(min = 0.0, max = 1.0), extend("x-unit" = "m"))]
     pub error_m: f64,
     /// Obstacle frames per s (one every `round(cycle rate / rate_hz)` cycles).
+    #[schemars(range(max = 100.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "Hz"))]
     pub rate_hz: f64,
 }
 
@@ -55,8 +67,10 @@ pub struct PlantConfig {
     /// Where state frames go (sensor-io).
     pub host: String,
     /// Lockstep: longest wait for a command before the step goes ahead as a counted miss.
+    #[schemars(range(min = 1, max = 600000), extend("x-unit" = "ms"))]
     pub lockstep_timeout_ms: u64,
     /// Physics sub-steps per 1 ms cycle.
+    #[schemars(range(min = 1, max = 1000))]
     pub substeps: u32,
     /// Terrain file, relative to the launch file.
     pub terrain: String,
@@ -71,40 +85,6 @@ impl PlantConfig {
                 return Err(c.key(key, "not an address of the form ip:port"));
             }
         }
-        c.within(&[(
-            "plant.lockstep_timeout_ms",
-            self.lockstep_timeout_ms as f64,
-            1.0,
-            600_000.0,
-            "ms",
-        )])?;
-        let n = &self.noise;
-        c.within(&[
-            ("plant.noise.imu_angle", n.imu_angle, 0.0, 0.1, "rad"),
-            (
-                "plant.noise.imu_angle_bias",
-                n.imu_angle_bias,
-                0.0,
-                0.1,
-                "rad",
-            ),
-            ("plant.noise.gyro", n.gyro, 0.0, 1.0, "rad/s"),
-            ("plant.noise.gyro_bias", n.gyro_bias, 0.0, 1.0, "rad/s"),
-            ("plant.noise.accel", n.accel, 0.0, 10.0, "m/s^2"),
-            ("plant.noise.cylinder", n.cylinder, 0.0, 0.01, "m"),
-            ("plant.noise.foot_force", n.foot_force, 0.0, 1e4, "N"),
-            ("plant.noise.pressure", n.pressure, 0.0, 1e7, "Pa"),
-            ("plant.vision.error_m", self.vision.error_m, 0.0, 1.0, "m"),
-        ])?;
-        if self.substeps == 0 || self.substeps > 1000 {
-            return Err(c.key("plant.substeps", "must be 1 to 1000"));
-        }
-        let v = &self.vision;
-        c.above(&[
-            ("plant.vision.range_m", v.range_m, 0.0, 1000.0, "m"),
-            ("plant.vision.fov_deg", v.fov_deg, 0.0, 360.0, "deg"),
-            ("plant.vision.rate_hz", v.rate_hz, 0.0, 100.0, "Hz"),
-        ])?;
         Ok(())
     }
 }

@@ -30,6 +30,7 @@ pub struct ProcessConfig {
     /// Number of instances; instance i gets `--instance i` (leg workers: `--leg i`).
     #[serde(default = "one")]
     #[schemars(with = "usize")]
+    #[schemars(range(min = 1, max = 64))]
     pub instances: Spanned<usize>,
     #[serde(default = "never")]
     pub restart: RestartPolicy,
@@ -40,14 +41,18 @@ pub struct ProcessConfig {
     /// Delay before the k-th restart in a row: `restart_backoff_s * 2^(k-1)`, at most
     /// `restart_backoff_max_s` (systemd's RestartSec with RestartSteps / RestartMaxDelaySec).
     #[serde(default = "backoff")]
+    #[schemars(range(min = 0.0, max = 60.0), extend("x-unit" = "s"))]
     pub restart_backoff_s: f64,
     #[serde(default = "backoff_max")]
+    #[schemars(range(min = 0.0, max = 600.0), extend("x-unit" = "s"))]
     pub restart_backoff_max_s: f64,
     /// A process that ran this long since its last start is healthy again: the count of
     /// restarts in a row and the backoff start over.
     #[serde(default = "restart_window")]
+    #[schemars(range(min = 0.0, max = 86400.0), extend("x-unit" = "s"))]
     pub restart_window_s: f64,
     #[serde(default = "ready_timeout")]
+    #[schemars(range(max = 600.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "s"))]
     pub ready_timeout_s: f64,
     /// The run is complete when this process exits with status 0 (the plant's duration ran).
     #[serde(default)]
@@ -57,10 +62,12 @@ pub struct ProcessConfig {
     pub instance_flag: String,
     /// Scheduling niceness (-20..19); the recorder runs nicer than the control path.
     #[serde(default)]
+    #[schemars(range(min = -20, max = 19))]
     pub nice: i32,
     /// SCHED_FIFO priority (1..99) for the 1 kHz path; 0 keeps the default scheduler. Needs
     /// root or CAP_SYS_NICE; refused with a warning otherwise.
     #[serde(default)]
+    #[schemars(range(min = 0, max = 99))]
     pub rt_priority: i32,
     /// This process is the recorder: it gets `--output PATH`, and `--no-record` skips it.
     #[serde(default)]
@@ -73,6 +80,7 @@ pub struct ProcessConfig {
     /// CPUs this process may run on (set with `sched_setaffinity` before exec); empty: the
     /// mesh's `cpus`.
     #[serde(default)]
+    #[schemars(inner(range(min = 0, max = crate::MAX_CPU)))]
     pub cpus: Vec<usize>,
     /// Instance i runs on the single CPU `cpus[i % len]` (its own or the mesh's list): leg
     /// workers spread over the cores.
@@ -132,44 +140,6 @@ impl ProcessConfig {
                 "process.ready_paths",
                 "absolute paths only",
             ));
-        }
-        if *self.instances.get_ref() == 0 || *self.instances.get_ref() > 64 {
-            return at(
-                self.instances.span(),
-                "process.instances",
-                "must be 1 to 64",
-            );
-        }
-        if !(-20..=19).contains(&self.nice) {
-            return at(name, "process.nice", "must be -20 to 19");
-        }
-        if !(0..=99).contains(&self.rt_priority) {
-            return at(name, "process.rt_priority", "must be 0 to 99");
-        }
-        // NaN fails every comparison
-        if !(self.ready_timeout_s > 0.0 && self.ready_timeout_s <= 600.0) {
-            return at(
-                name,
-                "process.ready_timeout_s",
-                "must be a number in (0, 600] s",
-            );
-        }
-        for (key, v, hi) in [
-            ("process.restart_backoff_s", self.restart_backoff_s, 60.0),
-            (
-                "process.restart_backoff_max_s",
-                self.restart_backoff_max_s,
-                600.0,
-            ),
-            ("process.restart_window_s", self.restart_window_s, 86_400.0),
-        ] {
-            if !(0.0..=hi).contains(&v) {
-                return at(
-                    name.clone(),
-                    key,
-                    &format!("must be a number in [0, {hi}] s"),
-                );
-            }
         }
         if self.restart_backoff_max_s < self.restart_backoff_s {
             return at(

@@ -22,6 +22,7 @@ pub struct TunnelConfig {
     /// The relay's pass: it takes the mesh's samples and the tunnel moves them every this
     /// many ms.
     #[serde(default = "poll_ms")]
+    #[schemars(range(min = 1, max = 1000), extend("x-unit" = "ms"))]
     pub poll_ms: u64,
     /// The services offered, first matching rule wins; a service no rule matches stays on
     /// the control host.
@@ -35,6 +36,7 @@ pub struct TopicRule {
     pub services: String,
     /// Offer every `every`-th sample by its publisher's count (20 of a 1 kHz topic: 50 Hz).
     #[serde(default = "one")]
+    #[schemars(range(min = 1))]
     pub every: u64,
 }
 
@@ -65,9 +67,6 @@ impl TunnelConfig {
                 ));
             }
         }
-        if !(1..=1000).contains(&self.poll_ms) {
-            return Err(c.key("tunnel.poll_ms", "must be within [1, 1000] ms"));
-        }
         if self.topic.is_empty() {
             return Err(c.key(
                 "tunnel.topic",
@@ -77,14 +76,6 @@ impl TunnelConfig {
         for (i, t) in self.topic.iter().enumerate() {
             if t.services.is_empty() {
                 return Err(c.key_in("tunnel.topic", i, "services", "must not be empty"));
-            }
-            if t.every == 0 {
-                return Err(c.key_in(
-                    "tunnel.topic",
-                    i,
-                    "every",
-                    "must be at least 1 (1 offers every sample)",
-                ));
             }
         }
         Ok(())
@@ -153,14 +144,6 @@ mod tests {
             (
                 format!("connect = [\"tcp/host\"]\n{rule}"),
                 "tunnel.connect",
-            ),
-            (
-                format!("listen = [\"tcp/h:1\"]\npoll_ms = 0\n{rule}"),
-                "tunnel.poll_ms",
-            ),
-            (
-                format!("listen = [\"tcp/h:1\"]\n{rule}every = 0\n"),
-                "every",
             ),
             (
                 "listen = [\"tcp/h:1\"]\ntopic = []\n".into(),
