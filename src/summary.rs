@@ -86,6 +86,9 @@ pub struct Summary {
     /// Sums of `waits`.
     pub wait_timeouts: u64,
     pub lost_wakeups: u64,
+    /// Idle waits that ran out just before their notification came (a benign race).
+    #[serde(default)]
+    pub late_notifications: u64,
     /// The Zenoh tunnel's relay, when it ran (`hexmesh-tunnel`'s `tunnel.json`: per offered
     /// service the samples taken, offered and missed).
     pub tunnel: Option<serde_json::Value>,
@@ -282,6 +285,7 @@ impl Summary {
                     .add(&w);
                 self.wait_timeouts += w.timed_out;
                 self.lost_wakeups += w.lost_wakeups;
+                self.late_notifications += w.late_notifications;
             }
         }
     }

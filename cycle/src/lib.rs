@@ -42,23 +42,34 @@ impl<T> Input<T> {
 pub struct WaitStats {
     /// Waits for a cycle's input that ran to their limit.
     pub timed_out: u64,
-    /// Waits that ended on their timeout although what they waited for had arrived (its
-    /// notification never woke the wait).
+    /// Waits that ended on their timeout although what they waited for had arrived and its
+    /// notification did not follow (it never woke the wait).
     pub lost_wakeups: u64,
+    /// Waits that ended on their timeout just before their input's notification came (the
+    /// producer published before the limit and notified after): a race, not a loss.
+    #[serde(default)]
+    pub late_notifications: u64,
 }
 
 impl WaitStats {
     /// Books a wait for new samples that returned `notified` and after which `found` samples
-    /// were taken: samples without a notification are a lost wake-up.
-    pub fn idle_wait(&mut self, notified: bool, found: usize) {
+    /// were taken. Samples found after a wait that ran out lost their wake-up, unless their
+    /// notification is only on its way (`told_late()`: the producer published before the wait
+    /// ran out and notified after; asked only then).
+    pub fn idle_wait(&mut self, notified: bool, found: usize, told_late: impl FnOnce() -> bool) {
         if !notified && found > 0 {
-            self.lost_wakeups += 1;
+            if told_late() {
+                self.late_notifications += 1;
+            } else {
+                self.lost_wakeups += 1;
+            }
         }
     }
 
     pub fn add(&mut self, o: &WaitStats) {
         self.timed_out += o.timed_out;
         self.lost_wakeups += o.lost_wakeups;
+        self.late_notifications += o.late_notifications;
     }
 }
 
@@ -112,13 +123,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn an_idle_wait_that_finds_samples_it_was_not_told_of_lost_its_wake_up() {
+    fn an_idle_wait_that_finds_samples_it_is_never_told_of_lost_its_wake_up() {
         let mut w = WaitStats::default();
-        w.idle_wait(true, 3);
-        w.idle_wait(false, 0);
+        let unasked = || -> bool { panic!("asked although the wait was told or found nothing") };
+        w.idle_wait(true, 3, unasked);
+        w.idle_wait(false, 0, unasked);
         assert_eq!(w, WaitStats::default());
-        w.idle_wait(false, 1);
-        assert_eq!(w.lost_wakeups, 1);
+        // the notification follows the samples: on its way, not lost
+        w.idle_wait(false, 1, || true);
+        assert_eq!((w.lost_wakeups, w.late_notifications), (0, 1));
+        w.idle_wait(false, 1, || false);
+        assert_eq!((w.lost_wakeups, w.late_notifications), (1, 1));
         assert_eq!(w.timed_out, 0);
     }
 
@@ -128,6 +143,7 @@ mod tests {
         let w = WaitStats {
             timed_out: 2,
             lost_wakeups: 1,
+            late_notifications: 3,
         };
         write_json(&dir, "waits", &w).unwrap();
         assert_eq!(read_stats::<WaitStats>(&dir, "waits.json"), Some(w));

@@ -207,9 +207,14 @@ impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
             self.take();
             if !notified && start.elapsed() >= max_wait {
                 // ended at its limit: lost its wake-up if what it waited for is there now
+                // and its notification does not follow
                 self.waits.timed_out += 1;
                 if self.complete(seq) {
-                    self.waits.lost_wakeups += 1;
+                    if told_late(&self.event) {
+                        self.waits.late_notifications += 1;
+                    } else {
+                        self.waits.lost_wakeups += 1;
+                    }
                 }
                 break;
             }
@@ -481,6 +486,16 @@ pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
         n += 1;
     }
     Ok(n)
+}
+
+/// How long a wait that ran out, and then found samples, waits for their notification before
+/// it counts a lost wake-up: a producer publishes, then notifies, and may be preempted between
+/// the two (its first notify also connects to the listeners, milliseconds).
+pub const LATE_NOTIFY: Duration = Duration::from_millis(100);
+
+/// Whether a notification reaches `l` within [`LATE_NOTIFY`] (for [`WaitStats::idle_wait`]).
+pub fn told_late(l: &Listen) -> bool {
+    wait(l, LATE_NOTIFY)
 }
 
 /// Waits on a listener for at most `timeout`, consuming its notifications; true when it was
@@ -824,7 +839,7 @@ mod tests {
             inputs.waits(),
             WaitStats {
                 timed_out: 1,
-                lost_wakeups: 0
+                ..WaitStats::default()
             }
         );
 
@@ -852,7 +867,8 @@ mod tests {
             inputs.waits(),
             WaitStats {
                 timed_out: 2,
-                lost_wakeups: 1
+                lost_wakeups: 1,
+                late_notifications: 0
             }
         );
 
@@ -862,6 +878,52 @@ mod tests {
             Input::Stale(setpoint(3))
         );
         assert_eq!(inputs.waits().timed_out, 2);
+    }
+
+    /// The race behind a lost wake-up counted in a lockstep walk (issue 37): the producer
+    /// publishes before an idle wait runs out and notifies after. The old rule booked a lost
+    /// wake-up here; the notification that follows now clears it, and one that never comes
+    /// is still counted.
+    #[test]
+    fn a_notification_that_follows_its_sample_past_the_wait_is_late_not_lost() {
+        let domain = format!("unit_idle_wait_{}", std::process::id());
+        let (_node, _p, _n, sub, l) = input(&domain);
+        let domain = &domain;
+        let mut waits = WaitStats::default();
+        for tell in [true, false] {
+            let (published, first) = std::sync::mpsc::channel();
+            let (go, told) = std::sync::mpsc::channel::<()>();
+            std::thread::scope(|s| {
+                s.spawn(move || {
+                    let cfg = domain_config(domain).unwrap();
+                    let node = create_node("idle-wait-producer", &cfg).unwrap();
+                    let svc = services();
+                    let p = publisher::<LegSetpoint>(&node, "test/plan", &svc, ClockMode::Lockstep)
+                        .unwrap();
+                    let ev = open_event(&node, "test/plan/event", &svc).unwrap();
+                    let n = ev.notifier_builder().create().unwrap();
+                    publish(&p, setpoint(7)).unwrap();
+                    published.send(()).unwrap();
+                    // notifies only once the wait ran out (or not at all)
+                    told.recv().unwrap();
+                    if tell {
+                        n.notify().unwrap();
+                    }
+                });
+                first.recv().unwrap();
+                let notified = wait(&l, Duration::from_millis(10));
+                let found = drain(&sub, |_| {});
+                assert!(
+                    !notified && found == 1,
+                    "notified {notified}, found {found}"
+                );
+                go.send(()).unwrap();
+                waits.idle_wait(notified, found, || told_late(&l));
+            });
+            let lost = u64::from(!tell);
+            assert_eq!(waits.lost_wakeups, lost, "told after the wait: {tell}");
+            assert_eq!(waits.late_notifications, 1);
+        }
     }
 
     #[test]

@@ -170,10 +170,9 @@ impl TestMesh {
             .stderr(Stdio::piped())
             .output()
             .unwrap();
+        // both shown when the test fails (cargo keeps a passing test's output)
         eprintln!("--- stdout\n{}", String::from_utf8_lossy(&out.stdout));
-        if !out.status.success() {
-            eprintln!("--- stderr\n{}", String::from_utf8_lossy(&out.stderr));
-        }
+        eprintln!("--- stderr\n{}", String::from_utf8_lossy(&out.stderr));
         out
     }
 

@@ -5,7 +5,9 @@
 use anyhow::Result;
 use clap::Parser;
 use estimator::Estimator;
-use hexmesh_mesh::{now_ns, publish, try_drain, wait, CycleInputs, Shell, ShellArgs, WaitStats};
+use hexmesh_mesh::{
+    now_ns, publish, told_late, try_drain, wait, CycleInputs, Shell, ShellArgs, WaitStats,
+};
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, plan_owed, LegSetpoint, RobotState, TerrainEstimate, LEGS};
 use std::time::Duration;
@@ -81,7 +83,7 @@ fn main() -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
             Ok(())
         })?;
-        state_waits.idle_wait(notified, n);
+        state_waits.idle_wait(notified, n, || told_late(&state_ev));
         if n > 0 {
             steady.cycle(last);
         }

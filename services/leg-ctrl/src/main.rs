@@ -4,7 +4,7 @@
 
 use anyhow::{bail, Result};
 use clap::Parser;
-use hexmesh_mesh::{drain, now_ns, publish, wait, CycleInput, Shell, ShellArgs};
+use hexmesh_mesh::{drain, now_ns, publish, told_late, wait, CycleInput, Shell, ShellArgs};
 use hexmesh_robot::RobotModel;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::EventId;
@@ -65,7 +65,7 @@ fn main() -> Result<()> {
         let notified = wait(&state_ev, Duration::from_millis(100));
         let mut state = None;
         let found = drain(&state_sub, |s| state = Some(*s));
-        state_waits.idle_wait(notified, found);
+        state_waits.idle_wait(notified, found, || told_late(&state_ev));
         let Some(state) = state else { continue };
         if !connected {
             cmd_ev

@@ -5,7 +5,7 @@
 use anyhow::Result;
 use clap::Parser;
 use hexmesh_mesh::{
-    drain, now_ns, publish, try_drain, wait, CycleInput, Shell, ShellArgs, WaitStats,
+    drain, now_ns, publish, told_late, try_drain, wait, CycleInput, Shell, ShellArgs, WaitStats,
 };
 use hexmesh_robot::RobotModel;
 use ipc_types::{names, LegSetpoint, Obstacles, RobotState, TerrainEstimate};
@@ -97,7 +97,7 @@ fn main() -> Result<()> {
             stats.cycles += 1;
             Ok(())
         })?;
-        state_waits.idle_wait(notified, found);
+        state_waits.idle_wait(notified, found, || told_late(&state_ev));
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.touchdowns = planner.touchdowns;

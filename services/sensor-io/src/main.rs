@@ -16,6 +16,7 @@ use hexmesh_mesh::{
 };
 use hexmesh_protocol::{encode_command, COMMAND_FRAME_LEN, MAX_FRAME_LEN};
 use hexmesh_robot::RobotModel;
+use iceoryx2::port::update_connections::UpdateConnections;
 use ipc_types::{names, IoStats, LegCommand, Obstacles, RobotState};
 use sensor_io::can::CanLink;
 use sensor_io::{SensorIo, SessionRules};
@@ -59,6 +60,11 @@ fn main() -> Result<()> {
     let stats_pub = shell.publisher::<IoStats>(names::IO_STATS)?;
     let obstacles_pub = shell.publisher::<Obstacles>(names::OBSTACLES)?;
     let state_ev = shell.notifier(names::EV_STATE)?;
+    // the state's listeners start before sensor-io (launch order): connect to them now, not
+    // in the first state's notify, which would then take milliseconds after its publish
+    state_ev
+        .update_connections()
+        .map_err(|e| anyhow::anyhow!("connecting to the state's listeners: {e:?}"))?;
     let command_ev = shell.listener(names::EV_COMMAND)?;
     // the leg workers count their commands here; the one completing a cycle notifies
     let gather = hexmesh_mesh::Gather::open(&shell.domain)?;
