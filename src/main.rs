@@ -1,23 +1,14 @@
 //! `hexmesh`: launches, checks and benchmarks the mesh. With no arguments it runs
 //! `hexmesh launch launch.toml` (so `cargo run --release` is the main job).
 
-mod args;
-mod bench;
 mod doctor;
-mod experiment;
-mod launch;
-mod nodes;
-mod plot;
-mod posture_train;
-mod progress;
-mod recbench;
 mod record;
 mod review;
 mod sim;
-mod stepbench;
-mod summary;
 
 use clap::{Parser, Subcommand};
+use hexmesh_launcher::{args, launch, nodes, summary};
+use hexmesh_research::{bench, experiment, plot, posture_train};
 
 /// Counts allocations per thread, for `hexmesh bench`'s step costs; otherwise the system allocator.
 #[global_allocator]

@@ -10,7 +10,7 @@ mod systemd;
 
 pub use accounting::cpu_seconds;
 use accounting::{cpu_times, self_cpu, wakeups};
-pub(crate) use domain::cpu_wakeup_latency;
+pub use domain::cpu_wakeup_latency;
 pub use domain::{create_services, leftover_shm, DomainLock};
 use domain::{lock_global_mgmt, udp_sockets};
 use logs::{LogForwarder, LOG_TX};
@@ -171,7 +171,9 @@ fn build_named_binaries(launch: &Launch) -> Result<()> {
     ) else {
         return Ok(());
     };
-    if Path::new(&manifest) != Path::new(env!("CARGO_MANIFEST_DIR")) {
+    // `hexmesh`'s package is the workspace root, this crate's parent
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent();
+    if Some(Path::new(&manifest)) != root {
         return Ok(());
     }
     let manifest = Path::new(&manifest).join("Cargo.toml");

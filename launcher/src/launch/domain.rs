@@ -235,7 +235,7 @@ pub(crate) fn udp_sockets(launch: &Launch) -> Result<UdpSockets> {
 
 /// Asks Linux PM QoS for CPU wake-ups within `us` while the returned file stays open (an idle
 /// vCPU here woke an hrtimer 41 us late at p50 and 229 us at p99, 22 and 56 us with 0).
-pub(crate) fn cpu_wakeup_latency(us: u32) -> Option<std::fs::File> {
+pub fn cpu_wakeup_latency(us: u32) -> Option<std::fs::File> {
     let r = std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/cpu_dma_latency")
