@@ -22,6 +22,69 @@ pub(crate) enum Stage {
     Walk,
 }
 
+/// The timeline's stages against time from the start, s: repositioning for one swing, the
+/// stand-up, settling, then walking.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timeline {
+    reposition_end: f64,
+    stand_time: f64,
+    settle_time: f64,
+}
+
+impl Timeline {
+    /// The timeline of a gait whose swing lasts `swing_time`, standing up over `stand_time`
+    /// and settling for `settle_time`, s.
+    pub fn new(swing_time: f64, stand_time: f64, settle_time: f64) -> Self {
+        Timeline {
+            reposition_end: swing_time,
+            stand_time,
+            settle_time,
+        }
+    }
+
+    pub fn reposition_end(&self) -> f64 {
+        self.reposition_end
+    }
+
+    pub fn stand_end(&self) -> f64 {
+        self.reposition_end + self.stand_time
+    }
+
+    /// Time walking starts, s.
+    pub fn walk_start(&self) -> f64 {
+        self.stand_end() + self.settle_time
+    }
+
+    /// The stage at `time`, s.
+    pub(crate) fn stage(&self, time: f64) -> Stage {
+        if time < self.reposition_end() {
+            Stage::Reposition
+        } else if time < self.stand_end() {
+            Stage::StandUp
+        } else if time < self.walk_start() {
+            Stage::Settle
+        } else {
+            Stage::Walk
+        }
+    }
+
+    /// Fraction of the weight the feet carry while standing up (the torso rests on the
+    /// ground before): a cycloid from 0 to 1 over the stand-up.
+    pub fn load_share(&self, time: f64) -> f64 {
+        if time < self.reposition_end() {
+            0.0
+        } else {
+            trajectory::cycloid((time - self.reposition_end()) / self.stand_time).0
+        }
+    }
+
+    /// How far settling has gone at `time`: a cycloid from 0 at the stand-up's end to 1 at
+    /// the walk's start.
+    pub fn settled(&self, time: f64) -> f64 {
+        trajectory::cycloid(((time - self.stand_end()) / self.settle_time).min(1.0)).0
+    }
+}
+
 impl Planner {
     /// Starting x offset of group `p` (zero on the rig: nothing walks): group 0 lifts off at
     /// x_hi - a, group p has been down for (n - p) t - t_sw, moving back at the body speed.
@@ -65,29 +128,21 @@ impl Planner {
     }
 
     pub(crate) fn reposition_end(&self) -> f64 {
-        self.swing_time
+        self.timeline.reposition_end()
     }
 
     pub(crate) fn stand_end(&self) -> f64 {
-        self.reposition_end() + self.cfg.stand_time_s
+        self.timeline.stand_end()
     }
 
     /// Time walking starts, s.
     pub fn walk_start(&self) -> f64 {
-        self.stand_end() + self.cfg.settle_time_s
+        self.timeline.walk_start()
     }
 
     /// The stage of the timeline at `time`, s.
     pub(crate) fn stage(&self, time: f64) -> Stage {
-        if time < self.reposition_end() {
-            Stage::Reposition
-        } else if time < self.stand_end() {
-            Stage::StandUp
-        } else if time < self.walk_start() {
-            Stage::Settle
-        } else {
-            Stage::Walk
-        }
+        self.timeline.stage(time)
     }
 
     /// One foot at `time` before walking, and every foot on the rig (walking feet come from
@@ -156,13 +211,41 @@ impl Planner {
             }
         }
     }
+}
 
-    /// Fraction of the weight the feet carry while standing up (the torso rests on the ground).
-    pub(crate) fn load_share(&self, time: f64) -> f64 {
-        if time < self.reposition_end() {
-            0.0
-        } else {
-            trajectory::cycloid((time - self.reposition_end()) / self.cfg.stand_time_s).0
-        }
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_timeline_repositions_stands_up_settles_then_walks() {
+        let t = Timeline::new(2.5, 4.0, 1.0);
+        assert_eq!(
+            (t.reposition_end(), t.stand_end(), t.walk_start()),
+            (2.5, 6.5, 7.5)
+        );
+        let stages: Vec<Stage> = [0.0, 2.4999, 2.5, 6.4999, 6.5, 7.4999, 7.5, 100.0]
+            .iter()
+            .map(|&s| t.stage(s))
+            .collect();
+        use Stage::*;
+        assert_eq!(
+            stages,
+            [Reposition, Reposition, StandUp, StandUp, Settle, Settle, Walk, Walk]
+        );
+    }
+
+    #[test]
+    fn the_feet_take_the_weight_over_the_stand_up_and_settling_ends_at_the_walk() {
+        let t = Timeline::new(2.5, 4.0, 1.0);
+        assert_eq!(t.load_share(1.0), 0.0);
+        assert_eq!(t.load_share(2.5), 0.0);
+        assert!((t.load_share(6.5) - 1.0).abs() < 1e-12);
+        let shares: Vec<f64> = (0..=40)
+            .map(|k| t.load_share(2.5 + 0.1 * k as f64))
+            .collect();
+        assert!(shares.windows(2).all(|w| w[1] >= w[0]), "{shares:?}");
+        assert_eq!(t.settled(6.5), 0.0);
+        assert!((t.settled(7.5) - 1.0).abs() < 1e-12 && t.settled(50.0) == t.settled(7.5));
     }
 }

@@ -165,6 +165,7 @@ pub struct Planner {
     /// Body-frame x offset at touch-down.
     x_hi: f64,
     swing_time: f64,
+    timeline: gait::Timeline,
     /// The rig's stepping leg, in `single-leg` mode.
     rig: Option<usize>,
     /// Low-passed estimated slope (pitch, roll), rad, once there is one.
@@ -245,6 +246,7 @@ impl Planner {
             // the groups' starting offsets average to zero
             x_hi: (cfg.step_length + speed * (n - 1.0) * (n * t / 2.0 - t_sw)) / n,
             swing_time: t_sw,
+            timeline: gait::Timeline::new(t_sw, cfg.stand_time_s, cfg.settle_time_s),
             rig: (cfg.gait == GaitKind::SingleLeg).then(|| {
                 hexmesh_robot::LEG_NAMES
                     .iter()
@@ -594,7 +596,7 @@ impl Planner {
             }
         }
         let carried = if plans.iter().any(|p| p.phase == phase::STAND) {
-            self.load_share(time)
+            self.timeline.load_share(time)
         } else {
             1.0
         };

@@ -2,7 +2,7 @@
 //! inside its trained slopes, else the direct search one evaluation per cycle), the safety-zone
 //! lift, and the torso's attitude and height each cycle.
 
-use crate::{posture, trajectory, Planner};
+use crate::{posture, Planner};
 use ipc_types::TerrainEstimate;
 use nalgebra::Rotation3;
 
@@ -157,8 +157,7 @@ impl Planner {
         if pitch.is_none() && roll.is_none() {
             return level;
         }
-        let w =
-            trajectory::cycloid(((time - self.stand_end()) / self.cfg.settle_time_s).min(1.0)).0;
+        let w = self.timeline.settled(time);
         // from parallel to the ground towards the targets; rpy pitch is positive nose down
         let to = |target: Option<f64>, ground: f64| {
             target.map_or(ground, |t| ground + w * (t.to_radians() - ground))
