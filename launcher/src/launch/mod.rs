@@ -158,6 +158,9 @@ fn record_path(args: &LaunchArgs, launch: &Launch) -> Option<PathBuf> {
     }
 }
 
+/// The package and binary of the `hexmesh` command, at the workspace root (this crate's parent).
+const COMMAND_PACKAGE: &str = "hexmesh";
+
 /// Under `cargo run`, only `hexmesh` itself is built: build the workspace binaries the launch
 /// file names (and only those: never the Zenoh peers unless a process names them) with the same
 /// profile before looking for them, so that `cargo run --release` is the whole job and a
@@ -206,12 +209,7 @@ fn build_named_binaries(launch: &Launch) -> Result<()> {
     let mut cmd = Command::new(cargo);
     cmd.args(["build", "--profile", profile, "--manifest-path"])
         .arg(&manifest)
-        .args([
-            "-p",
-            env!("CARGO_PKG_NAME"),
-            "--bin",
-            env!("CARGO_PKG_NAME"),
-        ]);
+        .args(["-p", COMMAND_PACKAGE, "--bin", COMMAND_PACKAGE]);
     for (b, pkg) in &build {
         cmd.args(["-p", pkg, "--bin", b]);
     }
@@ -614,4 +612,21 @@ fn precise_wakeups(launch: &Launch, clock: ClockMode) -> Option<std::fs::File> {
         .cpu_wakeup_latency_us
         .filter(|_| clock == ClockMode::Realtime)
         .and_then(cpu_wakeup_latency)
+}
+
+#[cfg(test)]
+mod tests {
+    /// `cargo run`'s build names the command's package and binary; they are the workspace
+    /// root's, not this crate's.
+    #[test]
+    fn the_command_package_is_the_workspace_roots() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+        let manifest: toml::Table = std::fs::read_to_string(root).unwrap().parse().unwrap();
+        let package = &manifest["package"];
+        assert_eq!(package["name"].as_str(), Some(super::COMMAND_PACKAGE));
+        assert_eq!(
+            package["default-run"].as_str(),
+            Some(super::COMMAND_PACKAGE)
+        );
+    }
 }
