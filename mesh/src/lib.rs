@@ -209,8 +209,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static, const N: usize, const K: usize>
                 // ended at its limit: lost its wake-up if what it waited for is there now
                 // and its notification does not follow
                 self.waits.timed_out += 1;
+                // only reached with a wait to run out: lockstep (realtime asks with none)
                 if self.complete(seq) {
-                    if told_late(&self.event) {
+                    if told_late(&self.event, LATE_NOTIFY) {
                         self.waits.late_notifications += 1;
                     } else {
                         self.waits.lost_wakeups += 1;
@@ -337,6 +338,16 @@ impl Shell {
     pub fn input_wait(&self, lockstep_ms: u64) -> Duration {
         match self.clock {
             ClockMode::Lockstep => Duration::from_millis(lockstep_ms),
+            ClockMode::Realtime => Duration::ZERO,
+        }
+    }
+
+    /// How long an idle wait that ran out with samples found waits for their notification
+    /// before it books a lost wake-up: [`LATE_NOTIFY`] in lockstep, none in realtime (a
+    /// pending one is still taken; the 1 kHz loop waits only in its wait).
+    pub fn late_notify(&self) -> Duration {
+        match self.clock {
+            ClockMode::Lockstep => LATE_NOTIFY,
             ClockMode::Realtime => Duration::ZERO,
         }
     }
@@ -493,9 +504,10 @@ pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
 /// the two (its first notify also connects to the listeners, milliseconds).
 pub const LATE_NOTIFY: Duration = Duration::from_millis(100);
 
-/// Whether a notification reaches `l` within [`LATE_NOTIFY`] (for [`WaitStats::idle_wait`]).
-pub fn told_late(l: &Listen) -> bool {
-    wait(l, LATE_NOTIFY)
+/// Whether a notification reaches `l` within `grace` (for [`WaitStats::idle_wait`]; the
+/// shell's [`Shell::late_notify`]: zero in realtime, where a 1 kHz loop must not wait twice).
+pub fn told_late(l: &Listen, grace: Duration) -> bool {
+    wait(l, grace)
 }
 
 /// Waits on a listener for at most `timeout`, consuming its notifications; true when it was
@@ -918,7 +930,7 @@ mod tests {
                     "notified {notified}, found {found}"
                 );
                 go.send(()).unwrap();
-                waits.idle_wait(notified, found, || told_late(&l));
+                waits.idle_wait(notified, found, || told_late(&l, LATE_NOTIFY));
             });
             let lost = u64::from(!tell);
             assert_eq!(waits.lost_wakeups, lost, "told after the wait: {tell}");

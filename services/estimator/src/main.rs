@@ -56,6 +56,7 @@ fn main() -> Result<()> {
     let mut steady = alloc_count::SteadyState::new(100);
     let mut last = 0;
     let mut state_waits = WaitStats::default();
+    let late_notify = shell.late_notify();
     shell.ready();
     // every state in order: contact hysteresis and the planner's lockstep input depend on it
     while !shell.stopping() {
@@ -83,7 +84,7 @@ fn main() -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
             Ok(())
         })?;
-        state_waits.idle_wait(notified, n, || told_late(&state_ev));
+        state_waits.idle_wait(notified, n, || told_late(&state_ev, late_notify));
         if n > 0 {
             steady.cycle(last);
         }

@@ -59,13 +59,14 @@ fn main() -> Result<()> {
     // (sensor-io, started after the workers, is up by then)
     let mut connected = false;
     let mut state_waits = hexmesh_mesh::WaitStats::default();
+    let late_notify = shell.late_notify();
     shell.ready();
 
     while !shell.stopping() {
         let notified = wait(&state_ev, Duration::from_millis(100));
         let mut state = None;
         let found = drain(&state_sub, |s| state = Some(*s));
-        state_waits.idle_wait(notified, found, || told_late(&state_ev));
+        state_waits.idle_wait(notified, found, || told_late(&state_ev, late_notify));
         let Some(state) = state else { continue };
         if !connected {
             cmd_ev

@@ -49,6 +49,7 @@ fn main() -> Result<()> {
     let mut stats = RunStats::default();
     let mut held_by_io = false;
     let mut state_waits = WaitStats::default();
+    let late_notify = shell.late_notify();
     shell.ready();
 
     // every state in order: each one owes the leg workers the setpoints for n + PLAN_LEAD
@@ -97,7 +98,7 @@ fn main() -> Result<()> {
             stats.cycles += 1;
             Ok(())
         })?;
-        state_waits.idle_wait(notified, found, || told_late(&state_ev));
+        state_waits.idle_wait(notified, found, || told_late(&state_ev, late_notify));
     }
     stats.stopped_steps = planner.stopped_steps;
     stats.touchdowns = planner.touchdowns;
