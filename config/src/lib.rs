@@ -36,8 +36,8 @@ use std::path::{Path, PathBuf};
 
 /// Where a section's check reports: the file's name and text; keys by table path.
 pub(crate) struct Check<'a> {
-    file: &'a str,
-    text: &'a str,
+    pub(crate) file: &'a str,
+    pub(crate) text: &'a str,
 }
 
 impl Check<'_> {
@@ -619,45 +619,23 @@ mod tests {
     #[test]
     fn every_declared_range_is_enforced_by_the_loader() {
         let base = every_section();
-        let root = ranges::schema();
-        let mut leaves = Vec::new();
-        ranges::declared_leaves(root, root, "", &mut leaves);
+        let leaves = hexmesh_robot::declared::declared_leaves(ranges::schema());
         assert!(leaves.len() > 90, "{}", leaves.len());
         for leaf in &leaves {
-            let b = &leaf.bounds;
-            let below = b.lo.map(|(l, open)| if open { l } else { l - 1.0 });
-            let above = b.hi.map(|(h, open)| if open { h } else { h + 1.0 });
-            let below = below.filter(|v| !(leaf.unsigned && *v < 0.0));
-            for bad in below.into_iter().chain(above) {
-                refused_outside(&base, leaf, bad);
+            for value in hexmesh_robot::declared::just_outside(leaf) {
+                let set = overrides::Set {
+                    key: leaf.set_key.clone(),
+                    value,
+                };
+                let text = overrides::apply(&base, &set).unwrap();
+                let e = Launch::load(&write(&text))
+                    .expect_err(&format!("{set} is refused"))
+                    .to_string();
+                assert!(
+                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
+                    "{set}: {e}"
+                );
             }
-        }
-    }
-
-    fn refused_outside(base: &str, leaf: &ranges::Leaf, bad: f64) {
-        let b = &leaf.bounds;
-        {
-            let one = if leaf.integer {
-                format!("{}", bad as i64)
-            } else {
-                format!("{bad:?}")
-            };
-            let value = match leaf.items {
-                Some(n) => format!("[{}]", vec![one; n.max(1)].join(", ")),
-                None => one,
-            };
-            let set = overrides::Set {
-                key: leaf.set_key.clone(),
-                value: value.clone(),
-            };
-            let text = overrides::apply(base, &set).unwrap();
-            let e = Launch::load(&write(&text))
-                .expect_err(&format!("{set} is refused"))
-                .to_string();
-            assert!(
-                e.contains(&format!("`{}`", leaf.key)) && e.contains(&b.refusal()),
-                "{set}: {e}"
-            );
         }
     }
 

@@ -15,13 +15,16 @@
 // `!(x > 0.0)` on purpose: a NaN must fail every range check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+use hexmesh_robot::declared;
 use hexmesh_robot::tomlfile::{self, ConfigError};
 use nalgebra::{Vector2, Vector3};
 use serde::Deserialize;
 use std::f64::consts::PI;
 use std::path::Path;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum MaterialKind {
     Hard,
@@ -40,12 +43,15 @@ pub struct Friction {
     pub damping: f64,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Hard {
     /// Effective normal stiffness, N/m (asphalt: 1e6-2e7, capped by the foot pad).
+    #[schemars(range(max = 1e10), extend("exclusiveMinimum" = 0, "x-unit" = "N/m"))]
     pub stiffness: f64,
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub damping: f64,
+    #[schemars(range(min = 0, max = 2))]
     pub friction: f64,
 }
 
@@ -59,21 +65,29 @@ impl Default for Hard {
     }
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Foam {
     /// Elastic stiffness up to the plateau, N/m (literature 1e4-1e5).
+    #[schemars(range(max = 1e10), extend("exclusiveMinimum" = 0, "x-unit" = "N/m"))]
     pub stiffness: f64,
     /// Force at which the cells start to buckle, N.
+    #[schemars(range(max = 1e7), extend("exclusiveMinimum" = 0, "x-unit" = "N"))]
     pub plateau_force: f64,
     /// Stiffness on the plateau, N/m.
+    #[schemars(range(min = 0, max = 1e10), extend("x-unit" = "N/m"))]
     pub plateau_stiffness: f64,
     /// Mat thickness, m, and the compression (fraction of it) where it densifies.
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub thickness: f64,
+    #[schemars(range(max = 1), extend("exclusiveMinimum" = 0))]
     pub densification: f64,
     /// Stiffness once densified (the ground below), N/m.
+    #[schemars(range(max = 1e10), extend("exclusiveMinimum" = 0, "x-unit" = "N/m"))]
     pub dense_stiffness: f64,
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub damping: f64,
+    #[schemars(range(min = 0, max = 2))]
     pub friction: f64,
 }
 
@@ -92,22 +106,30 @@ impl Default for Foam {
     }
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Soil {
     /// Bekker exponent n.
+    #[schemars(range(max = 2), extend("exclusiveMinimum" = 0))]
     pub n: f64,
     /// Cohesive modulus k_c, kN/m^(n+1).
+    #[schemars(range(min = 0, max = 1e7), extend("x-unit" = "kN/m^(n+1)"))]
     pub k_c: f64,
     /// Frictional modulus k_phi, kN/m^(n+2).
+    #[schemars(range(min = 0, max = 1e7), extend("x-unit" = "kN/m^(n+2)"))]
     pub k_phi: f64,
     /// Foot plate radius, m: Bekker's b (smaller plate dimension) and the plate area pi r^2.
+    #[schemars(range(max = 2), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub foot_radius: f64,
     /// Wong's unloading modulus k_u = k_0 + A_u z_max: k_0 in kN/m^3, A_u in kN/m^4.
+    #[schemars(range(min = 0, max = 1e12), extend("x-unit" = "kN/m^3"))]
     pub k_0: f64,
+    #[schemars(range(min = 0, max = 1e12), extend("x-unit" = "kN/m^4"))]
     pub a_u: f64,
     /// Viscous damping while the plate is pressed, N s/m (numerical, not in Bekker's law).
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub damping: f64,
+    #[schemars(range(min = 0, max = 2))]
     pub friction: f64,
 }
 
@@ -181,7 +203,7 @@ impl Foam {
     }
 }
 
-#[derive(Debug, Clone, Copy, Default, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Materials {
     pub hard: Hard,
@@ -191,10 +213,12 @@ pub struct Materials {
     pub stick: Stick,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Stick {
+    #[schemars(range(max = 1e10), extend("exclusiveMinimum" = 0, "x-unit" = "N/m"))]
     pub stiffness: f64,
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub damping: f64,
 }
 
@@ -207,37 +231,44 @@ impl Default for Stick {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct GroundFile {
     material: MaterialKind,
     /// Height of the plane at the world origin, m.
     #[serde(default)]
+    #[schemars(range(min = -1e4, max = 1e4), extend("x-unit" = "m"))]
     height: f64,
     /// Steepest slope of the plane, degrees, and the heading it rises towards (0 = +x).
     #[serde(default)]
+    #[schemars(range(min = 0), extend("exclusiveMaximum" = 45, "x-unit" = "deg"))]
     slope_deg: f64,
     #[serde(default)]
+    #[schemars(range(min = -360, max = 360), extend("x-unit" = "deg"))]
     uphill_deg: f64,
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct PatchFile {
     material: MaterialKind,
     /// World x and y ranges [min, max], m.
+    #[schemars(extend("items" = {"type": "number", "minimum": -100000.0, "maximum": 100000.0, "x-unit": "m"}))]
     x: [f64; 2],
+    #[schemars(extend("items" = {"type": "number", "minimum": -100000.0, "maximum": 100000.0, "x-unit": "m"}))]
     y: [f64; 2],
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ObstacleFile {
     /// What the vision module would call it: boulder, trunk, person, car, box.
     class: ObstacleClass,
     /// Footprint centre (x, y) on the plane, m.
+    #[schemars(extend("items" = {"type": "number", "minimum": -100000.0, "maximum": 100000.0, "x-unit": "m"}))]
     center: [f64; 2],
     /// Length (x), width (y), height above the plane at the centre, m.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 100.0, "x-unit": "m"}))]
     size: [f64; 3],
     #[serde(default = "hard")]
     material: MaterialKind,
@@ -247,17 +278,21 @@ fn hard() -> MaterialKind {
     MaterialKind::Hard
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct StepFile {
     /// The step's edge, world x, m; the raised part runs from here for `length`.
+    #[schemars(range(min = -1e5, max = 1e5), extend("x-unit" = "m"))]
     x: f64,
     /// Rise above the plane, m (negative: a trench is not modelled; refused).
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     height: f64,
     #[serde(default = "long")]
+    #[schemars(range(max = 1e5), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     length: f64,
     /// World y range [min, max], m (default: the whole width).
     #[serde(default = "wide")]
+    #[schemars(extend("items" = {"type": "number", "minimum": -100000.0, "maximum": 100000.0, "x-unit": "m"}))]
     y: [f64; 2],
     #[serde(default = "hard")]
     material: MaterialKind,
@@ -270,7 +305,9 @@ fn wide() -> [f64; 2] {
     [-50.0, 50.0]
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ObstacleClass {
     Boulder,
@@ -287,7 +324,7 @@ impl ObstacleClass {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct TerrainFile {
     name: String,
@@ -359,6 +396,12 @@ impl Default for Terrain {
     }
 }
 
+/// The terrain file's JSON Schema, made once: its ranges ([`declared`]) and its keys.
+pub fn schema() -> &'static serde_json::Value {
+    static SCHEMA: std::sync::OnceLock<serde_json::Value> = std::sync::OnceLock::new();
+    SCHEMA.get_or_init(declared::schema_of::<TerrainFile>)
+}
+
 impl Terrain {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let (file, text) = tomlfile::load::<TerrainFile>(path)?;
@@ -375,30 +418,9 @@ impl Terrain {
         let bad_in = |array: &str, i: usize, key: &str, msg: &str| {
             ConfigError::key_in(name, text, array, i, key, msg)
         };
-        let g = &f.ground;
-        if !(g.slope_deg >= 0.0 && g.slope_deg < 45.0) {
-            return Err(bad("ground.slope_deg", "must be in [0, 45) degrees"));
-        }
-        if !(g.height.abs() <= 1e4) || !(g.uphill_deg.abs() <= 360.0) {
-            return Err(bad(
-                "ground.height",
-                "height within +-10 km, uphill_deg within +-360 deg",
-            ));
-        }
-        // a terrain 100 km across at the most
-        let far = |v: &f64| !(v.abs() <= 1e5);
-        if f.patch.iter().any(|p| p.x.iter().chain(&p.y).any(far))
-            || f.obstacle.iter().any(|o| o.center.iter().any(far))
-            || f.step
-                .iter()
-                .any(|s| far(&s.x) || s.y.iter().any(far) || far(&s.length))
-        {
-            return Err(bad(
-                "patch.x",
-                "positions must be within 100 km of the origin",
-            ));
-        }
+        declared::check(name, text, &f, schema())?;
         check_materials(&f.materials, &bad)?;
+        let g = &f.ground;
         let (s, h) = (g.slope_deg.to_radians(), g.uphill_deg.to_radians());
         let grad = Vector2::new(h.cos(), h.sin()) * s.tan();
         let normal = Vector3::new(-grad.x, -grad.y, 1.0).normalize();
@@ -427,15 +449,7 @@ impl Terrain {
                 y: p.y,
             });
         }
-        for (i, o) in f.obstacle.iter().enumerate() {
-            if o.size.iter().any(|&v| !(v > 0.0 && v <= 100.0)) {
-                return Err(bad_in(
-                    "obstacle",
-                    i,
-                    "obstacle.size",
-                    "sizes must be in (0, 100] m",
-                ));
-            }
+        for o in &f.obstacle {
             let c = Vector2::from(o.center);
             let half = Vector2::new(o.size[0], o.size[1]) / 2.0;
             t.blocks.push(Block {
@@ -447,12 +461,12 @@ impl Terrain {
             });
         }
         for (i, s) in f.step.iter().enumerate() {
-            if !(s.height > 0.0 && s.height <= 10.0 && s.length > 0.0 && s.y[0] < s.y[1]) {
+            if !(s.y[0] < s.y[1]) {
                 return Err(bad_in(
                     "step",
                     i,
-                    "step.height",
-                    "height and length must be positive, y = [min, max]",
+                    "step.y",
+                    "must be [min, max] with min < max",
                 ));
             }
             let min = Vector2::new(s.x, s.y[0]);
@@ -543,48 +557,11 @@ impl Terrain {
     }
 }
 
+/// What joins two materials' values (each one's range is declared on its field).
 fn check_materials(
     m: &Materials,
     bad: &dyn Fn(&str, &str) -> ConfigError,
 ) -> Result<(), ConfigError> {
-    // up to: steel on steel is 2e10 N/m; Wong's soils stay far below these
-    let above = [
-        ("materials.hard.stiffness", m.hard.stiffness, 1e10),
-        ("materials.foam.stiffness", m.foam.stiffness, 1e10),
-        ("materials.foam.plateau_force", m.foam.plateau_force, 1e7),
-        ("materials.foam.thickness", m.foam.thickness, 10.0),
-        (
-            "materials.foam.dense_stiffness",
-            m.foam.dense_stiffness,
-            1e10,
-        ),
-        ("materials.soil.n", m.soil.n, 2.0),
-        ("materials.soil.foot_radius", m.soil.foot_radius, 2.0),
-        ("materials.stick.stiffness", m.stick.stiffness, 1e10),
-    ];
-    let from_zero = [
-        ("materials.hard.damping", m.hard.damping, 1e8),
-        ("materials.hard.friction", m.hard.friction, 2.0),
-        (
-            "materials.foam.plateau_stiffness",
-            m.foam.plateau_stiffness,
-            1e10,
-        ),
-        ("materials.foam.damping", m.foam.damping, 1e8),
-        ("materials.foam.friction", m.foam.friction, 2.0),
-        ("materials.soil.k_c", m.soil.k_c, 1e7),
-        ("materials.soil.k_phi", m.soil.k_phi, 1e7),
-        ("materials.soil.k_0", m.soil.k_0, 1e12),
-        ("materials.soil.a_u", m.soil.a_u, 1e12),
-        ("materials.soil.damping", m.soil.damping, 1e8),
-        ("materials.soil.friction", m.soil.friction, 2.0),
-        ("materials.stick.damping", m.stick.damping, 1e8),
-    ];
-    tomlfile::ranges(&above, true, bad)?;
-    tomlfile::ranges(&from_zero, false, bad)?;
-    if !(m.foam.densification > 0.0 && m.foam.densification <= 1.0) {
-        return Err(bad("materials.foam.densification", "must be in (0, 1]"));
-    }
     if !(m.soil.k_c / m.soil.foot_radius + m.soil.k_phi > 0.0) {
         return Err(bad(
             "materials.soil.k_phi",
@@ -734,6 +711,69 @@ mod tests {
 
     fn close(a: f64, b: f64, tol: f64) {
         assert!((a - b).abs() <= tol, "{a} vs {b}");
+    }
+
+    /// A terrain file that writes every key: a patch, an obstacle and a step, every
+    /// material and every default written out.
+    fn every_key() -> String {
+        let text = r#"
+name = "every key"
+[ground]
+material = "hard"
+slope_deg = 5.0
+[[patch]]
+material = "foam"
+x = [1.0, 2.0]
+y = [-1.0, 1.0]
+[[obstacle]]
+class = "boulder"
+center = [5.0, 0.0]
+size = [1.0, 1.0, 0.5]
+[[step]]
+x = 8.0
+height = 0.2
+"#;
+        let f: TerrainFile = tomlfile::parse("every-key.toml", text).unwrap();
+        toml::to_string(&f).unwrap()
+    }
+
+    /// Each range declared on the terrain file's fields is enforced: a value just outside it
+    /// is refused naming its key and the range.
+    #[test]
+    fn every_declared_range_is_enforced_by_the_loader() {
+        let base = every_key();
+        Terrain::from_str("every-key.toml", &base).unwrap();
+        let leaves = declared::declared_leaves(schema());
+        assert!(leaves.len() > 30, "{}", leaves.len());
+        for leaf in &leaves {
+            for bad in declared::just_outside(leaf) {
+                let text = declared::with_value(&base, &leaf.set_key, &bad)
+                    .unwrap_or_else(|| panic!("no `{}` in {base}", leaf.set_key));
+                let e = Terrain::from_str("t.toml", &text)
+                    .expect_err(&format!("{} = {bad} is refused", leaf.set_key))
+                    .to_string();
+                assert!(
+                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
+                    "{} = {bad}: {e}",
+                    leaf.set_key
+                );
+            }
+        }
+    }
+
+    /// docs/configuration.md's terrain table: every key exists, its range, unit and default
+    /// are the declared ones, and every declared range has a row.
+    #[test]
+    fn docs_configuration_matches_the_terrain_files_declared_ranges() {
+        let page = include_str!("../../docs/configuration.md");
+        let rows = declared::doc::rows(page, "## Terrain files");
+        assert!(rows.len() > 35, "{} rows found", rows.len());
+        let wrong = declared::doc::problems(&rows, schema());
+        assert!(
+            wrong.is_empty(),
+            "docs/configuration.md against the terrain file:\n{}",
+            wrong.join("\n")
+        );
     }
 
     /// The shipped dry sand (Wong's dry sand: n 1.1, k_c 0.99, k_phi 1528.43) under a 0.15 m

@@ -3,39 +3,54 @@
 
 use serde::Deserialize;
 
-#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct HydraulicsModel {
     /// Effective bulk modulus of oil and hoses, Pa (literature 0.7-1.4 GPa).
+    #[schemars(range(max = 1e11), extend("exclusiveMinimum" = 0, "x-unit" = "Pa"))]
     pub bulk_modulus: f64,
     /// Largest pump pressure, Pa (paper: Danfoss pump, 31 MPa).
+    #[schemars(range(max = 1e8), extend("exclusiveMinimum" = 0, "x-unit" = "Pa"))]
     pub supply_max: f64,
     /// Pump pressure with no load, Pa.
     pub standby_pressure: f64,
     /// Load-sensing margin above the most loaded cylinder, Pa.
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "Pa"))]
     pub load_sensing_margin: f64,
     /// Pump pressure time constant, s.
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "s"))]
     pub pump_time_constant: f64,
     /// The pump's largest flow (full displacement at rated speed), m^3/s.
+    #[schemars(range(max = 1), extend("exclusiveMinimum" = 0, "x-unit" = "m^3/s"))]
     pub pump_max_flow: f64,
     /// Spool opening (fraction of full travel) beyond which a valve's load-sensing port
     /// passes its load pressure to the shuttle network; drained to tank below it.
+    #[schemars(range(min = 0, max = 0.5))]
     pub load_sensing_deadband: f64,
+    #[schemars(range(min = 0, max = 1e7), extend("x-unit" = "Pa"))]
     pub tank_pressure: f64,
     /// Valve flow at full opening and the rated drop per metering edge, m^3/s and Pa.
+    #[schemars(range(max = 1), extend("exclusiveMinimum" = 0, "x-unit" = "m^3/s"))]
     pub valve_rated_flow: f64,
+    #[schemars(range(max = 1e8), extend("exclusiveMinimum" = 0, "x-unit" = "Pa"))]
     pub valve_rated_drop: f64,
     /// Spool bandwidth, Hz (servo valves 40-100 Hz).
+    #[schemars(range(max = 1e4), extend("exclusiveMinimum" = 0, "x-unit" = "Hz"))]
     pub valve_bandwidth_hz: f64,
     /// Cross-piston leakage, m^3/s per Pa.
+    #[schemars(range(min = 0, max = 1e-6), extend("x-unit" = "m^3/(s Pa)"))]
     pub leakage: f64,
     /// Viscous piston friction, N s/m.
+    #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub piston_friction: f64,
     /// The robot's own position loop when commanded joint angles: spool per m of length error.
+    #[schemars(range(max = 1e6), extend("exclusiveMinimum" = 0, "x-unit" = "1/m"))]
     pub servo_gain: f64,
     /// Its dynamic pressure feedback (damps the oil-column resonance): spool per Pa of
     /// high-passed load pressure, and the high-pass time constant, s.
+    #[schemars(range(min = 0, max = 1), extend("x-unit" = "1/Pa"))]
     pub pressure_feedback: f64,
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "s"))]
     pub pressure_feedback_tau: f64,
 }
 
@@ -46,23 +61,30 @@ impl HydraulicsModel {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct CylinderFile {
     pub name: String,
     /// Bore and rod diameters, m.
+    #[schemars(range(max = 0.5), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub bore: f64,
+    #[schemars(range(max = 0.5), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub rod: f64,
     /// Distances from the joint axis to the cylinder's base pivot and to its rod eye, m.
+    #[schemars(range(max = 3), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub base: f64,
+    #[schemars(range(max = 3), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub eye: f64,
     /// Angle between the two pivot rays at theta = 0, degrees; it grows with theta.
     pub phi0_deg: f64,
     /// Dead volume of chamber A and B (hoses, end caps), m^3.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "x-unit": "m^3"}))]
     pub dead_volume: [f64; 2],
     /// Inertia of the links and load reflected to the joint, kg m^2.
+    #[schemars(range(max = 1e5), extend("exclusiveMinimum" = 1e-3, "x-unit" = "kg m^2"))]
     pub joint_inertia: f64,
     /// Viscous joint damping, N m s/rad.
+    #[schemars(range(min = 0), extend("x-unit" = "N m s/rad"))]
     pub joint_damping: f64,
 }
 
@@ -146,34 +168,9 @@ impl CylinderModel {
 }
 
 pub(crate) fn cylinder(f: &CylinderFile, q_min: f64, q_max: f64) -> Result<CylinderModel, String> {
-    let pos = [
-        ("bore", f.bore),
-        ("rod", f.rod),
-        ("base", f.base),
-        ("eye", f.eye),
-        ("joint_inertia", f.joint_inertia),
-    ];
-    // physical ranges (bore and rod up to 0.5 m, pivots up to 3 m from the joint, a joint's
-    // inertia from 1e-3 to 1e5 kg m^2): a heavy hexapod's cylinders are 0.06-0.2 m bores
-    for (k, v) in pos {
-        let hi = match k {
-            "bore" | "rod" => 0.5,
-            "base" | "eye" => 3.0,
-            _ => 1e5,
-        };
-        let lo = if k == "joint_inertia" { 1e-3 } else { 0.0 };
-        if !(v > lo && v <= hi) {
-            return Err(format!("{k}: must be in ({lo}, {hi}]"));
-        }
-    }
+    // the ranges of each value are declared on CylinderFile
     if !(f.rod < f.bore) {
         return Err("rod: must be thinner than the bore".into());
-    }
-    if f.dead_volume.iter().any(|&v| !(v > 0.0)) {
-        return Err("dead_volume: both chambers need a positive dead volume".into());
-    }
-    if !(f.joint_damping >= 0.0) {
-        return Err("joint_damping: must be zero or positive".into());
     }
     let phi0 = f.phi0_deg.to_radians();
     let margin = 5f64.to_radians();

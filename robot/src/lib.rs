@@ -5,6 +5,7 @@
 // `!(x > 0.0)` on purpose: a NaN must fail every range check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod declared;
 pub mod geometry;
 pub mod hydraulics;
 pub mod kinematics;
@@ -102,44 +103,56 @@ pub const GRAVITY: f64 = 9.81;
 /// physics step (5 sub-steps at 1 kHz), omega dt = 0.63 (semi-implicit Euler is stable below 2).
 pub const MAX_FOOT_MODE_HZ: f64 = 500.0;
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BodyFile {
     /// Total mass, kg (paper: 3.55 t).
+    #[schemars(range(max = 1e5), extend("exclusiveMinimum" = 0, "x-unit" = "kg"))]
     pub mass: f64,
     /// Principal moments of inertia about the torso axes, kg m^2.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 10000000.0, "x-unit": "kg m^2"}))]
     pub inertia: [f64; 3],
     /// Torso box length (x), width (y), height (z), m.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 20.0, "x-unit": "m"}))]
     pub size: [f64; 3],
     /// Centre of mass in the torso frame, m.
+    #[schemars(extend("items" = {"type": "number", "minimum": -10.0, "maximum": 10.0, "x-unit": "m"}))]
     pub com: [f64; 3],
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LinksFile {
     /// Hip, thigh and shin lengths l1, l2, l3 (paper Table 1), m.
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub l1: f64,
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub l2: f64,
+    #[schemars(range(max = 10), extend("exclusiveMinimum" = 0, "x-unit" = "m"))]
     pub l3: f64,
     /// Joint limits, rad.
+    #[schemars(extend("items" = {"type": "number", "minimum": -std::f64::consts::TAU, "maximum": std::f64::consts::TAU, "x-unit": "rad"}))]
     pub q_min: [f64; 3],
+    #[schemars(extend("items" = {"type": "number", "minimum": -std::f64::consts::TAU, "maximum": std::f64::consts::TAU, "x-unit": "rad"}))]
     pub q_max: [f64; 3],
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MountFile {
     pub name: String,
     /// Mount position (l_j0, b_j0, z_j0) in the torso frame, m.
+    #[schemars(extend("items" = {"type": "number", "minimum": -10.0, "maximum": 10.0, "x-unit": "m"}))]
     pub pos: [f64; 3],
     /// Direction the leg points at theta1 = 0, degrees about z.
+    #[schemars(range(min = -360, max = 360), extend("x-unit" = "deg"))]
     pub yaw_deg: f64,
     /// Nominal standing foot position in the torso frame at the design height (x, y), m.
+    #[schemars(extend("items" = {"type": "number", "minimum": -10.0, "maximum": 10.0, "x-unit": "m"}))]
     pub stance: [f64; 2],
 }
 
-#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RobotFile {
     pub body: BodyFile,
@@ -187,9 +200,9 @@ impl RobotModel {
 
     fn from_file(name: &str, text: &str, f: RobotFile) -> Result<Self, ConfigError> {
         let bad = |key: &str, msg: &str| ConfigError::key(name, text, key, msg);
-        check_body(&f, &bad)?;
+        declared::check(name, text, &f, schema())?;
         check_links(&f.links, &bad)?;
-        check_mounts(&f, name, text, &bad)?;
+        check_mounts(&f, &bad)?;
         let cylinders = cylinders(&f, name, text, &bad)?;
         check_hydraulics(&f.hydraulics, &bad)?;
         check_structure(&f, &bad)?;
@@ -226,74 +239,25 @@ impl RobotModel {
     }
 }
 
+/// The robot file's JSON Schema, made once: its ranges ([`declared`]) and its keys.
+pub fn schema() -> &'static serde_json::Value {
+    static SCHEMA: std::sync::OnceLock<serde_json::Value> = std::sync::OnceLock::new();
+    SCHEMA.get_or_init(declared::schema_of::<RobotFile>)
+}
+
 /// The repository's robot file, for tests.
 pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../robot.toml");
 
-/// The torso's mass, inertia, size and centre of mass: from a bench rig to a machine ten times
-/// this robot's size (3.55 t, 2.4 m torso, 1.3 m shins); beyond them a number is a typing error.
-fn check_body(f: &RobotFile, bad: &dyn Fn(&str, &str) -> ConfigError) -> Result<(), ConfigError> {
-    if !(f.body.mass > 0.0 && f.body.mass <= 100_000.0) {
-        return Err(bad("body.mass", "must be in (0, 100000] kg"));
-    }
-    if f.body.inertia.iter().any(|&i| !(i > 0.0 && i <= 1e7)) {
-        return Err(bad("body.inertia", "moments must be in (0, 1e7] kg m^2"));
-    }
-    if f.body.size.iter().any(|&i| !(i > 0.0 && i <= 20.0)) {
-        return Err(bad("body.size", "dimensions must be in (0, 20] m"));
-    }
-    if f.body.com.iter().any(|c| !(c.abs() <= 10.0)) {
-        return Err(bad(
-            "body.com",
-            "must be within 10 m of the torso frame's origin",
-        ));
-    }
-    Ok(())
-}
-
-/// Link lengths and joint limits.
+/// Each joint's limits in order.
 fn check_links(l: &LinksFile, bad: &dyn Fn(&str, &str) -> ConfigError) -> Result<(), ConfigError> {
-    for (k, v) in [("links.l1", l.l1), ("links.l2", l.l2), ("links.l3", l.l3)] {
-        if !(v > 0.0 && v <= 10.0) {
-            return Err(bad(k, "link length must be in (0, 10] m"));
-        }
-    }
-    if (0..3).any(|i| {
-        !(l.q_min[i].abs() <= 2.0 * std::f64::consts::PI
-            && l.q_max[i].abs() <= 2.0 * std::f64::consts::PI)
-    }) {
-        return Err(bad(
-            "links.q_min",
-            "joint limits must be within one turn, rad",
-        ));
-    }
     if (0..3).any(|i| !(l.q_min[i] < l.q_max[i])) {
         return Err(bad("links.q_min", "each q_min must be below q_max"));
     }
     Ok(())
 }
 
-/// Six mounts, in order, near the torso.
-fn check_mounts(
-    f: &RobotFile,
-    name: &str,
-    text: &str,
-    bad: &dyn Fn(&str, &str) -> ConfigError,
-) -> Result<(), ConfigError> {
-    let bad_mount =
-        |i: usize, key: &str, msg: &str| ConfigError::key_in(name, text, "mount", i, key, msg);
-    for (i, m) in f.mount.iter().enumerate() {
-        let far = m.pos.iter().chain(&m.stance).any(|v| !(v.abs() <= 10.0));
-        if far {
-            return Err(bad_mount(
-                i,
-                "mount.pos",
-                "mount and stance positions must be within 10 m of the torso frame",
-            ));
-        }
-        if !(m.yaw_deg.abs() <= 360.0) {
-            return Err(bad_mount(i, "mount.yaw_deg", "must be within +-360 deg"));
-        }
-    }
+/// Six mounts, in order.
+fn check_mounts(f: &RobotFile, bad: &dyn Fn(&str, &str) -> ConfigError) -> Result<(), ConfigError> {
     if f.mount.len() != LEGS {
         return Err(bad("mount", "exactly six [[mount]] tables are required"));
     }
@@ -337,41 +301,11 @@ fn cylinders(
     Ok(cylinders)
 }
 
-/// The hydraulics' ranges: up to beyond any mobile hydraulics (100 MPa, 1 m^3/s valves,
-/// 10 kHz spools).
+/// The pump's standby pressure between the tank's and the largest.
 fn check_hydraulics(
     h: &HydraulicsModel,
     bad: &dyn Fn(&str, &str) -> ConfigError,
 ) -> Result<(), ConfigError> {
-    let above = [
-        ("hydraulics.bulk_modulus", h.bulk_modulus, 1e11),
-        ("hydraulics.supply_max", h.supply_max, 1e8),
-        ("hydraulics.pump_time_constant", h.pump_time_constant, 10.0),
-        ("hydraulics.pump_max_flow", h.pump_max_flow, 1.0),
-        ("hydraulics.valve_rated_flow", h.valve_rated_flow, 1.0),
-        ("hydraulics.valve_rated_drop", h.valve_rated_drop, 1e8),
-        ("hydraulics.valve_bandwidth_hz", h.valve_bandwidth_hz, 1e4),
-        ("hydraulics.servo_gain", h.servo_gain, 1e6),
-        (
-            "hydraulics.pressure_feedback_tau",
-            h.pressure_feedback_tau,
-            10.0,
-        ),
-    ];
-    let from_zero = [
-        ("hydraulics.load_sensing_margin", h.load_sensing_margin, 1e8),
-        (
-            "hydraulics.load_sensing_deadband",
-            h.load_sensing_deadband,
-            0.5,
-        ),
-        ("hydraulics.tank_pressure", h.tank_pressure, 1e7),
-        ("hydraulics.leakage", h.leakage, 1e-6),
-        ("hydraulics.piston_friction", h.piston_friction, 1e8),
-        ("hydraulics.pressure_feedback", h.pressure_feedback, 1.0),
-    ];
-    tomlfile::ranges(&above, true, bad)?;
-    tomlfile::ranges(&from_zero, false, bad)?;
     if !(h.standby_pressure > h.tank_pressure && h.standby_pressure <= h.supply_max) {
         return Err(bad(
             "hydraulics.standby_pressure",
@@ -381,36 +315,12 @@ fn check_hydraulics(
     Ok(())
 }
 
-/// The leg structure's section values, materials and the feet's mass.
+/// Six feet lighter than the robot.
 fn check_structure(
     f: &RobotFile,
     bad: &dyn Fn(&str, &str) -> ConfigError,
 ) -> Result<(), ConfigError> {
     let st = &f.structure;
-    let per_link = [
-        ("structure.area", st.area, 1.0),
-        ("structure.second_moment", st.second_moment, 1e-2),
-        ("structure.torsion_constant", st.torsion_constant, 1e-2),
-    ];
-    for (key, v, hi) in per_link {
-        if v.iter().any(|&x| !(x > 0.0 && x <= hi)) {
-            return Err(bad(
-                key,
-                &format!("each link's value must be in (0, {hi:e}]"),
-            ));
-        }
-    }
-    let structure = [
-        ("structure.youngs_modulus", st.youngs_modulus, 1e12),
-        ("structure.shear_modulus", st.shear_modulus, 1e12),
-        ("structure.foot_mass", st.foot_mass, 1e3),
-    ];
-    tomlfile::ranges(&structure, true, bad)?;
-    tomlfile::ranges(
-        &[("structure.damping_ratio", st.damping_ratio, 1.0)],
-        false,
-        bad,
-    )?;
     if !(6.0 * st.foot_mass < f.body.mass) {
         return Err(bad(
             "structure.foot_mass",
@@ -490,6 +400,43 @@ mod tests {
         for us in [0, 99, 300, 3000, 20_000] {
             assert!(Cycle::from_us(us).is_err(), "{us}");
         }
+    }
+
+    /// Each range declared on the robot file's fields is enforced: a value just outside it
+    /// is refused naming its key and the range.
+    #[test]
+    fn every_declared_range_is_enforced_by_the_loader() {
+        let leaves = declared::declared_leaves(schema());
+        assert!(leaves.len() > 35, "{}", leaves.len());
+        for leaf in &leaves {
+            for bad in declared::just_outside(leaf) {
+                let text = declared::with_value(DEFAULT_ROBOT_TOML, &leaf.set_key, &bad)
+                    .unwrap_or_else(|| panic!("robot.toml has no `{}`", leaf.set_key));
+                let e = RobotModel::from_str("robot.toml", &text)
+                    .expect_err(&format!("{} = {bad} is refused", leaf.set_key))
+                    .to_string();
+                assert!(
+                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
+                    "{} = {bad}: {e}",
+                    leaf.set_key
+                );
+            }
+        }
+    }
+
+    /// docs/configuration.md's robot file table: every key exists, its range and unit are
+    /// the declared ones, and every declared range has a row.
+    #[test]
+    fn docs_configuration_matches_the_robot_files_declared_ranges() {
+        let page = include_str!("../../docs/configuration.md");
+        let rows = declared::doc::rows(page, "## The robot file");
+        assert!(rows.len() > 40, "{} rows found", rows.len());
+        let wrong = declared::doc::problems(&rows, schema());
+        assert!(
+            wrong.is_empty(),
+            "docs/configuration.md against the robot file:\n{}",
+            wrong.join("\n")
+        );
     }
 
     #[test]

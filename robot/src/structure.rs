@@ -8,22 +8,29 @@ use serde::Deserialize;
 use crate::kinematics::Leg;
 
 /// Material and section of the three links (hip, thigh, shin) and the foot, from `robot.toml`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StructureModel {
     /// Young's modulus E of the links, Pa.
+    #[schemars(range(max = 1e12), extend("exclusiveMinimum" = 0, "x-unit" = "Pa"))]
     pub youngs_modulus: f64,
     /// Shear modulus G, Pa.
+    #[schemars(range(max = 1e12), extend("exclusiveMinimum" = 0, "x-unit" = "Pa"))]
     pub shear_modulus: f64,
     /// Cross-section area per link, m^2.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 1.0, "x-unit": "m^2"}))]
     pub area: [f64; 3],
     /// Second moment of area per link (round section: the same about both axes), m^4.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 0.01, "x-unit": "m^4"}))]
     pub second_moment: [f64; 3],
     /// Torsion constant per link (a round tube: twice the second moment), m^4.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 0.01, "x-unit": "m^4"}))]
     pub torsion_constant: [f64; 3],
     /// Mass that moves with the foot against the structure's spring, kg.
+    #[schemars(range(max = 1e3), extend("exclusiveMinimum" = 0, "x-unit" = "kg"))]
     pub foot_mass: f64,
     /// Damping ratio of the structure's first mode.
+    #[schemars(range(min = 0, max = 1))]
     pub damping_ratio: f64,
 }
 

@@ -68,35 +68,6 @@ impl ConfigError {
     }
 }
 
-/// `v` in `[lo, hi]`, or in `(lo, hi]` when `open_low`; NaN is in no range. `None` when it
-/// is, else the message that says the range.
-pub fn out_of_range(v: f64, lo: f64, hi: f64, open_low: bool, unit: &str) -> Option<String> {
-    let low_ok = if open_low { v > lo } else { v >= lo };
-    if low_ok && v <= hi {
-        return None;
-    }
-    let (open, unit) = (if open_low { "(" } else { "[" }, unit.trim());
-    Some(
-        format!("must be in {open}{lo}, {hi}] {unit}")
-            .trim_end()
-            .to_string(),
-    )
-}
-
-/// Each `(key, value, hi)` in `(0, hi]` (`open_low`) or `[0, hi]`, else `bad(key, message)`.
-pub fn ranges(
-    rows: &[(&str, f64, f64)],
-    open_low: bool,
-    bad: &dyn Fn(&str, &str) -> ConfigError,
-) -> Result<(), ConfigError> {
-    for &(key, v, hi) in rows {
-        if let Some(msg) = out_of_range(v, 0.0, hi, open_low, "") {
-            return Err(bad(key, &msg));
-        }
-    }
-    Ok(())
-}
-
 /// The byte offset of the deepest part of `path` (`a.b`, `a[2].b`) the file writes: the key
 /// itself, or the table or array element it would be in.
 fn key_offset(text: &str, path: &str) -> Option<usize> {
