@@ -414,7 +414,7 @@ impl Sim {
         write_json(dir, "sensor-io", &io)?;
         write_json(dir, "estimator", &SteadyStats::default())?;
         let mut p = self.planner_stats.clone();
-        p.stopped_steps = self.planner.stopped_steps;
+        p.stopped_steps = self.planner.stopped_steps();
         p.touchdowns = self.planner.touchdowns;
         p.cones = self.planner.cones;
         p.mapped_obstacles = self.planner.avoidance().map_or(0, |a| a.mapped().len());

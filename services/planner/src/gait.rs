@@ -2,6 +2,7 @@
 //! their starting offsets, then the robot stands up, settles, and walks (or the rig steps).
 
 use crate::{trajectory, FootPlan, Planner};
+use hexmesh_config::{GaitKind, PlannerConfig};
 use ipc_types::{phase, LEGS};
 
 /// Leg pairs that swing together in the four-leg gait, in order: (LF, RM), (LR, RF), (LM, RR).
@@ -85,17 +86,80 @@ impl Timeline {
     }
 }
 
+/// The gait's geometry: the swing groups, the feet's stance points, the body speed and the
+/// groups' offsets that make the step length over each foot's support time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Gait {
+    /// Nominal standing foot positions (x, y), torso frame, m.
+    pub stance: [[f64; 2]; LEGS],
+    /// Swing group of each leg, and the number of groups (steps per gait cycle).
+    pub pair_of: [usize; LEGS],
+    pub groups: usize,
+    /// Body speed while walking, m/s.
+    pub speed: f64,
+    /// Body-frame x offset at touch-down.
+    pub x_hi: f64,
+    pub swing_time: f64,
+    pub step_time: f64,
+    pub step_length: f64,
+}
+
+impl Gait {
+    pub fn new(cfg: &PlannerConfig, stance: [[f64; 2]; LEGS]) -> Gait {
+        let t = cfg.step_time_s;
+        let t_sw = t - cfg.transition_time_s;
+        let mut pair_of = [0; LEGS];
+        let groups = if cfg.gait == GaitKind::Tripod {
+            for (p, legs) in TRIPODS.iter().enumerate() {
+                legs.iter().for_each(|&l| pair_of[l] = p);
+            }
+            TRIPODS.len()
+        } else {
+            for (p, legs) in PAIRS.iter().enumerate() {
+                legs.iter().for_each(|&l| pair_of[l] = p);
+            }
+            PAIRS.len()
+        };
+        let n = groups as f64;
+        // a foot moves back by the step length over its support time n t - t_sw
+        let speed = cfg.step_length / (n * t - t_sw);
+        Gait {
+            stance,
+            pair_of,
+            groups,
+            speed,
+            // the groups' starting offsets average to zero
+            x_hi: (cfg.step_length + speed * (n - 1.0) * (n * t / 2.0 - t_sw)) / n,
+            swing_time: t_sw,
+            step_time: t,
+            step_length: cfg.step_length,
+        }
+    }
+
+    /// Support time of each foot per gait cycle, s.
+    pub fn support_time(&self) -> f64 {
+        self.groups as f64 * self.step_time - self.swing_time
+    }
+
+    /// Starting x offset of group `p`: group 0 lifts off at x_hi - a, group p has been down
+    /// for (n - p) t - t_sw, moving back at the body speed.
+    pub fn start_offset(&self, p: usize) -> f64 {
+        if p == 0 {
+            self.x_hi - self.step_length
+        } else {
+            let down = (self.groups - p) as f64 * self.step_time - self.swing_time;
+            self.x_hi - self.speed * down
+        }
+    }
+}
+
 impl Planner {
-    /// Starting x offset of group `p` (zero on the rig: nothing walks): group 0 lifts off at
-    /// x_hi - a, group p has been down for (n - p) t - t_sw, moving back at the body speed.
+    /// Starting x offset of group `p` (zero on the rig: nothing walks).
     pub(crate) fn start_offset(&self, p: usize) -> f64 {
         if self.rig.is_some() {
             0.0
-        } else if p == 0 {
-            self.x_hi - self.cfg.step_length
         } else {
-            let down = (self.groups - p) as f64 * self.cfg.step_time_s - self.swing_time;
-            self.x_hi - self.speed * down
+            self.walk.gait.start_offset(p)
         }
     }
 
@@ -148,8 +212,9 @@ impl Planner {
     /// One foot at `time` before walking, and every foot on the rig (walking feet come from
     /// `walk_plan`).
     pub(crate) fn foot_plan(&self, leg: usize, time: f64) -> FootPlan {
-        let st = self.stance[leg];
-        let x0 = self.start_offset(self.pair_of[leg]);
+        let gait = &self.walk.gait;
+        let st = gait.stance[leg];
+        let x0 = self.start_offset(gait.pair_of[leg]);
         let (h, rest) = (self.cfg.body_height, self.rest_height);
         let stage = self.stage(time);
         match stage {
@@ -162,13 +227,13 @@ impl Planner {
                 share: 1.0,
             },
             Stage::Reposition => {
-                let u = time / self.swing_time;
+                let u = time / gait.swing_time;
                 let (c, dc) = trajectory::cycloid(u);
                 let (l, dl) = trajectory::lift(u);
                 let lift = self.cfg.lift_height / 2.0;
                 FootPlan {
                     pos: [st[0] + x0 * c, st[1], -rest + lift * l],
-                    vel: [x0 * dc / self.swing_time, 0.0, lift * dl / self.swing_time],
+                    vel: [x0 * dc / gait.swing_time, 0.0, lift * dl / gait.swing_time],
                     // a foot that met the ground already stands (the touch-down reaction)
                     phase: if self.rested[leg] || self.unloading[leg] {
                         phase::STAND
@@ -179,13 +244,15 @@ impl Planner {
                     share: if self.unloading[leg] { 0.0 } else { 1.0 },
                 }
             }
-            Stage::Walk if self.rig == Some(leg) => self.rig_step(st, time - self.walk_start()),
-            Stage::Walk if self.rig.is_some() => FootPlan {
-                pos: [st[0], st[1], -h],
-                vel: [0.0; 3],
-                phase: phase::SUPPORT,
-                fixed: None,
-                share: 1.0,
+            Stage::Walk if self.rig.is_some() => match self.rig {
+                Some(r) if r.leg == leg => r.plan(st, time - self.walk_start()),
+                _ => FootPlan {
+                    pos: [st[0], st[1], -h],
+                    vel: [0.0; 3],
+                    phase: phase::SUPPORT,
+                    fixed: None,
+                    share: 1.0,
+                },
             },
             // the torso rises from resting to `body_height`, then holds it
             Stage::StandUp | Stage::Settle | Stage::Walk => {
@@ -197,8 +264,8 @@ impl Planner {
                     0.0
                 };
                 // the end of settling: the group that swings first hands its load over
-                let share = match self.handover(self.walk_start() - time) {
-                    Some(r) if stage == Stage::Settle && self.pair_of[leg] == 0 => r,
+                let share = match self.walk.handover(self.walk_start() - time) {
+                    Some(r) if stage == Stage::Settle && gait.pair_of[leg] == 0 => r,
                     _ => 1.0,
                 };
                 FootPlan {
@@ -247,5 +314,30 @@ mod tests {
         assert!(shares.windows(2).all(|w| w[1] >= w[0]), "{shares:?}");
         assert_eq!(t.settled(6.5), 0.0);
         assert!((t.settled(7.5) - 1.0).abs() < 1e-12 && t.settled(50.0) == t.settled(7.5));
+    }
+
+    /// Four-leg and tripod gaits: three and two groups, every leg in one; the body covers the
+    /// step length over a foot's support time; the groups' starting offsets average to zero
+    /// and group 0 starts a full step length behind its touch-down offset.
+    #[test]
+    fn the_gaits_groups_speed_and_offsets() {
+        let stance = [[0.0; 2]; LEGS];
+        for (kind, groups) in [(GaitKind::FourLeg, 3), (GaitKind::Tripod, 2)] {
+            let cfg = PlannerConfig {
+                gait: kind,
+                ..crate::tests::cfg()
+            };
+            let g = Gait::new(&cfg, stance);
+            assert_eq!(g.groups, groups);
+            for p in 0..groups {
+                assert!(g.pair_of.contains(&p), "{kind:?}: group {p} is empty");
+            }
+            let support = g.support_time();
+            assert!((support - (groups as f64 * 3.0 - 2.5)).abs() < 1e-12);
+            assert!((g.speed * support - cfg.step_length).abs() < 1e-12);
+            let mean = (0..groups).map(|p| g.start_offset(p)).sum::<f64>() / groups as f64;
+            assert!(mean.abs() < 1e-12, "{kind:?}: offsets average {mean}");
+            assert!((g.start_offset(0) - (g.x_hi - cfg.step_length)).abs() < 1e-15);
+        }
     }
 }

@@ -54,14 +54,13 @@ impl ObstacleReports {
             .find(|o| o.header.seq <= n)
     }
 }
-use online::PostureState;
 pub use online::{PostureReport, POSTURE_SEARCH_DT};
 pub use stats::{PostureStats, PostureValue, RunStats};
 use walk::Walk;
 pub use walk::{Touchdowns, Twist, WalkStatus};
 
 use avoid::Avoidance;
-use hexmesh_config::{GaitKind, PlannerConfig, PostureConfig};
+use hexmesh_config::{PlannerConfig, PostureConfig};
 use hexmesh_cycle::Input;
 use hexmesh_robot::{Cycle, RobotModel};
 use ipc_types::{
@@ -153,34 +152,16 @@ pub struct Planner {
     cfg: PlannerConfig,
     /// The control cycle, `[mesh] cycle_us`.
     cycle: Cycle,
-    stance: [[f64; 2]; LEGS],
     rest_height: f64,
     weight: f64,
     com: Vector3<f64>,
-    /// Swing group of each leg, and the number of groups (steps per gait cycle).
-    pair_of: [usize; LEGS],
-    groups: usize,
-    /// Body speed while walking, m/s.
-    pub speed: f64,
-    /// Body-frame x offset at touch-down.
-    x_hi: f64,
-    swing_time: f64,
     timeline: gait::Timeline,
     /// The rig's stepping leg, in `single-leg` mode.
-    rig: Option<usize>,
-    /// Low-passed estimated slope (pitch, roll), rad, once there is one.
-    slope: Option<[f64; 2]>,
-    /// The estimator's last torso clearance above the ground, m (eq. 7-10).
-    clearance: Option<f64>,
-    posture: Option<PostureState>,
-    avoid: Option<Avoidance>,
-    walk: Option<Walk>,
-    /// Steps begun without a safe heading.
-    pub stopped_steps: u64,
+    rig: Option<rig::Rig>,
+    posture: online::TorsoPosture,
+    walk: walk::Walker,
     /// Feet landed early, searched for, not found (`[planner.touchdown]`).
     pub touchdowns: Touchdowns,
-    /// Cycles the walk's timeline has waited for feet searching down.
-    held: u64,
     /// Feet that met the ground while repositioning.
     rested: [bool; LEGS],
     /// Stepping feet still loaded as they lift while repositioning.
@@ -216,65 +197,18 @@ struct FootPlan {
 impl Planner {
     /// The planner of `cfg` for `robot`, planning once a `cycle`.
     pub fn new(cfg: &PlannerConfig, cycle: Cycle, robot: &RobotModel) -> Self {
-        let t = cfg.step_time_s;
-        let t_sw = t - cfg.transition_time_s;
-        let mut pair_of = [0; LEGS];
-        let groups = if cfg.gait == GaitKind::Tripod {
-            for (p, legs) in TRIPODS.iter().enumerate() {
-                legs.iter().for_each(|&l| pair_of[l] = p);
-            }
-            TRIPODS.len()
-        } else {
-            for (p, legs) in PAIRS.iter().enumerate() {
-                legs.iter().for_each(|&l| pair_of[l] = p);
-            }
-            PAIRS.len()
-        };
-        let n = groups as f64;
-        // a foot moves back by the step length over its support time n t - t_sw
-        let speed = cfg.step_length / (n * t - t_sw);
+        let gait = gait::Gait::new(cfg, robot.stance);
         Planner {
             cfg: cfg.clone(),
             cycle,
-            stance: robot.stance,
             rest_height: robot.size.z / 2.0,
             weight: robot.weight(),
             com: robot.com,
-            pair_of,
-            groups,
-            speed,
-            // the groups' starting offsets average to zero
-            x_hi: (cfg.step_length + speed * (n - 1.0) * (n * t / 2.0 - t_sw)) / n,
-            swing_time: t_sw,
-            timeline: gait::Timeline::new(t_sw, cfg.stand_time_s, cfg.settle_time_s),
-            rig: (cfg.gait == GaitKind::SingleLeg).then(|| {
-                hexmesh_robot::LEG_NAMES
-                    .iter()
-                    .position(|n| *n == cfg.rig_leg)
-                    .unwrap_or(1)
-            }),
-            slope: None,
-            clearance: None,
-            posture: cfg.posture.as_ref().map(|pc| PostureState {
-                model: energy_model(cfg, cycle, pc, robot, POSTURE_SEARCH_DT),
-                net: None,
-                search: None,
-                target: None,
-                current: None,
-                rate: [
-                    pc.height_rate_m_s * cycle.s(),
-                    pc.tilt_rate_deg_s.to_radians() * cycle.s(),
-                ],
-                net_cycles: 0,
-                searches: 0,
-                infeasible: false,
-                lift: 0.0,
-            }),
-            avoid: cfg.avoid.as_ref().map(Avoidance::new),
-            walk: None,
-            stopped_steps: 0,
+            timeline: gait::Timeline::new(gait.swing_time, cfg.stand_time_s, cfg.settle_time_s),
+            rig: rig::Rig::new(cfg),
+            posture: online::TorsoPosture::new(cfg, cycle, robot),
+            walk: walk::Walker::new(cfg, cycle, gait),
             touchdowns: Touchdowns::default(),
-            held: 0,
             rested: [false; LEGS],
             unloading: [false; LEGS],
             cones: ConeStats::default(),
@@ -285,16 +219,37 @@ impl Planner {
 
     /// Walking, stopped for want of a safe heading, or not walking yet.
     pub fn status(&self) -> WalkStatus {
-        match self.walk {
+        match self.walk.current {
             Some(w) if w.swing.is_none() => WalkStatus::Stopped,
             Some(_) => WalkStatus::Walking,
             None => WalkStatus::Preparing,
         }
     }
 
+    /// Body speed while walking, m/s.
+    pub fn speed(&self) -> f64 {
+        self.walk.gait.speed
+    }
+
+    /// Steps begun without a safe heading.
+    pub fn stopped_steps(&self) -> u64 {
+        self.walk.stopped_steps
+    }
+
+    /// The posture chooser's state.
+    pub fn posture_report(&self) -> Option<PostureReport> {
+        self.posture.report()
+    }
+
+    /// The network that replaces the posture search inside its trained slopes; refused when
+    /// it was trained for another gait (the search is used instead).
+    pub fn set_posture_net(&mut self, net: posture::Net) -> Result<(), String> {
+        self.posture.set_net(net)
+    }
+
     /// The obstacle map (empty without `[planner.avoid]`).
     pub fn avoidance(&self) -> Option<&Avoidance> {
-        self.avoid.as_ref()
+        self.walk.avoid.as_ref()
     }
 
     /// One stride (every group swings once) of `cfg`'s straight walk, sampled every `dt` s:
@@ -312,8 +267,8 @@ impl Planner {
         let start = cycle.cycles(p.walk_start());
         let step = cycle.cycles(pc.step_time_s);
         // one gait cycle after the first, when every group has swung
-        let from = start + p.groups as u64 * step;
-        let stride = p.groups as u64 * step;
+        let from = start + p.walk.gait.groups as u64 * step;
+        let stride = p.walk.gait.groups as u64 * step;
         let every = cycle.cycles(dt).max(1);
         let n = (stride / every).min(posture::MAX_SAMPLES as u64);
         let samples = (0..n)
@@ -458,7 +413,7 @@ impl Planner {
             return 0.0;
         };
         let (mut sum, mut n) = (0.0, 0.0);
-        for l in (0..LEGS).filter(|&l| w.swing != Some(self.pair_of[l])) {
+        for l in (0..LEGS).filter(|&l| w.swing != Some(self.walk.gait.pair_of[l])) {
             if t.sinkage[l].is_finite() {
                 sum += t.sinkage[l];
                 n += 1.0;
@@ -469,11 +424,6 @@ impl Planner {
         } else {
             0.0
         }
-    }
-
-    /// Support time of each foot per gait cycle, s.
-    fn support_time(&self) -> f64 {
-        self.groups as f64 * self.cfg.step_time_s - self.swing_time
     }
 
     /// The six setpoints for `inp.cycle` (cycles come in order; a cycle before the current
@@ -503,7 +453,7 @@ impl Planner {
         if self.rig.is_some() || inp.cycle < start {
             // the torso stands where the walk will start: obstacles seen meanwhile count
             self.pose = [0.0, 0.0, inp.yaw.unwrap_or(0.0)];
-            if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
+            if let (Some(a), Some(o)) = (&mut self.walk.avoid, inp.obstacles) {
                 a.observe(o, self.pose);
             }
             if let Some(f) = &inp.foot_force {
@@ -512,27 +462,28 @@ impl Planner {
             core::array::from_fn(|l| self.foot_plan(l, time))
         } else {
             let step = self.cycle.cycles(self.cfg.step_time_s).max(1);
-            let tau = inp.cycle.saturating_sub(start + self.held);
-            let mut w = self.walk_at(tau / step, inp.yaw);
+            let tau = inp.cycle.saturating_sub(start + self.walk.held);
+            let mut w = self.walk.walk_at(tau / step, inp.yaw);
             if tau.is_multiple_of(step) {
                 w.sink = self.support_sinkage(&w, inp.terrain);
             }
             let mut s = self.cycle.time_s(tau % step);
-            let held = inp
-                .foot_force
-                .and_then(|f| self.touch_down(&mut w, tau % step, &f));
+            let held = inp.foot_force.and_then(|f| {
+                self.walk
+                    .touch_down(&mut w, tau % step, &f, &mut self.touchdowns)
+            });
             let waiting = held.is_some();
             if let Some(h) = held {
                 s = h;
             }
-            self.walk = Some(w);
-            self.pose = Self::pose_at(&w, s, inp.yaw);
-            if let (Some(a), Some(o)) = (&mut self.avoid, inp.obstacles) {
+            self.walk.current = Some(w);
+            self.pose = walk::Walker::pose_at(&w, s, inp.yaw);
+            if let (Some(a), Some(o)) = (&mut self.walk.avoid, inp.obstacles) {
                 a.observe(o, self.pose);
             }
             let reacting = self.cfg.touchdown.is_some() && inp.foot_force.is_some();
             let mut plans: [FootPlan; LEGS] =
-                core::array::from_fn(|l| self.walk_plan(&w, l, s, reacting));
+                core::array::from_fn(|l| self.walk.walk_plan(&w, l, s, reacting));
             if waiting {
                 // the torso waits: every foot down holds still
                 for p in plans.iter_mut().filter(|p| p.phase != phase::SWING) {
@@ -551,8 +502,9 @@ impl Planner {
         time: f64,
         plans: &mut [FootPlan; LEGS],
     ) {
-        self.filter_slope(inp.terrain);
-        let (rel, height) = self.torso_pose(time);
+        self.posture.take(inp.terrain);
+        let standing = time > self.stand_end();
+        let (rel, height) = self.posture.pose(standing, self.timeline.settled(time));
         let lower = self.cfg.body_height - height;
         if rel != Rotation3::identity() || lower != 0.0 {
             // feet planned at body_height in the ground frame, in the torso frame: rel^T p

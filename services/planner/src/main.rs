@@ -100,7 +100,7 @@ fn main() -> Result<()> {
         })?;
         state_waits.idle_wait(notified, found, || told_late(&state_ev, late_notify));
     }
-    stats.stopped_steps = planner.stopped_steps;
+    stats.stopped_steps = planner.stopped_steps();
     stats.touchdowns = planner.touchdowns;
     stats.cones = planner.cones;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());

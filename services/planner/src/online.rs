@@ -2,7 +2,9 @@
 //! inside its trained slopes, else the direct search one evaluation per cycle), the safety-zone
 //! lift, and the torso's attitude and height each cycle.
 
-use crate::{posture, Planner};
+use crate::posture;
+use hexmesh_config::{GaitKind, PlannerConfig};
+use hexmesh_robot::{Cycle, RobotModel};
 use ipc_types::TerrainEstimate;
 use nalgebra::Rotation3;
 
@@ -97,13 +99,57 @@ impl PostureState {
     }
 }
 
-impl Planner {
+/// The torso's posture against the ground its feet stand on: the low-passed slope and
+/// clearance of the support plane, and the energy-optimal posture ([`PostureState`]), the
+/// configured fixed angles, or parallel at the body height.
+#[derive(Debug, Clone)]
+pub(crate) struct TorsoPosture {
+    /// The control cycle, s.
+    dt: f64,
+    body_height: f64,
+    gait: GaitKind,
+    /// `torso_pitch_deg`, `torso_roll_deg`.
+    fixed: (Option<f64>, Option<f64>),
+    /// Low-passed estimated slope (pitch, roll), rad, once there is one.
+    slope: Option<[f64; 2]>,
+    /// The estimator's last torso clearance above the ground, m (eq. 7-10).
+    clearance: Option<f64>,
+    optimal: Option<PostureState>,
+}
+
+impl TorsoPosture {
+    pub fn new(cfg: &PlannerConfig, cycle: Cycle, robot: &RobotModel) -> Self {
+        TorsoPosture {
+            dt: cycle.s(),
+            body_height: cfg.body_height,
+            gait: cfg.gait,
+            fixed: (cfg.torso_pitch_deg, cfg.torso_roll_deg),
+            slope: None,
+            clearance: None,
+            optimal: cfg.posture.as_ref().map(|pc| PostureState {
+                model: crate::energy_model(cfg, cycle, pc, robot, POSTURE_SEARCH_DT),
+                net: None,
+                search: None,
+                target: None,
+                current: None,
+                rate: [
+                    pc.height_rate_m_s * cycle.s(),
+                    pc.tilt_rate_deg_s.to_radians() * cycle.s(),
+                ],
+                net_cycles: 0,
+                searches: 0,
+                infeasible: false,
+                lift: 0.0,
+            }),
+        }
+    }
+
     /// Takes the cycle's support plane into the low-passed slope. The feet are planned on the
     /// plane they stand on (eq. 4-5), not on the ground before they sank (`slope_pitch`): the
     /// torso's attitude against its feet is what the legs set.
-    pub(crate) fn filter_slope(&mut self, terrain: Option<&TerrainEstimate>) {
+    pub fn take(&mut self, terrain: Option<&TerrainEstimate>) {
         if let Some(t) = terrain.filter(|t| t.plane_valid == 1) {
-            let k = self.cycle.s() / SLOPE_FILTER_S;
+            let k = self.dt / SLOPE_FILTER_S;
             let (pitch, roll) = hexmesh_robot::geometry::Plane {
                 a: t.plane,
                 residual: t.residual,
@@ -119,25 +165,25 @@ impl Planner {
     }
 
     /// The torso's attitude against the ground frame the feet are planned in (rel = R_g^T R_t)
-    /// and its height, once standing: the energy-optimal posture, or `torso_pitch_deg` and
-    /// `torso_roll_deg` taken on over the settle phase, or parallel at `body_height`.
-    pub(crate) fn torso_pose(&mut self, time: f64) -> (Rotation3<f64>, f64) {
-        let level = (Rotation3::identity(), self.cfg.body_height);
+    /// and its height: level at `body_height` until `standing`; then the energy-optimal
+    /// posture, or the fixed angles taken on by the `settled` weight (0 to 1), or parallel.
+    pub fn pose(&mut self, standing: bool, settled: f64) -> (Rotation3<f64>, f64) {
+        let level = (Rotation3::identity(), self.body_height);
         let Some(slope) = self.slope else {
             return level;
         };
-        if time <= self.stand_end() {
+        if !standing {
             return level;
         }
-        if let Some(ps) = &mut self.posture {
+        if let Some(ps) = &mut self.optimal {
             let s = posture::Slope {
                 pitch: slope[0],
                 roll: slope[1],
             };
             ps.choose(&s);
-            ps.guard(self.clearance, self.cycle.s());
+            ps.guard(self.clearance, self.dt);
             let parallel = posture::Posture {
-                height: self.cfg.body_height,
+                height: self.body_height,
                 pitch: s.pitch,
                 roll: s.roll,
             };
@@ -153,11 +199,11 @@ impl Planner {
                 * posture::attitude(cur.roll, cur.pitch);
             return (rel, cur.height);
         }
-        let (pitch, roll) = (self.cfg.torso_pitch_deg, self.cfg.torso_roll_deg);
+        let (pitch, roll) = self.fixed;
         if pitch.is_none() && roll.is_none() {
             return level;
         }
-        let w = self.timeline.settled(time);
+        let w = settled;
         // from parallel to the ground towards the targets; rpy pitch is positive nose down
         let to = |target: Option<f64>, ground: f64| {
             target.map_or(ground, |t| ground + w * (t.to_radians() - ground))
@@ -165,13 +211,13 @@ impl Planner {
         let torso = posture::attitude(to(roll, slope[1]), to(pitch.map(|p| -p), slope[0]));
         (
             posture::attitude(slope[1], slope[0]).inverse() * torso,
-            self.cfg.body_height,
+            self.body_height,
         )
     }
 
     /// The posture chooser's state.
-    pub fn posture_report(&self) -> Option<PostureReport> {
-        self.posture.as_ref().map(|p| PostureReport {
+    pub fn report(&self) -> Option<PostureReport> {
+        self.optimal.as_ref().map(|p| PostureReport {
             current: p.current,
             target: p.target,
             net_cycles: p.net_cycles,
@@ -183,17 +229,81 @@ impl Planner {
 
     /// The network that replaces the posture search inside its trained slopes; refused when
     /// it was trained for another gait (the search is used instead).
-    pub fn set_posture_net(&mut self, net: posture::Net) -> Result<(), String> {
-        if net.gait != self.cfg.gait {
+    pub fn set_net(&mut self, net: posture::Net) -> Result<(), String> {
+        if net.gait != self.gait {
             return Err(format!(
                 "the posture network was trained for the {:?} gait, this walk is {:?}: \
                  using the direct search (retrain with hexmesh posture-train)",
-                net.gait, self.cfg.gait
+                net.gait, self.gait
             ));
         }
-        if let Some(p) = &mut self.posture {
+        if let Some(p) = &mut self.optimal {
             p.net = Some(net);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tests::{cfg, sloped};
+    use hexmesh_robot::DEFAULT_ROBOT_TOML;
+
+    fn torso(cfg: &PlannerConfig) -> TorsoPosture {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        TorsoPosture::new(cfg, Cycle::default(), &robot)
+    }
+
+    fn angle(r: &Rotation3<f64>) -> f64 {
+        r.angle()
+    }
+
+    /// Level at the body height until there is a plane and the robot stands; the first plane
+    /// is taken whole, later ones low-passed with SLOPE_FILTER_S; an invalid one changes nothing.
+    #[test]
+    fn the_slope_is_low_passed_and_the_torso_is_level_until_standing() {
+        let mut t = torso(&cfg());
+        assert_eq!(t.pose(true, 1.0).1, 0.4);
+        t.take(Some(&sloped(0.0)));
+        assert_eq!(t.slope, Some([0.0, 0.0]));
+        let ten = 10f64.to_radians();
+        t.take(Some(&sloped(ten)));
+        let k = 1e-3 / SLOPE_FILTER_S;
+        let pitch = t.slope.unwrap()[0];
+        assert!(
+            (pitch.abs() - k * ten).abs() < 1e-6 * ten,
+            "{pitch} against {}",
+            k * ten
+        );
+        let invalid = TerrainEstimate {
+            plane_valid: 0,
+            ..sloped(0.3)
+        };
+        t.take(Some(&invalid));
+        t.take(None);
+        assert_eq!(t.slope.unwrap()[0], pitch);
+        let (rel, h) = t.pose(false, 1.0);
+        assert_eq!((angle(&rel), h), (0.0, 0.4));
+    }
+
+    /// Fixed angles: parallel to the ground before the settling (weight 0), the configured
+    /// pitch against the world once settled (weight 1), at the body height.
+    #[test]
+    fn fixed_angles_are_taken_on_over_the_settling() {
+        let mut t = torso(&PlannerConfig {
+            torso_pitch_deg: Some(3.0),
+            ..cfg()
+        });
+        let ground = 8f64.to_radians();
+        t.take(Some(&sloped(ground)));
+        let (rel, h) = t.pose(true, 0.0);
+        assert!(angle(&rel) < 1e-12 && h == 0.4, "{rel:?}");
+        let (rel, _) = t.pose(true, 1.0);
+        let slope = t.slope.unwrap();
+        let world = posture::attitude(slope[1], slope[0]) * rel;
+        let want = posture::attitude(slope[1], -3f64.to_radians());
+        assert!(angle(&(want.inverse() * world)) < 1e-12, "{world:?}");
+        assert!(t.report().is_none());
     }
 }

@@ -116,5 +116,5 @@ fn a_wall_ahead_stops_the_walk_with_all_feet_down() {
         let total: f64 = sp.iter().map(|s| s.force_desired).sum();
         assert!((total - robot.weight()).abs() < 1e-6);
     }
-    assert!(p.stopped_steps >= 3);
+    assert!(p.stopped_steps() >= 3);
 }

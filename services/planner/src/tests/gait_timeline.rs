@@ -48,10 +48,10 @@ fn the_tripod_swings_three_legs_at_a_time() {
     assert_eq!(groups_seen, [true, true]);
     // twice the speed of the four-leg gait's, nearly: fewer legs wait in support
     assert!(
-        p.speed > 1.8 * planner().speed,
+        p.speed() > 1.8 * planner().speed(),
         "{} vs {}",
-        p.speed,
-        planner().speed
+        p.speed(),
+        planner().speed()
     );
 }
 
@@ -91,7 +91,7 @@ fn feet_are_continuous_and_support_feet_move_back_at_body_speed() {
             let d = Vector3::from(sp[l].foot_pos) - Vector3::from(last[l].foot_pos);
             assert!(d.norm() < 2e-3, "leg {l} jumps {} at cycle {n}", d.norm());
             if sp[l].phase == phase::SUPPORT && last[l].phase == phase::SUPPORT {
-                assert!((d.x / 1e-3 + p.speed).abs() < 1e-6);
+                assert!((d.x / 1e-3 + p.speed()).abs() < 1e-6);
             }
         }
         last = sp;

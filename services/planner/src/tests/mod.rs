@@ -1,7 +1,7 @@
 //! The planner's unit tests, by topic; the shared configuration and planners here.
 
 use super::*;
-use hexmesh_config::RigProfile;
+use hexmesh_config::{GaitKind, RigProfile};
 use hexmesh_robot::DEFAULT_ROBOT_TOML;
 
 mod avoidance;
@@ -15,7 +15,7 @@ mod touchdown;
 #[global_allocator]
 static A: alloc_count::Counting = alloc_count::Counting;
 
-fn cfg() -> PlannerConfig {
+pub(crate) fn cfg() -> PlannerConfig {
     PlannerConfig {
         stand_time_s: 4.0,
         settle_time_s: 1.0,
@@ -44,7 +44,7 @@ fn cfg() -> PlannerConfig {
 }
 
 /// An estimate of feet and ground on a slope of `pitch` (eq. 2 convention, negative uphill).
-fn sloped(pitch: f64) -> TerrainEstimate {
+pub(crate) fn sloped(pitch: f64) -> TerrainEstimate {
     TerrainEstimate {
         plane_valid: 1,
         plane: [-0.4, -pitch.tan(), 0.0],

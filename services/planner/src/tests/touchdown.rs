@@ -124,7 +124,7 @@ fn walk_over(
 fn a_foot_meeting_the_ground_early_is_taken_into_support() {
     let mut p = reacting();
     let start = p.cycle.cycles(p.walk_start());
-    let planned = start + p.cycle.cycles(p.swing_time);
+    let planned = start + p.cycle.cycles(p.walk.gait.swing_time);
     let step = p.cycle.cycles(p.cfg.step_time_s);
     let (mut landed, mut held, mut prev) = (None, None::<[f64; 3]>, None::<LegSetpoint>);
     walk_over(&mut p, -0.3, start + 2 * step, |k, sp| {
@@ -179,7 +179,7 @@ fn a_foot_finding_no_ground_searches_down_while_the_step_waits() {
     for (ground, depth, exhausted) in [(-0.45, 0.05, 0), (-0.7, 0.1, 1)] {
         let mut p = reacting();
         let start = p.cycle.cycles(p.walk_start());
-        let planned = start + p.cycle.cycles(p.swing_time);
+        let planned = start + p.cycle.cycles(p.walk.gait.swing_time);
         let step = p.cycle.cycles(p.cfg.step_time_s);
         let (mut found, mut lr_lifts, mut last) = (None, None, None::<[LegSetpoint; LEGS]>);
         walk_over(&mut p, ground, start + 2 * step + 2500, |k, sp| {
@@ -231,7 +231,7 @@ fn the_swing_lands_above_the_sunk_support_feet() {
         let mut est = sloped(0.0);
         est.sinkage = [sink; LEGS];
         let start = p.cycle.cycles(p.walk_start());
-        let planned = start + p.cycle.cycles(p.swing_time);
+        let planned = start + p.cycle.cycles(p.walk.gait.swing_time);
         let (mut last, mut z) = (None::<[f64; 3]>, 0.0);
         for k in 0..planned {
             let sp = p.step(&PlannerInputs {
