@@ -449,10 +449,17 @@ fn history_of(name: &str) -> usize {
     }
 }
 
+/// The largest event id the mesh's events carry (a command's is its leg, 0-5). A listener's
+/// every wait swaps one shared counter per id (iceoryx2 0.10's counting bit set, 256 by
+/// default), so the range is kept to what is used.
+pub const EVENT_ID_MAX: usize = 15;
+const _: () = assert!(EVENT_ID_MAX >= ipc_types::LEGS - 1);
+
 pub fn open_event(node: &Node<ipc::Service>, name: &str, s: &ServicesSection) -> Result<Event> {
     let sn = ServiceName::new(name).map_err(|e| anyhow::anyhow!("service name {name}: {e:?}"))?;
     node.service_builder(&sn)
         .event()
+        .event_id_max_value(EVENT_ID_MAX)
         .max_listeners(s.max_listeners)
         .max_notifiers(s.max_notifiers)
         .max_nodes(s.max_nodes)
