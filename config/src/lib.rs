@@ -619,24 +619,14 @@ mod tests {
     #[test]
     fn every_declared_range_is_enforced_by_the_loader() {
         let base = every_section();
-        let leaves = hexmesh_robot::declared::declared_leaves(ranges::schema());
-        assert!(leaves.len() > 90, "{}", leaves.len());
-        for leaf in &leaves {
-            for value in hexmesh_robot::declared::just_outside(leaf) {
-                let set = overrides::Set {
-                    key: leaf.set_key.clone(),
-                    value,
-                };
-                let text = overrides::apply(&base, &set).unwrap();
-                let e = Launch::load(&write(&text))
-                    .expect_err(&format!("{set} is refused"))
-                    .to_string();
-                assert!(
-                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
-                    "{set}: {e}"
-                );
-            }
-        }
+        let load = |text: &str| {
+            Launch::load(&write(text))
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        };
+        let (n, wrong) = hexmesh_robot::declared::unenforced(ranges::schema(), &base, load);
+        assert!(n > 90, "{n} leaves");
+        assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     }
 
     #[test]

@@ -743,22 +743,14 @@ height = 0.2
     fn every_declared_range_is_enforced_by_the_loader() {
         let base = every_key();
         Terrain::from_str("every-key.toml", &base).unwrap();
-        let leaves = declared::declared_leaves(schema());
-        assert!(leaves.len() > 30, "{}", leaves.len());
-        for leaf in &leaves {
-            for bad in declared::just_outside(leaf) {
-                let text = declared::with_value(&base, &leaf.set_key, &bad)
-                    .unwrap_or_else(|| panic!("no `{}` in {base}", leaf.set_key));
-                let e = Terrain::from_str("t.toml", &text)
-                    .expect_err(&format!("{} = {bad} is refused", leaf.set_key))
-                    .to_string();
-                assert!(
-                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
-                    "{} = {bad}: {e}",
-                    leaf.set_key
-                );
-            }
-        }
+        let load = |text: &str| {
+            Terrain::from_str("t.toml", text)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        };
+        let (n, wrong) = declared::unenforced(schema(), &base, load);
+        assert!(n > 30, "{n} leaves");
+        assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     }
 
     /// docs/configuration.md's terrain table: every key exists, its range, unit and default

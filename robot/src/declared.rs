@@ -262,21 +262,58 @@ pub fn just_outside(leaf: &Leaf) -> Vec<String> {
         .collect()
 }
 
-/// `text` (a TOML file) with the value at `set_key` (`cylinder.0.bore`) replaced by `value`
-/// (TOML), or `None` when the file has no such key.
+/// `text` (a TOML file) with the value at `set_key` (`cylinder.0.bore`) set to `value`
+/// (TOML), added to its table when the file leaves it to its default; `None` when the file
+/// has no such table or array entry.
 pub fn with_value(text: &str, set_key: &str, value: &str) -> Option<String> {
-    let mut doc: toml::Table = toml::from_str(text).ok()?;
+    let mut doc: toml::Value = toml::from_str::<toml::Table>(text).ok()?.into();
     let new: toml::Table = toml::from_str(&format!("v = {value}")).ok()?;
-    let mut at: &mut toml::Value = doc.get_mut(set_key.split('.').next()?)?;
-    for part in set_key.split('.').skip(1) {
+    let (parent, last) = set_key.rsplit_once('.').unwrap_or(("", set_key));
+    let mut at = &mut doc;
+    for part in parent.split('.').filter(|p| !p.is_empty()) {
         at = match at {
             toml::Value::Array(a) => a.get_mut(part.parse::<usize>().ok()?)?,
             toml::Value::Table(t) => t.get_mut(part)?,
             _ => return None,
         };
     }
-    *at = new["v"].clone();
+    match at {
+        toml::Value::Table(t) => {
+            t.insert(last.to_string(), new["v"].clone());
+        }
+        toml::Value::Array(a) => *a.get_mut(last.parse::<usize>().ok()?)? = new["v"].clone(),
+        _ => return None,
+    }
     toml::to_string(&doc).ok()
+}
+
+/// Each leaf `schema` declares a range for, set just outside it ([`just_outside`]) in the
+/// file `base` ([`with_value`]) and given to `load`: the leaves checked, and each value that
+/// was taken, or refused without naming its key and range, one line each.
+pub fn unenforced(
+    schema: &Value,
+    base: &str,
+    load: impl Fn(&str) -> Result<(), String>,
+) -> (usize, Vec<String>) {
+    let leaves = declared_leaves(schema);
+    let mut wrong = Vec::new();
+    for leaf in &leaves {
+        for bad in just_outside(leaf) {
+            let set = format!("{} = {bad}", leaf.set_key);
+            let Some(text) = with_value(base, &leaf.set_key, &bad) else {
+                wrong.push(format!("{set}: the file has no such key"));
+                continue;
+            };
+            match load(&text) {
+                Ok(()) => wrong.push(format!("{set}: taken")),
+                Err(e)
+                    if e.contains(&format!("`{}`", leaf.key))
+                        && e.contains(&leaf.bounds.refusal()) => {}
+                Err(e) => wrong.push(format!("{set}: {e}")),
+            }
+        }
+    }
+    (leaves.len(), wrong)
 }
 
 pub mod doc {
@@ -605,5 +642,11 @@ mod tests {
             }
         }
         assert_eq!(with_value(ok, "row.3.n", "1"), None);
+        assert_eq!(with_value(ok, "nothing.n", "1"), None);
+        let added = with_value("[t]\n", "t.n", "2").unwrap();
+        assert_eq!(
+            toml::from_str::<toml::Table>(&added).unwrap()["t"]["n"].as_integer(),
+            Some(2)
+        );
     }
 }

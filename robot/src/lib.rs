@@ -406,22 +406,14 @@ mod tests {
     /// is refused naming its key and the range.
     #[test]
     fn every_declared_range_is_enforced_by_the_loader() {
-        let leaves = declared::declared_leaves(schema());
-        assert!(leaves.len() > 35, "{}", leaves.len());
-        for leaf in &leaves {
-            for bad in declared::just_outside(leaf) {
-                let text = declared::with_value(DEFAULT_ROBOT_TOML, &leaf.set_key, &bad)
-                    .unwrap_or_else(|| panic!("robot.toml has no `{}`", leaf.set_key));
-                let e = RobotModel::from_str("robot.toml", &text)
-                    .expect_err(&format!("{} = {bad} is refused", leaf.set_key))
-                    .to_string();
-                assert!(
-                    e.contains(&format!("`{}`", leaf.key)) && e.contains(&leaf.bounds.refusal()),
-                    "{} = {bad}: {e}",
-                    leaf.set_key
-                );
-            }
-        }
+        let load = |text: &str| {
+            RobotModel::from_str("robot.toml", text)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        };
+        let (n, wrong) = declared::unenforced(schema(), DEFAULT_ROBOT_TOML, load);
+        assert!(n > 35, "{n} leaves");
+        assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     }
 
     /// docs/configuration.md's robot file table: every key exists, its range and unit are
