@@ -429,7 +429,27 @@ fn damaged_recordings_never_crash_review_or_recover() {
         x ^= x >> 27;
         x.wrapping_mul(0x2545_f491_4f6c_dd1d)
     };
-    let run = |args: &[&str], f: &Path| {
+    // the variants first (one random stream, in order), then checked on both cores
+    let variants: Vec<(usize, usize, usize, Vec<u8>)> = (0..120)
+        .map(|i| {
+            let mut d = good.clone();
+            let at = (next() % d.len() as u64) as usize;
+            let kind = i % 5;
+            match kind {
+                0 => d.truncate(at),
+                1 => d[at] ^= 1 << (next() % 8),
+                2 => d[at..(at + 16).min(good.len())].fill(0),
+                3 => d.extend((0..(next() % 4096)).map(|_| next() as u8)),
+                _ => {
+                    // a record length of 2^64 - 1 somewhere
+                    let end = (at + 8).min(d.len());
+                    d[at..end].fill(0xff);
+                }
+            }
+            (i, kind, at, d)
+        })
+        .collect();
+    let review = |args: &[&str], f: &Path| {
         Command::new(hexmesh())
             .arg("review")
             .args(args)
@@ -439,33 +459,20 @@ fn damaged_recordings_never_crash_review_or_recover() {
             .output()
             .unwrap()
     };
-    let mut codes = std::collections::BTreeMap::new();
-    for i in 0..120 {
-        let mut d = good.clone();
-        let at = (next() % d.len() as u64) as usize;
-        let kind = i % 5;
-        match kind {
-            0 => d.truncate(at),
-            1 => d[at] ^= 1 << (next() % 8),
-            2 => d[at..(at + 16).min(good.len())].fill(0),
-            3 => d.extend((0..(next() % 4096)).map(|_| next() as u8)),
-            _ => {
-                // a record length of 2^64 - 1 somewhere
-                let end = (at + 8).min(d.len());
-                d[at..end].fill(0xff);
-            }
-        }
+    // one variant: review, recover, review of what recover wrote; the failures found
+    let check = |(i, kind, at, d): &(usize, usize, usize, Vec<u8>)| {
+        let mut wrong = Vec::new();
         let f = m.dir.join(format!("bad-{i}.mcap"));
-        std::fs::write(&f, &d).unwrap();
-        let o = run(&[], &f);
-        let c = o.status.code();
-        assert!(
-            matches!(c, Some(0) | Some(2)),
-            "review of variant {i} (kind {kind} at {at}): {:?} {}",
-            o.status,
-            String::from_utf8_lossy(&o.stderr)
-        );
-        *codes.entry(("review", kind, c)).or_insert(0) += 1;
+        std::fs::write(&f, d).unwrap();
+        let o = review(&[], &f);
+        let reviewed = o.status.code();
+        if !matches!(reviewed, Some(0) | Some(2)) {
+            wrong.push(format!(
+                "review of variant {i} (kind {kind} at {at}): {:?} {}",
+                o.status,
+                String::from_utf8_lossy(&o.stderr)
+            ));
+        }
         let fixed = m.dir.join(format!("bad-{i}-fixed.mcap"));
         let o = Command::new(hexmesh())
             .args(["review", "--recover"])
@@ -476,25 +483,41 @@ fn damaged_recordings_never_crash_review_or_recover() {
             .stderr(std::process::Stdio::piped())
             .output()
             .unwrap();
-        let c = o.status.code();
-        assert!(
-            matches!(c, Some(0) | Some(2)),
-            "recover of variant {i} (kind {kind} at {at}): {:?} {}",
-            o.status,
-            String::from_utf8_lossy(&o.stderr)
-        );
-        if c == Some(0) {
-            let o = run(&[], &fixed);
-            assert_eq!(
-                o.status.code(),
-                Some(0),
-                "review of recovered variant {i}: {}",
+        let recovered = o.status.code();
+        if !matches!(recovered, Some(0) | Some(2)) {
+            wrong.push(format!(
+                "recover of variant {i} (kind {kind} at {at}): {:?} {}",
+                o.status,
                 String::from_utf8_lossy(&o.stderr)
-            );
+            ));
         }
-        *codes.entry(("recover", kind, c)).or_insert(0) += 1;
+        if recovered == Some(0) {
+            let o = review(&[], &fixed);
+            if o.status.code() != Some(0) {
+                wrong.push(format!(
+                    "review of recovered variant {i}: {}",
+                    String::from_utf8_lossy(&o.stderr)
+                ));
+            }
+        }
         let _ = std::fs::remove_file(&f);
         let _ = std::fs::remove_file(&fixed);
+        (*kind, reviewed, recovered, wrong)
+    };
+    let results: Vec<_> = std::thread::scope(|sc| {
+        let halves: Vec<_> = variants
+            .chunks(variants.len().div_ceil(2))
+            .map(|part| sc.spawn(move || part.iter().map(check).collect::<Vec<_>>()))
+            .collect();
+        halves.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    let mut codes = std::collections::BTreeMap::new();
+    let mut wrong = Vec::new();
+    for (kind, reviewed, recovered, w) in results {
+        *codes.entry(("review", kind, reviewed)).or_insert(0) += 1;
+        *codes.entry(("recover", kind, recovered)).or_insert(0) += 1;
+        wrong.extend(w);
     }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
     eprintln!("exit codes by (command, kind, code): {codes:?}");
 }
