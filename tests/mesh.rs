@@ -185,6 +185,7 @@ fn assert_no_timed_out_wait(s: &serde_json::Value) {
     }
     assert_eq!(s["wait_timeouts"], 0, "no lockstep wait ran out: {waits:?}");
     assert_eq!(s["lost_wakeups"], 0, "no wake-up lost: {waits:?}");
+    assert_eq!(s["receive_errors"], 0, "no receive failed: {waits:?}");
     eprintln!(
         "idle waits that ran out just before their notification (a race, not a loss): {}",
         s["late_notifications"]

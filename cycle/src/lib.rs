@@ -49,6 +49,9 @@ pub struct WaitStats {
     /// producer published before the limit and notified after): a race, not a loss.
     #[serde(default)]
     pub late_notifications: u64,
+    /// Receives that failed (`hexmesh_mesh::receive_errors`), on the process's `receive` entry.
+    #[serde(default)]
+    pub receive_errors: u64,
 }
 
 impl WaitStats {
@@ -70,6 +73,7 @@ impl WaitStats {
         self.timed_out += o.timed_out;
         self.lost_wakeups += o.lost_wakeups;
         self.late_notifications += o.late_notifications;
+        self.receive_errors += o.receive_errors;
     }
 }
 
@@ -144,6 +148,7 @@ mod tests {
             timed_out: 2,
             lost_wakeups: 1,
             late_notifications: 3,
+            receive_errors: 4,
         };
         write_json(&dir, "waits", &w).unwrap();
         assert_eq!(read_stats::<WaitStats>(&dir, "waits.json"), Some(w));

@@ -89,6 +89,9 @@ pub struct Summary {
     /// Idle waits that ran out just before their notification came (a benign race).
     #[serde(default)]
     pub late_notifications: u64,
+    /// Receives that failed, every process's (a sample lost to a broken connection).
+    #[serde(default)]
+    pub receive_errors: u64,
     /// The Zenoh tunnel's relay, when it ran (`hexmesh-tunnel`'s `tunnel.json`: per offered
     /// service the samples taken, offered and missed).
     pub tunnel: Option<serde_json::Value>,
@@ -286,6 +289,7 @@ impl Summary {
                 self.wait_timeouts += w.timed_out;
                 self.lost_wakeups += w.lost_wakeups;
                 self.late_notifications += w.late_notifications;
+                self.receive_errors += w.receive_errors;
             }
         }
     }
@@ -374,6 +378,37 @@ impl Summary {
         o
     }
 
+    /// The input waits that ran out and the receives that failed, when any did.
+    fn human_waits(&self, line: &mut impl FnMut(String)) {
+        if self.wait_timeouts > 0 || self.lost_wakeups > 0 {
+            let w: Vec<String> = self
+                .waits
+                .iter()
+                .filter(|(_, v)| v.timed_out > 0 || v.lost_wakeups > 0)
+                .map(|(k, v)| format!("{k} {}/{}", v.timed_out, v.lost_wakeups))
+                .collect();
+            line(format!(
+                "input waits:      {} ran to their limit, {} of them with the input there (a lost wake-up): {}",
+                self.wait_timeouts,
+                self.lost_wakeups,
+                w.join(", ")
+            ));
+        }
+        if self.receive_errors > 0 {
+            let w: Vec<String> = self
+                .waits
+                .iter()
+                .filter(|(_, v)| v.receive_errors > 0)
+                .map(|(k, v)| format!("{k} {}", v.receive_errors))
+                .collect();
+            line(format!(
+                "receive errors:   {} receives failed (a broken connection; those samples were not taken): {}",
+                self.receive_errors,
+                w.join(", ")
+            ));
+        }
+    }
+
     /// The summary's first lines: how the run ended, the cycles, the robot link and its faults.
     fn human_link(&self, line: &mut impl FnMut(String)) {
         line("── hexmesh run summary ──".into());
@@ -440,20 +475,7 @@ impl Summary {
                 rl.robot_stop_cycles, rl.session_hold_cycles
             ));
         }
-        if self.wait_timeouts > 0 || self.lost_wakeups > 0 {
-            let w: Vec<String> = self
-                .waits
-                .iter()
-                .filter(|(_, v)| v.timed_out > 0 || v.lost_wakeups > 0)
-                .map(|(k, v)| format!("{k} {}/{}", v.timed_out, v.lost_wakeups))
-                .collect();
-            line(format!(
-                "input waits:      {} ran to their limit, {} of them with the input there (a lost wake-up): {}",
-                self.wait_timeouts,
-                self.lost_wakeups,
-                w.join(", ")
-            ));
-        }
+        self.human_waits(line);
         let late = &self.gather_late_us;
         if late.count > 0 {
             line(format!(

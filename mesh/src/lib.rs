@@ -24,7 +24,7 @@ use ipc_types::SampleCount;
 use std::fmt::Debug;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -326,8 +326,12 @@ impl Shell {
     /// Writes how this process's waits ended, per input (`waits-<name>-<pid>.json`: one file
     /// per process instance, so a restarted one adds its own); the summary adds them up.
     pub fn write_waits(&self, waits: &[(&str, WaitStats)]) -> Result<()> {
-        let map: std::collections::BTreeMap<String, WaitStats> =
+        let mut map: std::collections::BTreeMap<String, WaitStats> =
             waits.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        if receive_errors() > 0 {
+            let e = map.entry("receive".into()).or_default();
+            e.receive_errors = receive_errors();
+        }
         self.write_stats(
             &format!("{WAITS_PREFIX}{}-{}", self.name, std::process::id()),
             &map,
@@ -483,14 +487,47 @@ pub fn publish<T: Debug + ZeroCopySend + Copy>(p: &Pub<T>, value: T) -> Result<(
     Ok(())
 }
 
+/// This process's receives that failed (iceoryx2's `ReceiveError`: a broken connection, too
+/// many samples held): each ends its drain and is counted, never dropped silently; the waits
+/// file's `receive` entry and the summary's `receive_errors` report them.
+static RECEIVE_ERRORS: AtomicU64 = AtomicU64::new(0);
+
+/// [`RECEIVE_ERRORS`] so far.
+pub fn receive_errors() -> u64 {
+    RECEIVE_ERRORS.load(Ordering::Relaxed)
+}
+
+/// Takes what `receive` yields into `f` until it has nothing or fails (counted); how many.
+fn drain_from<S, E>(
+    mut receive: impl FnMut() -> std::result::Result<Option<S>, E>,
+    mut f: impl FnMut(S) -> Result<()>,
+) -> Result<usize> {
+    let mut n = 0;
+    loop {
+        match receive() {
+            Ok(Some(sample)) => {
+                f(sample)?;
+                n += 1;
+            }
+            Ok(None) => return Ok(n),
+            Err(_) => {
+                RECEIVE_ERRORS.fetch_add(1, Ordering::Relaxed);
+                return Ok(n);
+            }
+        }
+    }
+}
+
 /// Every sample a subscriber holds, oldest first, into `f` (copied out of shared memory).
 pub fn drain<T: Debug + ZeroCopySend + Copy>(s: &Sub<T>, mut f: impl FnMut(&T)) -> usize {
-    let mut n = 0;
-    while let Ok(Some(sample)) = s.receive() {
-        f(sample.payload());
-        n += 1;
-    }
-    n
+    drain_from(
+        || s.receive(),
+        |sample| {
+            f(sample.payload());
+            Ok(())
+        },
+    )
+    .unwrap_or(0)
 }
 
 /// Like [`drain`], for a step that can fail; stops at the first error.
@@ -498,12 +535,7 @@ pub fn try_drain<T: Debug + ZeroCopySend + Copy>(
     s: &Sub<T>,
     mut f: impl FnMut(&T) -> Result<()>,
 ) -> Result<usize> {
-    let mut n = 0;
-    while let Ok(Some(sample)) = s.receive() {
-        f(sample.payload())?;
-        n += 1;
-    }
-    Ok(n)
+    drain_from(|| s.receive(), |sample| f(sample.payload()))
 }
 
 /// How long a wait that ran out, and then found samples, waits for their notification before
@@ -754,6 +786,27 @@ pub use hexmesh_stats::{Histogram, HistogramSummary};
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A receive that fails ends the drain and is counted; what came before it is taken.
+    #[test]
+    fn a_failed_receive_ends_the_drain_and_is_counted() {
+        let before = receive_errors();
+        let mut yields = vec![Err("broken"), Ok(Some(2)), Ok(Some(1))];
+        let mut got = Vec::new();
+        let n = drain_from(
+            || yields.pop().unwrap_or(Ok(None)),
+            |v| {
+                got.push(v);
+                Ok(())
+            },
+        )
+        .unwrap();
+        assert_eq!((n, got), (2, vec![1, 2]));
+        assert_eq!(receive_errors(), before + 1);
+        let mut empty = vec![Ok::<Option<u8>, ()>(None)];
+        assert_eq!(drain_from(|| empty.pop().unwrap(), |_| Ok(())).unwrap(), 0);
+        assert_eq!(receive_errors(), before + 1);
+    }
     use ipc_types::LegSetpoint;
 
     /// A handed-down socket is taken as it is, its queued datagrams dropped and counted; one
@@ -887,7 +940,7 @@ mod tests {
             WaitStats {
                 timed_out: 2,
                 lost_wakeups: 1,
-                late_notifications: 0
+                ..WaitStats::default()
             }
         );
 
