@@ -23,10 +23,10 @@ fn allowed_list(pid: i32) -> Vec<usize> {
     out
 }
 
-/// The launch text without its `cpus` lines.
+/// The launch text without its placement (`cpus` and `pin_instances` lines).
 fn unplaced(text: &str) -> String {
     text.lines()
-        .filter(|l| !l.starts_with("cpus = "))
+        .filter(|l| !l.starts_with("cpus = ") && !l.starts_with("pin_instances = "))
         .collect::<Vec<_>>()
         .join("\n")
         + "\n"
