@@ -474,15 +474,7 @@ fn damaged_recordings_never_crash_review_or_recover() {
             ));
         }
         let fixed = m.dir.join(format!("bad-{i}-fixed.mcap"));
-        let o = Command::new(hexmesh())
-            .args(["review", "--recover"])
-            .arg(&f)
-            .arg("--output")
-            .arg(&fixed)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::piped())
-            .output()
-            .unwrap();
+        let o = review(&["--recover", "--output", fixed.to_str().unwrap()], &f);
         let recovered = o.status.code();
         if !matches!(recovered, Some(0) | Some(2)) {
             wrong.push(format!(
