@@ -48,7 +48,7 @@ fn main() -> Result<()> {
         let mut io = SensorIo::new(peer);
         let mut planner = Planner::new(&f.planner, f.mesh.cycle(), &robot);
         let mut legs: [LegController; LEGS] = core::array::from_fn(|l| {
-            LegController::new(&cfg, f.mesh.cycle(), robot.legs[l], l as u32, f.mesh.seed)
+            LegController::new(&cfg, f.mesh.cycle(), &robot.legs, l as u32, f.mesh.seed)
         });
         let mut buf = [0u8; STATE_FRAME_LEN];
         let (mut sq, mut n) = (0.0, 0u32);

@@ -43,6 +43,54 @@ pub struct LegCtrlConfig {
     /// (issue 20 item 2); absent: the feet's horizontal position is the plan's.
     #[serde(default)]
     pub slip: Option<SlipConfig>,
+    /// The base damping scheduled on each foot's ground (issue 33); absent: b_d throughout.
+    #[serde(default)]
+    pub schedule: Option<ScheduleConfig>,
+}
+
+/// `[leg_ctrl.schedule]`: b_0 = max(b_d, margin x the Routh bound for the foot's k_e).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScheduleConfig {
+    /// Off: the table is kept and every loop runs at `b_d` (`--set leg_ctrl.schedule.enabled=true`).
+    pub enabled: bool,
+    /// Lag tau of the robot's position servo in stance, s (the bound's servo model).
+    #[schemars(range(max = 10.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "s"))]
+    pub servo_lag_s: f64,
+    /// b_0 is this many times the bound.
+    #[schemars(range(min = 1.0, max = 100.0))]
+    pub margin: f64,
+    /// Time constant of the damping's fall when the ground turns out softer, s.
+    #[schemars(range(max = 100.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "s"))]
+    pub fall_s: f64,
+    /// Windows of the force-against-height fit, short and long, s: the estimate is the
+    /// shorter one's that spans `min_travel_m`.
+    #[schemars(extend("items" = {"type": "number", "exclusiveMinimum": 0.0, "maximum": 10.0, "x-unit": "s"}))]
+    pub window_s: [f64; 2],
+    /// Spread of the foot's height in the window below which there is no estimate, m.
+    #[schemars(range(max = 0.1), extend("exclusiveMinimum" = 0.0, "x-unit" = "m"))]
+    pub min_travel_m: f64,
+    /// Foot force below which there is no estimate, N.
+    #[schemars(range(min = 0.0, max = 1000000.0), extend("x-unit" = "N"))]
+    pub min_force_n: f64,
+    /// k_e assumed at touch-down until the estimate says otherwise, N/m.
+    #[schemars(range(max = 1.0e9), extend("exclusiveMinimum" = 0.0, "x-unit" = "N/m"))]
+    pub touchdown_k_e: f64,
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        ScheduleConfig {
+            enabled: true,
+            servo_lag_s: 0.18,
+            margin: 1.5,
+            fall_s: 0.05,
+            window_s: [0.015, 0.15],
+            min_travel_m: 1.5e-4,
+            min_force_n: 1000.0,
+            touchdown_k_e: 3.3e6,
+        }
+    }
 }
 
 /// `[leg_ctrl.slip]`: the support foot's horizontal yield at the friction cone.
@@ -222,6 +270,24 @@ impl LegCtrlConfig {
                             self.zeta
                         ),
                     ));
+                }
+                if let Some(sc) = self.schedule.as_ref().filter(|s| s.enabled) {
+                    // the quartic of the loop with the servo's lag: no damping stabilises it
+                    // once tau zeta / k >= 1 (services/leg-ctrl/src/schedule.rs)
+                    let tau_g = sc.servo_lag_s * self.zeta / 0.001;
+                    if !(tau_g < 1.0) {
+                        return Err(c.key(
+                            "leg_ctrl.zeta",
+                            format!(
+                                "with the servo's lag (schedule.servo_lag_s = {} s) no damping \
+                                 stabilises the adaptation of leg {name} unless zeta < k / tau = \
+                                 {:.5}; zeta = {}",
+                                sc.servo_lag_s,
+                                0.001 / sc.servo_lag_s,
+                                self.zeta
+                            ),
+                        ));
+                    }
                 }
             }
         }

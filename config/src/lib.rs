@@ -389,6 +389,38 @@ mod tests {
         assert!(e.contains("`XX` is not a leg"), "{e}");
     }
 
+    /// With the damping schedule on, the servo's lag bounds zeta too: inside eq. 37 but at
+    /// k / tau or above (no damping stabilises the adaptation) is refused at its line.
+    #[test]
+    fn zeta_past_the_servo_s_lag_is_refused_with_the_schedule() {
+        let with = |method: &str, zeta: &str| {
+            SHIPPED
+                .replace("method = \"ic\"", method)
+                .replacen("zeta = 0.01 ", &format!("zeta = {zeta} "), 1)
+                .replacen("b_d = 30000.0 ", "b_d = 2000.0 ", 1)
+                .replacen("enabled = false ", "enabled = true ", 1)
+        };
+        Launch::load(&write(&with("methods = { RR = \"ad\" }", "0.002"))).unwrap();
+        // ad at b_d 2000: eq. 37 allows 0.0196, the lag (0.18 s) k / tau = 0.00556
+        let text = with("methods = { RR = \"ad\" }", "0.01");
+        let e = Launch::load(&write(&text)).unwrap_err().to_string();
+        assert!(e.contains("servo") && e.contains("RR"), "{e}");
+        let line = text.lines().position(|l| l.starts_with("zeta")).unwrap() + 1;
+        assert!(e.contains(&format!(":{line}:")), "{e}");
+        // af: the fuzzy floor 500 N s/m gives eq. 37's 0.004975 first
+        let e = Launch::load(&write(&with("method = \"af\"", "0.0051")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("eq. 37"), "{e}");
+        // the schedule off: eq. 37 alone decides
+        let off = with("methods = { RR = \"ad\" }", "0.01").replacen(
+            "enabled = true ",
+            "enabled = false ",
+            1,
+        );
+        Launch::load(&write(&off)).unwrap();
+    }
+
     /// `[planner.friction]`: the commented-out block of launch.toml loads; a margin past the
     /// cone or a NaN friction is refused at its line.
     #[test]
@@ -403,7 +435,7 @@ mod tests {
         let f = l.file.planner.friction.unwrap();
         assert_eq!((f.mu_min, f.margin), (0.5, 0.6));
         for (mu, margin, key, at) in [
-            ("0.5", "1.5", "planner.friction.margin", "margin = 1.5"),
+            ("0.5", "1.7", "planner.friction.margin", "margin = 1.7"),
             ("0.5", "0.0", "planner.friction.margin", "margin = 0.0"),
             ("nan", "0.6", "planner.friction.mu_min", "mu_min = nan"),
         ] {

@@ -335,6 +335,11 @@ pub struct LegCommand {
     /// Outer loop: 0 position, 1 ic, 2 ad, 3 af.
     pub method: u32,
     pub reserved: u32,
+    /// This stance's estimate of the contact stiffness k_e (eq. 26, leg and ground in series),
+    /// N/m (0: none yet), and the stability bound of the damping scheduled on it, N s/m; both
+    /// 0 without `[leg_ctrl.schedule]`.
+    pub stiffness: f64,
+    pub damping_bound: f64,
 }
 
 /// `hexmesh/est/terrain`: support plane and contact estimate of one cycle.
@@ -587,7 +592,7 @@ mod tests {
         );
         assert_eq!(
             (size_of::<LegCommand>(), align_of::<LegCommand>()),
-            (168, 8)
+            (184, 8)
         );
         assert_eq!(
             (size_of::<TerrainEstimate>(), align_of::<TerrainEstimate>()),

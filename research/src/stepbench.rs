@@ -150,7 +150,7 @@ pub fn run(file: &Path) -> Result<Vec<StepCost>> {
     let mut af = f.leg_ctrl.clone();
     af.method = hexmesh_config::ForceMethod::Af;
     af.inner.enabled = true;
-    let mut ctrl = leg_ctrl::LegController::new(&af, f.mesh.cycle(), robot.legs[2], 2, 1);
+    let mut ctrl = leg_ctrl::LegController::new(&af, f.mesh.cycle(), &robot.legs, 2, 1);
     out.push(measure(
         "leg-ctrl (AF impedance + IK + FEL inner loop, one leg)",
         200,

@@ -210,9 +210,7 @@ impl Sim {
             }
         }
         let legs = (0..LEGS)
-            .map(|l| {
-                LegController::new(&launch.file.leg_ctrl, cycle, robot.legs[l], l as u32, seed)
-            })
+            .map(|l| LegController::new(&launch.file.leg_ctrl, cycle, &robot.legs, l as u32, seed))
             .collect();
         let estimator = Estimator::new(&launch.file.estimator, cycle, &robot);
         let frame = plant.sense();

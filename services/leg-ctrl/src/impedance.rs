@@ -17,7 +17,7 @@ use hexmesh_config::{ForceMethod, FuzzyConfig};
 pub struct Impedance {
     pub method: ForceMethod,
     pub m_d: f64,
-    /// Base damping b_d0.
+    /// Base damping b_d0, the reference of AF's Delta b range.
     pub b_d: f64,
     pub k_d: f64,
     pub zeta: f64,
@@ -32,6 +32,10 @@ pub struct Impedance {
     e_rate: f64,
     /// Damping used in the last step.
     damping: f64,
+    /// This cycle's base damping b_0 (the schedule's, else b_d0) and the stability bound the
+    /// damping never goes below, N s/m.
+    base: f64,
+    bound: f64,
 }
 
 impl Impedance {
@@ -59,7 +63,15 @@ impl Impedance {
             e_prev: 0.0,
             e_rate: 0.0,
             damping: b_d,
+            base: b_d,
+            bound: 0.0,
         }
+    }
+
+    /// The scheduled base damping b_0 and the bound under it, N s/m (`schedule::Schedule`).
+    pub fn set_base(&mut self, base: f64, bound: f64) {
+        self.base = base;
+        self.bound = bound;
     }
 
     /// Classic impedance with the given figures (tests and benches).
@@ -88,11 +100,11 @@ impl Impedance {
         let (k, drive) = match self.method {
             ForceMethod::Position => {
                 self.e_prev = e_f;
-                self.damping = self.b_d;
+                self.damping = self.base;
                 return 0.0;
             }
             ForceMethod::Ic => {
-                self.damping = self.b_d;
+                self.damping = self.base;
                 (self.k_d, e_f) // eq. 24
             }
             ForceMethod::Ad | ForceMethod::Af => {
@@ -100,9 +112,12 @@ impl Impedance {
                     let e = normalise(e_f, self.fz.e_range);
                     let ec = normalise(self.e_rate / self.fz.kappa, self.fz.ec_range);
                     let db = denormalise(self.fuzzy.infer(e, ec), self.fz.db_range); // eq. 39
-                    (self.b_d + db).max(self.fz.b_floor)
+                                                                                     // the range is the paper's on b_d0: scaled to the scheduled base
+                    (self.base + db * (self.base / self.b_d))
+                        .max(self.bound)
+                        .max(self.fz.b_floor)
                 } else {
-                    self.b_d
+                    self.base
                 };
                 (0.0, e_f + self.gamma) // eq. 33, k_d = 0
             }
@@ -268,6 +283,69 @@ mod tests {
         );
         assert!(e.last().unwrap().abs() < 0.5);
         assert!(imp.damping() >= 500.0);
+    }
+
+    /// The loop of `run` behind a first-order position servo, tau x' + x = x_r + c (the
+    /// robot's own valve loop in stance, docs/plant.md), on the spring k_e from 1000 N short
+    /// of f_r; returns the largest |e_f| of the last second, N.
+    fn lagged_peak(imp: &mut Impedance, k_e: f64, tau: f64, t_end: f64) -> f64 {
+        let f_r = 5000.0;
+        let x_r = 4000.0 / k_e;
+        let mut x = x_r;
+        let mut peak = 0.0f64;
+        let n = (t_end / DT) as usize;
+        for i in 0..n {
+            let e = f_r - k_e * x;
+            let c = imp.step(e, DT);
+            x += (x_r + c - x) * DT / tau;
+            if !x.is_finite() {
+                return f64::INFINITY;
+            }
+            if i >= n - 1000 {
+                peak = peak.max(e.abs());
+            }
+        }
+        peak
+    }
+
+    /// Each law with the servo's lag (tau 0.18 s), on hard ground (2e6 N/m) and on foam
+    /// (2e4): stable with the damping at 1.5 x the Routh bound (AF: its base there and its
+    /// floor at the bound), diverging at 0.4 x the bound. The bound is computed, not set.
+    #[test]
+    fn every_law_is_stable_above_the_routh_bound_and_not_well_under_it() {
+        use crate::schedule::damping_bound;
+        let tau = 0.18;
+        let zeta = 0.002;
+        for k_e in [2e6, 2e4] {
+            for method in [ForceMethod::Ic, ForceMethod::Ad, ForceMethod::Af] {
+                let (k_d, g) = match method {
+                    ForceMethod::Ic => (1e4, 0.0),
+                    _ => (0.0, zeta / DT),
+                };
+                let bound = damping_bound(100.0, k_d, k_e, tau, g).unwrap();
+                let peak = |scale: f64, floor: f64| {
+                    let mut imp = law(method, 2000.0, k_d, zeta);
+                    imp.set_base(scale * bound, floor * bound);
+                    lagged_peak(&mut imp, k_e, tau, 40.0)
+                };
+                let stable = peak(1.5, 1.0);
+                let unstable = peak(0.4, 0.4);
+                // IC keeps eq. 31's bias k_d e / (k_d + k_e); the others converge to zero
+                let rest = if method == ForceMethod::Ic {
+                    1000.0 * k_d / (k_d + k_e) + 1.0
+                } else {
+                    1.0
+                };
+                assert!(
+                    stable < rest,
+                    "{method:?} {k_e}: {stable} at 1.5 x {bound:.0}"
+                );
+                assert!(
+                    unstable > 1e4,
+                    "{method:?} {k_e}: {unstable} at 0.4 x {bound:.0}"
+                );
+            }
+        }
     }
 
     #[test]

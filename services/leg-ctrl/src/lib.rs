@@ -9,13 +9,15 @@
 pub mod fel;
 pub mod fuzzy;
 pub mod impedance;
+pub mod schedule;
 
 pub use fel::Fel;
 pub use impedance::Impedance;
+pub use schedule::{ContactStiffness, Schedule};
 
 use hexmesh_config::{ForceMethod, LegCtrlConfig};
 use hexmesh_cycle::Input;
-use hexmesh_robot::{Cycle, Leg, LEG_NAMES};
+use hexmesh_robot::{Cycle, Leg, LEGS, LEG_NAMES};
 use ipc_types::{phase, plan_owed, Header, LegCommand, LegSetpoint, RobotState};
 use nalgebra::Vector3;
 
@@ -89,6 +91,8 @@ pub struct RunStats {
 
 pub struct LegController {
     leg: Leg,
+    /// Every leg's kinematics: the other feet give the ground the foot's height is taken on.
+    legs: [Leg; LEGS],
     index: u32,
     /// The control cycle, s.
     dt: f64,
@@ -107,6 +111,8 @@ pub struct LegController {
     yield_xy: [f64; 2],
     /// Lifted off and still carrying load.
     lifting: bool,
+    /// The foot's contact stiffness and the damping scheduled on it (`[leg_ctrl.schedule]`).
+    schedule: Option<(ContactStiffness, Schedule)>,
 }
 
 /// Fade time of the inner loop's correction at touch-down and lift-off, s.
@@ -131,16 +137,35 @@ pub fn take_setpoint(n: u64, found: Input<LegSetpoint>) -> (Option<LegSetpoint>,
 }
 
 impl LegController {
-    /// The controller of leg `index`, stepping once a `cycle`; `seed` seeds the inner loop's
-    /// networks.
-    pub fn new(cfg: &LegCtrlConfig, cycle: Cycle, leg: Leg, index: u32, seed: u64) -> Self {
+    /// The controller of leg `index` of `legs`, stepping once a `cycle`; `seed` seeds the
+    /// inner loop's networks.
+    pub fn new(
+        cfg: &LegCtrlConfig,
+        cycle: Cycle,
+        legs: &[Leg; LEGS],
+        index: u32,
+        seed: u64,
+    ) -> Self {
+        let leg = legs[index as usize];
         let method = cfg.method_of(LEG_NAMES[index as usize]);
         let i = &cfg.inner;
+        let dt = cycle.s();
+        let schedule = cfg.schedule.filter(|s| s.enabled).map(|sc| {
+            let (k_d, g) = match method {
+                ForceMethod::Ad | ForceMethod::Af => (0.0, cfg.zeta / dt),
+                _ => (cfg.k_d, 0.0),
+            };
+            (
+                ContactStiffness::new(sc.window_s, sc.min_travel_m, sc.min_force_n, dt),
+                Schedule::new(sc, cfg.m_d, k_d, g, cfg.b_d, dt),
+            )
+        });
         let base = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (index as u64) << 8;
         LegController {
             leg,
+            legs: *legs,
             index,
-            dt: cycle.s(),
+            dt,
             bin_cycles: cycle.cycles(BIN_S),
             imp: Impedance::new(
                 method,
@@ -162,6 +187,7 @@ impl LegController {
             slip: cfg.slip.clone(),
             yield_xy: [0.0; 2],
             lifting: false,
+            schedule,
         }
     }
 
@@ -196,6 +222,10 @@ impl LegController {
         let down = matches!(sp.phase, phase::TRANSITION | phase::SUPPORT);
         if down && self.last_phase == phase::SWING {
             self.imp.touch_down();
+            if let Some((est, sched)) = &mut self.schedule {
+                est.reset();
+                sched.touch_down();
+            }
         }
         // lift-off: the foot leaves the ground once it has handed over its load
         if sp.phase == phase::SWING && self.last_phase != phase::SWING {
@@ -206,6 +236,7 @@ impl LegController {
         }
         self.last_phase = sp.phase;
         let e_f = sp.force_desired - measured;
+        self.schedule_damping(sp, inp.state, &mut cmd);
         let c = match sp.phase {
             phase::SWING => self.imp.relax(
                 SWING_RELAX_S,
@@ -286,6 +317,30 @@ impl LegController {
         cmd
     }
 
+    /// `[leg_ctrl.schedule]`: eq. 26's k_e from this cycle's force and height while the foot
+    /// loads, the base damping and its bound set on it.
+    fn schedule_damping(&mut self, sp: &LegSetpoint, state: &RobotState, cmd: &mut LegCommand) {
+        let Some((est, sched)) = &mut self.schedule else {
+            return;
+        };
+        let measured = state.legs[self.index as usize].foot_force;
+        // the others taken on the stiffest ground: on softer ground under them k_e comes
+        // out low by up to their share of the load change
+        let k_others = sched.touchdown_k_e();
+        let loading = sp.phase == phase::TRANSITION && measured >= est.min_force();
+        let rel = loading
+            .then(|| height_over_the_others(&self.legs, self.index as usize, state, k_others))
+            .flatten();
+        let k = match rel {
+            Some(z) => est.update(z, measured),
+            None => est.k_e(),
+        };
+        let (b0, bound) = sched.step(k);
+        self.imp.set_base(b0, bound);
+        cmd.stiffness = est.k_e().unwrap_or(0.0);
+        cmd.damping_bound = bound;
+    }
+
     /// The foot's yield at the friction cone: in contact, a tangential force past the margin
     /// moves the target along it (the ground pushes the foot that way; the leg stops pushing
     /// back), bounded per stance. In swing the yield is kept while the foot still touches,
@@ -331,6 +386,49 @@ impl LegController {
     }
 }
 
+/// A foot carrying less than this does not hold the plane the others' heights give, N.
+pub const PLANE_FOOT_N: f64 = 1000.0;
+
+/// Foot `me`'s height (torso frame) above the plane through the other feet that carry at
+/// least [`PLANE_FOOT_N`], with the others' own compression taken out at stiffness `k_others`,
+/// m; `None` with fewer than three of them.
+///
+/// The torso's heave, pitch and roll move every foot alike and drop out. The others give up
+/// the load this foot takes, and rise as they do by dF / k_others: that rise is added back
+/// (the plane of the others' forces over `k_others` is taken off), so what is left is this foot's own
+/// sinking and its leg's deflection.
+pub fn height_over_the_others(
+    legs: &[Leg; LEGS],
+    me: usize,
+    state: &RobotState,
+    k_others: f64,
+) -> Option<f64> {
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut rz = Vector3::<f64>::zeros();
+    let mut rf = Vector3::<f64>::zeros();
+    let mut n = 0;
+    for (l, leg) in legs.iter().enumerate() {
+        let s = &state.legs[l];
+        if l == me || s.foot_force.is_nan() || s.foot_force < PLANE_FOOT_N {
+            continue;
+        }
+        let p = leg.fk(&s.q);
+        let row = Vector3::new(1.0, p.x, p.y);
+        a += row * row.transpose();
+        rz += row * p.z;
+        rf += row * s.foot_force;
+        n += 1;
+    }
+    if n < 3 {
+        return None;
+    }
+    let lu = a.lu();
+    let (pz, pf) = (lu.solve(&rz)?, lu.solve(&rf)?); // z = p0 + p1 x + p2 y
+    let p = legs[me].fk(&state.legs[me].q);
+    let at = Vector3::new(1.0, p.x, p.y);
+    Some(p.z - pz.dot(&at) - pf.dot(&at) / k_others)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -366,6 +464,7 @@ mod tests {
             fuzzy: Default::default(),
             inner: Default::default(),
             slip: None,
+            schedule: None,
         }
     }
 
@@ -383,7 +482,7 @@ mod tests {
             ..Default::default()
         };
         (
-            LegController::new(&cfg(), Cycle::default(), leg, 2, 1),
+            LegController::new(&cfg(), Cycle::default(), &robot.legs, 2, 1),
             state,
             sp,
         )
@@ -463,7 +562,7 @@ mod tests {
         let mut c = cfg();
         c.inner.enabled = true;
         let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
-        let mut ctrl = LegController::new(&c, Cycle::default(), robot.legs[2], 2, 1);
+        let mut ctrl = LegController::new(&c, Cycle::default(), &robot.legs, 2, 1);
         sp.phase = phase::SWING;
         sp.force_desired = 0.0;
         // the joints lag their targets: a joint error the PD answers in free motion
@@ -504,7 +603,7 @@ mod tests {
             ..cfg()
         };
         let (_, mut state, mut sp) = setup();
-        let mut ctrl = LegController::new(&c, Cycle::default(), robot.legs[2], 2, 1);
+        let mut ctrl = LegController::new(&c, Cycle::default(), &robot.legs, 2, 1);
         let foot = |ctrl: &LegController| ctrl.leg.fk(&ctrl.last_q.unwrap());
         let mut run = |ctrl: &mut LegController, sp: &LegSetpoint, f: [f64; 3], n: u64| {
             state.legs[2].foot_force_xyz = f;
@@ -601,5 +700,51 @@ mod tests {
             }
         });
         assert_eq!(n, 0);
+    }
+
+    /// The same with the damping schedule on, in the transition, the other five feet loaded:
+    /// the plane fit, the estimate and the bound's bisection run every cycle and allocate
+    /// nothing.
+    #[test]
+    fn a_scheduled_step_allocates_nothing() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let mut c = cfg();
+        c.b_d = 2000.0;
+        c.zeta = 0.002;
+        c.schedule = Some(Default::default());
+        let mut ctrl = LegController::new(&c, Cycle::default(), &robot.legs, 2, 1);
+        let mut state = RobotState::default();
+        for l in 0..LEGS {
+            let s = robot.stance[l];
+            state.legs[l].q = robot.legs[l].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
+            state.legs[l].foot_force = 5000.0;
+        }
+        let s = robot.stance[2];
+        let sp = LegSetpoint {
+            foot_pos: [s[0], s[1], -0.4],
+            force_desired: 6000.0,
+            phase: phase::TRANSITION,
+            leg: 2,
+            ..Default::default()
+        };
+        let mut last = LegCommand::default();
+        let (n, ()) = alloc_count::count(|| {
+            for i in 0..10_000u64 {
+                state.header.seq = i;
+                // the foot sinks 1 mm per 2 kN, up and down
+                let f = 1000.0 + (i % 400) as f64 * 20.0;
+                let foot = Vector3::new(s[0], s[1], -0.4 - f / 2e6);
+                state.legs[2].q = robot.legs[2].ik(&foot).unwrap();
+                state.legs[2].foot_force = f;
+                last = ctrl.step(&LegInputs {
+                    state: &state,
+                    setpoint: Some(&sp),
+                    stale: false,
+                });
+                std::hint::black_box(last);
+            }
+        });
+        assert_eq!(n, 0);
+        assert!(last.stiffness > 1e6 && last.damping_bound > 0.0, "{last:?}");
     }
 }

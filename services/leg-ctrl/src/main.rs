@@ -48,7 +48,7 @@ fn main() -> Result<()> {
     let mut ctrl = LegController::new(
         &cfg,
         shell.launch.file.mesh.cycle(),
-        robot.legs[args.leg],
+        &robot.legs,
         args.leg as u32,
         shell.seed,
     );
