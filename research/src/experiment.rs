@@ -10,12 +10,20 @@
 //!   once with every leg under the method and once with RR alone under it; and with every leg
 //!   on the 14 deg asphalt, flat sand (leg RR) and the foam patch (leg LM).
 //!
-//! Scores per touch-down of the studied leg, then the median over touch-downs:
-//! - settle time: from the start of the transition until the force stays within 10 % of the
-//!   desired (at least 300 N) for 100 ms, s;
+//! Scores per touch-down of the studied leg, then the median over touch-downs with a 95 %
+//! bootstrap interval (2000 resamples of the touch-downs, a fixed seed):
+//! - settle time (the paper's): from the start of the support phase until the force stays
+//!   within 10 % of the desired (at least 300 N) for 100 ms, s; and the same from the start of
+//!   the transition (labelled);
+//! - overshoot: the largest excess of the measured force over the desired in the transition
+//!   and the support, per cent of the largest desired force there (0 when never above);
 //! - steady-state error: RMS of F_r - F over the last 0.5 s of support, N;
-//! - torso tilt error: the largest change of the torso's pitch and roll (truth) from its value
-//!   at touch-down, within 1 s after it, degrees.
+//! - torso tilt error (the paper's): the largest change of the torso's pitch (truth) from its
+//!   value at touch-down, within 1 s after it, degrees; and the largest of roll and pitch
+//!   (labelled).
+//!
+//! Methods: `ic`, `ad`, `af`, `position`, and `ic-kdK` (IC with k_d = K, a labelled
+//! sensitivity: the paper gives no k_d).
 
 use anyhow::{bail, Context, Result};
 use hexmesh_config::overrides::LaunchEdit;
@@ -30,8 +38,12 @@ pub struct ExperimentArgs {
     /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4) or `posture`
     /// (energy per stride and per step for torso heights and pitches on slopes, Table 3).
     pub which: String,
-    /// Methods to compare.
-    #[arg(long, value_delimiter = ',', default_value = "ic,ad,af")]
+    /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "ic,ad,af,ic-kd3e4,ic-kd1e5"
+    )]
     pub methods: Vec<String>,
     /// Where the recordings, CSV and JSON go.
     #[arg(long, default_value = "experiments")]
@@ -46,6 +58,10 @@ pub struct ExperimentArgs {
     /// Robot time of every run, s (default: each experiment's own).
     #[arg(long, value_parser = crate::args::duration_s)]
     pub duration: Option<f64>,
+    /// A launch-file key set in every case's launch file before the case's own edits
+    /// (repeatable, in order), as `hexmesh sim --set`: `--set leg_ctrl.schedule.enabled=true`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<hexmesh_config::overrides::Set>,
 }
 
 /// A shipped launch text, to be edited as TOML, with the files it names
@@ -82,14 +98,93 @@ struct Case {
     edits: Vec<(&'static str, String)>,
 }
 
+/// A median over touch-downs and its 95 % bootstrap interval.
+#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
+pub struct Stat {
+    pub median: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl Stat {
+    /// Of `v` (NaN when empty): 2000 resamples with replacement, seeded, their medians' 2.5
+    /// and 97.5 % quantiles.
+    pub fn of(v: &[f64]) -> Stat {
+        use rand::{Rng, SeedableRng};
+        if v.is_empty() {
+            return Stat {
+                median: f64::NAN,
+                lo: f64::NAN,
+                hi: f64::NAN,
+            };
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed);
+        let mut medians = Vec::with_capacity(BOOTSTRAP);
+        let mut draw = vec![0.0; v.len()];
+        for _ in 0..BOOTSTRAP {
+            for d in draw.iter_mut() {
+                *d = v[rng.random_range(0..v.len())];
+            }
+            medians.push(median(&mut draw));
+        }
+        medians.sort_by(f64::total_cmp);
+        Stat {
+            median: median(&mut v.to_vec()),
+            lo: hexmesh_stats::quantile(&medians, 0.025).unwrap_or(f64::NAN),
+            hi: hexmesh_stats::quantile(&medians, 0.975).unwrap_or(f64::NAN),
+        }
+    }
+}
+
+/// Bootstrap resamples per interval.
+const BOOTSTRAP: usize = 2000;
+
+/// One touch-down's scores.
+#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
+pub struct TouchDown {
+    pub settle_support_s: f64,
+    pub settle_transition_s: f64,
+    pub overshoot_pct: f64,
+    /// NaN without a support tail.
+    pub steady_rms_n: f64,
+    /// NaN without the truth's attitude at touch-down.
+    pub pitch_err_deg: f64,
+    pub tilt_deg: f64,
+}
+
 #[derive(Debug, Default, Clone, serde::Serialize)]
 pub struct Score {
     pub case: String,
     pub method: String,
     pub touchdowns: usize,
-    pub settle_s: f64,
-    pub steady_rms_n: f64,
-    pub tilt_deg: f64,
+    pub settle_support_s: Stat,
+    pub settle_transition_s: Stat,
+    pub overshoot_pct: Stat,
+    pub steady_rms_n: Stat,
+    pub pitch_err_deg: Stat,
+    pub tilt_deg: Stat,
+    pub each: Vec<TouchDown>,
+}
+
+impl Score {
+    fn of(case: &str, method: &str, each: Vec<TouchDown>) -> Score {
+        let stat = |f: fn(&TouchDown) -> f64| {
+            let v: Vec<f64> = each.iter().map(f).filter(|x| x.is_finite()).collect();
+            Stat::of(&v)
+        };
+        Score {
+            case: case.into(),
+            method: method.into(),
+            touchdowns: each.len(),
+            settle_support_s: stat(|t| t.settle_support_s),
+            settle_transition_s: stat(|t| t.settle_transition_s),
+            overshoot_pct: stat(|t| t.overshoot_pct),
+            steady_rms_n: stat(|t| t.steady_rms_n),
+            pitch_err_deg: stat(|t| t.pitch_err_deg),
+            tilt_deg: stat(|t| t.tilt_deg),
+            each,
+        }
+    }
 }
 
 /// The median by the one quantile rule (nearest rank: the lower middle of an even count).
@@ -153,14 +248,36 @@ fn cycle_of(cmds: &[Value]) -> Result<Cycle> {
     Cycle::from_us(((ns / n) / 1000) as u32).map_err(anyhow::Error::msg)
 }
 
-/// Scores one recording of commands every `cycle`.
-pub fn score(cmds: &[Value], att: &Attitude, cycle: Cycle) -> (usize, f64, f64, f64) {
+/// The first cycle of `window` (its index, s) from which the force stays in the band for
+/// `hold` cycles; the window's length when it never does.
+fn settle(window: &[&Value], hold: u64, cycle: Cycle) -> f64 {
+    let f = |c: &Value, k: &str| c[k].as_f64().unwrap_or(0.0);
+    let inside = |c: &Value| {
+        let fr = f(c, "force_desired");
+        (fr - f(c, "force_measured")).abs() <= (0.1 * fr).max(300.0)
+    };
+    let mut run = 0u64;
+    for (k, c) in window.iter().enumerate() {
+        if inside(c) {
+            run += 1;
+            if run >= hold {
+                return cycle.time_s(k as u64 + 1 - run);
+            }
+        } else {
+            run = 0;
+        }
+    }
+    cycle.time_s(window.len() as u64)
+}
+
+/// Scores one recording of commands every `cycle`, a record per touch-down.
+pub fn score(cmds: &[Value], att: &Attitude, cycle: Cycle) -> Vec<TouchDown> {
     // the band must hold 0.1 s; the steady error is of the last 0.5 s; the tilt within 1 s
     let (hold, tail_n, tilt_n) = (cycle.cycles(0.1), cycle.cycles(0.5), cycle.cycles(1.0));
     let f = |c: &Value, k: &str| c[k].as_f64().unwrap_or(0.0);
     let ph = |c: &Value| c["phase"].as_u64().unwrap_or(99);
     let seq = |c: &Value| c["header"]["seq"].as_u64().unwrap_or(0);
-    let (mut settle, mut rms, mut tilt) = (Vec::new(), Vec::new(), Vec::new());
+    let mut out = Vec::new();
     let mut i = 1;
     while i < cmds.len() {
         // a touch-down: swing (0) followed by transition (1)
@@ -173,51 +290,56 @@ pub fn score(cmds: &[Value], att: &Attitude, cycle: Cycle) -> (usize, f64, f64, 
         while end < cmds.len() && matches!(ph(&cmds[end]), 1 | 2) {
             end += 1;
         }
-        let window = &cmds[start..end];
-        // settle: first cycle from which the force stays in the band for 0.1 s
-        let inside = |c: &Value| {
-            let fr = f(c, "force_desired");
-            (fr - f(c, "force_measured")).abs() <= (0.1 * fr).max(300.0)
-        };
-        let mut run = 0u64;
-        let mut settled = None;
-        for (k, c) in window.iter().enumerate() {
-            if inside(c) {
-                run += 1;
-                if run >= hold {
-                    settled = Some(cycle.time_s(k as u64 + 1 - run));
-                    break;
-                }
-            } else {
-                run = 0;
-            }
-        }
-        if let Some(s) = settled {
-            settle.push(s);
-        } else {
-            settle.push(cycle.time_s(window.len() as u64));
-        }
-        let support: Vec<&Value> = window.iter().filter(|c| ph(c) == 2).collect();
+        let window: Vec<&Value> = cmds[start..end].iter().collect();
+        let support: Vec<&Value> = window.iter().copied().filter(|c| ph(c) == 2).collect();
         let tail = &support[support.len().saturating_sub(tail_n as usize)..];
-        if !tail.is_empty() {
+        let steady_rms_n = if tail.is_empty() {
+            f64::NAN
+        } else {
             let sq: f64 = tail
                 .iter()
                 .map(|c| (f(c, "force_desired") - f(c, "force_measured")).powi(2))
                 .sum();
-            rms.push((sq / tail.len() as f64).sqrt());
-        }
-        let t0 = seq(&cmds[start]);
-        if let Some(a0) = att.get(&t0) {
-            let worst = att
-                .range(t0..t0 + tilt_n)
-                .map(|(_, a)| (a[0] - a0[0]).abs().max((a[1] - a0[1]).abs()))
+            (sq / tail.len() as f64).sqrt()
+        };
+        // the largest excess over the desired, per cent of the largest desired
+        let peak_desired = window
+            .iter()
+            .map(|c| f(c, "force_desired"))
+            .fold(0.0f64, f64::max);
+        let overshoot_pct = if peak_desired > 0.0 {
+            let excess = window
+                .iter()
+                .map(|c| f(c, "force_measured") - f(c, "force_desired"))
                 .fold(0.0f64, f64::max);
-            tilt.push(worst.to_degrees());
-        }
+            100.0 * excess / peak_desired
+        } else {
+            f64::NAN
+        };
+        let t0 = seq(&cmds[start]);
+        let (pitch_err_deg, tilt_deg) = match att.get(&t0) {
+            Some(a0) => {
+                let (mut p, mut t) = (0.0f64, 0.0f64);
+                for (_, a) in att.range(t0..t0 + tilt_n) {
+                    let (dr, dp) = ((a[0] - a0[0]).abs(), (a[1] - a0[1]).abs());
+                    p = p.max(dp);
+                    t = t.max(dr.max(dp));
+                }
+                (p.to_degrees(), t.to_degrees())
+            }
+            None => (f64::NAN, f64::NAN),
+        };
+        out.push(TouchDown {
+            settle_support_s: settle(&support, hold, cycle),
+            settle_transition_s: settle(&window, hold, cycle),
+            overshoot_pct,
+            steady_rms_n,
+            pitch_err_deg,
+            tilt_deg,
+        });
         i = end.max(i + 1);
     }
-    let n = settle.len();
-    (n, median(&mut settle), median(&mut rms), median(&mut tilt))
+    out
 }
 
 fn cases(which: &str) -> Result<Vec<Case>> {
@@ -237,7 +359,8 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                         terrain,
                         leg: 1,
                         only: Some("LM"),
-                        duration: 16.0,
+                        // a step every 2 s: ten or more touch-downs after the stand-up
+                        duration: 28.0,
                         edits: vec![("planner.rig_profile", profile.to_string())],
                     });
                 }
@@ -262,7 +385,9 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                         terrain,
                         leg,
                         only,
-                        duration: 34.0,
+                        // a foot lands once a 9 s stride: ten or more after the stand-up
+                        // (on sand the feet search longer: 8-10 in 130 s)
+                        duration: if tname == "sand" { 170.0 } else { 130.0 },
                         edits: Vec::new(),
                     });
                 }
@@ -650,6 +775,37 @@ fn print_table(
     }
 }
 
+/// The scores' columns: name, heading, value.
+type Metric = (&'static str, &'static str, fn(&Score) -> Stat);
+const METRICS: [Metric; 6] = [
+    ("settle_support_s", "settle s (support)", |s| {
+        s.settle_support_s
+    }),
+    ("settle_transition_s", "settle s (transition)", |s| {
+        s.settle_transition_s
+    }),
+    ("overshoot_pct", "overshoot %", |s| s.overshoot_pct),
+    ("pitch_err_deg", "pitch error deg", |s| s.pitch_err_deg),
+    ("tilt_deg", "max(roll, pitch) deg", |s| s.tilt_deg),
+    ("steady_rms_n", "steady RMS N", |s| s.steady_rms_n),
+];
+
+/// One table per metric: a row per case and method, the median and its 95 % interval.
+fn print_scores(scores: &[Score]) {
+    for (_, heading, get) in METRICS {
+        println!("\n{heading}: median [95 % bootstrap interval] over the touch-downs");
+        println!("{:<26} {:<9} {:>5}  {:>30}", "case", "method", "n", heading);
+        for s in scores {
+            let st = get(s);
+            let p = if st.median.abs() >= 100.0 { 0 } else { 3 };
+            println!(
+                "{:<26} {:<9} {:>5}  {:>12.p$} [{:.p$}, {:.p$}]",
+                s.case, s.method, s.touchdowns, st.median, st.lo, st.hi
+            );
+        }
+    }
+}
+
 /// The launch text without its `[planner.posture]` section (the grid sets height and pitch).
 pub fn run(a: ExperimentArgs) -> Result<i32> {
     if a.which == "posture" {
@@ -668,14 +824,35 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 .with_context(|| format!("reading {}", case.launch))?;
             // the rig compares the stepping leg's method, the other five stand under IC; the
             // robot runs every leg with the method
+            let mut text = text;
+            for s in &a.set {
+                text = hexmesh_config::overrides::apply(&text, s)
+                    .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
+            }
             let mut e = absolute_paths(&text, &repo)?;
+            // `ic-kdK`: IC with the target stiffness K
+            let (law, k_d) = match method.strip_prefix("ic-kd") {
+                Some(k) => (
+                    "ic",
+                    Some(
+                        k.parse::<f64>()
+                            .ok()
+                            .filter(|k| k.is_finite() && *k >= 0.0)
+                            .with_context(|| format!("method `{method}`: ic-kd and a k_d, N/m"))?,
+                    ),
+                ),
+                None => (method.as_str(), None),
+            };
+            if let Some(k) = k_d {
+                e.replace("leg_ctrl.k_d", k).map_err(anyhow::Error::msg)?;
+            }
             let all = match case.only {
                 Some(name) => {
-                    e.set(&format!("leg_ctrl.methods.{name}"), method.as_str())
+                    e.set(&format!("leg_ctrl.methods.{name}"), law)
                         .map_err(anyhow::Error::msg)?;
                     "ic"
                 }
-                None => method.as_str(),
+                None => law,
             };
             e.replace("leg_ctrl.method", all)
                 .map_err(anyhow::Error::msg)?;
@@ -704,35 +881,27 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 bail!("{} with {method} failed: {status}", case.name);
             }
             let (cmds, att) = read(&rec, case.leg)?;
-            let (n, settle, rms, tilt) = score(&cmds, &att, cycle_of(&cmds)?);
-            scores.push(Score {
-                case: case.name.clone(),
-                method: method.clone(),
-                touchdowns: n,
-                settle_s: settle,
-                steady_rms_n: rms,
-                tilt_deg: tilt,
-            });
+            let each = score(&cmds, &att, cycle_of(&cmds)?);
+            scores.push(Score::of(&case.name, method, each));
             runs.push((method.clone(), cmds, att));
             progress.tick();
         }
         let png = a.out.join(format!("{}.png", case.name.replace(' ', "-")));
         plot_case(&png, &case, &runs)?;
     }
-    println!(
-        "\n{:<26} {:<7} {:>6} {:>10} {:>12} {:>10}",
-        "case", "method", "steps", "settle s", "steady N", "tilt deg"
-    );
-    let mut csv = String::from("case,method,touchdowns,settle_s,steady_rms_n,tilt_deg\n");
+    print_scores(&scores);
+    let mut csv = String::from("case,method,touchdowns");
+    for m in METRICS {
+        csv.push_str(&format!(",{0},{0}_lo,{0}_hi", m.0));
+    }
+    csv.push('\n');
     for s in &scores {
-        println!(
-            "{:<26} {:<7} {:>6} {:>10.3} {:>12.0} {:>10.3}",
-            s.case, s.method, s.touchdowns, s.settle_s, s.steady_rms_n, s.tilt_deg
-        );
-        csv.push_str(&format!(
-            "{},{},{},{:.4},{:.1},{:.4}\n",
-            s.case, s.method, s.touchdowns, s.settle_s, s.steady_rms_n, s.tilt_deg
-        ));
+        csv.push_str(&format!("{},{},{}", s.case, s.method, s.touchdowns));
+        for (_, _, get) in METRICS {
+            let st = get(s);
+            csv.push_str(&format!(",{:.4},{:.4},{:.4}", st.median, st.lo, st.hi));
+        }
+        csv.push('\n');
     }
     std::fs::write(a.out.join(format!("{}.csv", a.which)), csv)?;
     std::fs::write(
@@ -767,11 +936,38 @@ mod tests {
         for k in 0..2001u64 {
             att.insert(k, [0.0, if k == 400 { 0.01 } else { 0.0 }]);
         }
-        let (n, settle, rms, tilt) = score(&cmds, &att, Cycle::default());
-        assert_eq!(n, 1);
-        // inside 10 % (600 N) from 5400 N on: k = 270
-        assert!((settle - 0.270).abs() < 1e-9, "{settle}");
-        assert!((rms - 100.0).abs() < 1e-9);
-        assert!((tilt - 0.01f64.to_degrees()).abs() < 1e-9);
+        let each = score(&cmds, &att, Cycle::default());
+        assert_eq!(each.len(), 1);
+        let t = each[0];
+        // inside 10 % (600 N) from 5400 N on: k = 270 from the transition; the support
+        // starts at k = 500, inside
+        assert!((t.settle_transition_s - 0.270).abs() < 1e-9, "{t:?}");
+        assert_eq!(t.settle_support_s, 0.0);
+        assert!((t.steady_rms_n - 100.0).abs() < 1e-9);
+        assert!((t.tilt_deg - 0.01f64.to_degrees()).abs() < 1e-9);
+        assert!((t.pitch_err_deg - 0.01f64.to_degrees()).abs() < 1e-9);
+        assert_eq!(t.overshoot_pct, 0.0);
+    }
+
+    /// An overshoot of 20 % is found; a median's interval holds the median and is the
+    /// sample's value for a constant sample.
+    #[test]
+    fn overshoot_and_intervals_by_hand() {
+        let mut cmds = vec![cmd(0, 0, 0.0, 0.0)];
+        for k in 0..1000u64 {
+            let f = if k == 100 { 7200.0 } else { 6000.0 };
+            cmds.push(cmd(k + 1, if k < 500 { 1 } else { 2 }, 6000.0, f));
+        }
+        let each = score(&cmds, &BTreeMap::new(), Cycle::default());
+        assert!((each[0].overshoot_pct - 20.0).abs() < 1e-9);
+        assert!(each[0].pitch_err_deg.is_nan());
+        let st = Stat::of(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]);
+        assert!(
+            st.lo <= st.median && st.median <= st.hi && st.lo < st.hi,
+            "{st:?}"
+        );
+        let flat = Stat::of(&[2.5; 12]);
+        assert_eq!((flat.lo, flat.median, flat.hi), (2.5, 2.5, 2.5));
+        assert!(Stat::of(&[]).median.is_nan());
     }
 }
