@@ -223,12 +223,16 @@ impl Schedule {
     /// One cycle with the foot's estimate (if any); returns (b_0, bound), N s/m.
     pub fn step(&mut self, estimate: Option<f64>) -> (f64, f64) {
         if let Some(k) = estimate {
+            let was = self.k_e;
             if k >= self.k_e {
                 self.k_e = k;
             } else {
                 self.k_e += (k - self.k_e) * (self.dt / self.cfg.fall_s).min(1.0);
             }
-            self.bound = self.bound_for(self.k_e);
+            // the bisection only when k_e moved (held through most of the support)
+            if self.k_e != was {
+                self.bound = self.bound_for(self.k_e);
+            }
         }
         (self.base(), self.bound)
     }
