@@ -109,6 +109,12 @@ pub struct SlipConfig {
     /// Largest yield per stance, m.
     #[schemars(range(min = 0.0, max = 0.5), extend("x-unit" = "m"))]
     pub max_m: f64,
+    /// A foot also yields past this many times the support feet's common ratio
+    /// |sum F_t| / sum F_n, so that on a slope the steepest-loaded feet hand tangential load
+    /// to the others; 0: off.
+    #[serde(default)]
+    #[schemars(range(min = 0.0, max = 10.0))]
+    pub common: f64,
 }
 
 #[derive(

@@ -24,7 +24,7 @@ pub struct FootStats {
     pub swing_loaded: u64,
     /// Foot-cycles of loaded feet in support (transition, support, stand).
     pub support_loaded: u64,
-    /// Of those, at the friction limit (`AT_LIMIT` of mu F_n, mu of the ground under the foot).
+    /// Of those, at the friction limit (`AT_LIMIT` of the ground's limit under the foot, [`Terrain::friction_limit`]).
     pub at_friction_limit: u64,
     /// Contacts (touch-down to lift-off, from the truth; a break of under `BREAK_CYCLES`
     /// does not end one) ended, and the largest horizontal travel of a foot from where it
@@ -75,7 +75,7 @@ impl FootStats {
             } else if ph != phase::HOLD {
                 self.support_loaded += 1;
                 let f_t = (f - probe.normal * f_n).norm();
-                if f_t >= AT_LIMIT * terrain.friction(probe.material) * f_n {
+                if f_t >= AT_LIMIT * terrain.friction_limit(probe.material, f_n) {
                     self.at_friction_limit += 1;
                 }
             }

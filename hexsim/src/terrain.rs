@@ -129,13 +129,18 @@ pub struct Soil {
     /// Viscous damping while the plate is pressed, N s/m (numerical, not in Bekker's law).
     #[schemars(range(min = 0, max = 1e8), extend("x-unit" = "N s/m"))]
     pub damping: f64,
+    /// tan phi, phi the soil's angle of internal shearing resistance (Wong's table).
     #[schemars(range(min = 0, max = 2))]
     pub friction: f64,
+    /// Cohesion c, kPa (Wong's table): the plate's shear limit is c A + tan phi F_n.
+    #[schemars(range(min = 0, max = 1e3), extend("x-unit" = "kPa"))]
+    pub cohesion: f64,
 }
 
 impl Default for Soil {
-    /// Wong's clayey soil (38 % moisture): n 0.5, k_c 13.19, k_phi 692.15; unloading modulus
-    /// chosen by the project (about ten times the loading secant at 10 kN).
+    /// Wong's clayey soil (38 % moisture): n 0.5, k_c 13.19, k_phi 692.15, c 4.14 kPa,
+    /// phi 13 deg (J. Y. Wong, Theory of Ground Vehicles, table of terrain values); unloading modulus chosen
+    /// by the project (about ten times the loading secant at 10 kN).
     fn default() -> Self {
         Soil {
             n: 0.5,
@@ -145,10 +150,14 @@ impl Default for Soil {
             k_0: 1.0e4,
             a_u: 1.0e6,
             damping: 1.5e4,
-            friction: 0.5,
+            friction: CLAY_TAN_PHI,
+            cohesion: 4.14,
         }
     }
 }
+
+/// tan 13 deg, the clayey soil's (38 % moisture) angle of shearing resistance (Wong's table).
+pub const CLAY_TAN_PHI: f64 = 0.230_868_191_125_563_1;
 
 impl Soil {
     pub fn area(&self) -> f64 {
@@ -555,6 +564,22 @@ impl Terrain {
             MaterialKind::Soil => self.materials.soil.friction,
         }
     }
+
+    /// Largest tangential force under normal force `f_n`, N: Coulomb's mu F_n on hard ground
+    /// and foam; on soil the plate's Mohr-Coulomb limit c A + tan phi F_n (Wong, Theory of
+    /// Ground Vehicles, ch. 2, shear strength), while the plate presses.
+    pub fn friction_limit(&self, m: MaterialKind, f_n: f64) -> f64 {
+        if f_n <= 0.0 {
+            return 0.0;
+        }
+        let s = &self.materials.soil;
+        let cohesion = if m == MaterialKind::Soil {
+            s.cohesion * 1e3 * s.area()
+        } else {
+            0.0
+        };
+        cohesion + self.friction(m) * f_n
+    }
 }
 
 /// What joins two materials' values (each one's range is declared on its field).
@@ -680,7 +705,7 @@ impl Contact {
         let d_t = d - n * n.dot(&d);
         let v_t = v - n * n.dot(v);
         let mut ft = -m.stick.stiffness * d_t - m.stick.damping * v_t;
-        let limit = t.friction(probe.material) * fn_;
+        let limit = t.friction_limit(probe.material, fn_);
         let norm = ft.norm();
         if norm > limit {
             // slip: Coulomb limit, the anchor follows the point
@@ -792,7 +817,40 @@ height = 0.2
             }
             close(s.bekker_sinkage(5804.25), 0.069_808, 1e-6);
             close(s.friction, 28f64.to_radians().tan(), 0.002);
+            close(s.cohesion, 1.04, 1e-12);
         }
+    }
+
+    /// The clayey soil's plate holds c A + tan phi F_n (Wong's row: c 4.14 kPa, phi 13 deg):
+    /// c A = 4140 x 0.0706858 = 292.64 N; at 6 kN 292.64 + 6000 tan 13 deg = 1677.85 N, an
+    /// effective 0.2796; at 10 kN 2601.3 N (0.2601); unloaded, nothing. Hard ground and foam
+    /// stay Coulomb's mu F_n.
+    #[test]
+    fn clay_plate_shear_limit_by_hand() {
+        for file in [
+            "hillside-soil-10.toml",
+            "hillside-soil-14.toml",
+            "soil-patch.toml",
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../terrain")
+                .join(file);
+            let t = Terrain::load(&path).unwrap();
+            close(t.materials.soil.friction, 13f64.to_radians().tan(), 5e-4);
+            close(t.friction_limit(MaterialKind::Soil, 6000.0), 1677.85, 3.0);
+            close(t.friction_limit(MaterialKind::Soil, 10_000.0), 2601.3, 5.0);
+            assert_eq!(t.friction_limit(MaterialKind::Soil, 0.0), 0.0);
+            let mu = t.materials.hard.friction;
+            close(
+                t.friction_limit(MaterialKind::Hard, 6000.0),
+                mu * 6000.0,
+                1e-9,
+            );
+        }
+        let d = Soil::default();
+        close(d.friction, CLAY_TAN_PHI, 1e-15);
+        close(CLAY_TAN_PHI, 13f64.to_radians().tan(), 1e-15);
+        close(d.cohesion, 4.14, 1e-15);
     }
 
     #[test]

@@ -252,7 +252,13 @@ impl LegController {
             self.stats.force_err_sq_sum += e * e;
             self.stats.max_abs_force_err = self.stats.max_abs_force_err.max(e.abs());
         }
-        self.yield_at_the_cone(sp.phase, &me.foot_force_xyz, sp.foot_vel[2] * self.dt);
+        let common = common_ratio(inp.state);
+        self.yield_at_the_cone(
+            sp.phase,
+            &me.foot_force_xyz,
+            sp.foot_vel[2] * self.dt,
+            common,
+        );
         let [yx, yy] = self.yield_xy;
         let foot = Vector3::from(sp.foot_pos) + Vector3::new(yx, yy, -c);
         let q = match self.leg.ik(&foot) {
@@ -346,7 +352,7 @@ impl LegController {
     /// back), bounded per stance. In swing the yield is kept while the foot still touches,
     /// then fades like the correction, by at most half the plan's `rise` (m this cycle): a
     /// foot just off a slope is not swept back along it.
-    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64) {
+    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64, common: f64) {
         let Some(sl) = &self.slip else {
             return;
         };
@@ -363,7 +369,8 @@ impl LegController {
         // a foot under SWING_FREE_N carries nothing to yield for: its reading is the
         // sensor's noise, which would walk the target along the ground
         let f_t = f[0].hypot(f[1]);
-        let excess = f_t - sl.margin * sl.mu_min * f[2].max(0.0);
+        let ratio = (sl.margin * sl.mu_min).max(sl.common * common);
+        let excess = f_t - ratio * f[2].max(0.0);
         if f[2] < SWING_FREE_N || excess <= 0.0 || !excess.is_finite() {
             return;
         }
@@ -388,6 +395,27 @@ impl LegController {
 
 /// A foot carrying less than this does not hold the plane the others' heights give, N.
 pub const PLANE_FOOT_N: f64 = 1000.0;
+
+/// The support feet's common friction ratio |sum F_t| / sum F_n (torso frame) over the feet
+/// carrying [`PLANE_FOOT_N`] or more: the share of the load that the slope asks of every
+/// foot alike (the feet's squeeze on one another cancels); 0 with fewer than two.
+pub fn common_ratio(state: &RobotState) -> f64 {
+    let (mut t, mut n, mut k) = ([0.0; 2], 0.0, 0);
+    for s in &state.legs {
+        let f = s.foot_force_xyz;
+        if f[2] >= PLANE_FOOT_N && f.iter().all(|v| v.is_finite()) {
+            t[0] += f[0];
+            t[1] += f[1];
+            n += f[2];
+            k += 1;
+        }
+    }
+    if k < 2 {
+        0.0
+    } else {
+        t[0].hypot(t[1]) / n
+    }
+}
 
 /// Foot `me`'s height (torso frame) above the plane through the other feet that carry at
 /// least [`PLANE_FOOT_N`], with the others' own compression taken out at stiffness `k_others`,
@@ -598,6 +626,7 @@ mod tests {
                 margin: 0.8,
                 damping: 1e5,
                 max_m: 0.01,
+                common: 0.0,
             }),
             method: ForceMethod::Position,
             ..cfg()
@@ -647,6 +676,77 @@ mod tests {
         assert!((y(&ctrl) + 0.005).abs() < 1e-6, "{}", y(&ctrl));
         run(&mut ctrl, &sp, [0.0; 3], 1000);
         assert!(y(&ctrl).abs() < 1e-6, "{}", y(&ctrl));
+    }
+
+    /// On a slope every support foot carries the slope's share of its load: with `common` on,
+    /// a foot at the feet's common ratio |sum F_t| / sum F_n holds although it is past the
+    /// cone's margin, and one past it yields by its excess over that ratio only; the feet's
+    /// squeeze on one another (opposite forces) does not raise the ratio.
+    #[test]
+    fn a_foot_past_the_slope_s_common_ratio_yields() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let slip = |common| LegCtrlConfig {
+            slip: Some(hexmesh_config::SlipConfig {
+                mu_min: 0.5,
+                margin: 0.2,
+                damping: 1e5,
+                max_m: 0.05,
+                common,
+            }),
+            method: ForceMethod::Position,
+            ..cfg()
+        };
+        let (_, mut state, sp) = setup();
+        let run = |common: f64, state: &RobotState| {
+            let mut ctrl = LegController::new(&slip(common), Cycle::default(), &robot.legs, 2, 1);
+            for n in 0..100 {
+                let mut s = *state;
+                s.header.seq = n;
+                ctrl.step(&LegInputs {
+                    state: &s,
+                    setpoint: Some(&sp),
+                    stale: false,
+                });
+            }
+            ctrl.leg.fk(&ctrl.last_q.unwrap()).x - sp.foot_pos[0]
+        };
+        // six feet at 5 kN, each pushed 1 kN along +x: the common ratio is 0.2
+        for l in 0..LEGS {
+            state.legs[l].foot_force_xyz = [1000.0, 0.0, 5000.0];
+            state.legs[l].foot_force = 5000.0;
+        }
+        assert!((common_ratio(&state) - 0.2).abs() < 1e-12);
+        // past 0.2 x 0.5 = 0.1 of F_n without it: 500 N over, 5 mm/s, 0.5 mm in 0.1 s
+        assert!(
+            (run(0.0, &state) - 5e-4).abs() < 1e-6,
+            "{}",
+            run(0.0, &state)
+        );
+        // at the common ratio: held
+        assert!(run(1.0, &state).abs() < 1e-12);
+        // 1.6 kN: ratio (5 + 1.6) / 30 = 0.22, 500 N over it, 0.5 mm in 0.1 s
+        state.legs[2].foot_force_xyz[0] = 1600.0;
+        assert!((common_ratio(&state) - 0.22).abs() < 1e-12);
+        assert!(
+            (run(1.0, &state) - 5e-4).abs() < 1e-6,
+            "{}",
+            run(1.0, &state)
+        );
+        // a squeeze: the others pull the other way, the sum is small, the cone's margin rules
+        for l in [0, 1, 3, 4, 5] {
+            state.legs[l].foot_force_xyz[0] = -320.0;
+        }
+        assert!(common_ratio(&state) < 1e-12);
+        assert!((run(1.0, &state) - run(0.0, &state)).abs() < 1e-12);
+        // unloaded or non-finite feet do not count
+        state.legs[0].foot_force_xyz = [f64::NAN, 0.0, 5000.0];
+        state.legs[1].foot_force_xyz = [9000.0, 0.0, 500.0];
+        // (1600 - 3 x 320) / 20 000
+        assert!(
+            (common_ratio(&state) - 0.032).abs() < 1e-12,
+            "{}",
+            common_ratio(&state)
+        );
     }
 
     fn cycloid(u: f64) -> (f64, f64) {
