@@ -63,11 +63,12 @@ impl Cylinder {
         self.p_a * c.area_a - self.p_b * c.area_b
     }
 
-    /// The load pressure this valve's load-sensing port passes to the shuttle network, Pa: the
-    /// piston force over the area of the chamber that works against it (paper 2.2.3: "the
-    /// force on the side with the higher force"), when the spool is open beyond `deadband`
-    /// towards that chamber; 0 (the port drained to tank) when the valve is closed or meters
-    /// an overrunning load. The level both chambers float at does not enter it.
+    /// The load pressure this valve reports to the pump's electronic load sensing, Pa: the
+    /// piston force (both chambers' pressures) over the area of the chamber that works against
+    /// it (paper 2.2.3: "the force on the side with the higher force"), when the spool is open
+    /// beyond `deadband` towards that chamber; 0 when the valve is closed or meters an
+    /// overrunning load. The level both chambers float at does not enter it, as it would the
+    /// working port's own pressure that a hydraulic shuttle network passes on.
     pub fn load_pressure(&self, c: &CylinderModel, deadband: f64) -> f64 {
         let f = self.force(c);
         let (p_load, towards) = if f >= 0.0 {
@@ -293,8 +294,8 @@ mod tests {
         );
     }
 
-    /// The shuttle network's input: a closed valve, or one inside the deadband, passes nothing;
-    /// an open one passes its force over the working chamber's area whatever level both
+    /// The load signal: a closed valve, or one inside the deadband, reports nothing;
+    /// an open one reports its force over the working chamber's area whatever level both
     /// chambers float at; one metering an overrunning load passes nothing.
     #[test]
     fn load_sensing_takes_the_working_chamber_of_open_valves_only() {

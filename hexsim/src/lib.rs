@@ -496,7 +496,7 @@ impl Plant {
             let in_air = f_ground == Vector3::zeros();
             for k in 0..3 {
                 let (p_load, supply) = self.joint(l, k, &joint_trig, tau_ext[k], in_air, p_s, dt);
-                // the shuttle network passes on the highest load pressure of the open valves
+                // the pump follows the highest load pressure of the open valves
                 if p_load > max_load {
                     max_load = p_load;
                     max_joint = Some(k);

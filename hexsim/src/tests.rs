@@ -445,7 +445,50 @@ fn the_thigh_s_oil_column_under_the_torso() {
     assert!(ratio > 1.0 && w_h > 0.0);
 }
 
-/// Load sensing (issue 19): the shuttle network passes on only the valves open beyond the
+/// The same quarter of the robot on LM's foot with every oil column and the leg's structure:
+/// each joint's column is a torsional spring k_h r^2 (r its lever arm), so the joints give the
+/// foot the compliance J diag(1 / k_h r^2) J^T, in series with the structure's C
+/// (`foot_compliance`); the heave mode is sqrt(k_z / m), k_z along z with the foot free across
+/// (1 / C_zz) or held across by the friction's stick (K_zz). The thigh alone is the test above.
+#[test]
+fn the_heave_mode_with_the_knee_and_the_legs() {
+    let r = robot();
+    let leg = 1;
+    let s = r.stance[leg];
+    let q = r.legs[leg].ik(&Vector3::new(s[0], s[1], -0.4)).unwrap();
+    let (_, jac) = r.legs[leg].fk_jacobian(&q);
+    let m = r.mass / 4.0;
+    let beta = r.hydraulics.bulk_modulus;
+    let torsion: [f64; 3] = core::array::from_fn(|j| {
+        let c = r.cylinders[j];
+        let (len, lever) = c.length(q[j]);
+        let (v_a, v_b) = c.volumes(len - c.length_min);
+        beta * (c.area_a.powi(2) / v_a + c.area_b.powi(2) / v_b) * lever * lever
+    });
+    let joints = |which: &[usize]| {
+        let mut d = Matrix3::zeros();
+        for &j in which {
+            d[(j, j)] = 1.0 / torsion[j];
+        }
+        jac * d * jac.transpose()
+    };
+    let w = |k: f64| (k / m).sqrt();
+    let thigh = w(1.0 / joints(&[1])[(2, 2)]);
+    let oil = joints(&[0, 1, 2]);
+    let all = oil + r.structure.foot_compliance(&r.legs[leg], &q);
+    let free = w(1.0 / all[(2, 2)]);
+    let held = w(all.try_inverse().unwrap()[(2, 2)]);
+    let oil_free = w(1.0 / oil[(2, 2)]);
+    eprintln!(
+        "LM heave under {m:.0} kg: thigh's column {thigh:.1} rad/s, every column {oil_free:.1}, \
+         with the structure {free:.1} (foot free across) to {held:.1} rad/s (held across)"
+    );
+    // more springs in series can only soften it; held across it is stiffer than free
+    assert!(oil_free <= thigh + 1e-9 && free < oil_free && held >= free);
+    assert!(free > 10.0 && held < thigh * 1.5, "{free} {held} {thigh}");
+}
+
+/// Load sensing (issue 19): the load signal takes only the valves open beyond the
 /// deadband. Standing with every valve closed the pump sits at standby although the thighs
 /// carry the torso; opening one hip valve towards its working chamber makes that hip's load,
 /// lower than the closed thighs', the one the pump follows.
@@ -550,12 +593,20 @@ fn the_feet_deflect_the_legs_by_their_compliance() {
             "{l}: {offset} vs {want}"
         );
         assert!(want.z > 5e-4 && want.z < 1e-2, "{l}: {want}");
+        // three stiffnesses along z: the secant F_z / d_z under the foot's whole force (its
+        // inward part bends the leg up too), 1 / C_zz (the foot free across), K_zz (held
+        // across, as the friction's stick spring holds it; K = C^-1)
+        let c = s.foot_compliance(&leg, &p.q[l]);
         let k = s.foot_stiffness(&leg, &p.q[l]);
         println!(
-            "{}: carries {:.0} N, deflects {:.2} mm up, k_zz {:.3e} N/m",
+            "{}: carries {:.0} N ({:.0} N across), deflects {:.2} mm up: secant {:.3e}, \
+             1/C_zz {:.3e}, K_zz {:.3e} N/m",
             hexmesh_robot::LEG_NAMES[l],
             carried.z,
+            carried.xy().norm(),
             offset.z * 1e3,
+            carried.z / offset.z,
+            1.0 / c[(2, 2)],
             k[(2, 2)]
         );
     }

@@ -24,7 +24,7 @@ pub struct HydraulicsModel {
     #[schemars(range(max = 1), extend("exclusiveMinimum" = 0, "x-unit" = "m^3/s"))]
     pub pump_max_flow: f64,
     /// Spool opening (fraction of full travel) beyond which a valve's load-sensing port
-    /// passes its load pressure to the shuttle network; drained to tank below it.
+    /// reports its load pressure to the pump's load sensing; ignored below it.
     #[schemars(range(min = 0, max = 0.5))]
     pub load_sensing_deadband: f64,
     #[schemars(range(min = 0, max = 1e7), extend("x-unit" = "Pa"))]
