@@ -241,6 +241,7 @@ fn every_shipped_terrain_is_covered() {
             "flat-hard.toml",
             "flat-sand.toml",
             "foam-patch.toml",
+            "foam-strip.toml",
             "hillside-sand-10.toml",
             "hillside-soil-10.toml",
             "hillside-soil-14.toml",

@@ -632,6 +632,28 @@ mod tests {
         }
     }
 
+    /// The rig's footholds: a NaN, one past a metre, or more than sixteen are refused at
+    /// `planner.rig_footholds`; twelve in range load.
+    #[test]
+    fn rig_footholds_are_checked() {
+        let with = |list: &str| {
+            let text = SHIPPED.replacen(
+                "lift_height = 0.3",
+                &format!("lift_height = 0.3\nrig_footholds = {list}"),
+                1,
+            );
+            assert_ne!(text, SHIPPED);
+            Launch::load(&write(&text))
+        };
+        let twelve = format!("[{}]", ["[0.3, -0.3]"; 12].join(", "));
+        assert_eq!(with(&twelve).unwrap().file.planner.rig_footholds.len(), 12);
+        let seventeen = format!("[{}]", ["[0.0, 0.0]"; 17].join(", "));
+        for bad in ["[[nan, 0.0]]", "[[0.0, 1.5]]", seventeen.as_str()] {
+            let e = with(bad).unwrap_err().to_string();
+            assert!(e.contains("`planner.rig_footholds`"), "{bad}: {e}");
+        }
+    }
+
     /// The shipped file with every optional section, so that every declared key is there.
     fn every_section() -> String {
         let text = format!(

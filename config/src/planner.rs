@@ -75,6 +75,11 @@ pub struct PlannerConfig {
     #[serde(default = "default_rig_accel")]
     #[schemars(range(min = 0.0, max = 100000000.0), extend("x-unit" = "N/s^2"))]
     pub rig_accel: f64,
+    /// The rig leg's footholds, m from its stance point (torso x, y), one per step in turn, so
+    /// that it lands on fresh ground (soil and sand remember their ruts); empty: in place.
+    #[serde(default)]
+    #[schemars(length(max = 16), extend("x-unit" = "m"))]
+    pub rig_footholds: Vec<[f64; 2]>,
     /// Torso pitch relative to the horizontal, nose up positive, deg, taken on during the settle
     /// phase against the estimated slope (paper Table 3: 0 = level, the slope = parallel to the
     /// ground). Unset: the torso stays parallel to the ground.
@@ -259,6 +264,9 @@ pub enum GaitKind {
     SingleLeg,
 }
 
+/// Most footholds `planner.rig_footholds` takes.
+pub const MAX_RIG_FOOTHOLDS: usize = 16;
+
 fn default_rig_leg() -> String {
     "LM".into()
 }
@@ -291,6 +299,13 @@ impl PlannerConfig {
             return Err(c.key(
                 "planner.rig_leg",
                 format!("not a leg: one of {LEG_NAMES:?}"),
+            ));
+        }
+        let near = |h: &[f64; 2]| h.iter().all(|v| v.abs() <= 1.0);
+        if self.rig_footholds.len() > MAX_RIG_FOOTHOLDS || !self.rig_footholds.iter().all(near) {
+            return Err(c.key(
+                "planner.rig_footholds",
+                format!("at most {MAX_RIG_FOOTHOLDS} footholds, each [x, y] within 1 m"),
             ));
         }
         if !(self.transition_time_s >= 0.0 && self.transition_time_s < self.step_time_s) {

@@ -27,7 +27,8 @@
 
 use anyhow::{bail, Context, Result};
 use hexmesh_config::overrides::LaunchEdit;
-use ipc_types::{names, Cycle};
+use hexsim::terrain::{MaterialKind, Terrain};
+use ipc_types::{names, Cycle, LEGS};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -163,6 +164,8 @@ pub struct Score {
     pub steady_rms_n: Stat,
     pub pitch_err_deg: Stat,
     pub tilt_deg: Stat,
+    /// What the studied foot landed on.
+    pub ground: Ground,
     pub each: Vec<TouchDown>,
 }
 
@@ -182,6 +185,7 @@ impl Score {
             steady_rms_n: stat(|t| t.steady_rms_n),
             pitch_err_deg: stat(|t| t.pitch_err_deg),
             tilt_deg: stat(|t| t.tilt_deg),
+            ground: Ground::default(),
             each,
         }
     }
@@ -196,12 +200,87 @@ fn median(v: &mut [f64]) -> f64 {
 /// Torso roll and pitch from the ground truth, by cycle.
 type Attitude = BTreeMap<u64, [f64; 2]>;
 
-/// Reads the studied leg's commands and the truth's attitude by cycle.
-fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude)> {
+/// Every foot's true position (x, y) and the contact mask, by cycle.
+type Feet = BTreeMap<u64, ([[f64; 2]; LEGS], u32)>;
+
+/// What the studied foot lands on, over a run's touch-downs: the material under it where it
+/// first touches, and whether that spot is fresh (no foot left a rut in the soil there before:
+/// the plant reloads from a rut whose centre lies within a foot radius).
+#[derive(Debug, Default, Clone, PartialEq, serde::Serialize)]
+pub struct Ground {
+    pub hard: usize,
+    pub foam: usize,
+    pub soil: usize,
+    pub fresh: usize,
+}
+
+impl Ground {
+    fn label(&self) -> String {
+        let n = self.hard + self.foam + self.soil;
+        format!(
+            "hard {}, foam {}, soil {}; fresh {} of {n}",
+            self.hard, self.foam, self.soil, self.fresh
+        )
+    }
+}
+
+/// The ground under `leg` at each touch-down of `cmds` (swing to transition), from `feet`.
+pub fn grounds(cmds: &[Value], feet: &Feet, leg: usize, terrain: &Terrain) -> Ground {
+    let ph = |c: &Value| c["phase"].as_u64().unwrap_or(99);
+    let seq = |c: &Value| c["header"]["seq"].as_u64().unwrap_or(0);
+    let radius = terrain.materials.soil.foot_radius;
+    let mut g = Ground::default();
+    // ruts: where a foot left the soil, in order
+    let mut ruts: Vec<(u64, [f64; 2])> = Vec::new();
+    let mut last: Option<u32> = None;
+    for (&s, (xy, mask)) in feet {
+        if let Some(m) = last {
+            for (l, p) in xy.iter().enumerate() {
+                let left = m & (1 << l) != 0 && mask & (1 << l) == 0;
+                if left && terrain.material_at(p[0], p[1]) == MaterialKind::Soil {
+                    ruts.push((s, *p));
+                }
+            }
+        }
+        last = Some(*mask);
+    }
+    for i in 1..cmds.len() {
+        if !(ph(&cmds[i - 1]) == 0 && ph(&cmds[i]) == 1) {
+            continue;
+        }
+        let t0 = seq(&cmds[i]);
+        // where the foot first touches from the touch-down on (within 1 s), else where it is
+        let Some((&t, (xy, _))) = feet
+            .range(t0..t0 + 1000)
+            .find(|(_, (_, m))| m & (1 << leg) != 0)
+            .or_else(|| feet.range(t0..).next())
+        else {
+            continue;
+        };
+        let p = xy[leg];
+        match terrain.material_at(p[0], p[1]) {
+            MaterialKind::Hard => g.hard += 1,
+            MaterialKind::Foam => g.foam += 1,
+            MaterialKind::Soil => g.soil += 1,
+        }
+        let rutted = ruts
+            .iter()
+            .take_while(|(s, _)| *s < t)
+            .any(|(_, r)| (r[0] - p[0]).hypot(r[1] - p[1]) <= radius);
+        if !rutted {
+            g.fresh += 1;
+        }
+    }
+    g
+}
+
+/// Reads the studied leg's commands, the truth's attitude and every foot by cycle.
+fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude, Feet)> {
     let data = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     let topic = format!("/{}", names::LEG_COMMAND[leg]);
     let mut cmds = Vec::new();
     let mut att = BTreeMap::new();
+    let mut feet = BTreeMap::new();
     let mut decoder = recorder::decode::Decoder::default();
     for m in mcap::MessageStream::new(&data)? {
         let m = m?;
@@ -218,10 +297,14 @@ fn read(file: &Path, leg: usize) -> Result<(Vec<Value>, Attitude)> {
                     rpy[1].as_f64().unwrap_or(0.0),
                 ],
             );
+            let at = |l: usize, k: &str| v["foot_pos"][l][k].as_f64().unwrap_or(f64::NAN);
+            let xy = core::array::from_fn(|l| [at(l, "x"), at(l, "y")]);
+            let mask = v["contact_mask"].as_u64().unwrap_or(0) as u32;
+            feet.insert(seq, (xy, mask));
         }
     }
     cmds.sort_by_key(|c| c["header"]["seq"].as_u64().unwrap_or(0));
-    Ok((cmds, att))
+    Ok((cmds, att, feet))
 }
 
 /// The control cycle a recording ran at: robot time over cycles between its first and last
@@ -369,12 +452,12 @@ fn cases(which: &str) -> Result<Vec<Case>> {
         "robot" => {
             // the paper's hard and soft ground, leg RR, with every leg and with RR alone (the
             // others under IC); asphalt and sand with every leg; foam with every leg, leg LM
-            // (the patch lies under LM's first footholds)
+            // (the strip lies along LM's whole track)
             for (tname, terrain, leg, alone) in [
                 ("hard", "terrain/flat-hard.toml", 5, true),
                 ("soft", "terrain/hillside-soil-10.toml", 5, true),
                 ("asphalt", "terrain/asphalt-14.toml", 5, false),
-                ("foam", "terrain/foam-patch.toml", 1, false),
+                ("foam", "terrain/foam-strip.toml", 1, false),
                 ("sand", "terrain/flat-sand.toml", 5, false),
             ] {
                 let rr = [("all legs", None), ("RR only", Some("RR"))];
@@ -792,6 +875,10 @@ const METRICS: [Metric; 6] = [
 
 /// One table per metric: a row per case and method, the median and its 95 % interval.
 fn print_scores(scores: &[Score]) {
+    println!("\nground under the studied foot at its touch-downs");
+    for s in scores {
+        println!("{:<26} {:<9} {}", s.case, s.method, s.ground.label());
+    }
     for (_, heading, get) in METRICS {
         println!("\n{heading}: median [95 % bootstrap interval] over the touch-downs");
         println!("{:<26} {:<9} {:>5}  {:>30}", "case", "method", "n", heading);
@@ -819,6 +906,8 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     let progress = crate::progress::Progress::new("experiment", cases.len() * a.methods.len());
     for case in cases {
         let mut runs: Vec<(String, Vec<Value>, Attitude)> = Vec::new();
+        let terrain = Terrain::load(&repo.join(case.terrain))
+            .with_context(|| format!("terrain {}", case.terrain))?;
         for method in &a.methods {
             let text = std::fs::read_to_string(repo.join(case.launch))
                 .with_context(|| format!("reading {}", case.launch))?;
@@ -880,9 +969,11 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
             if !status.success() {
                 bail!("{} with {method} failed: {status}", case.name);
             }
-            let (cmds, att) = read(&rec, case.leg)?;
+            let (cmds, att, feet) = read(&rec, case.leg)?;
             let each = score(&cmds, &att, cycle_of(&cmds)?);
-            scores.push(Score::of(&case.name, method, each));
+            let mut s = Score::of(&case.name, method, each);
+            s.ground = grounds(&cmds, &feet, case.leg, &terrain);
+            scores.push(s);
             runs.push((method.clone(), cmds, att));
             progress.tick();
         }
@@ -921,6 +1012,53 @@ mod tests {
 
     fn cmd(seq: u64, phase: u64, fr: f64, f: f64) -> Value {
         serde_json::json!({"header": {"seq": seq}, "phase": phase, "force_desired": fr, "force_measured": f})
+    }
+
+    /// The studied foot (leg 1) lands three times: on fresh soil, on asphalt, then back in
+    /// the soil 0.1 m from where leg 4 left it (inside the 0.15 m radius: a rut); a foot
+    /// still in the air at its touch-down is placed where it first touches.
+    #[test]
+    fn grounds_by_hand() {
+        let terrain = Terrain::from_str(
+            "t.toml",
+            "name = \"t\"\n[ground]\nmaterial = \"hard\"\n\
+             [[patch]]\nmaterial = \"soil\"\nx = [0.0, 2.0]\ny = [0.0, 2.0]\n",
+        )
+        .unwrap();
+        let mut cmds = Vec::new();
+        let mut feet = Feet::new();
+        let mut put = |s: u64, phase: u64, p1: [f64; 2], mask: u32| {
+            cmds.push(cmd(s, phase, 0.0, 0.0));
+            let mut xy = [[5.0, 5.0]; LEGS];
+            xy[1] = p1;
+            xy[4] = [1.0, 1.0];
+            feet.insert(s, (xy, mask));
+        };
+        let (one, four) = (1 << 1, 1 << 4);
+        // leg 4 stands in the soil at (1, 1), then lifts: a rut
+        put(0, 0, [0.5, 0.5], four);
+        put(1, 0, [0.5, 0.5], 0);
+        // 1: lands on fresh soil at (0.5, 0.5), touching a cycle after the touch-down
+        put(2, 1, [0.5, 0.5], 0);
+        put(3, 2, [0.5, 0.5], one);
+        put(4, 0, [3.0, 0.5], 0);
+        // 2: on asphalt
+        put(5, 1, [3.0, 0.5], one);
+        put(6, 0, [1.1, 1.0], 0);
+        // 3: in leg 4's rut
+        put(7, 1, [1.1, 1.0], one);
+        let g = grounds(&cmds, &feet, 1, &terrain);
+        // leg 1 left the soil at (0.5, 0.5) too (cycle 4), a rut for later, not for itself
+        assert_eq!(
+            g,
+            Ground {
+                hard: 1,
+                foam: 0,
+                soil: 2,
+                fresh: 2
+            }
+        );
+        assert_eq!(g.label(), "hard 1, foam 0, soil 2; fresh 2 of 3");
     }
 
     #[test]

@@ -31,6 +31,7 @@ pub(crate) fn cfg() -> PlannerConfig {
         rig_profile: RigProfile::Distribution,
         rig_ramp: 4000.0,
         rig_accel: 8000.0,
+        rig_footholds: Vec::new(),
         torso_pitch_deg: None,
         torso_roll_deg: None,
         avoid: None,
