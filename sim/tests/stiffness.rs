@@ -1,8 +1,8 @@
 //! The contact stiffness each leg worker estimates online (issue 33 item 1), against the
 //! plant's, in one process: the single-leg rig (`launch-single-leg.toml`, leg LM stepping every
-//! 2 s) on hard ground and the foam patch, asserted; the walk (`launch.toml`) on the clay
-//! hillside and on sand, every leg landing on fresh ground (the rig's foot lands in its own
-//! rut), measured.
+//! 2 s) in place on hard ground and the foam patch, and on its footholds on fresh clay,
+//! asserted; the walk (`launch.toml`) on the clay hillside and on sand, every foot on soft
+//! ground, and the rig's footholds on hard ground and sand, measured.
 //!
 //! Each touch-down is scored over its loading cycles past 2 kN (the transition, force rising:
 //! on the clay the foot overshoots and then unloads along Wong's steeper line, a different
@@ -27,20 +27,23 @@ struct Scored {
     cycles: usize,
 }
 
-/// Every touch-down after the first of every leg.
-fn run(launch: &str, terrain: &str, seconds: f64) -> Vec<Scored> {
+/// Every touch-down after the first of every leg; `more` launch edits after the schedule's.
+fn run(launch: &str, terrain: &str, seconds: f64, more: &[(&str, &str)]) -> Vec<Scored> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     // the schedule on, with the paper's b_d0 and a zeta its servo model admits
-    let sets = [
+    let sets: Vec<Set> = [
         ("leg_ctrl.zeta", "0.002"),
         ("leg_ctrl.b_d", "2000.0"),
         ("leg_ctrl.method", "af"),
         ("leg_ctrl.schedule.enabled", "true"),
     ]
+    .iter()
+    .chain(more)
     .map(|(key, value)| Set {
-        key: key.into(),
-        value: value.into(),
-    });
+        key: (*key).into(),
+        value: (*value).into(),
+    })
+    .collect();
     let launch = Launch::load_with(&root.join(launch), &sets).unwrap();
     let robot = RobotModel::load(&root.join(&launch.file.mesh.robot)).unwrap();
     let opt = SimOptions {
@@ -140,9 +143,11 @@ fn slope(xy: &[(f64, f64)]) -> f64 {
     sxy / sxx
 }
 
-fn check(cases: &[(&str, &str, f64)], assert: bool) {
-    for (launch, terrain, seconds) in cases {
-        let got = run(launch, terrain, *seconds);
+type Case<'a> = (&'a str, &'a str, f64, &'a [(&'a str, &'a str)]);
+
+fn check(cases: &[Case], assert: bool) {
+    for (launch, terrain, seconds, more) in cases {
+        let got = run(launch, terrain, *seconds, more);
         for g in &got {
             eprintln!(
                 "{terrain}: estimate / plant median {:.2} over {} loading cycles, {:.0} % of them \
@@ -169,15 +174,35 @@ fn check(cases: &[(&str, &str, f64)], assert: bool) {
     }
 }
 
-/// Hard ground and foam under the rig's stepping leg, the others on asphalt.
+/// The rig stepping in place (its stance point, as the paper's rig).
+const IN_PLACE: &[(&str, &str)] = &[("planner.rig_footholds", "[]")];
+
+/// Hard ground and foam under the rig's stepping leg in place, and fresh clay under it on its
+/// footholds (every step on ground no foot has pressed), the others on asphalt.
 #[test]
 fn the_estimated_contact_stiffness_matches_the_plant_s_under_the_rig() {
     check(
         &[
-            ("launch-single-leg.toml", "flat-hard.toml", 24.0),
-            ("launch-single-leg.toml", "foam-patch.toml", 24.0),
+            ("launch-single-leg.toml", "flat-hard.toml", 24.0, IN_PLACE),
+            ("launch-single-leg.toml", "foam-patch.toml", 24.0, IN_PLACE),
+            ("launch-single-leg.toml", "soil-patch.toml", 24.0, &[]),
         ],
         true,
+    );
+}
+
+/// The rig on its shipped footholds (up to 0.5 m off the stance point, fresh ground at every
+/// step) on hard ground and on sand (every foot on it): measured, not asserted
+/// (docs/results/2026-12-25-fresh-ground.md).
+#[test]
+#[ignore = "a measurement: cargo test --release -p hexmesh-sim --test stiffness -- --ignored --nocapture"]
+fn the_estimated_contact_stiffness_on_the_rig_s_footholds() {
+    check(
+        &[
+            ("launch-single-leg.toml", "flat-hard.toml", 24.0, &[]),
+            ("launch-single-leg.toml", "flat-sand.toml", 24.0, &[]),
+        ],
+        false,
     );
 }
 
@@ -189,8 +214,8 @@ fn the_estimated_contact_stiffness_matches_the_plant_s_under_the_rig() {
 fn the_estimated_contact_stiffness_under_the_walk_on_soft_ground() {
     check(
         &[
-            ("launch.toml", "hillside-soil-10.toml", 30.0),
-            ("launch.toml", "flat-sand.toml", 30.0),
+            ("launch.toml", "hillside-soil-10.toml", 30.0, &[]),
+            ("launch.toml", "flat-sand.toml", 30.0, &[]),
         ],
         false,
     );
