@@ -200,6 +200,9 @@ pub struct InnerLoopConfig {
     /// time constant, s of learning; 0 keeps eq. 21 as the paper writes it.
     #[schemars(range(min = 0.0, max = 1000000.0), extend("x-unit" = "s"))]
     pub forget_s: f64,
+    /// Also under the impedance in transition and support (the paper's), learning there too;
+    /// off: in free swing only.
+    pub in_contact: bool,
 }
 
 impl Default for InnerLoopConfig {
@@ -215,6 +218,7 @@ impl Default for InnerLoopConfig {
             pause_threshold: 1e-5,
             error_scale: 0.01,
             forget_s: 0.0,
+            in_contact: false,
         }
     }
 }

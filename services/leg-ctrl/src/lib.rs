@@ -106,6 +106,8 @@ pub struct LegController {
     /// Sums of the current bin: |u_f|, |u_n|, joint error^2, swing cycles.
     bin: [f64; 4],
     inner_gain: f64,
+    /// The inner loop acts in transition and support too.
+    inner_in_contact: bool,
     slip: Option<hexmesh_config::SlipConfig>,
     /// The support foot's horizontal yield (torso x, y), m.
     yield_xy: [f64; 2],
@@ -184,6 +186,7 @@ impl LegController {
             stats: LegStats::default(),
             bin: [0.0; 4],
             inner_gain: 0.0,
+            inner_in_contact: i.enabled && i.in_contact,
             slip: cfg.slip.clone(),
             yield_xy: [0.0; 2],
             lifting: false,
@@ -277,9 +280,11 @@ impl LegController {
             // which the force loop answers (learning there would wind up against it), so its
             // correction fades out after touch-down and back in once the foot is off the ground
             let free = sp.phase == phase::SWING && measured < SWING_FREE_N;
-            let goal = if free { 1.0 } else { 0.0 };
+            // `in_contact`: the paper's, under the impedance in every phase
+            let acts = free || (self.inner_in_contact && down);
+            let goal = if acts { 1.0 } else { 0.0 };
             self.inner_gain += (goal - self.inner_gain) * (self.dt / INNER_FADE_S);
-            let learn = free && self.inner_gain > 0.9;
+            let learn = acts && self.inner_gain > 0.9;
             let mut err_sq = 0.0;
             for k in 0..3 {
                 // eq. 19 per joint on the measured angles
@@ -612,6 +617,38 @@ mod tests {
         assert_eq!((on.u_pd, on.u_nn), ([0.0; 3], [0.0; 3]));
         let off = run(&mut ctrl, 0.0, 200);
         assert!(off.u_pd[1].abs() > 1e-3, "{:?}", off.u_pd);
+    }
+
+    /// With `in_contact` the inner loop also answers a joint error in support (the paper's,
+    /// under the impedance), and learns there; without it, in support it stays out.
+    #[test]
+    fn the_inner_loop_in_contact_acts_in_support() {
+        let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+        let run = |in_contact: bool| {
+            let (_, mut state, sp) = setup();
+            let mut c = cfg();
+            c.inner.enabled = true;
+            c.inner.in_contact = in_contact;
+            c.inner.pause_threshold = 0.0;
+            let mut ctrl = LegController::new(&c, Cycle::default(), &robot.legs, 2, 1);
+            state.legs[2].q[1] += 0.05;
+            state.legs[2].foot_force = sp.force_desired;
+            let mut cmd = LegCommand::default();
+            for k in 0..300 {
+                state.header.seq = k;
+                cmd = ctrl.step(&LegInputs {
+                    state: &state,
+                    setpoint: Some(&sp),
+                    stale: false,
+                });
+            }
+            cmd
+        };
+        let off = run(false);
+        assert_eq!((off.u_pd, off.u_nn), ([0.0; 3], [0.0; 3]));
+        let on = run(true);
+        assert!(on.u_pd[1].abs() > 1e-3, "{:?}", on.u_pd);
+        assert!(on.u_nn[1] != 0.0, "{:?}", on.u_nn);
     }
 
     /// A support foot pushed sideways past the cone's margin yields along the ground's force,
