@@ -442,8 +442,9 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                         terrain,
                         leg: 1,
                         only: Some("LM"),
-                        // a step every 2 s: ten or more touch-downs after the stand-up
-                        duration: 28.0,
+                        // a step every 2 s: ten touch-downs after the stand-up, one on each
+                        // of launch-single-leg.toml's fresh footholds
+                        duration: 26.0,
                         edits: vec![("planner.rig_profile", profile.to_string())],
                     });
                 }
@@ -469,8 +470,13 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                         leg,
                         only,
                         // a foot lands once a 9 s stride: ten or more after the stand-up
-                        // (on sand the feet search longer: 8-10 in 130 s)
-                        duration: if tname == "sand" { 170.0 } else { 130.0 },
+                        // (on sand the feet search longer: 8-10 in 130 s; LM on the foam
+                        // strip 9-10)
+                        duration: match tname {
+                            "sand" => 170.0,
+                            "foam" => 150.0,
+                            _ => 130.0,
+                        },
                         edits: Vec::new(),
                     });
                 }

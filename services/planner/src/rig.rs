@@ -165,9 +165,10 @@ mod tests {
     }
 
     /// The shipped rig's footholds: each reachable at the body height inside the joints'
-    /// ranges, none within a plate's diameter (0.3 m) of another, so that no step reloads a rut
-    /// (the plant reloads from a rut whose centre lies within a foot radius), and all on the
-    /// test patches of terrain/foam-patch.toml and soil-patch.toml with the plate inside.
+    /// ranges, none within a plate's diameter (0.3 m) of another or of the stance point the leg
+    /// stands up on, so that no step reloads a rut (the plant reloads from a rut whose centre
+    /// lies within a foot radius), and all on the test patches of terrain/foam-patch.toml and
+    /// soil-patch.toml with the plate inside.
     #[test]
     fn the_shipped_rig_footholds_are_fresh_and_reachable() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -180,9 +181,9 @@ mod tests {
         let r = Rig::new(p).unwrap();
         let (leg, st) = (robot.legs[r.leg], robot.stance[r.leg]);
         let holds = &p.rig_footholds;
-        assert!(holds.len() >= 12, "{holds:?}");
+        assert!(holds.len() >= 10, "{holds:?}");
         // a closed tour of short steps, the first from the stance point
-        assert!(holds[0][0].hypot(holds[0][1]) <= 0.3);
+        assert!(holds[0][0].hypot(holds[0][1]) <= 0.35);
         for (i, h) in holds.iter().enumerate() {
             let g = holds[(i + 1) % holds.len()];
             assert!(
@@ -196,7 +197,7 @@ mod tests {
             for k in 0..3 {
                 assert!(q[k] > leg.q_min[k] && q[k] < leg.q_max[k], "{h:?}: {q:?}");
             }
-            for g in &holds[..i] {
+            for g in holds[..i].iter().chain([&[0.0, 0.0]]) {
                 assert!(
                     (h[0] - g[0]).hypot(h[1] - g[1]) >= 0.3 - 1e-9,
                     "{h:?} {g:?}"
