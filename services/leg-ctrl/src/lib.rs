@@ -274,36 +274,13 @@ impl LegController {
                 self.last_q.unwrap_or(me.q)
             }
         };
-        let mut target = q;
-        if let Some(inner) = &mut self.inner {
-            // the inner loop acts in free motion; in contact the joint error is the ground's,
-            // which the force loop answers (learning there would wind up against it), so its
-            // correction fades out after touch-down and back in once the foot is off the ground
-            let free = sp.phase == phase::SWING && measured < SWING_FREE_N;
-            // `in_contact`: the paper's, under the impedance in every phase
-            let acts = free || (self.inner_in_contact && down);
-            let goal = if acts { 1.0 } else { 0.0 };
-            self.inner_gain += (goal - self.inner_gain) * (self.dt / INNER_FADE_S);
-            let learn = acts && self.inner_gain > 0.9;
-            let mut err_sq = 0.0;
-            for k in 0..3 {
-                // eq. 19 per joint on the measured angles
-                let u = inner[k].step(q[k], me.q[k], self.dt, learn);
-                target[k] = q[k] + self.inner_gain * u;
-                cmd.u_pd[k] = self.inner_gain * inner[k].u_f;
-                cmd.u_nn[k] = self.inner_gain * inner[k].u_n;
-                if free {
-                    self.bin[0] += inner[k].u_f.abs();
-                    self.bin[1] += inner[k].u_n.abs();
-                    err_sq += (q[k] - me.q[k]).powi(2);
-                }
-            }
-            if free {
-                self.bin[2] += err_sq;
-                self.bin[3] += 1.0;
-            }
-            self.leg.clamp(&mut target);
-        }
+        // the inner loop acts in free motion; in contact the joint error is the ground's,
+        // which the force loop answers (learning there would wind up against it), so its
+        // correction fades out after touch-down and back in once the foot is off the ground
+        let free = sp.phase == phase::SWING && measured < SWING_FREE_N;
+        // `in_contact`: the paper's, under the impedance in every phase
+        let acts = free || (self.inner_in_contact && down);
+        let target = self.inner_loop(q, me.q, free, acts, &mut cmd);
         let n = self.stats.cycles;
         if n.is_multiple_of(self.bin_cycles) {
             let b = (n / self.bin_cycles) as usize;
@@ -357,6 +334,43 @@ impl LegController {
     /// back), bounded per stance. In swing the yield is kept while the foot still touches,
     /// then fades like the correction, by at most half the plan's `rise` (m this cycle): a
     /// foot just off a slope is not swept back along it.
+    /// The inner loop's joint targets for the impedance's `q` (eq. 19 per joint on the
+    /// measured `q_m`), faded in while it `acts`; its statistics count free motion only.
+    fn inner_loop(
+        &mut self,
+        q: [f64; 3],
+        q_m: [f64; 3],
+        free: bool,
+        acts: bool,
+        cmd: &mut LegCommand,
+    ) -> [f64; 3] {
+        let mut target = q;
+        let Some(inner) = &mut self.inner else {
+            return target;
+        };
+        let goal = if acts { 1.0 } else { 0.0 };
+        self.inner_gain += (goal - self.inner_gain) * (self.dt / INNER_FADE_S);
+        let learn = acts && self.inner_gain > 0.9;
+        let mut err_sq = 0.0;
+        for k in 0..3 {
+            let u = inner[k].step(q[k], q_m[k], self.dt, learn);
+            target[k] = q[k] + self.inner_gain * u;
+            cmd.u_pd[k] = self.inner_gain * inner[k].u_f;
+            cmd.u_nn[k] = self.inner_gain * inner[k].u_n;
+            if free {
+                self.bin[0] += inner[k].u_f.abs();
+                self.bin[1] += inner[k].u_n.abs();
+                err_sq += (q[k] - q_m[k]).powi(2);
+            }
+        }
+        if free {
+            self.bin[2] += err_sq;
+            self.bin[3] += 1.0;
+        }
+        self.leg.clamp(&mut target);
+        target
+    }
+
     fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64, common: f64) {
         let Some(sl) = &self.slip else {
             return;
