@@ -28,6 +28,19 @@ fn csv_rows(p: &Path) -> usize {
     std::fs::read_to_string(p).unwrap().lines().count() - 1
 }
 
+fn mcaps(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "mcap")
+        })
+        .count()
+}
+
 fn out_dir(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("hexmesh-exp-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -45,6 +58,8 @@ fn rig_runs_in_one_process() {
     // four grounds, two force profiles, two methods
     assert_eq!(csv_rows(&out.join("rig.csv")), 16);
     assert!(out.join("rig-foam-ramp.png").is_file());
+    // each recording is deleted once scored, without --keep-recordings
+    assert_eq!(mcaps(&out), 0);
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -52,9 +67,14 @@ fn rig_runs_in_one_process() {
 fn robot_runs_through_the_mesh() {
     let _one = exclusive();
     let out = out_dir("robot");
-    experiment("robot", &out, &["--duration", "3", "--methods", "ic"]);
+    experiment(
+        "robot",
+        &out,
+        &["--duration", "3", "--methods", "ic", "--keep-recordings"],
+    );
     // hard and soft ground, every leg or RR alone; asphalt, foam and sand, every leg
     assert_eq!(csv_rows(&out.join("robot.csv")), 7);
+    assert_eq!(mcaps(&out), 7);
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -46,9 +46,14 @@ pub struct ExperimentArgs {
         default_value = "ic,ad,af,ic-kd3e4,ic-kd1e5"
     )]
     pub methods: Vec<String>,
-    /// Where the recordings, CSV and JSON go.
+    /// Where the CSV, JSON, plots and the runs' launch files go (and the recordings, with
+    /// `--keep-recordings`).
     #[arg(long, default_value = "experiments")]
     pub out: PathBuf,
+    /// Keep every run's MCAP recording in `--out` (a 130 s robot run writes about 300 MB;
+    /// without this each is deleted once scored).
+    #[arg(long)]
+    pub keep_recordings: bool,
     /// Seed of every run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -976,6 +981,10 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
                 bail!("{} with {method} failed: {status}", case.name);
             }
             let (cmds, att, feet) = read(&rec, case.leg)?;
+            if !a.keep_recordings {
+                std::fs::remove_file(&rec)
+                    .with_context(|| format!("removing {}", rec.display()))?;
+            }
             let each = score(&cmds, &att, cycle_of(&cmds)?);
             let mut s = Score::of(&case.name, method, each);
             s.ground = grounds(&cmds, &feet, case.leg, &terrain);
@@ -1006,7 +1015,12 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
         serde_json::to_vec_pretty(&scores)?,
     )?;
     println!(
-        "\nrecordings, CSV, JSON and PNG plots in {}",
+        "\n{}CSV, JSON and PNG plots in {}",
+        if a.keep_recordings {
+            "recordings, "
+        } else {
+            ""
+        },
         a.out.display()
     );
     Ok(0)
