@@ -255,12 +255,11 @@ impl LegController {
             self.stats.force_err_sq_sum += e * e;
             self.stats.max_abs_force_err = self.stats.max_abs_force_err.max(e.abs());
         }
-        let common = common_ratio(inp.state);
         self.yield_at_the_cone(
             sp.phase,
             &me.foot_force_xyz,
             sp.foot_vel[2] * self.dt,
-            common,
+            inp.state,
         );
         let [yx, yy] = self.yield_xy;
         let foot = Vector3::from(sp.foot_pos) + Vector3::new(yx, yy, -c);
@@ -371,7 +370,7 @@ impl LegController {
         target
     }
 
-    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64, common: f64) {
+    fn yield_at_the_cone(&mut self, ph: u32, f: &[f64; 3], rise: f64, state: &RobotState) {
         let Some(sl) = &self.slip else {
             return;
         };
@@ -388,7 +387,11 @@ impl LegController {
         // a foot under SWING_FREE_N carries nothing to yield for: its reading is the
         // sensor's noise, which would walk the target along the ground
         let f_t = f[0].hypot(f[1]);
-        let ratio = (sl.margin * sl.mu_min).max(sl.common * common);
+        // the feet's common ratio only where it can decide
+        let mut ratio = sl.margin * sl.mu_min;
+        if sl.common > 0.0 {
+            ratio = ratio.max(sl.common * common_ratio(state));
+        }
         let excess = f_t - ratio * f[2].max(0.0);
         if f[2] < SWING_FREE_N || excess <= 0.0 || !excess.is_finite() {
             return;
