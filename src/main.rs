@@ -37,7 +37,8 @@ enum Cmd {
     Sim(sim::SimArgs),
     /// Benchmark: ping-pong floor, realtime loop latency, lockstep rate, CPU per process.
     Bench(bench::BenchArgs),
-    /// The paper's force-tracking comparisons on the plant: `rig` (Fig. 10), `robot` (Table 4).
+    /// The paper's experiments on the plant: `rig` (Fig. 10), `robot` (Table 4), `posture`
+    /// (Table 3), `obstacles` (Fig. 13).
     Experiment(experiment::ExperimentArgs),
     /// Optimise the torso posture over a grid of slopes and train the planner's posture network.
     PostureTrain(posture_train::TrainArgs),

@@ -1,4 +1,4 @@
-//! Every experiment runs as shipped: short smoke runs of `rig` and `posture` in one process and
+//! Every experiment runs as shipped: short smoke runs of `rig`, `posture` and `obstacles` in one process and
 //! of `robot` through the lockstep mesh (its launch files are written into `--out`, away from
 //! the repository: every relative path in them must be made absolute).
 
@@ -86,5 +86,33 @@ fn posture_runs_in_one_process() {
         serde_json::from_slice(&std::fs::read(out.join("posture.json")).unwrap()).unwrap();
     assert!(v["grid"].as_array().unwrap().len() >= 70, "{}", v["grid"]);
     assert_eq!(v["planner"].as_array().unwrap().len(), 2);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn obstacles_runs_in_one_process() {
+    let out = out_dir("obstacles");
+    experiment(
+        "obstacles",
+        &out,
+        &[
+            "--in-process",
+            "--duration",
+            "20",
+            "--methods",
+            "position-open,ic",
+        ],
+    );
+    // a row per method and ground (stones or step, level)
+    assert_eq!(csv_rows(&out.join("obstacles.csv")), 4);
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("obstacles.json")).unwrap()).unwrap();
+    // the stand-up ends within 20 s: at least one whole gait cycle of 9 s is scored
+    for run in v.as_array().unwrap() {
+        assert!(!run["each"].as_array().unwrap().is_empty(), "{run}");
+    }
+    assert!(out.join("obstacles.png").is_file());
+    assert!(out.join("obstacles-first-stone.png").is_file());
+    assert_eq!(mcaps(&out), 0);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -247,6 +247,7 @@ fn every_shipped_terrain_is_covered() {
             "hillside-soil-14.toml",
             "obstacle-course.toml",
             "soil-patch.toml",
+            "stepping-stones.toml",
             "tree-trunk.toml",
             "wall.toml"
         ]

@@ -1,6 +1,7 @@
-//! `hexmesh experiment rig|robot`: the paper's force-tracking comparisons, run as lockstep
-//! meshes on the plant, scored from their recordings (the leg's command sample and the plant's
-//! ground truth), printed as a table and written as CSV and JSON, with one PNG per case.
+//! `hexmesh experiment rig|robot|posture` (`obstacles` is [`crate::obstacles`]): the paper's
+//! force-tracking comparisons and Table 3, run as lockstep meshes on the plant, scored from
+//! their recordings (the leg's command sample and the plant's ground truth), printed as a
+//! table and written as CSV and JSON, with one PNG per case.
 //!
 //! - `rig` (Fig. 10): `launch-single-leg.toml`, leg LM stepping every 2 s onto hard ground,
 //!   foam, soil or sand, with a ramp and an accelerating desired force in support, per method
@@ -36,15 +37,14 @@ use std::process::{Command, Stdio};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExperimentArgs {
-    /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4) or `posture`
-    /// (energy per stride and per step for torso heights and pitches on slopes, Table 3).
+    /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4), `posture`
+    /// (energy per stride and per step for torso heights and pitches on slopes, Table 3) or
+    /// `obstacles` (the obstacle course under position and force-position control, Fig. 13).
     pub which: String,
-    /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "ic,ad,af,ic-kd3e4,ic-kd1e5"
-    )]
+    /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity; `position-open`:
+    /// position control on the timeline alone). Default: `ic,ad,af,ic-kd3e4,ic-kd1e5`, and
+    /// `position-open,position,ic,af` for `obstacles`.
+    #[arg(long, value_delimiter = ',')]
     pub methods: Vec<String>,
     /// Where the CSV, JSON, plots and the runs' launch files go (and the recordings, with
     /// `--keep-recordings`).
@@ -78,9 +78,66 @@ fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
     Ok(e)
 }
 
+/// The shipped launch file `launch` with `--set`'s edits and `method` (`ic`, `ad`, `af`,
+/// `position`, `ic-kdK`) on every leg, or on leg `only` alone (the others under IC).
+pub(crate) fn launch_for(
+    a: &ExperimentArgs,
+    repo: &Path,
+    launch: &str,
+    method: &str,
+    only: Option<&str>,
+) -> Result<LaunchEdit> {
+    let mut text =
+        std::fs::read_to_string(repo.join(launch)).with_context(|| format!("reading {launch}"))?;
+    for s in &a.set {
+        text = hexmesh_config::overrides::apply(&text, s)
+            .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
+    }
+    let mut e = absolute_paths(&text, repo)?;
+    // `ic-kdK`: IC with the target stiffness K
+    let (law, k_d) = match method.strip_prefix("ic-kd") {
+        Some(k) => (
+            "ic",
+            Some(
+                k.parse::<f64>()
+                    .ok()
+                    .filter(|k| k.is_finite() && *k >= 0.0)
+                    .with_context(|| format!("method `{method}`: ic-kd and a k_d, N/m"))?,
+            ),
+        ),
+        None => (method, None),
+    };
+    if let Some(k) = k_d {
+        e.replace("leg_ctrl.k_d", k).map_err(anyhow::Error::msg)?;
+    }
+    let all = match only {
+        Some(name) => {
+            e.set(&format!("leg_ctrl.methods.{name}"), law)
+                .map_err(anyhow::Error::msg)?;
+            "ic"
+        }
+        None => law,
+    };
+    e.replace("leg_ctrl.method", all)
+        .map_err(anyhow::Error::msg)?;
+    Ok(e)
+}
+
+/// `rec` with an earlier run's recording of that name removed: the recorder never overwrites
+/// a file (it writes beside it under a new name), and this run's scores must be read from this
+/// run's recording.
+pub(crate) fn fresh(rec: &Path) -> Result<PathBuf> {
+    match std::fs::remove_file(rec) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("removing {}", rec.display())),
+    }
+    Ok(rec.to_path_buf())
+}
+
 /// A lockstep run of `launch`: the mesh (`hexmesh launch --clock lockstep`) or the same work
 /// in one process (`hexmesh sim`).
-fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
+pub(crate) fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
     let mut c = Command::new(exe);
     if a.in_process {
         c.arg("sim").arg(launch);
@@ -487,7 +544,7 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                 }
             }
         }
-        w => bail!("unknown experiment `{w}`: rig or robot"),
+        w => bail!("unknown experiment `{w}`: rig, robot, posture or obstacles"),
     }
     Ok(out)
 }
@@ -912,6 +969,15 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
+    if a.which == "obstacles" {
+        return crate::obstacles::run(&a);
+    }
+    let mut a = a;
+    if a.methods.is_empty() {
+        a.methods = ["ic", "ad", "af", "ic-kd3e4", "ic-kd1e5"]
+            .map(String::from)
+            .to_vec();
+    }
     let mut scores = Vec::new();
     let cases = cases(&a.which)?;
     let progress = crate::progress::Progress::new("experiment", cases.len() * a.methods.len());
@@ -920,42 +986,7 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
         let terrain = Terrain::load(&repo.join(case.terrain))
             .with_context(|| format!("terrain {}", case.terrain))?;
         for method in &a.methods {
-            let text = std::fs::read_to_string(repo.join(case.launch))
-                .with_context(|| format!("reading {}", case.launch))?;
-            // the rig compares the stepping leg's method, the other five stand under IC; the
-            // robot runs every leg with the method
-            let mut text = text;
-            for s in &a.set {
-                text = hexmesh_config::overrides::apply(&text, s)
-                    .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
-            }
-            let mut e = absolute_paths(&text, &repo)?;
-            // `ic-kdK`: IC with the target stiffness K
-            let (law, k_d) = match method.strip_prefix("ic-kd") {
-                Some(k) => (
-                    "ic",
-                    Some(
-                        k.parse::<f64>()
-                            .ok()
-                            .filter(|k| k.is_finite() && *k >= 0.0)
-                            .with_context(|| format!("method `{method}`: ic-kd and a k_d, N/m"))?,
-                    ),
-                ),
-                None => (method.as_str(), None),
-            };
-            if let Some(k) = k_d {
-                e.replace("leg_ctrl.k_d", k).map_err(anyhow::Error::msg)?;
-            }
-            let all = match case.only {
-                Some(name) => {
-                    e.set(&format!("leg_ctrl.methods.{name}"), law)
-                        .map_err(anyhow::Error::msg)?;
-                    "ic"
-                }
-                None => law,
-            };
-            e.replace("leg_ctrl.method", all)
-                .map_err(anyhow::Error::msg)?;
+            let mut e = launch_for(&a, &repo, case.launch, method, case.only)?;
             for (key, value) in &case.edits {
                 e.set(key, value.as_str()).map_err(anyhow::Error::msg)?;
             }
@@ -963,7 +994,7 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
             let slug = format!("{}-{method}", case.name.replace(' ', "-"));
             let launch = a.out.join(format!("{slug}.toml"));
             std::fs::write(&launch, text)?;
-            let rec = a.out.join(format!("{slug}.mcap"));
+            let rec = fresh(&a.out.join(format!("{slug}.mcap")))?;
             eprintln!("experiment: {} with {method} ...", case.name);
             let status = lockstep(&a, &exe, &launch)
                 .args([

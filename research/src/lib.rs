@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod experiment;
+pub mod obstacles;
 pub mod plot;
 pub mod posture_train;
 pub mod recbench;

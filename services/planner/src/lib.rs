@@ -368,8 +368,22 @@ impl Planner {
         };
         self.pose_plane = Some((theta, rate, feet));
         let w = ata * (theta * k + rate * b);
-        // never more than half the weight either way
-        let s = (0.5 * self.weight / w[0].abs()).min(1.0);
+        // never more than half the weight either way, and never moments that move the
+        // centre of pressure more than half-way to the farthest support foot (a torso far off
+        // its plan, as under position control, asked one foot for meganewtons)
+        let reach = |axis: usize, c: f64| {
+            (0..LEGS)
+                .filter(|l| feet & (1 << l) != 0)
+                .map(|l| (points[l][axis] - c).abs())
+                .fold(0.0, f64::max)
+        };
+        let s = [
+            0.5 * self.weight / w[0].abs(),
+            0.25 * self.weight * reach(0, self.com.x) / w[1].abs(),
+            0.25 * self.weight * reach(1, self.com.y) / w[2].abs(),
+        ]
+        .into_iter()
+        .fold(1.0, f64::min);
         [w[0], w[1], w[2]].map(|v| if (v * s).is_finite() { v * s } else { 0.0 })
     }
 

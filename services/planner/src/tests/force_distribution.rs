@@ -125,6 +125,16 @@ fn the_pose_spring_sees_the_support_plane_only() {
     // two feet down: no plane, nothing asked
     let w = wrench(&mut p, &|_| -0.01, 0b000011);
     assert_eq!(w, [0.0; 3]);
+    // pitched 0.5 rad off the plan (a torso position control lets go): the moment stops
+    // where the centre of pressure would move half-way to the farthest foot, 1.6 m ahead
+    let w = wrench(&mut p, &|l| 0.5 * xy[l][0], 0b111111);
+    let bound = 0.25 * robot.weight() * (1.6 + robot.com.x.abs());
+    assert!(
+        k * 0.5 * sxx > 2.0 * bound,
+        "the case must exceed the bound"
+    );
+    assert!(w[1] > 0.0 && w[1] <= bound + 1e-6, "{w:?} {bound}");
+    assert!(w[0].abs() < 1e-6 && w[2].abs() < 1e-6, "{w:?}");
 
     // the damper alone: the plane rising by 1 mm per cycle (1 m/s) asks b n 1 m/s, filtered
     let b = 1e3;
