@@ -116,3 +116,17 @@ fn obstacles_runs_in_one_process() {
     assert_eq!(mcaps(&out), 0);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn drive_force_computes_its_grid() {
+    let out = out_dir("drive-force");
+    experiment("drive-force", &out, &[]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive-force.json")).unwrap()).unwrap();
+    // a tripod's share of the weight at the foot; most of the 31 x 29 grid within reach
+    assert!((v["foot_force_n"].as_f64().unwrap() - 3550.0 * 9.81 / 3.0).abs() < 50.0);
+    assert!(v["grid"].as_array().unwrap().len() > 500, "{}", v["trends"]);
+    assert!(csv_rows(&out.join("drive-force.csv")) > 500);
+    assert!(out.join("drive-force.png").is_file());
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -38,8 +38,9 @@ use std::process::{Command, Stdio};
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExperimentArgs {
     /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4), `posture`
-    /// (energy per stride and per step for torso heights and pitches on slopes, Table 3) or
-    /// `obstacles` (the obstacle course under position and force-position control, Fig. 13).
+    /// (energy per stride and per step for torso heights and pitches on slopes, Table 3),
+    /// `obstacles` (stepping stones under position and force-position control, Fig. 13) or
+    /// `drive-force` (the cylinders' forces against the foot's position, Fig. 5).
     pub which: String,
     /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity; `position-open`:
     /// position control on the timeline alone). Default: `ic,ad,af,ic-kd3e4,ic-kd1e5`, and
@@ -544,7 +545,7 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                 }
             }
         }
-        w => bail!("unknown experiment `{w}`: rig, robot, posture or obstacles"),
+        w => bail!("unknown experiment `{w}`: rig, robot, posture, obstacles or drive-force"),
     }
     Ok(out)
 }
@@ -971,6 +972,9 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     std::fs::create_dir_all(&a.out)?;
     if a.which == "obstacles" {
         return crate::obstacles::run(&a);
+    }
+    if a.which == "drive-force" {
+        return crate::drive_force::run(&a.out);
     }
     let mut a = a;
     if a.methods.is_empty() {

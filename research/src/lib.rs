@@ -3,6 +3,7 @@
 //! They run the mesh through the launcher; nothing of the control path depends on them.
 
 pub mod bench;
+pub mod drive_force;
 pub mod experiment;
 pub mod obstacles;
 pub mod plot;
