@@ -130,3 +130,20 @@ fn drive_force_computes_its_grid() {
     assert!(out.join("drive-force.png").is_file());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn attitude_runs_in_one_process() {
+    let out = out_dir("attitude");
+    experiment("attitude", &out, &["--in-process", "--duration", "2"]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("attitude.json")).unwrap()).unwrap();
+    // three terrains, each a 7 x 7 model grid and a 3 x 3 plant grid
+    let t = v.as_array().unwrap();
+    assert_eq!(t.len(), 3);
+    for terrain in t {
+        assert_eq!(terrain["model"].as_array().unwrap().len(), 49, "{terrain}");
+        assert_eq!(terrain["plant"].as_array().unwrap().len(), 9, "{terrain}");
+    }
+    assert!(out.join("attitude.png").is_file());
+    let _ = std::fs::remove_dir_all(&out);
+}

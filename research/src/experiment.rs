@@ -39,8 +39,9 @@ use std::process::{Command, Stdio};
 pub struct ExperimentArgs {
     /// `rig` (single leg, Fig. 10), `robot` (whole robot, Fig. 16 / Table 4), `posture`
     /// (energy per stride and per step for torso heights and pitches on slopes, Table 3),
-    /// `obstacles` (stepping stones under position and force-position control, Fig. 13) or
-    /// `drive-force` (the cylinders' forces against the foot's position, Fig. 5).
+    /// `attitude` (energy against the torso's pitch and roll on terrains that pitch and roll,
+    /// Fig. 6), `obstacles` (stepping stones under position and force-position control,
+    /// Fig. 13) or `drive-force` (the cylinders' forces against the foot's position, Fig. 5).
     pub which: String,
     /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity; `position-open`:
     /// position control on the timeline alone). Default: `ic,ad,af,ic-kd3e4,ic-kd1e5`, and
@@ -73,7 +74,7 @@ pub struct ExperimentArgs {
 
 /// A shipped launch text, to be edited as TOML, with the files it names
 /// made absolute: the runs' launch files go into `--out`, away from the repository `repo`.
-fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
+pub(crate) fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
     let mut e = LaunchEdit::parse(text).map_err(anyhow::Error::msg)?;
     e.absolute_paths(repo).map_err(anyhow::Error::msg)?;
     Ok(e)
@@ -545,7 +546,9 @@ fn cases(which: &str) -> Result<Vec<Case>> {
                 }
             }
         }
-        w => bail!("unknown experiment `{w}`: rig, robot, posture, obstacles or drive-force"),
+        w => bail!(
+            "unknown experiment `{w}`: rig, robot, posture, attitude, obstacles or drive-force"
+        ),
     }
     Ok(out)
 }
@@ -762,7 +765,7 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
 
 /// One lockstep walk of `posture`: the launch text `text` on `terrain`; whether it ran, and
 /// its summary.
-fn posture_run(
+pub(crate) fn posture_run(
     a: &ExperimentArgs,
     exe: &Path,
     repo: &Path,
@@ -972,6 +975,9 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     std::fs::create_dir_all(&a.out)?;
     if a.which == "obstacles" {
         return crate::obstacles::run(&a);
+    }
+    if a.which == "attitude" {
+        return crate::attitude::run(&a);
     }
     if a.which == "drive-force" {
         return crate::drive_force::run(&a.out);

@@ -2,6 +2,7 @@
 //! experiment` (the paper's experiments as predictions), `hexmesh posture-train` and the plots.
 //! They run the mesh through the launcher; nothing of the control path depends on them.
 
+pub mod attitude;
 pub mod bench;
 pub mod drive_force;
 pub mod experiment;
