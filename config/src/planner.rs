@@ -53,6 +53,13 @@ pub struct PlannerConfig {
     #[serde(default = "default_pose_damping")]
     #[schemars(range(min = 0.0, max = 1000000.0), extend("x-unit" = "N s/m"))]
     pub pose_damping_n_s_m: f64,
+    /// Steepest support plane the walk takes a step on, deg: on a steeper one (the estimator's
+    /// ground, at the step's start) the step begins with every foot down, until the plane is a
+    /// degree below it. 25: under atan 0.5 = 26.6 deg, the friction `[leg_ctrl.slip]` assumes
+    /// (on a slope theta every foot must carry tan theta of its load along the ground).
+    #[serde(default = "default_max_slope")]
+    #[schemars(range(max = 60.0), extend("exclusiveMinimum" = 0.0, "x-unit" = "deg"))]
+    pub max_slope_deg: f64,
     /// Lockstep: longest wait for the terrain estimate, ms.
     #[schemars(range(min = 1, max = 60000), extend("x-unit" = "ms"))]
     pub lockstep_input_timeout_ms: u64,
@@ -237,6 +244,10 @@ fn default_pose_stiffness() -> f64 {
 
 fn default_pose_damping() -> f64 {
     1e4
+}
+
+fn default_max_slope() -> f64 {
+    25.0
 }
 
 fn default_force_floor() -> f64 {

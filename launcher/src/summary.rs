@@ -602,6 +602,12 @@ impl Summary {
                     p.obstacle_reports, p.mapped_obstacles, p.stopped_steps
                 ));
             }
+            if p.steep_steps > 0 {
+                line(format!(
+                    "planner:          {} steps held with every foot down: the ground steeper than max_slope_deg",
+                    p.steep_steps
+                ));
+            }
         }
         line(format!(
             "force tracking:   RMS error {:.0} N in support (per leg {})",

@@ -413,6 +413,7 @@ impl Sim {
         write_json(dir, "estimator", &SteadyStats::default())?;
         let mut p = self.planner_stats.clone();
         p.stopped_steps = self.planner.stopped_steps();
+        p.steep_steps = self.planner.steep_steps();
         p.touchdowns = self.planner.touchdowns;
         p.cones = self.planner.cones;
         p.mapped_obstacles = self.planner.avoidance().map_or(0, |a| a.mapped().len());

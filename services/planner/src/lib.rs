@@ -217,7 +217,8 @@ impl Planner {
         }
     }
 
-    /// Walking, stopped for want of a safe heading, or not walking yet.
+    /// Walking, stopped (for want of a safe heading, or on a plane too steep), or not walking
+    /// yet.
     pub fn status(&self) -> WalkStatus {
         match self.walk.current {
             Some(w) if w.swing.is_none() => WalkStatus::Stopped,
@@ -234,6 +235,17 @@ impl Planner {
     /// Steps begun without a safe heading.
     pub fn stopped_steps(&self) -> u64 {
         self.walk.stopped_steps
+    }
+
+    /// Steps begun with every foot down because the support plane was steeper than
+    /// `max_slope_deg`.
+    pub fn steep_steps(&self) -> u64 {
+        self.walk.steep_steps
+    }
+
+    /// The support plane is steeper than `max_slope_deg` now: the walk holds.
+    pub fn too_steep(&self) -> bool {
+        self.walk.steep
     }
 
     /// The posture chooser's state.
@@ -475,6 +487,11 @@ impl Planner {
             }
             core::array::from_fn(|l| self.foot_plan(l, time))
         } else {
+            if let Some(t) = inp.terrain.filter(|t| t.plane_valid != 0) {
+                // the ground's steepest slope (eq. 6, from its normal)
+                let n_z = t.slope_pitch.cos() * t.slope_roll.cos();
+                self.walk.slope(n_z.clamp(-1.0, 1.0).acos());
+            }
             let step = self.cycle.cycles(self.cfg.step_time_s).max(1);
             let tau = inp.cycle.saturating_sub(start + self.walk.held);
             let mut w = self.walk.walk_at(tau / step, inp.yaw);

@@ -81,7 +81,13 @@ fn main() -> Result<()> {
             ));
             if planner.status() != status {
                 status = planner.status();
-                if status == WalkStatus::Stopped {
+                if status == WalkStatus::Stopped && planner.too_steep() {
+                    tracing::warn!(
+                        cycle = n,
+                        max_slope_deg = cfg.max_slope_deg,
+                        "the ground is steeper than max_slope_deg: stopped with all feet down"
+                    );
+                } else if status == WalkStatus::Stopped {
                     tracing::warn!(cycle = n, "no safe heading: stopped with all feet down");
                 } else {
                     tracing::info!(cycle = n, "{status:?}");
@@ -101,6 +107,7 @@ fn main() -> Result<()> {
         state_waits.idle_wait(notified, found, || told_late(&state_ev, late_notify));
     }
     stats.stopped_steps = planner.stopped_steps();
+    stats.steep_steps = planner.steep_steps();
     stats.touchdowns = planner.touchdowns;
     stats.cones = planner.cones;
     stats.mapped_obstacles = planner.avoidance().map_or(0, |a| a.mapped().len());

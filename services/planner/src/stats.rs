@@ -10,6 +10,9 @@ pub struct RunStats {
     pub obstacle_reports: u64,
     /// Steps begun with no safe heading (all feet kept down).
     pub stopped_steps: u64,
+    /// Steps begun with all feet down on a support plane steeper than `max_slope_deg`.
+    #[serde(default)]
+    pub steep_steps: u64,
     /// The touch-down reaction's counts.
     #[serde(default)]
     pub touchdowns: crate::Touchdowns,

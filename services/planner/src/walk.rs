@@ -129,6 +129,11 @@ pub(crate) struct Walker {
     pub current: Option<Walk>,
     /// Steps begun without a safe heading.
     pub stopped_steps: u64,
+    /// The support plane is steeper than `max_slope`: steps begin with every foot down.
+    pub steep: bool,
+    max_slope: f64,
+    /// Steps begun with every foot down on a plane too steep.
+    pub steep_steps: u64,
     /// Cycles the walk's timeline has waited for feet (lifting off or searching down).
     pub held: u64,
 }
@@ -144,7 +149,20 @@ impl Walker {
             avoid: cfg.avoid.as_ref().map(Avoidance::new),
             current: None,
             stopped_steps: 0,
+            steep: false,
+            max_slope: cfg.max_slope_deg.to_radians(),
+            steep_steps: 0,
             held: 0,
+        }
+    }
+
+    /// Takes the support plane's steepest slope, rad: steep above `max_slope`, again walkable a
+    /// degree below it.
+    pub(crate) fn slope(&mut self, slope: f64) {
+        if slope > self.max_slope {
+            self.steep = true;
+        } else if slope < self.max_slope - 1f64.to_radians() {
+            self.steep = false;
         }
     }
 
@@ -196,7 +214,7 @@ impl Walker {
         next: usize,
         pose: [f64; 3],
     ) -> Walk {
-        let twist = self.choose(pose);
+        let twist = if self.steep { None } else { self.choose(pose) };
         let mut w = Walk {
             k,
             twist: twist.unwrap_or_default(),
@@ -218,6 +236,7 @@ impl Walker {
                 self.targets(g, &w.twist, &mut w.target);
                 w.next = (g + 1) % self.gait.groups;
             }
+            None if self.steep => self.steep_steps += 1,
             None => self.stopped_steps += 1,
         }
         w

@@ -118,3 +118,50 @@ fn a_wall_ahead_stops_the_walk_with_all_feet_down() {
     }
     assert!(p.stopped_steps() >= 3);
 }
+
+/// On a support plane steeper than `max_slope_deg` (30 deg of roll against 25) every step
+/// begins with every foot down and the feet hold still; back at 10 deg the walk swings again.
+#[test]
+fn a_plane_too_steep_holds_every_foot_down() {
+    let robot = RobotModel::from_str("robot.toml", DEFAULT_ROBOT_TOML).unwrap();
+    let mut p = Planner::new(&cfg(), Cycle::default(), &robot);
+    let start = (p.walk_start() * 1000.0).round() as u64;
+    let plane = |roll_deg: f64| TerrainEstimate {
+        slope_roll: roll_deg.to_radians(),
+        plane_valid: 1,
+        contact_mask: 0b111111,
+        ..Default::default()
+    };
+    let (steep, gentle) = (plane(30.0), plane(10.0));
+    let step = |p: &mut Planner, n: u64, t: &TerrainEstimate| {
+        p.step(&PlannerInputs {
+            cycle: n,
+            terrain: Some(t),
+            ..Default::default()
+        })
+    };
+    let first = step(&mut p, start, &steep);
+    for n in start + 1..start + 12_000 {
+        let sp = step(&mut p, n, &steep);
+        assert!(sp.iter().all(|s| s.phase != phase::SWING), "cycle {n}");
+        assert!(sp.iter().zip(&first).all(|(a, b)| a.foot_pos == b.foot_pos));
+    }
+    assert!(p.too_steep());
+    assert_eq!(p.status(), WalkStatus::Stopped);
+    assert!(p.steep_steps() >= 3, "{}", p.steep_steps());
+    assert_eq!(p.stopped_steps(), 0, "not the avoidance's stop");
+    // 24.5 deg: within the degree of hysteresis, still held
+    let held = plane(24.5);
+    for n in start + 12_000..start + 18_000 {
+        step(&mut p, n, &held);
+    }
+    assert!(p.too_steep());
+    let mut swung = false;
+    for n in start + 18_000..start + 30_000 {
+        swung |= step(&mut p, n, &gentle)
+            .iter()
+            .any(|s| s.phase == phase::SWING);
+    }
+    assert!(!p.too_steep() && swung);
+    assert_eq!(p.status(), WalkStatus::Walking);
+}

@@ -39,6 +39,7 @@ pub(crate) fn cfg() -> PlannerConfig {
         force_floor_n: 500.0,
         pose_stiffness_n_m: 0.0,
         pose_damping_n_s_m: 0.0,
+        max_slope_deg: 25.0,
         touchdown: None,
         friction: None,
     }
