@@ -147,3 +147,17 @@ fn attitude_runs_in_one_process() {
     assert!(out.join("attitude.png").is_file());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn envelope_runs_in_one_process() {
+    let out = out_dir("envelope");
+    experiment("envelope", &out, &["--in-process", "--duration", "5"]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("envelope.json")).unwrap()).unwrap();
+    // the two slopes, the boulder, and the trench the plant cannot model
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    assert!(rows.iter().all(|r| r["outcome"].is_string()), "{v}");
+    assert_eq!(rows[3]["outcome"], "not modelled");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -238,6 +238,8 @@ fn every_shipped_terrain_is_covered() {
         files,
         [
             "asphalt-14.toml",
+            "boulder-1m.toml",
+            "cross-slope-30.toml",
             "flat-hard.toml",
             "flat-sand.toml",
             "foam-patch.toml",
@@ -249,6 +251,7 @@ fn every_shipped_terrain_is_covered() {
             "pitch-10-roll-10.toml",
             "pitch-10-roll-20.toml",
             "pitch-5-roll-30.toml",
+            "slope-40.toml",
             "soil-patch.toml",
             "stepping-stones.toml",
             "tree-trunk.toml",

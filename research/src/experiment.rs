@@ -41,7 +41,8 @@ pub struct ExperimentArgs {
     /// (energy per stride and per step for torso heights and pitches on slopes, Table 3),
     /// `attitude` (energy against the torso's pitch and roll on terrains that pitch and roll,
     /// Fig. 6), `obstacles` (stepping stones under position and force-position control,
-    /// Fig. 13) or `drive-force` (the cylinders' forces against the foot's position, Fig. 5).
+    /// Fig. 13), `drive-force` (the cylinders' forces against the foot's position, Fig. 5) or
+    /// `envelope` (the claimed 40 deg and 30 deg slopes, 1 m obstacle and 1.2 m trench).
     pub which: String,
     /// Methods to compare (`ic-kdK`: IC at k_d = K N/m, a sensitivity; `position-open`:
     /// position control on the timeline alone). Default: `ic,ad,af,ic-kd3e4,ic-kd1e5`, and
@@ -547,7 +548,7 @@ fn cases(which: &str) -> Result<Vec<Case>> {
             }
         }
         w => bail!(
-            "unknown experiment `{w}`: rig, robot, posture, attitude, obstacles or drive-force"
+            "unknown experiment `{w}`: rig, robot, posture, attitude, obstacles, drive-force or envelope"
         ),
     }
     Ok(out)
@@ -978,6 +979,9 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
     }
     if a.which == "attitude" {
         return crate::attitude::run(&a);
+    }
+    if a.which == "envelope" {
+        return crate::envelope::run(&a);
     }
     if a.which == "drive-force" {
         return crate::drive_force::run(&a.out);

@@ -5,6 +5,7 @@
 pub mod attitude;
 pub mod bench;
 pub mod drive_force;
+pub mod envelope;
 pub mod experiment;
 pub mod obstacles;
 pub mod plot;
