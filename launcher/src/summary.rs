@@ -43,6 +43,12 @@ pub struct Summary {
     /// RMS of desired minus measured foot force over support-phase cycles, per leg, N.
     pub force_rms_per_leg: Vec<f64>,
     pub force_rms: f64,
+    /// Per leg: cycles whose joint targets lay past a joint's range (clamped), and cycles with
+    /// no inverse kinematics for the foot target (the last joints held).
+    #[serde(default)]
+    pub limit_cycles_per_leg: Vec<u64>,
+    #[serde(default)]
+    pub ik_failures_per_leg: Vec<u64>,
     pub latency_us: BTreeMap<String, f64>,
     pub recording: Option<String>,
     /// Why the recording stopped early and when (s after the recorder started): the file
@@ -298,6 +304,7 @@ impl Summary {
     /// its own): allocations, force tracking and the inner loop.
     fn add_leg_workers(&mut self, dir: &Path, names: &[String]) {
         let mut sums = [(0.0f64, 0u64); 6];
+        let (mut limits, mut ik) = ([0u64; 6], [0u64; 6]);
         let mut inner = InnerLoop {
             bin_s: 5.0,
             ..Default::default()
@@ -327,11 +334,15 @@ impl Summary {
                 *e = (e.0 + c, e.1 + a, e.2 + x);
                 sums[leg].0 += v.leg.force_err_sq_sum;
                 sums[leg].1 += v.leg.support_cycles;
+                limits[leg] += v.leg.limit_cycles;
+                ik[leg] += v.leg.ik_failures;
                 add(&mut inner.pd_mean, &v.leg.pd_mean);
                 add(&mut inner.nn_mean, &v.leg.nn_mean);
                 add(&mut inner.joint_err_rms, &v.leg.joint_err_rms);
             }
         }
+        self.limit_cycles_per_leg = limits.to_vec();
+        self.ik_failures_per_leg = ik.to_vec();
         self.force_rms_per_leg = sums
             .iter()
             .map(|(e, n)| if *n > 0 { (e / *n as f64).sqrt() } else { 0.0 })
@@ -614,6 +625,18 @@ impl Summary {
             self.force_rms,
             per.join(" ")
         ));
+        let (limits, ik): (u64, u64) = (
+            self.limit_cycles_per_leg.iter().sum(),
+            self.ik_failures_per_leg.iter().sum(),
+        );
+        if limits + ik > 0 {
+            let each = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(" ");
+            line(format!(
+                "joint limits:     {limits} leg-cycles asked past a joint's range (per leg {}), {ik} with no inverse kinematics (per leg {})",
+                each(&self.limit_cycles_per_leg),
+                each(&self.ik_failures_per_leg)
+            ));
+        }
         if let Some((i, (a, b))) = self.inner_loop.as_ref().and_then(|i| Some((i, i.span()?))) {
             let bin = |k: usize| {
                 format!(

@@ -144,6 +144,9 @@ fn plant_cell(alpha: f64, beta: f64, ran: bool, s: &Value, model: (Option<f64>, 
         "alpha_deg": alpha, "beta_deg": beta, "valid": valid,
         "plant_kj": energy / 1e3, "model_kj": model.0, "model_feasible": model.1,
         "end_clearance_m": clear, "walked_m": s["distance_m"], "slid_m": slid,
+        "limit_cycles": s["limit_cycles_per_leg"].as_array().map_or(0, |v| {
+            v.iter().filter_map(Value::as_u64).sum::<u64>()
+        }),
         "end_rpy_deg": end["rpy_deg"],
     })
 }
@@ -184,8 +187,8 @@ fn print_tables(out: &[Value]) {
              of the ground, or slid {SLID_M} m or more sideways)"
         );
         println!(
-            "{:>8} {:>8} {:>9} {:>10} {:>10} {:>9} {:>8}",
-            "alpha", "beta", "plant", "model", "clearance", "walked m", "slid m"
+            "{:>8} {:>8} {:>9} {:>10} {:>10} {:>9} {:>8} {:>8}",
+            "alpha", "beta", "plant", "model", "clearance", "walked m", "slid m", "limits"
         );
         for c in t["plant"].as_array().into_iter().flatten() {
             let plant = if c["valid"] == true {
@@ -194,13 +197,14 @@ fn print_tables(out: &[Value]) {
                 format!("{:>8}", "-")
             };
             println!(
-                "{:>8.1} {:>8.1} {plant:>9} {:>10} {:>10.3} {:>9.2} {:>8.2}",
+                "{:>8.1} {:>8.1} {plant:>9} {:>10} {:>10.3} {:>9.2} {:>8.2} {:>8}",
                 c["alpha_deg"].as_f64().unwrap_or(f64::NAN),
                 c["beta_deg"].as_f64().unwrap_or(f64::NAN),
                 model_kj(c),
                 c["end_clearance_m"].as_f64().unwrap_or(f64::NAN),
                 c["walked_m"].as_f64().unwrap_or(f64::NAN),
                 c["slid_m"].as_f64().unwrap_or(f64::NAN),
+                c["limit_cycles"],
             );
         }
     }

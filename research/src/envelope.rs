@@ -119,6 +119,12 @@ fn outcome(c: &Case, terrain: &Terrain, ran: bool, s: &Value) -> Value {
     let end = &pl["end_truth"];
     let down = end["torso_ground_force_n"].as_f64().unwrap_or(0.0) > 0.0;
     let steep = s["planner"]["steep_steps"].as_u64().unwrap_or(0);
+    let limits: u64 = s["limit_cycles_per_leg"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_u64)
+        .sum();
     let stopped = s["planner"]["stopped_steps"].as_u64().unwrap_or(0);
     let slope_deg = terrain.slope().to_degrees();
     let mu = terrain.materials.hard.friction;
@@ -168,15 +174,15 @@ fn outcome(c: &Case, terrain: &Terrain, ran: bool, s: &Value) -> Value {
         "slope_deg": slope_deg, "friction_needed": terrain.slope().tan(), "friction": mu,
         "dx_m": dx, "dy_m": dy, "dz_m": dz, "walked_m": s["distance_m"],
         "max_tilt_deg": s["max_tilt_deg"], "min_clearance_m": s["min_clearance_m"],
-        "steep_steps": steep, "stopped_steps": stopped,
+        "steep_steps": steep, "stopped_steps": stopped, "limit_cycles": limits,
         "mapped_obstacles": s["planner"]["mapped_obstacles"],
     })
 }
 
 fn print_rows(rows: &[Value]) {
     println!(
-        "\n{:<20} {:<13} {:>7} {:>7} {:>7} {:>9} {:>9}  reason",
-        "case", "outcome", "dx m", "dy m", "dz m", "max tilt", "clearance"
+        "\n{:<20} {:<13} {:>7} {:>7} {:>7} {:>9} {:>9} {:>7}  reason",
+        "case", "outcome", "dx m", "dy m", "dz m", "max tilt", "clearance", "limits"
     );
     let f = |v: &Value| match v.as_f64() {
         Some(x) => format!("{x:.2}"),
@@ -184,7 +190,7 @@ fn print_rows(rows: &[Value]) {
     };
     for r in rows {
         println!(
-            "{:<20} {:<13} {:>7} {:>7} {:>7} {:>9} {:>9}  {}",
+            "{:<20} {:<13} {:>7} {:>7} {:>7} {:>9} {:>9} {:>7}  {}",
             r["case"].as_str().unwrap_or(""),
             r["outcome"].as_str().unwrap_or(""),
             f(&r["dx_m"]),
@@ -192,9 +198,13 @@ fn print_rows(rows: &[Value]) {
             f(&r["dz_m"]),
             f(&r["max_tilt_deg"]),
             f(&r["min_clearance_m"]),
+            r["limit_cycles"]
+                .as_u64()
+                .map_or("-".into(), |v| v.to_string()),
             r["reason"].as_str().unwrap_or("")
         );
     }
+    println!("(limits: leg-cycles whose joint targets lay past a joint's range, clamped)");
     println!("(the paper claims, in order: {})", {
         let c: Vec<&str> = CASES.iter().map(|c| c.claim).collect();
         c.join("; ")

@@ -44,6 +44,10 @@ pub struct LegStats {
     pub stale_setpoints: u64,
     pub missing_setpoints: u64,
     pub ik_failures: u64,
+    /// Cycles whose joint targets lay past a joint's range and were clamped to it: the plan
+    /// asked the foot where this leg cannot put it.
+    #[serde(default)]
+    pub limit_cycles: u64,
     /// Support cycles the foot yielded at the friction cone, and its largest yield, m.
     #[serde(default)]
     pub slip_cycles: u64,
@@ -265,7 +269,10 @@ impl LegController {
         let foot = Vector3::from(sp.foot_pos) + Vector3::new(yx, yy, -c);
         let q = match self.leg.ik(&foot) {
             Ok(mut q) => {
-                self.leg.clamp(&mut q);
+                if !self.leg.in_range(&q) {
+                    self.stats.limit_cycles += 1;
+                    self.leg.clamp(&mut q);
+                }
                 q
             }
             Err(_) => {
@@ -806,6 +813,30 @@ mod tests {
     fn cycloid(u: f64) -> (f64, f64) {
         let tau = core::f64::consts::TAU;
         (u - (tau * u).sin() / tau, 1.0 - (tau * u).cos())
+    }
+
+    /// A foot target the inverse kinematics reaches only past a joint's range (0.5 m above the
+    /// hip: the thigh would turn up past its stop) is clamped to the range and counted; a
+    /// reachable one is not.
+    #[test]
+    fn a_target_past_a_joint_range_is_clamped_and_counted() {
+        let (mut ctrl, state, mut sp) = setup();
+        let step = |ctrl: &mut LegController, sp: &LegSetpoint| {
+            ctrl.step(&LegInputs {
+                state: &state,
+                setpoint: Some(sp),
+                stale: false,
+            })
+        };
+        step(&mut ctrl, &sp);
+        assert_eq!(ctrl.stats().limit_cycles, 0);
+        sp.foot_pos[2] = 0.5;
+        let q = ctrl.leg.ik(&Vector3::from(sp.foot_pos)).unwrap();
+        assert!(!ctrl.leg.in_range(&q), "{q:?}");
+        let cmd = step(&mut ctrl, &sp);
+        assert_eq!(ctrl.stats().limit_cycles, 1);
+        assert!(ctrl.leg.in_range(&cmd.q_target), "{:?}", cmd.q_target);
+        assert_eq!(ctrl.stats().ik_failures, 0);
     }
 
     #[test]
