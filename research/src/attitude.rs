@@ -12,8 +12,8 @@
 //! The paper's claim: "when the pitch angle of the terrain is small, and the alpha and beta
 //! values are close to the terrain slope, the robot consumes less energy".
 
-use crate::experiment::{absolute_paths, posture_run, ExperimentArgs};
-use anyhow::{Context, Result};
+use crate::experiment::{posture_run, shipped, shipped_model, ExperimentArgs};
+use anyhow::Result;
 use hexmesh_config::overrides::LaunchEdit;
 use serde_json::Value;
 
@@ -43,23 +43,8 @@ pub fn run(a: &ExperimentArgs) -> Result<i32> {
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
-    let base =
-        absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo)?.to_string();
-    let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
-    let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
-    let pc = launch
-        .file
-        .planner
-        .posture
-        .clone()
-        .context("launch.toml has no [planner.posture]")?;
-    let model = planner::energy_model(
-        &launch.file.planner,
-        launch.file.mesh.cycle(),
-        &pc,
-        &robot,
-        0.05,
-    );
+    let base = shipped(a, &repo, "launch.toml")?.to_string();
+    let (model, _) = shipped_model(&repo)?;
     let runs: usize = TERRAINS.iter().map(|&(p, r)| plant_grid(p, r).len()).sum();
     let progress = crate::progress::Progress::new("experiment attitude", runs);
     let mut out = Vec::new();
@@ -102,11 +87,6 @@ pub fn run(a: &ExperimentArgs) -> Result<i32> {
                 .and_then(|e| e.set("planner.torso_pitch_deg", alpha))
                 .and_then(|e| e.set("planner.torso_roll_deg", beta))
                 .map_err(anyhow::Error::msg)?;
-            for s in &a.set {
-                let text = hexmesh_config::overrides::apply(&e.to_string(), s)
-                    .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
-                e = LaunchEdit::parse(&text).map_err(anyhow::Error::msg)?;
-            }
             let slug = format!("attitude-{p}-{r}-a{alpha}-b{beta}");
             eprintln!("experiment: terrain ({p}, {r}) deg, pitch {alpha} deg, roll {beta} deg ...");
             let (ran, s) = posture_run(a, &exe, &repo, &slug, &e.to_string(), &terrain(p, r))?;

@@ -13,7 +13,7 @@
 //! Beside each slope, the friction that holding any body on it takes (tan of the slope)
 //! against the ground's.
 
-use crate::experiment::{absolute_paths, posture_run, ExperimentArgs};
+use crate::experiment::{posture_run, shipped, ExperimentArgs};
 use anyhow::{Context, Result};
 use hexsim::terrain::Terrain;
 use serde_json::Value;
@@ -68,12 +68,7 @@ pub fn run(a: &ExperimentArgs) -> Result<i32> {
     let repo = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     std::fs::create_dir_all(&a.out)?;
-    let mut text =
-        absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo)?.to_string();
-    for s in &a.set {
-        text = hexmesh_config::overrides::apply(&text, s)
-            .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
-    }
+    let text = shipped(a, &repo, "launch.toml")?.to_string();
     let progress = crate::progress::Progress::new("experiment envelope", CASES.len());
     let mut rows = Vec::new();
     for c in &CASES {

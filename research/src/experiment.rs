@@ -75,10 +75,82 @@ pub struct ExperimentArgs {
 
 /// A shipped launch text, to be edited as TOML, with the files it names
 /// made absolute: the runs' launch files go into `--out`, away from the repository `repo`.
-pub(crate) fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
+fn absolute_paths(text: &str, repo: &Path) -> Result<LaunchEdit> {
     let mut e = LaunchEdit::parse(text).map_err(anyhow::Error::msg)?;
     e.absolute_paths(repo).map_err(anyhow::Error::msg)?;
     Ok(e)
+}
+
+/// The shipped launch file `launch` with `--set`'s edits, the files it names made absolute.
+pub(crate) fn shipped(a: &ExperimentArgs, repo: &Path, launch: &str) -> Result<LaunchEdit> {
+    let mut text =
+        std::fs::read_to_string(repo.join(launch)).with_context(|| format!("reading {launch}"))?;
+    for s in &a.set {
+        text = hexmesh_config::overrides::apply(&text, s)
+            .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
+    }
+    absolute_paths(&text, repo)
+}
+
+/// The planner's energy model (the one its posture network learns) and posture settings, from
+/// the shipped launch file.
+pub(crate) fn shipped_model(
+    repo: &Path,
+) -> Result<(planner::posture::EnergyModel, hexmesh_config::PostureConfig)> {
+    let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
+    let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
+    let pc = launch
+        .file
+        .planner
+        .posture
+        .clone()
+        .context("launch.toml has no [planner.posture]")?;
+    let model = planner::energy_model(
+        &launch.file.planner,
+        launch.file.mesh.cycle(),
+        &pc,
+        &robot,
+        0.05,
+    );
+    Ok((model, pc))
+}
+
+/// A recorded lockstep run of the launch text `text` on `terrain` for `duration` s (unless
+/// `--duration`), named `slug` in `--out`: this run's recording (an earlier one of that name
+/// removed first).
+pub(crate) fn recorded_run(
+    a: &ExperimentArgs,
+    exe: &Path,
+    repo: &Path,
+    slug: &str,
+    text: &str,
+    terrain: &str,
+    duration: f64,
+) -> Result<PathBuf> {
+    let launch = a.out.join(format!("{slug}.toml"));
+    std::fs::write(&launch, text)?;
+    let rec = fresh(&a.out.join(format!("{slug}.mcap")))?;
+    let status = lockstep(a, exe, &launch)
+        .args(["--duration", &a.duration.unwrap_or(duration).to_string()])
+        .arg("--terrain")
+        .arg(repo.join(terrain))
+        .arg("--record")
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()?;
+    if !status.success() {
+        bail!("{slug} failed: {status}");
+    }
+    Ok(rec)
+}
+
+/// Removes a scored recording, unless `--keep-recordings`.
+pub(crate) fn scored(a: &ExperimentArgs, rec: &Path) -> Result<()> {
+    if !a.keep_recordings {
+        std::fs::remove_file(rec).with_context(|| format!("removing {}", rec.display()))?;
+    }
+    Ok(())
 }
 
 /// The shipped launch file `launch` with `--set`'s edits and `method` (`ic`, `ad`, `af`,
@@ -90,13 +162,7 @@ pub(crate) fn launch_for(
     method: &str,
     only: Option<&str>,
 ) -> Result<LaunchEdit> {
-    let mut text =
-        std::fs::read_to_string(repo.join(launch)).with_context(|| format!("reading {launch}"))?;
-    for s in &a.set {
-        text = hexmesh_config::overrides::apply(&text, s)
-            .map_err(|m| anyhow::anyhow!("--set {s}: {m}"))?;
-    }
-    let mut e = absolute_paths(&text, repo)?;
+    let mut e = shipped(a, repo, launch)?;
     // `ic-kdK`: IC with the target stiffness K
     let (law, k_d) = match method.strip_prefix("ic-kd") {
         Some(k) => (
@@ -129,7 +195,7 @@ pub(crate) fn launch_for(
 /// `rec` with an earlier run's recording of that name removed: the recorder never overwrites
 /// a file (it writes beside it under a new name), and this run's scores must be read from this
 /// run's recording.
-pub(crate) fn fresh(rec: &Path) -> Result<PathBuf> {
+fn fresh(rec: &Path) -> Result<PathBuf> {
     match std::fs::remove_file(rec) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -140,7 +206,7 @@ pub(crate) fn fresh(rec: &Path) -> Result<PathBuf> {
 
 /// A lockstep run of `launch`: the mesh (`hexmesh launch --clock lockstep`) or the same work
 /// in one process (`hexmesh sim`).
-pub(crate) fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
+fn lockstep(a: &ExperimentArgs, exe: &Path, launch: &Path) -> Command {
     let mut c = Command::new(exe);
     if a.in_process {
         c.arg("sim").arg(launch);
@@ -654,26 +720,11 @@ fn posture(a: &ExperimentArgs) -> Result<i32> {
     let heights = [0.3, 0.35, 0.4, 0.45, 0.5];
     let pitches: [f64; 7] = [0.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0];
     let mut rows = Vec::new();
-    let base =
-        absolute_paths(&std::fs::read_to_string(repo.join("launch.toml"))?, &repo)?.to_string();
+    let base = shipped(a, &repo, "launch.toml")?.to_string();
     let run =
         |slug: &str, text: &str, terrain: &str| posture_run(a, &exe, &repo, slug, text, terrain);
     // the planner's model first: its optimum roll on each slope gets a grid of its own
-    let launch = hexmesh_config::Launch::load(&repo.join("launch.toml"))?;
-    let robot = hexmesh_robot::RobotModel::load(&launch.robot_path)?;
-    let pc = launch
-        .file
-        .planner
-        .posture
-        .clone()
-        .context("launch.toml has no [planner.posture]")?;
-    let model = planner::energy_model(
-        &launch.file.planner,
-        launch.file.mesh.cycle(),
-        &pc,
-        &robot,
-        0.05,
-    );
+    let (model, pc) = shipped_model(&repo)?;
     let slope_of = |slope: i32| planner::posture::Slope {
         pitch: -(slope as f64).to_radians(),
         roll: 0.0,
@@ -1004,32 +1055,19 @@ pub fn run(a: ExperimentArgs) -> Result<i32> {
             for (key, value) in &case.edits {
                 e.set(key, value.as_str()).map_err(anyhow::Error::msg)?;
             }
-            let text = e.to_string();
             let slug = format!("{}-{method}", case.name.replace(' ', "-"));
-            let launch = a.out.join(format!("{slug}.toml"));
-            std::fs::write(&launch, text)?;
-            let rec = fresh(&a.out.join(format!("{slug}.mcap")))?;
             eprintln!("experiment: {} with {method} ...", case.name);
-            let status = lockstep(&a, &exe, &launch)
-                .args([
-                    "--duration",
-                    &a.duration.unwrap_or(case.duration).to_string(),
-                ])
-                .arg("--terrain")
-                .arg(repo.join(case.terrain))
-                .arg("--record")
-                .arg(&rec)
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .status()?;
-            if !status.success() {
-                bail!("{} with {method} failed: {status}", case.name);
-            }
+            let rec = recorded_run(
+                &a,
+                &exe,
+                &repo,
+                &slug,
+                &e.to_string(),
+                case.terrain,
+                case.duration,
+            )?;
             let (cmds, att, feet) = read(&rec, case.leg)?;
-            if !a.keep_recordings {
-                std::fs::remove_file(&rec)
-                    .with_context(|| format!("removing {}", rec.display()))?;
-            }
+            scored(&a, &rec)?;
             let each = score(&cmds, &att, cycle_of(&cmds)?);
             let mut s = Score::of(&case.name, method, each);
             s.ground = grounds(&cmds, &feet, case.leg, &terrain);

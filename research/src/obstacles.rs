@@ -17,12 +17,11 @@
 //! paper's position control: also without `[planner.touchdown]`, the timeline alone), and
 //! the force-position laws `ic`, `ad`, `af`.
 
-use crate::experiment::{fresh, launch_for, lockstep, ExperimentArgs, Stat};
+use crate::experiment::{launch_for, recorded_run, scored, ExperimentArgs, Stat};
 use anyhow::{bail, Context, Result};
 use hexsim::terrain::Terrain;
 use ipc_types::{names, phase, GroundTruth, LEGS};
 use std::path::Path;
-use std::process::Stdio;
 
 const LAUNCH: &str = "launch.toml";
 const TERRAIN: &str = "terrain/stepping-stones.toml";
@@ -456,27 +455,18 @@ pub fn run(a: &ExperimentArgs) -> Result<i32> {
         if open {
             e.remove("planner.touchdown").map_err(anyhow::Error::msg)?;
         }
-        let slug = format!("obstacles-{method}");
-        let launch = a.out.join(format!("{slug}.toml"));
-        std::fs::write(&launch, e.to_string())?;
-        let rec = fresh(&a.out.join(format!("{slug}.mcap")))?;
         eprintln!("experiment: stepping stones with {method} ...");
-        let status = lockstep(a, &exe, &launch)
-            .args(["--duration", &a.duration.unwrap_or(DURATION_S).to_string()])
-            .arg("--terrain")
-            .arg(repo.join(TERRAIN))
-            .arg("--record")
-            .arg(&rec)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()?;
-        if !status.success() {
-            bail!("stepping stones with {method} failed: {status}");
-        }
+        let rec = recorded_run(
+            a,
+            &exe,
+            &repo,
+            &format!("obstacles-{method}"),
+            &e.to_string(),
+            TERRAIN,
+            DURATION_S,
+        )?;
         let samples = read(&rec, &terrain)?;
-        if !a.keep_recordings {
-            std::fs::remove_file(&rec).with_context(|| format!("removing {}", rec.display()))?;
-        }
+        scored(a, &rec)?;
         scores.push(score(method, &samples));
         runs.push((method.clone(), samples));
         progress.tick();
